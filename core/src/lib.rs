@@ -1,0 +1,23 @@
+//! linkavoid: real-time link collision avoidance for redundant robot arms.
+//!
+//! The core of the project: the robot model from URDF, forward kinematics and Jacobians,
+//! link–obstacle proximity, the potential fields, the null-space avoidance step (eq. 26 of the
+//! report) and dynamic movement primitives. It knows nothing of gRPC or FMI; each front converts
+//! at its edge.
+
+pub mod error;
+pub mod kinematics;
+pub mod mesh;
+pub mod model;
+pub mod obstacle;
+pub mod proximity;
+pub mod urdf;
+
+pub use error::{Error, Result};
+pub use kinematics::KinematicsData;
+pub use model::{
+    BoundingSphere, CollisionShape, EndEffector, Joint, JointKind, JointLimits, Link, RobotModel,
+};
+pub use obstacle::{Obstacle, ObstacleShape};
+pub use proximity::{link_obstacle_proximity, Proximity};
+pub use urdf::UrdfOptions;

@@ -1,0 +1,119 @@
+//! Reading the vertices of collision meshes (STL, binary or ASCII, and Wavefront OBJ). Only the
+//! vertices matter: the model keeps each mesh's convex hull.
+
+use std::path::Path;
+
+use nalgebra::Point3;
+
+use crate::error::{Error, Result};
+
+/// Reads every vertex of the mesh at `path`, chosen by its extension (`.stl`, `.obj`).
+///
+/// # Errors
+/// [`Error::Mesh`] naming the file for a missing or unreadable file, an unknown extension, a
+/// malformed file, or one with fewer than four vertices.
+pub fn read_vertices(path: &Path) -> Result<Vec<Point3<f64>>> {
+    let fail = |reason: String| Error::Mesh {
+        path: path.display().to_string(),
+        reason,
+    };
+    let bytes = std::fs::read(path).map_err(|e| fail(e.to_string()))?;
+    let extension = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    let points = match extension.as_deref() {
+        Some("stl") => read_stl(&bytes).map_err(fail)?,
+        Some("obj") => read_obj(&bytes).map_err(fail)?,
+        other => {
+            return Err(fail(format!(
+                "unsupported mesh format {:?} (STL and OBJ are)",
+                other.unwrap_or("")
+            )))
+        }
+    };
+    if points.len() < 4 {
+        return Err(fail(format!(
+            "has {} vertices; a collision mesh needs at least 4",
+            points.len()
+        )));
+    }
+    if points
+        .iter()
+        .any(|p| !p.coords.iter().all(|c| c.is_finite()))
+    {
+        return Err(fail("has a vertex that is not finite".into()));
+    }
+    Ok(points)
+}
+
+fn read_obj(bytes: &[u8]) -> std::result::Result<Vec<Point3<f64>>, String> {
+    let text = std::str::from_utf8(bytes).map_err(|e| format!("not UTF-8 text: {e}"))?;
+    let mut points = Vec::new();
+    for (number, line) in text.lines().enumerate() {
+        let mut words = line.split_whitespace();
+        if words.next() != Some("v") {
+            continue;
+        }
+        let coords: Vec<f64> = words
+            .take(3)
+            .map(str::parse)
+            .collect::<std::result::Result<_, _>>()
+            .map_err(|e| format!("line {}: bad vertex: {e}", number + 1))?;
+        if coords.len() != 3 {
+            return Err(format!("line {}: a vertex needs x, y and z", number + 1));
+        }
+        points.push(Point3::new(coords[0], coords[1], coords[2]));
+    }
+    Ok(points)
+}
+
+fn read_stl(bytes: &[u8]) -> std::result::Result<Vec<Point3<f64>>, String> {
+    // A binary STL is 80 bytes of header, a u32 count and 50 bytes per triangle. ASCII files
+    // start with "solid", but so do some binary ones, so the size decides.
+    if bytes.len() >= 84 {
+        let count = u32::from_le_bytes([bytes[80], bytes[81], bytes[82], bytes[83]]) as usize;
+        if count.checked_mul(50).and_then(|n| n.checked_add(84)) == Some(bytes.len()) {
+            let mut points = Vec::with_capacity(count * 3);
+            for triangle in bytes[84..].chunks_exact(50) {
+                for vertex in 0..3 {
+                    let at = 12 + vertex * 12;
+                    let f = |k: usize| {
+                        let o = at + 4 * k;
+                        f32::from_le_bytes([
+                            triangle[o],
+                            triangle[o + 1],
+                            triangle[o + 2],
+                            triangle[o + 3],
+                        ]) as f64
+                    };
+                    points.push(Point3::new(f(0), f(1), f(2)));
+                }
+            }
+            return Ok(points);
+        }
+    }
+    let text = std::str::from_utf8(bytes).map_err(|_| {
+        "neither a binary STL (size does not match its count) nor ASCII".to_string()
+    })?;
+    if !text.trim_start().starts_with("solid") {
+        return Err("not an STL file (no 'solid' header, size does not match a binary one)".into());
+    }
+    let mut points = Vec::new();
+    for (number, line) in text.lines().enumerate() {
+        let mut words = line.split_whitespace();
+        if words.next() != Some("vertex") {
+            continue;
+        }
+        let coords: Vec<f64> = words
+            .take(3)
+            .map(str::parse)
+            .collect::<std::result::Result<_, _>>()
+            .map_err(|e| format!("line {}: bad vertex: {e}", number + 1))?;
+        if coords.len() != 3 {
+            return Err(format!("line {}: a vertex needs x, y and z", number + 1));
+        }
+        points.push(Point3::new(coords[0], coords[1], coords[2]));
+    }
+    Ok(points)
+}
