@@ -21,3 +21,7 @@ pub use model::{
 pub use obstacle::{Obstacle, ObstacleShape};
 pub use proximity::{link_obstacle_proximity, Proximity};
 pub use urdf::UrdfOptions;
+pub mod step;
+pub use step::{
+    step, ActivePoint, AvoidanceMode, Params, Status, StepData, StepInput, StepOutput, Task,
+};
