@@ -5,6 +5,7 @@
 //! report) and dynamic movement primitives. It knows nothing of gRPC or FMI; each front converts
 //! at its edge.
 
+pub mod dmp;
 pub mod error;
 pub mod kinematics;
 pub mod mesh;

@@ -1,0 +1,1 @@
+//! Dynamic movement primitives (eq. 1 of the report).
