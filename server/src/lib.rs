@@ -1,0 +1,1 @@
+//! The linkavoid gRPC service.
