@@ -1,0 +1,1 @@
+"""Generated stubs of the linkavoid.v1 API (tools/generate_proto.py); do not edit."""

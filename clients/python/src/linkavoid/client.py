@@ -1,0 +1,468 @@
+"""The gRPC client of the `linkavoid.v1.LinkAvoidance` service.
+
+Numpy arrays in, numpy arrays out; every gRPC error becomes a [`ServiceError`][] subclass that
+carries the server's message. All protobuf conversion of the package happens in this module.
+
+Example:
+    >>> with Client("127.0.0.1:50051") as client:  # doctest: +SKIP
+    ...     result = client.step(q, [Sphere([0.5, 0.0, 0.6], 0.1)], goal=[0.4, 0.2, 0.5])
+    ...     result.qdot
+"""
+
+from __future__ import annotations
+
+import queue
+from collections.abc import Iterator, Sequence
+from types import TracebackType
+
+import grpc
+import numpy as np
+from grpc_health.v1 import health_pb2, health_pb2_grpc
+
+from linkavoid._proto.v1 import linkavoid_pb2 as pb
+from linkavoid._proto.v1 import linkavoid_pb2_grpc as pb_grpc
+from linkavoid.errors import (
+    CancelledError,
+    InternalError,
+    error_from_code,
+    error_from_rpc,
+)
+from linkavoid.types import (
+    ActivePoint,
+    ArrayLike,
+    AvoidanceMode,
+    Box,
+    Capsule,
+    ConvexHull,
+    Cylinder,
+    JointInfo,
+    Obstacle,
+    Params,
+    Proximity,
+    RobotInfo,
+    Sphere,
+    StepResult,
+    StepStatus,
+    as_obstacle_list,
+)
+
+__all__ = ["DEFAULT_TARGET", "Client", "StepSession"]
+
+DEFAULT_TARGET = "127.0.0.1:50051"
+_PARAM_FIELDS = [name for name in Params.__dataclass_fields__ if name != "mode"]
+_JOINT_KINDS = {1: "revolute", 2: "continuous", 3: "prismatic"}
+
+
+# ----------------------------------------------------------------------------------------------
+# Conversions (the one place where protobuf meets the package's types)
+
+
+def obstacle_to_proto(obstacle: Obstacle) -> pb.Obstacle:
+    """One obstacle as its protobuf message."""
+    message = pb.Obstacle(
+        pose=pb.Pose(position=obstacle.center.tolist(), orientation=obstacle.orientation.tolist())
+    )
+    if np.any(obstacle.velocity):
+        message.velocity.extend(obstacle.velocity.tolist())
+    if isinstance(obstacle, Sphere):
+        message.sphere.radius = obstacle.radius
+    elif isinstance(obstacle, Box):
+        message.box.half_extents.extend(obstacle.half_extents.tolist())
+    elif isinstance(obstacle, Capsule):
+        message.capsule.half_length = obstacle.half_length
+        message.capsule.radius = obstacle.radius
+    elif isinstance(obstacle, Cylinder):
+        message.cylinder.half_length = obstacle.half_length
+        message.cylinder.radius = obstacle.radius
+    elif isinstance(obstacle, ConvexHull):
+        message.convex.points.extend(obstacle.points.reshape(-1).tolist())
+    else:
+        raise TypeError(f"not an obstacle: {obstacle!r}")
+    return message
+
+
+def params_to_proto(params: Params | None) -> pb.Params | None:
+    """The overrides in `params` (unset fields stay unset), or None."""
+    if params is None:
+        return None
+    message = pb.Params()
+    for name in _PARAM_FIELDS:
+        value = getattr(params, name)
+        if value is not None:
+            setattr(message, name, float(value))
+    if params.mode is not None:
+        message.mode = params.mode.value
+    return message
+
+
+def params_from_proto(message: pb.Params) -> Params:
+    """A protobuf parameter set as [`Params`][] (fields the message leaves unset stay None)."""
+    values: dict[str, float | AvoidanceMode | None] = {
+        name: getattr(message, name) if message.HasField(name) else None for name in _PARAM_FIELDS
+    }
+    values["mode"] = AvoidanceMode(message.mode) if message.mode else None
+    return Params(**values)  # type: ignore[arg-type]
+
+
+def task_to_proto(velocity: ArrayLike | None, goal: ArrayLike | None) -> pb.Task:
+    """The task: exactly one of a desired end-effector velocity or a goal position."""
+    if (velocity is None) == (goal is None):
+        raise ValueError("task: give exactly one of velocity= or goal=")
+    if velocity is not None:
+        return pb.Task(velocity=pb.EndEffectorVelocity(linear=_floats(velocity)))
+    return pb.Task(goal=pb.GoalPosition(position=_floats(goal)))
+
+
+def request_to_proto(
+    robot: str,
+    q: ArrayLike,
+    obstacles: Obstacle | Sequence[Obstacle] | None,
+    velocity: ArrayLike | None,
+    goal: ArrayLike | None,
+    params: Params | None,
+) -> pb.ComputeJointVelocitiesRequest:
+    """One step's request."""
+    return pb.ComputeJointVelocitiesRequest(
+        robot=robot,
+        q=_floats(q),
+        obstacles=[obstacle_to_proto(o) for o in as_obstacle_list(obstacles)],
+        task=task_to_proto(velocity, goal),
+        params=params_to_proto(params),
+    )
+
+
+def proximity_from_proto(message: pb.Proximity) -> Proximity:
+    """A protobuf proximity as [`Proximity`][]."""
+    return Proximity(
+        link=message.link,
+        link_name=message.link_name,
+        obstacle=message.obstacle,
+        distance=message.distance,
+        point_on_link=np.array(message.point_on_link),
+        point_on_obstacle=np.array(message.point_on_obstacle),
+        normal=np.array(message.normal),
+    )
+
+
+def result_from_proto(message: pb.ComputeJointVelocitiesResponse) -> StepResult:
+    """A protobuf step response as [`StepResult`][]."""
+    return StepResult(
+        qdot=np.array(message.qdot),
+        status=StepStatus(message.status),
+        min_distance=(
+            proximity_from_proto(message.min_distance) if message.HasField("min_distance") else None
+        ),
+        active_points=[
+            ActivePoint(
+                proximity=proximity_from_proto(a.proximity),
+                desired_velocity=np.array(a.desired_velocity),
+                weight=a.weight,
+            )
+            for a in message.active_points
+        ],
+        end_effector_velocity=np.array(message.end_effector_velocity),
+        task_residual=message.task_residual,
+        velocity_scale=message.velocity_scale,
+        position_limited=message.position_limited,
+        task_damping=message.task_damping,
+        avoidance_damping=message.avoidance_damping,
+    )
+
+
+def robot_from_proto(message: pb.Robot) -> RobotInfo:
+    """A protobuf robot description as [`RobotInfo`][]."""
+    return RobotInfo(
+        name=message.name,
+        description_name=message.description_name,
+        joints=[
+            JointInfo(
+                name=j.name,
+                kind=_JOINT_KINDS.get(j.kind, "unspecified"),
+                lower=j.lower,
+                upper=j.upper,
+                velocity=j.velocity,
+                axis=np.array(j.axis),
+            )
+            for j in message.joints
+        ],
+        links=[link.name for link in message.links],
+        end_effector=message.end_effector.name,
+        end_effector_link=message.end_effector.link,
+        default_params=params_from_proto(message.default_params),
+        max_obstacles=message.max_obstacles,
+    )
+
+
+def _floats(value: ArrayLike) -> list[float]:
+    return np.asarray(value, dtype=np.float64).reshape(-1).tolist()
+
+
+# ----------------------------------------------------------------------------------------------
+# The client
+
+
+class Client:
+    """A connection to a linkavoid server.
+
+    Use it as a context manager (the channel is closed on exit), or call [`close`][].
+
+    Args:
+        target: `host:port` of the server.
+        robot: the robot the steps are for, as the server knows it (see [`robots`][]).
+        timeout: deadline of each unary call, s; `None` waits for ever.
+        channel: an existing channel to use instead of opening one on `target`.
+    """
+
+    def __init__(
+        self,
+        target: str = DEFAULT_TARGET,
+        *,
+        robot: str = "iiwa14",
+        timeout: float | None = 10.0,
+        channel: grpc.Channel | None = None,
+    ) -> None:
+        self.target = target
+        self.robot = robot
+        self.timeout = timeout
+        self._own_channel = channel is None
+        self._channel = channel if channel is not None else grpc.insecure_channel(target)
+        self._stub = pb_grpc.LinkAvoidanceStub(self._channel)
+        self._echo = pb_grpc.EchoStub(self._channel)
+        self._health = health_pb2_grpc.HealthStub(self._channel)
+
+    def __enter__(self) -> Client:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        traceback: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Closes the channel (if the client opened it)."""
+        if self._own_channel:
+            self._channel.close()
+
+    # -- service ------------------------------------------------------------------------------
+
+    def health(self, service: str = "") -> str:
+        """The standard gRPC health status of `service` ("" = the server): e.g. `SERVING`."""
+        try:
+            response = self._health.Check(
+                health_pb2.HealthCheckRequest(service=service), timeout=self.timeout
+            )
+        except grpc.RpcError as error:
+            raise error_from_rpc(error) from None
+        return health_pb2.HealthCheckResponse.ServingStatus.Name(response.status)
+
+    def robots(self) -> list[RobotInfo]:
+        """Every robot the server serves."""
+        response = self._call(self._stub.ListRobots, pb.ListRobotsRequest())
+        return [robot_from_proto(r) for r in response.robots]
+
+    def robot_info(self, name: str | None = None) -> RobotInfo:
+        """The description of robot `name` (default: this client's robot)."""
+        return robot_from_proto(
+            self._call(self._stub.GetRobot, pb.GetRobotRequest(name=name or self.robot))
+        )
+
+    def step(
+        self,
+        q: ArrayLike,
+        obstacles: Obstacle | Sequence[Obstacle] | None = None,
+        *,
+        velocity: ArrayLike | None = None,
+        goal: ArrayLike | None = None,
+        params: Params | None = None,
+    ) -> StepResult:
+        """One control step (eq. 26): joint velocities for `q` around `obstacles`.
+
+        Args:
+            q: joint positions, rad, one per joint.
+            obstacles: the obstacles, world frame.
+            velocity: the desired end-effector velocity `xdot_e`, m/s (or give `goal`).
+            goal: the end-effector goal position, m (eq. 5-10 turn it into `xdot_e`).
+            params: overrides of the robot's default parameters.
+
+        Raises:
+            ServiceError: the subclass for the server's status, with its message.
+        """
+        request = request_to_proto(self.robot, q, obstacles, velocity, goal, params)
+        return result_from_proto(self._call(self._stub.ComputeJointVelocities, request))
+
+    def step_request(self, request: pb.ComputeJointVelocitiesRequest) -> StepResult:
+        """One step from a prepared protobuf request (for benchmarks and raw tests)."""
+        return result_from_proto(self._call(self._stub.ComputeJointVelocities, request))
+
+    def echo(self, request: pb.ComputeJointVelocitiesRequest) -> int:
+        """The Echo service (server started with `--enable-echo`): returns len(qdot)."""
+        return len(self._call(self._echo.ComputeJointVelocities, request).qdot)
+
+    def session(self, *, echo: bool = False) -> StepSession:
+        """A streaming session for a control loop: one bidirectional stream, one answer per step.
+
+        Args:
+            echo: stream to the Echo service instead (benchmarks only).
+        """
+        stub = self._echo if echo else self._stub
+        return StepSession(stub.StreamJointVelocities, self.robot)
+
+    def fit_dmp(
+        self,
+        times: ArrayLike,
+        positions: ArrayLike,
+        *,
+        basis_functions: int = 0,
+    ) -> tuple[pb.Dmp, float]:
+        """Fits a DMP (eq. 1) to a demonstration (N times, N x D positions).
+
+        Returns:
+            The fitted DMP (opaque; pass it to [`rollout_dmp`][]) and its reproduction error, m.
+        """
+        positions = np.asarray(positions, dtype=np.float64)
+        positions = positions.reshape(len(np.asarray(times)), -1)
+        request = pb.FitDmpRequest(
+            demonstration=pb.Trajectory(
+                dimensions=positions.shape[1],
+                times=_floats(times),
+                positions=_floats(positions),
+            ),
+            config=pb.DmpConfig(basis_functions=basis_functions),
+        )
+        response = self._call(self._stub.FitDmp, request)
+        return response.dmp, response.reproduction_error
+
+    def rollout_dmp(
+        self,
+        dmp: pb.Dmp,
+        *,
+        dt: float,
+        start: ArrayLike | None = None,
+        goal: ArrayLike | None = None,
+        tau: float | None = None,
+        duration: float | None = None,
+        obstacles: Obstacle | Sequence[Obstacle] | None = None,
+        coupling_gain: float | None = None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Integrates a DMP (eq. 1, with the coupling term Phi when obstacles are given).
+
+        Returns:
+            times (N), positions (N x D), velocities (N x D).
+        """
+        request = pb.RolloutDmpRequest(
+            dmp=dmp,
+            start=[] if start is None else _floats(start),
+            goal=[] if goal is None else _floats(goal),
+            dt=dt,
+            obstacles=[obstacle_to_proto(o) for o in as_obstacle_list(obstacles)],
+        )
+        if tau is not None:
+            request.tau = tau
+        if duration is not None:
+            request.duration = duration
+        if coupling_gain is not None:
+            request.coupling_gain = coupling_gain
+        trajectory = self._call(self._stub.RolloutDmp, request).trajectory
+        d = max(trajectory.dimensions, 1)
+        times = np.array(trajectory.times)
+        positions = np.array(trajectory.positions).reshape(-1, d)
+        velocities = np.array(trajectory.velocities).reshape(-1, d)
+        return times, positions, velocities
+
+    def _call(self, method: grpc.UnaryUnaryMultiCallable, request: object) -> object:
+        try:
+            return method(request, timeout=self.timeout)
+        except grpc.RpcError as error:
+            raise error_from_rpc(error) from None
+
+
+_END = object()
+
+
+class StepSession:
+    """A bidirectional stream of steps: [`step`][] sends one request and waits for its answer.
+
+    A refused request raises its [`ServiceError`][] and the stream goes on. Use it as a context
+    manager, or call [`close`][].
+    """
+
+    def __init__(self, method: grpc.StreamStreamMultiCallable, robot: str) -> None:
+        self.robot = robot
+        self._requests: queue.SimpleQueue[object] = queue.SimpleQueue()
+        self._responses: Iterator[pb.StreamJointVelocitiesResponse] = method(self._feed())
+        self._sequence = 0
+        self._closed = False
+
+    def __enter__(self) -> StepSession:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        traceback: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    def _feed(self) -> Iterator[pb.StreamJointVelocitiesRequest]:
+        while True:
+            item = self._requests.get()
+            if item is _END:
+                return
+            yield item  # type: ignore[misc]
+
+    def step(
+        self,
+        q: ArrayLike,
+        obstacles: Obstacle | Sequence[Obstacle] | None = None,
+        *,
+        velocity: ArrayLike | None = None,
+        goal: ArrayLike | None = None,
+        params: Params | None = None,
+    ) -> StepResult:
+        """One step through the stream; the arguments are those of [`Client.step`][]."""
+        request = request_to_proto(self.robot, q, obstacles, velocity, goal, params)
+        return result_from_proto(self.step_request(request))
+
+    def step_request(
+        self, request: pb.ComputeJointVelocitiesRequest
+    ) -> pb.ComputeJointVelocitiesResponse:
+        """One step from a prepared protobuf request; returns the protobuf response."""
+        if self._closed:
+            raise CancelledError(grpc.StatusCode.CANCELLED, "the session is closed")
+        self._sequence += 1
+        self._requests.put(
+            pb.StreamJointVelocitiesRequest(sequence=self._sequence, request=request)
+        )
+        try:
+            response = next(self._responses)
+        except StopIteration:
+            self._closed = True
+            raise CancelledError(grpc.StatusCode.CANCELLED, "the server ended the stream") from None
+        except grpc.RpcError as error:
+            self._closed = True
+            raise error_from_rpc(error) from None
+        if response.sequence != self._sequence:
+            raise InternalError(
+                grpc.StatusCode.INTERNAL,
+                f"stream out of order: sent {self._sequence}, got {response.sequence}",
+            )
+        if response.HasField("error"):
+            raise error_from_code(response.error.code, response.error.message)
+        return response.response
+
+    def close(self) -> None:
+        """Ends the stream (the server finishes it in order)."""
+        if self._closed:
+            return
+        self._closed = True
+        self._requests.put(_END)
+        try:
+            for _ in self._responses:
+                pass
+        except grpc.RpcError as error:
+            if error_from_rpc(error).code != grpc.StatusCode.CANCELLED:
+                raise error_from_rpc(error) from None

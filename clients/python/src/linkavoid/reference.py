@@ -1,0 +1,523 @@
+"""An independent numpy + PyBullet implementation of the step: the test oracle and the baseline.
+
+Written from the report (`shared/reference/collision-avoidance-potential-field.md`, eq. 5-10 and
+20-26) and from the step's specification `docs/step.md` (the multi-point form, its damping,
+fade-in weights, priority swap and limits), not from the Rust code:
+
+- kinematics and Jacobians come from PyBullet (`getLinkState`, `calculateJacobian`) on
+  `urdf/iiwa14.urdf`;
+- distances between the robot's capsules and sphere obstacles are computed in closed form here
+  (segment-point), not by parry.
+
+Only sphere obstacles are supported (the closed form above); others raise `NotImplementedError`.
+Link indices follow the service: 0 is the base, link `k` is PyBullet's link `k - 1`, and the
+fixed end-effector frame `iiwa_link_ee` is merged into the last link.
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+import pybullet as pb
+
+from linkavoid.types import (
+    ActivePoint,
+    ArrayLike,
+    AvoidanceMode,
+    Obstacle,
+    Params,
+    Proximity,
+    Sphere,
+    StepResult,
+    StepStatus,
+    as_obstacle_list,
+    vec3,
+)
+
+__all__ = [
+    "DEFAULT_PARAMS",
+    "FADE_FRACTION",
+    "LIMIT_PUSH_SPEED",
+    "STUCK_FLOOR",
+    "STUCK_RATIO",
+    "CapsuleShape",
+    "ReferenceModel",
+    "default_urdf",
+    "dls",
+    "end_effector_velocity",
+    "fade_weight",
+    "link_point_jacobian",
+    "link_repulsion_speed",
+]
+
+Array = npt.NDArray[np.float64]
+
+# docs/step.md section 0: the defaults and the fixed constants.
+DEFAULT_PARAMS = Params(
+    influence_distance=0.2,
+    link_gain=0.001,
+    link_rate=1.0,
+    max_repulsion_speed=0.5,
+    critical_distance=0.02,
+    attractive_gain=2.0,
+    end_effector_repulsive_gain=0.0005,
+    max_end_effector_speed=0.3,
+    damping=0.05,
+    singular_value_threshold=0.05,
+    mode=AvoidanceMode.ALL_LINKS,
+    velocity_limit_fraction=1.0,
+    position_limit_margin=0.1,
+)
+FADE_FRACTION = 0.5
+LIMIT_PUSH_SPEED = 0.5
+STUCK_RATIO = 0.01
+STUCK_FLOOR = 1e-9
+
+
+def default_urdf() -> Path:
+    """`<repo>/urdf/iiwa14.urdf`."""
+    return Path(__file__).resolve().parents[4] / "urdf" / "iiwa14.urdf"
+
+
+# ----------------------------------------------------------------------------------------------
+# The fields (eq. 5-10, 20-22) and the linear algebra (docs/step.md sections 3-5)
+
+
+def end_effector_velocity(
+    x_e: Array, goal: Array, spheres: Sequence[Sphere], params: Params
+) -> Array:
+    """`xdot_e` from a goal: attraction (eq. 7) plus bounded repulsion (eq. 8-10), saturated.
+
+    `F = K_att (g - x_e) + sum_i m_e(d_i) u_i`, `xdot_e = F min(1, v_e / |F|)`, with
+    `m_e(d) = min(K_obst (1/d - 1/p0) / d^2, v_e)` inside the influence distance (docs/step.md
+    section 3.1).
+    """
+    p0 = _f(params.influence_distance)
+    v_e = _f(params.max_end_effector_speed)
+    k_obst = _f(params.end_effector_repulsive_gain)
+    force = _f(params.attractive_gain) * (goal - x_e)
+    for sphere in spheres:
+        offset = x_e - sphere.center
+        norm = float(np.linalg.norm(offset))
+        if norm == 0.0:
+            continue  # at the centre: no direction
+        d = norm - sphere.radius
+        if d >= p0:
+            magnitude = 0.0
+        elif d > 0.0:
+            magnitude = min(k_obst * (1.0 / d - 1.0 / p0) / d**2, v_e)
+        else:
+            magnitude = v_e
+        force = force + magnitude * offset / norm
+    size = float(np.linalg.norm(force))
+    if size == 0.0:
+        return np.zeros(3)
+    return force * min(1.0, v_e / size)
+
+
+def link_repulsion_speed(p: float, params: Params) -> float:
+    """`m(p)`: the bounded speed of eq. 21-22, `min(gamma eta (1/p - 1/p0) / p^2, v_rep)`."""
+    p0 = _f(params.influence_distance)
+    v_rep = _f(params.max_repulsion_speed)
+    if p >= p0:
+        return 0.0
+    if p <= 0.0:
+        return v_rep
+    return min(_f(params.link_rate) * _f(params.link_gain) * (1.0 / p - 1.0 / p0) / p**2, v_rep)
+
+
+def fade_weight(p: float, p0: float) -> float:
+    """Smoothstep fade-in over the outer band `FADE_FRACTION * p0` (docs/step.md section 4)."""
+    t = min(max((p0 - p) / (FADE_FRACTION * p0), 0.0), 1.0)
+    return t * t * (3.0 - 2.0 * t)
+
+
+def dls(matrix: Array, lam_max: float, eps: float) -> tuple[Array, float]:
+    """Damped least-squares pseudo-inverse and its damping `lam` (docs/step.md section 5).
+
+    The damping grows as the smallest singular value `s_min` falls below `eps`:
+    `lam^2 = (1 - (s_min/eps)^2) lam_max^2`.
+    """
+    rows, cols = matrix.shape
+    if rows == 0:
+        return np.zeros((cols, 0)), 0.0
+    gram = matrix @ matrix.T if rows <= cols else matrix.T @ matrix
+    s_min = math.sqrt(max(0.0, float(np.linalg.eigvalsh(gram)[0])))
+    lam2 = (1.0 - (s_min / eps) ** 2) * lam_max**2 if s_min < eps else 0.0
+    if rows <= cols:
+        inverse = matrix.T @ np.linalg.inv(gram + lam2 * np.eye(rows))
+    else:
+        inverse = np.linalg.inv(gram + lam2 * np.eye(cols)) @ matrix.T
+    return inverse, math.sqrt(lam2)
+
+
+def _f(value: float | None) -> float:
+    if value is None:
+        raise ValueError("reference: every parameter must be set (merge with DEFAULT_PARAMS)")
+    return float(value)
+
+
+# ----------------------------------------------------------------------------------------------
+# The robot in PyBullet, with our capsules read from the URDF
+
+
+@dataclass(frozen=True)
+class CapsuleShape:
+    """A capsule of the URDF: `linkMshape` as (position, 3x3 rotation), segment along its z."""
+
+    link: int
+    position: Array
+    rotation: Array
+    half_length: float
+    radius: float
+
+
+def _rpy_matrix(rpy: Sequence[float]) -> Array:
+    """URDF's fixed-axis roll-pitch-yaw: R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    r, p, y = rpy
+    cr, sr, cp, sp, cy, sy = (
+        math.cos(r),
+        math.sin(r),
+        math.cos(p),
+        math.sin(p),
+        math.cos(y),
+        math.sin(y),
+    )
+    rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
+    ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
+    rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
+    return rz @ ry @ rx
+
+
+def _floats_attr(element: ET.Element | None, name: str, default: str) -> list[float]:
+    text = default if element is None else element.get(name, default)
+    return [float(v) for v in text.split()]
+
+
+class ReferenceModel:
+    """The iiwa14 of `urdf/iiwa14.urdf` in its own PyBullet DIRECT client.
+
+    Args:
+        urdf: the robot description (default [`default_urdf`][]).
+    """
+
+    def __init__(self, urdf: Path | None = None) -> None:
+        self.urdf = Path(urdf or default_urdf())
+        self.client = pb.connect(pb.DIRECT)
+        self.body = pb.loadURDF(str(self.urdf), useFixedBase=True, physicsClientId=self.client)
+        names = [
+            pb.getJointInfo(self.body, j, physicsClientId=self.client)
+            for j in range(pb.getNumJoints(self.body, physicsClientId=self.client))
+        ]
+        self.joint_indices = [info[0] for info in names if info[2] != pb.JOINT_FIXED]
+        self.joint_names = [names[j][1].decode() for j in self.joint_indices]
+        self.link_names = ["base"] + [info[12].decode() for info in names]
+        self.dof = len(self.joint_indices)
+        # PyBullet link of the end effector: the fixed child of the last joint.
+        self.ee_link = next(info[0] for info in names if info[12].decode() == "iiwa_link_ee")
+        self._parse_urdf()
+
+    def _parse_urdf(self) -> None:
+        root = ET.parse(self.urdf).getroot()
+        lower, upper, velocity = [], [], []
+        for name in self.joint_names:
+            joint = root.find(f"joint[@name='{name}']")
+            limit = joint.find("limit") if joint is not None else None
+            if limit is None:
+                raise ValueError(f"{self.urdf}: joint {name} has no <limit>")
+            lower.append(float(limit.get("lower", "-inf")))
+            upper.append(float(limit.get("upper", "inf")))
+            velocity.append(float(limit.get("velocity", "inf")))
+        self.lower = np.array(lower)
+        self.upper = np.array(upper)
+        self.velocity_limits = np.array(velocity)
+        # Service link k <- URDF link of PyBullet link k - 1 (base: k = 0).
+        urdf_link_names = [root.find("link").get("name")] + [  # type: ignore[union-attr]
+            pb.getJointInfo(self.body, j, physicsClientId=self.client)[12].decode()
+            for j in self.joint_indices
+        ]
+        self.shapes: list[CapsuleShape] = []
+        for k, link_name in enumerate(urdf_link_names):
+            link = root.find(f"link[@name='{link_name}']")
+            for collision in link.findall("collision") if link is not None else []:
+                capsule = collision.find("geometry/capsule")
+                if capsule is None:
+                    raise NotImplementedError(f"{link_name}: only capsule collision shapes")
+                origin = collision.find("origin")
+                self.shapes.append(
+                    CapsuleShape(
+                        link=k,
+                        position=np.array(_floats_attr(origin, "xyz", "0 0 0")),
+                        rotation=_rpy_matrix(_floats_attr(origin, "rpy", "0 0 0")),
+                        half_length=float(capsule.get("length", "0")) / 2.0,
+                        radius=float(capsule.get("radius", "0")),
+                    )
+                )
+
+    def close(self) -> None:
+        """Disconnects the PyBullet client."""
+        if pb.isConnected(self.client):
+            pb.disconnect(self.client)
+
+    # -- kinematics --------------------------------------------------------------------------
+
+    def set_q(self, q: Array) -> None:
+        """Puts the PyBullet body at `q`."""
+        for j, value in zip(self.joint_indices, q, strict=True):
+            pb.resetJointState(self.body, j, float(value), physicsClientId=self.client)
+
+    def link_frames(self) -> list[tuple[Array, Array]]:
+        """`worldMlink` (position, rotation) of every service link at the current q."""
+        frames = [(np.zeros(3), np.eye(3))]
+        states = pb.getLinkStates(
+            self.body, self.joint_indices, computeForwardKinematics=1, physicsClientId=self.client
+        )
+        for state in states:
+            frames.append((np.array(state[4]), self._rotation(state[5])))
+        return frames
+
+    def end_effector_position(self) -> Array:
+        """World position of `iiwa_link_ee` at the current q."""
+        state = pb.getLinkState(
+            self.body, self.ee_link, computeForwardKinematics=1, physicsClientId=self.client
+        )
+        return np.array(state[4])
+
+    def _rotation(self, quaternion: Sequence[float]) -> Array:
+        return np.array(pb.getMatrixFromQuaternion(quaternion)).reshape(3, 3)
+
+    def jacobian(self, pybullet_link: int, point: Array, q: Array) -> Array:
+        """Linear Jacobian (3 x n, world frame) of world `point` fixed to a PyBullet link.
+
+        `calculateJacobian` takes the point in the link's URDF frame (checked against finite
+        differences in `tests/test_reference.py`: with this PyBullet it is the link frame, not
+        the centre-of-mass frame), so the world point is expressed in that frame first. The body
+        must be at `q` (see `set_q`).
+        """
+        return link_point_jacobian(self.client, self.body, pybullet_link, point, q)
+
+    # -- proximity ---------------------------------------------------------------------------
+
+    def proximities(self, spheres: Sequence[Sphere], p0: float) -> list[Proximity]:
+        """Every (link, sphere) pair closer than `p0`, in (link, obstacle) order.
+
+        Closed form: the capsule's segment point `c` closest to the sphere centre `s`;
+        `p = |c - s| - r_capsule - r_sphere`, `n = (c - s)/|c - s|`, `x0 = c - r_capsule n`,
+        `x_obs = s + r_sphere n`. A link's shapes compete; its smallest distance is kept.
+        """
+        frames = self.link_frames()
+        out: list[Proximity] = []
+        for k in range(len(frames)):
+            shapes = [s for s in self.shapes if s.link == k]
+            if not shapes:
+                continue
+            position, rotation = frames[k]
+            for i, sphere in enumerate(spheres):
+                best: Proximity | None = None
+                for shape in shapes:
+                    center = position + rotation @ shape.position
+                    axis = rotation @ shape.rotation[:, 2]
+                    a = center - shape.half_length * axis
+                    b = center + shape.half_length * axis
+                    c = _closest_on_segment(a, b, sphere.center)
+                    offset = c - sphere.center
+                    norm = float(np.linalg.norm(offset))
+                    if norm == 0.0:
+                        continue  # centre on the axis: no direction (never in practice)
+                    normal = offset / norm
+                    distance = norm - shape.radius - sphere.radius
+                    if distance >= p0 or (best is not None and best.distance <= distance):
+                        continue
+                    best = Proximity(
+                        link=k,
+                        link_name=self.link_names[k] if k else "iiwa_link_0",
+                        obstacle=i,
+                        distance=distance,
+                        point_on_link=c - shape.radius * normal,
+                        point_on_obstacle=sphere.center + sphere.radius * normal,
+                        normal=normal,
+                    )
+                if best is not None:
+                    out.append(best)
+        return out
+
+    # -- the step ----------------------------------------------------------------------------
+
+    def step(
+        self,
+        q: ArrayLike,
+        obstacles: Obstacle | Sequence[Obstacle] | None = None,
+        *,
+        velocity: ArrayLike | None = None,
+        goal: ArrayLike | None = None,
+        params: Params | None = None,
+    ) -> StepResult:
+        """One step, as the service computes it (docs/step.md sections 2-9; eq. 5-10, 20-26).
+
+        The arguments are those of `Client.step`; `params` overrides [`DEFAULT_PARAMS`][].
+        """
+        prm = (params or Params()).merged(DEFAULT_PARAMS)
+        q = np.asarray(q, dtype=np.float64).reshape(-1)
+        if q.shape != (self.dof,):
+            raise ValueError(f"q: robot iiwa14 has {self.dof} joints, got {q.size}")
+        spheres = as_obstacle_list(obstacles)
+        if not all(isinstance(o, Sphere) for o in spheres):
+            raise NotImplementedError("the reference handles sphere obstacles only")
+        if (velocity is None) == (goal is None):
+            raise ValueError("task: give exactly one of velocity= or goal=")
+        spheres_: list[Sphere] = spheres  # type: ignore[assignment]
+        p0 = _f(prm.influence_distance)
+        lam_max = _f(prm.damping)
+        eps = _f(prm.singular_value_threshold)
+
+        # Section 2: kinematics and proximity.
+        self.set_q(q)
+        x_e = self.end_effector_position()
+        j_e = self.jacobian(self.ee_link, x_e, q)
+        pairs = self.proximities(spheres_, p0)
+        min_distance = min(pairs, key=lambda pr: pr.distance) if pairs else None
+
+        # Section 3: the fields.
+        if goal is not None:
+            xdot_e = end_effector_velocity(x_e, vec3(goal, "goal"), spheres_, prm)
+        else:
+            xdot_e = vec3(velocity, "velocity")
+
+        # Section 4: active points, weights and the stacked rows.
+        candidates = [pr for pr in pairs if pr.link >= 1]
+        if prm.mode == AvoidanceMode.CLOSEST_POINT and candidates:
+            candidates = [min(candidates, key=lambda pr: pr.distance)]
+        active: list[ActivePoint] = []
+        rows: list[Array] = []
+        targets: list[Array] = []
+        for pr in candidates:
+            v_obs = spheres_[pr.obstacle].velocity
+            s = link_repulsion_speed(pr.distance, prm) + max(0.0, float(pr.normal @ v_obs))
+            w = fade_weight(pr.distance, p0)
+            active.append(ActivePoint(proximity=pr, desired_velocity=s * pr.normal, weight=w))
+            j_0 = self.jacobian(pr.link - 1, pr.point_on_link, q)
+            if prm.mode == AvoidanceMode.CLOSEST_POINT:
+                rows.append(w * j_0)
+                targets.append(w * s * pr.normal)
+            else:
+                rows.append((w * pr.normal @ j_0)[None, :])
+                targets.append(np.array([w * s]))
+        a = np.vstack(rows) if rows else np.zeros((0, self.dof))
+        b = np.concatenate(targets) if targets else np.zeros(0)
+
+        # Section 7 (first half): the null-space push away from position limits.
+        delta = _f(prm.position_limit_margin)
+        finite = np.isfinite(self.lower) & np.isfinite(self.upper)
+        d_lo = q - self.lower
+        d_hi = self.upper - q
+        r_lo = np.clip(1.0 - d_lo / delta, 0.0, 1.0)
+        r_hi = np.clip(1.0 - d_hi / delta, 0.0, 1.0)
+        e_lim = np.where(finite, LIMIT_PUSH_SPEED * (r_lo - r_hi), 0.0)
+
+        # Section 6: the solve (eq. 26) and the priority swap.
+        identity = np.eye(self.dof)
+        suspended = any(pr.proximity.distance < _f(prm.critical_distance) for pr in active)
+        if not suspended:
+            je_pinv, task_damping = dls(j_e, lam_max, eps)
+            null = identity - je_pinv @ j_e
+            qdot_1 = je_pinv @ xdot_e + null @ e_lim
+            m_pinv, avoidance_damping = dls(a @ null, lam_max, eps)
+            qdot_raw = qdot_1 + m_pinv @ (b - a @ qdot_1)
+        else:
+            a_pinv, avoidance_damping = dls(a, lam_max, eps)
+            null_a = identity - a_pinv @ a
+            qdot_1 = a_pinv @ b + null_a @ e_lim
+            m_pinv, task_damping = dls(j_e @ null_a, lam_max, eps)
+            qdot_raw = qdot_1 + m_pinv @ (xdot_e - j_e @ qdot_1)
+
+        # Section 7 (second half): slow the motion towards a limit.
+        qdot = qdot_raw.copy()
+        factor = np.ones(self.dof)
+        towards_lo = finite & (qdot < 0.0)
+        towards_hi = finite & (qdot > 0.0)
+        factor[towards_lo] = np.clip(d_lo[towards_lo] / delta, 0.0, 1.0)
+        factor[towards_hi] = np.clip(d_hi[towards_hi] / delta, 0.0, 1.0)
+        position_limited = bool(np.any((factor < 1.0) & (qdot != 0.0)))
+        qdot = qdot * factor
+
+        # Section 8: one common velocity scale.
+        limits = _f(prm.velocity_limit_fraction) * self.velocity_limits
+        moving = qdot != 0.0
+        scale = (
+            min(1.0, float(np.min(limits[moving] / np.abs(qdot[moving])))) if moving.any() else 1.0
+        )
+        qdot = scale * qdot
+
+        # Section 9: status.
+        computed = [qdot_raw, qdot, xdot_e, np.array([task_damping, avoidance_damping])]
+        if not all(np.all(np.isfinite(v)) for v in computed):
+            residual = float(np.linalg.norm(xdot_e)) if np.all(np.isfinite(xdot_e)) else 0.0
+            return StepResult(
+                qdot=np.zeros(self.dof),
+                status=StepStatus.STUCK,
+                min_distance=min_distance,
+                active_points=active,
+                end_effector_velocity=xdot_e,
+                task_residual=residual,
+                velocity_scale=1.0,
+                position_limited=position_limited,
+                task_damping=task_damping,
+                avoidance_damping=avoidance_damping,
+            )
+        raw_norm = float(np.linalg.norm(qdot_raw))
+        if raw_norm > STUCK_FLOOR and float(np.linalg.norm(qdot)) < STUCK_RATIO * raw_norm:
+            status = StepStatus.STUCK
+        elif suspended:
+            status = StepStatus.TASK_SUSPENDED
+        elif active:
+            status = StepStatus.AVOIDING
+        else:
+            status = StepStatus.TRACKING
+        return StepResult(
+            qdot=qdot,
+            status=status,
+            min_distance=min_distance,
+            active_points=active,
+            end_effector_velocity=xdot_e,
+            task_residual=float(np.linalg.norm(j_e @ qdot - xdot_e)),
+            velocity_scale=scale,
+            position_limited=position_limited,
+            task_damping=task_damping,
+            avoidance_damping=avoidance_damping,
+        )
+
+
+def link_point_jacobian(
+    client: int, body: int, pybullet_link: int, point: Array, q: Array
+) -> Array:
+    """Linear Jacobian (3 x n, world) of world `point` fixed to a link of a PyBullet body at `q`."""
+    state = pb.getLinkState(body, pybullet_link, computeForwardKinematics=1, physicsClientId=client)
+    rotation = np.array(pb.getMatrixFromQuaternion(state[5])).reshape(3, 3)
+    local = rotation.T @ (point - np.array(state[4]))
+    zeros = [0.0] * len(q)
+    linear, _ = pb.calculateJacobian(
+        body,
+        pybullet_link,
+        local.tolist(),
+        [float(v) for v in q],
+        zeros,
+        zeros,
+        physicsClientId=client,
+    )
+    return np.array(linear)
+
+
+def _closest_on_segment(a: Array, b: Array, point: Array) -> Array:
+    """The point of segment [a, b] closest to `point`."""
+    ab = b - a
+    length2 = float(ab @ ab)
+    if length2 == 0.0:
+        return a
+    t = min(max(float((point - a) @ ab) / length2, 0.0), 1.0)
+    return a + t * ab

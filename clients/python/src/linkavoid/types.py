@@ -1,0 +1,308 @@
+"""Plain data of the step: obstacles, task, parameters and results, as numpy arrays.
+
+These types know nothing of protobuf; [`linkavoid.client`][] converts them at its edge. Units:
+m, rad, s; everything in the world frame (the robot's base frame); quaternions `[x, y, z, w]`.
+"""
+
+from __future__ import annotations
+
+import enum
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TypeAlias
+
+import numpy as np
+import numpy.typing as npt
+
+__all__ = [
+    "ActivePoint",
+    "ArrayLike",
+    "AvoidanceMode",
+    "Box",
+    "Capsule",
+    "ConvexHull",
+    "Cylinder",
+    "JointInfo",
+    "Obstacle",
+    "Params",
+    "Proximity",
+    "RobotInfo",
+    "Sphere",
+    "StepResult",
+    "StepStatus",
+    "vec3",
+]
+
+ArrayLike: TypeAlias = npt.ArrayLike
+Vector: TypeAlias = npt.NDArray[np.float64]
+_IDENTITY_QUATERNION = (0.0, 0.0, 0.0, 1.0)
+
+
+def vec3(value: ArrayLike, name: str = "value") -> Vector:
+    """`value` as a float 3-vector (copied), or ValueError naming `name`."""
+    array = np.array(value, dtype=np.float64).reshape(-1)
+    if array.shape != (3,):
+        raise ValueError(f"{name}: expected 3 values [x, y, z], got {array.size}")
+    return array
+
+
+def _quaternion(value: ArrayLike | None) -> Vector:
+    array = np.array(_IDENTITY_QUATERNION if value is None else value, dtype=np.float64).reshape(-1)
+    if array.shape != (4,):
+        raise ValueError(f"orientation: expected a quaternion [x, y, z, w], got {array.size}")
+    return array
+
+
+class _Posed:
+    """A rigid obstacle frame: origin, orientation and linear velocity (world frame)."""
+
+    center: Vector
+    orientation: Vector
+    velocity: Vector
+
+    def _init_pose(
+        self, center: ArrayLike, orientation: ArrayLike | None, velocity: ArrayLike | None
+    ) -> None:
+        self.center = vec3(center, "center")
+        self.orientation = _quaternion(orientation)
+        self.velocity = np.zeros(3) if velocity is None else vec3(velocity, "velocity")
+
+
+class Sphere(_Posed):
+    """A sphere obstacle of `radius` m centred at `center`."""
+
+    def __init__(
+        self,
+        center: ArrayLike,
+        radius: float,
+        *,
+        velocity: ArrayLike | None = None,
+    ) -> None:
+        self._init_pose(center, None, velocity)
+        self.radius = float(radius)
+
+    def __repr__(self) -> str:
+        return f"Sphere(center={self.center.tolist()}, radius={self.radius})"
+
+
+class Box(_Posed):
+    """A box obstacle with `half_extents` (m) along its frame's axes."""
+
+    def __init__(
+        self,
+        center: ArrayLike,
+        half_extents: ArrayLike,
+        *,
+        orientation: ArrayLike | None = None,
+        velocity: ArrayLike | None = None,
+    ) -> None:
+        self._init_pose(center, orientation, velocity)
+        self.half_extents = vec3(half_extents, "half_extents")
+
+    def __repr__(self) -> str:
+        return f"Box(center={self.center.tolist()}, half_extents={self.half_extents.tolist()})"
+
+
+class Capsule(_Posed):
+    """A capsule along its frame's z axis: a segment of `2 * half_length` swept by `radius`."""
+
+    def __init__(
+        self,
+        center: ArrayLike,
+        half_length: float,
+        radius: float,
+        *,
+        orientation: ArrayLike | None = None,
+        velocity: ArrayLike | None = None,
+    ) -> None:
+        self._init_pose(center, orientation, velocity)
+        self.half_length = float(half_length)
+        self.radius = float(radius)
+
+
+class Cylinder(_Posed):
+    """A cylinder along its frame's z axis, `2 * half_length` high."""
+
+    def __init__(
+        self,
+        center: ArrayLike,
+        half_length: float,
+        radius: float,
+        *,
+        orientation: ArrayLike | None = None,
+        velocity: ArrayLike | None = None,
+    ) -> None:
+        self._init_pose(center, orientation, velocity)
+        self.half_length = float(half_length)
+        self.radius = float(radius)
+
+
+class ConvexHull(_Posed):
+    """The convex hull of `points` (k x 3, obstacle frame)."""
+
+    def __init__(
+        self,
+        points: ArrayLike,
+        *,
+        center: ArrayLike = (0.0, 0.0, 0.0),
+        orientation: ArrayLike | None = None,
+        velocity: ArrayLike | None = None,
+    ) -> None:
+        self._init_pose(center, orientation, velocity)
+        self.points = np.array(points, dtype=np.float64).reshape(-1, 3)
+
+
+Obstacle: TypeAlias = Sphere | Box | Capsule | Cylinder | ConvexHull
+
+
+class AvoidanceMode(enum.Enum):
+    """Which points of the arm are pushed away from obstacles."""
+
+    ALL_LINKS = 1
+    """Every link's closest pair within the influence distance, stacked and faded in."""
+    CLOSEST_POINT = 2
+    """Only the single closest point of the whole arm, as in the report."""
+
+
+class StepStatus(enum.Enum):
+    """How a step went."""
+
+    UNSPECIFIED = 0
+    TRACKING = 1
+    """No obstacle within the influence distance: the task alone."""
+    AVOIDING = 2
+    """Avoidance active in the null space of the task."""
+    TASK_SUSPENDED = 3
+    """A point is closer than the critical distance: its escape outranked the task."""
+    STUCK = 4
+    """No safe motion was found; qdot is the best safe command (possibly zero)."""
+
+
+@dataclass
+class Params:
+    """Overrides of the robot's default parameters; `None` keeps the server's default.
+
+    The fields, units and defaults are those of `linkavoid.v1.Params` (see the .proto).
+    """
+
+    influence_distance: float | None = None
+    link_gain: float | None = None
+    link_rate: float | None = None
+    max_repulsion_speed: float | None = None
+    critical_distance: float | None = None
+    attractive_gain: float | None = None
+    end_effector_repulsive_gain: float | None = None
+    max_end_effector_speed: float | None = None
+    damping: float | None = None
+    singular_value_threshold: float | None = None
+    mode: AvoidanceMode | None = None
+    velocity_limit_fraction: float | None = None
+    position_limit_margin: float | None = None
+
+    def merged(self, defaults: Params) -> Params:
+        """These overrides on top of `defaults` (for a fully set parameter set)."""
+        values = {
+            name: getattr(self, name)
+            if getattr(self, name) is not None
+            else getattr(defaults, name)
+            for name in self.__dataclass_fields__
+        }
+        return Params(**values)
+
+
+@dataclass(frozen=True)
+class Proximity:
+    """The closest pair of points between one link and one obstacle (world frame)."""
+
+    link: int
+    link_name: str
+    obstacle: int
+    distance: float
+    """Signed distance, m; negative when penetrating."""
+    point_on_link: Vector
+    point_on_obstacle: Vector
+    normal: Vector
+    """Unit normal from the obstacle towards the link."""
+
+
+@dataclass(frozen=True)
+class ActivePoint:
+    """A point of the arm pushed away from an obstacle this step."""
+
+    proximity: Proximity
+    desired_velocity: Vector
+    """`xdot_0` of eq. 21-22, m/s."""
+    weight: float
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """The answer of one step."""
+
+    qdot: Vector
+    """Joint velocities of eq. 26, rad/s, within the velocity limits."""
+    status: StepStatus
+    min_distance: Proximity | None
+    active_points: list[ActivePoint]
+    end_effector_velocity: Vector
+    """The `xdot_e` the step tracked, m/s."""
+    task_residual: float
+    velocity_scale: float
+    position_limited: bool
+    task_damping: float
+    avoidance_damping: float
+
+
+@dataclass(frozen=True)
+class JointInfo:
+    """One actuated joint of a robot."""
+
+    name: str
+    kind: str
+    lower: float
+    upper: float
+    velocity: float
+    axis: Vector
+
+
+@dataclass(frozen=True)
+class RobotInfo:
+    """A robot as the server describes it."""
+
+    name: str
+    description_name: str
+    joints: list[JointInfo]
+    links: list[str]
+    end_effector: str
+    end_effector_link: int
+    default_params: Params
+    max_obstacles: int
+
+    @property
+    def dof(self) -> int:
+        """Number of actuated joints (the length of q)."""
+        return len(self.joints)
+
+    @property
+    def lower(self) -> Vector:
+        """Lower joint position limits."""
+        return np.array([j.lower for j in self.joints])
+
+    @property
+    def upper(self) -> Vector:
+        """Upper joint position limits."""
+        return np.array([j.upper for j in self.joints])
+
+    @property
+    def velocity_limits(self) -> Vector:
+        """Joint speed limits."""
+        return np.array([j.velocity for j in self.joints])
+
+
+def as_obstacle_list(obstacles: Obstacle | Sequence[Obstacle] | None) -> list[Obstacle]:
+    """`obstacles` as a list (one obstacle, a sequence, or None)."""
+    if obstacles is None:
+        return []
+    if isinstance(obstacles, _Posed):
+        return [obstacles]  # type: ignore[list-item]
+    return list(obstacles)
