@@ -1,13 +1,27 @@
 //! The one control step every front calls: joint state, obstacles and task in; joint
-//! velocities of eq. 26 and diagnostics out. See `../shared/design.md` for the pipeline.
+//! velocities of eq. 26 and diagnostics out. The exact mathematics, with every constant, is
+//! `docs/step.md`; the section numbers below are its sections.
 
-use nalgebra::{Point3, Vector3};
+mod fields;
+mod limits;
+mod pinv;
+mod solve;
 
-use crate::error::Result;
+use nalgebra::{Matrix3xX, Point3, Vector3};
+
+use crate::error::{ensure_non_negative, ensure_positive, Error, Result};
 use crate::kinematics::KinematicsData;
 use crate::model::RobotModel;
 use crate::obstacle::Obstacle;
-use crate::proximity::Proximity;
+use crate::proximity::{link_obstacle_proximity, Proximity};
+
+pub use fields::FADE_FRACTION;
+pub use limits::LIMIT_PUSH_SPEED;
+
+/// Less than this fraction of the solve's motion surviving the limits makes the step `Stuck`.
+pub const STUCK_RATIO: f64 = 0.01;
+/// A solve's result below this norm (rad/s) counts as no motion asked.
+pub const STUCK_FLOOR: f64 = 1e-9;
 
 /// What the end effector should do this step.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -36,7 +50,7 @@ pub struct Params {
     /// `p0`, m: obstacles farther than this from a link do not act on it. Default 0.2 (the
     /// report's setting).
     pub influence_distance: f64,
-    /// `eta` of eq. 20: strength of the link repulsive potential. Default 0.01.
+    /// `eta` of eq. 20: strength of the link repulsive potential, m^4/s. Default 0.001.
     pub link_gain: f64,
     /// `gamma_L` of eq. 21: rate that turns the potential gradient into a velocity. Default 1.0.
     pub link_rate: f64,
@@ -69,7 +83,7 @@ impl Default for Params {
     fn default() -> Self {
         Self {
             influence_distance: 0.2,
-            link_gain: 0.01,
+            link_gain: 0.001,
             link_rate: 1.0,
             max_repulsion_speed: 0.5,
             critical_distance: 0.02,
@@ -157,6 +171,9 @@ pub struct StepData {
     pub kinematics: KinematicsData,
     /// The closest pairs found this step.
     pub proximities: Vec<Proximity>,
+    solve: solve::SolveScratch,
+    jacobian: Matrix3xX<f64>,
+    active: Vec<ActivePoint>,
 }
 
 impl StepData {
@@ -165,29 +182,283 @@ impl StepData {
         Self {
             kinematics: KinematicsData::new(model),
             proximities: Vec::new(),
+            solve: solve::SolveScratch::default(),
+            jacobian: Matrix3xX::zeros(model.dof()),
+            active: Vec::new(),
         }
     }
 }
 
 impl Params {
-    /// Checks every field, naming the first bad one as `params.<field>`.
+    /// Checks every field, naming the first bad one as `params.<field>` (`docs/step.md`,
+    /// section 0, gives the rule of each).
     ///
     /// # Errors
     /// [`crate::Error::InvalidInput`].
     pub fn validate(&self) -> Result<()> {
-        todo_validate(self)
+        ensure_positive("params.influence_distance", self.influence_distance)?;
+        ensure_non_negative("params.link_gain", self.link_gain)?;
+        ensure_non_negative("params.link_rate", self.link_rate)?;
+        ensure_positive("params.max_repulsion_speed", self.max_repulsion_speed)?;
+        ensure_non_negative("params.critical_distance", self.critical_distance)?;
+        if self.critical_distance >= self.influence_distance {
+            return Err(Error::invalid(
+                "params.critical_distance",
+                format!(
+                    "must be below params.influence_distance ({}), got {}",
+                    self.influence_distance, self.critical_distance
+                ),
+            ));
+        }
+        ensure_non_negative("params.attractive_gain", self.attractive_gain)?;
+        ensure_non_negative(
+            "params.end_effector_repulsive_gain",
+            self.end_effector_repulsive_gain,
+        )?;
+        ensure_positive("params.max_end_effector_speed", self.max_end_effector_speed)?;
+        ensure_positive("params.damping", self.damping)?;
+        ensure_positive(
+            "params.singular_value_threshold",
+            self.singular_value_threshold,
+        )?;
+        ensure_positive(
+            "params.velocity_limit_fraction",
+            self.velocity_limit_fraction,
+        )?;
+        if self.velocity_limit_fraction > 1.0 {
+            return Err(Error::invalid(
+                "params.velocity_limit_fraction",
+                format!("must be at most 1, got {}", self.velocity_limit_fraction),
+            ));
+        }
+        ensure_positive("params.position_limit_margin", self.position_limit_margin)
     }
 }
 
-fn todo_validate(_params: &Params) -> Result<()> {
-    Ok(())
+impl Task {
+    /// Checks that the task's vector is finite, naming `task.velocity` or `task.goal`.
+    ///
+    /// # Errors
+    /// [`crate::Error::InvalidInput`].
+    pub fn validate(&self) -> Result<()> {
+        let (field, values) = match self {
+            Task::Velocity(v) => ("task.velocity", [v.x, v.y, v.z]),
+            Task::Goal(g) => ("task.goal", [g.x, g.y, g.z]),
+        };
+        for (axis, value) in ["x", "y", "z"].iter().zip(values) {
+            if !value.is_finite() {
+                return Err(Error::invalid(
+                    field,
+                    format!("{axis} must be finite, got {value}"),
+                ));
+            }
+        }
+        Ok(())
+    }
 }
 
-/// One control step (the pipeline of the design; eq. 5-10, 20-26).
+impl StepInput<'_> {
+    /// Checks the whole input against `model` in the order of `docs/step.md`, section 1:
+    /// parameters, `q`, task, obstacles.
+    ///
+    /// # Errors
+    /// [`crate::Error`] naming the first bad field.
+    pub fn validate(&self, model: &RobotModel) -> Result<()> {
+        self.params.validate()?;
+        model.check_joint_positions(self.q)?;
+        self.task.validate()?;
+        for (i, obstacle) in self.obstacles.iter().enumerate() {
+            obstacle.validate(i)?;
+        }
+        Ok(())
+    }
+}
+
+/// One control step (the pipeline of the design; eq. 5-10, 20-26; `docs/step.md`).
+///
+/// # Behavior
+/// With no obstacle within the influence distance the end effector follows the task alone
+/// (`Tracking`); otherwise every active point is pushed away in the null space of the task
+/// (`Avoiding`, eq. 26), or, once one is closer than the critical distance, ahead of the task
+/// (`TaskSuspended`). Joint limits then slow and scale the command. A step that cannot move,
+/// or whose arithmetic went non-finite, is `Stuck` and returns the best safe command (zero in
+/// the latter case). Nothing is carried over to the next step.
 ///
 /// # Errors
-/// [`crate::Error`] naming the bad field of `input`.
+/// [`crate::Error`] naming the bad field of `input` (`q`, `q[i]`, `task.velocity`,
+/// `task.goal`, `obstacles[i]...`, `params.<field>`).
 pub fn step(model: &RobotModel, data: &mut StepData, input: &StepInput) -> Result<StepOutput> {
-    let _ = (model, data, input);
-    Err(crate::Error::invalid("step", "not yet implemented"))
+    input.validate(model)?;
+    let params = input.params;
+    let n = model.dof();
+    let p0 = params.influence_distance;
+
+    // Section 2: kinematics and proximity.
+    model.forward_kinematics(input.q, &mut data.kinematics)?;
+    link_obstacle_proximity(
+        model,
+        &data.kinematics,
+        input.obstacles,
+        p0,
+        &mut data.proximities,
+    );
+    let min_distance =
+        data.proximities
+            .iter()
+            .copied()
+            .reduce(|best, p| if p.distance < best.distance { p } else { best });
+
+    // Section 3: the end-effector velocity.
+    let x_e = data.kinematics.end_effector_position();
+    let xdot_e = match input.task {
+        Task::Velocity(v) => v,
+        Task::Goal(goal) => fields::goal_velocity(&x_e, &goal, input.obstacles, params),
+    };
+
+    // Section 4: active points (links that can move), their speeds, weights and rows.
+    data.active.clear();
+    let movable = data.proximities.iter().filter(|p| p.link >= 1);
+    match params.mode {
+        AvoidanceMode::AllLinks => data
+            .active
+            .extend(movable.map(|p| active_point(p, input, params))),
+        AvoidanceMode::ClosestPoint => {
+            let closest =
+                movable
+                    .copied()
+                    .reduce(|best, p| if p.distance < best.distance { p } else { best });
+            data.active
+                .extend(closest.map(|p| active_point(&p, input, params)));
+        }
+    }
+    let rows_per_point = match params.mode {
+        AvoidanceMode::AllLinks => 1,
+        AvoidanceMode::ClosestPoint => 3,
+    };
+    let s = &mut data.solve;
+    model.end_effector_jacobian(&data.kinematics, &mut data.jacobian);
+    copy_jacobian(&data.jacobian, &mut s.je);
+    s.a.reset(rows_per_point * data.active.len(), n);
+    s.b.clear();
+    for (k, point) in data.active.iter().enumerate() {
+        let proximity = &point.proximity;
+        model.linear_jacobian(
+            &data.kinematics,
+            proximity.link,
+            &proximity.point_on_link,
+            &mut data.jacobian,
+        )?;
+        let w = point.weight;
+        if rows_per_point == 1 {
+            let normal = proximity.normal.into_inner();
+            for (j, column) in data.jacobian.column_iter().enumerate() {
+                s.a.set(k, j, w * normal.dot(&column));
+            }
+            s.b.push(w * point.desired_velocity.dot(&normal));
+        } else {
+            for r in 0..3 {
+                for j in 0..n {
+                    s.a.set(3 * k + r, j, w * data.jacobian[(r, j)]);
+                }
+                s.b.push(w * point.desired_velocity[r]);
+            }
+        }
+    }
+    let critical = data
+        .active
+        .iter()
+        .any(|p| p.proximity.distance < params.critical_distance);
+
+    // Sections 6-7: the limit push, the solve.
+    s.e_lim.clear();
+    s.e_lim.resize(n, 0.0);
+    limits::position_limit_push(model, input.q, params.position_limit_margin, &mut s.e_lim);
+    let damping = solve::solve(
+        s,
+        &[xdot_e.x, xdot_e.y, xdot_e.z],
+        critical,
+        params.damping,
+        params.singular_value_threshold,
+    );
+    let mut qdot = s.qdot.clone();
+    let raw_norm = norm(&qdot);
+
+    // Sections 7-8: limits.
+    let position_limited =
+        limits::slow_near_position_limits(model, input.q, params.position_limit_margin, &mut qdot);
+    let velocity_scale =
+        limits::scale_to_velocity_limits(model, params.velocity_limit_fraction, &mut qdot);
+
+    // Section 9: residual and status.
+    let mut task_residual = (0..3)
+        .map(|i| (pinv::dot(s.je.row(i), &qdot) - xdot_e[i]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    let finite = qdot.iter().all(|v| v.is_finite())
+        && task_residual.is_finite()
+        && velocity_scale.is_finite()
+        && damping.task.is_finite()
+        && damping.avoidance.is_finite();
+    let mut velocity_scale = velocity_scale;
+    let status = if !finite {
+        qdot.iter_mut().for_each(|v| *v = 0.0);
+        velocity_scale = 1.0;
+        let speed = xdot_e.norm();
+        task_residual = if speed.is_finite() { speed } else { 0.0 };
+        Status::Stuck
+    } else if raw_norm > STUCK_FLOOR && norm(&qdot) < STUCK_RATIO * raw_norm {
+        Status::Stuck
+    } else if critical {
+        Status::TaskSuspended
+    } else if !data.active.is_empty() {
+        Status::Avoiding
+    } else {
+        Status::Tracking
+    };
+    let finite_or_zero = |v: f64| if v.is_finite() { v } else { 0.0 };
+    Ok(StepOutput {
+        qdot,
+        status,
+        min_distance,
+        active_points: data.active.clone(),
+        end_effector_velocity: if xdot_e.iter().all(|v| v.is_finite()) {
+            xdot_e
+        } else {
+            Vector3::zeros()
+        },
+        task_residual,
+        velocity_scale,
+        position_limited,
+        task_damping: finite_or_zero(damping.task),
+        avoidance_damping: finite_or_zero(damping.avoidance),
+    })
+}
+
+/// Section 3.3 and 4: `xdot_0 = s n` and the fade-in weight of one pair.
+fn active_point(proximity: &Proximity, input: &StepInput, params: &Params) -> ActivePoint {
+    let normal = proximity.normal.into_inner();
+    let speed = fields::link_repulsion_speed(
+        proximity.distance,
+        &normal,
+        &input.obstacles[proximity.obstacle].velocity,
+        params,
+    );
+    ActivePoint {
+        proximity: *proximity,
+        desired_velocity: speed * normal,
+        weight: fields::fade_weight(proximity.distance, params.influence_distance),
+    }
+}
+
+fn copy_jacobian(j: &Matrix3xX<f64>, out: &mut pinv::Mat) {
+    out.reset(3, j.ncols());
+    for r in 0..3 {
+        for c in 0..j.ncols() {
+            out.set(r, c, j[(r, c)]);
+        }
+    }
+}
+
+fn norm(v: &[f64]) -> f64 {
+    v.iter().map(|x| x * x).sum::<f64>().sqrt()
 }

@@ -1,0 +1,325 @@
+//! Damped least-squares pseudo-inverses (`docs/step.md`, section 5) on small dense row-major
+//! matrices. The buffers live in [`super::StepData`], so a step allocates nothing once warm.
+
+/// A small dense matrix, row-major, whose buffer keeps its capacity across resizes.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Mat {
+    pub rows: usize,
+    pub cols: usize,
+    pub data: Vec<f64>,
+}
+
+impl Mat {
+    /// Resizes to `rows × cols`, all zeros, reusing the buffer.
+    pub fn reset(&mut self, rows: usize, cols: usize) {
+        self.rows = rows;
+        self.cols = cols;
+        self.data.clear();
+        self.data.resize(rows * cols, 0.0);
+    }
+
+    #[inline]
+    pub fn at(&self, i: usize, j: usize) -> f64 {
+        self.data[i * self.cols + j]
+    }
+
+    #[inline]
+    pub fn set(&mut self, i: usize, j: usize, v: f64) {
+        self.data[i * self.cols + j] = v;
+    }
+
+    #[inline]
+    pub fn row(&self, i: usize) -> &[f64] {
+        &self.data[i * self.cols..(i + 1) * self.cols]
+    }
+
+    #[inline]
+    pub fn row_mut(&mut self, i: usize) -> &mut [f64] {
+        let c = self.cols;
+        &mut self.data[i * c..(i + 1) * c]
+    }
+
+    /// `out = self * x`.
+    pub fn mul_vec(&self, x: &[f64], out: &mut [f64]) {
+        for (i, o) in out.iter_mut().enumerate().take(self.rows) {
+            *o = dot(self.row(i), x);
+        }
+    }
+
+    /// `out = self * other`.
+    pub fn mul_to(&self, other: &Mat, out: &mut Mat) {
+        out.reset(self.rows, other.cols);
+        for i in 0..self.rows {
+            for k in 0..self.cols {
+                let a = self.at(i, k);
+                if a == 0.0 {
+                    continue;
+                }
+                let orow = other.row(k);
+                for (o, &b) in out.row_mut(i).iter_mut().zip(orow) {
+                    *o += a * b;
+                }
+            }
+        }
+    }
+
+    /// `self -= left * right`.
+    pub fn sub_mul(&mut self, left: &Mat, right: &Mat) {
+        for i in 0..self.rows {
+            for k in 0..left.cols {
+                let a = left.at(i, k);
+                if a == 0.0 {
+                    continue;
+                }
+                let rrow = right.row(k);
+                for (o, &b) in self.row_mut(i).iter_mut().zip(rrow) {
+                    *o -= a * b;
+                }
+            }
+        }
+    }
+
+    pub fn copy_from(&mut self, other: &Mat) {
+        self.rows = other.rows;
+        self.cols = other.cols;
+        self.data.clear();
+        self.data.extend_from_slice(&other.data);
+    }
+}
+
+#[inline]
+pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// Scratch and result of one damped pseudo-inverse.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Dls {
+    gram: Mat,
+    work: Mat,
+    /// `dls(M)`, `cols × rows` of the matrix given to [`Dls::compute`].
+    pub pinv: Mat,
+}
+
+impl Dls {
+    /// Computes `pinv = dls(m)` with the Nakamura/Maciejewski schedule
+    /// `lambda^2 = (1 - (s_min/eps)^2) lambda_max^2` when `s_min < eps`, else 0, and returns
+    /// `lambda`. The r×r form is used when `m` has no more rows than columns, the c×c form
+    /// otherwise. A non-positive-definite system (only possible with non-finite input) leaves
+    /// NaN in `pinv`, which the step turns into `Stuck`.
+    pub fn compute(&mut self, m: &Mat, lambda_max: f64, eps: f64) -> f64 {
+        let (r, c) = (m.rows, m.cols);
+        self.pinv.reset(c, r);
+        if r == 0 || c == 0 {
+            return 0.0;
+        }
+        let wide = r <= c;
+        let k = if wide { r } else { c };
+        self.gram.reset(k, k);
+        for i in 0..k {
+            for j in 0..=i {
+                let g = if wide {
+                    dot(m.row(i), m.row(j))
+                } else {
+                    (0..r).map(|l| m.at(l, i) * m.at(l, j)).sum()
+                };
+                self.gram.set(i, j, g);
+                self.gram.set(j, i, g);
+            }
+        }
+        self.work.copy_from(&self.gram);
+        let s_min = smallest_eigenvalue(&mut self.work).max(0.0).sqrt();
+        let lambda2 = if s_min < eps {
+            (1.0 - (s_min / eps).powi(2)) * lambda_max * lambda_max
+        } else {
+            0.0
+        };
+        for i in 0..k {
+            let g = self.gram.at(i, i) + lambda2;
+            self.gram.set(i, i, g);
+        }
+        if !cholesky_in_place(&mut self.gram) {
+            self.pinv.data.fill(f64::NAN);
+            return lambda2.sqrt();
+        }
+        // Column buffer for the triangular solves.
+        let mut column = std::mem::take(&mut self.work.data);
+        column.clear();
+        column.resize(k, 0.0);
+        if wide {
+            // pinv = M^T G^-1 = (G^-1 M)^T: one solve per column of M.
+            for j in 0..c {
+                for (i, v) in column.iter_mut().enumerate() {
+                    *v = m.at(i, j);
+                }
+                cholesky_solve(&self.gram, &mut column);
+                for (i, &v) in column.iter().enumerate() {
+                    self.pinv.set(j, i, v);
+                }
+            }
+        } else {
+            // pinv = G^-1 M^T: one solve per row of M.
+            for l in 0..r {
+                column.copy_from_slice(m.row(l));
+                cholesky_solve(&self.gram, &mut column);
+                for (i, &v) in column.iter().enumerate() {
+                    self.pinv.set(i, l, v);
+                }
+            }
+        }
+        self.work.data = column;
+        lambda2.sqrt()
+    }
+}
+
+/// The smallest eigenvalue of the symmetric matrix `a` (destroyed): closed forms up to 2×2,
+/// cyclic Jacobi rotations above (accurate to rounding for the small matrices used here).
+pub(crate) fn smallest_eigenvalue(a: &mut Mat) -> f64 {
+    let k = a.rows;
+    match k {
+        0 => return f64::INFINITY,
+        1 => return a.at(0, 0),
+        2 => {
+            let (p, q, s) = (a.at(0, 0), a.at(1, 1), a.at(0, 1));
+            let mean = 0.5 * (p + q);
+            let half = 0.5 * (p - q);
+            return mean - half.hypot(s);
+        }
+        _ => {}
+    }
+    let scale: f64 = a.data.iter().map(|v| v * v).sum::<f64>();
+    for _sweep in 0..64 {
+        let mut off = 0.0;
+        for p in 0..k {
+            for q in (p + 1)..k {
+                off += a.at(p, q) * a.at(p, q);
+            }
+        }
+        if off <= 1e-32 * scale || !off.is_finite() {
+            break;
+        }
+        for p in 0..k {
+            for q in (p + 1)..k {
+                let apq = a.at(p, q);
+                if apq == 0.0 {
+                    continue;
+                }
+                let (app, aqq) = (a.at(p, p), a.at(q, q));
+                let theta = (aqq - app) / (2.0 * apq);
+                let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
+                let t = if theta == 0.0 { 1.0 } else { t };
+                let cs = 1.0 / (t * t + 1.0).sqrt();
+                let sn = t * cs;
+                for r in 0..k {
+                    let (arp, arq) = (a.at(r, p), a.at(r, q));
+                    a.set(r, p, cs * arp - sn * arq);
+                    a.set(r, q, sn * arp + cs * arq);
+                }
+                for r in 0..k {
+                    let (apr, aqr) = (a.at(p, r), a.at(q, r));
+                    a.set(p, r, cs * apr - sn * aqr);
+                    a.set(q, r, sn * apr + cs * aqr);
+                }
+            }
+        }
+    }
+    (0..k).map(|i| a.at(i, i)).fold(f64::INFINITY, f64::min)
+}
+
+/// Lower Cholesky factor in place (the upper triangle is left as it was); false if `a` is not
+/// positive definite.
+fn cholesky_in_place(a: &mut Mat) -> bool {
+    let k = a.rows;
+    for j in 0..k {
+        let mut d = a.at(j, j);
+        for l in 0..j {
+            d -= a.at(j, l) * a.at(j, l);
+        }
+        if d.is_nan() || d <= 0.0 || d.is_infinite() {
+            return false;
+        }
+        let d = d.sqrt();
+        a.set(j, j, d);
+        for i in (j + 1)..k {
+            let mut v = a.at(i, j);
+            for l in 0..j {
+                v -= a.at(i, l) * a.at(j, l);
+            }
+            a.set(i, j, v / d);
+        }
+    }
+    true
+}
+
+/// Solves `L L^T x = b` in place with the factor of [`cholesky_in_place`].
+// Index loops mirror the textbook forward and back substitution.
+#[allow(clippy::needless_range_loop)]
+fn cholesky_solve(l: &Mat, x: &mut [f64]) {
+    let k = l.rows;
+    for i in 0..k {
+        let mut v = x[i];
+        for j in 0..i {
+            v -= l.at(i, j) * x[j];
+        }
+        x[i] = v / l.at(i, i);
+    }
+    for i in (0..k).rev() {
+        let mut v = x[i];
+        for j in (i + 1)..k {
+            v -= l.at(j, i) * x[j];
+        }
+        x[i] = v / l.at(i, i);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn mat(rows: usize, cols: usize, data: &[f64]) -> Mat {
+        Mat {
+            rows,
+            cols,
+            data: data.to_vec(),
+        }
+    }
+
+    #[test]
+    fn jacobi_matches_nalgebra_on_a_4x4() {
+        let data = [
+            4.0, 1.0, 0.5, 0.2, 1.0, 3.0, 0.3, 0.1, 0.5, 0.3, 2.0, 0.7, 0.2, 0.1, 0.7, 1.5,
+        ];
+        let expected = nalgebra::DMatrix::from_row_slice(4, 4, &data)
+            .symmetric_eigenvalues()
+            .min();
+        let got = smallest_eigenvalue(&mut mat(4, 4, &data));
+        assert!((got - expected).abs() < 1e-12, "{got} vs {expected}");
+    }
+
+    #[test]
+    fn undamped_pinv_is_the_moore_penrose_inverse() {
+        // Well conditioned 2×3: s_min above eps, so lambda = 0 and M M+ = I.
+        let m = mat(2, 3, &[1.0, 0.0, 0.5, 0.0, 1.0, -0.5]);
+        let mut dls = Dls::default();
+        let lambda = dls.compute(&m, 0.05, 0.05);
+        assert_eq!(lambda, 0.0);
+        let mut prod = Mat::default();
+        m.mul_to(&dls.pinv, &mut prod);
+        for i in 0..2 {
+            for j in 0..2 {
+                let want = if i == j { 1.0 } else { 0.0 };
+                assert!((prod.at(i, j) - want).abs() < 1e-12);
+            }
+        }
+    }
+
+    #[test]
+    fn tall_rank_deficient_matrix_gets_full_damping() {
+        // 3×2 of rank 1: the c×c form, s_min = 0, lambda = lambda_max.
+        let m = mat(3, 2, &[1.0, 2.0, 2.0, 4.0, 3.0, 6.0]);
+        let mut dls = Dls::default();
+        let lambda = dls.compute(&m, 0.1, 0.05);
+        assert!((lambda - 0.1).abs() < 1e-12);
+        assert!(dls.pinv.data.iter().all(|v| v.is_finite()));
+    }
+}
