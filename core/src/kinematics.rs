@@ -137,8 +137,31 @@ impl RobotModel {
     /// The linear Jacobian of the end-effector position (3 × n), world frame.
     pub fn end_effector_jacobian(&self, data: &KinematicsData, out: &mut Matrix3xX<f64>) {
         let point = data.end_effector_position();
-        self.linear_jacobian(data, self.end_effector.link, &point, out)
-            .expect("the end-effector link is in range by construction");
+        // The end-effector link is in range by construction, so this cannot fail; should a
+        // hand-built model break that, `out` is left zero rather than panicking.
+        if self
+            .linear_jacobian(data, self.end_effector.link, &point, out)
+            .is_err()
+        {
+            out.fill(0.0);
+        }
+    }
+
+    /// `worldMlink`: the world frame of the description link `name` (a body's own link or one
+    /// folded into it through fixed joints), at the configuration of `data`.
+    ///
+    /// # Behavior
+    /// `data` must come from [`RobotModel::forward_kinematics`].
+    ///
+    /// # Errors
+    /// [`Error::UnknownLink`], listing the known names.
+    pub fn link_frame(&self, name: &str, data: &KinematicsData) -> Result<Isometry3<f64>> {
+        let (index, body_m_link) = self.description_link(name)?;
+        self.check_link(index)?;
+        let world_m_body = data.link_poses.get(index).ok_or_else(|| {
+            Error::invalid("data", "kinematics data does not match the model's links")
+        })?;
+        Ok(world_m_body * body_m_link)
     }
 
     fn check_link(&self, link: usize) -> Result<()> {

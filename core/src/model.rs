@@ -82,6 +82,9 @@ pub struct Link {
     pub name: String,
     /// Every description link folded into this body through fixed joints, the first being `name`.
     pub merged_links: Vec<String>,
+    /// `bodyMlink`: the frame of each of [`Link::merged_links`] in this body's frame (the
+    /// identity for the first), in the same order.
+    pub merged_link_frames: Vec<Isometry3<f64>>,
     /// The collision shapes, in this link's frame.
     pub shapes: Vec<CollisionShape>,
     /// A sphere enclosing every shape, in this link's frame; `None` without shapes.
@@ -143,6 +146,23 @@ impl RobotModel {
                     .collect::<Vec<_>>()
                     .join(", "),
             })
+    }
+
+    /// The body containing the description link `name` and that link's frame in the body's
+    /// frame (`bodyMlink`; the identity unless `name` was folded in through fixed joints).
+    ///
+    /// # Errors
+    /// [`Error::UnknownLink`], listing the known names.
+    pub fn description_link(&self, name: &str) -> Result<(usize, Isometry3<f64>)> {
+        let index = self.link_index(name)?;
+        let link = &self.links[index];
+        let offset = link
+            .merged_links
+            .iter()
+            .zip(&link.merged_link_frames)
+            .find_map(|(m, frame)| (m == name).then_some(*frame))
+            .unwrap_or_else(Isometry3::identity);
+        Ok((index, offset))
     }
 
     /// Checks that `q` has one finite value per joint.

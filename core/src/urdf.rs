@@ -1,6 +1,6 @@
 //! Every conversion from URDF to the robot model lives here.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
 
 use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
@@ -27,15 +27,20 @@ impl RobotModel {
     /// Reads a URDF file and builds the serial chain from the base to the tip.
     ///
     /// # Behavior
-    /// Fixed joints are folded into their parent link (their child's shapes join that link; a
-    /// fixed chain at the tip becomes the end-effector offset). Links off the base–tip path are
-    /// left out. Meshes (STL, OBJ) are read relative to the URDF, scaled, and reduced to their
-    /// convex hull.
+    /// Revolute, continuous and prismatic joints on the base–tip path become the model's joints.
+    /// Fixed joints are folded into their parent body: a fixed joint on the path joins its child
+    /// to the body before it (a fixed chain at the tip becomes the end-effector offset), and
+    /// every subtree hanging off a body through fixed joints only (a sensor, a tool) joins that
+    /// body too, since it moves with it. Links reached from the path through any other joint are
+    /// left out. Meshes (STL, OBJ) are read relative to the URDF or through `package://`
+    /// ([`UrdfOptions::package_paths`]), scaled, and reduced to their convex hull; capsules and
+    /// cylinders stand along their local z axis, as URDF has them.
     ///
     /// # Errors
     /// [`Error::UrdfRead`] for a missing or malformed file, [`Error::UrdfInvalid`] for a
-    /// description that is not a usable chain (unsupported joint type, zero axis, unknown or
-    /// ambiguous tip, inverted limits), [`Error::Mesh`] for an unreadable mesh,
+    /// description that is not a usable chain (unsupported joint type, zero axis, tip not below
+    /// the base, several leaves and no tip chosen, inverted limits, a size that is not positive,
+    /// duplicate names), [`Error::Mesh`] for a mesh that cannot be found or read,
     /// [`Error::UnknownLink`] for a base or tip that does not exist.
     pub fn from_urdf_file(path: impl AsRef<Path>, options: &UrdfOptions) -> Result<Self> {
         let path = path.as_ref();
@@ -50,9 +55,173 @@ impl RobotModel {
     /// Builds a model from URDF text; relative mesh paths resolve against `base_dir`.
     ///
     /// # Errors
-    /// As [`RobotModel::from_urdf_file`].
+    /// As [`RobotModel::from_urdf_file`]; errors about the description name it `<urdf text>`.
     pub fn from_urdf_str(text: &str, base_dir: &Path, options: &UrdfOptions) -> Result<Self> {
         from_urdf_str_at(text, "<urdf text>", base_dir, options)
+    }
+}
+
+/// Parses URDF text, turning a panic of the XML layer (should there be one) into an error.
+fn parse(text: &str, source: &str) -> Result<urdf_rs::Robot> {
+    let read_error = |reason: String| Error::UrdfRead {
+        path: source.to_string(),
+        reason,
+    };
+    match std::panic::catch_unwind(|| urdf_rs::read_from_string(text)) {
+        Ok(Ok(robot)) => Ok(robot),
+        Ok(Err(e)) => Err(read_error(e.to_string())),
+        Err(_) => Err(read_error("the XML parser failed on this input".into())),
+    }
+}
+
+/// The description as a tree, with the lookups the chain building needs.
+struct Tree<'a> {
+    source: &'a str,
+    robot: &'a urdf_rs::Robot,
+    links: HashMap<&'a str, &'a urdf_rs::Link>,
+    /// The joint whose child each link is.
+    parent_joint: HashMap<&'a str, &'a urdf_rs::Joint>,
+    /// The joints whose parent each link is, in the description's order.
+    child_joints: HashMap<&'a str, Vec<&'a urdf_rs::Joint>>,
+}
+
+impl<'a> Tree<'a> {
+    fn new(robot: &'a urdf_rs::Robot, source: &'a str) -> Result<Self> {
+        let invalid = |reason: String| Error::UrdfInvalid {
+            path: source.to_string(),
+            reason,
+        };
+        if robot.links.is_empty() {
+            return Err(invalid("the description has no link".into()));
+        }
+        let mut links = HashMap::new();
+        for link in &robot.links {
+            if links.insert(link.name.as_str(), link).is_some() {
+                return Err(invalid(format!("link '{}' is defined twice", link.name)));
+            }
+        }
+        let mut joint_names = HashSet::new();
+        let mut parent_joint = HashMap::new();
+        let mut child_joints: HashMap<&str, Vec<&urdf_rs::Joint>> = HashMap::new();
+        for joint in &robot.joints {
+            if !joint_names.insert(joint.name.as_str()) {
+                return Err(invalid(format!("joint '{}' is defined twice", joint.name)));
+            }
+            for end in [&joint.parent.link, &joint.child.link] {
+                if !links.contains_key(end.as_str()) {
+                    return Err(invalid(format!(
+                        "joint '{}' names link '{}', which the description does not have",
+                        joint.name, end
+                    )));
+                }
+            }
+            if let Some(other) = parent_joint.insert(joint.child.link.as_str(), joint) {
+                return Err(invalid(format!(
+                    "link '{}' is the child of two joints ('{}' and '{}'); the description is \
+                     not a tree",
+                    joint.child.link, other.name, joint.name
+                )));
+            }
+            child_joints
+                .entry(joint.parent.link.as_str())
+                .or_default()
+                .push(joint);
+        }
+        Ok(Self {
+            source,
+            robot,
+            links,
+            parent_joint,
+            child_joints,
+        })
+    }
+
+    fn invalid(&self, reason: String) -> Error {
+        Error::UrdfInvalid {
+            path: self.source.to_string(),
+            reason,
+        }
+    }
+
+    fn unknown_link(&self, name: &str) -> Error {
+        Error::UnknownLink {
+            name: name.to_string(),
+            known: self
+                .robot
+                .links
+                .iter()
+                .map(|l| l.name.as_str())
+                .collect::<Vec<_>>()
+                .join(", "),
+        }
+    }
+
+    fn existing(&self, name: &str) -> Result<String> {
+        if self.links.contains_key(name) {
+            Ok(name.to_string())
+        } else {
+            Err(self.unknown_link(name))
+        }
+    }
+
+    /// The base: the chosen link, or the only root.
+    fn base(&self, chosen: Option<&str>) -> Result<String> {
+        if let Some(name) = chosen {
+            return self.existing(name);
+        }
+        let roots: Vec<&str> = self
+            .robot
+            .links
+            .iter()
+            .map(|l| l.name.as_str())
+            .filter(|n| !self.parent_joint.contains_key(n))
+            .collect();
+        match roots.as_slice() {
+            [root] => Ok(root.to_string()),
+            _ => Err(self.invalid(format!(
+                "expected one root link, found {}: {}",
+                roots.len(),
+                roots.join(", ")
+            ))),
+        }
+    }
+
+    /// The tip: the chosen link, or the only leaf below `base`.
+    fn tip(&self, chosen: Option<&str>, base: &str) -> Result<String> {
+        if let Some(name) = chosen {
+            return self.existing(name);
+        }
+        let leaves: Vec<&str> = self
+            .robot
+            .links
+            .iter()
+            .map(|l| l.name.as_str())
+            .filter(|n| !self.child_joints.contains_key(n))
+            .filter(|n| self.path_to_base(n, base).is_some())
+            .collect();
+        match leaves.as_slice() {
+            [leaf] => Ok(leaf.to_string()),
+            _ => Err(self.invalid(format!(
+                "the tree below '{base}' has {} leaves ({}); choose the tip link",
+                leaves.len(),
+                leaves.join(", ")
+            ))),
+        }
+    }
+
+    /// The joints from `link` up to `base`, tip first; `None` if `link` is not below `base`.
+    fn path_to_base(&self, link: &str, base: &str) -> Option<Vec<&'a urdf_rs::Joint>> {
+        let mut path = Vec::new();
+        let mut current = link;
+        while current != base {
+            let joint = *self.parent_joint.get(current)?;
+            path.push(joint);
+            current = joint.parent.link.as_str();
+            if path.len() > self.parent_joint.len() {
+                return None; // a cycle: the description is not a tree
+            }
+        }
+        Some(path)
     }
 }
 
@@ -62,154 +231,55 @@ fn from_urdf_str_at(
     dir: &Path,
     options: &UrdfOptions,
 ) -> Result<RobotModel> {
-    let robot = urdf_rs::read_from_string(text).map_err(|e| Error::UrdfRead {
-        path: source.to_string(),
-        reason: e.to_string(),
-    })?;
-    let invalid = |reason: String| Error::UrdfInvalid {
-        path: source.to_string(),
-        reason,
-    };
-    if robot.links.is_empty() {
-        return Err(invalid("the description has no link".into()));
-    }
-    let links_by_name: HashMap<&str, &urdf_rs::Link> =
-        robot.links.iter().map(|l| (l.name.as_str(), l)).collect();
-    for joint in &robot.joints {
-        for end in [&joint.parent.link, &joint.child.link] {
-            if !links_by_name.contains_key(end.as_str()) {
-                return Err(invalid(format!(
-                    "joint '{}' names link '{}', which the description does not have",
-                    joint.name, end
-                )));
-            }
-        }
-    }
-    let parent_joint: HashMap<&str, &urdf_rs::Joint> = robot
-        .joints
-        .iter()
-        .map(|j| (j.child.link.as_str(), j))
-        .collect();
-    let unknown_link = |name: &str| Error::UnknownLink {
-        name: name.to_string(),
-        known: robot
-            .links
-            .iter()
-            .map(|l| l.name.as_str())
-            .collect::<Vec<_>>()
-            .join(", "),
-    };
-
-    let base = match &options.base_link {
-        Some(name) => {
-            if !links_by_name.contains_key(name.as_str()) {
-                return Err(unknown_link(name));
-            }
-            name.clone()
-        }
-        None => {
-            let roots: Vec<&str> = robot
-                .links
-                .iter()
-                .map(|l| l.name.as_str())
-                .filter(|n| !parent_joint.contains_key(n))
-                .collect();
-            match roots.as_slice() {
-                [root] => root.to_string(),
-                _ => {
-                    return Err(invalid(format!(
-                        "expected one root link, found {}: {}",
-                        roots.len(),
-                        roots.join(", ")
-                    )))
-                }
-            }
-        }
-    };
-
-    let tip = match &options.tip_link {
-        Some(name) => {
-            if !links_by_name.contains_key(name.as_str()) {
-                return Err(unknown_link(name));
-            }
-            name.clone()
-        }
-        None => {
-            let leaves: Vec<&str> = robot
-                .links
-                .iter()
-                .map(|l| l.name.as_str())
-                .filter(|n| !robot.joints.iter().any(|j| j.parent.link == *n))
-                .filter(|n| path_to_base(n, &base, &parent_joint).is_some())
-                .collect();
-            match leaves.as_slice() {
-                [leaf] => leaf.to_string(),
-                _ => {
-                    return Err(invalid(format!(
-                        "the chain from '{base}' has {} leaves ({}); choose the tip link",
-                        leaves.len(),
-                        leaves.join(", ")
-                    )))
-                }
-            }
-        }
-    };
-
-    let chain = path_to_base(&tip, &base, &parent_joint).ok_or_else(|| {
-        invalid(format!(
+    let robot = parse(text, source)?;
+    let tree = Tree::new(&robot, source)?;
+    let base = tree.base(options.base_link.as_deref())?;
+    let tip = tree.tip(options.tip_link.as_deref(), &base)?;
+    let mut chain = tree.path_to_base(&tip, &base).ok_or_else(|| {
+        tree.invalid(format!(
             "link '{tip}' does not descend from base link '{base}'"
         ))
     })?;
+    chain.reverse();
+    let on_chain: HashSet<&str> = chain.iter().map(|j| j.name.as_str()).collect();
 
-    let mesh_resolver = MeshResolver {
-        urdf_dir: dir.to_path_buf(),
-        package_paths: options.package_paths.clone(),
+    let builder = Builder {
+        tree: &tree,
+        meshes: MeshResolver {
+            urdf_dir: dir.to_path_buf(),
+            package_paths: options.package_paths.clone(),
+        },
+        on_chain,
     };
-    let mut links = vec![Link {
-        name: base.clone(),
-        merged_links: vec![],
-        shapes: vec![],
-        bounding_sphere: None,
-    }];
+    let mut links = vec![new_body(&base)];
     let mut joints = Vec::new();
-    // `linkMcurrent`: pose of the current description link in the frame of the body it joins.
+    // `bodyMcurrent`: pose of the current chain link in the frame of the body it joins.
     let mut pending = Isometry3::identity();
-    add_description_link(
-        links.last_mut().expect("base link was just pushed"),
-        links_by_name[base.as_str()],
+    builder.add_link(
+        links.last_mut().expect("the base was just pushed"),
+        &base,
         &pending,
-        &mesh_resolver,
     )?;
-    for joint in chain.iter().rev() {
+    for joint in &chain {
         let origin = pose(
             &joint.origin,
             &format!("joint '{}' origin", joint.name),
             source,
         )?;
-        let child = links_by_name[joint.child.link.as_str()];
-        let kind = match joint.joint_type {
-            urdf_rs::JointType::Fixed => None,
-            urdf_rs::JointType::Revolute => Some(JointKind::Revolute),
-            urdf_rs::JointType::Continuous => Some(JointKind::Continuous),
-            urdf_rs::JointType::Prismatic => Some(JointKind::Prismatic),
-            ref other => {
-                return Err(invalid(format!(
-                    "joint '{}': type {:?} is not supported (revolute, continuous, prismatic \
-                     and fixed are)",
-                    joint.name, other
-                )))
-            }
-        };
-        match kind {
-            None => {
-                pending *= origin;
-            }
+        match joint_kind(joint).map_err(|r| tree.invalid(r))? {
+            None => pending *= origin,
             Some(kind) => {
                 let axis = Vector3::from(joint.axis.xyz.0);
+                if !axis.iter().all(|v| v.is_finite()) {
+                    return Err(tree.invalid(format!(
+                        "joint '{}': axis must be finite, got {axis:?}",
+                        joint.name
+                    )));
+                }
                 let axis = Unit::try_new(axis, 1e-12).ok_or_else(|| {
-                    invalid(format!("joint '{}': axis must not be zero", joint.name))
+                    tree.invalid(format!("joint '{}': axis must not be zero", joint.name))
                 })?;
-                let limits = limits(joint, kind).map_err(invalid)?;
+                let limits = limits(joint, kind).map_err(|r| tree.invalid(r))?;
                 joints.push(Joint {
                     name: joint.name.clone(),
                     kind,
@@ -217,24 +287,18 @@ fn from_urdf_str_at(
                     axis,
                     limits,
                 });
-                links.push(Link {
-                    name: child.name.clone(),
-                    merged_links: vec![],
-                    shapes: vec![],
-                    bounding_sphere: None,
-                });
+                links.push(new_body(&joint.child.link));
                 pending = Isometry3::identity();
             }
         }
-        add_description_link(
+        builder.add_link(
             links.last_mut().expect("links start with the base"),
-            child,
+            &joint.child.link,
             &pending,
-            &mesh_resolver,
         )?;
     }
     if joints.is_empty() {
-        return Err(invalid(format!(
+        return Err(tree.invalid(format!(
             "the chain from '{base}' to '{tip}' has no actuated joint"
         )));
     }
@@ -254,23 +318,34 @@ fn from_urdf_str_at(
     })
 }
 
-/// The joints from `link` up to `base`, tip first; `None` if `link` is not below `base`.
-fn path_to_base<'a>(
-    link: &str,
-    base: &str,
-    parent_joint: &HashMap<&str, &'a urdf_rs::Joint>,
-) -> Option<Vec<&'a urdf_rs::Joint>> {
-    let mut path = Vec::new();
-    let mut current = link.to_string();
-    while current != base {
-        let joint = parent_joint.get(current.as_str())?;
-        path.push(*joint);
-        current = joint.parent.link.clone();
-        if path.len() > parent_joint.len() {
-            return None; // a cycle; the description is not a tree
-        }
+fn new_body(name: &str) -> Link {
+    Link {
+        name: name.to_string(),
+        merged_links: vec![],
+        merged_link_frames: vec![],
+        shapes: vec![],
+        bounding_sphere: None,
     }
-    Some(path)
+}
+
+/// `None` for a fixed joint; an error naming the joint for a type we do not support.
+fn joint_kind(joint: &urdf_rs::Joint) -> std::result::Result<Option<JointKind>, String> {
+    let unsupported = |name: &str| {
+        Err(format!(
+            "joint '{}': type '{name}' is not supported (revolute, continuous, prismatic and \
+             fixed are)",
+            joint.name
+        ))
+    };
+    match joint.joint_type {
+        urdf_rs::JointType::Fixed => Ok(None),
+        urdf_rs::JointType::Revolute => Ok(Some(JointKind::Revolute)),
+        urdf_rs::JointType::Continuous => Ok(Some(JointKind::Continuous)),
+        urdf_rs::JointType::Prismatic => Ok(Some(JointKind::Prismatic)),
+        urdf_rs::JointType::Floating => unsupported("floating"),
+        urdf_rs::JointType::Planar => unsupported("planar"),
+        urdf_rs::JointType::Spherical => unsupported("spherical"),
+    }
 }
 
 fn limits(joint: &urdf_rs::Joint, kind: JointKind) -> std::result::Result<JointLimits, String> {
@@ -282,7 +357,7 @@ fn limits(joint: &urdf_rs::Joint, kind: JointKind) -> std::result::Result<JointL
     };
     let (lower, upper) = match kind {
         JointKind::Continuous => (f64::NEG_INFINITY, f64::INFINITY),
-        // URDF before 1.2 writes 0..0 for an absent limit on revolute/prismatic joints.
+        // urdf-rs reads an absent <limit> as 0..0; a joint locked at 0 is no use in a chain.
         _ if l.lower == 0.0 && l.upper == 0.0 => (f64::NEG_INFINITY, f64::INFINITY),
         _ => (l.lower, l.upper),
     };
@@ -305,16 +380,18 @@ fn pose(p: &urdf_rs::Pose, what: &str, source: &str) -> Result<Isometry3<f64>> {
     if xyz.iter().chain(rpy.iter()).any(|v| !v.is_finite()) {
         return Err(Error::UrdfInvalid {
             path: source.to_string(),
-            reason: format!("{what} must be finite"),
+            reason: format!("{what} must be finite, got xyz {xyz:?} rpy {rpy:?}"),
         });
     }
-    // URDF rpy: fixed-axis roll about x, then pitch about y, then yaw about z.
+    // URDF rpy: fixed-axis roll about x, then pitch about y, then yaw about z, that is
+    // R = Rz(yaw) Ry(pitch) Rx(roll), which is what nalgebra's `from_euler_angles` builds.
     Ok(Isometry3::from_parts(
         Translation3::new(xyz[0], xyz[1], xyz[2]),
         UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]),
     ))
 }
 
+/// Finds mesh files named in a description.
 struct MeshResolver {
     urdf_dir: PathBuf,
     package_paths: Vec<PathBuf>,
@@ -329,7 +406,8 @@ impl MeshResolver {
                 .iter()
                 .map(|p| p.join(package).join(relative))
                 .collect();
-            // Descriptions often live inside their package: try the URDF's folder and parents.
+            // Descriptions often live inside their package: try the URDF's folder and parents,
+            // both as the folder holding the package and as the package itself.
             for ancestor in self.urdf_dir.ancestors() {
                 candidates.push(ancestor.join(package).join(relative));
                 if ancestor.file_name().is_some_and(|n| n == package) {
@@ -342,13 +420,14 @@ impl MeshResolver {
                 .ok_or_else(|| Error::Mesh {
                     path: filename.to_string(),
                     reason: format!(
-                        "package '{package}' not found in the package paths ({}) or above the \
-                         description's folder",
+                        "package '{package}' with '{relative}' not found in the package paths \
+                         [{}] nor in or above the description's folder {}",
                         self.package_paths
                             .iter()
                             .map(|p| p.display().to_string())
                             .collect::<Vec<_>>()
-                            .join(", ")
+                            .join(", "),
+                        self.urdf_dir.display()
                     ),
                 });
         }
@@ -357,87 +436,155 @@ impl MeshResolver {
     }
 }
 
-/// Adds the collision shapes of description link `link`, whose pose in the body is `body_m_link`.
-fn add_description_link(
-    body: &mut Link,
-    link: &urdf_rs::Link,
-    body_m_link: &Isometry3<f64>,
-    meshes: &MeshResolver,
-) -> Result<()> {
-    body.merged_links.push(link.name.clone());
-    for (index, collision) in link.collision.iter().enumerate() {
-        let what = format!("link '{}' collision {index}", link.name);
-        let origin = pose(&collision.origin, &what, &link.name)?;
-        let invalid_size = |reason: String| Error::UrdfInvalid {
-            path: link.name.clone(),
-            reason: format!("{what}: {reason}"),
-        };
+/// Builds the bodies of the chain from the description.
+struct Builder<'a> {
+    tree: &'a Tree<'a>,
+    meshes: MeshResolver,
+    /// Names of the joints on the base–tip path.
+    on_chain: HashSet<&'a str>,
+}
+
+impl Builder<'_> {
+    /// Adds description link `name`, whose pose in the body is `body_m_link`, to `body`, then
+    /// every link fixed to it off the chain.
+    fn add_link(&self, body: &mut Link, name: &str, body_m_link: &Isometry3<f64>) -> Result<()> {
+        let link = self.tree.links[name];
+        body.merged_links.push(link.name.clone());
+        body.merged_link_frames.push(*body_m_link);
+        for (index, collision) in link.collision.iter().enumerate() {
+            let what = format!("link '{}' collision {index}", link.name);
+            let origin = pose(
+                &collision.origin,
+                &format!("{what} origin"),
+                self.tree.source,
+            )?;
+            let (shape, shape_m_parry) = self.shape(&collision.geometry, &what)?;
+            body.shapes.push(CollisionShape {
+                shape,
+                pose: body_m_link * origin * shape_m_parry,
+                source_link: link.name.clone(),
+            });
+        }
+        let fixed_off_chain = self
+            .tree
+            .child_joints
+            .get(name)
+            .into_iter()
+            .flatten()
+            .filter(|j| {
+                !self.on_chain.contains(j.name.as_str())
+                    && j.joint_type == urdf_rs::JointType::Fixed
+            });
+        for joint in fixed_off_chain {
+            let origin = pose(
+                &joint.origin,
+                &format!("joint '{}' origin", joint.name),
+                self.tree.source,
+            )?;
+            self.add_link(body, &joint.child.link, &(body_m_link * origin))?;
+        }
+        Ok(())
+    }
+
+    /// The parry shape of a URDF geometry and its pose in the geometry's frame.
+    fn shape(
+        &self,
+        geometry: &urdf_rs::Geometry,
+        what: &str,
+    ) -> Result<(SharedShape, Isometry3<f64>)> {
         let positive = |name: &str, v: f64| {
             if v.is_finite() && v > 0.0 {
                 Ok(v)
             } else {
-                Err(invalid_size(format!("{name} must be positive, got {v}")))
+                Err(self
+                    .tree
+                    .invalid(format!("{what}: {name} must be positive, got {v}")))
             }
         };
-        let shape = match &collision.geometry {
-            urdf_rs::Geometry::Sphere { radius } => SharedShape::ball(positive("radius", *radius)?),
+        let identity = Isometry3::identity();
+        Ok(match geometry {
+            urdf_rs::Geometry::Sphere { radius } => (
+                SharedShape::ball(positive("sphere radius", *radius)?),
+                identity,
+            ),
             urdf_rs::Geometry::Box { size } => {
                 let s = size.0;
-                SharedShape::cuboid(
-                    positive("size x", s[0])? / 2.0,
-                    positive("size y", s[1])? / 2.0,
-                    positive("size z", s[2])? / 2.0,
-                )
-            }
-            // URDF cylinders and capsules stand along their local z axis.
-            urdf_rs::Geometry::Cylinder { radius, length } => {
-                let cylinder = SharedShape::cylinder(
-                    positive("length", *length)? / 2.0,
-                    positive("radius", *radius)?,
+                let shape = SharedShape::cuboid(
+                    positive("box size x", s[0])? / 2.0,
+                    positive("box size y", s[1])? / 2.0,
+                    positive("box size z", s[2])? / 2.0,
                 );
-                with_z_up(cylinder, &origin, body_m_link, &link.name, body)?;
-                continue;
+                (shape, identity)
             }
-            urdf_rs::Geometry::Capsule { radius, length } => SharedShape::capsule_z(
-                positive("length", *length)? / 2.0,
-                positive("radius", *radius)?,
+            // parry's cylinder stands along its y axis, URDF's along z: turn y onto z.
+            urdf_rs::Geometry::Cylinder { radius, length } => (
+                SharedShape::cylinder(
+                    positive("cylinder length", *length)? / 2.0,
+                    positive("cylinder radius", *radius)?,
+                ),
+                Isometry3::rotation(Vector3::x() * std::f64::consts::FRAC_PI_2),
+            ),
+            // `length` is the capsule's cylindrical part, between the centres of its caps.
+            urdf_rs::Geometry::Capsule { radius, length } => (
+                SharedShape::capsule_z(
+                    positive("capsule length", *length)? / 2.0,
+                    positive("capsule radius", *radius)?,
+                ),
+                identity,
             ),
             urdf_rs::Geometry::Mesh { filename, scale } => {
-                let path = meshes.resolve(filename)?;
-                let scale = scale.as_ref().map_or([1.0; 3], |s| s.0);
-                let points = mesh::read_vertices(&path)?;
-                let scaled: Vec<Point3<f64>> = points
-                    .iter()
-                    .map(|p| Point3::new(p.x * scale[0], p.y * scale[1], p.z * scale[2]))
-                    .collect();
-                SharedShape::convex_hull(&scaled).ok_or_else(|| Error::Mesh {
-                    path: path.display().to_string(),
-                    reason: "its vertices span no volume (no convex hull)".into(),
-                })?
+                (self.mesh_hull(filename, scale.as_ref(), what)?, identity)
             }
-        };
-        body.shapes.push(CollisionShape {
-            shape,
-            pose: body_m_link * origin,
-            source_link: link.name.clone(),
-        });
+        })
     }
-    Ok(())
-}
 
-/// parry's cylinder stands along y; URDF's along z. Rotate it into place.
-fn with_z_up(
-    shape: SharedShape,
-    origin: &Isometry3<f64>,
-    body_m_link: &Isometry3<f64>,
-    link_name: &str,
-    body: &mut Link,
-) -> Result<()> {
-    let y_to_z = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2);
-    body.shapes.push(CollisionShape {
-        shape,
-        pose: body_m_link * origin * Isometry3::from_parts(Translation3::identity(), y_to_z),
-        source_link: link_name.to_string(),
-    });
-    Ok(())
+    /// The convex hull of a scaled mesh.
+    fn mesh_hull(
+        &self,
+        filename: &str,
+        scale: Option<&urdf_rs::Vec3>,
+        what: &str,
+    ) -> Result<SharedShape> {
+        let context = |e: Error| match e {
+            Error::Mesh { path, reason } => Error::Mesh {
+                path,
+                reason: format!("{reason} ({what}, '{filename}' in {})", self.tree.source),
+            },
+            other => other,
+        };
+        let path = self.meshes.resolve(filename).map_err(context)?;
+        let fail = |reason: String| {
+            context(Error::Mesh {
+                path: path.display().to_string(),
+                reason,
+            })
+        };
+        let scale = scale.map_or([1.0; 3], |s| s.0);
+        if scale.iter().any(|s| !s.is_finite() || *s == 0.0) {
+            return Err(fail(format!(
+                "scale must be finite and non-zero, got {scale:?}"
+            )));
+        }
+        let points = mesh::read_vertices(&path).map_err(context)?;
+        let mut scaled: Vec<Point3<f64>> = points
+            .iter()
+            .map(|p| Point3::new(p.x * scale[0], p.y * scale[1], p.z * scale[2]))
+            .collect();
+        // Triangle soups (STL) repeat every vertex several times; the hull needs each once.
+        scaled.sort_unstable_by(|a, b| {
+            a.coords
+                .as_slice()
+                .partial_cmp(b.coords.as_slice())
+                .unwrap_or(std::cmp::Ordering::Equal)
+        });
+        scaled.dedup();
+        // parry's hull can panic on some degenerate inputs: a bad mesh must be an error.
+        let hull = std::panic::catch_unwind(|| SharedShape::convex_hull(&scaled));
+        match hull {
+            Ok(Some(hull)) => Ok(hull),
+            Ok(None) | Err(_) => Err(fail(
+                "its vertices span no volume (no convex hull)".to_string(),
+            )),
+        }
+    }
 }
