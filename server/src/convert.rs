@@ -1,0 +1,668 @@
+//! Every conversion between the protobuf messages of `linkavoid.v1` and the core's types, in one
+//! place. Each conversion from a message names the field path of the first bad value, in the
+//! spelling of the `.proto` (`obstacles[3].sphere.radius`, `task.velocity.linear[1]`), so that
+//! the client can find it without knowing the core.
+//!
+//! Conversions from messages check shape (lengths, presence, enum values, finiteness) and leave
+//! the physical rules of the step (positive sizes, parameter ranges) to the core's own
+//! validation, which names the same paths.
+
+use linkavoid::dmp::{Coupling, Demonstration, Dmp, DmpParams, Movement, Rollout};
+use linkavoid::{
+    ActivePoint, AvoidanceMode, Error, JointKind, Obstacle, ObstacleShape, Params, Proximity,
+    RobotModel, Status, StepOutput, Task,
+};
+use linkavoid_proto::v1 as pb;
+use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
+
+type Result<T> = std::result::Result<T, Error>;
+
+/// Checks that `values` are finite, naming `field[i]` of the first that is not.
+fn all_finite(field: &str, values: &[f64]) -> Result<()> {
+    match values.iter().position(|v| !v.is_finite()) {
+        None => Ok(()),
+        Some(i) => Err(Error::invalid(
+            format!("{field}[{i}]"),
+            format!("must be finite, got {}", values[i]),
+        )),
+    }
+}
+
+/// A finite scalar.
+fn finite(field: &str, value: f64) -> Result<f64> {
+    if value.is_finite() {
+        Ok(value)
+    } else {
+        Err(Error::invalid(
+            field,
+            format!("must be finite, got {value}"),
+        ))
+    }
+}
+
+/// A 3-vector from exactly three finite values.
+pub fn vector3(field: &str, values: &[f64]) -> Result<Vector3<f64>> {
+    if values.len() != 3 {
+        return Err(Error::invalid(
+            field,
+            format!("must have 3 values [x, y, z], got {}", values.len()),
+        ));
+    }
+    all_finite(field, values)?;
+    Ok(Vector3::new(values[0], values[1], values[2]))
+}
+
+/// A 3-vector that may be left empty (then zero).
+fn optional_vector3(field: &str, values: &[f64]) -> Result<Vector3<f64>> {
+    if values.is_empty() {
+        Ok(Vector3::zeros())
+    } else {
+        vector3(field, values)
+    }
+}
+
+/// A pose from `position` [x, y, z] (empty: origin) and `orientation` [x, y, z, w] (empty:
+/// identity), the quaternion normalised.
+pub fn pose_from_proto(field: &str, msg: Option<&pb::Pose>) -> Result<Isometry3<f64>> {
+    let Some(msg) = msg else {
+        return Ok(Isometry3::identity());
+    };
+    let position = optional_vector3(&format!("{field}.position"), &msg.position)?;
+    let orientation_field = format!("{field}.orientation");
+    let rotation = match msg.orientation.as_slice() {
+        [] => UnitQuaternion::identity(),
+        values @ [x, y, z, w] => {
+            all_finite(&orientation_field, values)?;
+            let q = Quaternion::new(*w, *x, *y, *z);
+            let norm = q.norm();
+            if !(norm > 1e-9) || !norm.is_finite() {
+                return Err(Error::invalid(
+                    orientation_field,
+                    format!("must be a non-zero quaternion [x, y, z, w], got norm {norm}"),
+                ));
+            }
+            UnitQuaternion::from_quaternion(q)
+        }
+        values => {
+            return Err(Error::invalid(
+                orientation_field,
+                format!(
+                    "must have 4 values [x, y, z, w] or none, got {}",
+                    values.len()
+                ),
+            ))
+        }
+    };
+    Ok(Isometry3::from_parts(
+        Translation3::from(position),
+        rotation,
+    ))
+}
+
+/// One obstacle, `index` being its place in `obstacles` (for the field path).
+pub fn obstacle_from_proto(index: usize, msg: &pb::Obstacle) -> Result<Obstacle> {
+    use pb::obstacle::Shape;
+    let prefix = format!("obstacles[{index}]");
+    let shape = match &msg.shape {
+        None => {
+            return Err(Error::invalid(
+                format!("{prefix}.shape"),
+                "is required: one of sphere, box, capsule, cylinder, convex",
+            ))
+        }
+        Some(Shape::Sphere(s)) => ObstacleShape::Sphere {
+            radius: finite(&format!("{prefix}.sphere.radius"), s.radius)?,
+        },
+        Some(Shape::Box(b)) => ObstacleShape::Box {
+            half_extents: vector3(&format!("{prefix}.box.half_extents"), &b.half_extents)?,
+        },
+        Some(Shape::Capsule(c)) => ObstacleShape::Capsule {
+            half_length: finite(&format!("{prefix}.capsule.half_length"), c.half_length)?,
+            radius: finite(&format!("{prefix}.capsule.radius"), c.radius)?,
+        },
+        Some(Shape::Cylinder(c)) => ObstacleShape::Cylinder {
+            half_length: finite(&format!("{prefix}.cylinder.half_length"), c.half_length)?,
+            radius: finite(&format!("{prefix}.cylinder.radius"), c.radius)?,
+        },
+        Some(Shape::Convex(c)) => {
+            let field = format!("{prefix}.convex.points");
+            if c.points.len() % 3 != 0 {
+                return Err(Error::invalid(
+                    field,
+                    format!(
+                        "must hold [x, y, z] triples, got {} values (not a multiple of 3)",
+                        c.points.len()
+                    ),
+                ));
+            }
+            all_finite(&field, &c.points)?;
+            let points: Vec<Point3<f64>> = c
+                .points
+                .chunks_exact(3)
+                .map(|p| Point3::new(p[0], p[1], p[2]))
+                .collect();
+            ObstacleShape::convex_hull(&field, &points)?
+        }
+    };
+    // Box sizes are named by index here ([0], [1], [2]) since they travel as a vector.
+    if let ObstacleShape::Box { half_extents } = &shape {
+        for (i, v) in half_extents.iter().enumerate() {
+            if *v <= 0.0 {
+                return Err(Error::invalid(
+                    format!("{prefix}.box.half_extents[{i}]"),
+                    format!("must be positive, got {v}"),
+                ));
+            }
+        }
+    }
+    let obstacle = Obstacle {
+        shape,
+        pose: pose_from_proto(&format!("{prefix}.pose"), msg.pose.as_ref())?,
+        velocity: optional_vector3(&format!("{prefix}.velocity"), &msg.velocity)?,
+    };
+    obstacle.validate(index)?;
+    Ok(obstacle)
+}
+
+/// The task; it is required.
+pub fn task_from_proto(msg: Option<&pb::Task>) -> Result<Task> {
+    use pb::task::Kind;
+    match msg.and_then(|t| t.kind.as_ref()) {
+        None => Err(Error::invalid(
+            "task",
+            "is required: one of velocity (m/s) or goal (m)",
+        )),
+        Some(Kind::Velocity(v)) => Ok(Task::Velocity(vector3("task.velocity.linear", &v.linear)?)),
+        Some(Kind::Goal(g)) => Ok(Task::Goal(Point3::from(vector3(
+            "task.goal.position",
+            &g.position,
+        )?))),
+    }
+}
+
+/// `defaults` with the overrides of `msg` applied, then checked by the core.
+pub fn params_from_proto(msg: Option<&pb::Params>, defaults: &Params) -> Result<Params> {
+    let mut params = *defaults;
+    let Some(msg) = msg else {
+        return Ok(params);
+    };
+    let overrides: [(&str, Option<f64>, &mut f64); 12] = [
+        (
+            "influence_distance",
+            msg.influence_distance,
+            &mut params.influence_distance,
+        ),
+        ("link_gain", msg.link_gain, &mut params.link_gain),
+        ("link_rate", msg.link_rate, &mut params.link_rate),
+        (
+            "max_repulsion_speed",
+            msg.max_repulsion_speed,
+            &mut params.max_repulsion_speed,
+        ),
+        (
+            "critical_distance",
+            msg.critical_distance,
+            &mut params.critical_distance,
+        ),
+        (
+            "attractive_gain",
+            msg.attractive_gain,
+            &mut params.attractive_gain,
+        ),
+        (
+            "end_effector_repulsive_gain",
+            msg.end_effector_repulsive_gain,
+            &mut params.end_effector_repulsive_gain,
+        ),
+        (
+            "max_end_effector_speed",
+            msg.max_end_effector_speed,
+            &mut params.max_end_effector_speed,
+        ),
+        ("damping", msg.damping, &mut params.damping),
+        (
+            "singular_value_threshold",
+            msg.singular_value_threshold,
+            &mut params.singular_value_threshold,
+        ),
+        (
+            "velocity_limit_fraction",
+            msg.velocity_limit_fraction,
+            &mut params.velocity_limit_fraction,
+        ),
+        (
+            "position_limit_margin",
+            msg.position_limit_margin,
+            &mut params.position_limit_margin,
+        ),
+    ];
+    for (name, value, slot) in overrides {
+        if let Some(value) = value {
+            *slot = finite(&format!("params.{name}"), value)?;
+        }
+    }
+    params.mode = match pb::AvoidanceMode::try_from(msg.mode) {
+        Ok(pb::AvoidanceMode::Unspecified) => defaults.mode,
+        Ok(pb::AvoidanceMode::AllLinks) => AvoidanceMode::AllLinks,
+        Ok(pb::AvoidanceMode::ClosestPoint) => AvoidanceMode::ClosestPoint,
+        Err(_) => {
+            return Err(Error::invalid(
+                "params.mode",
+                format!(
+                    "unknown value {}; values are 1 (ALL_LINKS), 2 (CLOSEST_POINT)",
+                    msg.mode
+                ),
+            ))
+        }
+    };
+    params.validate()?;
+    Ok(params)
+}
+
+/// Every field of `params` set, as the robot description reports its defaults.
+pub fn params_to_proto(params: &Params) -> pb::Params {
+    pb::Params {
+        influence_distance: Some(params.influence_distance),
+        link_gain: Some(params.link_gain),
+        link_rate: Some(params.link_rate),
+        max_repulsion_speed: Some(params.max_repulsion_speed),
+        critical_distance: Some(params.critical_distance),
+        attractive_gain: Some(params.attractive_gain),
+        end_effector_repulsive_gain: Some(params.end_effector_repulsive_gain),
+        max_end_effector_speed: Some(params.max_end_effector_speed),
+        damping: Some(params.damping),
+        singular_value_threshold: Some(params.singular_value_threshold),
+        mode: match params.mode {
+            AvoidanceMode::AllLinks => pb::AvoidanceMode::AllLinks,
+            AvoidanceMode::ClosestPoint => pb::AvoidanceMode::ClosestPoint,
+        } as i32,
+        velocity_limit_fraction: Some(params.velocity_limit_fraction),
+        position_limit_margin: Some(params.position_limit_margin),
+    }
+}
+
+/// Joint positions: one finite value per joint of `model`, whose server name is `robot`.
+pub fn joint_positions(robot: &str, model: &RobotModel, q: &[f64]) -> Result<()> {
+    if q.len() != model.dof() {
+        return Err(Error::invalid(
+            "q",
+            format!("robot {robot} has {} joints, got {}", model.dof(), q.len()),
+        ));
+    }
+    all_finite("q", q)
+}
+
+fn status_to_proto(status: Status) -> pb::StepStatus {
+    match status {
+        Status::Tracking => pb::StepStatus::Tracking,
+        Status::Avoiding => pb::StepStatus::Avoiding,
+        Status::TaskSuspended => pb::StepStatus::TaskSuspended,
+        Status::Stuck => pb::StepStatus::Stuck,
+    }
+}
+
+fn proximity_to_proto(p: &Proximity, model: &RobotModel) -> pb::Proximity {
+    pb::Proximity {
+        link: p.link as u32,
+        link_name: model
+            .links
+            .get(p.link)
+            .map(|l| l.name.clone())
+            .unwrap_or_default(),
+        obstacle: p.obstacle as u32,
+        distance: p.distance,
+        point_on_link: p.point_on_link.coords.as_slice().to_vec(),
+        point_on_obstacle: p.point_on_obstacle.coords.as_slice().to_vec(),
+        normal: p.normal.as_slice().to_vec(),
+    }
+}
+
+fn active_point_to_proto(a: &ActivePoint, model: &RobotModel) -> pb::ActivePoint {
+    pb::ActivePoint {
+        proximity: Some(proximity_to_proto(&a.proximity, model)),
+        desired_velocity: a.desired_velocity.as_slice().to_vec(),
+        weight: a.weight,
+    }
+}
+
+/// The step's answer, every diagnostic included.
+pub fn step_output_to_proto(
+    out: StepOutput,
+    model: &RobotModel,
+) -> pb::ComputeJointVelocitiesResponse {
+    pb::ComputeJointVelocitiesResponse {
+        qdot: out.qdot,
+        status: status_to_proto(out.status) as i32,
+        min_distance: out
+            .min_distance
+            .as_ref()
+            .map(|p| proximity_to_proto(p, model)),
+        active_points: out
+            .active_points
+            .iter()
+            .map(|a| active_point_to_proto(a, model))
+            .collect(),
+        end_effector_velocity: out.end_effector_velocity.as_slice().to_vec(),
+        task_residual: out.task_residual,
+        velocity_scale: out.velocity_scale,
+        position_limited: out.position_limited,
+        task_damping: out.task_damping,
+        avoidance_damping: out.avoidance_damping,
+    }
+}
+
+fn pose_to_proto(pose: &Isometry3<f64>) -> pb::Pose {
+    let q = pose.rotation.quaternion();
+    pb::Pose {
+        position: pose.translation.vector.as_slice().to_vec(),
+        orientation: vec![q.i, q.j, q.k, q.w],
+    }
+}
+
+/// The description of a robot served under `name`.
+pub fn robot_to_proto(
+    name: &str,
+    model: &RobotModel,
+    defaults: &Params,
+    max_obstacles: usize,
+) -> pb::Robot {
+    pb::Robot {
+        name: name.to_string(),
+        description_name: model.name.clone(),
+        joints: model
+            .joints
+            .iter()
+            .map(|j| pb::JointInfo {
+                name: j.name.clone(),
+                kind: match j.kind {
+                    JointKind::Revolute => pb::JointKind::Revolute,
+                    JointKind::Continuous => pb::JointKind::Continuous,
+                    JointKind::Prismatic => pb::JointKind::Prismatic,
+                } as i32,
+                lower: j.limits.lower,
+                upper: j.limits.upper,
+                velocity: j.limits.velocity,
+                axis: j.axis.as_slice().to_vec(),
+            })
+            .collect(),
+        links: model
+            .links
+            .iter()
+            .map(|l| pb::LinkInfo {
+                name: l.name.clone(),
+                merged_links: l.merged_links.clone(),
+                collision_shapes: l.shapes.len() as u32,
+            })
+            .collect(),
+        end_effector: Some(pb::EndEffectorInfo {
+            name: model.end_effector.name.clone(),
+            link: model.end_effector.link as u32,
+            offset: Some(pose_to_proto(&model.end_effector.offset)),
+        }),
+        default_params: Some(params_to_proto(defaults)),
+        max_obstacles: max_obstacles.min(u32::MAX as usize) as u32,
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// DMP
+
+/// Prefixes the field path of a core error (`weights.x` becomes `dmp.weights.x`), for errors
+/// the core names relative to a sub-message.
+fn under(prefix: &str, err: Error) -> Error {
+    match err {
+        Error::InvalidInput { field, reason } => Error::InvalidInput {
+            field: format!("{prefix}{field}"),
+            reason,
+        },
+        Error::WrongLength {
+            field,
+            expected,
+            got,
+        } => Error::WrongLength {
+            field: format!("{prefix}{field}"),
+            expected,
+            got,
+        },
+        other => other,
+    }
+}
+
+/// DMP parameters: the core's defaults with the fields `msg` sets.
+pub fn dmp_params_from_proto(msg: Option<&pb::DmpParams>) -> Result<DmpParams> {
+    let mut params = DmpParams::default();
+    let Some(msg) = msg else {
+        return Ok(params);
+    };
+    if msg.n_basis != 0 {
+        params.n_basis = msg.n_basis as usize;
+    }
+    if let Some(alpha_z) = msg.alpha_z {
+        params.alpha_z = alpha_z;
+        // beta_z follows alpha_z (critical damping) unless given too.
+        params.beta_z = alpha_z / 4.0;
+    }
+    if let Some(beta_z) = msg.beta_z {
+        params.beta_z = beta_z;
+    }
+    if let Some(alpha_x) = msg.alpha_x {
+        params.alpha_x = alpha_x;
+    }
+    if let Some(min_amplitude) = msg.min_amplitude {
+        params.min_amplitude = min_amplitude;
+    }
+    params.validate()?;
+    Ok(params)
+}
+
+/// Every field set.
+pub fn dmp_params_to_proto(params: &DmpParams) -> pb::DmpParams {
+    pb::DmpParams {
+        n_basis: params.n_basis.min(u32::MAX as usize) as u32,
+        alpha_z: Some(params.alpha_z),
+        beta_z: Some(params.beta_z),
+        alpha_x: Some(params.alpha_x),
+        min_amplitude: Some(params.min_amplitude),
+    }
+}
+
+/// Flattened [x0, y0, z0, x1, ...] points.
+fn points(field: &str, values: &[f64]) -> Result<Vec<Point3<f64>>> {
+    if values.len() % 3 != 0 {
+        return Err(Error::invalid(
+            field,
+            format!(
+                "must hold [x, y, z] triples, got {} values (not a multiple of 3)",
+                values.len()
+            ),
+        ));
+    }
+    all_finite(field, values)?;
+    Ok(values
+        .chunks_exact(3)
+        .map(|p| Point3::new(p[0], p[1], p[2]))
+        .collect())
+}
+
+fn flatten<'a>(vectors: impl Iterator<Item = &'a Vector3<f64>>) -> Vec<f64> {
+    vectors.flat_map(|v| [v.x, v.y, v.z]).collect()
+}
+
+/// One demonstration, named `demonstrations[index]`; the core checks times and counts.
+pub fn demonstration_from_proto(index: usize, msg: &pb::Demonstration) -> Result<Demonstration> {
+    let prefix = format!("demonstrations[{index}]");
+    let positions = points(&format!("{prefix}.positions"), &msg.positions)?;
+    if positions.len() != msg.times.len() {
+        return Err(Error::invalid(
+            format!("{prefix}.positions"),
+            format!(
+                "must hold 3 values per time: {} times, {} values",
+                msg.times.len(),
+                msg.positions.len()
+            ),
+        ));
+    }
+    Ok(Demonstration::new(msg.times.clone(), positions))
+}
+
+/// A movement, named under `field`.
+pub fn movement_from_proto(field: &str, msg: &pb::Movement) -> Result<Movement> {
+    let start = vector3(&format!("{field}.start"), &msg.start)?;
+    let goal = vector3(&format!("{field}.goal"), &msg.goal)?;
+    let tau = finite(&format!("{field}.tau"), msg.tau)?;
+    if tau <= 0.0 {
+        return Err(Error::invalid(
+            format!("{field}.tau"),
+            format!("must be positive, got {tau}"),
+        ));
+    }
+    Ok(Movement::new(Point3::from(start), Point3::from(goal), tau))
+}
+
+fn movement_to_proto(movement: &Movement) -> pb::Movement {
+    pb::Movement {
+        start: movement.start.coords.as_slice().to_vec(),
+        goal: movement.goal.coords.as_slice().to_vec(),
+        tau: movement.tau,
+    }
+}
+
+/// The DMP a client sent back (`dmp.*`).
+pub fn dmp_from_proto(msg: Option<&pb::Dmp>) -> Result<Dmp> {
+    let msg = msg.ok_or_else(|| Error::invalid("dmp", "is required: the DMP FitDmp returned"))?;
+    let params = dmp_params_from_proto(msg.params.as_ref()).map_err(|e| under("dmp.", e))?;
+    let weights = msg.weights.clone().unwrap_or_default();
+    let demonstration = movement_from_proto(
+        "dmp.demonstration",
+        msg.demonstration.as_ref().ok_or_else(|| {
+            Error::invalid(
+                "dmp.demonstration",
+                "is required: the demonstrated movement",
+            )
+        })?,
+    )?;
+    Dmp::from_weights(&params, [weights.x, weights.y, weights.z], demonstration)
+        .map_err(|e| under("dmp.", e))
+}
+
+/// A fitted DMP, for the client to keep.
+pub fn dmp_to_proto(dmp: &Dmp) -> pb::Dmp {
+    let [x, y, z] = dmp.weights().clone();
+    pb::Dmp {
+        params: Some(dmp_params_to_proto(dmp.params())),
+        weights: Some(pb::DmpWeights { x, y, z }),
+        demonstration: Some(movement_to_proto(dmp.demonstration())),
+        centers: dmp.centers().to_vec(),
+        widths: dmp.widths().to_vec(),
+    }
+}
+
+/// The coupling term; no kind set is none. Unset gains take the core's defaults.
+pub fn coupling_from_proto(msg: Option<&pb::Coupling>) -> Result<Coupling> {
+    use pb::coupling::Kind;
+    let coupling = match msg.and_then(|c| c.kind.as_ref()) {
+        None => Coupling::None,
+        Some(Kind::DynamicPotential(p)) => {
+            let (lambda, beta) = match Coupling::dynamic_potential() {
+                Coupling::DynamicPotential { lambda, beta } => (lambda, beta),
+                _ => (0.0, 1.0),
+            };
+            Coupling::DynamicPotential {
+                lambda: p.lambda.unwrap_or(lambda),
+                beta: p.beta.unwrap_or(beta),
+            }
+        }
+        Some(Kind::SteeringAngle(p)) => {
+            let (gamma, beta) = match Coupling::steering_angle() {
+                Coupling::SteeringAngle { gamma, beta } => (gamma, beta),
+                _ => (0.0, 0.0),
+            };
+            Coupling::SteeringAngle {
+                gamma: p.gamma.unwrap_or(gamma),
+                beta: p.beta.unwrap_or(beta),
+            }
+        }
+    };
+    coupling.validate()?;
+    Ok(coupling)
+}
+
+/// The generated path.
+pub fn rollout_to_proto(rollout: Rollout) -> pb::RolloutDmpResponse {
+    pb::RolloutDmpResponse {
+        positions: flatten(rollout.positions.iter().map(|p| &p.coords)),
+        velocities: flatten(rollout.velocities.iter()),
+        accelerations: flatten(rollout.accelerations.iter()),
+        times: rollout.times,
+        phase: rollout.phase,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn vector_of_wrong_length_names_the_field() {
+        let err = vector3("task.velocity.linear", &[1.0, 2.0]).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "task.velocity.linear: must have 3 values [x, y, z], got 2"
+        );
+    }
+
+    #[test]
+    fn non_finite_element_is_named_by_index() {
+        let err = vector3("v", &[1.0, f64::NAN, 2.0]).unwrap_err();
+        assert_eq!(err.field(), Some("v[1]"));
+    }
+
+    #[test]
+    fn quaternion_is_normalised_and_ordered_xyzw() {
+        let pose = pose_from_proto(
+            "p",
+            Some(&pb::Pose {
+                position: vec![1.0, 2.0, 3.0],
+                orientation: vec![0.0, 0.0, 2.0, 0.0],
+            }),
+        )
+        .unwrap();
+        // [0, 0, 1, 0] in xyzw is a half turn about z.
+        let x = pose.rotation * Vector3::x();
+        assert!((x - Vector3::new(-1.0, 0.0, 0.0)).norm() < 1e-12);
+        assert_eq!(pose.translation.vector, Vector3::new(1.0, 2.0, 3.0));
+    }
+
+    #[test]
+    fn zero_quaternion_is_refused() {
+        let err = pose_from_proto(
+            "obstacles[0].pose",
+            Some(&pb::Pose {
+                position: vec![],
+                orientation: vec![0.0; 4],
+            }),
+        )
+        .unwrap_err();
+        assert_eq!(err.field(), Some("obstacles[0].pose.orientation"));
+    }
+
+    #[test]
+    fn params_overrides_apply_and_unset_fields_keep_defaults() {
+        let defaults = Params::default();
+        let msg = pb::Params {
+            influence_distance: Some(0.3),
+            ..Default::default()
+        };
+        let params = params_from_proto(Some(&msg), &defaults).unwrap();
+        assert_eq!(params.influence_distance, 0.3);
+        assert_eq!(params.damping, defaults.damping);
+        assert_eq!(params.mode, defaults.mode);
+    }
+
+    #[test]
+    fn params_round_trip_through_the_description() {
+        let defaults = Params::default();
+        let msg = params_to_proto(&defaults);
+        assert_eq!(params_from_proto(Some(&msg), &defaults).unwrap(), defaults);
+    }
+}

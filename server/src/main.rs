@@ -1,0 +1,207 @@
+//! `linkavoid-server`: the linkavoid gRPC service on the command line.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use clap::Parser;
+use linkavoid_server::{Config, Limits, TlsPem, DEFAULT_ADDRESS, IIWA14_NAME};
+
+/// Serves linkavoid.v1.LinkAvoidance: the joint velocities of the null-space link avoidance
+/// step (eq. 26) for a joint state, obstacles and an end-effector task, one call at a time or
+/// as a bidirectional stream for control loops. Also serves the standard gRPC health service
+/// and server reflection, so `grpcurl` works with no .proto at hand.
+///
+/// Logs go to stderr; set RUST_LOG (e.g. RUST_LOG=linkavoid_server=debug) for more. SIGINT or
+/// SIGTERM stops the server after open calls finish (up to --shutdown-grace).
+#[derive(Debug, Parser)]
+#[command(name = "linkavoid-server", version, about, long_about)]
+struct Cli {
+    /// Address to listen on. The default is loopback only; listening on other interfaces
+    /// (e.g. 0.0.0.0:50051) exposes the service to the network, use TLS then.
+    #[arg(long, default_value = DEFAULT_ADDRESS)]
+    listen: SocketAddr,
+
+    /// A robot to serve, as NAME=path/to/robot.urdf (repeatable). The shipped KUKA LBR iiwa 14
+    /// is always served as "iiwa14" (its description is built in) unless a --robot gives that
+    /// name another file.
+    #[arg(long = "robot", value_name = "NAME=URDF", value_parser = parse_robot)]
+    robots: Vec<(String, PathBuf)>,
+
+    /// Do not serve the built-in iiwa14 (then at least one --robot is needed).
+    #[arg(long)]
+    no_default_robot: bool,
+
+    /// Server certificate chain (PEM) to serve TLS; needs --tls-key.
+    #[arg(long, value_name = "PEM", requires = "tls_key")]
+    tls_cert: Option<PathBuf>,
+
+    /// Server private key (PEM); needs --tls-cert.
+    #[arg(long, value_name = "PEM", requires = "tls_cert")]
+    tls_key: Option<PathBuf>,
+
+    /// CA certificate (PEM) for mutual TLS: clients must present a certificate it signed.
+    /// Needs --tls-cert and --tls-key.
+    #[arg(long, value_name = "PEM", requires = "tls_cert")]
+    tls_client_ca: Option<PathBuf>,
+
+    /// Largest request or response message, bytes; larger ones get RESOURCE_EXHAUSTED.
+    #[arg(long, default_value_t = Limits::default().max_message_bytes)]
+    max_message_bytes: usize,
+
+    /// Most obstacles in one request; more get RESOURCE_EXHAUSTED.
+    #[arg(long, default_value_t = Limits::default().max_obstacles)]
+    max_obstacles: usize,
+
+    /// Most unary calls in flight plus open streams, over all clients; past it calls get
+    /// RESOURCE_EXHAUSTED.
+    #[arg(long, default_value_t = Limits::default().max_concurrent_requests)]
+    max_concurrent_requests: usize,
+
+    /// Most calls open at once on one HTTP/2 connection (further ones wait).
+    #[arg(long, default_value_t = Limits::default().max_streams_per_connection)]
+    max_streams_per_connection: u32,
+
+    /// Most samples in a DMP fit or rollout; more get RESOURCE_EXHAUSTED.
+    #[arg(long, default_value_t = Limits::default().max_dmp_samples)]
+    max_dmp_samples: usize,
+
+    /// Longest a call may run, seconds, when the client sets no shorter deadline
+    /// (DEADLINE_EXCEEDED past it). A client's deadline (grpc-timeout) is always honoured.
+    #[arg(long, default_value_t = Limits::default().request_timeout.as_secs_f64())]
+    request_timeout: f64,
+
+    /// Seconds open calls (streams) may go on after SIGINT/SIGTERM before they are cut.
+    #[arg(long, default_value_t = 5.0)]
+    shutdown_grace: f64,
+
+    /// Also serve linkavoid.v1.Echo, a no-op with the same messages (for benchmarks only).
+    #[arg(long)]
+    enable_echo: bool,
+}
+
+fn parse_robot(text: &str) -> Result<(String, PathBuf), String> {
+    match text.split_once('=') {
+        Some((name, path)) if !name.is_empty() && !path.is_empty() => {
+            Ok((name.to_string(), PathBuf::from(path)))
+        }
+        _ => Err(format!("expected NAME=path/to/robot.urdf, got '{text}'")),
+    }
+}
+
+fn seconds(name: &str, value: f64) -> Result<Duration, String> {
+    Duration::try_from_secs_f64(value).map_err(|_| format!("--{name}: not a duration: {value}"))
+}
+
+fn read(path: &PathBuf, what: &str) -> Result<Vec<u8>, String> {
+    std::fs::read(path).map_err(|e| format!("{what} {}: {e}", path.display()))
+}
+
+fn config(cli: &Cli) -> Result<Config, String> {
+    let mut config = Config::new();
+    if !cli.no_default_robot {
+        let model = linkavoid_server::iiwa14().map_err(|e| format!("built-in iiwa14: {e}"))?;
+        config = config.with_robot(IIWA14_NAME, model);
+    }
+    for (name, model) in linkavoid_server::load_robots(&cli.robots).map_err(|e| e.to_string())? {
+        config = config.with_robot(name, model);
+    }
+    if config.robots.is_empty() {
+        return Err("no robot to serve: give --robot NAME=file.urdf".into());
+    }
+    config.limits = Limits {
+        max_message_bytes: cli.max_message_bytes,
+        max_obstacles: cli.max_obstacles,
+        max_concurrent_requests: cli.max_concurrent_requests,
+        max_streams_per_connection: cli.max_streams_per_connection,
+        max_dmp_samples: cli.max_dmp_samples,
+        request_timeout: seconds("request-timeout", cli.request_timeout)?,
+    };
+    config.shutdown_grace = seconds("shutdown-grace", cli.shutdown_grace)?;
+    config.enable_echo = cli.enable_echo;
+    if let (Some(cert), Some(key)) = (&cli.tls_cert, &cli.tls_key) {
+        config.tls = Some(TlsPem {
+            cert: read(cert, "--tls-cert")?,
+            key: read(key, "--tls-key")?,
+            client_ca: cli
+                .tls_client_ca
+                .as_ref()
+                .map(|ca| read(ca, "--tls-client-ca"))
+                .transpose()?,
+        });
+    }
+    Ok(config)
+}
+
+/// Completes on SIGINT or SIGTERM.
+async fn shutdown_signal() {
+    let interrupt = tokio::signal::ctrl_c();
+    #[cfg(unix)]
+    {
+        let mut terminate =
+            match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+                Ok(s) => s,
+                Err(e) => {
+                    tracing::warn!(%e, "cannot listen for SIGTERM; SIGINT only");
+                    let _ = interrupt.await;
+                    return;
+                }
+            };
+        tokio::select! {
+            _ = interrupt => tracing::info!("SIGINT"),
+            _ = terminate.recv() => tracing::info!("SIGTERM"),
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = interrupt.await;
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let config = match config(&cli) {
+        Ok(c) => c,
+        Err(e) => {
+            tracing::error!("{e}");
+            return ExitCode::from(2);
+        }
+    };
+    let runtime = match tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+    {
+        Ok(r) => r,
+        Err(e) => {
+            tracing::error!("cannot start the runtime: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let result = runtime.block_on(async {
+        let listener = tokio::net::TcpListener::bind(cli.listen)
+            .await
+            .map_err(|e| format!("cannot listen on {}: {e}", cli.listen))?;
+        let address = listener.local_addr().map_err(|e| e.to_string())?;
+        // One line on stdout with the bound address, so a parent process (a test, a script)
+        // that asked for port 0 learns the port.
+        println!("listening on {address}");
+        linkavoid_server::serve(listener, config, shutdown_signal())
+            .await
+            .map_err(|e| e.to_string())
+    });
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("{e}");
+            ExitCode::FAILURE
+        }
+    }
+}

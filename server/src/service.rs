@@ -1,0 +1,370 @@
+//! The gRPC handlers: look the robot up, convert, call the core, convert back.
+
+use std::collections::BTreeMap;
+use std::pin::Pin;
+use std::sync::Arc;
+
+use linkavoid::dmp::{Dmp, SphereObstacle};
+use linkavoid::{StepData, StepInput};
+use linkavoid_proto::v1 as pb;
+use linkavoid_proto::v1::echo_server::Echo;
+use linkavoid_proto::v1::link_avoidance_server::LinkAvoidance;
+use tokio::sync::{OwnedSemaphorePermit, Semaphore};
+use tokio_stream::{Stream, StreamExt};
+use tonic::{Request, Response, Status, Streaming};
+
+use crate::convert;
+use crate::status::{map_transport_status, ServiceError};
+use crate::{Limits, RobotEntry};
+
+type ResponseStream =
+    Pin<Box<dyn Stream<Item = Result<pb::StreamJointVelocitiesResponse, Status>> + Send>>;
+
+/// `linkavoid.v1.LinkAvoidance`: shares the robot models, holds no session state.
+#[derive(Debug, Clone)]
+pub struct LinkAvoidanceService {
+    inner: Arc<Inner>,
+}
+
+#[derive(Debug)]
+struct Inner {
+    robots: BTreeMap<String, Arc<RobotEntry>>,
+    known: String,
+    limits: Limits,
+    slots: Arc<Semaphore>,
+}
+
+/// Scratch of the step, kept by a stream across its messages (never state: each step starts
+/// fresh) and made anew for each unary call.
+struct Scratch {
+    robot: Arc<RobotEntry>,
+    data: StepData,
+}
+
+impl LinkAvoidanceService {
+    /// A service over `robots` with `limits`.
+    pub fn new(robots: BTreeMap<String, Arc<RobotEntry>>, limits: Limits) -> Self {
+        let known = robots.keys().cloned().collect::<Vec<_>>().join(", ");
+        Self {
+            inner: Arc::new(Inner {
+                robots,
+                known,
+                limits,
+                slots: Arc::new(Semaphore::new(limits.max_concurrent_requests)),
+            }),
+        }
+    }
+
+    fn robot(&self, field: &'static str, name: &str) -> Result<&Arc<RobotEntry>, ServiceError> {
+        self.inner
+            .robots
+            .get(name)
+            .ok_or_else(|| ServiceError::UnknownRobot {
+                field,
+                name: name.to_string(),
+                known: self.inner.known.clone(),
+            })
+    }
+
+    fn slot(&self) -> Result<OwnedSemaphorePermit, ServiceError> {
+        self.inner
+            .slots
+            .clone()
+            .try_acquire_owned()
+            .map_err(|_| ServiceError::Busy {
+                limit: self.inner.limits.max_concurrent_requests,
+            })
+    }
+
+    /// One step: the whole of `ComputeJointVelocities`, shared by the unary call and the stream.
+    fn compute(
+        &self,
+        request: &pb::ComputeJointVelocitiesRequest,
+        scratch: &mut Option<Scratch>,
+    ) -> Result<pb::ComputeJointVelocitiesResponse, ServiceError> {
+        let robot = self.robot("robot", &request.robot)?;
+        let limit = self.inner.limits.max_obstacles;
+        if request.obstacles.len() > limit {
+            return Err(ServiceError::TooManyObstacles {
+                got: request.obstacles.len(),
+                limit,
+            });
+        }
+        convert::joint_positions(&robot.name, &robot.model, &request.q)?;
+        let task = convert::task_from_proto(request.task.as_ref())?;
+        let obstacles = request
+            .obstacles
+            .iter()
+            .enumerate()
+            .map(|(i, o)| convert::obstacle_from_proto(i, o))
+            .collect::<Result<Vec<_>, _>>()?;
+        let params = convert::params_from_proto(request.params.as_ref(), &robot.defaults)?;
+
+        let scratch = match scratch {
+            Some(s) if Arc::ptr_eq(&s.robot, robot) => s,
+            _ => scratch.insert(Scratch {
+                robot: robot.clone(),
+                data: StepData::new(&robot.model),
+            }),
+        };
+        let input = StepInput {
+            q: &request.q,
+            obstacles: &obstacles,
+            task,
+            params: &params,
+        };
+        let output = linkavoid::step(&robot.model, &mut scratch.data, &input)?;
+        Ok(convert::step_output_to_proto(output, &robot.model))
+    }
+}
+
+fn log_refusal(rpc: &str, err: &ServiceError) {
+    tracing::debug!(rpc, code = ?err.code(), %err, "request refused");
+}
+
+#[tonic::async_trait]
+impl LinkAvoidance for LinkAvoidanceService {
+    async fn compute_joint_velocities(
+        &self,
+        request: Request<pb::ComputeJointVelocitiesRequest>,
+    ) -> Result<Response<pb::ComputeJointVelocitiesResponse>, Status> {
+        let _slot = self.slot()?;
+        let mut scratch = None;
+        self.compute(request.get_ref(), &mut scratch)
+            .map(Response::new)
+            .map_err(|e| {
+                log_refusal("ComputeJointVelocities", &e);
+                e.into()
+            })
+    }
+
+    type StreamJointVelocitiesStream = ResponseStream;
+
+    async fn stream_joint_velocities(
+        &self,
+        request: Request<Streaming<pb::StreamJointVelocitiesRequest>>,
+    ) -> Result<Response<Self::StreamJointVelocitiesStream>, Status> {
+        // The stream holds one slot for its lifetime: it serves one message at a time.
+        let slot = self.slot()?;
+        let service = self.clone();
+        let mut scratch: Option<Scratch> = None;
+        let inbound = request.into_inner();
+        // Mapping the inbound stream keeps order and backpressure with no task or channel: each
+        // response is computed when the transport asks for the next one.
+        let outbound = inbound.map(move |message| {
+            let _slot = &slot;
+            let message = message.map_err(map_transport_status)?;
+            let sequence = message.sequence;
+            let result = match &message.request {
+                None => Err(ServiceError::from(linkavoid::Error::invalid(
+                    "request",
+                    "is required",
+                ))),
+                Some(request) => service.compute(request, &mut scratch),
+            };
+            let result = match result {
+                Ok(response) => pb::stream_joint_velocities_response::Result::Response(response),
+                Err(err) => {
+                    log_refusal("StreamJointVelocities", &err);
+                    pb::stream_joint_velocities_response::Result::Error(pb::StreamError {
+                        code: err.code() as i32,
+                        message: err.to_string(),
+                    })
+                }
+            };
+            Ok(pb::StreamJointVelocitiesResponse {
+                sequence,
+                result: Some(result),
+            })
+        });
+        Ok(Response::new(Box::pin(outbound)))
+    }
+
+    async fn list_robots(
+        &self,
+        _request: Request<pb::ListRobotsRequest>,
+    ) -> Result<Response<pb::ListRobotsResponse>, Status> {
+        let robots = self
+            .inner
+            .robots
+            .values()
+            .map(|r| self.describe(r))
+            .collect();
+        Ok(Response::new(pb::ListRobotsResponse { robots }))
+    }
+
+    async fn get_robot(
+        &self,
+        request: Request<pb::GetRobotRequest>,
+    ) -> Result<Response<pb::Robot>, Status> {
+        let robot = self.robot("name", &request.get_ref().name)?;
+        Ok(Response::new(self.describe(robot)))
+    }
+
+    async fn fit_dmp(
+        &self,
+        request: Request<pb::FitDmpRequest>,
+    ) -> Result<Response<pb::FitDmpResponse>, Status> {
+        let _slot = self.slot()?;
+        self.fit_dmp_now(request.get_ref())
+            .map(Response::new)
+            .map_err(|e| {
+                log_refusal("FitDmp", &e);
+                e.into()
+            })
+    }
+
+    async fn rollout_dmp(
+        &self,
+        request: Request<pb::RolloutDmpRequest>,
+    ) -> Result<Response<pb::RolloutDmpResponse>, Status> {
+        let _slot = self.slot()?;
+        self.rollout_dmp_now(request.get_ref())
+            .map(Response::new)
+            .map_err(|e| {
+                log_refusal("RolloutDmp", &e);
+                e.into()
+            })
+    }
+}
+
+impl LinkAvoidanceService {
+    fn fit_dmp_now(&self, request: &pb::FitDmpRequest) -> Result<pb::FitDmpResponse, ServiceError> {
+        let limit = self.inner.limits.max_dmp_samples;
+        let samples: usize = request.demonstrations.iter().map(|d| d.times.len()).sum();
+        if samples > limit {
+            return Err(ServiceError::TooLarge {
+                field: "demonstrations".into(),
+                got: samples,
+                limit,
+            });
+        }
+        let demonstrations = request
+            .demonstrations
+            .iter()
+            .enumerate()
+            .map(|(i, d)| convert::demonstration_from_proto(i, d))
+            .collect::<Result<Vec<_>, _>>()?;
+        let params = convert::dmp_params_from_proto(request.params.as_ref())?;
+        let dmp = Dmp::fit_many(&demonstrations, &params)?;
+        Ok(pb::FitDmpResponse {
+            dmp: Some(convert::dmp_to_proto(&dmp)),
+        })
+    }
+
+    fn rollout_dmp_now(
+        &self,
+        request: &pb::RolloutDmpRequest,
+    ) -> Result<pb::RolloutDmpResponse, ServiceError> {
+        let limits = &self.inner.limits;
+        if request.obstacles.len() > limits.max_obstacles {
+            return Err(ServiceError::TooManyObstacles {
+                got: request.obstacles.len(),
+                limit: limits.max_obstacles,
+            });
+        }
+        let dmp = convert::dmp_from_proto(request.dmp.as_ref())?;
+        let movement = match &request.movement {
+            Some(m) => convert::movement_from_proto("movement", m)?,
+            None => *dmp.demonstration(),
+        };
+        let coupling = convert::coupling_from_proto(request.coupling.as_ref())?;
+        let obstacles = request
+            .obstacles
+            .iter()
+            .enumerate()
+            .map(|(i, o)| {
+                convert::obstacle_from_proto(i, o).map(|o| SphereObstacle::from_obstacle(&o))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let dt = request.dt;
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(
+                linkavoid::Error::invalid("dt", format!("must be positive, got {dt}")).into(),
+            );
+        }
+        let steps = if request.steps == 0 {
+            // ceil(tau / dt), computed in f64 and bounded before the cast.
+            (movement.tau / dt).ceil().min(usize::MAX as f64) as usize
+        } else {
+            request.steps as usize
+        };
+        if steps >= limits.max_dmp_samples {
+            return Err(ServiceError::TooLarge {
+                field: "steps".into(),
+                got: steps,
+                limit: limits.max_dmp_samples.saturating_sub(1),
+            });
+        }
+        let rollout = dmp.rollout(&movement, &coupling, &obstacles, dt, steps)?;
+        Ok(convert::rollout_to_proto(rollout))
+    }
+
+    fn describe(&self, robot: &RobotEntry) -> pb::Robot {
+        convert::robot_to_proto(
+            &robot.name,
+            &robot.model,
+            &robot.defaults,
+            self.inner.limits.max_obstacles,
+        )
+    }
+}
+
+/// `linkavoid.v1.Echo`: answers without computing, to measure what gRPC itself costs.
+#[derive(Debug, Clone, Default)]
+pub struct EchoService {
+    canned: Option<Arc<pb::ComputeJointVelocitiesResponse>>,
+}
+
+impl EchoService {
+    /// Answers every call with `response` (a benchmark passes a real step's answer, so that
+    /// both directions carry messages of the step's size).
+    pub fn with_response(response: pb::ComputeJointVelocitiesResponse) -> Self {
+        Self {
+            canned: Some(Arc::new(response)),
+        }
+    }
+
+    fn answer(
+        &self,
+        request: &pb::ComputeJointVelocitiesRequest,
+    ) -> pb::ComputeJointVelocitiesResponse {
+        match &self.canned {
+            Some(r) => (**r).clone(),
+            None => pb::ComputeJointVelocitiesResponse {
+                qdot: vec![0.0; request.q.len()],
+                ..Default::default()
+            },
+        }
+    }
+}
+
+#[tonic::async_trait]
+impl Echo for EchoService {
+    async fn compute_joint_velocities(
+        &self,
+        request: Request<pb::ComputeJointVelocitiesRequest>,
+    ) -> Result<Response<pb::ComputeJointVelocitiesResponse>, Status> {
+        Ok(Response::new(self.answer(request.get_ref())))
+    }
+
+    type StreamJointVelocitiesStream = ResponseStream;
+
+    async fn stream_joint_velocities(
+        &self,
+        request: Request<Streaming<pb::StreamJointVelocitiesRequest>>,
+    ) -> Result<Response<Self::StreamJointVelocitiesStream>, Status> {
+        let echo = self.clone();
+        let outbound = request.into_inner().map(move |message| {
+            let message = message.map_err(map_transport_status)?;
+            let response = echo.answer(&message.request.unwrap_or_default());
+            Ok(pb::StreamJointVelocitiesResponse {
+                sequence: message.sequence,
+                result: Some(pb::stream_joint_velocities_response::Result::Response(
+                    response,
+                )),
+            })
+        });
+        Ok(Response::new(Box::pin(outbound)))
+    }
+}
