@@ -47,6 +47,36 @@ pub fn read_vertices(path: &Path) -> Result<Vec<Point3<f64>>> {
     Ok(points)
 }
 
+/// Whether `points` span a volume: not all (nearly) on one plane, relative to their extent.
+///
+/// # Behavior
+/// Takes the point farthest from the first, then the one farthest from the line through
+/// those two, then the one farthest from their plane; the points span a volume when that last
+/// distance exceeds `1e-9` times the extent. Fewer than four points span none.
+pub fn spans_volume(points: &[Point3<f64>]) -> bool {
+    let Some(first) = points.first() else {
+        return false;
+    };
+    let farthest = |score: &dyn Fn(&Point3<f64>) -> f64| {
+        points
+            .iter()
+            .map(|p| (score(p), *p))
+            .fold((0.0, *first), |best, c| if c.0 > best.0 { c } else { best })
+    };
+    let (extent, second) = farthest(&|p| (p - first).norm());
+    if !(extent > 0.0) {
+        return false;
+    }
+    let direction = (second - first) / extent;
+    let (_, third) = farthest(&|p| (p - first).cross(&direction).norm());
+    let normal = (second - first).cross(&(third - first));
+    let Some(normal) = nalgebra::Unit::try_new(normal, extent * extent * 1e-18) else {
+        return false;
+    };
+    let (height, _) = farthest(&|p| (p - first).dot(&normal).abs());
+    height > 1e-9 * extent
+}
+
 fn read_obj(bytes: &[u8]) -> std::result::Result<Vec<Point3<f64>>, String> {
     let text = std::str::from_utf8(bytes).map_err(|e| format!("not UTF-8 text: {e}"))?;
     let mut points = Vec::new();

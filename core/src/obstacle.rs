@@ -40,9 +40,16 @@ impl ObstacleShape {
                 ),
             ));
         }
-        ConvexPolyhedron::from_convex_hull(points)
+        let no_volume = || Error::invalid(field, "the points span no volume (all on a plane)");
+        if !crate::mesh::spans_volume(points) {
+            return Err(no_volume());
+        }
+        // parry's hull can panic on some degenerate inputs: bad input must be an error.
+        std::panic::catch_unwind(|| ConvexPolyhedron::from_convex_hull(points))
+            .ok()
+            .flatten()
             .map(ObstacleShape::ConvexHull)
-            .ok_or_else(|| Error::invalid(field, "the points span no volume"))
+            .ok_or_else(no_volume)
     }
 
     /// The name of the shape kind as the service's messages spell it.

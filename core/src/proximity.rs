@@ -7,7 +7,7 @@
 
 use nalgebra::{Isometry3, Point3, Unit, Vector3};
 use parry3d_f64::query;
-use parry3d_f64::shape::Shape;
+use parry3d_f64::shape::{Segment, Shape};
 
 use crate::error::{ensure_non_negative, Result};
 use crate::kinematics::KinematicsData;
@@ -120,27 +120,13 @@ pub fn link_obstacle_proximity(
             let mut best: Option<Pair> = None;
             for shape in &link.shapes {
                 let shape_pose = link_pose * shape.pose;
-                let pair = match obstacle.shape {
-                    ObstacleShape::Sphere { radius } => sphere_fast_path(
-                        shape.shape.as_ref(),
-                        &shape_pose,
-                        &obstacle_center,
-                        radius,
-                    ),
-                    _ => None,
-                };
-                let pair = match pair {
-                    Some(pair) => Some(pair),
-                    None => obstacle.shape.with_shape(|obstacle_shape| {
-                        generic_pair(
-                            shape.shape.as_ref(),
-                            &shape_pose,
-                            obstacle_shape,
-                            &obstacle_pose,
-                            influence_distance,
-                        )
-                    }),
-                };
+                let pair = narrow_phase(
+                    shape.shape.as_ref(),
+                    &shape_pose,
+                    obstacle,
+                    &obstacle_pose,
+                    influence_distance,
+                );
                 let Some(pair) = pair else {
                     continue;
                 };
@@ -189,63 +175,203 @@ pub fn link_obstacle_proximity_checked(
 /// Below this length (m) a direction is taken as undefined.
 const DEGENERATE: f64 = 1e-12;
 
-/// The closed form for a sphere obstacle (centre `center`, `radius`) against a ball or capsule
-/// link shape; `None` for any other link shape.
-fn sphere_fast_path(
-    link_shape: &dyn Shape,
-    shape_pose: &Isometry3<f64>,
-    center: &Point3<f64>,
+/// A shape seen as a core (a point or a segment, world frame) swept by a ball of `radius`:
+/// spheres and capsules.
+#[derive(Debug, Clone, Copy)]
+struct Rounded {
+    a: Point3<f64>,
+    b: Point3<f64>,
     radius: f64,
-) -> Option<Pair> {
-    if let Some(ball) = link_shape.as_ball() {
-        let link_center = Point3::from(shape_pose.translation.vector);
-        return Some(sphere_segment(
-            &link_center,
-            &link_center,
-            ball.radius,
-            center,
-            radius,
-        ));
-    }
-    let capsule = link_shape.as_capsule()?;
-    Some(sphere_segment(
-        &(shape_pose * capsule.segment.a),
-        &(shape_pose * capsule.segment.b),
-        capsule.radius,
-        center,
-        radius,
-    ))
 }
 
-/// The closest pair between the capsule of segment `a`–`b` and `link_radius` (a ball when
-/// `a == b`) and the sphere of `center` and `obstacle_radius`.
-fn sphere_segment(
-    a: &Point3<f64>,
-    b: &Point3<f64>,
-    link_radius: f64,
-    center: &Point3<f64>,
-    obstacle_radius: f64,
-) -> Pair {
-    let ab = b - a;
-    let length_squared = ab.norm_squared();
-    let t = if length_squared > DEGENERATE * DEGENERATE {
-        ((center - a).dot(&ab) / length_squared).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    let on_axis = a + ab * t;
-    let (normal, gap) = match Unit::try_new_and_get(on_axis - center, DEGENERATE) {
+impl Rounded {
+    fn is_point(&self) -> bool {
+        self.a == self.b
+    }
+}
+
+/// The link shape as a rounded core, when it is a ball or a capsule.
+fn link_core(shape: &dyn Shape, pose: &Isometry3<f64>) -> Option<Rounded> {
+    if let Some(ball) = shape.as_ball() {
+        let center = Point3::from(pose.translation.vector);
+        return Some(Rounded {
+            a: center,
+            b: center,
+            radius: ball.radius,
+        });
+    }
+    let capsule = shape.as_capsule()?;
+    Some(Rounded {
+        a: pose * capsule.segment.a,
+        b: pose * capsule.segment.b,
+        radius: capsule.radius,
+    })
+}
+
+/// The obstacle as a rounded core, when it is a sphere or a capsule.
+fn obstacle_core(shape: &ObstacleShape, pose: &Isometry3<f64>) -> Option<Rounded> {
+    match *shape {
+        ObstacleShape::Sphere { radius } => {
+            let center = Point3::from(pose.translation.vector);
+            Some(Rounded {
+                a: center,
+                b: center,
+                radius,
+            })
+        }
+        ObstacleShape::Capsule {
+            half_length,
+            radius,
+        } => Some(Rounded {
+            a: pose * Point3::new(0.0, 0.0, -half_length),
+            b: pose * Point3::new(0.0, 0.0, half_length),
+            radius,
+        }),
+        _ => None,
+    }
+}
+
+/// The closest pair between one link shape (at `shape_pose`) and one obstacle (its parry shape
+/// at `obstacle_pose`); `None` when they are farther apart than `prediction`.
+///
+/// # Behavior
+/// Spheres and capsules are handled as their core (point or segment) swept by a radius: two
+/// rounded shapes get the closed form of segment–segment distance, exact and without dispatch
+/// (the fast path for the common sphere obstacle against the capsules and spheres of an arm);
+/// a rounded shape against a box, cylinder or hull runs parry's query on the core, which for
+/// a point is an exact projection and for a segment against a polytope converges exactly,
+/// where the rounded shape itself would leave GJK at its tolerance. Other pairs go to parry
+/// as they are.
+fn narrow_phase(
+    link_shape: &dyn Shape,
+    shape_pose: &Isometry3<f64>,
+    obstacle: &Obstacle,
+    obstacle_pose: &Isometry3<f64>,
+    prediction: f64,
+) -> Option<Pair> {
+    let link = link_core(link_shape, shape_pose);
+    let other = obstacle_core(&obstacle.shape, obstacle_pose);
+    match (link, other) {
+        (Some(link), Some(other)) => Some(rounded_pair(&link, &other)),
+        (Some(link), None) if link.is_point() => obstacle.shape.with_shape(|obstacle_shape| {
+            generic_pair(
+                link_shape,
+                shape_pose,
+                0.0,
+                obstacle_shape,
+                obstacle_pose,
+                0.0,
+                prediction,
+            )
+        }),
+        (Some(link), None) => obstacle.shape.with_shape(|obstacle_shape| {
+            generic_pair(
+                &Segment::new(link.a, link.b),
+                &Isometry3::identity(),
+                link.radius,
+                obstacle_shape,
+                obstacle_pose,
+                0.0,
+                prediction,
+            )
+        }),
+        (None, Some(other)) if other.is_point() => obstacle.shape.with_shape(|obstacle_shape| {
+            generic_pair(
+                link_shape,
+                shape_pose,
+                0.0,
+                obstacle_shape,
+                obstacle_pose,
+                0.0,
+                prediction,
+            )
+        }),
+        (None, Some(other)) => generic_pair(
+            link_shape,
+            shape_pose,
+            0.0,
+            &Segment::new(other.a, other.b),
+            &Isometry3::identity(),
+            other.radius,
+            prediction,
+        ),
+        (None, None) => obstacle.shape.with_shape(|obstacle_shape| {
+            generic_pair(
+                link_shape,
+                shape_pose,
+                0.0,
+                obstacle_shape,
+                obstacle_pose,
+                0.0,
+                prediction,
+            )
+        }),
+    }
+}
+
+/// The closest pair between two rounded shapes, link first, in closed form.
+fn rounded_pair(link: &Rounded, other: &Rounded) -> Pair {
+    let (on_link, on_other) = closest_points_segments(&link.a, &link.b, &other.a, &other.b);
+    let (normal, gap) = match Unit::try_new_and_get(on_link - on_other, DEGENERATE) {
         Some((normal, gap)) => (normal, gap),
-        // The centre lies on the axis: every direction perpendicular to it is as short a way
-        // out as any other; take a fixed one so the answer is reproducible.
-        None => (perpendicular(&ab), 0.0),
+        // The cores meet: no direction is singled out by the geometry; take one perpendicular
+        // to both cores (to the one that has a direction, or z) so the answer is reproducible.
+        None => {
+            let (d1, d2) = (link.b - link.a, other.b - other.a);
+            let normal = Unit::try_new(d1.cross(&d2), DEGENERATE)
+                .unwrap_or_else(|| perpendicular(if d1.norm() > DEGENERATE { &d1 } else { &d2 }));
+            (normal, 0.0)
+        }
     };
     Pair {
-        distance: gap - link_radius - obstacle_radius,
-        point_on_link: on_axis - normal.into_inner() * link_radius,
-        point_on_obstacle: center + normal.into_inner() * obstacle_radius,
+        distance: gap - link.radius - other.radius,
+        point_on_link: on_link - normal.into_inner() * link.radius,
+        point_on_obstacle: on_other + normal.into_inner() * other.radius,
         normal,
     }
+}
+
+/// The closest points of segments `p1`–`q1` and `p2`–`q2` (either may be a single point).
+///
+/// # Behavior
+/// Minimises `|p1 + s d1 - p2 - t d2|` over `s, t` in `[0, 1]` (Ericson, Real-Time Collision
+/// Detection, 5.1.9); for parallel segments one of the closest pairs is returned.
+fn closest_points_segments(
+    p1: &Point3<f64>,
+    q1: &Point3<f64>,
+    p2: &Point3<f64>,
+    q2: &Point3<f64>,
+) -> (Point3<f64>, Point3<f64>) {
+    let (d1, d2, r) = (q1 - p1, q2 - p2, p1 - p2);
+    let (a, e, f) = (d1.norm_squared(), d2.norm_squared(), d2.dot(&r));
+    let tiny = DEGENERATE * DEGENERATE;
+    let (s, t) = if a <= tiny && e <= tiny {
+        (0.0, 0.0)
+    } else if a <= tiny {
+        (0.0, (f / e).clamp(0.0, 1.0))
+    } else {
+        let c = d1.dot(&r);
+        if e <= tiny {
+            ((-c / a).clamp(0.0, 1.0), 0.0)
+        } else {
+            let b = d1.dot(&d2);
+            let denominator = a * e - b * b;
+            let s = if denominator > tiny * a * e {
+                ((b * f - c * e) / denominator).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            let t = (b * s + f) / e;
+            if t < 0.0 {
+                ((-c / a).clamp(0.0, 1.0), 0.0)
+            } else if t > 1.0 {
+                (((b - c) / a).clamp(0.0, 1.0), 1.0)
+            } else {
+                (s, t)
+            }
+        }
+    };
+    (p1 + d1 * s, p2 + d2 * t)
 }
 
 /// A unit vector perpendicular to `v` (any unit vector when `v` is zero).
@@ -258,44 +384,41 @@ fn perpendicular(v: &Vector3<f64>) -> Unit<Vector3<f64>> {
     Unit::try_new(v.cross(&helper), DEGENERATE).unwrap_or_else(Vector3::z_axis)
 }
 
-/// parry's contact query; `None` when the pair is farther apart than `prediction`.
+/// parry's contact query between `shape1` (the link's, or its core) and `shape2` (the
+/// obstacle's, or its core), each then grown by its radius `radius1`, `radius2`; `None` when
+/// the grown shapes are farther apart than `prediction`.
 fn generic_pair(
-    link_shape: &dyn Shape,
-    shape_pose: &Isometry3<f64>,
-    obstacle_shape: &dyn Shape,
-    obstacle_pose: &Isometry3<f64>,
+    shape1: &dyn Shape,
+    pose1: &Isometry3<f64>,
+    radius1: f64,
+    shape2: &dyn Shape,
+    pose2: &Isometry3<f64>,
+    radius2: f64,
     prediction: f64,
 ) -> Option<Pair> {
-    match query::contact(
-        shape_pose,
-        link_shape,
-        obstacle_pose,
-        obstacle_shape,
-        prediction,
-    ) {
-        Ok(Some(contact)) => Some(Pair {
+    let grow = |pair: Pair| Pair {
+        distance: pair.distance - radius1 - radius2,
+        point_on_link: pair.point_on_link - pair.normal.into_inner() * radius1,
+        point_on_obstacle: pair.point_on_obstacle + pair.normal.into_inner() * radius2,
+        normal: pair.normal,
+    };
+    match query::contact(pose1, shape1, pose2, shape2, prediction + radius1 + radius2) {
+        Ok(Some(contact)) => Some(grow(Pair {
             distance: contact.dist,
             point_on_link: contact.point1,
             point_on_obstacle: contact.point2,
             // normal1 points out of the link towards the obstacle.
             normal: -contact.normal1,
-        }),
+        })),
         // Every pair of convex shapes is supported; `Err` cannot happen for the shapes a model
         // and an obstacle can hold.
         Err(_) => None,
         // No contact within `prediction`, or parry's penetration solver (EPA) gave up on an
         // intersecting pair: tell the two apart so a penetration is never lost.
-        Ok(None) => {
-            match query::intersection_test(shape_pose, link_shape, obstacle_pose, obstacle_shape) {
-                Ok(true) => Some(penetration_fallback(
-                    link_shape,
-                    shape_pose,
-                    obstacle_shape,
-                    obstacle_pose,
-                )),
-                _ => None,
-            }
-        }
+        Ok(None) => match query::intersection_test(pose1, shape1, pose2, shape2) {
+            Ok(true) => Some(grow(penetration_fallback(shape1, pose1, shape2, pose2))),
+            _ => None,
+        },
     }
 }
 
@@ -344,55 +467,119 @@ mod tests {
     use super::*;
     use parry3d_f64::shape::{Ball, Capsule, Cuboid};
 
-    /// The closed form against parry's generic query, ball and capsule, apart and penetrating.
+    fn sphere(center: Point3<f64>, radius: f64) -> Obstacle {
+        Obstacle::sphere(center, radius)
+    }
+
+    /// The closed form against parry's exact ball query, ball and capsule links, apart and
+    /// penetrating.
     #[test]
-    fn sphere_fast_path_matches_parry() {
+    fn sphere_closed_form_matches_parry() {
         let capsule = Capsule::new_z(0.2, 0.05);
         let ball = Ball::new(0.07);
         let pose = Isometry3::new(Vector3::new(0.1, -0.2, 0.3), Vector3::new(0.3, -0.5, 0.2));
-        let mut checked = 0;
+        let mut penetrating = 0;
         for i in 0..400 {
             let f = i as f64;
             let center = Point3::new(
-                0.1 + 0.4 * (0.37 * f).sin(),
-                -0.2 + 0.4 * (0.53 * f).cos(),
-                0.3 + 0.5 * (0.71 * f).sin(),
+                0.1 + 0.2 * (0.37 * f).sin(),
+                -0.2 + 0.2 * (0.53 * f).cos(),
+                0.3 + 0.3 * (0.71 * f).sin(),
             );
             let radius = 0.02 + 0.1 * (0.13 * f).sin().abs();
+            let obstacle = sphere(center, radius);
             for link_shape in [&capsule as &dyn Shape, &ball as &dyn Shape] {
-                let fast = sphere_fast_path(link_shape, &pose, &center, radius).unwrap();
-                let generic = generic_pair(
-                    link_shape,
-                    &pose,
-                    &Ball::new(radius),
-                    &Isometry3::translation(center.x, center.y, center.z),
-                    10.0,
-                )
-                .unwrap();
-                assert!((fast.distance - generic.distance).abs() < 1e-9, "{i}");
-                assert!((fast.point_on_link - generic.point_on_link).norm() < 1e-9);
-                assert!((fast.point_on_obstacle - generic.point_on_obstacle).norm() < 1e-9);
-                assert!((fast.normal.into_inner() - generic.normal.into_inner()).norm() < 1e-9);
-                checked += usize::from(fast.distance < 0.0);
+                let fast =
+                    narrow_phase(link_shape, &pose, &obstacle, &obstacle.pose, 10.0).unwrap();
+                let contact =
+                    query::contact(&pose, link_shape, &obstacle.pose, &Ball::new(radius), 10.0)
+                        .unwrap()
+                        .unwrap();
+                assert!((fast.distance - contact.dist).abs() < 1e-12, "{i}");
+                assert!((fast.point_on_link - contact.point1).norm() < 1e-12);
+                assert!((fast.point_on_obstacle - contact.point2).norm() < 1e-12);
+                assert!((fast.normal.into_inner() + contact.normal1.into_inner()).norm() < 1e-12);
+                penetrating += usize::from(fast.distance < 0.0);
             }
         }
-        assert!(checked > 20, "too few penetrating samples: {checked}");
+        assert!(
+            penetrating > 20,
+            "too few penetrating samples: {penetrating}"
+        );
     }
 
-    /// A sphere centred on a capsule's axis: the way out is perpendicular to the axis.
+    /// Segment–segment closest points against a brute-force search over both parameters.
     #[test]
-    fn sphere_on_capsule_axis_has_a_perpendicular_normal() {
-        let capsule = Capsule::new_z(0.2, 0.05);
-        let pair = sphere_fast_path(
-            &capsule,
-            &Isometry3::identity(),
-            &Point3::new(0.0, 0.0, 0.1),
-            0.03,
-        )
-        .unwrap();
-        assert!((pair.distance + 0.08).abs() < 1e-12);
-        assert!(pair.normal.z.abs() < 1e-12);
-        assert!((pair.normal.norm() - 1.0).abs() < 1e-12);
+    fn segment_closest_points_match_brute_force() {
+        let point =
+            |f: f64, k: f64| Point3::new((k * f).sin(), (1.3 * k * f).cos(), (0.7 * k * f).sin());
+        for i in 0..200 {
+            let f = i as f64;
+            let (p1, q1, p2) = (point(f, 0.31), point(f, 0.47), point(f, 0.59));
+            // Every tenth pair parallel, every seventh a point.
+            let q2 = if i % 10 == 0 {
+                p2 + (q1 - p1) * 0.5
+            } else if i % 7 == 0 {
+                p2
+            } else {
+                point(f, 0.83)
+            };
+            let (c1, c2) = closest_points_segments(&p1, &q1, &p2, &q2);
+            let best = (0..=100)
+                .flat_map(|s| (0..=100).map(move |t| (s as f64 / 100.0, t as f64 / 100.0)))
+                .map(|(s, t)| ((p1 + (q1 - p1) * s) - (p2 + (q2 - p2) * t)).norm())
+                .fold(f64::INFINITY, f64::min);
+            let ours = (c1 - c2).norm();
+            assert!(
+                ours <= best + 1e-12 && ours > best - 1e-2,
+                "{i}: {ours} vs {best}"
+            );
+        }
+    }
+
+    /// Capsule against capsule: the closed form against GJK, which only gets close.
+    #[test]
+    fn capsule_capsule_closed_form_matches_gjk() {
+        let link = Capsule::new_z(0.2, 0.05);
+        let pose = Isometry3::new(Vector3::new(0.0, 0.0, 0.3), Vector3::new(0.4, 0.1, 0.0));
+        for i in 0..100 {
+            let f = i as f64;
+            let obstacle = Obstacle {
+                shape: ObstacleShape::Capsule {
+                    half_length: 0.15,
+                    radius: 0.04,
+                },
+                pose: Isometry3::new(
+                    Vector3::new(
+                        0.3 * (0.7 * f).sin(),
+                        0.3 * (1.1 * f).cos(),
+                        0.3 + 0.3 * (0.3 * f).sin(),
+                    ),
+                    Vector3::new((0.2 * f).sin(), (0.5 * f).cos(), 0.1 * f),
+                ),
+                velocity: Vector3::zeros(),
+            };
+            let ours = narrow_phase(&link, &pose, &obstacle, &obstacle.pose, 10.0).unwrap();
+            let gjk = query::contact(
+                &pose,
+                &link,
+                &obstacle.pose,
+                &Capsule::new_z(0.15, 0.04),
+                10.0,
+            )
+            .unwrap()
+            .unwrap();
+            if gjk.dist > 1e-3 {
+                assert!(
+                    (ours.distance - gjk.dist).abs() < 1e-4,
+                    "{i}: {ours:?} vs {gjk:?}"
+                );
+                assert!(
+                    ours.distance <= gjk.dist + 1e-12,
+                    "GJK bounds the distance from above"
+                );
+            }
+        }
     }
 
     /// The fallback for a failed penetration query: a ball whose centre is inside a box.

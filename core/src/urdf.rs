@@ -578,6 +578,11 @@ impl Builder<'_> {
                 .unwrap_or(std::cmp::Ordering::Equal)
         });
         scaled.dedup();
+        if !mesh::spans_volume(&scaled) {
+            return Err(fail(
+                "its vertices span no volume (no convex hull)".to_string(),
+            ));
+        }
         // parry's hull can panic on some degenerate inputs: a bad mesh must be an error.
         let hull = std::panic::catch_unwind(|| SharedShape::convex_hull(&scaled));
         match hull {

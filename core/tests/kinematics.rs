@@ -356,14 +356,18 @@ fn check_against_pybullet(file: &str) {
             }
         }
     }
-    // Every description link of the model's bodies is compared.
-    for link in &model.links {
-        for name in &link.merged_links {
-            assert!(
-                links_seen.contains(name),
-                "{file}: link {name} never compared"
-            );
-        }
+    // Every body and the end effector are compared (links folded in off the chain, such as
+    // the panda's grasp target fixed to its hand, only where the reference has them).
+    for name in model
+        .links
+        .iter()
+        .map(|l| &l.name)
+        .chain([&model.end_effector.name])
+    {
+        assert!(
+            links_seen.contains(name),
+            "{file}: link {name} never compared"
+        );
     }
     println!(
         "{file}: {} samples, worst pose error {worst_pose:.2e}, worst Jacobian error \
