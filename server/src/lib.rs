@@ -61,8 +61,8 @@ pub struct Limits {
     pub max_streams_per_connection: u32,
     /// Most samples a DMP fit takes or a rollout produces. Default 100 000.
     pub max_dmp_samples: usize,
-    /// Longest a call may run when the client sets no deadline (a client's deadline is
-    /// honoured when shorter). Default 10 s.
+    /// Longest a DMP call may compute when the client sets no shorter deadline (a client's
+    /// deadline is honoured by every call). Default 10 s.
     pub request_timeout: Duration,
 }
 
@@ -215,7 +215,6 @@ pub async fn serve(
 
     let mut builder = tonic::transport::Server::builder()
         .max_concurrent_streams(limits.max_streams_per_connection)
-        .timeout(limits.request_timeout)
         .tcp_nodelay(true);
     if let Some(tls) = &config.tls {
         let mut tls_config =
@@ -228,6 +227,9 @@ pub async fn serve(
             .map_err(|e| ServeError::Tls(e.to_string()))?;
     }
     let router = builder
+        .layer(tower::util::MapRequestLayer::new(
+            record_deadline as fn(http::Request<_>) -> _,
+        ))
         .layer(tower::util::MapResponseLayer::new(
             too_large_is_resource_exhausted as fn(_) -> _,
         ))
@@ -277,6 +279,40 @@ pub async fn serve(
     Ok(())
 }
 
+/// When the client's deadline falls (from its `grpc-timeout` header, which tonic keeps out of
+/// the handlers' metadata), kept in the request's extensions for the handlers.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Deadline(pub(crate) std::time::Instant);
+
+fn record_deadline<B>(mut request: http::Request<B>) -> http::Request<B> {
+    if let Some(timeout) = request
+        .headers()
+        .get("grpc-timeout")
+        .and_then(|v| v.to_str().ok())
+        .and_then(parse_grpc_timeout)
+    {
+        if let Some(at) = std::time::Instant::now().checked_add(timeout) {
+            request.extensions_mut().insert(Deadline(at));
+        }
+    }
+    request
+}
+
+/// The `grpc-timeout` header (`<digits><unit>`, unit one of H M S m u n), as a duration.
+fn parse_grpc_timeout(value: &str) -> Option<Duration> {
+    let (digits, unit) = value.split_at(value.len().checked_sub(1)?);
+    let amount: u64 = digits.parse().ok()?;
+    Some(match unit {
+        "H" => Duration::from_secs(amount.saturating_mul(3600)),
+        "M" => Duration::from_secs(amount.saturating_mul(60)),
+        "S" => Duration::from_secs(amount),
+        "m" => Duration::from_millis(amount),
+        "u" => Duration::from_micros(amount),
+        "n" => Duration::from_nanos(amount),
+        _ => return None,
+    })
+}
+
 /// tonic answers a request over the decoding limit with `OUT_OF_RANGE` before any handler runs;
 /// this rewrites it to `RESOURCE_EXHAUSTED` (see [`status::map_transport_status`]).
 fn too_large_is_resource_exhausted<B>(mut response: http::Response<B>) -> http::Response<B> {
@@ -308,4 +344,21 @@ pub fn load_robots(
             RobotModel::from_urdf_file(path, &UrdfOptions::default()).map(|m| (name.clone(), m))
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn grpc_timeouts_parse_in_every_unit() {
+        assert_eq!(parse_grpc_timeout("20m"), Some(Duration::from_millis(20)));
+        assert_eq!(parse_grpc_timeout("3S"), Some(Duration::from_secs(3)));
+        assert_eq!(parse_grpc_timeout("1H"), Some(Duration::from_secs(3600)));
+        assert_eq!(parse_grpc_timeout("7u"), Some(Duration::from_micros(7)));
+        assert_eq!(parse_grpc_timeout("9n"), Some(Duration::from_nanos(9)));
+        assert_eq!(parse_grpc_timeout("5x"), None);
+        assert_eq!(parse_grpc_timeout(""), None);
+        assert_eq!(parse_grpc_timeout("m"), None);
+    }
 }

@@ -3,6 +3,7 @@
 use std::collections::BTreeMap;
 use std::pin::Pin;
 use std::sync::Arc;
+use std::time::Duration;
 
 use linkavoid::dmp::{Dmp, SphereObstacle};
 use linkavoid::{StepData, StepInput};
@@ -66,6 +67,24 @@ impl LinkAvoidanceService {
             })
     }
 
+    /// How long a call may compute: the time left to the client's deadline less a tenth of it
+    /// (at least 2 ms: the timer's resolution and the trip back, so that our DEADLINE_EXCEEDED
+    /// reaches the client before its own deadline fires), or the server's request timeout,
+    /// whichever is shorter.
+    fn budget(&self, extensions: &tonic::Extensions) -> Duration {
+        let server = self.inner.limits.request_timeout;
+        match extensions.get::<crate::Deadline>() {
+            Some(deadline) => {
+                let left = deadline
+                    .0
+                    .saturating_duration_since(std::time::Instant::now());
+                left.saturating_sub((left / 10).max(Duration::from_millis(2)))
+                    .min(server)
+            }
+            None => server,
+        }
+    }
+
     fn slot(&self) -> Result<OwnedSemaphorePermit, ServiceError> {
         self.inner
             .slots
@@ -115,6 +134,29 @@ impl LinkAvoidanceService {
         };
         let output = linkavoid::step(&robot.model, &mut scratch.data, &input)?;
         Ok(convert::step_output_to_proto(output, &robot.model))
+    }
+}
+
+/// Runs a computation that may take milliseconds (a DMP) off the async workers, answering
+/// `DEADLINE_EXCEEDED` when it outlasts `budget` (the computation itself runs to its end, its
+/// size being bounded by the limits).
+async fn run_blocking<T: Send + 'static>(
+    budget: Duration,
+    work: impl FnOnce() -> Result<T, ServiceError> + Send + 'static,
+    rpc: &'static str,
+) -> Result<Response<T>, Status> {
+    match tokio::time::timeout(budget, tokio::task::spawn_blocking(work)).await {
+        Err(_) => Err(Status::deadline_exceeded(format!(
+            "{rpc}: deadline of {budget:?} exceeded"
+        ))),
+        Ok(Err(join)) => {
+            tracing::error!(rpc, %join, "computation failed");
+            Err(Status::internal(format!("{rpc}: the computation failed")))
+        }
+        Ok(Ok(result)) => result.map(Response::new).map_err(|e| {
+            log_refusal(rpc, &e);
+            e.into()
+        }),
     }
 }
 
@@ -206,12 +248,10 @@ impl LinkAvoidance for LinkAvoidanceService {
         request: Request<pb::FitDmpRequest>,
     ) -> Result<Response<pb::FitDmpResponse>, Status> {
         let _slot = self.slot()?;
-        self.fit_dmp_now(request.get_ref())
-            .map(Response::new)
-            .map_err(|e| {
-                log_refusal("FitDmp", &e);
-                e.into()
-            })
+        let budget = self.budget(request.extensions());
+        let service = self.clone();
+        let request = request.into_inner();
+        run_blocking(budget, move || service.fit_dmp_now(&request), "FitDmp").await
     }
 
     async fn rollout_dmp(
@@ -219,12 +259,15 @@ impl LinkAvoidance for LinkAvoidanceService {
         request: Request<pb::RolloutDmpRequest>,
     ) -> Result<Response<pb::RolloutDmpResponse>, Status> {
         let _slot = self.slot()?;
-        self.rollout_dmp_now(request.get_ref())
-            .map(Response::new)
-            .map_err(|e| {
-                log_refusal("RolloutDmp", &e);
-                e.into()
-            })
+        let budget = self.budget(request.extensions());
+        let service = self.clone();
+        let request = request.into_inner();
+        run_blocking(
+            budget,
+            move || service.rollout_dmp_now(&request),
+            "RolloutDmp",
+        )
+        .await
     }
 }
 

@@ -1,0 +1,10 @@
+//! The service end to end: the real server on a free loopback port, a real tonic client.
+
+#[path = "../common/mod.rs"]
+mod common;
+
+mod dmp;
+mod health;
+mod status;
+mod streaming;
+mod unary;
