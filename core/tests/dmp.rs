@@ -889,3 +889,45 @@ fn bad_rollout_and_step_input_gets_typed_errors() {
         "tau"
     );
 }
+
+#[test]
+fn obstacles_of_other_shapes_enter_by_an_enclosing_sphere() {
+    use linkavoid::{Obstacle, ObstacleShape};
+    use nalgebra::Isometry3;
+    let sphere = SphereObstacle::from_obstacle(&Obstacle::sphere(Point3::new(0.1, 0.2, 0.3), 0.05));
+    assert_eq!(
+        sphere,
+        SphereObstacle::new(Point3::new(0.1, 0.2, 0.3), 0.05)
+    );
+    let boxed = Obstacle {
+        shape: ObstacleShape::Box {
+            half_extents: Vector3::new(0.1, 0.2, 0.2),
+        },
+        pose: Isometry3::new(Vector3::new(1.0, 0.0, 0.0), Vector3::new(0.3, 0.0, 0.0)),
+        velocity: Vector3::zeros(),
+    };
+    let enclosing = SphereObstacle::from_obstacle(&boxed);
+    assert_eq!(enclosing.center, Point3::new(1.0, 0.0, 0.0));
+    assert!((enclosing.radius - 0.3).abs() < 1e-12);
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(256))]
+    /// Any finite state, anywhere near or inside a sphere, steps to a finite state.
+    #[test]
+    fn a_step_from_any_finite_state_is_finite(
+        y in proptest::array::uniform3(-0.3..0.3f64),
+        z in proptest::array::uniform3(-2.0..2.0f64),
+        x in 0.0..=1.0f64,
+        which in 0..3usize,
+    ) {
+        let dmp = Dmp::fit(&demonstration(20.0), &DmpParams::with_basis(20)).unwrap();
+        let movement = Movement::new(Point3::new(-0.2, 0.0, 0.1), Point3::new(0.2, 0.1, -0.1), 1.0);
+        let coupling = [Coupling::None, Coupling::dynamic_potential(), Coupling::steering_angle()][which];
+        let obstacles = [SphereObstacle::new(Point3::origin(), 0.1), SphereObstacle::new(Point3::new(0.1, 0.1, 0.0), 0.05)];
+        let state = DmpState { t: 0.3, x, y: Point3::from(y), z: Vector3::from(z) };
+        let next = dmp.step(&movement, &state, &coupling, &obstacles, DT).unwrap();
+        proptest::prop_assert!(next.y.iter().chain(next.z.iter()).all(|c| c.is_finite()));
+        proptest::prop_assert!((0.0..=1.0).contains(&next.x) && next.x <= x);
+    }
+}
