@@ -1,0 +1,169 @@
+//! The core's answer for given inputs, independent of the FMU's C interface: a test oracle.
+//!
+//! Reads a JSON array of step inputs on stdin and prints a JSON array of outputs, one per
+//! input, floats printed exactly (shortest round-trip form), so that a comparison with the
+//! FMU's outputs can be bit for bit.
+//!
+//! ```json
+//! [{"q": [0,0,0,0,0,0,0],
+//!   "task": {"velocity": [0.1, 0, 0]},            // or {"goal": [0.4, 0, 0.6]}
+//!   "obstacles": [{"center": [0.5,0,0.5], "radius": 0.05, "velocity": [0,0,0]}],
+//!   "params": {"influence_distance": 0.2, "avoid_closest_point_only": false},
+//!   "robot": "urdf/iiwa14.urdf"}]
+//! ```
+//! Parameters are named as the FMU's parameters; the ones left out keep the core defaults.
+//! `robot` defaults to the workspace's `urdf/iiwa14.urdf`. An input the core refuses gives
+//! `{"error": "..."}`.
+
+use std::collections::HashMap;
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use linkavoid::{AvoidanceMode, Params, RobotModel, StepData, StepInput, Task};
+use linkavoid_fmu::instance::{load_robot, sphere_obstacle};
+use linkavoid_fmu::variables::{status_code, table};
+use nalgebra::{Point3, Vector3};
+use serde_json::{json, Value};
+
+fn floats<const N: usize>(v: &Value, what: &str) -> Result<[f64; N], String> {
+    let a = v.as_array().ok_or(format!("{what}: expected an array"))?;
+    if a.len() != N {
+        return Err(format!("{what}: expected {N} numbers, got {}", a.len()));
+    }
+    let mut out = [0.0; N];
+    for (o, x) in out.iter_mut().zip(a) {
+        *o = x.as_f64().ok_or(format!("{what}: not a number"))?;
+    }
+    Ok(out)
+}
+
+fn params(v: Option<&Value>) -> Result<Params, String> {
+    let mut p = Params::default();
+    let Some(map) = v.and_then(Value::as_object) else {
+        return Ok(p);
+    };
+    for (name, value) in map {
+        if name == "avoid_closest_point_only" {
+            let on = value
+                .as_bool()
+                .ok_or("avoid_closest_point_only: not a boolean")?;
+            p.mode = if on {
+                AvoidanceMode::ClosestPoint
+            } else {
+                AvoidanceMode::AllLinks
+            };
+            continue;
+        }
+        let field = table()
+            .variables
+            .iter()
+            .find(|t| t.name == name)
+            .and_then(|t| t.param)
+            .ok_or(format!("params: unknown parameter {name}"))?;
+        *field(&mut p) = value
+            .as_f64()
+            .ok_or(format!("params.{name}: not a number"))?;
+    }
+    Ok(p)
+}
+
+fn one(input: &Value, models: &mut HashMap<PathBuf, RobotModel>) -> Result<Value, String> {
+    let robot = input
+        .get("robot")
+        .and_then(Value::as_str)
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../urdf/iiwa14.urdf"));
+    if !models.contains_key(&robot) {
+        let m = load_robot(&robot)?;
+        models.insert(robot.clone(), m);
+    }
+    let model = &models[&robot];
+    let q: Vec<f64> = input
+        .get("q")
+        .and_then(Value::as_array)
+        .ok_or("q: expected an array")?
+        .iter()
+        .map(|x| x.as_f64().ok_or("q: not a number".to_string()))
+        .collect::<Result<_, _>>()?;
+    let task_v = input.get("task").ok_or("task: missing")?;
+    let task = if let Some(g) = task_v.get("goal") {
+        let g = floats::<3>(g, "task.goal")?;
+        Task::Goal(Point3::from(g))
+    } else {
+        let v = floats::<3>(
+            task_v.get("velocity").ok_or("task: velocity or goal")?,
+            "task.velocity",
+        )?;
+        Task::Velocity(Vector3::from(v))
+    };
+    let obstacles = input
+        .get("obstacles")
+        .and_then(Value::as_array)
+        .map(|a| {
+            a.iter()
+                .map(|o| {
+                    let c = floats::<3>(o.get("center").unwrap_or(&Value::Null), "center")?;
+                    let r = o
+                        .get("radius")
+                        .and_then(Value::as_f64)
+                        .ok_or("radius: not a number")?;
+                    let w = match o.get("velocity") {
+                        Some(w) => floats::<3>(w, "velocity")?,
+                        None => [0.0; 3],
+                    };
+                    Ok(sphere_obstacle(c, r, w))
+                })
+                .collect::<Result<Vec<_>, String>>()
+        })
+        .transpose()?
+        .unwrap_or_default();
+    let params = params(input.get("params"))?;
+    let mut data = StepData::new(model);
+    let step_input = StepInput {
+        q: &q,
+        obstacles: &obstacles,
+        task,
+        params: &params,
+    };
+    Ok(match linkavoid::step(model, &mut data, &step_input) {
+        Ok(out) => json!({
+            "qdot": out.qdot,
+            "status": status_code(out.status),
+            "min_distance": out.min_distance.map_or(params.influence_distance, |p| p.distance),
+            "n_active_points": out.active_points.len(),
+            "task_residual": out.task_residual,
+            "velocity_scale": out.velocity_scale,
+        }),
+        Err(e) => json!({ "error": e.to_string() }),
+    })
+}
+
+fn run() -> Result<(), String> {
+    let mut text = String::new();
+    std::io::stdin()
+        .read_to_string(&mut text)
+        .map_err(|e| format!("stdin: {e}"))?;
+    let inputs: Value = serde_json::from_str(&text).map_err(|e| format!("stdin: {e}"))?;
+    let inputs = inputs
+        .as_array()
+        .ok_or("stdin: expected a JSON array of inputs")?;
+    let mut models = HashMap::new();
+    let outputs = inputs
+        .iter()
+        .enumerate()
+        .map(|(i, input)| one(input, &mut models).map_err(|e| format!("input {i}: {e}")))
+        .collect::<Result<Vec<_>, _>>()?;
+    println!("{}", Value::Array(outputs));
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    match run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("linkavoid-step-json: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

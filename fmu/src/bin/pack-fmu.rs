@@ -1,0 +1,175 @@
+//! Packs `linkavoid.fmu` (FMI 2.0) and `linkavoid-fmi3.fmu` (FMI 3.0) from the shared library
+//! built next to this program, with the robot file in `resources/`.
+//!
+//! ```text
+//! cargo run --release -p linkavoid-fmu --bin pack-fmu -- --out target/fmu
+//! ```
+//!
+//! Options: `--out DIR` (default `target/fmu`), `--lib PATH` (default: build the library with
+//! cargo, same profile and target folder as this program, and take it from there), `--urdf PATH` (default: the
+//! workspace's `urdf/iiwa14.urdf`), and `--binary PLATFORM=PATH` (repeatable) to merge a
+//! library built for another platform, e.g. `--binary x86_64-windows=linkavoid.dll`: FMI 3.0
+//! platform tuples, translated to FMI 2.0 folder names for the FMI 2.0 archive.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::{SystemTime, UNIX_EPOCH};
+
+use linkavoid_fmu::model_description::FmiVersion;
+use linkavoid_fmu::pack::{fmu_entries, timestamps, write_zip};
+
+fn fmi2_platform(tuple: &str) -> Option<&'static str> {
+    Some(match tuple {
+        "x86_64-linux" => "linux64",
+        "x86-linux" => "linux32",
+        "x86_64-windows" => "win64",
+        "x86-windows" => "win32",
+        "x86_64-darwin" | "aarch64-darwin" => "darwin64",
+        _ => return None,
+    })
+}
+
+/// Builds the cdylib in the profile and target folder this program was built in (a bin target
+/// does not make cargo build the library's cdylib) and returns its path.
+fn build_library() -> Result<PathBuf, String> {
+    let exe = std::env::current_exe().map_err(|e| format!("cannot find this executable: {e}"))?;
+    let dir = exe.parent().ok_or("this executable has no folder")?;
+    let profile = dir
+        .file_name()
+        .and_then(|n| n.to_str())
+        .unwrap_or("release");
+    let target_dir = dir
+        .parent()
+        .ok_or("this executable is not in a cargo target folder")?;
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let mut cmd = std::process::Command::new(&cargo);
+    cmd.args(["build", "--quiet", "-p", "linkavoid-fmu", "--lib"])
+        .arg("--manifest-path")
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("Cargo.toml"))
+        .env("CARGO_TARGET_DIR", target_dir);
+    match profile {
+        "release" => {
+            cmd.arg("--release");
+        }
+        "debug" => {}
+        other => {
+            cmd.args(["--profile", other]);
+        }
+    }
+    let status = cmd.status().map_err(|e| format!("{cargo}: {e}"))?;
+    if !status.success() {
+        return Err(format!("building the library failed ({status})"));
+    }
+    Ok(dir.join("liblinkavoid_fmu.so"))
+}
+
+fn run() -> Result<(), String> {
+    let mut out = PathBuf::from("target/fmu");
+    let mut lib: Option<PathBuf> = None;
+    let mut urdf = Path::new(env!("CARGO_MANIFEST_DIR")).join("../urdf/iiwa14.urdf");
+    let mut extra: Vec<(String, PathBuf)> = Vec::new();
+    let mut args = std::env::args().skip(1);
+    while let Some(a) = args.next() {
+        let mut value = || args.next().ok_or(format!("{a} needs a value"));
+        match a.as_str() {
+            "--out" => out = PathBuf::from(value()?),
+            "--lib" => lib = Some(PathBuf::from(value()?)),
+            "--urdf" => urdf = PathBuf::from(value()?),
+            "--binary" => {
+                let v = value()?;
+                let (platform, path) = v
+                    .split_once('=')
+                    .ok_or(format!("--binary wants PLATFORM=PATH, got {v}"))?;
+                extra.push((platform.to_string(), PathBuf::from(path)));
+            }
+            "-h" | "--help" => {
+                println!(
+                    "pack-fmu [--out DIR] [--lib PATH] [--urdf PATH] [--binary PLATFORM=PATH]..."
+                );
+                return Ok(());
+            }
+            other => return Err(format!("unknown argument {other}")),
+        }
+    }
+    let lib = match lib {
+        Some(l) => l,
+        None => build_library()?,
+    };
+    let read = |p: &Path| std::fs::read(p).map_err(|e| format!("{}: {e}", p.display()));
+    let library = read(&lib)?;
+    let urdf_name = urdf
+        .file_name()
+        .and_then(|n| n.to_str())
+        .ok_or(format!("{}: not a file name", urdf.display()))?
+        .to_string();
+    if urdf_name != linkavoid_fmu::variables::DEFAULT_ROBOT_FILE {
+        eprintln!(
+            "note: {urdf_name} is shipped; set robot_file to it (the default is {})",
+            linkavoid_fmu::variables::DEFAULT_ROBOT_FILE
+        );
+    }
+    let resources = vec![(urdf_name, read(&urdf)?)];
+    let mut extras = Vec::new();
+    for (platform, path) in &extra {
+        let file = path
+            .file_name()
+            .and_then(|n| n.to_str())
+            .ok_or(format!("{}: not a file name", path.display()))?;
+        let ext = Path::new(file)
+            .extension()
+            .and_then(|e| e.to_str())
+            .unwrap_or("so");
+        let name = format!(
+            "{}.{ext}",
+            linkavoid_fmu::model_description::MODEL_IDENTIFIER
+        );
+        extras.push((platform.clone(), name, read(path)?));
+    }
+    let unix = std::env::var("SOURCE_DATE_EPOCH")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| {
+            SystemTime::now()
+                .duration_since(UNIX_EPOCH)
+                .map_or(0, |d| d.as_secs())
+        });
+    let (dos_time, dos_date, iso) = timestamps(unix);
+    std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
+    for (version, file) in [
+        (FmiVersion::V2, "linkavoid.fmu"),
+        (FmiVersion::V3, "linkavoid-fmi3.fmu"),
+    ] {
+        let extra_for_version: Vec<_> = extras
+            .iter()
+            .map(|(p, n, d)| {
+                let folder = match version {
+                    FmiVersion::V3 => Some(p.as_str()),
+                    FmiVersion::V2 => fmi2_platform(p),
+                };
+                folder
+                    .map(|f| (f.to_string(), n.clone(), d.clone()))
+                    .ok_or(format!("no FMI 2.0 platform folder for {p}"))
+            })
+            .collect::<Result<_, _>>()?;
+        let entries = fmu_entries(version, &library, &resources, &extra_for_version, &iso);
+        let path = out.join(file);
+        let mut f = std::io::BufWriter::new(
+            std::fs::File::create(&path).map_err(|e| format!("{}: {e}", path.display()))?,
+        );
+        write_zip(&mut f, &entries, dos_time, dos_date)
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+        std::io::Write::flush(&mut f).map_err(|e| format!("{}: {e}", path.display()))?;
+        println!("{}", path.display());
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    match run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("pack-fmu: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

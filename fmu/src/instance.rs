@@ -1,0 +1,750 @@
+//! One FMU instance: its state machine, its variable values, its robot model and scratch data,
+//! and the step. Written once for both standards; `fmi2.rs` and `fmi3.rs` only convert C
+//! arguments and call in here. No global mutable state: everything lives in this struct, which
+//! the importer holds through the instance pointer.
+
+use std::ffi::CString;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use linkavoid::{
+    AvoidanceMode, Obstacle, Params, RobotModel, StepData, StepInput, Task, UrdfOptions,
+};
+use nalgebra::{Point3, Vector3};
+
+use crate::log::{Category, Logger};
+use crate::model_description::FmiVersion;
+use crate::variables::{
+    status_code, table, Causality, Kind, Start, Var, Variability, Variable, MAX_OBSTACLES, N_JOINTS,
+};
+
+/// FMI status codes (the same numbers in FMI 2.0 and 3.0).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+#[repr(i32)]
+pub enum Status {
+    Ok = 0,
+    Warning = 1,
+    Discard = 2,
+    Error = 3,
+    Fatal = 4,
+}
+
+/// Why a call failed: the status to return and the line to log.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Failure {
+    pub status: Status,
+    pub message: String,
+}
+
+impl Failure {
+    /// An `Error` with `message`.
+    pub fn error(message: impl Into<String>) -> Self {
+        Self {
+            status: Status::Error,
+            message: message.into(),
+        }
+    }
+}
+
+/// Result of an instance operation.
+pub type Outcome<T = ()> = Result<T, Failure>;
+
+/// The states of the calling sequence (FMI 2.0 4.2.4, FMI 3.0 4.2; FMI 2's stepComplete is
+/// `Step`). A rejected call leaves the state as it was; only a panic moves to `Error`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum State {
+    Instantiated,
+    Configuration,
+    Initialization,
+    Step,
+    Terminated,
+    Error,
+}
+
+/// Every variable value of an instance, by kind, in the table's storage layout.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Values {
+    pub floats: Vec<f64>,
+    pub ints: Vec<i32>,
+    pub bools: Vec<bool>,
+    pub strings: Vec<String>,
+}
+
+impl Values {
+    /// The start values of the table.
+    pub fn start() -> Self {
+        let t = table();
+        let mut v = Values {
+            floats: vec![0.0; t.sizes[0]],
+            ints: vec![0; t.sizes[1]],
+            bools: vec![false; t.sizes[2]],
+            strings: vec![String::new(); t.sizes[3]],
+        };
+        for var in &t.variables {
+            let range = var.offset..var.offset + var.len();
+            match &var.start {
+                Start::None => {}
+                Start::Float(s) => v.floats[range].fill(*s),
+                Start::Int(s) => v.ints[range].fill(*s),
+                Start::Bool(s) => v.bools[range].fill(*s),
+                Start::Str(s) => v.strings[range].fill(s.clone()),
+            }
+        }
+        v
+    }
+
+    /// The float elements of `var`.
+    pub fn floats_of(&self, var: Var) -> &[f64] {
+        let v = table().get(var);
+        &self.floats[v.offset..v.offset + v.len()]
+    }
+
+    fn float(&self, var: Var) -> f64 {
+        self.floats[table().get(var).offset]
+    }
+}
+
+/// A saved FMU state (`fmi2FMUstate` / `fmi3FMUState` point at one of these).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SavedState {
+    pub values: Values,
+}
+
+const STATE_MAGIC: &[u8; 4] = b"LAFS";
+const STATE_FORMAT: u32 = 1;
+
+impl SavedState {
+    /// Versioned little-endian bytes: magic, format, the variable table's token, the storage
+    /// sizes, then every value (time included). No pointers, so they restore in any process.
+    pub fn serialize(&self) -> Vec<u8> {
+        let mut b = Vec::new();
+        b.extend_from_slice(STATE_MAGIC);
+        b.extend_from_slice(&STATE_FORMAT.to_le_bytes());
+        b.extend_from_slice(table_token().as_bytes());
+        let v = &self.values;
+        for n in [v.floats.len(), v.ints.len(), v.bools.len(), v.strings.len()] {
+            b.extend_from_slice(&(n as u32).to_le_bytes());
+        }
+        for x in &v.floats {
+            b.extend_from_slice(&x.to_le_bytes());
+        }
+        for x in &v.ints {
+            b.extend_from_slice(&x.to_le_bytes());
+        }
+        b.extend(v.bools.iter().map(|&x| u8::from(x)));
+        for s in &v.strings {
+            b.extend_from_slice(&(s.len() as u32).to_le_bytes());
+            b.extend_from_slice(s.as_bytes());
+        }
+        b
+    }
+
+    /// Reads [`SavedState::serialize`]'s bytes, checking magic, format, table and sizes.
+    ///
+    /// # Errors
+    /// A message saying what does not match.
+    pub fn deserialize(bytes: &[u8]) -> Result<Self, String> {
+        let mut r = Reader { bytes, at: 0 };
+        if r.take(4)? != STATE_MAGIC {
+            return Err("not a linkavoid FMU state (bad magic)".into());
+        }
+        let format = r.u32()?;
+        if format != STATE_FORMAT {
+            return Err(format!(
+                "state format {format}, this FMU reads format {STATE_FORMAT}"
+            ));
+        }
+        let token = table_token();
+        if r.take(token.len())? != token.as_bytes() {
+            return Err("state saved by an FMU with another variable table".into());
+        }
+        let t = table();
+        for (i, kind) in ["float", "integer", "boolean", "string"].iter().enumerate() {
+            let n = r.u32()? as usize;
+            if n != t.sizes[i] {
+                return Err(format!("{n} {kind} values, expected {}", t.sizes[i]));
+            }
+        }
+        let floats = (0..t.sizes[0])
+            .map(|_| r.array().map(f64::from_le_bytes))
+            .collect::<Result<_, _>>()?;
+        let ints = (0..t.sizes[1])
+            .map(|_| r.array().map(i32::from_le_bytes))
+            .collect::<Result<_, _>>()?;
+        let bools = (0..t.sizes[2])
+            .map(|_| match r.take(1)?[0] {
+                0 => Ok(false),
+                1 => Ok(true),
+                b => Err(format!("boolean byte {b}")),
+            })
+            .collect::<Result<_, _>>()?;
+        let strings = (0..t.sizes[3])
+            .map(|_| {
+                let n = r.u32()? as usize;
+                String::from_utf8(r.take(n)?.to_vec()).map_err(|e| e.to_string())
+            })
+            .collect::<Result<_, _>>()?;
+        if r.at != bytes.len() {
+            return Err(format!("{} bytes left over", bytes.len() - r.at));
+        }
+        Ok(SavedState {
+            values: Values {
+                floats,
+                ints,
+                bools,
+                strings,
+            },
+        })
+    }
+}
+
+/// Identifies the variable table in saved states (the FMI 2 GUID; both standards share the
+/// table, so a state moves between them).
+fn table_token() -> &'static str {
+    crate::model_description::token(FmiVersion::V2)
+}
+
+struct Reader<'a> {
+    bytes: &'a [u8],
+    at: usize,
+}
+
+impl<'a> Reader<'a> {
+    fn take(&mut self, n: usize) -> Result<&'a [u8], String> {
+        let end = self.at.checked_add(n).filter(|&e| e <= self.bytes.len());
+        let end = end.ok_or_else(|| format!("truncated at byte {}", self.at))?;
+        let s = &self.bytes[self.at..end];
+        self.at = end;
+        Ok(s)
+    }
+    fn array<const N: usize>(&mut self) -> Result<[u8; N], String> {
+        Ok(self.take(N)?.try_into().expect("take returned N bytes"))
+    }
+    fn u32(&mut self) -> Result<u32, String> {
+        self.array().map(u32::from_le_bytes)
+    }
+}
+
+/// The sphere obstacle the FMU builds from a table row; the JSON oracle uses the same
+/// function, so both feed the core identical values.
+pub fn sphere_obstacle(center: [f64; 3], radius: f64, velocity: [f64; 3]) -> Obstacle {
+    let mut o = Obstacle::sphere(Point3::from(center), radius);
+    o.velocity = Vector3::from(velocity);
+    o
+}
+
+/// Loads the robot description at `path`, checking that it fits the variable table.
+pub fn load_robot(path: &Path) -> Result<RobotModel, String> {
+    let model = RobotModel::from_urdf_file(path, &UrdfOptions::default())
+        .map_err(|e| format!("robot_file: {e}"))?;
+    if model.dof() != N_JOINTS {
+        return Err(format!(
+            "robot_file: {} has {} joints; this FMU's q and qdot have {N_JOINTS}",
+            path.display(),
+            model.dof()
+        ));
+    }
+    Ok(model)
+}
+
+/// One instance.
+pub struct Instance {
+    pub version: FmiVersion,
+    pub logger: Logger,
+    pub state: State,
+    /// The FMU's `resources/` folder, where relative robot files are found.
+    resources: Option<PathBuf>,
+    /// The robot file the model was loaded from (as given in `robot_file`).
+    loaded_robot_file: String,
+    model: Arc<RobotModel>,
+    data: StepData,
+    pub values: Values,
+    /// Reused by every step so that the step allocates nothing for obstacles.
+    obstacles: Vec<Obstacle>,
+    /// Keeps strings handed out by Get alive until the next call (FMI 2.0 2.1.7, FMI 3.0 2.2.7).
+    pub string_buffer: Vec<CString>,
+}
+
+impl Instance {
+    /// A new instance in `Instantiated` with the start values, loading the default robot
+    /// file from `resources`.
+    ///
+    /// # Errors
+    /// The reason when the robot file cannot be loaded.
+    pub fn new(
+        version: FmiVersion,
+        logger: Logger,
+        resources: Option<PathBuf>,
+    ) -> Result<Self, String> {
+        let values = Values::start();
+        let robot_file = values.strings[table().get(Var::RobotFile).offset].clone();
+        let path = robot_path(resources.as_deref(), &robot_file)?;
+        let model = load_robot(&path)?;
+        let data = StepData::new(&model);
+        Ok(Self {
+            version,
+            logger,
+            state: State::Instantiated,
+            resources,
+            loaded_robot_file: robot_file,
+            model: Arc::new(model),
+            data,
+            values,
+            obstacles: Vec::with_capacity(MAX_OBSTACLES),
+            string_buffer: Vec::new(),
+        })
+    }
+
+    /// Logs `message` at `status` through the importer's callback.
+    pub fn log(&self, status: Status, category: Category, message: &str) {
+        self.logger.log(status, category, message);
+    }
+
+    /// Fails unless the instance is in one of `allowed`, naming the call and the state.
+    pub fn require(&self, call: &str, allowed: &[State]) -> Outcome {
+        if allowed.contains(&self.state) {
+            Ok(())
+        } else {
+            Err(Failure::error(format!(
+                "{call} is not allowed in state {:?} (allowed in {})",
+                self.state,
+                allowed
+                    .iter()
+                    .map(|s| format!("{s:?}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )))
+        }
+    }
+
+    /// Back to `Instantiated` with the start values (keeps the model when the robot file is
+    /// the default one).
+    pub fn reset(&mut self) -> Outcome {
+        self.values = Values::start();
+        self.state = State::Instantiated;
+        self.ensure_robot_loaded()
+    }
+
+    /// Loads the model again when `robot_file` changed since it was loaded.
+    pub fn ensure_robot_loaded(&mut self) -> Outcome {
+        let wanted = self.values.strings[table().get(Var::RobotFile).offset].clone();
+        if wanted == self.loaded_robot_file {
+            return Ok(());
+        }
+        let model = robot_path(self.resources.as_deref(), &wanted)
+            .and_then(|p| load_robot(&p))
+            .map_err(Failure::error)?;
+        self.data = StepData::new(&model);
+        self.model = Arc::new(model);
+        self.loaded_robot_file = wanted;
+        Ok(())
+    }
+
+    /// Whether `v` may be set now (causality and variability against the state).
+    fn check_settable(&self, v: &Variable, name: &str) -> Outcome {
+        use State::*;
+        let allowed: &[State] = match (v.causality, v.variability) {
+            (Causality::Independent, _) | (Causality::Output, _) => {
+                return Err(Failure::error(format!(
+                    "{name} cannot be set: its causality is {:?}",
+                    v.causality
+                )))
+            }
+            (Causality::Input, _) | (Causality::Parameter, Variability::Tunable) => {
+                &[Instantiated, Initialization, Step]
+            }
+            (Causality::Parameter, _) => &[Instantiated, Initialization],
+        };
+        if allowed.contains(&self.state) {
+            Ok(())
+        } else {
+            Err(Failure::error(format!(
+                "{name} ({:?} {:?}) cannot be set in state {:?}",
+                v.variability, v.causality, self.state
+            )))
+        }
+    }
+
+    /// Whether values may be read now.
+    pub fn check_gettable(&self, call: &str) -> Outcome {
+        self.require(
+            call,
+            &[
+                State::Initialization,
+                State::Step,
+                State::Terminated,
+                State::Error,
+            ],
+        )
+    }
+
+    /// Resolves value references to (variable, first element, element count): FMI 2 refers to
+    /// one scalar per reference, FMI 3 to a whole array.
+    pub fn resolve(
+        &self,
+        kind: Kind,
+        vrs: &[u32],
+    ) -> Outcome<Vec<(&'static Variable, usize, usize)>> {
+        let t = table();
+        vrs.iter()
+            .map(|&vr| {
+                let found = match self.version {
+                    FmiVersion::V2 => t.by_fmi2_vr(kind, vr).map(|(v, k)| (v, k, 1)),
+                    FmiVersion::V3 => t.by_fmi3_vr(vr).map(|v| (v, 0, v.len())),
+                };
+                match found {
+                    Some((v, k, n)) if v.kind == kind => Ok((v, k, n)),
+                    Some((v, _, _)) => Err(Failure::error(format!(
+                        "value reference {vr} is {} of type {:?}, not {kind:?}",
+                        v.name, v.kind
+                    ))),
+                    None => Err(Failure::error(format!(
+                        "unknown {kind:?} value reference {vr}"
+                    ))),
+                }
+            })
+            .collect()
+    }
+
+    /// Checks the element count of an FMI 3 call (FMI 2 has one value per reference).
+    pub fn check_count(resolved: &[(&Variable, usize, usize)], n_values: usize) -> Outcome {
+        let want: usize = resolved.iter().map(|r| r.2).sum();
+        if want == n_values {
+            Ok(())
+        } else {
+            Err(Failure::error(format!(
+                "{n_values} values given for value references holding {want}"
+            )))
+        }
+    }
+
+    /// Sets values of `kind` after checking every one (nothing is written when one is bad).
+    /// `convert` checks one element, named as FMI 2 names it, and gives the stored value.
+    pub fn set<T: Copy, S>(
+        &mut self,
+        kind: Kind,
+        vrs: &[u32],
+        values: &[T],
+        mut convert: impl FnMut(&Variable, &str, T) -> Outcome<S>,
+        mut store: impl FnMut(&mut Values, usize, S),
+    ) -> Outcome {
+        let resolved = self.resolve(kind, vrs)?;
+        Self::check_count(&resolved, values.len())?;
+        let mut checked = Vec::with_capacity(values.len());
+        let mut it = values.iter();
+        for &(v, first, n) in &resolved {
+            for k in first..first + n {
+                let name = v.element_name(k);
+                self.check_settable(v, &name)?;
+                let value = *it.next().expect("count checked");
+                checked.push((v.offset + k, convert(v, &name, value)?));
+            }
+        }
+        for (index, value) in checked {
+            store(&mut self.values, index, value);
+        }
+        Ok(())
+    }
+
+    /// Copies values of `kind` out.
+    pub fn get<T>(
+        &self,
+        call: &str,
+        kind: Kind,
+        vrs: &[u32],
+        out: &mut [T],
+        mut load: impl FnMut(&Values, usize) -> T,
+    ) -> Outcome {
+        self.check_gettable(call)?;
+        let resolved = self.resolve(kind, vrs)?;
+        Self::check_count(&resolved, out.len())?;
+        let mut slots = out.iter_mut();
+        for (v, first, n) in resolved {
+            for k in first..first + n {
+                *slots.next().expect("count checked") = load(&self.values, v.offset + k);
+            }
+        }
+        Ok(())
+    }
+
+    /// The last communication point reached (stored as the `time` variable).
+    pub fn time(&self) -> f64 {
+        self.values.floats[table().get(Var::Time).offset]
+    }
+
+    pub(crate) fn set_time(&mut self, t: f64) {
+        self.values.floats[table().get(Var::Time).offset] = t;
+    }
+
+    /// `EnterInitializationMode`.
+    pub fn enter_initialization(&mut self, call: &str, start_time: f64) -> Outcome {
+        self.require(call, &[State::Instantiated])?;
+        if !start_time.is_finite() {
+            return Err(Failure::error(format!(
+                "startTime must be finite, got {start_time}"
+            )));
+        }
+        self.set_time(start_time);
+        self.state = State::Initialization;
+        Ok(())
+    }
+
+    /// `ExitInitializationMode`: loads the robot file if it was changed, then computes the
+    /// outputs from the current inputs so that their values at the start time mean something.
+    pub fn exit_initialization(&mut self, call: &str) -> Outcome {
+        self.require(call, &[State::Initialization])?;
+        self.ensure_robot_loaded()?;
+        self.compute()?;
+        self.state = State::Step;
+        Ok(())
+    }
+
+    /// `DoStep`: the controller's command for `[t, t + h]` from the inputs set at `t`.
+    pub fn do_step(&mut self, call: &str, t: f64, h: f64) -> Outcome {
+        self.require(call, &[State::Step])?;
+        if !(h > 0.0 && h.is_finite()) {
+            return Err(Failure::error(format!(
+                "communicationStepSize must be positive and finite, got {h}"
+            )));
+        }
+        if !t.is_finite() {
+            return Err(Failure::error(format!(
+                "currentCommunicationPoint must be finite, got {t}"
+            )));
+        }
+        self.compute()?;
+        self.set_time(t + h);
+        Ok(())
+    }
+
+    /// The step's parameters from the parameter variables.
+    pub fn params(&self) -> Params {
+        let mut p = Params::default();
+        for v in &table().variables {
+            if let Some(field) = v.param {
+                *field(&mut p) = self.values.floats[v.offset];
+            }
+        }
+        if self.values.bools[table().get(Var::AvoidClosestPointOnly).offset] {
+            p.mode = AvoidanceMode::ClosestPoint;
+        } else {
+            p.mode = AvoidanceMode::AllLinks;
+        }
+        p
+    }
+
+    /// The task from the task inputs.
+    pub fn task(&self) -> Task {
+        let t = table();
+        let v = &self.values;
+        if v.bools[t.get(Var::UseGoal).offset] {
+            let g = v.floats_of(Var::Goal);
+            Task::Goal(Point3::new(g[0], g[1], g[2]))
+        } else {
+            let x = v.floats_of(Var::EndEffectorVelocity);
+            Task::Velocity(Vector3::new(x[0], x[1], x[2]))
+        }
+    }
+
+    /// Runs the core step on the current values and writes the outputs; on failure the
+    /// outputs keep their previous values.
+    pub fn compute(&mut self) -> Outcome {
+        let t = table();
+        let n = self.values.ints[t.get(Var::NObstacles).offset];
+        let n = usize::try_from(n).unwrap_or(usize::MAX).min(MAX_OBSTACLES);
+        self.obstacles.clear();
+        {
+            let c = self.values.floats_of(Var::ObstacleCenter);
+            let r = self.values.floats_of(Var::ObstacleRadius);
+            let w = self.values.floats_of(Var::ObstacleVelocity);
+            for i in 0..n {
+                self.obstacles.push(sphere_obstacle(
+                    [c[3 * i], c[3 * i + 1], c[3 * i + 2]],
+                    r[i],
+                    [w[3 * i], w[3 * i + 1], w[3 * i + 2]],
+                ));
+            }
+        }
+        let params = self.params();
+        let input = StepInput {
+            q: self.values.floats_of(Var::Q),
+            obstacles: &self.obstacles,
+            task: self.task(),
+            params: &params,
+        };
+        let out = linkavoid::step(&self.model, &mut self.data, &input).map_err(|e| {
+            let field = e.field().map(fmu_variable_name);
+            Failure::error(match field {
+                Some(name) => format!("input rejected by the step: {name}: {e}"),
+                None => format!("the step failed: {e}"),
+            })
+        })?;
+        if let Some(i) = out.qdot.iter().position(|x| !x.is_finite()) {
+            return Err(Failure::error(format!(
+                "the step produced a non-finite qdot[{}]; outputs left unchanged",
+                i + 1
+            )));
+        }
+        let v = &mut self.values;
+        let qdot = t.get(Var::Qdot);
+        v.floats[qdot.offset..qdot.offset + N_JOINTS].copy_from_slice(&out.qdot);
+        v.floats[t.get(Var::MinDistance).offset] = out
+            .min_distance
+            .map_or(params.influence_distance, |p| p.distance);
+        v.ints[t.get(Var::Status).offset] = status_code(out.status);
+        v.ints[t.get(Var::NActivePoints).offset] = out.active_points.len() as i32;
+        v.floats[t.get(Var::TaskResidual).offset] = out.task_residual;
+        v.floats[t.get(Var::VelocityScale).offset] = out.velocity_scale;
+        Ok(())
+    }
+
+    /// A copy of the dynamic state.
+    pub fn save(&self) -> SavedState {
+        SavedState {
+            values: self.values.clone(),
+        }
+    }
+
+    /// Restores a saved state (loading its robot file if it differs).
+    pub fn restore(&mut self, saved: &SavedState) -> Outcome {
+        let before = std::mem::replace(&mut self.values, saved.values.clone());
+        if let Err(e) = self.ensure_robot_loaded() {
+            self.values = before;
+            return Err(e);
+        }
+        Ok(())
+    }
+
+    /// The current minimum distance output (for tests and benches).
+    pub fn min_distance(&self) -> f64 {
+        self.values.float(Var::MinDistance)
+    }
+}
+
+/// Where `robot_file` is: absolute as given, relative under `resources`.
+fn robot_path(resources: Option<&Path>, robot_file: &str) -> Result<PathBuf, String> {
+    let p = Path::new(robot_file);
+    if p.is_absolute() {
+        return Ok(p.to_path_buf());
+    }
+    match resources {
+        Some(r) => Ok(r.join(p)),
+        None => Err(format!(
+            "robot_file: '{robot_file}' is relative but the importer gave no resource location"
+        )),
+    }
+}
+
+/// Checks one float element against the table: finite and within `min`/`max`.
+pub fn check_float(v: &Variable, name: &str, x: f64) -> Outcome<f64> {
+    if !x.is_finite() {
+        return Err(Failure::error(format!("{name}: must be finite, got {x}")));
+    }
+    check_range(v, name, x)?;
+    Ok(x)
+}
+
+/// Checks one integer element against `min`/`max`.
+pub fn check_int(v: &Variable, name: &str, x: i32) -> Outcome<i32> {
+    check_range(v, name, f64::from(x))?;
+    Ok(x)
+}
+
+fn check_range(v: &Variable, name: &str, x: f64) -> Outcome {
+    if let Some(min) = v.min.filter(|&m| x < m) {
+        return Err(Failure::error(format!(
+            "{name}: {x} is below the minimum {min}"
+        )));
+    }
+    if let Some(max) = v.max.filter(|&m| x > m) {
+        return Err(Failure::error(format!(
+            "{name}: {x} is above the maximum {max}"
+        )));
+    }
+    Ok(())
+}
+
+/// The FMU variable a core field path is about (`obstacles[2].sphere.radius` ->
+/// `obstacle_radius[3]`, `q[0]` -> `q[1]`, `params.damping` -> `damping`).
+pub fn fmu_variable_name(field: &str) -> String {
+    fn index(s: &str) -> Option<(usize, &str)> {
+        let s = s.strip_prefix('[')?;
+        let close = s.find(']')?;
+        Some((s[..close].parse().ok()?, &s[close + 1..]))
+    }
+    if let Some(p) = field.strip_prefix("params.") {
+        return match p {
+            "mode" => "avoid_closest_point_only".into(),
+            other => other.into(),
+        };
+    }
+    if let Some((i, rest)) = field.strip_prefix('q').and_then(index) {
+        if rest.is_empty() {
+            return format!("q[{}]", i + 1);
+        }
+    }
+    if let Some((i, rest)) = field.strip_prefix("obstacles").and_then(index) {
+        let o = i + 1;
+        if rest.ends_with("radius") {
+            return format!("obstacle_radius[{o}]");
+        }
+        let element = |rest: &str| {
+            rest.rfind('[')
+                .and_then(|at| index(&rest[at..]))
+                .map(|(j, _)| j + 1)
+        };
+        if rest.starts_with(".pose.position") {
+            return match element(rest) {
+                Some(j) => format!("obstacle_center[{o},{j}]"),
+                None => format!("obstacle_center[{o},:]"),
+            };
+        }
+        if rest.starts_with(".velocity") {
+            return match element(rest) {
+                Some(j) => format!("obstacle_velocity[{o},{j}]"),
+                None => format!("obstacle_velocity[{o},:]"),
+            };
+        }
+        return format!("obstacle row {o} ({field})");
+    }
+    if field.starts_with("task") {
+        return "xdot_e / goal".into();
+    }
+    field.into()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn core_fields_map_to_fmu_variables() {
+        assert_eq!(fmu_variable_name("q[0]"), "q[1]");
+        assert_eq!(
+            fmu_variable_name("obstacles[2].sphere.radius"),
+            "obstacle_radius[3]"
+        );
+        assert_eq!(
+            fmu_variable_name("obstacles[0].pose.position[2]"),
+            "obstacle_center[1,3]"
+        );
+        assert_eq!(fmu_variable_name("params.damping"), "damping");
+    }
+
+    #[test]
+    fn state_bytes_round_trip_and_garbage_is_refused() {
+        let mut values = Values::start();
+        values.floats[3] = 0.25;
+        values.strings[0] = "other.urdf".into();
+        let s = SavedState { values };
+        let b = s.serialize();
+        assert_eq!(SavedState::deserialize(&b).unwrap(), s);
+        assert!(SavedState::deserialize(&b[..b.len() - 1]).is_err());
+        let mut bad = b.clone();
+        bad[4] = 9;
+        assert!(SavedState::deserialize(&bad)
+            .unwrap_err()
+            .contains("format"));
+        assert!(SavedState::deserialize(b"junk").is_err());
+    }
+}

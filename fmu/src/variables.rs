@@ -1,0 +1,597 @@
+//! The one table of the FMU's variables. Both `modelDescription.xml` files, the value
+//! references of both interfaces, the start values and the storage layout of an instance are
+//! derived from [`table`]; nothing about a variable is written anywhere else.
+//!
+//! A variable is an array in FMI 3.0 (`q`, dimension 7) and a set of scalars in FMI 2.0
+//! (`q[1]` .. `q[7]`, 1-based, row-major for 2-D arrays: `obstacle_center[2,3]`).
+
+use std::sync::OnceLock;
+
+use linkavoid::Params;
+
+/// Joints of the shipped robot (the iiwa14); a robot file with another count is refused.
+pub const N_JOINTS: usize = 7;
+/// Capacity of the obstacle table; `n_obstacles` says how many rows are in use.
+pub const MAX_OBSTACLES: usize = 16;
+
+/// The base type of a variable.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kind {
+    /// FMI 2 `Real`, FMI 3 `Float64`.
+    Float,
+    /// FMI 2 `Integer`, FMI 3 `Int32`.
+    Int,
+    /// FMI 2 `Boolean`, FMI 3 `Boolean`.
+    Bool,
+    /// FMI 2 `String`, FMI 3 `String`.
+    Str,
+}
+
+/// FMI causality.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Causality {
+    Independent,
+    Input,
+    Parameter,
+    Output,
+}
+
+/// FMI variability.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Variability {
+    Fixed,
+    Tunable,
+    Discrete,
+    Continuous,
+}
+
+/// A start value, the same for every element of an array.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Start {
+    /// Calculated outputs and the independent variable have none.
+    None,
+    Float(f64),
+    Int(i32),
+    Bool(bool),
+    Str(String),
+}
+
+/// Which variable an entry is: the instance code addresses variables by this, the table by
+/// its index (`Var as usize`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(usize)]
+pub enum Var {
+    Time,
+    Q,
+    UseGoal,
+    EndEffectorVelocity,
+    Goal,
+    NObstacles,
+    ObstacleCenter,
+    ObstacleRadius,
+    ObstacleVelocity,
+    InfluenceDistance,
+    LinkGain,
+    LinkRate,
+    MaxRepulsionSpeed,
+    CriticalDistance,
+    AttractiveGain,
+    EndEffectorRepulsiveGain,
+    MaxEndEffectorSpeed,
+    Damping,
+    SingularValueThreshold,
+    VelocityLimitFraction,
+    PositionLimitMargin,
+    AvoidClosestPointOnly,
+    RobotFile,
+    Qdot,
+    MinDistance,
+    Status,
+    NActivePoints,
+    TaskResidual,
+    VelocityScale,
+}
+
+/// One row of the table.
+#[derive(Debug, Clone)]
+pub struct Variable {
+    /// Which variable it is.
+    pub var: Var,
+    /// The FMI name (of the array in FMI 3; FMI 2 appends the indices).
+    pub name: &'static str,
+    pub description: &'static str,
+    pub kind: Kind,
+    pub causality: Causality,
+    pub variability: Variability,
+    /// Declared unit, from [`UNITS`].
+    pub unit: Option<&'static str>,
+    /// Array dimensions; empty for a scalar.
+    pub dims: &'static [usize],
+    pub start: Start,
+    /// Inclusive bounds, checked when the value is set.
+    pub min: Option<f64>,
+    pub max: Option<f64>,
+    /// For a `Params` field: where it lives.
+    pub param: Option<fn(&mut Params) -> &mut f64>,
+    /// Offset of the first element in the instance's storage of its kind. In FMI 2 the value
+    /// reference of element `k` is `offset + k` (references are unique per base type there).
+    pub offset: usize,
+}
+
+impl Variable {
+    /// Number of scalar elements.
+    pub fn len(&self) -> usize {
+        self.dims.iter().product()
+    }
+
+    /// False: every variable has at least one element.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The FMI 3 value reference (unique across all variables).
+    pub fn fmi3_vr(&self) -> u32 {
+        self.var as u32
+    }
+
+    /// The FMI 2 name of element `k` (row-major, 1-based indices in the name).
+    pub fn element_name(&self, k: usize) -> String {
+        match self.dims {
+            [] => self.name.to_string(),
+            [_] => format!("{}[{}]", self.name, k + 1),
+            [_, cols] => format!("{}[{},{}]", self.name, k / cols + 1, k % cols + 1),
+            _ => unreachable!("the table has no arrays of rank > 2"),
+        }
+    }
+}
+
+/// Units used by the table: (name, SI base unit exponents kg, m, s, rad).
+pub const UNITS: &[(&str, [i32; 4])] = &[
+    ("s", [0, 0, 1, 0]),
+    ("m", [0, 1, 0, 0]),
+    ("m/s", [0, 1, -1, 0]),
+    ("rad", [0, 0, 0, 1]),
+    ("rad/s", [0, 0, -1, 1]),
+    ("1/s", [0, 0, -1, 0]),
+];
+
+/// The status output's codes, in [`linkavoid::Status`] order.
+pub fn status_code(status: linkavoid::Status) -> i32 {
+    match status {
+        linkavoid::Status::Tracking => 0,
+        linkavoid::Status::Avoiding => 1,
+        linkavoid::Status::TaskSuspended => 2,
+        linkavoid::Status::Stuck => 3,
+    }
+}
+
+/// The variable table and its derived look-ups, built once (immutable afterwards, shared by
+/// every instance).
+#[derive(Debug)]
+pub struct Table {
+    pub variables: Vec<Variable>,
+    /// Storage sizes per kind: floats, ints, bools, strings.
+    pub sizes: [usize; 4],
+    /// For each kind, storage index -> (variable index, element).
+    pub owners: [Vec<(usize, usize)>; 4],
+}
+
+impl Table {
+    /// The row of `var`.
+    pub fn get(&self, var: Var) -> &Variable {
+        &self.variables[var as usize]
+    }
+
+    /// The variable with FMI 3 value reference `vr`.
+    pub fn by_fmi3_vr(&self, vr: u32) -> Option<&Variable> {
+        self.variables.get(vr as usize)
+    }
+
+    /// The (variable, element) with FMI 2 value reference `vr` of `kind`.
+    pub fn by_fmi2_vr(&self, kind: Kind, vr: u32) -> Option<(&Variable, usize)> {
+        self.owners[kind_index(kind)]
+            .get(vr as usize)
+            .map(|&(v, k)| (&self.variables[v], k))
+    }
+}
+
+/// Index of `kind` in per-kind arrays.
+pub fn kind_index(kind: Kind) -> usize {
+    match kind {
+        Kind::Float => 0,
+        Kind::Int => 1,
+        Kind::Bool => 2,
+        Kind::Str => 3,
+    }
+}
+
+/// The default robot file, relative to the FMU's `resources/`.
+pub const DEFAULT_ROBOT_FILE: &str = "iiwa14.urdf";
+
+/// The table (built on first use).
+pub fn table() -> &'static Table {
+    static TABLE: OnceLock<Table> = OnceLock::new();
+    TABLE.get_or_init(build)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn row(
+    var: Var,
+    name: &'static str,
+    description: &'static str,
+    kind: Kind,
+    causality: Causality,
+    variability: Variability,
+    unit: Option<&'static str>,
+    dims: &'static [usize],
+    start: Start,
+) -> Variable {
+    Variable {
+        var,
+        name,
+        description,
+        kind,
+        causality,
+        variability,
+        unit,
+        dims,
+        start,
+        min: None,
+        max: None,
+        param: None,
+        offset: 0,
+    }
+}
+
+fn param(
+    var: Var,
+    name: &'static str,
+    description: &'static str,
+    unit: Option<&'static str>,
+    field: fn(&mut Params) -> &mut f64,
+) -> Variable {
+    let start = *field(&mut Params::default());
+    Variable {
+        min: Some(0.0),
+        param: Some(field),
+        ..row(
+            var,
+            name,
+            description,
+            Kind::Float,
+            Causality::Parameter,
+            Variability::Tunable,
+            unit,
+            &[],
+            Start::Float(start),
+        )
+    }
+}
+
+fn build() -> Table {
+    use Causality::*;
+    use Kind::*;
+    use Variability::*;
+    let output = |var, name, description, kind, unit, dims: &'static [usize]| {
+        let variability = if kind == Float { Continuous } else { Discrete };
+        row(
+            var,
+            name,
+            description,
+            kind,
+            Output,
+            variability,
+            unit,
+            dims,
+            Start::None,
+        )
+    };
+    let mut variables = vec![
+        row(
+            Var::Time,
+            "time",
+            "Simulation time",
+            Float,
+            Independent,
+            Continuous,
+            Some("s"),
+            &[],
+            Start::None,
+        ),
+        row(
+            Var::Q,
+            "q",
+            "Joint positions, base to tip",
+            Float,
+            Input,
+            Continuous,
+            Some("rad"),
+            &[N_JOINTS],
+            Start::Float(0.0),
+        ),
+        row(
+            Var::UseGoal,
+            "use_goal",
+            "Task switch: false tracks xdot_e, true goes to goal (eq. 5-10)",
+            Bool,
+            Input,
+            Discrete,
+            None,
+            &[],
+            Start::Bool(false),
+        ),
+        row(
+            Var::EndEffectorVelocity,
+            "xdot_e",
+            "Desired end-effector linear velocity, world frame",
+            Float,
+            Input,
+            Continuous,
+            Some("m/s"),
+            &[3],
+            Start::Float(0.0),
+        ),
+        row(
+            Var::Goal,
+            "goal",
+            "End-effector goal position, world frame (used when use_goal)",
+            Float,
+            Input,
+            Continuous,
+            Some("m"),
+            &[3],
+            Start::Float(0.0),
+        ),
+        Variable {
+            min: Some(0.0),
+            max: Some(MAX_OBSTACLES as f64),
+            ..row(
+                Var::NObstacles,
+                "n_obstacles",
+                "Rows of the obstacle table in use",
+                Int,
+                Input,
+                Discrete,
+                None,
+                &[],
+                Start::Int(0),
+            )
+        },
+        row(
+            Var::ObstacleCenter,
+            "obstacle_center",
+            "Sphere obstacle centres, world frame, one row per obstacle",
+            Float,
+            Input,
+            Continuous,
+            Some("m"),
+            &[MAX_OBSTACLES, 3],
+            Start::Float(0.0),
+        ),
+        Variable {
+            min: Some(0.0),
+            ..row(
+                Var::ObstacleRadius,
+                "obstacle_radius",
+                "Sphere obstacle radii (rows in use must be positive)",
+                Float,
+                Input,
+                Continuous,
+                Some("m"),
+                &[MAX_OBSTACLES],
+                Start::Float(0.05),
+            )
+        },
+        row(
+            Var::ObstacleVelocity,
+            "obstacle_velocity",
+            "Sphere obstacle linear velocities, world frame",
+            Float,
+            Input,
+            Continuous,
+            Some("m/s"),
+            &[MAX_OBSTACLES, 3],
+            Start::Float(0.0),
+        ),
+        param(
+            Var::InfluenceDistance,
+            "influence_distance",
+            "p0: obstacles farther than this from a link do not act on it",
+            Some("m"),
+            |p| &mut p.influence_distance,
+        ),
+        param(
+            Var::LinkGain,
+            "link_gain",
+            "eta of eq. 20: strength of the link repulsive potential",
+            None,
+            |p| &mut p.link_gain,
+        ),
+        param(
+            Var::LinkRate,
+            "link_rate",
+            "gamma_L of eq. 21: potential gradient to velocity",
+            None,
+            |p| &mut p.link_rate,
+        ),
+        param(
+            Var::MaxRepulsionSpeed,
+            "max_repulsion_speed",
+            "Largest repulsion speed of a link point (bounds eq. 22)",
+            Some("m/s"),
+            |p| &mut p.max_repulsion_speed,
+        ),
+        param(
+            Var::CriticalDistance,
+            "critical_distance",
+            "Below this distance a point's escape outranks the task (below influence_distance)",
+            Some("m"),
+            |p| &mut p.critical_distance,
+        ),
+        param(
+            Var::AttractiveGain,
+            "attractive_gain",
+            "K_att of eq. 5-7: attraction towards the goal",
+            Some("1/s"),
+            |p| &mut p.attractive_gain,
+        ),
+        param(
+            Var::EndEffectorRepulsiveGain,
+            "end_effector_repulsive_gain",
+            "K_obst of eq. 9: end-effector repulsion from obstacles",
+            None,
+            |p| &mut p.end_effector_repulsive_gain,
+        ),
+        param(
+            Var::MaxEndEffectorSpeed,
+            "max_end_effector_speed",
+            "Saturation of the end-effector speed produced from a goal",
+            Some("m/s"),
+            |p| &mut p.max_end_effector_speed,
+        ),
+        param(
+            Var::Damping,
+            "damping",
+            "Largest damping of the damped least-squares pseudo-inverses",
+            None,
+            |p| &mut p.damping,
+        ),
+        param(
+            Var::SingularValueThreshold,
+            "singular_value_threshold",
+            "Smallest singular value below which damping sets in",
+            None,
+            |p| &mut p.singular_value_threshold,
+        ),
+        Variable {
+            max: Some(1.0),
+            ..param(
+                Var::VelocityLimitFraction,
+                "velocity_limit_fraction",
+                "Fraction of each joint's velocity limit that may be used, in (0, 1]",
+                None,
+                |p| &mut p.velocity_limit_fraction,
+            )
+        },
+        param(
+            Var::PositionLimitMargin,
+            "position_limit_margin",
+            "Distance to a joint position limit over which the joint is slowed down",
+            Some("rad"),
+            |p| &mut p.position_limit_margin,
+        ),
+        row(
+            Var::AvoidClosestPointOnly,
+            "avoid_closest_point_only",
+            "Avoid only the single closest point of the arm (the report's mode) instead of all links",
+            Bool,
+            Parameter,
+            Tunable,
+            None,
+            &[],
+            Start::Bool(Params::default().mode == linkavoid::AvoidanceMode::ClosestPoint),
+        ),
+        row(
+            Var::RobotFile,
+            "robot_file",
+            "URDF of the robot: relative to the FMU's resources folder, or absolute",
+            Str,
+            Parameter,
+            Fixed,
+            None,
+            &[],
+            Start::Str(DEFAULT_ROBOT_FILE.to_string()),
+        ),
+        output(
+            Var::Qdot,
+            "qdot",
+            "Joint velocity command (eq. 26), computed from the inputs of the previous communication point",
+            Float,
+            Some("rad/s"),
+            &[N_JOINTS],
+        ),
+        output(
+            Var::MinDistance,
+            "min_distance",
+            "Smallest link-obstacle distance (influence_distance when no obstacle is within it)",
+            Float,
+            Some("m"),
+            &[],
+        ),
+        output(
+            Var::Status,
+            "status",
+            "0 tracking, 1 avoiding, 2 task suspended (critical distance), 3 stuck",
+            Int,
+            None,
+            &[],
+        ),
+        output(
+            Var::NActivePoints,
+            "n_active_points",
+            "Points of the arm pushed away from obstacles this step",
+            Int,
+            None,
+            &[],
+        ),
+        output(
+            Var::TaskResidual,
+            "task_residual",
+            "|J_e qdot - xdot_e|: end-effector tracking given up",
+            Float,
+            Some("m/s"),
+            &[],
+        ),
+        output(
+            Var::VelocityScale,
+            "velocity_scale",
+            "Common factor in (0, 1] that brought qdot within the velocity limits",
+            Float,
+            None,
+            &[],
+        ),
+    ];
+    let mut sizes = [0usize; 4];
+    let mut owners: [Vec<(usize, usize)>; 4] = Default::default();
+    for (i, v) in variables.iter_mut().enumerate() {
+        assert_eq!(v.var as usize, i, "table rows must follow the Var order");
+        let k = kind_index(v.kind);
+        v.offset = sizes[k];
+        sizes[k] += v.len();
+        owners[k].extend((0..v.len()).map(|e| (i, e)));
+    }
+    Table {
+        variables,
+        sizes,
+        owners,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rows_follow_var_order_and_fmi2_refs_are_dense() {
+        let t = table();
+        for (i, v) in t.variables.iter().enumerate() {
+            assert_eq!(v.var as usize, i);
+        }
+        let (v, k) = t.by_fmi2_vr(Kind::Float, 1 + 6).unwrap();
+        assert_eq!((v.var, k), (Var::Q, 6));
+        assert_eq!(v.element_name(k), "q[7]");
+        let c = t.get(Var::ObstacleCenter);
+        assert_eq!(c.element_name(5), "obstacle_center[2,3]");
+    }
+
+    #[test]
+    fn parameter_starts_are_the_core_defaults() {
+        let t = table();
+        let d = Params::default();
+        assert_eq!(
+            t.get(Var::InfluenceDistance).start,
+            Start::Float(d.influence_distance)
+        );
+        assert_eq!(t.get(Var::Damping).start, Start::Float(d.damping));
+    }
+}
