@@ -50,19 +50,20 @@ impl RobotModel {
         data.link_poses[0] = pose;
         for (i, (joint, &qi)) in self.joints.iter().zip(q).enumerate() {
             let joint_frame = pose * joint.origin;
-            let motion = match joint.kind {
+            let axis = joint_frame.rotation * joint.axis.into_inner();
+            data.joint_origins[i] = Point3::from(joint_frame.translation.vector);
+            data.joint_axes[i] = axis;
+            // The joint's motion acts on one part of the pose only: no full composition.
+            pose = match joint.kind {
                 JointKind::Revolute | JointKind::Continuous => Isometry3::from_parts(
-                    Translation3::identity(),
-                    UnitQuaternion::from_axis_angle(&joint.axis, qi),
+                    joint_frame.translation,
+                    joint_frame.rotation * UnitQuaternion::from_axis_angle(&joint.axis, qi),
                 ),
                 JointKind::Prismatic => Isometry3::from_parts(
-                    Translation3::from(joint.axis.into_inner() * qi),
-                    UnitQuaternion::identity(),
+                    Translation3::from(joint_frame.translation.vector + axis * qi),
+                    joint_frame.rotation,
                 ),
             };
-            data.joint_origins[i] = Point3::from(joint_frame.translation.vector);
-            data.joint_axes[i] = joint_frame.rotation * joint.axis.into_inner();
-            pose = joint_frame * motion;
             data.link_poses[i + 1] = pose;
         }
         data.end_effector_pose = data.link_poses[self.end_effector.link] * self.end_effector.offset;
@@ -77,7 +78,8 @@ impl RobotModel {
     /// [`RobotModel::forward_kinematics`].
     ///
     /// # Errors
-    /// [`Error::InvalidInput`] naming `link` when it is out of range.
+    /// [`Error::InvalidInput`] naming `link` when it is out of range, or `data` when it was
+    /// not sized for this model.
     pub fn linear_jacobian(
         &self,
         data: &KinematicsData,
@@ -86,19 +88,21 @@ impl RobotModel {
         out: &mut Matrix3xX<f64>,
     ) -> Result<()> {
         self.check_link(link)?;
+        self.check_data(data)?;
         if out.ncols() != self.dof() {
             *out = Matrix3xX::zeros(self.dof());
         }
-        out.fill(0.0);
-        for j in 0..link {
+        let columns = out.as_mut_slice();
+        columns.fill(0.0);
+        for (j, column) in columns.chunks_exact_mut(3).enumerate().take(link) {
             let axis = data.joint_axes[j];
-            let column = match self.joints[j].kind {
+            let linear = match self.joints[j].kind {
                 JointKind::Revolute | JointKind::Continuous => {
                     axis.cross(&(point - data.joint_origins[j]))
                 }
                 JointKind::Prismatic => axis,
             };
-            out.set_column(j, &column);
+            column.copy_from_slice(linear.as_slice());
         }
         Ok(())
     }
@@ -107,7 +111,8 @@ impl RobotModel {
     /// frame: linear rows first, then angular (`[pdot; omega] = J qdot`).
     ///
     /// # Errors
-    /// [`Error::InvalidInput`] naming `link` when it is out of range.
+    /// [`Error::InvalidInput`] naming `link` when it is out of range, or `data` when it was
+    /// not sized for this model.
     pub fn jacobian(
         &self,
         data: &KinematicsData,
@@ -116,11 +121,14 @@ impl RobotModel {
         out: &mut Matrix6xX<f64>,
     ) -> Result<()> {
         self.check_link(link)?;
+        self.check_data(data)?;
         if out.ncols() != self.dof() {
             *out = Matrix6xX::zeros(self.dof());
         }
-        out.fill(0.0);
-        for j in 0..link {
+        // Column-major storage: column j is `columns[6 j .. 6 j + 6]`, linear rows first.
+        let columns = out.as_mut_slice();
+        columns.fill(0.0);
+        for (j, column) in columns.chunks_exact_mut(6).enumerate().take(link) {
             let axis = data.joint_axes[j];
             let (linear, angular) = match self.joints[j].kind {
                 JointKind::Revolute | JointKind::Continuous => {
@@ -128,8 +136,8 @@ impl RobotModel {
                 }
                 JointKind::Prismatic => (axis, Vector3::zeros()),
             };
-            out.fixed_view_mut::<3, 1>(0, j).copy_from(&linear);
-            out.fixed_view_mut::<3, 1>(3, j).copy_from(&angular);
+            column[..3].copy_from_slice(linear.as_slice());
+            column[3..].copy_from_slice(angular.as_slice());
         }
         Ok(())
     }
@@ -162,6 +170,25 @@ impl RobotModel {
             Error::invalid("data", "kinematics data does not match the model's links")
         })?;
         Ok(world_m_body * body_m_link)
+    }
+
+    /// Checks that `data` was sized for this model (by [`KinematicsData::new`]).
+    fn check_data(&self, data: &KinematicsData) -> Result<()> {
+        if data.joint_axes.len() == self.dof()
+            && data.joint_origins.len() == self.dof()
+            && data.link_poses.len() == self.links.len()
+        {
+            Ok(())
+        } else {
+            Err(Error::invalid(
+                "data",
+                format!(
+                    "kinematics data is sized for {} joints, the model has {}",
+                    data.joint_axes.len(),
+                    self.dof()
+                ),
+            ))
+        }
     }
 
     fn check_link(&self, link: usize) -> Result<()> {
