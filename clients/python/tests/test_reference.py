@@ -29,7 +29,16 @@ def _point_fixed_to_link(model: ReferenceModel, q: np.ndarray, link: int, local:
     return position + rotation @ local
 
 
-def test_jacobian_matches_finite_differences(model: ReferenceModel) -> None:
+@pytest.mark.parametrize(
+    ("kinematics", "h", "atol"),
+    [
+        ("numpy", 1e-6, 1e-8),
+        # PyBullet keeps the URDF's origins in single precision: no smaller step, looser match.
+        ("pybullet", 1e-3, 5e-5),
+    ],
+)
+def test_jacobian_matches_finite_differences(kinematics: str, h: float, atol: float) -> None:
+    model = ReferenceModel(kinematics=kinematics)
     rng = np.random.default_rng(1)
     for _ in range(20):
         q = _random_q(rng, model)
@@ -38,7 +47,6 @@ def test_jacobian_matches_finite_differences(model: ReferenceModel) -> None:
         point = _point_fixed_to_link(model, q, link, local)
         model.set_q(q)
         jacobian = model.jacobian(link - 1, point, q)
-        h = 1e-3  # PyBullet keeps the URDF's origins in single precision: no smaller step
         numeric = np.zeros((3, model.dof))
         for j in range(model.dof):
             dq = np.zeros(model.dof)
@@ -47,7 +55,28 @@ def test_jacobian_matches_finite_differences(model: ReferenceModel) -> None:
                 _point_fixed_to_link(model, q + dq, link, local)
                 - _point_fixed_to_link(model, q - dq, link, local)
             ) / (2 * h)
-        np.testing.assert_allclose(jacobian, numeric, atol=5e-5)
+        np.testing.assert_allclose(jacobian, numeric, atol=atol)
+    model.close()
+
+
+def test_numpy_kinematics_match_pybullets(model: ReferenceModel) -> None:
+    """Frames, end effector and Jacobians: numpy (double) against PyBullet (single origins)."""
+    bullet = ReferenceModel(kinematics="pybullet")
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        q = rng.uniform(model.lower, model.upper)
+        model.set_q(q)
+        bullet.set_q(q)
+        for (p1, r1), (p2, r2) in zip(model.link_frames(), bullet.link_frames(), strict=True):
+            np.testing.assert_allclose(p1, p2, atol=1e-6)
+            np.testing.assert_allclose(r1, r2, atol=1e-6)
+        x_e = model.end_effector_position()
+        np.testing.assert_allclose(x_e, bullet.end_effector_position(), atol=1e-6)
+        for link in range(model.dof + 1):
+            np.testing.assert_allclose(
+                model.jacobian(link, x_e, q), bullet.jacobian(link, x_e, q), atol=1e-6
+            )
+    bullet.close()
 
 
 def test_capsule_sphere_distance_matches_pybullets_collision_engine(model: ReferenceModel) -> None:

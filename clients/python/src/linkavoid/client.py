@@ -315,25 +315,23 @@ class Client:
         times: ArrayLike,
         positions: ArrayLike,
         *,
-        basis_functions: int = 0,
-    ) -> tuple[pb.Dmp, float]:
-        """Fits a DMP (eq. 1) to a demonstration (N times, N x D positions).
+        n_basis: int = 0,
+    ) -> pb.Dmp:
+        """Fits a DMP (eq. 1) to one demonstrated end-effector path.
+
+        Args:
+            times: N sample times, s, strictly increasing (N >= 5).
+            positions: N x 3 positions, m.
+            n_basis: basis functions per axis (0: the server's default).
 
         Returns:
-            The fitted DMP (opaque; pass it to [`rollout_dmp`][]) and its reproduction error, m.
+            The fitted DMP (pass it to [`rollout_dmp`][]).
         """
-        positions = np.asarray(positions, dtype=np.float64)
-        positions = positions.reshape(len(np.asarray(times)), -1)
         request = pb.FitDmpRequest(
-            demonstration=pb.Trajectory(
-                dimensions=positions.shape[1],
-                times=_floats(times),
-                positions=_floats(positions),
-            ),
-            config=pb.DmpConfig(basis_functions=basis_functions),
+            demonstrations=[pb.Demonstration(times=_floats(times), positions=_floats(positions))],
+            params=pb.DmpParams(n_basis=n_basis),
         )
-        response = self._call(self._stub.FitDmp, request)
-        return response.dmp, response.reproduction_error
+        return self._call(self._stub.FitDmp, request).dmp
 
     def rollout_dmp(
         self,
@@ -343,33 +341,48 @@ class Client:
         start: ArrayLike | None = None,
         goal: ArrayLike | None = None,
         tau: float | None = None,
-        duration: float | None = None,
+        steps: int = 0,
         obstacles: Obstacle | Sequence[Obstacle] | None = None,
         coupling_gain: float | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Integrates a DMP (eq. 1, with the coupling term Phi when obstacles are given).
+        """Integrates a DMP (eq. 1), with the coupling term Phi when obstacles are given.
+
+        Args:
+            dmp: from [`fit_dmp`][].
+            dt: integration step, s.
+            start: new start y0, m (default: the demonstration's).
+            goal: new goal g, m (default: the demonstration's).
+            tau: new duration, s (default: the demonstration's).
+            steps: number of steps (0: ceil(tau / dt)).
+            obstacles: obstacles for Phi (dynamic potential field, Park et al.); none: Phi = 0.
+            coupling_gain: lambda of the dynamic potential (default: the server's).
 
         Returns:
-            times (N), positions (N x D), velocities (N x D).
+            times (N), positions (N x 3), velocities (N x 3).
         """
+        demo = dmp.demonstration
+        movement = pb.Movement(
+            start=list(demo.start) if start is None else _floats(start),
+            goal=list(demo.goal) if goal is None else _floats(goal),
+            tau=demo.tau if tau is None else float(tau),
+        )
+        obstacle_list = as_obstacle_list(obstacles)
         request = pb.RolloutDmpRequest(
             dmp=dmp,
-            start=[] if start is None else _floats(start),
-            goal=[] if goal is None else _floats(goal),
+            movement=movement,
+            obstacles=[obstacle_to_proto(o) for o in obstacle_list],
             dt=dt,
-            obstacles=[obstacle_to_proto(o) for o in as_obstacle_list(obstacles)],
+            steps=steps,
         )
-        if tau is not None:
-            request.tau = tau
-        if duration is not None:
-            request.duration = duration
-        if coupling_gain is not None:
-            request.coupling_gain = coupling_gain
-        trajectory = self._call(self._stub.RolloutDmp, request).trajectory
-        d = max(trajectory.dimensions, 1)
-        times = np.array(trajectory.times)
-        positions = np.array(trajectory.positions).reshape(-1, d)
-        velocities = np.array(trajectory.velocities).reshape(-1, d)
+        if obstacle_list:
+            potential = pb.DynamicPotential()
+            if coupling_gain is not None:
+                potential.__setattr__("lambda", coupling_gain)
+            request.coupling.dynamic_potential.CopyFrom(potential)
+        response = self._call(self._stub.RolloutDmp, request)
+        times = np.array(response.times)
+        positions = np.array(response.positions).reshape(-1, 3)
+        velocities = np.array(response.velocities).reshape(-1, 3)
         return times, positions, velocities
 
     def _call(self, method: grpc.UnaryUnaryMultiCallable, request: object) -> object:

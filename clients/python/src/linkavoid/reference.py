@@ -195,6 +195,12 @@ def _rpy_matrix(rpy: Sequence[float]) -> Array:
     return rz @ ry @ rx
 
 
+def _axis_angle(axis: Array, angle: float) -> Array:
+    """Rotation by `angle` about the unit `axis` (Rodrigues)."""
+    k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    return np.eye(3) + math.sin(angle) * k + (1.0 - math.cos(angle)) * (k @ k)
+
+
 def _floats_attr(element: ET.Element | None, name: str, default: str) -> list[float]:
     text = default if element is None else element.get(name, default)
     return [float(v) for v in text.split()]
@@ -205,9 +211,18 @@ class ReferenceModel:
 
     Args:
         urdf: the robot description (default [`default_urdf`][]).
+        kinematics: `"numpy"` (default): link frames and Jacobians computed here in double
+            precision from the URDF's joint origins and axes; `"pybullet"`: from PyBullet's
+            `getLinkState` and `calculateJacobian`. PyBullet keeps the URDF's origins in single
+            precision (0.1575 m becomes 0.15749999881 m), which alone moves `qdot` by up to
+            ~1e-5 rad/s; the two are checked against each other in `tests/test_reference.py`.
     """
 
-    def __init__(self, urdf: Path | None = None) -> None:
+    def __init__(self, urdf: Path | None = None, *, kinematics: str = "numpy") -> None:
+        if kinematics not in ("numpy", "pybullet"):
+            raise ValueError(f"kinematics: 'numpy' or 'pybullet', got {kinematics!r}")
+        self.kinematics = kinematics
+        self._q = np.zeros(0)
         self.urdf = Path(urdf or default_urdf())
         self.client = pb.connect(pb.DIRECT)
         self.body = pb.loadURDF(str(self.urdf), useFixedBase=True, physicsClientId=self.client)
@@ -237,6 +252,27 @@ class ReferenceModel:
         self.lower = np.array(lower)
         self.upper = np.array(upper)
         self.velocity_limits = np.array(velocity)
+        self._origins: list[tuple[Array, Array]] = []
+        self._axes: list[Array] = []
+        for name in self.joint_names:
+            joint = root.find(f"joint[@name='{name}']")
+            origin = joint.find("origin") if joint is not None else None
+            axis = joint.find("axis") if joint is not None else None
+            self._origins.append(
+                (
+                    np.array(_floats_attr(origin, "xyz", "0 0 0")),
+                    _rpy_matrix(_floats_attr(origin, "rpy", "0 0 0")),
+                )
+            )
+            direction = np.array(_floats_attr(axis, "xyz", "1 0 0"))
+            self._axes.append(direction / np.linalg.norm(direction))
+        ee_joint = next(
+            j
+            for j in root.findall("joint")
+            if j.find("child").get("link") == "iiwa_link_ee"  # type: ignore[union-attr]
+        )
+        ee_origin = ee_joint.find("origin")
+        self._ee_offset = np.array(_floats_attr(ee_origin, "xyz", "0 0 0"))
         # Service link k <- URDF link of PyBullet link k - 1 (base: k = 0).
         urdf_link_names = [root.find("link").get("name")] + [  # type: ignore[union-attr]
             pb.getJointInfo(self.body, j, physicsClientId=self.client)[12].decode()
@@ -269,11 +305,35 @@ class ReferenceModel:
 
     def set_q(self, q: Array) -> None:
         """Puts the PyBullet body at `q`."""
+        self._q = np.array(q, dtype=np.float64)
+        # The PyBullet body follows in both modes, so that PyBullet's queries see the same q.
         for j, value in zip(self.joint_indices, q, strict=True):
             pb.resetJointState(self.body, j, float(value), physicsClientId=self.client)
+        if self.kinematics == "numpy":
+            self._numpy_frames()
+
+    def _numpy_frames(self) -> None:
+        """Forward kinematics in double precision.
+
+        `worldMlink_k = worldMlink_(k-1) origin_k Rot(axis_k, q_k)`; joint `k`'s world origin
+        and axis are kept for the Jacobians.
+        """
+        position, rotation = np.zeros(3), np.eye(3)
+        self._frames = [(position, rotation)]
+        self._joint_origins: list[Array] = []
+        self._joint_axes: list[Array] = []
+        for (xyz, rpy), axis, value in zip(self._origins, self._axes, self._q, strict=True):
+            position = position + rotation @ xyz
+            rotation = rotation @ rpy
+            self._joint_origins.append(position)
+            self._joint_axes.append(rotation @ axis)
+            rotation = rotation @ _axis_angle(axis, float(value))
+            self._frames.append((position, rotation))
 
     def link_frames(self) -> list[tuple[Array, Array]]:
         """`worldMlink` (position, rotation) of every service link at the current q."""
+        if self.kinematics == "numpy":
+            return list(self._frames)
         frames = [(np.zeros(3), np.eye(3))]
         states = pb.getLinkStates(
             self.body, self.joint_indices, computeForwardKinematics=1, physicsClientId=self.client
@@ -284,6 +344,9 @@ class ReferenceModel:
 
     def end_effector_position(self) -> Array:
         """World position of `iiwa_link_ee` at the current q."""
+        if self.kinematics == "numpy":
+            position, rotation = self._frames[-1]
+            return position + rotation @ self._ee_offset
         state = pb.getLinkState(
             self.body, self.ee_link, computeForwardKinematics=1, physicsClientId=self.client
         )
@@ -300,6 +363,13 @@ class ReferenceModel:
         the centre-of-mass frame), so the world point is expressed in that frame first. The body
         must be at `q` (see `set_q`).
         """
+        if self.kinematics == "numpy":
+            # The geometric Jacobian: column j = axis_j x (point - origin_j) for the joints
+            # that move the link (PyBullet link i is moved by joints 0..i).
+            jacobian = np.zeros((3, self.dof))
+            for j in range(min(pybullet_link + 1, self.dof)):
+                jacobian[:, j] = np.cross(self._joint_axes[j], point - self._joint_origins[j])
+            return jacobian
         return link_point_jacobian(self.client, self.body, pybullet_link, point, q)
 
     # -- proximity ---------------------------------------------------------------------------

@@ -516,9 +516,9 @@ class DmpController:
         s = times / duration
         blend = 10 * s**3 - 15 * s**4 + 6 * s**5
         demo = scenario.start + blend[:, None] * (scenario.target - scenario.start)
-        dmp, _ = client.fit_dmp(times, demo)  # type: ignore[attr-defined]
+        dmp = client.fit_dmp(times, demo)  # type: ignore[attr-defined]
         self.times, self.positions, self.velocities = client.rollout_dmp(  # type: ignore[attr-defined]
-            dmp, dt=dt, duration=duration, obstacles=scenario.obstacles
+            dmp, dt=dt, obstacles=scenario.obstacles
         )
         self.last_status: StepStatus | None = None
 

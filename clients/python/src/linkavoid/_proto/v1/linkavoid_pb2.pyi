@@ -312,90 +312,125 @@ class EndEffectorInfo(_message.Message):
     offset: Pose
     def __init__(self, name: _Optional[str] = ..., link: _Optional[int] = ..., offset: _Optional[_Union[Pose, _Mapping]] = ...) -> None: ...
 
-class Trajectory(_message.Message):
-    __slots__ = ("dimensions", "times", "positions", "velocities", "accelerations")
-    DIMENSIONS_FIELD_NUMBER: _ClassVar[int]
+class DmpParams(_message.Message):
+    __slots__ = ("n_basis", "alpha_z", "beta_z", "alpha_x", "min_amplitude")
+    N_BASIS_FIELD_NUMBER: _ClassVar[int]
+    ALPHA_Z_FIELD_NUMBER: _ClassVar[int]
+    BETA_Z_FIELD_NUMBER: _ClassVar[int]
+    ALPHA_X_FIELD_NUMBER: _ClassVar[int]
+    MIN_AMPLITUDE_FIELD_NUMBER: _ClassVar[int]
+    n_basis: int
+    alpha_z: float
+    beta_z: float
+    alpha_x: float
+    min_amplitude: float
+    def __init__(self, n_basis: _Optional[int] = ..., alpha_z: _Optional[float] = ..., beta_z: _Optional[float] = ..., alpha_x: _Optional[float] = ..., min_amplitude: _Optional[float] = ...) -> None: ...
+
+class Movement(_message.Message):
+    __slots__ = ("start", "goal", "tau")
+    START_FIELD_NUMBER: _ClassVar[int]
+    GOAL_FIELD_NUMBER: _ClassVar[int]
+    TAU_FIELD_NUMBER: _ClassVar[int]
+    start: _containers.RepeatedScalarFieldContainer[float]
+    goal: _containers.RepeatedScalarFieldContainer[float]
+    tau: float
+    def __init__(self, start: _Optional[_Iterable[float]] = ..., goal: _Optional[_Iterable[float]] = ..., tau: _Optional[float] = ...) -> None: ...
+
+class Demonstration(_message.Message):
+    __slots__ = ("times", "positions")
+    TIMES_FIELD_NUMBER: _ClassVar[int]
+    POSITIONS_FIELD_NUMBER: _ClassVar[int]
+    times: _containers.RepeatedScalarFieldContainer[float]
+    positions: _containers.RepeatedScalarFieldContainer[float]
+    def __init__(self, times: _Optional[_Iterable[float]] = ..., positions: _Optional[_Iterable[float]] = ...) -> None: ...
+
+class DmpWeights(_message.Message):
+    __slots__ = ("x", "y", "z")
+    X_FIELD_NUMBER: _ClassVar[int]
+    Y_FIELD_NUMBER: _ClassVar[int]
+    Z_FIELD_NUMBER: _ClassVar[int]
+    x: _containers.RepeatedScalarFieldContainer[float]
+    y: _containers.RepeatedScalarFieldContainer[float]
+    z: _containers.RepeatedScalarFieldContainer[float]
+    def __init__(self, x: _Optional[_Iterable[float]] = ..., y: _Optional[_Iterable[float]] = ..., z: _Optional[_Iterable[float]] = ...) -> None: ...
+
+class Dmp(_message.Message):
+    __slots__ = ("params", "weights", "demonstration", "centers", "widths")
+    PARAMS_FIELD_NUMBER: _ClassVar[int]
+    WEIGHTS_FIELD_NUMBER: _ClassVar[int]
+    DEMONSTRATION_FIELD_NUMBER: _ClassVar[int]
+    CENTERS_FIELD_NUMBER: _ClassVar[int]
+    WIDTHS_FIELD_NUMBER: _ClassVar[int]
+    params: DmpParams
+    weights: DmpWeights
+    demonstration: Movement
+    centers: _containers.RepeatedScalarFieldContainer[float]
+    widths: _containers.RepeatedScalarFieldContainer[float]
+    def __init__(self, params: _Optional[_Union[DmpParams, _Mapping]] = ..., weights: _Optional[_Union[DmpWeights, _Mapping]] = ..., demonstration: _Optional[_Union[Movement, _Mapping]] = ..., centers: _Optional[_Iterable[float]] = ..., widths: _Optional[_Iterable[float]] = ...) -> None: ...
+
+class FitDmpRequest(_message.Message):
+    __slots__ = ("demonstrations", "params")
+    DEMONSTRATIONS_FIELD_NUMBER: _ClassVar[int]
+    PARAMS_FIELD_NUMBER: _ClassVar[int]
+    demonstrations: _containers.RepeatedCompositeFieldContainer[Demonstration]
+    params: DmpParams
+    def __init__(self, demonstrations: _Optional[_Iterable[_Union[Demonstration, _Mapping]]] = ..., params: _Optional[_Union[DmpParams, _Mapping]] = ...) -> None: ...
+
+class FitDmpResponse(_message.Message):
+    __slots__ = ("dmp",)
+    DMP_FIELD_NUMBER: _ClassVar[int]
+    dmp: Dmp
+    def __init__(self, dmp: _Optional[_Union[Dmp, _Mapping]] = ...) -> None: ...
+
+class Coupling(_message.Message):
+    __slots__ = ("dynamic_potential", "steering_angle")
+    DYNAMIC_POTENTIAL_FIELD_NUMBER: _ClassVar[int]
+    STEERING_ANGLE_FIELD_NUMBER: _ClassVar[int]
+    dynamic_potential: DynamicPotential
+    steering_angle: SteeringAngle
+    def __init__(self, dynamic_potential: _Optional[_Union[DynamicPotential, _Mapping]] = ..., steering_angle: _Optional[_Union[SteeringAngle, _Mapping]] = ...) -> None: ...
+
+class DynamicPotential(_message.Message):
+    __slots__ = ("beta",)
+    LAMBDA_FIELD_NUMBER: _ClassVar[int]
+    BETA_FIELD_NUMBER: _ClassVar[int]
+    beta: float
+    def __init__(self, beta: _Optional[float] = ..., **kwargs) -> None: ...
+
+class SteeringAngle(_message.Message):
+    __slots__ = ("gamma", "beta")
+    GAMMA_FIELD_NUMBER: _ClassVar[int]
+    BETA_FIELD_NUMBER: _ClassVar[int]
+    gamma: float
+    beta: float
+    def __init__(self, gamma: _Optional[float] = ..., beta: _Optional[float] = ...) -> None: ...
+
+class RolloutDmpRequest(_message.Message):
+    __slots__ = ("dmp", "movement", "coupling", "obstacles", "dt", "steps")
+    DMP_FIELD_NUMBER: _ClassVar[int]
+    MOVEMENT_FIELD_NUMBER: _ClassVar[int]
+    COUPLING_FIELD_NUMBER: _ClassVar[int]
+    OBSTACLES_FIELD_NUMBER: _ClassVar[int]
+    DT_FIELD_NUMBER: _ClassVar[int]
+    STEPS_FIELD_NUMBER: _ClassVar[int]
+    dmp: Dmp
+    movement: Movement
+    coupling: Coupling
+    obstacles: _containers.RepeatedCompositeFieldContainer[Obstacle]
+    dt: float
+    steps: int
+    def __init__(self, dmp: _Optional[_Union[Dmp, _Mapping]] = ..., movement: _Optional[_Union[Movement, _Mapping]] = ..., coupling: _Optional[_Union[Coupling, _Mapping]] = ..., obstacles: _Optional[_Iterable[_Union[Obstacle, _Mapping]]] = ..., dt: _Optional[float] = ..., steps: _Optional[int] = ...) -> None: ...
+
+class RolloutDmpResponse(_message.Message):
+    __slots__ = ("times", "positions", "velocities", "accelerations", "phase")
     TIMES_FIELD_NUMBER: _ClassVar[int]
     POSITIONS_FIELD_NUMBER: _ClassVar[int]
     VELOCITIES_FIELD_NUMBER: _ClassVar[int]
     ACCELERATIONS_FIELD_NUMBER: _ClassVar[int]
-    dimensions: int
+    PHASE_FIELD_NUMBER: _ClassVar[int]
     times: _containers.RepeatedScalarFieldContainer[float]
     positions: _containers.RepeatedScalarFieldContainer[float]
     velocities: _containers.RepeatedScalarFieldContainer[float]
     accelerations: _containers.RepeatedScalarFieldContainer[float]
-    def __init__(self, dimensions: _Optional[int] = ..., times: _Optional[_Iterable[float]] = ..., positions: _Optional[_Iterable[float]] = ..., velocities: _Optional[_Iterable[float]] = ..., accelerations: _Optional[_Iterable[float]] = ...) -> None: ...
-
-class DmpConfig(_message.Message):
-    __slots__ = ("basis_functions", "stiffness", "damping", "canonical_decay")
-    BASIS_FUNCTIONS_FIELD_NUMBER: _ClassVar[int]
-    STIFFNESS_FIELD_NUMBER: _ClassVar[int]
-    DAMPING_FIELD_NUMBER: _ClassVar[int]
-    CANONICAL_DECAY_FIELD_NUMBER: _ClassVar[int]
-    basis_functions: int
-    stiffness: float
-    damping: float
-    canonical_decay: float
-    def __init__(self, basis_functions: _Optional[int] = ..., stiffness: _Optional[float] = ..., damping: _Optional[float] = ..., canonical_decay: _Optional[float] = ...) -> None: ...
-
-class Dmp(_message.Message):
-    __slots__ = ("dimensions", "config", "weights", "start", "goal", "tau", "centers", "widths")
-    DIMENSIONS_FIELD_NUMBER: _ClassVar[int]
-    CONFIG_FIELD_NUMBER: _ClassVar[int]
-    WEIGHTS_FIELD_NUMBER: _ClassVar[int]
-    START_FIELD_NUMBER: _ClassVar[int]
-    GOAL_FIELD_NUMBER: _ClassVar[int]
-    TAU_FIELD_NUMBER: _ClassVar[int]
-    CENTERS_FIELD_NUMBER: _ClassVar[int]
-    WIDTHS_FIELD_NUMBER: _ClassVar[int]
-    dimensions: int
-    config: DmpConfig
-    weights: _containers.RepeatedScalarFieldContainer[float]
-    start: _containers.RepeatedScalarFieldContainer[float]
-    goal: _containers.RepeatedScalarFieldContainer[float]
-    tau: float
-    centers: _containers.RepeatedScalarFieldContainer[float]
-    widths: _containers.RepeatedScalarFieldContainer[float]
-    def __init__(self, dimensions: _Optional[int] = ..., config: _Optional[_Union[DmpConfig, _Mapping]] = ..., weights: _Optional[_Iterable[float]] = ..., start: _Optional[_Iterable[float]] = ..., goal: _Optional[_Iterable[float]] = ..., tau: _Optional[float] = ..., centers: _Optional[_Iterable[float]] = ..., widths: _Optional[_Iterable[float]] = ...) -> None: ...
-
-class FitDmpRequest(_message.Message):
-    __slots__ = ("demonstration", "config")
-    DEMONSTRATION_FIELD_NUMBER: _ClassVar[int]
-    CONFIG_FIELD_NUMBER: _ClassVar[int]
-    demonstration: Trajectory
-    config: DmpConfig
-    def __init__(self, demonstration: _Optional[_Union[Trajectory, _Mapping]] = ..., config: _Optional[_Union[DmpConfig, _Mapping]] = ...) -> None: ...
-
-class FitDmpResponse(_message.Message):
-    __slots__ = ("dmp", "reproduction_error")
-    DMP_FIELD_NUMBER: _ClassVar[int]
-    REPRODUCTION_ERROR_FIELD_NUMBER: _ClassVar[int]
-    dmp: Dmp
-    reproduction_error: float
-    def __init__(self, dmp: _Optional[_Union[Dmp, _Mapping]] = ..., reproduction_error: _Optional[float] = ...) -> None: ...
-
-class RolloutDmpRequest(_message.Message):
-    __slots__ = ("dmp", "start", "goal", "tau", "dt", "duration", "obstacles", "coupling_gain")
-    DMP_FIELD_NUMBER: _ClassVar[int]
-    START_FIELD_NUMBER: _ClassVar[int]
-    GOAL_FIELD_NUMBER: _ClassVar[int]
-    TAU_FIELD_NUMBER: _ClassVar[int]
-    DT_FIELD_NUMBER: _ClassVar[int]
-    DURATION_FIELD_NUMBER: _ClassVar[int]
-    OBSTACLES_FIELD_NUMBER: _ClassVar[int]
-    COUPLING_GAIN_FIELD_NUMBER: _ClassVar[int]
-    dmp: Dmp
-    start: _containers.RepeatedScalarFieldContainer[float]
-    goal: _containers.RepeatedScalarFieldContainer[float]
-    tau: float
-    dt: float
-    duration: float
-    obstacles: _containers.RepeatedCompositeFieldContainer[Obstacle]
-    coupling_gain: float
-    def __init__(self, dmp: _Optional[_Union[Dmp, _Mapping]] = ..., start: _Optional[_Iterable[float]] = ..., goal: _Optional[_Iterable[float]] = ..., tau: _Optional[float] = ..., dt: _Optional[float] = ..., duration: _Optional[float] = ..., obstacles: _Optional[_Iterable[_Union[Obstacle, _Mapping]]] = ..., coupling_gain: _Optional[float] = ...) -> None: ...
-
-class RolloutDmpResponse(_message.Message):
-    __slots__ = ("trajectory",)
-    TRAJECTORY_FIELD_NUMBER: _ClassVar[int]
-    trajectory: Trajectory
-    def __init__(self, trajectory: _Optional[_Union[Trajectory, _Mapping]] = ...) -> None: ...
+    phase: _containers.RepeatedScalarFieldContainer[float]
+    def __init__(self, times: _Optional[_Iterable[float]] = ..., positions: _Optional[_Iterable[float]] = ..., velocities: _Optional[_Iterable[float]] = ..., accelerations: _Optional[_Iterable[float]] = ..., phase: _Optional[_Iterable[float]] = ...) -> None: ...

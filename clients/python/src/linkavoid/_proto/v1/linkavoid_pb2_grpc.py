@@ -325,9 +325,8 @@ class LinkAvoidance:
 
 
 class EchoStub:
-    """Benchmarking only, off unless the server is started with `--enable-echo`: returns the
-    request's size in a response of the same type, without computing anything. It measures what
-    gRPC itself costs for messages of the size the step uses.
+    """Benchmarking only, off unless the server is started with `--enable-echo`: answers without
+    computing anything, to measure what gRPC itself costs for messages of the step's size.
     """
 
     def __init__(self, channel):
@@ -349,13 +348,13 @@ class EchoStub:
 
 
 class EchoServicer:
-    """Benchmarking only, off unless the server is started with `--enable-echo`: returns the
-    request's size in a response of the same type, without computing anything. It measures what
-    gRPC itself costs for messages of the size the step uses.
+    """Benchmarking only, off unless the server is started with `--enable-echo`: answers without
+    computing anything, to measure what gRPC itself costs for messages of the step's size.
     """
 
     def ComputeJointVelocities(self, request, context):
-        """Answers with a response whose qdot has as many values as the request's q, and nothing else.
+        """Answers with a fixed response: by default one whose qdot has as many zeros as the request's
+        q (the benchmark's in-process server answers with a real step's response instead).
         """
         context.set_code(grpc.StatusCode.UNIMPLEMENTED)
         context.set_details('Method not implemented!')
@@ -390,9 +389,8 @@ def add_EchoServicer_to_server(servicer, server):
 
  # This class is part of an EXPERIMENTAL API.
 class Echo:
-    """Benchmarking only, off unless the server is started with `--enable-echo`: returns the
-    request's size in a response of the same type, without computing anything. It measures what
-    gRPC itself costs for messages of the size the step uses.
+    """Benchmarking only, off unless the server is started with `--enable-echo`: answers without
+    computing anything, to measure what gRPC itself costs for messages of the step's size.
     """
 
     @staticmethod

@@ -1,0 +1,169 @@
+"""`linkavoid bench`: the service against `linkavoid.reference`, and its round trip.
+
+The step through the service and the reference run on the same inputs in the same run; the
+round trip is timed unary and streaming (p50, p99).
+
+The server-side cost of the step is estimated as the step's round trip minus the Echo service's
+round trip for the same request (Echo answers without computing; the server must run with
+`--enable-echo`), so that gRPC's own cost is not counted as the step's.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from linkavoid.client import Client, request_to_proto
+from linkavoid.errors import UnimplementedError
+from linkavoid.reference import ReferenceModel
+from linkavoid.types import Params, Sphere
+
+__all__ = ["BenchInput", "Timing", "bench_inputs", "run_bench"]
+
+
+@dataclass
+class BenchInput:
+    """One seeded step input: q, sphere obstacles and a goal."""
+
+    q: np.ndarray
+    obstacles: list[Sphere]
+    goal: np.ndarray
+
+
+@dataclass
+class Timing:
+    """Per-call times, µs."""
+
+    name: str
+    samples: list[float]
+
+    @property
+    def p50(self) -> float:
+        """Median, µs."""
+        return float(np.percentile(self.samples, 50))
+
+    @property
+    def p99(self) -> float:
+        """99th percentile, µs."""
+        return float(np.percentile(self.samples, 99))
+
+    @property
+    def mean(self) -> float:
+        """Mean, µs."""
+        return statistics.fmean(self.samples)
+
+
+def bench_inputs(model: ReferenceModel, count: int, *, seed: int = 0) -> list[BenchInput]:
+    """`count` seeded inputs: random q, 1-4 spheres near the arm's links, a goal ahead."""
+    rng = np.random.default_rng(seed)
+    inputs = []
+    for _ in range(count):
+        q = rng.uniform(0.7 * model.lower, 0.7 * model.upper)
+        model.set_q(q)
+        frames = model.link_frames()
+        spheres = []
+        for _ in range(int(rng.integers(1, 5))):
+            anchor = frames[int(rng.integers(2, len(frames)))][0]
+            direction = rng.normal(size=3)
+            direction /= np.linalg.norm(direction)
+            radius = float(rng.uniform(0.04, 0.1))
+            spheres.append(Sphere(anchor + direction * rng.uniform(0.15, 0.35), radius))
+        goal = model.end_effector_position() + rng.uniform(-0.2, 0.2, 3)
+        inputs.append(BenchInput(q, spheres, goal))
+    return inputs
+
+
+def _time(name: str, calls: list[Callable[[], object]], repeat: int) -> Timing:
+    samples = []
+    for _ in range(repeat):
+        for call in calls:
+            start = time.perf_counter_ns()
+            call()
+            samples.append((time.perf_counter_ns() - start) / 1e3)
+    return Timing(name, samples)
+
+
+def run_bench(
+    client: Client, *, count: int = 200, repeat: int = 5, seed: int = 0
+) -> dict[str, object]:
+    """Times the reference and the service on the same `count` inputs, `repeat` times each.
+
+    Returns:
+        A dict of [`Timing`][]s (`reference`, `unary`, `stream`, and `echo unary`,
+        `echo stream` when the server offers Echo), plus the derived figures.
+    """
+    model = ReferenceModel()
+    inputs = bench_inputs(model, count, seed=seed)
+    params = Params()
+    requests = [
+        request_to_proto(client.robot, i.q, i.obstacles, None, i.goal, params) for i in inputs
+    ]
+    # Warm-up: connection, caches.
+    for request in requests[:20]:
+        client.step_request(request)
+    timings: dict[str, Timing] = {}
+    timings["reference"] = _time(
+        "reference (numpy + PyBullet)",
+        [lambda i=i: model.step(i.q, i.obstacles, goal=i.goal) for i in inputs],
+        max(1, repeat // 2),
+    )
+    timings["unary"] = _time(
+        "service, unary", [lambda r=r: client.step_request(r) for r in requests], repeat
+    )
+    with client.session() as session:
+        for request in requests[:20]:
+            session.step_request(request)
+        timings["stream"] = _time(
+            "service, stream", [lambda r=r: session.step_request(r) for r in requests], repeat
+        )
+    try:
+        client.echo(requests[0])
+        timings["echo unary"] = _time(
+            "Echo, unary", [lambda r=r: client.echo(r) for r in requests], repeat
+        )
+        with client.session(echo=True) as session:
+            for request in requests[:20]:
+                session.step_request(request)
+            timings["echo stream"] = _time(
+                "Echo, stream", [lambda r=r: session.step_request(r) for r in requests], repeat
+            )
+    except UnimplementedError:
+        pass
+    model.close()
+    result: dict[str, object] = {"timings": timings, "inputs": count}
+    reference = timings["reference"].p50
+    result["ratio end to end (stream)"] = reference / timings["stream"].p50
+    if "echo stream" in timings:
+        step = max(timings["stream"].p50 - timings["echo stream"].p50, 1e-3)
+        result["server step estimate (us)"] = step
+        result["ratio step (reference / server step)"] = reference / step
+    return result
+
+
+def format_bench(result: dict[str, object]) -> str:
+    """The bench's figures as Markdown."""
+    timings: dict[str, Timing] = result["timings"]  # type: ignore[assignment]
+    lines = [
+        f"inputs: {result['inputs']} seeded (1-4 spheres near the links, goal task)",
+        "",
+        "| what | mean (µs) | p50 (µs) | p99 (µs) |",
+        "|---|---:|---:|---:|",
+    ]
+    for t in timings.values():
+        lines.append(f"| {t.name} | {t.mean:.1f} | {t.p50:.1f} | {t.p99:.1f} |")
+    lines.append("")
+    for key in (
+        "server step estimate (us)",
+        "ratio step (reference / server step)",
+        "ratio end to end (stream)",
+    ):
+        if key in result:
+            lines.append(f"- {key}: {result[key]:.1f}")
+    return "\n".join(lines)
+
+
+__all__ += ["format_bench"]

@@ -1,0 +1,116 @@
+"""The `linkavoid` command: `linkavoid experiment ...` and `linkavoid bench`."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import sys
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+from linkavoid.client import Client
+
+__all__ = ["main"]
+
+
+@contextlib.contextmanager
+def _service(args: argparse.Namespace, *, echo: bool = False) -> Iterator[Client]:
+    """A client of `--server`, or of a server started (and stopped) for the command."""
+    if args.server:
+        with Client(args.server) as client:
+            yield client
+        return
+    from linkavoid.server import ServerProcess
+
+    with ServerProcess(extra_args=["--enable-echo"] if echo else None) as server:
+        print(f"started {server.binary} on {server.target}", file=sys.stderr)
+        with server.client() as client:
+            yield client
+
+
+def _experiment(args: argparse.Namespace) -> int:
+    from linkavoid import experiments
+    from linkavoid.sim import Simulation, report_scenario
+
+    out = Path(args.out)
+    with _service(args) as client, Simulation(gui=args.gui, realtime=args.gui) as sim:
+        if args.which in ("figures", "all"):
+            scenario = report_scenario()
+            runs = experiments.report_runs(sim, client, scenario)
+            paths = [
+                experiments.figure3(sim, runs, scenario, out),
+                experiments.figure4(runs, out),
+                experiments.figure5(runs, scenario, out),
+            ]
+            path6, _ = experiments.figure6(sim, client, scenario, out)
+            paths.append(path6)
+            for key, run in runs.items():
+                print(
+                    f"report scenario, field {key}: "
+                    f"{'collision' if run.collided else 'no collision'}, "
+                    f"min clearance {run.min_clearance:+.3f} m, "
+                    f"{'target reached' if run.reached else 'target missed'}"
+                    + (f" in {run.time_to_target:.2f} s" if run.reached else "")
+                )
+            for path in paths:
+                print(f"wrote {path}")
+        if args.which in ("batch", "all"):
+            controllers = args.controllers.split(",")
+            rows, _ = experiments.batch(
+                sim,
+                client,
+                args.n,
+                seed=args.seed,
+                controllers=controllers,
+                moving=args.moving,
+                progress=not args.no_progress,
+            )
+            print(
+                f"\n{args.n} seeded random scenarios (seeds {args.seed}..{args.seed + args.n - 1}"
+                f"{', moving obstacle' if args.moving else ''}):\n"
+            )
+            print(experiments.format_table(rows))
+    return 0
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from linkavoid.bench import format_bench, run_bench
+
+    with _service(args, echo=True) as client:
+        result = run_bench(client, count=args.count, repeat=args.repeat, seed=args.seed)
+    print(format_bench(result))
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the `linkavoid` command."""
+    parser = argparse.ArgumentParser(prog="linkavoid", description=__doc__)
+    parser.add_argument(
+        "--server", help="host:port of a running server (default: start one on a free port)"
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+    exp = sub.add_parser("experiment", help="the report's figures and the random batch")
+    exp.add_argument("which", choices=["figures", "batch", "all"])
+    exp.add_argument("--out", default="out", help="folder for the PNG files (default out/)")
+    exp.add_argument("--n", type=int, default=100, help="batch: number of scenarios")
+    exp.add_argument("--seed", type=int, default=0, help="batch: first seed")
+    exp.add_argument(
+        "--controllers",
+        default="pseudo-inverse,end-effector field,link avoidance",
+        help="batch: comma-separated controllers (also: DMP + link avoidance)",
+    )
+    exp.add_argument("--moving", action="store_true", help="batch: the obstacle drifts")
+    exp.add_argument("--gui", action="store_true", help="show PyBullet's window")
+    exp.add_argument("--no-progress", action="store_true", help="no progress bar")
+    exp.set_defaults(func=_experiment)
+    bench = sub.add_parser("bench", help="service vs reference; round-trip latency")
+    bench.add_argument("--count", type=int, default=200, help="seeded inputs")
+    bench.add_argument("--repeat", type=int, default=5, help="passes over the inputs")
+    bench.add_argument("--seed", type=int, default=0)
+    bench.set_defaults(func=_bench)
+    args = parser.parse_args(argv)
+    return int(args.func(args))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

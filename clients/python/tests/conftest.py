@@ -1,0 +1,35 @@
+"""Fixtures: the real server binary, started once per session on a free port."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import pytest
+
+from linkavoid import Client, ServerProcess, ServerProcessError
+from linkavoid.reference import ReferenceModel
+from linkavoid.server import find_server_binary
+
+
+@pytest.fixture(scope="session")
+def server() -> Iterator[ServerProcess]:
+    """`linkavoid-server --enable-echo` on a free loopback port, stopped at the end."""
+    try:
+        binary = find_server_binary()
+    except ServerProcessError as error:
+        pytest.fail(str(error), pytrace=False)
+    with ServerProcess(binary, extra_args=["--enable-echo"]) as process:
+        yield process
+
+
+@pytest.fixture(scope="session")
+def client(server: ServerProcess) -> Iterator[Client]:
+    with server.client() as c:
+        yield c
+
+
+@pytest.fixture(scope="session")
+def reference_model() -> Iterator[ReferenceModel]:
+    model = ReferenceModel()
+    yield model
+    model.close()

@@ -1,0 +1,145 @@
+"""Every error the server can return reaches the caller as a clear exception."""
+
+from __future__ import annotations
+
+import math
+
+import grpc
+import numpy as np
+import pytest
+
+from linkavoid import (
+    Box,
+    Client,
+    ConvexHull,
+    DeadlineExceededError,
+    InvalidArgumentError,
+    NotFoundError,
+    Params,
+    ResourceExhaustedError,
+    ServerProcess,
+    Sphere,
+    UnavailableError,
+    UnimplementedError,
+)
+from linkavoid._proto.v1 import linkavoid_pb2 as pb
+from linkavoid.errors import ServiceError, error_from_code
+from linkavoid.server import free_port
+
+Q = np.array([0.0, 0.6, 0.0, -1.5, 0.0, 0.9, 0.0])
+GOAL = [0.4, 0.0, 0.5]
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field", "words"),
+    [
+        ({"q": Q[:6]}, "q", "7"),
+        ({"q": np.where(np.arange(7) == 3, math.nan, Q)}, "q[3]", "finite"),
+        ({"obstacles": [Sphere([0.5, 0, 0.5], -0.1)]}, "obstacles[0].sphere.radius", "positive"),
+        (
+            {"obstacles": [Sphere([0.5, 0, 0.5], 0.1), Sphere([math.inf, 0, 0], 0.1)]},
+            "obstacles[1].pose.position",
+            "finite",
+        ),
+        (
+            {"obstacles": [Box([0.5, 0, 0.5], [0.1, 0.0, 0.1])]},
+            "obstacles[0].box.half_extents",
+            "positive",
+        ),
+        (
+            {"obstacles": [ConvexHull([[0, 0, 0], [1, 0, 0], [0, 1, 0]])]},
+            "obstacles[0].convex",
+            "4",
+        ),
+        ({"params": Params(influence_distance=-0.2)}, "params.influence_distance", ""),
+        (
+            {"params": Params(influence_distance=0.1, critical_distance=0.2)},
+            "params.critical_distance",
+            "",
+        ),
+        ({"params": Params(velocity_limit_fraction=1.5)}, "params.velocity_limit_fraction", ""),
+        ({"goal": [0.4, math.nan, 0.5]}, "task.goal", "finite"),
+    ],
+)
+def test_invalid_argument_names_the_field(client: Client, kwargs: dict, field: str, words: str):
+    args = {"q": Q, "obstacles": [], "goal": GOAL, **kwargs}
+    q = args.pop("q")
+    obstacles = args.pop("obstacles")
+    with pytest.raises(InvalidArgumentError) as caught:
+        client.step(q, obstacles, **args)
+    error = caught.value
+    assert error.code is grpc.StatusCode.INVALID_ARGUMENT
+    assert error.message.startswith(field), error.message
+    assert error.field is not None and error.field.startswith(field.split("[")[0])
+    assert words in error.message
+    assert field in str(error)
+
+
+def test_missing_task_and_zero_quaternion_are_invalid(client: Client) -> None:
+    request = pb.ComputeJointVelocitiesRequest(robot="iiwa14", q=Q.tolist())
+    with pytest.raises(InvalidArgumentError, match="task"):
+        client.step_request(request)
+    obstacle = Sphere([0.5, 0.0, 0.5], 0.1)
+    obstacle.orientation = np.zeros(4)
+    with pytest.raises(InvalidArgumentError, match=r"obstacles\[0\]\.pose\.orientation"):
+        client.step(Q, [obstacle], goal=GOAL)
+
+
+def test_unknown_robot_is_not_found_and_lists_the_known_ones(server: ServerProcess) -> None:
+    with server.client(robot="nonesuch") as other:
+        with pytest.raises(NotFoundError) as caught:
+            other.step(Q, goal=GOAL)
+        assert "nonesuch" in caught.value.message and "iiwa14" in caught.value.message
+        with pytest.raises(NotFoundError, match="iiwa14"):
+            other.robot_info()
+
+
+def test_too_many_obstacles_is_resource_exhausted(client: Client) -> None:
+    cap = client.robot_info().max_obstacles
+    assert cap > 0
+    obstacles = [Sphere([2.0 + i, 0.0, 0.0], 0.05) for i in range(cap + 1)]
+    with pytest.raises(ResourceExhaustedError, match=str(cap)):
+        client.step(Q, obstacles, goal=GOAL)
+
+
+def test_a_bad_request_in_a_stream_raises_and_the_stream_goes_on(client: Client) -> None:
+    with client.session() as session:
+        ok = session.step(Q, goal=GOAL)
+        with pytest.raises(InvalidArgumentError) as caught:
+            session.step(Q[:5], goal=GOAL)
+        assert caught.value.field == "q"
+        again = session.step(Q, goal=GOAL)
+        np.testing.assert_allclose(again.qdot, ok.qdot)
+
+
+def test_echo_off_is_unimplemented(tmp_path) -> None:
+    with ServerProcess() as plain, plain.client() as c:
+        request = pb.ComputeJointVelocitiesRequest(robot="iiwa14", q=Q.tolist())
+        with pytest.raises(UnimplementedError):
+            c.echo(request)
+
+
+def test_no_server_is_unavailable() -> None:
+    with Client(f"127.0.0.1:{free_port()}", timeout=2.0) as c:
+        with pytest.raises(UnavailableError):
+            c.step(Q, goal=GOAL)
+
+
+def test_a_deadline_too_short_is_deadline_exceeded(server: ServerProcess) -> None:
+    with server.client(timeout=1e-6) as c:
+        with pytest.raises(DeadlineExceededError):
+            c.step(Q, goal=GOAL)
+
+
+def test_bad_dmp_demonstration_is_invalid(client: Client) -> None:
+    with pytest.raises(InvalidArgumentError) as caught:
+        client.fit_dmp([0.0, 1.0], [[0, 0, 0], [1, 1, 1]])
+    assert "demonstrations[0]" in caught.value.message
+
+
+def test_stream_error_codes_map_to_the_same_classes() -> None:
+    assert isinstance(error_from_code(3, "q: bad"), InvalidArgumentError)
+    assert isinstance(error_from_code(5, "robot: x"), NotFoundError)
+    assert isinstance(error_from_code(8, "obstacles: many"), ResourceExhaustedError)
+    error = error_from_code(13, "boom")
+    assert isinstance(error, ServiceError) and error.message == "boom" and error.field is None
