@@ -15,8 +15,9 @@ of the geometry we ship. Per link it prints:
 - `clearance`: the smallest distance from a mesh vertex to the envelope surface (the margin
   actually achieved; negative would mean a vertex sticks out);
 - `max gap`: the largest distance from a point of the envelope surface to the convex hull of the
-  mesh (how much larger the envelope is than the link, at worst; sampled on the surface);
-- `mean gap`: the same distance averaged over the surface samples;
+  mesh (how much larger the envelope is than the link, at worst; surface sampled every 6 mm,
+  then every 1 mm where the maximum may be);
+- `mean gap`: the same distance averaged over the 6 mm surface samples;
 - the volume of the envelope (Monte Carlo) over the volume of the mesh hull.
 
 Our link frames equal those of PyBullet's model (checked by tools/make_reference.py), so the
@@ -34,7 +35,7 @@ from pathlib import Path
 import numpy as np
 import pybullet_data
 from scipy.optimize import minimize
-from scipy.spatial import ConvexHull
+from scipy.spatial import ConvexHull, cKDTree
 
 REPO = Path(__file__).resolve().parent.parent
 OUR_URDF = REPO / "urdf" / "iiwa14.urdf"
@@ -440,6 +441,34 @@ def our_envelopes():
     return out
 
 
+def envelope_surface(prims, spacing):
+    """Samples of the envelope's surface: each primitive's, less what lies inside another."""
+    samples = []
+    for i, prim in enumerate(prims):
+        s = prim.surface_samples(spacing)
+        others = [q for j, q in enumerate(prims) if j != i]
+        if others:
+            s = s[np.min([q.signed_distance(s) for q in others], axis=0) >= 0]
+        samples.append(s)
+    return np.concatenate(samples)
+
+
+def surface_gap(prims, tri, coarse=0.006, fine=0.001):
+    """Largest and mean distance from the envelope surface to the mesh hull (triangles `tri`).
+
+    The distance is 1-Lipschitz along the surface, so a coarse pass (samples `coarse` apart)
+    bounds it within `coarse` of every sample; the fine pass (`fine` apart) is computed only
+    near the coarse samples that could hold the maximum.
+    """
+    pts = envelope_surface(prims, coarse)
+    gap = point_triangle_distance(pts, tri)
+    candidates = pts[gap >= gap.max() - 2 * coarse]
+    dense = envelope_surface(prims, fine)
+    near = cKDTree(candidates).query(dense, distance_upper_bound=coarse)[0] < np.inf
+    fine_gap = point_triangle_distance(dense[near], tri)
+    return max(gap.max(), fine_gap.max()), gap.mean()
+
+
 def union_volume(prims, rng, n=400_000):
     lo = np.min([np.minimum(p.a, p.b) - p.radius for p in prims], axis=0)
     hi = np.max([np.maximum(p.a, p.b) + p.radius for p in prims], axis=0)
@@ -466,20 +495,12 @@ def check(vertices, min_clearance):
         clearance = -sd.max()
         hull = ConvexHull(pts)
         tri = hull.points[hull.simplices]
-        samples = []
-        for i, p in enumerate(prims):
-            s = p.surface_samples()
-            others = [q for j, q in enumerate(prims) if j != i]
-            if others:
-                s = s[np.min([q.signed_distance(s) for q in others], axis=0) >= 0]
-            samples.append(s)
-        samples = np.concatenate(samples)
-        gap = point_triangle_distance(samples, tri)
+        gap_max, gap_mean = surface_gap(prims, tri)
         vol = union_volume(prims, rng)
         kinds = "+".join(
             "sphere" if np.allclose(p.a, p.b) else "capsule" for p in prims
         )
-        rows.append((name, kinds, clearance, gap.max(), gap.mean(), vol, hull.volume))
+        rows.append((name, kinds, clearance, gap_max, gap_mean, vol, hull.volume))
         if clearance < min_clearance:
             ok = False
     print(
