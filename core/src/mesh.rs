@@ -64,7 +64,8 @@ pub fn spans_volume(points: &[Point3<f64>]) -> bool {
             .fold((0.0, *first), |best, c| if c.0 > best.0 { c } else { best })
     };
     let (extent, second) = farthest(&|p| (p - first).norm());
-    if !(extent > 0.0) {
+    // `extent` is finite for finite points; zero when they all coincide.
+    if extent <= 0.0 || extent.is_nan() {
         return false;
     }
     let direction = (second - first) / extent;

@@ -114,7 +114,7 @@ pub fn link_obstacle_proximity(
             };
             let link_center = link_pose * bound.center;
             let gap = (obstacle_center - link_center).norm() - obstacle_radius - bound.radius;
-            if !(gap < influence_distance) {
+            if gap >= influence_distance {
                 continue;
             }
             let mut best: Option<Pair> = None;

@@ -366,11 +366,10 @@ fn convex_hull_obstacle_face() {
 
 #[test]
 fn a_link_of_several_shapes_reports_its_closest() {
+    // A ball at x = 0, a box at x = 0.5 (top face z = 0.1), a capsule at x = 1 (top cap centre
+    // z = 0.1, radius 0.05); a sphere of radius 0.1 passes 0.4 m above each in turn.
     let shapes = vec![
-        (
-            SharedShape::ball(0.1),
-            Isometry3::translation(0.0, 0.0, 0.0),
-        ),
+        (SharedShape::ball(0.1), Isometry3::identity()),
         (
             SharedShape::cuboid(0.1, 0.1, 0.1),
             Isometry3::translation(0.5, 0.0, 0.0),
@@ -380,25 +379,20 @@ fn a_link_of_several_shapes_reports_its_closest() {
             Isometry3::translation(1.0, 0.0, 0.0),
         ),
     ];
-    for (x, expected) in [(-0.5, 0.2), (0.5, 0.2), (1.0, 0.15)] {
+    for (x, expected, on_link) in [(0.0, 0.2, 0.1), (0.5, 0.2, 0.1), (1.0, 0.15, 0.15)] {
         let p = probe(
             shapes.clone(),
-            Obstacle::sphere(
-                Point3::new(x, 0.0, 0.4),
-                0.2 - f64::from(x > 0.9) * 0.05 + 0.05 * f64::from(x > 0.9),
-            ),
+            Obstacle::sphere(Point3::new(x, 0.0, 0.4), 0.1),
         );
-        let _ = expected;
-        assert_consistent(&p, 1e-9);
-        assert!(
-            (p.point_on_link.x - x.max(-0.1).min(1.0)).abs() < 0.11,
-            "{x}: {p:?}"
+        assert_close(
+            &p,
+            expected,
+            Point3::new(x, 0.0, on_link),
+            Point3::new(x, 0.0, 0.3),
+            -Vector3::z(),
+            1e-9,
         );
     }
-    // Directly above the middle box: its top face at z = 0.1 wins over the ball and capsule.
-    let p = probe(shapes, Obstacle::sphere(Point3::new(0.5, 0.0, 0.4), 0.1));
-    assert!((p.distance - 0.2).abs() < 1e-9, "{p:?}");
-    assert!((p.point_on_link - Point3::new(0.5, 0.0, 0.1)).norm() < 1e-9);
 }
 
 /// Seeded sphere obstacles around the arm's reach.
@@ -417,6 +411,9 @@ fn spheres_near(rng: &mut Rng, count: usize) -> Vec<Obstacle> {
         .collect()
 }
 
+/// A closest pair as parry gives it: distance, point on the link, on the obstacle, normal.
+type Closest = (f64, Point3<f64>, Point3<f64>, Vector3<f64>);
+
 /// parry's exact ball query (projection of the centre) on every shape of `link`, the closest
 /// winning: what the fast path must reproduce.
 fn parry_ball_query(
@@ -424,7 +421,7 @@ fn parry_ball_query(
     data: &KinematicsData,
     link: usize,
     sphere: &Obstacle,
-) -> Option<(f64, Point3<f64>, Point3<f64>, Vector3<f64>)> {
+) -> Option<Closest> {
     let ObstacleShape::Sphere { radius } = sphere.shape else {
         unreachable!()
     };
