@@ -8,7 +8,9 @@ Everything is seeded, so two runs with the same PyBullet give the same files. Py
 DIRECT mode with fixed bases at the world origin.
 
 Kinematics (`kinematics_<robot>.json`, three robots). Per sample: `q`, the URDF link frame of
-every link on the base-tip chain, and linear and angular Jacobians at one or two world points.
+every link on the base-tip chain (fixed links included), and linear and angular Jacobians at two
+world points: on a random link of the chain before the tip, and on the tip link, each within
+0.1 m of its link's origin along every axis of the link frame.
 
 - Link frames. PyBullet's `getLinkState(...)[4:6]` (`worldLinkFramePosition/Orientation`) holds
   the URDF link frame but only in single precision (it differs from the double-precision frame by
@@ -26,8 +28,10 @@ every link on the base-tip chain, and linear and angular Jacobians at one or two
 
 The script also checks that urdf/iiwa14.urdf gives the same link frames as PyBullet's
 kuka_iiwa/model.urdf (lbr_iiwa_* names) at random q. That model writes pi/2 and pi with 11
-decimals (1.57079632679, 3.14159265359); ours writes them in full, so the two agree to ~3e-11;
-loaded with its literals written in full, the model agrees with ours to 1e-12, which is checked.
+decimals (1.57079632679, 3.14159265359); ours writes them in full, so the two agree to 1e-11
+(measured 9.4e-12, checked < 1e-10); loaded with its literals written in full, the model agrees
+with ours to 1e-12 (measured: bit for bit), which is checked. It checks too that PyBullet reads
+our URDF capsules as we mean them (`length` = the segment, along the collision frame's z).
 
 Proximity (`proximity_primitives.json`): `getClosestPoints` between spheres, capsules and boxes
 (sphere-sphere, sphere-capsule, capsule-capsule, sphere-box at faces, edges and corners, and
@@ -39,10 +43,16 @@ swept by a 1 mm ball), which is wrong by up to 0.73 mm at corners. Minkowski sum
 associative, so we ask PyBullet about a box 1 mm larger in each half extent against a sphere or
 capsule 1 mm thinner: that pair has exactly the distance of the pair we record, and both of its
 points lie 1 mm along the normal from ours, which we subtract. Every pair is also computed in
-closed form here (point/segment distances, and the separating-axis test for a capsule whose
-segment stays out of the box); the largest disagreement is printed, and a pair is kept only
-within PROXIMITY_TOL. The data supports comparisons to 1e-9 m in distance and points and 1e-9 in
-the normal's components.
+closed form here (point-segment, segment-segment and point-box distances; for a capsule and a
+box, the distance of the box to the capsule's segment, which the generator keeps out of the
+box, found by golden-section search on that convex function); a pair is kept only where
+PyBullet and the closed form agree within PROXIMITY_TOL, and the largest disagreement kept is
+printed (measured: 3e-16 m in distance, 3e-10 m in points, 3e-10 in the normal). So the data
+supports comparisons to 1e-9 m in distance and points and 1e-9 in the normal's components.
+Of 306 pairs drawn, 5 are dropped: 2 penetrating capsule-box pairs where PyBullet's GJK/EPA is
+wrong (by 0.06 m and 0.16 m in distance), and 3 spheres with their centre inside a box where
+PyBullet's points are off by 1.5e-9 to 2e-8 m. No cylinder pairs are made (the schema allows them).
+The file's top-level `tolerance` is PROXIMITY_TOL.
 """
 
 import argparse
