@@ -52,7 +52,7 @@ impl Error {
     }
 }
 
-/// `Result` with the core's [`Error`].
+/// `Result` with the core's [`Error`](enum@Error).
 pub type Result<T> = std::result::Result<T, Error>;
 
 /// Checks that `value` is finite, naming `field` otherwise.

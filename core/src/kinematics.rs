@@ -78,8 +78,8 @@ impl RobotModel {
     /// [`RobotModel::forward_kinematics`].
     ///
     /// # Errors
-    /// [`Error::InvalidInput`] naming `link` when it is out of range, or `data` when it was
-    /// not sized for this model.
+    /// [`Error::InvalidInput`] naming `link` when it is out of range, `point[i]` when a
+    /// coordinate is not finite, or `data` when it was not sized for this model.
     pub fn linear_jacobian(
         &self,
         data: &KinematicsData,
@@ -89,6 +89,7 @@ impl RobotModel {
     ) -> Result<()> {
         self.check_link(link)?;
         self.check_data(data)?;
+        crate::error::ensure_all_finite("point", point.coords.as_slice())?;
         if out.ncols() != self.dof() {
             *out = Matrix3xX::zeros(self.dof());
         }
@@ -111,8 +112,8 @@ impl RobotModel {
     /// frame: linear rows first, then angular (`[pdot; omega] = J qdot`).
     ///
     /// # Errors
-    /// [`Error::InvalidInput`] naming `link` when it is out of range, or `data` when it was
-    /// not sized for this model.
+    /// [`Error::InvalidInput`] naming `link` when it is out of range, `point[i]` when a
+    /// coordinate is not finite, or `data` when it was not sized for this model.
     pub fn jacobian(
         &self,
         data: &KinematicsData,
@@ -122,6 +123,7 @@ impl RobotModel {
     ) -> Result<()> {
         self.check_link(link)?;
         self.check_data(data)?;
+        crate::error::ensure_all_finite("point", point.coords.as_slice())?;
         if out.ncols() != self.dof() {
             *out = Matrix6xX::zeros(self.dof());
         }

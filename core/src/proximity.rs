@@ -1,9 +1,11 @@
 //! Link–obstacle proximity: the closest pair of points between each link and each obstacle
 //! within the influence distance.
 //!
-//! Two narrow phases give the same answer: a closed form for the common case of a sphere
-//! obstacle against a sphere or capsule link shape (point–segment distance, no dispatch), and
-//! parry's generic contact query for every other pair. The tests hold the two against each other.
+//! Spheres and capsules, on either side, are treated as a core (a point or a segment) swept by
+//! a radius. Two of them get a closed form (segment–segment distance, no dispatch): the fast
+//! path for the common case of sphere obstacles against an arm of capsules and spheres. Every
+//! other pair goes to parry's contact query, on the cores where there are any. The tests hold
+//! the closed form against parry (its exact ball query, and GJK) and both against PyBullet.
 
 use nalgebra::{Isometry3, Point3, Unit, Vector3};
 use parry3d_f64::query;
@@ -45,8 +47,9 @@ struct Pair {
 /// points, and writes them into `out` (cleared first), ordered by link then obstacle.
 ///
 /// # Behavior
-/// A bounding-sphere test culls far pairs before the exact query, so far obstacles cost little;
-/// nothing is allocated once `out` has grown to its working size. For a link of several
+/// A bounding-sphere test culls far pairs before the exact query, so far obstacles cost little.
+/// Nothing is allocated once `out` has grown to its working size, except by parry's
+/// penetration solver (EPA) for a penetrating pair that has a box, cylinder or hull in it. For a link of several
 /// shapes the closest shape wins. Touching and penetrating pairs are reported with a distance
 /// of zero or less, witness points on each surface (when penetrating, `point_on_link` lies
 /// inside the obstacle and `point_on_obstacle` inside the link) and a normal that points the

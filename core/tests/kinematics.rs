@@ -270,6 +270,21 @@ fn jacobian_columns_of_joints_past_the_link_are_zero() {
         .jacobian(&data, model.links.len(), &Point3::origin(), &mut full)
         .unwrap_err();
     assert_eq!(err.field(), Some("link"));
+    let err = model
+        .jacobian(&data, 3, &Point3::new(0.0, f64::NAN, 0.0), &mut full)
+        .unwrap_err();
+    assert_eq!(err.field(), Some("point[1]"));
+    let mut linear = Matrix3xX::zeros(model.dof());
+    let other = fixture_chain();
+    let err = model
+        .linear_jacobian(
+            &KinematicsData::new(&other),
+            3,
+            &Point3::origin(),
+            &mut linear,
+        )
+        .unwrap_err();
+    assert_eq!(err.field(), Some("data"));
 }
 
 fn vector(value: &serde_json::Value) -> Vec<f64> {

@@ -315,6 +315,48 @@ fn box_faces_edges_corners_closed_form_both_ways() {
 }
 
 #[test]
+fn capsule_link_against_box_and_cylinder() {
+    // A capsule along world x (half length 0.2, radius 0.05), centred above a box's top face
+    // (z = 0.1) and a cylinder's cap (z = 0.3); the segment core takes parry's query.
+    let along_x = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), std::f64::consts::FRAC_PI_2);
+    let capsule_at = |z: f64| {
+        vec![(
+            SharedShape::capsule_z(0.2, 0.05),
+            Isometry3::from_parts(Translation3::new(0.05, 0.02, z), along_x),
+        )]
+    };
+    let cuboid = ObstacleShape::Box {
+        half_extents: Vector3::new(0.3, 0.2, 0.1),
+    };
+    let cylinder = ObstacleShape::Cylinder {
+        half_length: 0.3,
+        radius: 0.5,
+    };
+    for (shape, top) in [(cuboid, 0.1), (cylinder, 0.3)] {
+        for height in [0.3, 0.05, 0.0, -0.03] {
+            let z = top + 0.05 + height;
+            let p = probe(
+                capsule_at(z),
+                obstacle(shape.clone(), Isometry3::identity()),
+            );
+            assert!(
+                (p.distance - height).abs() < 1e-9,
+                "{} at {height}: {p:?}",
+                shape.kind()
+            );
+            assert!(
+                (p.normal.into_inner() - Vector3::z()).norm() < 1e-9,
+                "{p:?}"
+            );
+            assert!((p.point_on_link.z - (z - 0.05)).abs() < 1e-9, "{p:?}");
+            assert!((p.point_on_obstacle.z - top).abs() < 1e-9, "{p:?}");
+            assert!((p.point_on_link.x - 0.05).abs() <= 0.2 + 1e-9);
+            assert_consistent(&p, 1e-9);
+        }
+    }
+}
+
+#[test]
 fn cylinder_obstacle_stands_along_z() {
     let pose = Isometry3::new(Vector3::new(0.2, 0.1, 0.0), Vector3::new(0.0, 0.0, 0.4));
     let cylinder = ObstacleShape::Cylinder {
