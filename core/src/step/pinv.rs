@@ -127,12 +127,22 @@ impl Dls {
                 self.gram.set(j, i, g);
             }
         }
+        // s_min >= eps exactly when G - eps^2 I is positive definite: one Cholesky settles the
+        // common undamped case without an eigenvalue problem.
         self.work.copy_from(&self.gram);
-        let s_min = smallest_eigenvalue(&mut self.work).max(0.0).sqrt();
-        let lambda2 = if s_min < eps {
-            (1.0 - (s_min / eps).powi(2)) * lambda_max * lambda_max
-        } else {
+        for i in 0..k {
+            let g = self.work.at(i, i) - eps * eps;
+            self.work.set(i, i, g);
+        }
+        let lambda2 = if cholesky_in_place(&mut self.work) {
             0.0
+        } else {
+            let s_min = smallest_eigenvalue(&self.gram).max(0.0).sqrt();
+            if s_min < eps {
+                (1.0 - (s_min / eps).powi(2)) * lambda_max * lambda_max
+            } else {
+                0.0
+            }
         };
         for i in 0..k {
             let g = self.gram.at(i, i) + lambda2;
@@ -172,9 +182,9 @@ impl Dls {
     }
 }
 
-/// The smallest eigenvalue of the symmetric matrix `a` (destroyed): closed forms up to 2×2,
-/// cyclic Jacobi rotations above (accurate to rounding for the small matrices used here).
-pub(crate) fn smallest_eigenvalue(a: &mut Mat) -> f64 {
+/// The smallest eigenvalue of the symmetric matrix `a`: closed forms up to 3×3, nalgebra's
+/// symmetric eigenvalues above; NaN for non-finite input.
+pub(crate) fn smallest_eigenvalue(a: &Mat) -> f64 {
     let k = a.rows;
     match k {
         0 => return f64::INFINITY,
@@ -187,43 +197,36 @@ pub(crate) fn smallest_eigenvalue(a: &mut Mat) -> f64 {
         }
         _ => {}
     }
-    let scale: f64 = a.data.iter().map(|v| v * v).sum::<f64>();
-    for _sweep in 0..64 {
-        let mut off = 0.0;
-        for p in 0..k {
-            for q in (p + 1)..k {
-                off += a.at(p, q) * a.at(p, q);
-            }
-        }
-        if off <= 1e-32 * scale || !off.is_finite() {
-            break;
-        }
-        for p in 0..k {
-            for q in (p + 1)..k {
-                let apq = a.at(p, q);
-                if apq == 0.0 {
-                    continue;
-                }
-                let (app, aqq) = (a.at(p, p), a.at(q, q));
-                let theta = (aqq - app) / (2.0 * apq);
-                let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
-                let t = if theta == 0.0 { 1.0 } else { t };
-                let cs = 1.0 / (t * t + 1.0).sqrt();
-                let sn = t * cs;
-                for r in 0..k {
-                    let (arp, arq) = (a.at(r, p), a.at(r, q));
-                    a.set(r, p, cs * arp - sn * arq);
-                    a.set(r, q, sn * arp + cs * arq);
-                }
-                for r in 0..k {
-                    let (apr, aqr) = (a.at(p, r), a.at(q, r));
-                    a.set(p, r, cs * apr - sn * aqr);
-                    a.set(q, r, sn * apr + cs * aqr);
-                }
-            }
-        }
+    if !a.data.iter().all(|v| v.is_finite()) {
+        return f64::NAN;
     }
-    (0..k).map(|i| a.at(i, i)).fold(f64::INFINITY, f64::min)
+    if k == 3 {
+        return smallest_eigenvalue_3x3(a);
+    }
+    // Householder tridiagonalisation and implicit QR; finite input, so it converges.
+    nalgebra::DMatrix::from_row_slice(k, k, &a.data)
+        .symmetric_eigenvalues()
+        .min()
+}
+
+/// Closed form for a symmetric 3×3 (the trigonometric solution of the characteristic cubic).
+fn smallest_eigenvalue_3x3(a: &Mat) -> f64 {
+    let (a00, a11, a22) = (a.at(0, 0), a.at(1, 1), a.at(2, 2));
+    let (a01, a02, a12) = (a.at(0, 1), a.at(0, 2), a.at(1, 2));
+    let off = a01 * a01 + a02 * a02 + a12 * a12;
+    let mean = (a00 + a11 + a22) / 3.0;
+    let (b00, b11, b22) = (a00 - mean, a11 - mean, a22 - mean);
+    let p2 = b00 * b00 + b11 * b11 + b22 * b22 + 2.0 * off;
+    if p2 <= 0.0 {
+        return mean;
+    }
+    let p = (p2 / 6.0).sqrt();
+    // det(B / p) / 2, clamped against rounding.
+    let det = b00 * (b11 * b22 - a12 * a12) - a01 * (a01 * b22 - a12 * a02)
+        + a02 * (a01 * a12 - b11 * a02);
+    let r = (det / (2.0 * p * p * p)).clamp(-1.0, 1.0);
+    let phi = r.acos() / 3.0;
+    mean + 2.0 * p * (phi + 2.0 * std::f64::consts::FRAC_PI_3).cos()
 }
 
 /// Lower Cholesky factor in place (the upper triangle is left as it was); false if `a` is not
@@ -285,14 +288,32 @@ mod tests {
     }
 
     #[test]
-    fn jacobi_matches_nalgebra_on_a_4x4() {
+    fn closed_form_3x3_matches_nalgebra() {
+        let cases: [[f64; 9]; 4] = [
+            [4.0, 1.0, 0.5, 1.0, 3.0, 0.3, 0.5, 0.3, 2.0],
+            // rank 1: u u^T
+            [1.0, 2.0, 3.0, 2.0, 4.0, 6.0, 3.0, 6.0, 9.0],
+            [2.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 2.0],
+            [1e-3, 2e-4, -1e-4, 2e-4, 0.5, 0.1, -1e-4, 0.1, 0.2],
+        ];
+        for data in cases {
+            let expected = nalgebra::DMatrix::from_row_slice(3, 3, &data)
+                .symmetric_eigenvalues()
+                .min();
+            let got = smallest_eigenvalue(&mat(3, 3, &data));
+            assert!((got - expected).abs() < 1e-13, "{got} vs {expected}");
+        }
+    }
+
+    #[test]
+    fn eigenvalue_of_a_4x4_matches_nalgebra() {
         let data = [
             4.0, 1.0, 0.5, 0.2, 1.0, 3.0, 0.3, 0.1, 0.5, 0.3, 2.0, 0.7, 0.2, 0.1, 0.7, 1.5,
         ];
         let expected = nalgebra::DMatrix::from_row_slice(4, 4, &data)
             .symmetric_eigenvalues()
             .min();
-        let got = smallest_eigenvalue(&mut mat(4, 4, &data));
+        let got = smallest_eigenvalue(&mat(4, 4, &data));
         assert!((got - expected).abs() < 1e-12, "{got} vs {expected}");
     }
 
