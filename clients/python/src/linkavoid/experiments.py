@@ -48,7 +48,11 @@ __all__ = [
     "report_runs",
 ]
 
-FIELD_ON = Params(influence_distance=0.2)
+# The report's "field on": influence distance 0.2 m. eta = 2e-5 m^4/s instead of the core's
+# default 1e-3: with 1e-3 every link within 0.1 m is pushed away at the full 0.5 m/s, the null
+# space motion drives the arm into its joint limits and most random runs stall short of the
+# target (measured: 4 of 12 reached, against 12 of 12 with 2e-5, both without a collision).
+FIELD_ON = Params(influence_distance=0.2, link_gain=2e-5)
 CONTROLLERS = ("pseudo-inverse", "end-effector field", "link avoidance", "DMP + link avoidance")
 
 
@@ -170,7 +174,8 @@ def figure6(
     runs: dict[float, RunResult] = {}
     with client.session() as session:
         for p0 in influence_distances:
-            controller = LinkAvoidanceController(session, Params(influence_distance=p0))
+            params = Params(influence_distance=p0, link_gain=FIELD_ON.link_gain)
+            controller = LinkAvoidanceController(session, params)
             runs[p0] = sim.run(scenario, controller, name=f"p0 = {p0}")
     off = sim.run(scenario, PseudoInverseController(sim.velocity_limits), name="field off")
     fig, (ax, ax_min) = plt.subplots(1, 2, figsize=(11, 4), gridspec_kw={"width_ratios": [2, 1]})
@@ -237,7 +242,7 @@ def batch(
             "link avoidance": lambda s: LinkAvoidanceController(session, FIELD_ON),
             "DMP + link avoidance": lambda s: DmpController(client, session, s, params=FIELD_ON),
         }
-        scenarios = [random_scenario(seed + i, moving=moving) for i in range(n)]
+        scenarios = [random_scenario(seed + i, moving=moving, sim=sim) for i in range(n)]
         bar = tqdm(total=n * len(controllers), desc="scenarios", unit="run", disable=not progress)
         for scenario in scenarios:
             scenario.duration = duration

@@ -85,22 +85,27 @@ class Scenario:
 def report_scenario() -> Scenario:
     """The report's set-up (Figure 1, 3): a sphere beside the arm's path between start and target.
 
-    The end effector crosses from one side to the other at x = 0.4 m; the sphere stands between
-    the base and that plane, where the elbow and forearm sweep when nothing avoids it.
+    The end effector crosses from one side to the other at x = 0.4 m; the sphere (r = 5 cm)
+    stands 0.1 m nearer the base than that plane and 0.1 m above the path, where the forearm
+    sweeps when nothing avoids it (the plain pseudo-inverse hits it with link 5).
     """
     return Scenario(
         start=np.array([TASK_X, -0.3, 0.45]),
         target=np.array([TASK_X, 0.3, 0.45]),
-        obstacles=[Sphere([0.3, 0.0, 0.75], 0.08)],
+        obstacles=[Sphere([0.3, 0.0, 0.55], 0.05)],
     )
 
 
-def random_scenario(seed: int, *, moving: bool = False) -> Scenario:
+def random_scenario(
+    seed: int, *, moving: bool = False, sim: Simulation | None = None, min_clearance: float = 0.05
+) -> Scenario:
     """A seeded random scenario as in the report: x = 0.4, y and z random within bounds.
 
-    The start and target are at least 0.3 m apart; one sphere (radius 0.05-0.1 m) stands near
-    the middle of the way, pulled towards the base by 0.05-0.2 m, where the links pass; it keeps
-    0.12 m of clearance from the start and the target. With `moving`, it drifts at up to 5 cm/s.
+    The start and target are at least 0.3 m apart; one sphere (radius 0.04-0.08 m) stands near
+    the middle of the way, 0.05-0.2 m nearer the base and up to 0.25 m higher, where the links
+    pass. With `sim`, draws are repeated until the arm, solved at the start and at the target,
+    keeps `min_clearance` (m, meshes) from the sphere: a run never starts or ends in contact.
+    With `moving`, the sphere drifts at up to 3 cm/s.
     """
     rng = np.random.default_rng(seed)
     while True:
@@ -108,15 +113,15 @@ def random_scenario(seed: int, *, moving: bool = False) -> Scenario:
         target = np.array([TASK_X, rng.uniform(*TASK_Y), rng.uniform(*TASK_Z)])
         if np.linalg.norm(target - start) < 0.3:
             continue
-        radius = rng.uniform(0.05, 0.1)
+        radius = rng.uniform(0.04, 0.08)
         middle = 0.5 * (start + target)
         center = middle + np.array(
             [-rng.uniform(0.05, 0.2), rng.uniform(-0.05, 0.05), rng.uniform(0.0, 0.25)]
         )
-        if min(np.linalg.norm(center - start), np.linalg.norm(center - target)) < radius + 0.12:
-            continue
-        velocity = rng.uniform(-0.05, 0.05, 3) if moving else None
-        return Scenario(start, target, [Sphere(center, radius, velocity=velocity)], seed=seed)
+        velocity = rng.uniform(-0.03, 0.03, 3) if moving else None
+        scenario = Scenario(start, target, [Sphere(center, radius, velocity=velocity)], seed=seed)
+        if sim is None or sim.clear_at_both_ends(scenario, min_clearance):
+            return scenario
 
 
 @dataclass
@@ -252,6 +257,16 @@ class Simulation:
             q = q + j_pinv @ np.clip(error, -0.05, 0.05) + 0.1 * null @ (REST_POSE - q)
         self.set_q(q)
         return q
+
+    def clear_at_both_ends(self, scenario: Scenario, min_clearance: float) -> bool:
+        """True when the arm, solved at the start and at the target, keeps `min_clearance`."""
+        self.set_obstacles(scenario.obstacles)
+        for position in (scenario.start, scenario.target):
+            q = self.solve_start(position)
+            x_e, _ = self.end_effector(q)
+            if np.linalg.norm(x_e - position) > 1e-3 or self.clearance() < min_clearance:
+                return False
+        return True
 
     # -- obstacles ----------------------------------------------------------------------------
 
