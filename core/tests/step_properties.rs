@@ -587,3 +587,46 @@ fn a_joint_at_its_limit_is_not_driven_further() {
         );
     }
 }
+
+#[test]
+fn extreme_but_finite_input_gives_finite_output() {
+    // Values the validation accepts (finite) but that overflow the arithmetic: the step must
+    // answer Stuck with a zero command, or a finite one, and never NaN.
+    let model = step_support::iiwa();
+    let mut data = StepData::new(&model);
+    let params = Params::default();
+    let q = step_support::HOME;
+    model.forward_kinematics(&q, &mut data.kinematics).unwrap();
+    let near = Point3::from(data.kinematics.link_poses[4].translation.vector + Vector3::x() * 0.15);
+    let mut fast = Obstacle::sphere(near, 0.05);
+    fast.velocity = Vector3::new(-1e300, -1e300, -1e300);
+    let tasks = [
+        Task::Velocity(Vector3::new(1e300, -1e300, 1e300)),
+        Task::Goal(Point3::new(1e300, 1e300, -1e300)),
+        Task::Velocity(Vector3::zeros()),
+    ];
+    for task in tasks {
+        for obstacles in [vec![], vec![fast.clone()]] {
+            let input = StepInput {
+                q: &q,
+                obstacles: &obstacles,
+                task,
+                params: &params,
+            };
+            let out = step(&model, &mut data, &input).unwrap();
+            assert!(out.qdot.iter().all(|v| v.is_finite()), "{out:?}");
+            assert!(
+                out.task_residual.is_finite() && out.velocity_scale.is_finite(),
+                "{out:?}"
+            );
+            assert!(
+                out.end_effector_velocity.iter().all(|v| v.is_finite()),
+                "{out:?}"
+            );
+            if out.status == Status::Stuck && !out.qdot.iter().all(|v| *v == 0.0) {
+                // Stuck from the limits is allowed a finite command; from overflow it is zero.
+                assert!(out.position_limited || out.velocity_scale < 1.0, "{out:?}");
+            }
+        }
+    }
+}

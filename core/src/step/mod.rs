@@ -398,11 +398,20 @@ pub fn step(model: &RobotModel, data: &mut StepData, input: &StepInput) -> Resul
         && task_residual.is_finite()
         && velocity_scale.is_finite()
         && damping.task.is_finite()
-        && damping.avoidance.is_finite();
+        && damping.avoidance.is_finite()
+        && data
+            .active
+            .iter()
+            .all(|p| p.desired_velocity.iter().all(|v| v.is_finite()));
     let mut velocity_scale = velocity_scale;
     let status = if !finite {
         qdot.iter_mut().for_each(|v| *v = 0.0);
         velocity_scale = 1.0;
+        for point in data.active.iter_mut() {
+            if !point.desired_velocity.iter().all(|v| v.is_finite()) {
+                point.desired_velocity = Vector3::zeros();
+            }
+        }
         let speed = xdot_e.norm();
         task_residual = if speed.is_finite() { speed } else { 0.0 };
         Status::Stuck
