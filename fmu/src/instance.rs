@@ -434,7 +434,7 @@ impl Instance {
         let mut it = values.iter();
         for &(v, first, n) in &resolved {
             for k in first..first + n {
-                let name = v.element_name(k);
+                let name = v.element_name_in(self.version, k);
                 self.check_settable(v, &name)?;
                 let value = *it.next().expect("count checked");
                 checked.push((v.offset + k, convert(v, &name, value)?));
@@ -573,7 +573,7 @@ impl Instance {
             params: &params,
         };
         let out = linkavoid::step(&self.model, &mut self.data, &input).map_err(|e| {
-            let field = e.field().map(fmu_variable_name);
+            let field = e.field().map(|f| fmu_variable_name(self.version, f));
             Failure::error(match field {
                 Some(name) => format!("input rejected by the step: {name}: {e}"),
                 None => format!("the step failed: {e}"),
@@ -664,53 +664,56 @@ fn check_range(v: &Variable, name: &str, x: f64) -> Outcome {
     Ok(())
 }
 
-/// The FMU variable a core field path is about (`obstacles[2].sphere.radius` ->
-/// `obstacle_radius[3]`, `q[0]` -> `q[1]`, `params.damping` -> `damping`).
-pub fn fmu_variable_name(field: &str) -> String {
+/// The FMU variable element a core field path is about (`obstacles[2].sphere.radius` ->
+/// obstacle_radius element 2, `q[0]` -> q element 0, `params.damping` -> damping).
+pub fn fmu_element(field: &str) -> Option<(Var, usize)> {
     fn index(s: &str) -> Option<(usize, &str)> {
         let s = s.strip_prefix('[')?;
         let close = s.find(']')?;
         Some((s[..close].parse().ok()?, &s[close + 1..]))
     }
+    let t = table();
     if let Some(p) = field.strip_prefix("params.") {
-        return match p {
-            "mode" => "avoid_closest_point_only".into(),
-            other => other.into(),
-        };
-    }
-    if let Some((i, rest)) = field.strip_prefix('q').and_then(index) {
-        if rest.is_empty() {
-            return format!("q[{}]", i + 1);
+        if p == "mode" {
+            return Some((Var::AvoidClosestPointOnly, 0));
         }
+        return t
+            .variables
+            .iter()
+            .find(|v| v.param.is_some() && v.name == p)
+            .map(|v| (v.var, 0));
     }
-    if let Some((i, rest)) = field.strip_prefix("obstacles").and_then(index) {
-        let o = i + 1;
+    if let Some((i, "")) = field.strip_prefix('q').and_then(index) {
+        return Some((Var::Q, i));
+    }
+    if let Some((o, rest)) = field.strip_prefix("obstacles").and_then(index) {
         if rest.ends_with("radius") {
-            return format!("obstacle_radius[{o}]");
+            return Some((Var::ObstacleRadius, o));
         }
-        let element = |rest: &str| {
-            rest.rfind('[')
-                .and_then(|at| index(&rest[at..]))
-                .map(|(j, _)| j + 1)
-        };
+        let j = rest
+            .rfind('[')
+            .and_then(|at| index(&rest[at..]))
+            .map_or(0, |(j, _)| j);
         if rest.starts_with(".pose.position") {
-            return match element(rest) {
-                Some(j) => format!("obstacle_center[{o},{j}]"),
-                None => format!("obstacle_center[{o},:]"),
-            };
+            return Some((Var::ObstacleCenter, 3 * o + j));
         }
         if rest.starts_with(".velocity") {
-            return match element(rest) {
-                Some(j) => format!("obstacle_velocity[{o},{j}]"),
-                None => format!("obstacle_velocity[{o},:]"),
-            };
+            return Some((Var::ObstacleVelocity, 3 * o + j));
         }
-        return format!("obstacle row {o} ({field})");
     }
-    if field.starts_with("task") {
-        return "xdot_e / goal".into();
+    match field {
+        "task.goal" | "goal" => Some((Var::Goal, 0)),
+        "task.velocity" | "xdot_e" => Some((Var::EndEffectorVelocity, 0)),
+        _ => None,
     }
-    field.into()
+}
+
+/// The FMU's name (as `version` spells it) for a core field path, or the path itself.
+pub fn fmu_variable_name(version: FmiVersion, field: &str) -> String {
+    match fmu_element(field) {
+        Some((var, k)) => table().get(var).element_name_in(version, k),
+        None => field.to_string(),
+    }
 }
 
 #[cfg(test)]
@@ -719,16 +722,25 @@ mod tests {
 
     #[test]
     fn core_fields_map_to_fmu_variables() {
-        assert_eq!(fmu_variable_name("q[0]"), "q[1]");
+        use FmiVersion::{V2, V3};
+        assert_eq!(fmu_variable_name(V2, "q[0]"), "q[1]");
         assert_eq!(
-            fmu_variable_name("obstacles[2].sphere.radius"),
+            fmu_variable_name(V2, "obstacles[2].sphere.radius"),
+            "obstacle[3].radius"
+        );
+        assert_eq!(
+            fmu_variable_name(V3, "obstacles[2].sphere.radius"),
             "obstacle_radius[3]"
         );
         assert_eq!(
-            fmu_variable_name("obstacles[0].pose.position[2]"),
-            "obstacle_center[1,3]"
+            fmu_variable_name(V2, "obstacles[0].pose.position[2]"),
+            "obstacle[1].center[3]"
         );
-        assert_eq!(fmu_variable_name("params.damping"), "damping");
+        assert_eq!(
+            fmu_variable_name(V3, "obstacles[1].velocity[0]"),
+            "obstacle_velocity[2,1]"
+        );
+        assert_eq!(fmu_variable_name(V2, "params.damping"), "damping");
     }
 
     #[test]

@@ -380,6 +380,6 @@ mod tests {
         let xml = model_description(FmiVersion::V2, None);
         let n: usize = table().variables.iter().map(Variable::len).sum();
         assert_eq!(xml.matches("<ScalarVariable ").count(), n);
-        assert!(xml.contains(r#"name="obstacle_center[16,3]""#));
+        assert!(xml.contains(r#"name="obstacle[16].center[3]""#));
     }
 }

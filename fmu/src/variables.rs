@@ -111,6 +111,9 @@ pub struct Variable {
     /// Inclusive bounds, checked when the value is set.
     pub min: Option<f64>,
     pub max: Option<f64>,
+    /// FMI 2 only: (record, field) when each row of the array is a record element
+    /// (`obstacle[k].center[j]`).
+    pub record: Option<(&'static str, &'static str)>,
     /// For a `Params` field: where it lives.
     pub param: Option<fn(&mut Params) -> &mut f64>,
     /// Offset of the first element in the instance's storage of its kind. In FMI 2 the value
@@ -134,13 +137,38 @@ impl Variable {
         self.var as u32
     }
 
-    /// The FMI 2 name of element `k` (row-major, 1-based indices in the name).
+    /// The FMI 2 name of element `k` (1-based indices; a row of the obstacle table is a
+    /// record, `obstacle[2].center[3]`, which also keeps commas out of the names that CSV
+    /// tools split on).
     pub fn element_name(&self, k: usize) -> String {
+        match (self.record, self.dims) {
+            (Some((record, field)), [_]) => format!("{record}[{}].{field}", k + 1),
+            (Some((record, field)), [_, cols]) => {
+                format!("{record}[{}].{field}[{}]", k / cols + 1, k % cols + 1)
+            }
+            _ => self.element_label(k),
+        }
+    }
+
+    /// Element `k` as FMI 3 messages name it (`obstacle_center[2,3]`, 1-based).
+    pub fn element_label(&self, k: usize) -> String {
         match self.dims {
             [] => self.name.to_string(),
             [_] => format!("{}[{}]", self.name, k + 1),
             [_, cols] => format!("{}[{},{}]", self.name, k / cols + 1, k % cols + 1),
             _ => unreachable!("the table has no arrays of rank > 2"),
+        }
+    }
+
+    /// Element `k` named as the standard `version` names it.
+    pub fn element_name_in(
+        &self,
+        version: crate::model_description::FmiVersion,
+        k: usize,
+    ) -> String {
+        match version {
+            crate::model_description::FmiVersion::V2 => self.element_name(k),
+            crate::model_description::FmiVersion::V3 => self.element_label(k),
         }
     }
 }
@@ -238,6 +266,7 @@ fn row(
         start,
         min: None,
         max: None,
+        record: None,
         param: None,
         offset: 0,
     }
@@ -357,7 +386,9 @@ fn build() -> Table {
                 Start::Int(0),
             )
         },
-        row(
+        Variable {
+            record: Some(("obstacle", "center")),
+            ..row(
             Var::ObstacleCenter,
             "obstacle_center",
             "Sphere obstacle centres, world frame, one row per obstacle",
@@ -367,9 +398,10 @@ fn build() -> Table {
             Some("m"),
             &[MAX_OBSTACLES, 3],
             Start::Float(0.0),
-        ),
+        )},
         Variable {
             min: Some(0.0),
+            record: Some(("obstacle", "radius")),
             ..row(
                 Var::ObstacleRadius,
                 "obstacle_radius",
@@ -382,7 +414,9 @@ fn build() -> Table {
                 Start::Float(0.05),
             )
         },
-        row(
+        Variable {
+            record: Some(("obstacle", "velocity")),
+            ..row(
             Var::ObstacleVelocity,
             "obstacle_velocity",
             "Sphere obstacle linear velocities, world frame",
@@ -392,7 +426,7 @@ fn build() -> Table {
             Some("m/s"),
             &[MAX_OBSTACLES, 3],
             Start::Float(0.0),
-        ),
+        )},
         param(
             Var::InfluenceDistance,
             "influence_distance",
@@ -581,7 +615,12 @@ mod tests {
         assert_eq!((v.var, k), (Var::Q, 6));
         assert_eq!(v.element_name(k), "q[7]");
         let c = t.get(Var::ObstacleCenter);
-        assert_eq!(c.element_name(5), "obstacle_center[2,3]");
+        assert_eq!(c.element_name(5), "obstacle[2].center[3]");
+        assert_eq!(c.element_label(5), "obstacle_center[2,3]");
+        assert_eq!(
+            t.get(Var::ObstacleRadius).element_name(2),
+            "obstacle[3].radius"
+        );
     }
 
     #[test]
