@@ -85,7 +85,7 @@ def run_cli(
         "0.5",
     ]
     cmd += ["--output-variables", *outputs]
-    done = subprocess.run(cmd, capture_output=True, text=True)
+    done = subprocess.run(cmd, check=False, capture_output=True, text=True)
     assert done.returncode == 0, done.stdout + done.stderr
     with open(out_csv) as f:
         return list(csv.DictReader(f))
@@ -95,8 +95,10 @@ def test_fmi2_simulate_cli_equals_the_core_bit_for_bit(fmu2, core_step, tmp):
     names, rows = scalar_columns()
     with open(tmp / "in.csv", "w") as f:
         f.write(",".join(["time", *names]) + "\n")
-        for t, row in zip(TIMES, rows):
-            f.write(",".join(repr(float(x)) for x in [t, *row]) + "\n")
+        f.writelines(
+            ",".join(repr(float(x)) for x in [t, *row]) + "\n"
+            for t, row in zip(TIMES, rows)
+        )
     q_names = [f"q[{i + 1}]" for i in range(7)]
     qdot_names = [f"qdot[{i + 1}]" for i in range(7)]
     scalars = [
@@ -132,8 +134,7 @@ def test_fmi3_simulate_cli_equals_the_core(fmu3, core_step, tmp):
     # shape: q varies in the file, the task and the obstacles come as start values.
     with open(tmp / "in.csv", "w") as f:
         f.write("time,q\n")
-        for t in TIMES:
-            f.write(f"{float(t)!r},{join(Q0 + QDOT_IN * t)}\n")
+        f.writelines(f"{float(t)!r},{join(Q0 + QDOT_IN * t)}\n" for t in TIMES)
     centers, radii, vel = np.zeros((16, 3)), np.full(16, 0.05), np.zeros((16, 3))
     for k, (c, r, v) in enumerate(OBSTACLES):
         centers[k], radii[k], vel[k] = c, r, v

@@ -56,7 +56,10 @@ def test_fmpy_validate_finds_no_problem(request, name):
     fmu = request.getfixturevalue(name)
     assert validate_fmu(str(fmu)) == []
     done = subprocess.run(
-        [BIN / "fmpy", "validate", str(fmu)], capture_output=True, text=True
+        [BIN / "fmpy", "validate", str(fmu)],
+        check=False,
+        capture_output=True,
+        text=True,
     )
     assert done.returncode == 0, done.stdout + done.stderr
     assert "No problems found" in done.stdout
@@ -66,7 +69,10 @@ def test_fmpy_validate_finds_no_problem(request, name):
 def test_fmutool_check_exits_zero(request, name):
     fmu = request.getfixturevalue(name)
     done = subprocess.run(
-        [BIN / "fmutool", "-input", str(fmu), "-check"], capture_output=True, text=True
+        [BIN / "fmutool", "-input", str(fmu), "-check"],
+        check=False,
+        capture_output=True,
+        text=True,
     )
     out = done.stdout + done.stderr
     assert done.returncode == 0, out
