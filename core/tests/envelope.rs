@@ -33,44 +33,126 @@ fn signed_distance(model: &RobotModel, link: usize, point: &Point3<f64>) -> f64 
         .fold(f64::INFINITY, f64::min)
 }
 
-/// Points on the surface of a capsule shape of `model`'s link, about `spacing` apart.
-fn capsule_surface(model: &RobotModel, link: usize, spacing: f64) -> Vec<Point3<f64>> {
-    let mut points = Vec::new();
-    for shape in &model.links[link].shapes {
+/// A capsule's surface by two parameters: `s` along a meridian from the bottom pole (arc
+/// length, `0..=pi r + L`) and the angle `phi` about the axis.
+struct CapsuleSurface {
+    pose: nalgebra::Isometry3<f64>,
+    a: Point3<f64>,
+    b: Point3<f64>,
+    radius: f64,
+    x: Vector3<f64>,
+    y: Vector3<f64>,
+    z: Vector3<f64>,
+    length: f64,
+}
+
+impl CapsuleSurface {
+    fn new(shape: &linkavoid::CollisionShape) -> Self {
         let capsule = shape
             .shape
             .as_capsule()
             .expect("the iiwa14 envelope is made of capsules");
-        let (a, b, r) = (capsule.segment.a, capsule.segment.b, capsule.radius);
-        let axis = b - a;
-        let length = axis.norm();
-        let z = axis / length;
+        let (a, b) = (capsule.segment.a, capsule.segment.b);
+        let length = (b - a).norm();
+        let z = (b - a) / length;
         let x = z
             .cross(&Vector3::x())
             .try_normalize(1e-9)
             .unwrap_or_else(|| z.cross(&Vector3::y()).normalize());
-        let y = z.cross(&x);
-        let around = ((2.0 * std::f64::consts::PI * r / spacing).ceil() as usize).max(8);
-        let along = ((length / spacing).ceil() as usize).max(1);
-        let caps = ((std::f64::consts::FRAC_PI_2 * r / spacing).ceil() as usize).max(2);
-        for k in 0..around {
-            let phi = 2.0 * std::f64::consts::PI * k as f64 / around as f64;
-            let radial = x * phi.cos() + y * phi.sin();
-            for i in 0..=along {
-                points.push(a + axis * (i as f64 / along as f64) + radial * r);
-            }
-            for i in 1..=caps {
-                let theta = std::f64::consts::FRAC_PI_2 * i as f64 / caps as f64;
-                let out = radial * theta.cos() * r;
-                points.push(b + out + z * theta.sin() * r);
-                points.push(a + out - z * theta.sin() * r);
-            }
-        }
-        for p in &mut points {
-            *p = shape.pose * *p;
+        Self {
+            pose: shape.pose,
+            a,
+            b,
+            radius: capsule.radius,
+            y: z.cross(&x),
+            x,
+            z,
+            length,
         }
     }
-    points
+
+    fn meridian(&self) -> f64 {
+        std::f64::consts::PI * self.radius + self.length
+    }
+
+    /// The surface point at `(s, phi)`, in the link frame.
+    fn point(&self, s: f64, phi: f64) -> Point3<f64> {
+        let r = self.radius;
+        let quarter = std::f64::consts::FRAC_PI_2 * r;
+        let s = s.clamp(0.0, self.meridian());
+        let radial = self.x * phi.cos() + self.y * phi.sin();
+        let local = if s < quarter {
+            let theta = s / r;
+            self.a + (radial * theta.sin() - self.z * theta.cos()) * r
+        } else if s < quarter + self.length {
+            self.a + self.z * (s - quarter) + radial * r
+        } else {
+            let theta = (s - quarter - self.length) / r;
+            self.b + (radial * theta.cos() + self.z * theta.sin()) * r
+        };
+        self.pose * local
+    }
+}
+
+/// The largest distance from the envelope's surface to `hull_distance`'s object: a grid of
+/// about `spacing` over each capsule, then a pattern search from the best grid points down to
+/// 0.1 mm steps (the maximum is sharp, at the capsules' ends, so a grid alone misses it).
+fn largest_gap(
+    model: &RobotModel,
+    link: usize,
+    hull_distance: &dyn Fn(&Point3<f64>) -> f64,
+) -> f64 {
+    let spacing = 0.012;
+    let mut best = 0.0f64;
+    for shape in &model.links[link].shapes {
+        let surface = CapsuleSurface::new(shape);
+        let steps_s = (surface.meridian() / spacing).ceil() as usize;
+        let steps_phi =
+            ((2.0 * std::f64::consts::PI * surface.radius / spacing).ceil() as usize).max(8);
+        let (ds, dphi) = (
+            surface.meridian() / steps_s as f64,
+            2.0 * std::f64::consts::PI / steps_phi as f64,
+        );
+        let gap = |s: f64, phi: f64| hull_distance(&surface.point(s, phi));
+        let mut grid: Vec<(f64, f64, f64)> = (0..=steps_s)
+            .flat_map(|i| (0..steps_phi).map(move |k| (i as f64 * ds, k as f64 * dphi)))
+            .map(|(s, phi)| (gap(s, phi), s, phi))
+            .collect();
+        grid.sort_by(|p, q| q.0.total_cmp(&p.0));
+        for &(start, mut s, mut phi) in grid.iter().take(8) {
+            let (mut value, mut step) = (start, 1.0);
+            while step * ds > 1e-4 {
+                let moves = [
+                    (1.0, 0.0),
+                    (-1.0, 0.0),
+                    (0.0, 1.0),
+                    (0.0, -1.0),
+                    (1.0, 1.0),
+                    (1.0, -1.0),
+                    (-1.0, 1.0),
+                    (-1.0, -1.0),
+                ];
+                let candidate = moves
+                    .iter()
+                    .map(|(u, v)| {
+                        let (s2, phi2) = (
+                            (s + u * step * ds).clamp(0.0, surface.meridian()),
+                            phi + v * step * dphi,
+                        );
+                        (gap(s2, phi2), s2, phi2)
+                    })
+                    .max_by(|p, q| p.0.total_cmp(&q.0))
+                    .expect("eight moves");
+                if candidate.0 > value {
+                    (value, s, phi) = candidate;
+                } else {
+                    step /= 2.0;
+                }
+            }
+            best = best.max(value);
+        }
+    }
+    best
 }
 
 /// `link -> (clearance mm, max gap mm)` from the table in `urdf/NOTES.md`.
@@ -140,17 +222,14 @@ fn iiwa14_capsules_enclose_pybullet_meshes() {
             .map(|v| signed_distance(&ours, index, v))
             .fold(f64::NEG_INFINITY, f64::max);
         let clearance = -worst;
-        // How much larger the envelope is than the link: surface points against the hull.
-        let gap = capsule_surface(&ours, index, 0.004)
-            .iter()
-            .map(|p| {
-                their_link
-                    .shapes
-                    .iter()
-                    .map(|s| s.shape.distance_to_point(&s.pose, p, true))
-                    .fold(f64::INFINITY, f64::min)
-            })
-            .fold(0.0, f64::max);
+        // How much larger the envelope is than the link: its surface against the mesh hull.
+        let gap = largest_gap(&ours, index, &|p| {
+            their_link
+                .shapes
+                .iter()
+                .map(|s| s.shape.distance_to_point(&s.pose, p, true))
+                .fold(f64::INFINITY, f64::min)
+        });
         let noted = notes.get(&link.name);
         println!(
             "{:<13} {:>8}  {:>14.2}  {:>12.1}   {}",
@@ -173,9 +252,9 @@ fn iiwa14_capsules_enclose_pybullet_meshes() {
                 link.name,
                 clearance * 1e3
             );
-            // The gap is a maximum over samples (ours every 4 mm, theirs every 2 mm).
+            // Both are searched maxima, to a fraction of a millimetre.
             assert!(
-                (gap * 1e3 - noted_gap).abs() <= 3.0,
+                (gap * 1e3 - noted_gap).abs() <= 0.5,
                 "{}: max gap {:.1} mm, NOTES.md says {noted_gap}",
                 link.name,
                 gap * 1e3
