@@ -93,33 +93,20 @@ pub fn link_obstacle_proximity(
     out: &mut Vec<Proximity>,
 ) {
     out.clear();
-    // Obstacles outermost, so each bounding sphere is computed once without a scratch buffer;
-    // the sort at the end restores the documented order (in place, no allocation).
-    for (obstacle_index, obstacle) in obstacles.iter().enumerate() {
-        let obstacle_pose = obstacle.shape_pose();
-        let (obstacle_center, obstacle_radius) = match obstacle.shape {
-            ObstacleShape::Sphere { radius } => {
-                (Point3::from(obstacle_pose.translation.vector), radius)
-            }
-            _ => {
-                let sphere = obstacle
-                    .shape
-                    .with_shape(|s| s.compute_bounding_sphere(&obstacle_pose));
-                (*sphere.center(), sphere.radius())
-            }
+    for (link_index, link) in model.links.iter().enumerate() {
+        let (Some(bound), Some(link_pose)) =
+            (link.bounding_sphere, data.link_poses.get(link_index))
+        else {
+            continue;
         };
-        for (link_index, link) in model.links.iter().enumerate() {
-            let Some(bound) = link.bounding_sphere else {
-                continue;
-            };
-            let Some(link_pose) = data.link_poses.get(link_index) else {
-                continue;
-            };
-            let link_center = link_pose * bound.center;
+        let link_center = link_pose * bound.center;
+        for (obstacle_index, obstacle) in obstacles.iter().enumerate() {
+            let (obstacle_center, obstacle_radius) = bounding_sphere(obstacle);
             let gap = (obstacle_center - link_center).norm() - obstacle_radius - bound.radius;
             if gap >= influence_distance {
                 continue;
             }
+            let obstacle_pose = obstacle.shape_pose();
             let mut best: Option<Pair> = None;
             for shape in &link.shapes {
                 let shape_pose = link_pose * shape.pose;
@@ -151,7 +138,28 @@ pub fn link_obstacle_proximity(
             }
         }
     }
-    out.sort_unstable_by_key(|p| (p.link, p.obstacle));
+}
+
+/// A sphere enclosing the obstacle, world frame: in closed form for the primitives (each is
+/// centred on its frame's origin), from the points for a hull.
+fn bounding_sphere(obstacle: &Obstacle) -> (Point3<f64>, f64) {
+    let center = Point3::from(obstacle.pose.translation.vector);
+    match &obstacle.shape {
+        ObstacleShape::Sphere { radius } => (center, *radius),
+        ObstacleShape::Box { half_extents } => (center, half_extents.norm()),
+        ObstacleShape::Capsule {
+            half_length,
+            radius,
+        } => (center, half_length + radius),
+        ObstacleShape::Cylinder {
+            half_length,
+            radius,
+        } => (center, half_length.hypot(*radius)),
+        ObstacleShape::ConvexHull(hull) => {
+            let sphere = hull.compute_bounding_sphere(&obstacle.pose);
+            (*sphere.center(), sphere.radius())
+        }
+    }
 }
 
 /// [`link_obstacle_proximity`] after checking its inputs.

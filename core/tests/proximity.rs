@@ -589,6 +589,29 @@ fn culling_loses_nothing_and_keeps_the_order() {
             },
             pose,
         ));
+        obstacles.push(obstacle(
+            ObstacleShape::Capsule {
+                half_length: 0.15,
+                radius: 0.03,
+            },
+            pose.inverse(),
+        ));
+        // A hull whose points lie away from its frame's origin.
+        let corner = Vector3::new(0.2, -0.1, 0.3);
+        let points: Vec<Point3<f64>> = [
+            [0.0, 0.0, 0.0],
+            [0.2, 0.0, 0.0],
+            [0.0, 0.15, 0.0],
+            [0.0, 0.0, 0.1],
+            [0.1, 0.1, 0.1],
+        ]
+        .iter()
+        .map(|p| Point3::from(Vector3::from(*p) + corner))
+        .collect();
+        obstacles.push(obstacle(
+            ObstacleShape::convex_hull("obstacles[9].convex.points", &points).unwrap(),
+            pose,
+        ));
         link_obstacle_proximity(&model, &data, &obstacles, influence, &mut culled);
         link_obstacle_proximity(&model, &data, &obstacles, 100.0, &mut all);
         assert_eq!(
