@@ -86,14 +86,14 @@ def _snapshot(
     )
     projection = pb.computeProjectionMatrixFOV(fov=50, aspect=4 / 3, nearVal=0.05, farVal=5.0)
     _, _, rgba, _, _ = pb.getCameraImage(
-        480, 360, view, projection, renderer=pb.ER_TINY_RENDERER, physicsClientId=sim.client
+        640, 480, view, projection, renderer=pb.ER_TINY_RENDERER, physicsClientId=sim.client
     )
-    return np.reshape(np.asarray(rgba, dtype=np.uint8), (360, 480, 4))[:, :, :3]
+    return np.reshape(np.asarray(rgba, dtype=np.uint8), (480, 640, 4))[:, :, :3]
 
 
 def figure3(sim: Simulation, runs: dict[str, RunResult], scenario: Scenario, out: Path) -> Path:
     """Figure 3: the arm at its closest approach, field off (collision) and on (avoided)."""
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4.2))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.8))
     for ax, (key, title) in zip(
         axes, [("off", "(a) field off"), ("on", "(b) field on, p0 = 0.2 m")], strict=True
     ):
@@ -106,7 +106,7 @@ def figure3(sim: Simulation, runs: dict[str, RunResult], scenario: Scenario, out
             f"{title}\n{verdict} (min clearance {run.min_clearance * 100:.1f} cm), {reached}"
         )
         ax.axis("off")
-    fig.suptitle("Figure 3: the arm at its closest approach to the obstacle")
+    fig.suptitle("Figure 3: the arm at its closest approach to the obstacle (red)", y=0.99)
     return _save(fig, out / "figure3_collision_vs_avoidance.png")
 
 
@@ -285,7 +285,7 @@ def format_table(rows: Sequence[BatchRow]) -> str:
 
 
 def _equal_axes(ax: object, points: np.ndarray) -> None:
-    center = points.mean(axis=0)
+    center = 0.5 * (points.min(axis=0) + points.max(axis=0))
     half = max(float(np.ptp(points, axis=0).max()) / 2, 0.1) * 1.1
     ax.set_xlim(center[0] - half, center[0] + half)  # type: ignore[attr-defined]
     ax.set_ylim(center[1] - half, center[1] + half)  # type: ignore[attr-defined]
@@ -294,7 +294,7 @@ def _equal_axes(ax: object, points: np.ndarray) -> None:
 
 def _save(fig: plt.Figure, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, 0.95))
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
