@@ -97,6 +97,9 @@ pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
 pub(crate) struct Dls {
     gram: Mat,
     work: Mat,
+    /// Whether the last [`Dls::factor`] used the r×r form, and succeeded.
+    wide: bool,
+    factored: bool,
     /// `dls(M)`, `cols × rows` of the matrix given to [`Dls::compute`].
     pub pinv: Mat,
 }
@@ -108,12 +111,21 @@ impl Dls {
     /// otherwise. A non-positive-definite system (only possible with non-finite input) leaves
     /// NaN in `pinv`, which the step turns into `Stuck`.
     pub fn compute(&mut self, m: &Mat, lambda_max: f64, eps: f64) -> f64 {
+        let lambda = self.factor(m, lambda_max, eps);
+        self.explicit(m);
+        lambda
+    }
+
+    /// Factors `G + lambda^2 I` for `m` (section 5 of `docs/step.md`) and returns `lambda`;
+    /// [`Dls::apply`] and [`Dls::explicit`] then use the factor.
+    pub fn factor(&mut self, m: &Mat, lambda_max: f64, eps: f64) -> f64 {
         let (r, c) = (m.rows, m.cols);
-        self.pinv.reset(c, r);
+        self.factored = false;
         if r == 0 || c == 0 {
             return 0.0;
         }
         let wide = r <= c;
+        self.wide = wide;
         let k = if wide { r } else { c };
         self.gram.reset(k, k);
         for i in 0..k {
@@ -148,15 +160,93 @@ impl Dls {
             let g = self.gram.at(i, i) + lambda2;
             self.gram.set(i, i, g);
         }
-        if !cholesky_in_place(&mut self.gram) {
-            self.pinv.data.fill(f64::NAN);
-            return lambda2.sqrt();
+        self.factored = cholesky_in_place(&mut self.gram);
+        lambda2.sqrt()
+    }
+
+    /// `out += dls(m) x` with the factor of the last [`Dls::factor`] of `m`; NaN if that
+    /// failed (non-finite input).
+    pub fn apply(&mut self, m: &Mat, x: &[f64], out: &mut [f64]) {
+        if m.rows == 0 || m.cols == 0 {
+            return;
         }
-        // Column buffer for the triangular solves.
+        if !self.factored {
+            out.fill(f64::NAN);
+            return;
+        }
+        let y = &mut self.work.data;
+        y.clear();
+        if self.wide {
+            // M^T G^-1 x
+            y.extend_from_slice(&x[..m.rows]);
+            cholesky_solve(&self.gram, y);
+            for (i, &yi) in y.iter().enumerate() {
+                for (o, &mij) in out.iter_mut().zip(m.row(i)) {
+                    *o += mij * yi;
+                }
+            }
+        } else {
+            // G^-1 M^T x
+            y.resize(m.cols, 0.0);
+            for (i, &xi) in x.iter().enumerate().take(m.rows) {
+                for (v, &mij) in y.iter_mut().zip(m.row(i)) {
+                    *v += mij * xi;
+                }
+            }
+            cholesky_solve(&self.gram, y);
+            for (o, &v) in out.iter_mut().zip(y.iter()) {
+                *o += v;
+            }
+        }
+    }
+
+    /// `out = left * dls(m)` (`left.rows × m.rows`) with the factor of the last
+    /// [`Dls::factor`] of `m`: one solve per row of `left` instead of the whole pseudo-inverse.
+    pub fn left_mul(&mut self, left: &Mat, m: &Mat, out: &mut Mat) {
+        out.reset(left.rows, m.rows);
+        if m.rows == 0 || m.cols == 0 {
+            return;
+        }
+        if !self.factored {
+            out.data.fill(f64::NAN);
+            return;
+        }
+        let y = &mut self.work.data;
+        for i in 0..left.rows {
+            y.clear();
+            if self.wide {
+                // (M L_i^T) then G^-1
+                y.extend((0..m.rows).map(|l| dot(m.row(l), left.row(i))));
+                cholesky_solve(&self.gram, y);
+                out.row_mut(i).copy_from_slice(y);
+            } else {
+                // G^-1 L_i^T then M
+                y.extend_from_slice(left.row(i));
+                cholesky_solve(&self.gram, y);
+                for (l, o) in out.row_mut(i).iter_mut().enumerate() {
+                    *o = dot(m.row(l), y);
+                }
+            }
+        }
+    }
+
+    /// Writes `dls(m)` (`cols × rows`) into `pinv` with the factor of the last
+    /// [`Dls::factor`] of `m`; NaN if that failed.
+    pub fn explicit(&mut self, m: &Mat) {
+        let (r, c) = (m.rows, m.cols);
+        self.pinv.reset(c, r);
+        if r == 0 || c == 0 {
+            return;
+        }
+        if !self.factored {
+            self.pinv.data.fill(f64::NAN);
+            return;
+        }
+        let k = self.gram.rows;
         let mut column = std::mem::take(&mut self.work.data);
         column.clear();
         column.resize(k, 0.0);
-        if wide {
+        if self.wide {
             // pinv = M^T G^-1 = (G^-1 M)^T: one solve per column of M.
             for j in 0..c {
                 for (i, v) in column.iter_mut().enumerate() {
@@ -178,12 +268,12 @@ impl Dls {
             }
         }
         self.work.data = column;
-        lambda2.sqrt()
     }
 }
 
 /// The smallest eigenvalue of the symmetric matrix `a`: closed forms up to 3×3, nalgebra's
-/// symmetric eigenvalues above; NaN for non-finite input.
+/// symmetric eigenvalues above (measured faster than Jacobi rotations on the rank-deficient
+/// stacks met here); NaN for non-finite input.
 pub(crate) fn smallest_eigenvalue(a: &Mat) -> f64 {
     let k = a.rows;
     match k {
@@ -302,6 +392,37 @@ mod tests {
                 .min();
             let got = smallest_eigenvalue(&mat(3, 3, &data));
             assert!((got - expected).abs() < 1e-13, "{got} vs {expected}");
+        }
+    }
+
+    #[test]
+    fn gram_matrices_of_every_rank_match_nalgebra() {
+        // Seeded pseudo-random Gram matrices B B^T of every size and rank.
+        let mut state: u64 = 12345;
+        let mut next = move || {
+            state = state
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1);
+            (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        for k in 4..=8 {
+            for rank in [1, k - 2, k] {
+                let b: Vec<f64> = (0..k * rank).map(|_| next()).collect();
+                let mut g = vec![0.0; k * k];
+                for i in 0..k {
+                    for j in 0..k {
+                        g[i * k + j] = (0..rank).map(|l| b[i * rank + l] * b[j * rank + l]).sum();
+                    }
+                }
+                let expected = nalgebra::DMatrix::from_row_slice(k, k, &g)
+                    .symmetric_eigenvalues()
+                    .min();
+                let got = smallest_eigenvalue(&mat(k, k, &g));
+                assert!(
+                    (got - expected).abs() < 1e-13,
+                    "k {k} rank {rank}: {got} vs {expected}"
+                );
+            }
         }
     }
 

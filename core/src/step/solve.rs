@@ -20,7 +20,6 @@ pub(crate) struct SolveScratch {
     product: Mat,
     projected: Mat,
     rhs: Vec<f64>,
-    tmp_n: Vec<f64>,
     tmp_r: Vec<f64>,
 }
 
@@ -47,26 +46,23 @@ pub(crate) fn solve(
     s.qdot.resize(n, 0.0);
     let m = s.a.rows;
     if critical && m > 0 {
-        let lambda_a = s.avoidance.compute(&s.a, lambda_max, eps);
-        // qdot_1 = A+ b + e_lim - A+ (A e_lim)
-        primary_with_push(
-            &s.avoidance.pinv,
-            &s.a,
-            &s.b,
-            &s.e_lim,
-            &mut s.tmp_r,
-            &mut s.qdot,
-        );
+        let lambda_a = s.avoidance.factor(&s.a, lambda_max, eps);
+        // qdot_1 = A+ (b - A e_lim) + e_lim
+        s.tmp_r.clear();
+        s.tmp_r
+            .extend((0..m).map(|i| s.b[i] - dot(s.a.row(i), &s.e_lim)));
+        s.qdot.copy_from_slice(&s.e_lim);
+        s.avoidance.apply(&s.a, &s.tmp_r, &mut s.qdot);
         // M = J_e - (J_e A+) A
-        s.je.mul_to(&s.avoidance.pinv, &mut s.product);
+        s.avoidance.left_mul(&s.je, &s.a, &mut s.product);
         s.projected.copy_from(&s.je);
         s.projected.sub_mul(&s.product, &s.a);
         // c = xdot_e - J_e qdot_1
         s.rhs.clear();
         s.rhs
             .extend((0..3).map(|i| xdot_e[i] - dot(s.je.row(i), &s.qdot)));
-        let lambda_e = s.task.compute(&s.projected, lambda_max, eps);
-        add_pinv_times(&s.task.pinv, &s.rhs, &mut s.qdot);
+        let lambda_e = s.task.factor(&s.projected, lambda_max, eps);
+        s.task.apply(&s.projected, &s.rhs, &mut s.qdot);
         Damping {
             task: lambda_e,
             avoidance: lambda_a,
@@ -98,9 +94,8 @@ pub(crate) fn solve(
         for (c, &bi) in s.rhs.iter_mut().zip(&s.b) {
             *c = bi - *c;
         }
-        let lambda_a = s.avoidance.compute(&s.projected, lambda_max, eps);
-        add_pinv_times(&s.avoidance.pinv, &s.rhs, &mut s.qdot);
-        s.tmp_n.clear();
+        let lambda_a = s.avoidance.factor(&s.projected, lambda_max, eps);
+        s.avoidance.apply(&s.projected, &s.rhs, &mut s.qdot);
         Damping {
             task: lambda_e,
             avoidance: lambda_a,
@@ -123,12 +118,5 @@ fn primary_with_push(
     tmp.extend((0..task.rows).map(|i| target[i] - dot(task.row(i), push)));
     for (j, o) in out.iter_mut().enumerate() {
         *o = push[j] + dot(pinv.row(j), tmp);
-    }
-}
-
-/// `out += P c`.
-fn add_pinv_times(pinv: &Mat, c: &[f64], out: &mut [f64]) {
-    for (j, o) in out.iter_mut().enumerate() {
-        *o += dot(pinv.row(j), c);
     }
 }
