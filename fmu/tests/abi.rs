@@ -234,25 +234,21 @@ impl Fmu {
         let mut size = 0usize;
         // SAFETY: `self.c` is a live instance; `state` is made and freed here.
         unsafe {
-            let (get, size_of, ser, free): (
-                unsafe extern "C" fn(*mut c_void, *mut *mut c_void) -> Status,
-                unsafe extern "C" fn(*mut c_void, *mut c_void, *mut usize) -> Status,
-                unsafe extern "C" fn(*mut c_void, *mut c_void, *mut u8, usize) -> Status,
-                unsafe extern "C" fn(*mut c_void, *mut *mut c_void) -> Status,
-            ) = match self.version {
-                FmiVersion::V2 => (
-                    fmi2GetFMUstate,
-                    fmi2SerializedFMUstateSize,
-                    serialize2,
-                    fmi2FreeFMUstate,
-                ),
-                FmiVersion::V3 => (
-                    fmi3GetFMUState,
-                    fmi3SerializedFMUStateSize,
-                    fmi3SerializeFMUState,
-                    fmi3FreeFMUState,
-                ),
-            };
+            let (get, size_of, ser, free): (StateSlotFn, StateSizeFn, SerializeFn, StateSlotFn) =
+                match self.version {
+                    FmiVersion::V2 => (
+                        fmi2GetFMUstate,
+                        fmi2SerializedFMUstateSize,
+                        serialize2,
+                        fmi2FreeFMUstate,
+                    ),
+                    FmiVersion::V3 => (
+                        fmi3GetFMUState,
+                        fmi3SerializedFMUStateSize,
+                        fmi3SerializeFMUState,
+                        fmi3FreeFMUState,
+                    ),
+                };
             assert_eq!(get(self.c, &mut state), Status::Ok);
             assert_eq!(size_of(self.c, state, &mut size), Status::Ok);
             let mut bytes = vec![0u8; size];
@@ -290,6 +286,10 @@ impl Fmu {
         }
     }
 }
+
+type StateSlotFn = unsafe extern "C" fn(*mut c_void, *mut *mut c_void) -> Status;
+type StateSizeFn = unsafe extern "C" fn(*mut c_void, *mut c_void, *mut usize) -> Status;
+type SerializeFn = unsafe extern "C" fn(*mut c_void, *mut c_void, *mut u8, usize) -> Status;
 
 /// `fmi2SerializeFMUstate` with FMI 3's byte type.
 unsafe extern "C" fn serialize2(c: *mut c_void, s: *mut c_void, b: *mut u8, n: usize) -> Status {
