@@ -6,7 +6,9 @@
 
 mod step_support;
 
-use linkavoid::{link_obstacle_proximity, step, Obstacle, Params, StepData, StepInput, Task};
+use linkavoid::{
+    link_obstacle_proximity, step, AvoidanceMode, Obstacle, Params, StepData, StepInput, Task,
+};
 use nalgebra::Point3;
 
 const DT: f64 = 0.01;
@@ -17,7 +19,8 @@ struct Run {
     min_time: f64,
     min_link: usize,
     final_error: f64,
-    max_residual_when_tracking: f64,
+    max_residual: f64,
+    suspended: usize,
 }
 
 /// Brings the arm from `HOME` to the end-effector position `start` without obstacles.
@@ -46,11 +49,13 @@ fn run(
     target: Point3<f64>,
     sphere: &Obstacle,
     field_on: bool,
+    mode: AvoidanceMode,
     seconds: f64,
 ) -> Run {
     let mut data = StepData::new(model);
     let params = Params {
         influence_distance: 0.2,
+        mode,
         ..Params::default()
     };
     let mut q = q0.to_vec();
@@ -59,7 +64,8 @@ fn run(
     let mut min_link = usize::MAX;
     let mut min_time = 0.0;
     let mut initial_distance = f64::INFINITY;
-    let mut max_residual_when_tracking: f64 = 0.0;
+    let mut max_residual: f64 = 0.0;
+    let mut suspended = 0;
     let mut pairs = Vec::new();
     let steps = (seconds / DT).round() as usize;
     for k in 0..steps {
@@ -70,9 +76,8 @@ fn run(
             params: &params,
         };
         let out = step(model, &mut data, &input).unwrap();
-        if out.status == linkavoid::Status::Tracking {
-            max_residual_when_tracking = max_residual_when_tracking.max(out.task_residual);
-        }
+        max_residual = max_residual.max(out.task_residual);
+        suspended += usize::from(out.status == linkavoid::Status::TaskSuspended);
         // The true distance, whatever the controller was told.
         model.forward_kinematics(&q, &mut data.kinematics).unwrap();
         link_obstacle_proximity(model, &data.kinematics, obstacles, 1.0, &mut pairs);
@@ -98,7 +103,8 @@ fn run(
         min_time,
         min_link,
         final_error,
-        max_residual_when_tracking,
+        max_residual,
+        suspended,
     }
 }
 
@@ -110,15 +116,45 @@ fn figure_3_field_off_collides_field_on_avoids_and_reaches_the_target() {
     // Below the forearm (link 5) as it sweeps across, 8 cm above the end effector's path.
     let sphere = Obstacle::sphere(Point3::new(0.33, 0.0, 0.56), 0.05);
     let q0 = settle_at(&model, start);
-    let off = run(&model, &q0, target, &sphere, false, 6.0);
-    let on = run(&model, &q0, target, &sphere, true, 6.0);
+    let off = run(
+        &model,
+        &q0,
+        target,
+        &sphere,
+        false,
+        AvoidanceMode::AllLinks,
+        6.0,
+    );
+    let on = run(
+        &model,
+        &q0,
+        target,
+        &sphere,
+        true,
+        AvoidanceMode::AllLinks,
+        6.0,
+    );
+    // The report's own variant: only the single closest point is pushed (three rows).
+    let report = run(
+        &model,
+        &q0,
+        target,
+        &sphere,
+        true,
+        AvoidanceMode::ClosestPoint,
+        6.0,
+    );
     println!(
         "start: clearance {:.4} m; field off: min distance {:+.4} m (link {} at t = {:.2} s), final error {:.4} m",
         off.initial_distance, off.min_distance, off.min_link, off.min_time, off.final_error
     );
     println!(
-        "field on:  min distance {:+.4} m (link {} at t = {:.2} s), final error {:.4} m, residual while tracking {:.2e}",
-        on.min_distance, on.min_link, on.min_time, on.final_error, on.max_residual_when_tracking
+        "field on:  min distance {:+.4} m (link {} at t = {:.2} s), final error {:.4} m, largest task residual {:.2e} m/s, {} steps suspended",
+        on.min_distance, on.min_link, on.min_time, on.final_error, on.max_residual, on.suspended
+    );
+    println!(
+        "closest point only: min distance {:+.4} m (link {} at t = {:.2} s), final error {:.4} m",
+        report.min_distance, report.min_link, report.min_time, report.final_error
     );
     assert!(
         off.initial_distance > 0.05,
@@ -131,4 +167,12 @@ fn figure_3_field_off_collides_field_on_avoids_and_reaches_the_target() {
     );
     assert!(on.min_distance > 0.0, "field on must keep every link clear");
     assert!(on.final_error < 0.005, "field on must reach the target");
+    assert!(
+        report.min_distance > 0.0,
+        "closest-point mode must keep every link clear"
+    );
+    assert!(
+        report.final_error < 0.005,
+        "closest-point mode must reach the target"
+    );
 }
