@@ -75,7 +75,7 @@ pub fn pose_from_proto(field: &str, msg: Option<&pb::Pose>) -> Result<Isometry3<
             all_finite(&orientation_field, values)?;
             let q = Quaternion::new(*w, *x, *y, *z);
             let norm = q.norm();
-            if !(norm > 1e-9) || !norm.is_finite() {
+            if !norm.is_finite() || norm <= 1e-9 {
                 return Err(Error::invalid(
                     orientation_field,
                     format!("must be a non-zero quaternion [x, y, z, w], got norm {norm}"),

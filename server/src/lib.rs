@@ -110,8 +110,8 @@ pub struct Config {
     pub limits: Limits,
     /// TLS; `None` serves plaintext.
     pub tls: Option<TlsPem>,
-    /// Also serve `linkavoid.v1.Echo` (benchmarking only).
-    pub enable_echo: bool,
+    /// Also serve `linkavoid.v1.Echo` with this service (benchmarking only; `None`: off).
+    pub echo: Option<EchoService>,
     /// How long open calls may go on after shutdown was asked before they are cut.
     pub shutdown_grace: Duration,
 }
@@ -123,7 +123,7 @@ impl Config {
             robots: BTreeMap::new(),
             limits: Limits::default(),
             tls: None,
-            enable_echo: false,
+            echo: None,
             shutdown_grace: Duration::from_secs(5),
         }
     }
@@ -188,8 +188,8 @@ pub async fn serve(
     let avoidance = LinkAvoidanceServer::new(service)
         .max_decoding_message_size(limits.max_message_bytes)
         .max_encoding_message_size(limits.max_message_bytes);
-    let echo = config.enable_echo.then(|| {
-        EchoServer::new(EchoService::default())
+    let echo = config.echo.clone().map(|echo| {
+        EchoServer::new(echo)
             .max_decoding_message_size(limits.max_message_bytes)
             .max_encoding_message_size(limits.max_message_bytes)
     });
@@ -245,7 +245,7 @@ pub async fn serve(
         robots = ?config.robots.keys().collect::<Vec<_>>(),
         tls = config.tls.is_some(),
         mutual_tls = config.tls.as_ref().is_some_and(|t| t.client_ca.is_some()),
-        echo = config.enable_echo,
+        echo = config.echo.is_some(),
         "serving linkavoid.v1.LinkAvoidance"
     );
 

@@ -119,7 +119,7 @@ fn config(cli: &Cli) -> Result<Config, String> {
         request_timeout: seconds("request-timeout", cli.request_timeout)?,
     };
     config.shutdown_grace = seconds("shutdown-grace", cli.shutdown_grace)?;
-    config.enable_echo = cli.enable_echo;
+    config.echo = cli.enable_echo.then(linkavoid_server::EchoService::default);
     if let (Some(cert), Some(key)) = (&cli.tls_cert, &cli.tls_key) {
         config.tls = Some(TlsPem {
             cert: read(cert, "--tls-cert")?,

@@ -74,7 +74,10 @@ async fn call(url: String, tls: Option<ClientTlsConfig>) -> Result<(), String> {
     if let Some(tls) = tls {
         endpoint = endpoint.tls_config(tls).map_err(|e| e.to_string())?;
     }
-    let channel = endpoint.connect().await.map_err(|e| format!("connect: {e:?}"))?;
+    let channel = endpoint
+        .connect()
+        .await
+        .map_err(|e| format!("connect: {e:?}"))?;
     let answer = LinkAvoidanceClient::new(channel)
         .compute_joint_velocities(common::request())
         .await
@@ -110,7 +113,10 @@ async fn tls_client_is_served_and_plaintext_client_refused() {
     // A client that does not trust the server's CA refuses it too.
     let stranger = make_pki("stranger");
     let untrusted = call(https, Some(client_tls(&stranger, None))).await;
-    assert!(untrusted.is_err(), "untrusted server accepted: {untrusted:?}");
+    assert!(
+        untrusted.is_err(),
+        "untrusted server accepted: {untrusted:?}"
+    );
     server.stop().await;
 }
 

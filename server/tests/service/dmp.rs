@@ -132,10 +132,9 @@ async fn a_rollout_past_the_deadline_is_deadline_exceeded() {
         Err(status) => assert_eq!(status.code(), tonic::Code::DeadlineExceeded, "{status:?}"),
         Ok(_) => {
             // A fast (optimised) build may finish in time; it must then have.
-            assert!(
-                !cfg!(debug_assertions),
-                "a debug build cannot finish in time"
-            );
+            if cfg!(debug_assertions) {
+                panic!("a debug build cannot finish in time");
+            }
             assert!(started.elapsed() < std::time::Duration::from_secs(1));
         }
     }

@@ -231,7 +231,7 @@ async fn robot_description_is_enough_to_build_a_request() {
             q,
             obstacles: vec![],
             task: Some(common::velocity_task([0.0, 0.0, 0.05])),
-            params: robot.default_params.clone(),
+            params: robot.default_params,
         })
         .await
         .unwrap()

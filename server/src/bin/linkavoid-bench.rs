@@ -1,0 +1,387 @@
+//! `linkavoid-bench`: round-trip latency and throughput of the service on loopback, each beside
+//! the no-op `linkavoid.v1.Echo` with messages of the same size, measured in the same run.
+//!
+//! The server runs in this process on its own runtime (2 worker threads) and the clients on
+//! another (2 worker threads), each client on its own connection. The echo server answers every
+//! call with the real step's response for the same request, so both directions carry the same
+//! bytes and the difference is what the step and its conversions cost.
+//!
+//! ```text
+//! cargo run --release -p linkavoid-server --bin linkavoid-bench -- --duration 5
+//! cargo run --release -p linkavoid-server --bin linkavoid-bench -- --only-1khz --khz-seconds 60
+//! ```
+
+use std::net::SocketAddr;
+use std::time::{Duration, Instant};
+
+use clap::Parser;
+use linkavoid_proto::v1 as pb;
+use linkavoid_proto::v1::echo_client::EchoClient;
+use linkavoid_proto::v1::link_avoidance_client::LinkAvoidanceClient;
+use linkavoid_server::{Config, EchoService, IIWA14_NAME};
+use tonic::transport::Channel;
+
+/// Latency (p50, p99, p99.9) and throughput of ComputeJointVelocities and
+/// StreamJointVelocities on loopback for the iiwa14, beside a no-op RPC with messages of the
+/// same size; prints a markdown table.
+#[derive(Debug, Parser)]
+struct Cli {
+    /// Seconds measured per cell (after a warm-up of a fifth of it).
+    #[arg(long, default_value_t = 3.0)]
+    duration: f64,
+    /// Concurrent clients (comma-separated).
+    #[arg(long, value_delimiter = ',', default_value = "1,8,64")]
+    clients: Vec<usize>,
+    /// Obstacle counts (comma-separated).
+    #[arg(long, value_delimiter = ',', default_value = "1,16")]
+    obstacles: Vec<usize>,
+    /// Seconds of the 1 kHz stream check (one stream, one message per millisecond); 0 skips it.
+    #[arg(long, default_value_t = 0.0)]
+    khz_seconds: f64,
+    /// Run only the 1 kHz check.
+    #[arg(long)]
+    only_1khz: bool,
+}
+
+#[derive(Clone, Copy, PartialEq)]
+enum Rpc {
+    Unary,
+    Stream,
+}
+
+#[derive(Clone, Copy, PartialEq)]
+enum Target {
+    Step,
+    Echo,
+}
+
+/// A configuration of the iiwa14 away from its limits, and obstacles around the arm at
+/// positions fixed by their index, of every kind.
+fn request(obstacles: usize) -> pb::ComputeJointVelocitiesRequest {
+    let shapes = |i: usize| match i % 4 {
+        0 => pb::obstacle::Shape::Sphere(pb::Sphere { radius: 0.05 }),
+        1 => pb::obstacle::Shape::Box(pb::Box {
+            half_extents: vec![0.05, 0.08, 0.03],
+        }),
+        2 => pb::obstacle::Shape::Capsule(pb::Capsule {
+            half_length: 0.1,
+            radius: 0.03,
+        }),
+        _ => pb::obstacle::Shape::Cylinder(pb::Cylinder {
+            half_length: 0.1,
+            radius: 0.04,
+        }),
+    };
+    pb::ComputeJointVelocitiesRequest {
+        robot: IIWA14_NAME.into(),
+        q: vec![0.1, 0.5, -0.2, -1.2, 0.3, 0.8, 0.0],
+        obstacles: (0..obstacles)
+            .map(|i| {
+                let a = i as f64 * 0.7;
+                pb::Obstacle {
+                    shape: Some(shapes(i)),
+                    pose: Some(pb::Pose {
+                        position: vec![0.45 * a.cos(), 0.45 * a.sin(), 0.3 + 0.05 * i as f64],
+                        orientation: vec![0.0, 0.0, (a / 2.0).sin(), (a / 2.0).cos()],
+                    }),
+                    velocity: vec![],
+                }
+            })
+            .collect(),
+        task: Some(pb::Task {
+            kind: Some(pb::task::Kind::Velocity(pb::EndEffectorVelocity {
+                linear: vec![0.05, 0.0, -0.02],
+            })),
+        }),
+        params: None,
+    }
+}
+
+struct Servers {
+    address: SocketAddr,
+    _runtime: tokio::runtime::Runtime,
+}
+
+/// The service and the echo (answering with `response`) on one loopback port.
+fn start_server(response: pb::ComputeJointVelocitiesResponse) -> Servers {
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .thread_name("server")
+        .enable_all()
+        .build()
+        .expect("server runtime");
+    let listener = runtime
+        .block_on(tokio::net::TcpListener::bind("127.0.0.1:0"))
+        .expect("bind");
+    let address = listener.local_addr().expect("address");
+    let mut config =
+        Config::new().with_robot(IIWA14_NAME, linkavoid_server::iiwa14().expect("iiwa14"));
+    config.echo = Some(EchoService::with_response(response));
+    runtime.spawn(async move {
+        if let Err(e) = linkavoid_server::serve(listener, config, std::future::pending()).await {
+            eprintln!("server: {e}");
+        }
+    });
+    Servers {
+        address,
+        _runtime: runtime,
+    }
+}
+
+async fn channel(address: SocketAddr) -> Channel {
+    Channel::from_shared(format!("http://{address}"))
+        .expect("url")
+        .tcp_nodelay(true)
+        .connect()
+        .await
+        .expect("connect")
+}
+
+/// One client: calls until `until`, recording latencies (ns) after `record_from`.
+async fn client(
+    address: SocketAddr,
+    rpc: Rpc,
+    target: Target,
+    request: pb::ComputeJointVelocitiesRequest,
+    record_from: Instant,
+    until: Instant,
+) -> Vec<u64> {
+    let channel = channel(address).await;
+    let mut latencies = Vec::with_capacity(1 << 16);
+    let record = |started: Instant, latencies: &mut Vec<u64>| {
+        if started >= record_from {
+            latencies.push(started.elapsed().as_nanos() as u64);
+        }
+    };
+    match rpc {
+        Rpc::Unary => {
+            let mut step = LinkAvoidanceClient::new(channel.clone());
+            let mut echo = EchoClient::new(channel);
+            while Instant::now() < until {
+                let started = Instant::now();
+                let answer = match target {
+                    Target::Step => step.compute_joint_velocities(request.clone()).await,
+                    Target::Echo => echo.compute_joint_velocities(request.clone()).await,
+                };
+                answer.expect("call");
+                record(started, &mut latencies);
+            }
+        }
+        Rpc::Stream => {
+            let (tx, rx) = tokio::sync::mpsc::channel(1);
+            let outbound = tokio_stream::wrappers::ReceiverStream::new(rx);
+            let mut inbound = match target {
+                Target::Step => LinkAvoidanceClient::new(channel)
+                    .stream_joint_velocities(outbound)
+                    .await
+                    .expect("stream")
+                    .into_inner(),
+                Target::Echo => EchoClient::new(channel)
+                    .stream_joint_velocities(outbound)
+                    .await
+                    .expect("stream")
+                    .into_inner(),
+            };
+            let mut sequence = 0;
+            while Instant::now() < until {
+                let started = Instant::now();
+                tx.send(pb::StreamJointVelocitiesRequest {
+                    sequence,
+                    request: Some(request.clone()),
+                })
+                .await
+                .expect("send");
+                let answer = inbound.message().await.expect("answer").expect("open");
+                assert_eq!(answer.sequence, sequence);
+                record(started, &mut latencies);
+                sequence += 1;
+            }
+        }
+    }
+    latencies
+}
+
+struct Stats {
+    p50: f64,
+    p99: f64,
+    p999: f64,
+    max: f64,
+    per_second: f64,
+}
+
+fn stats(mut latencies: Vec<u64>, seconds: f64) -> Stats {
+    latencies.sort_unstable();
+    let at = |q: f64| {
+        let i = ((latencies.len() as f64 * q).ceil() as usize).clamp(1, latencies.len()) - 1;
+        latencies[i] as f64 / 1000.0
+    };
+    Stats {
+        p50: at(0.5),
+        p99: at(0.99),
+        p999: at(0.999),
+        max: at(1.0),
+        per_second: latencies.len() as f64 / seconds,
+    }
+}
+
+fn measure(
+    clients_runtime: &tokio::runtime::Runtime,
+    address: SocketAddr,
+    rpc: Rpc,
+    target: Target,
+    request: &pb::ComputeJointVelocitiesRequest,
+    clients: usize,
+    seconds: f64,
+) -> Stats {
+    let warm_up = Duration::from_secs_f64(seconds / 5.0);
+    let measured = Duration::from_secs_f64(seconds);
+    let latencies = clients_runtime.block_on(async {
+        let record_from = Instant::now() + warm_up;
+        let until = record_from + measured;
+        let tasks: Vec<_> = (0..clients)
+            .map(|_| {
+                tokio::spawn(client(
+                    address,
+                    rpc,
+                    target,
+                    request.clone(),
+                    record_from,
+                    until,
+                ))
+            })
+            .collect();
+        let mut all = Vec::new();
+        for task in tasks {
+            all.extend(task.await.expect("client"));
+        }
+        all
+    });
+    stats(latencies, seconds)
+}
+
+/// One stream at 1 kHz: each message sent on a 1 ms tick, its answer awaited.
+fn one_khz(clients_runtime: &tokio::runtime::Runtime, address: SocketAddr, seconds: f64) {
+    let request = request(16);
+    let (latencies, late_ticks) = clients_runtime.block_on(async {
+        let (tx, rx) = tokio::sync::mpsc::channel(1);
+        let mut inbound = LinkAvoidanceClient::new(channel(address).await)
+            .stream_joint_velocities(tokio_stream::wrappers::ReceiverStream::new(rx))
+            .await
+            .expect("stream")
+            .into_inner();
+        let mut tick = tokio::time::interval(Duration::from_millis(1));
+        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Burst);
+        let until = Instant::now() + Duration::from_secs_f64(seconds);
+        let mut latencies = Vec::new();
+        let mut late_ticks = 0u64;
+        let mut sequence = 0;
+        while Instant::now() < until {
+            let scheduled = tick.tick().await;
+            let started = Instant::now();
+            if started.duration_since(scheduled.into_std()) > Duration::from_millis(1) {
+                late_ticks += 1;
+            }
+            tx.send(pb::StreamJointVelocitiesRequest {
+                sequence,
+                request: Some(request.clone()),
+            })
+            .await
+            .expect("send");
+            let answer = inbound.message().await.expect("answer").expect("open");
+            assert_eq!(answer.sequence, sequence);
+            latencies.push(started.elapsed().as_nanos() as u64);
+            sequence += 1;
+        }
+        (latencies, late_ticks)
+    });
+    let count = latencies.len();
+    let s = stats(latencies, seconds);
+    println!(
+        "\n1 kHz stream, iiwa14, 16 obstacles, {seconds} s: {count} steps ({:.1} Hz), latency p50 {:.1} µs, p99 {:.1} µs, p99.9 {:.1} µs, max {:.1} µs; ticks started over 1 ms late: {late_ticks}",
+        s.per_second, s.p50, s.p99, s.p999, s.max
+    );
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let clients_runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .thread_name("client")
+        .enable_all()
+        .build()
+        .expect("client runtime");
+    let model = linkavoid_server::iiwa14().expect("iiwa14");
+    let mut servers = Vec::new();
+    for &n in &cli.obstacles {
+        // The echo answers with the real response to the same request.
+        let request = request(n);
+        let probe = start_server(pb::ComputeJointVelocitiesResponse::default());
+        let response = clients_runtime.block_on(async {
+            LinkAvoidanceClient::new(channel(probe.address).await)
+                .compute_joint_velocities(request.clone())
+                .await
+                .expect("probe")
+                .into_inner()
+        });
+        drop(probe);
+        servers.push((n, request, start_server(response)));
+    }
+    if !cli.only_1khz {
+        println!(
+            "iiwa14 ({} joints), {} s per cell; latencies in µs; no-op = linkavoid.v1.Echo with the same request and response bytes\n",
+            model.dof(),
+            cli.duration
+        );
+        println!("| rpc | obstacles | clients | p50 | p99 | p99.9 | calls/s | no-op p50 | no-op p99 | no-op p99.9 | no-op calls/s | p50 − no-op p50 |");
+        println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
+        for rpc in [Rpc::Unary, Rpc::Stream] {
+            for (n, request, server) in &servers {
+                for &clients in &cli.clients {
+                    let step = measure(
+                        &clients_runtime,
+                        server.address,
+                        rpc,
+                        Target::Step,
+                        request,
+                        clients,
+                        cli.duration,
+                    );
+                    let echo = measure(
+                        &clients_runtime,
+                        server.address,
+                        rpc,
+                        Target::Echo,
+                        request,
+                        clients,
+                        cli.duration,
+                    );
+                    println!(
+                        "| {} | {n} | {clients} | {:.1} | {:.1} | {:.1} | {:.0} | {:.1} | {:.1} | {:.1} | {:.0} | {:.1} |",
+                        if rpc == Rpc::Unary { "unary" } else { "stream" },
+                        step.p50, step.p99, step.p999, step.per_second,
+                        echo.p50, echo.p99, echo.p999, echo.per_second,
+                        step.p50 - echo.p50
+                    );
+                }
+            }
+        }
+    }
+    if cli.khz_seconds > 0.0 || cli.only_1khz {
+        let seconds = if cli.khz_seconds > 0.0 {
+            cli.khz_seconds
+        } else {
+            60.0
+        };
+        // The 16-obstacle server where measured, else the largest.
+        let Some((_, _, server)) = servers
+            .iter()
+            .find(|(n, _, _)| *n == 16)
+            .or_else(|| servers.iter().max_by_key(|(n, _, _)| *n))
+        else {
+            eprintln!("no obstacle count given");
+            return;
+        };
+        let address = server.address;
+        one_khz(&clients_runtime, address, seconds);
+    }
+}
