@@ -131,16 +131,30 @@ def run_bench(
             timings["echo stream"] = _time(
                 "Echo, stream", [lambda r=r: session.step_request(r) for r in requests], repeat
             )
+        # Paired: each request through the step stream, then through the Echo stream, in
+        # turn, so that the load of the machine (shared cores) drifts alike for both.
+        with client.session() as steps, client.session(echo=True) as echoes:
+            differences = []
+            for _ in range(repeat):
+                for request in requests:
+                    start = time.perf_counter_ns()
+                    steps.step_request(request)
+                    middle = time.perf_counter_ns()
+                    echoes.step_request(request)
+                    end = time.perf_counter_ns()
+                    differences.append(((middle - start) - (end - middle)) / 1e3)
+            timings["step minus echo"] = Timing("stream step minus Echo, paired", differences)
     except UnimplementedError:
         pass
     model.close()
     result: dict[str, object] = {"timings": timings, "inputs": count}
     reference = timings["reference"].p50
     result["ratio end to end (stream)"] = reference / timings["stream"].p50
-    if "echo stream" in timings:
-        step = max(timings["stream"].p50 - timings["echo stream"].p50, 1e-3)
+    if "step minus echo" in timings:
+        step = timings["step minus echo"].p50
         result["server step estimate (us)"] = step
-        result["ratio step (reference / server step)"] = reference / step
+        if step > 0:
+            result["ratio step (reference / server step)"] = reference / step
     return result
 
 

@@ -82,6 +82,25 @@ def _bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _health(args: argparse.Namespace) -> int:
+    import time
+
+    from linkavoid.errors import ServiceError
+
+    target = args.server or "127.0.0.1:50051"
+    deadline = time.monotonic() + args.wait
+    with Client(target, timeout=1.0) as client:
+        while True:
+            try:
+                status = client.health()
+            except ServiceError as error:
+                status = f"unreachable ({error.code.name})"
+            if status == "SERVING" or time.monotonic() >= deadline:
+                print(f"{target}: {status}")
+                return 0 if status == "SERVING" else 1
+            time.sleep(0.1)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `linkavoid` command."""
     parser = argparse.ArgumentParser(prog="linkavoid", description=__doc__)
@@ -108,6 +127,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     bench.add_argument("--repeat", type=int, default=5, help="passes over the inputs")
     bench.add_argument("--seed", type=int, default=0)
     bench.set_defaults(func=_bench)
+    health = sub.add_parser("health", help="the server's health (exit 0 when SERVING)")
+    health.add_argument("--wait", type=float, default=0.0, help="wait up to this long, s")
+    health.set_defaults(func=_health)
     args = parser.parse_args(argv)
     return int(args.func(args))
 
