@@ -370,7 +370,7 @@ pub unsafe extern "C" fn fmi2SetBoolean(
             Kind::Bool,
             vr,
             values,
-            |_, _, x| Ok(x != 0),
+            |_, x| Ok(x != 0),
             |v, i, x| v.bools[i] = x,
         )
     })
@@ -394,9 +394,9 @@ pub unsafe extern "C" fn fmi2SetString(
             Kind::Str,
             vr,
             values,
-            |_, name, p| {
+            |_, p| {
                 // SAFETY: each entry is NULL or a C string per this function's contract.
-                unsafe { opt_str(p) }.ok_or_else(|| Failure::error(format!("{name}: NULL string")))
+                unsafe { opt_str(p) }.ok_or_else(|| "NULL string".to_string())
             },
             |v, i, s| v.strings[i] = s,
         )

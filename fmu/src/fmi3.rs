@@ -433,7 +433,7 @@ pub unsafe extern "C" fn fmi3SetBoolean(
             Kind::Bool,
             vrs,
             values,
-            |_, _, x| Ok(x != 0),
+            |_, x| Ok(x != 0),
             |v, i, x| v.bools[i] = x,
         )
     })
@@ -463,9 +463,9 @@ pub unsafe extern "C" fn fmi3SetString(
             Kind::Str,
             vrs,
             values,
-            |_, name, p| {
+            |_, p| {
                 // SAFETY: each entry is NULL or a C string per this function's contract.
-                unsafe { opt_str(p) }.ok_or_else(|| Failure::error(format!("{name}: NULL string")))
+                unsafe { opt_str(p) }.ok_or_else(|| "NULL string".to_string())
             },
             |v, i, s| v.strings[i] = s,
         )

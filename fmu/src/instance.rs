@@ -340,15 +340,13 @@ impl Instance {
         Ok(())
     }
 
-    /// Whether `v` may be set now (causality and variability against the state).
-    fn check_settable(&self, v: &Variable, name: &str) -> Outcome {
+    /// Whether `v` may be set now (causality and variability against the state); the reason
+    /// when not.
+    fn check_settable(&self, v: &Variable) -> Result<(), String> {
         use State::*;
         let allowed: &[State] = match (v.causality, v.variability) {
             (Causality::Independent, _) | (Causality::Output, _) => {
-                return Err(Failure::error(format!(
-                    "{name} cannot be set: its causality is {:?}",
-                    v.causality
-                )))
+                return Err(format!("cannot be set: its causality is {:?}", v.causality))
             }
             (Causality::Input, _) | (Causality::Parameter, Variability::Tunable) => {
                 &[Instantiated, Initialization, Step]
@@ -358,10 +356,10 @@ impl Instance {
         if allowed.contains(&self.state) {
             Ok(())
         } else {
-            Err(Failure::error(format!(
-                "{name} ({:?} {:?}) cannot be set in state {:?}",
+            Err(format!(
+                "a {:?} {:?} cannot be set in state {:?}",
                 v.variability, v.causality, self.state
-            )))
+            ))
         }
     }
 
@@ -419,13 +417,14 @@ impl Instance {
     }
 
     /// Sets values of `kind` after checking every one (nothing is written when one is bad).
-    /// `convert` checks one element, named as FMI 2 names it, and gives the stored value.
+    /// `convert` checks one element and gives the stored value, or the reason it is refused;
+    /// the element's name is put before the reason only then (the happy path formats nothing).
     pub fn set<T: Copy, S>(
         &mut self,
         kind: Kind,
         vrs: &[u32],
         values: &[T],
-        mut convert: impl FnMut(&Variable, &str, T) -> Outcome<S>,
+        mut convert: impl FnMut(&Variable, T) -> Result<S, String>,
         mut store: impl FnMut(&mut Values, usize, S),
     ) -> Outcome {
         let resolved = self.resolve(kind, vrs)?;
@@ -434,10 +433,16 @@ impl Instance {
         let mut it = values.iter();
         for &(v, first, n) in &resolved {
             for k in first..first + n {
-                let name = v.element_name_in(self.version, k);
-                self.check_settable(v, &name)?;
                 let value = *it.next().expect("count checked");
-                checked.push((v.offset + k, convert(v, &name, value)?));
+                match self.check_settable(v).and_then(|()| convert(v, value)) {
+                    Ok(x) => checked.push((v.offset + k, x)),
+                    Err(reason) => {
+                        return Err(Failure::error(format!(
+                            "{}: {reason}",
+                            v.element_name_in(self.version, k)
+                        )))
+                    }
+                }
             }
         }
         for (index, value) in checked {
@@ -636,30 +641,32 @@ fn robot_path(resources: Option<&Path>, robot_file: &str) -> Result<PathBuf, Str
 }
 
 /// Checks one float element against the table: finite and within `min`/`max`.
-pub fn check_float(v: &Variable, name: &str, x: f64) -> Outcome<f64> {
+///
+/// # Errors
+/// The reason, without the element's name.
+pub fn check_float(v: &Variable, x: f64) -> Result<f64, String> {
     if !x.is_finite() {
-        return Err(Failure::error(format!("{name}: must be finite, got {x}")));
+        return Err(format!("must be finite, got {x}"));
     }
-    check_range(v, name, x)?;
+    check_range(v, x)?;
     Ok(x)
 }
 
 /// Checks one integer element against `min`/`max`.
-pub fn check_int(v: &Variable, name: &str, x: i32) -> Outcome<i32> {
-    check_range(v, name, f64::from(x))?;
+///
+/// # Errors
+/// The reason, without the element's name.
+pub fn check_int(v: &Variable, x: i32) -> Result<i32, String> {
+    check_range(v, f64::from(x))?;
     Ok(x)
 }
 
-fn check_range(v: &Variable, name: &str, x: f64) -> Outcome {
+fn check_range(v: &Variable, x: f64) -> Result<(), String> {
     if let Some(min) = v.min.filter(|&m| x < m) {
-        return Err(Failure::error(format!(
-            "{name}: {x} is below the minimum {min}"
-        )));
+        return Err(format!("{x} is below the minimum {min}"));
     }
     if let Some(max) = v.max.filter(|&m| x > m) {
-        return Err(Failure::error(format!(
-            "{name}: {x} is above the maximum {max}"
-        )));
+        return Err(format!("{x} is above the maximum {max}"));
     }
     Ok(())
 }

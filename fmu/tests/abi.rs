@@ -533,7 +533,7 @@ fn calls_in_the_wrong_state_are_refused_and_logged() {
     );
     assert!(
         log.text()
-            .contains("robot_file (Fixed Parameter) cannot be set in state Step"),
+            .contains("robot_file: a Fixed Parameter cannot be set in state Step"),
         "{}",
         log.text()
     );
