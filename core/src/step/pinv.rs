@@ -119,6 +119,19 @@ impl Dls {
     /// Factors `G + lambda^2 I` for `m` (section 5 of `docs/step.md`) and returns `lambda`;
     /// [`Dls::apply`] and [`Dls::explicit`] then use the factor.
     pub fn factor(&mut self, m: &Mat, lambda_max: f64, eps: f64) -> f64 {
+        self.factor_with_rank_bound(m, usize::MAX, lambda_max, eps)
+    }
+
+    /// As [`Dls::factor`] for a matrix known to have rank at most `rank_bound`: when that is
+    /// below `min(rows, cols)`, `s_min` is 0 (up to rounding) and `lambda = lambda_max` without
+    /// an eigenvalue problem.
+    pub fn factor_with_rank_bound(
+        &mut self,
+        m: &Mat,
+        rank_bound: usize,
+        lambda_max: f64,
+        eps: f64,
+    ) -> f64 {
         let (r, c) = (m.rows, m.cols);
         self.factored = false;
         if r == 0 || c == 0 {
@@ -146,7 +159,9 @@ impl Dls {
             let g = self.work.at(i, i) - eps * eps;
             self.work.set(i, i, g);
         }
-        let lambda2 = if cholesky_in_place(&mut self.work) {
+        let lambda2 = if rank_bound < k {
+            lambda_max * lambda_max
+        } else if cholesky_in_place(&mut self.work) {
             0.0
         } else {
             let s_min = smallest_eigenvalue(&self.gram).max(0.0).sqrt();
@@ -452,6 +467,25 @@ mod tests {
                 let want = if i == j { 1.0 } else { 0.0 };
                 assert!((prod.at(i, j) - want).abs() < 1e-12);
             }
+        }
+    }
+
+    #[test]
+    fn the_rank_bound_shortcut_agrees_with_the_eigenvalue() {
+        // 5×7 of rank 4 (B C with B 5×4, C 4×7): the shortcut and the eigenvalue give the same
+        // damping, and so the same pseudo-inverse.
+        let b = nalgebra::DMatrix::from_fn(5, 4, |i, j| ((i * 4 + j) as f64 * 0.7).sin());
+        let c = nalgebra::DMatrix::from_fn(4, 7, |i, j| ((i * 7 + j) as f64 * 1.3).cos());
+        let product = b * c;
+        let m = mat(5, 7, product.transpose().as_slice());
+        let (mut full, mut shortcut) = (Dls::default(), Dls::default());
+        let lambda_full = full.compute(&m, 0.05, 0.05);
+        let lambda_short = shortcut.factor_with_rank_bound(&m, 4, 0.05, 0.05);
+        shortcut.explicit(&m);
+        assert!((lambda_full - 0.05).abs() < 1e-9, "{lambda_full}");
+        assert_eq!(lambda_short, 0.05);
+        for (x, y) in full.pinv.data.iter().zip(&shortcut.pinv.data) {
+            assert!((x - y).abs() < 1e-6 * (1.0 + x.abs()), "{x} vs {y}");
         }
     }
 

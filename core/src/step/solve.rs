@@ -94,7 +94,16 @@ pub(crate) fn solve(
         for (c, &bi) in s.rhs.iter_mut().zip(&s.b) {
             *c = bi - *c;
         }
-        let lambda_a = s.avoidance.factor(&s.projected, lambda_max, eps);
+        // With an undamped rank-3 J_e, N projects onto n - 3 dimensions: A N has at most that
+        // rank, and a taller stack has s_min = 0.
+        let rank_bound = if lambda_e == 0.0 && s.je.rows == 3 {
+            n.saturating_sub(3)
+        } else {
+            usize::MAX
+        };
+        let lambda_a =
+            s.avoidance
+                .factor_with_rank_bound(&s.projected, rank_bound, lambda_max, eps);
         s.avoidance.apply(&s.projected, &s.rhs, &mut s.qdot);
         Damping {
             task: lambda_e,
