@@ -7,10 +7,17 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from linkavoid import Client, experiments
-from linkavoid.sim import Simulation, report_scenario
+from linkavoid import Box, Client, Sphere, experiments
+from linkavoid.sim import (
+    LinkAvoidanceController,
+    PseudoInverseController,
+    Scenario,
+    Simulation,
+    report_scenario,
+)
 
 
 @pytest.fixture(scope="module")
@@ -63,3 +70,30 @@ def test_a_small_batch_avoids_better_than_the_plain_pseudo_inverse(sim, client) 
     assert avoid.collision_free_rate >= 0.9, experiments.format_table(rows)
     assert avoid.collision_free_rate > plain.collision_free_rate, experiments.format_table(rows)
     assert avoid.reached_rate >= 0.8, experiments.format_table(rows)
+
+
+def test_a_box_obstacle_is_avoided_too(sim: Simulation, client: Client) -> None:
+    scenario = Scenario(
+        np.array([0.4, -0.3, 0.45]),
+        np.array([0.4, 0.3, 0.45]),
+        [Box([0.3, 0.0, 0.58], [0.04, 0.04, 0.04])],
+    )
+    off = sim.run(scenario, PseudoInverseController(sim.velocity_limits))
+    with client.session() as session:
+        on = sim.run(scenario, LinkAvoidanceController(session, experiments.FIELD_ON))
+    assert off.collided
+    assert not on.collided and on.reached
+
+
+def test_the_arm_dodges_a_moving_sphere_while_holding_the_end_effector(
+    sim: Simulation, client: Client
+) -> None:
+    """The sphere sweeps across the forearm at 0.1 m/s; the end effector holds its position."""
+    hold = np.array([0.4, 0.0, 0.45])
+    scenario = Scenario(hold, hold, [Sphere([0.25, 0.5, 0.65], 0.05, velocity=[0, -0.1, 0])])
+    off = sim.run(scenario, PseudoInverseController(sim.velocity_limits))
+    with client.session() as session:
+        on = sim.run(scenario, LinkAvoidanceController(session, experiments.FIELD_ON))
+    assert off.collided
+    assert not on.collided
+    assert on.errors.max() < 0.02

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import socket
 
 import grpc
 import numpy as np
@@ -125,10 +126,16 @@ def test_no_server_is_unavailable() -> None:
             c.step(Q, goal=GOAL)
 
 
-def test_a_deadline_too_short_is_deadline_exceeded(server: ServerProcess) -> None:
-    with server.client(timeout=1e-6) as c:
-        with pytest.raises(DeadlineExceededError):
-            c.step(Q, goal=GOAL)
+def test_no_answer_within_the_timeout_is_deadline_exceeded() -> None:
+    """A peer that accepts the connection and never answers: the client's deadline expires."""
+    with socket.socket() as silent:
+        silent.bind(("127.0.0.1", 0))
+        silent.listen()
+        port = silent.getsockname()[1]
+        with Client(f"127.0.0.1:{port}", timeout=0.5) as c:
+            with pytest.raises(DeadlineExceededError) as caught:
+                c.step(Q, goal=GOAL)
+    assert caught.value.code is grpc.StatusCode.DEADLINE_EXCEEDED
 
 
 def test_bad_dmp_demonstration_is_invalid(client: Client) -> None:
