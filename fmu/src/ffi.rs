@@ -174,6 +174,25 @@ fn percent_decode(s: &str) -> Result<String, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::log::{Logger, Sink};
+    use crate::model_description::FmiVersion;
+
+    #[test]
+    fn a_panic_inside_a_call_becomes_an_error_and_the_error_state() {
+        let resources = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../urdf");
+        let logger = Logger::new(Sink::None, std::ptr::null_mut(), "p", false);
+        let instance = Instance::new(FmiVersion::V3, logger, Some(resources)).unwrap();
+        let ptr: *mut c_void = Box::into_raw(Box::new(instance)).cast();
+        let st = with_instance(ptr, "fmi3DoStep", |_| panic!("boom"));
+        assert_eq!(st, Status::Error);
+        // SAFETY: made by Box::into_raw above, freed below.
+        let instance = unsafe { Box::from_raw(ptr.cast::<Instance>()) };
+        assert_eq!(instance.state, State::Error);
+        assert_eq!(
+            with_instance(std::ptr::null_mut(), "x", |_| Ok(())),
+            Status::Error
+        );
+    }
 
     #[test]
     fn resource_uris_of_every_spelling_decode() {

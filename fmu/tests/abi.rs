@@ -512,8 +512,8 @@ fn calls_in_the_wrong_state_are_refused_and_logged() {
     );
     fmu.init();
     log.clear();
-    // SAFETY: live instance.
     assert_eq!(
+        // SAFETY: live instance.
         unsafe { fmi3EnterInitializationMode(fmu.c, false, 0.0, 0.0, false, 0.0) },
         Status::Error
     );
@@ -526,8 +526,8 @@ fn calls_in_the_wrong_state_are_refused_and_logged() {
     log.clear();
     let name = CString::new("other.urdf").unwrap();
     let vr = table().get(Var::RobotFile).fmi3_vr();
-    // SAFETY: live instance, valid string array.
     assert_eq!(
+        // SAFETY: live instance, valid string array.
         unsafe { fmi3SetString(fmu.c, &vr, 1, &name.as_ptr(), 1) },
         Status::Error
     );
@@ -546,6 +546,22 @@ fn calls_in_the_wrong_state_are_refused_and_logged() {
         "{}",
         log.text()
     );
+    // Terminate, then nothing but Reset / Free; Reset starts over from the start values.
+    log.clear();
+    // SAFETY: live instance.
+    assert_eq!(unsafe { fmi3Terminate(fmu.c) }, Status::Ok);
+    assert_eq!(fmu.do_step(2e-3, 1e-3), Status::Error);
+    assert!(
+        log.text().contains("not allowed in state Terminated"),
+        "{}",
+        log.text()
+    );
+    // SAFETY: live instance.
+    assert_eq!(unsafe { fmi3Reset(fmu.c) }, Status::Ok);
+    assert_eq!(fmu.do_step(0.0, 1e-3), Status::Error);
+    fmu.init();
+    assert_eq!(fmu.get(Var::Damping), vec![Params::default().damping]);
+    assert_eq!(fmu.do_step(0.0, 1e-3), Status::Ok);
     // Unsupported functions say so.
     log.clear();
     // SAFETY: live instance.
@@ -603,8 +619,8 @@ fn bad_references_nan_and_out_of_range_inputs_are_refused_naming_the_variable() 
 
     log.clear();
     let mut out = [0.0; 1];
-    // SAFETY: live instance; `out` holds one element.
     assert_eq!(
+        // SAFETY: live instance; `out` holds one element.
         unsafe { fmi3GetFloat64(fmu.c, &9999, 1, out.as_mut_ptr(), 1) },
         Status::Error
     );
@@ -616,8 +632,8 @@ fn bad_references_nan_and_out_of_range_inputs_are_refused_naming_the_variable() 
     log.clear();
     let mut n = [0i32; 7];
     let q_vr = table().get(Var::Q).fmi3_vr();
-    // SAFETY: live instance; `n` holds seven elements.
     assert_eq!(
+        // SAFETY: live instance; `n` holds seven elements.
         unsafe { fmi3GetInt32(fmu.c, &q_vr, 1, n.as_mut_ptr(), 7) },
         Status::Error
     );
@@ -627,8 +643,8 @@ fn bad_references_nan_and_out_of_range_inputs_are_refused_naming_the_variable() 
         log.text()
     );
     log.clear();
-    // SAFETY: live instance; `out` holds one element but q has seven.
     assert_eq!(
+        // SAFETY: live instance; `out` holds one element but q has seven.
         unsafe { fmi3GetFloat64(fmu.c, &q_vr, 1, out.as_mut_ptr(), 1) },
         Status::Error
     );
