@@ -7,7 +7,8 @@
 //!
 //! Options: `--out DIR` (default `target/fmu`), `--lib PATH` (default: build the library with
 //! cargo, same profile and target folder as this program, and take it from there), `--urdf PATH` (default: the
-//! workspace's `urdf/iiwa14.urdf`), and `--binary PLATFORM=PATH` (repeatable) to merge a
+//! workspace's `urdf/iiwa14.urdf`), `--strip` (drop the debug information, with binutils'
+//! `strip`: about 25 MB down to 2.5 MB), and `--binary PLATFORM=PATH` (repeatable) to merge a
 //! library built for another platform, e.g. `--binary x86_64-windows=linkavoid.dll`: FMI 3.0
 //! platform tuples, translated to FMI 2.0 folder names for the FMI 2.0 archive.
 
@@ -63,11 +64,31 @@ fn build_library() -> Result<PathBuf, String> {
     Ok(dir.join("liblinkavoid_fmu.so"))
 }
 
+/// The library without its debug information (`strip --strip-debug` on a copy): the release
+/// profile keeps line tables, which make the binary ten times larger.
+fn stripped(lib: &Path, out: &Path) -> Result<Vec<u8>, String> {
+    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    let copy = out.join(".linkavoid-stripped.so");
+    std::fs::copy(lib, &copy).map_err(|e| format!("{}: {e}", lib.display()))?;
+    let status = std::process::Command::new("strip")
+        .arg("--strip-debug")
+        .arg(&copy)
+        .status()
+        .map_err(|e| format!("--strip needs the strip program (binutils): {e}"))?;
+    let bytes = std::fs::read(&copy).map_err(|e| format!("{}: {e}", copy.display()));
+    let _ = std::fs::remove_file(&copy);
+    if !status.success() {
+        return Err(format!("strip failed ({status})"));
+    }
+    bytes
+}
+
 fn run() -> Result<(), String> {
     let mut out = PathBuf::from("target/fmu");
     let mut lib: Option<PathBuf> = None;
     let mut urdf = Path::new(env!("CARGO_MANIFEST_DIR")).join("../urdf/iiwa14.urdf");
     let mut extra: Vec<(String, PathBuf)> = Vec::new();
+    let mut strip = false;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         let mut value = || args.next().ok_or(format!("{a} needs a value"));
@@ -75,6 +96,7 @@ fn run() -> Result<(), String> {
             "--out" => out = PathBuf::from(value()?),
             "--lib" => lib = Some(PathBuf::from(value()?)),
             "--urdf" => urdf = PathBuf::from(value()?),
+            "--strip" => strip = true,
             "--binary" => {
                 let v = value()?;
                 let (platform, path) = v
@@ -96,7 +118,11 @@ fn run() -> Result<(), String> {
         None => build_library()?,
     };
     let read = |p: &Path| std::fs::read(p).map_err(|e| format!("{}: {e}", p.display()));
-    let library = read(&lib)?;
+    let library = if strip {
+        stripped(&lib, &out)?
+    } else {
+        read(&lib)?
+    };
     let urdf_name = urdf
         .file_name()
         .and_then(|n| n.to_str())
