@@ -270,17 +270,15 @@ fn one_khz(clients_runtime: &tokio::runtime::Runtime, address: SocketAddr, secon
             .expect("stream")
             .into_inner();
         let mut tick = tokio::time::interval(Duration::from_millis(1));
-        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Burst);
+        // A control loop skips a period it missed rather than bursting to catch up.
+        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
         let until = Instant::now() + Duration::from_secs_f64(seconds);
         let mut latencies = Vec::new();
         let mut late_ticks = 0u64;
         let mut sequence = 0;
         while Instant::now() < until {
-            let scheduled = tick.tick().await;
+            let scheduled = tick.tick().await.into_std();
             let started = Instant::now();
-            if started.duration_since(scheduled.into_std()) > Duration::from_millis(1) {
-                late_ticks += 1;
-            }
             tx.send(pb::StreamJointVelocitiesRequest {
                 sequence,
                 request: Some(request.clone()),
@@ -290,6 +288,10 @@ fn one_khz(clients_runtime: &tokio::runtime::Runtime, address: SocketAddr, secon
             let answer = inbound.message().await.expect("answer").expect("open");
             assert_eq!(answer.sequence, sequence);
             latencies.push(started.elapsed().as_nanos() as u64);
+            // The answer came after the period it was meant for was over.
+            if scheduled.elapsed() > Duration::from_millis(1) {
+                late_ticks += 1;
+            }
             sequence += 1;
         }
         (latencies, late_ticks)
@@ -297,9 +299,65 @@ fn one_khz(clients_runtime: &tokio::runtime::Runtime, address: SocketAddr, secon
     let count = latencies.len();
     let s = stats(latencies, seconds);
     println!(
-        "\n1 kHz stream, iiwa14, 16 obstacles, {seconds} s: {count} steps ({:.1} Hz), latency p50 {:.1} µs, p99 {:.1} µs, p99.9 {:.1} µs, max {:.1} µs; ticks started over 1 ms late: {late_ticks}",
+        "\n1 kHz stream, iiwa14, 16 obstacles, {seconds} s: {count} steps ({:.1} Hz), latency p50 {:.1} µs, p99 {:.1} µs, p99.9 {:.1} µs, max {:.1} µs; answers after their 1 ms period was over: {late_ticks}",
         s.per_second, s.p50, s.p99, s.p999, s.max
     );
+}
+
+/// Median cost (µs) of the core's step alone, and of the service's whole handling without the
+/// transport (messages to core types, step, answer to a message), in this process.
+fn in_process(
+    model: &linkavoid::RobotModel,
+    request: &pb::ComputeJointVelocitiesRequest,
+) -> (f64, f64) {
+    use linkavoid_server::convert;
+    let convert_in = |r: &pb::ComputeJointVelocitiesRequest| {
+        let task = convert::task_from_proto(r.task.as_ref()).expect("task");
+        let obstacles: Vec<_> = r
+            .obstacles
+            .iter()
+            .enumerate()
+            .map(|(i, o)| convert::obstacle_from_proto(i, o).expect("obstacle"))
+            .collect();
+        let params = convert::params_from_proto(r.params.as_ref(), &linkavoid::Params::default())
+            .expect("params");
+        (task, obstacles, params)
+    };
+    let median = |mut f: Box<dyn FnMut() + '_>| {
+        let mut times: Vec<f64> = (0..5000)
+            .map(|_| {
+                let started = Instant::now();
+                f();
+                started.elapsed().as_nanos() as f64 / 1000.0
+            })
+            .collect();
+        times.sort_by(f64::total_cmp);
+        times[times.len() / 2]
+    };
+    let (task, obstacles, params) = convert_in(request);
+    let mut data = linkavoid::StepData::new(model);
+    let step = median(Box::new(|| {
+        let input = linkavoid::StepInput {
+            q: &request.q,
+            obstacles: &obstacles,
+            task,
+            params: &params,
+        };
+        std::hint::black_box(linkavoid::step(model, &mut data, &input).expect("step"));
+    }));
+    let whole = median(Box::new(|| {
+        let (task, obstacles, params) = convert_in(std::hint::black_box(request));
+        let mut data = linkavoid::StepData::new(model);
+        let input = linkavoid::StepInput {
+            q: &request.q,
+            obstacles: &obstacles,
+            task,
+            params: &params,
+        };
+        let output = linkavoid::step(model, &mut data, &input).expect("step");
+        std::hint::black_box(convert::step_output_to_proto(output, model));
+    }));
+    (step, whole)
 }
 
 fn main() {
@@ -327,6 +385,23 @@ fn main() {
         servers.push((n, request, start_server(response)));
     }
     if !cli.only_1khz {
+        // Each unary call makes its own scratch; what that costs decides whether a pool pays.
+        let rounds = 100_000;
+        let started = Instant::now();
+        for _ in 0..rounds {
+            std::hint::black_box(linkavoid::StepData::new(std::hint::black_box(&model)));
+        }
+        println!(
+            "StepData::new (the scratch each unary call makes): {:.0} ns",
+            started.elapsed().as_nanos() as f64 / rounds as f64
+        );
+        for (n, request, _) in &servers {
+            let (step, whole) = in_process(&model, request);
+            println!(
+                "in process, {n} obstacles: core step {step:.1} µs; conversion + step + conversion back {whole:.1} µs"
+            );
+        }
+        println!();
         println!(
             "iiwa14 ({} joints), {} s per cell; latencies in µs; no-op = linkavoid.v1.Echo with the same request and response bytes\n",
             model.dof(),

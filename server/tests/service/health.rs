@@ -67,8 +67,6 @@ async fn reflection_lists_the_service_and_describes_it() {
     let names: Vec<_> = list.service.iter().map(|s| s.name.as_str()).collect();
     assert!(names.contains(&"linkavoid.v1.LinkAvoidance"), "{names:?}");
     assert!(names.contains(&"grpc.health.v1.Health"), "{names:?}");
-    // Echo is for benchmarks: off by default, so not listed as served... it is described by the
-    // descriptor set, but the file's services are what reflection lists.
     let MessageResponse::FileDescriptorResponse(files) = reflect(
         &server,
         MessageRequest::FileContainingSymbol("linkavoid.v1.LinkAvoidance".into()),
@@ -78,5 +76,29 @@ async fn reflection_lists_the_service_and_describes_it() {
         panic!("expected a file descriptor");
     };
     assert!(!files.file_descriptor_proto.is_empty());
+    server.stop().await;
+}
+
+/// Echo is in the descriptor set (so reflection describes it) but served only when enabled.
+#[tokio::test]
+async fn echo_is_served_only_when_enabled() {
+    use linkavoid_proto::v1::echo_client::EchoClient;
+    let server = TestServer::iiwa14().await;
+    let status = EchoClient::new(server.channel().await)
+        .compute_joint_velocities(crate::common::request())
+        .await
+        .unwrap_err();
+    assert_eq!(status.code(), tonic::Code::Unimplemented);
+    server.stop().await;
+
+    let mut config = crate::common::iiwa14_config();
+    config.echo = Some(linkavoid_server::EchoService::default());
+    let server = TestServer::start(config).await;
+    let answer = EchoClient::new(server.channel().await)
+        .compute_joint_velocities(crate::common::request())
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(answer.qdot, vec![0.0; 7]);
     server.stop().await;
 }

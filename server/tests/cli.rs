@@ -1,0 +1,119 @@
+//! The `linkavoid-server` command line: `--help` explains every option, `--robot` extends (or
+//! replaces) the built-in iiwa14, bad input stops it with a message naming the problem.
+
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use linkavoid_proto::v1 as pb;
+use linkavoid_proto::v1::link_avoidance_client::LinkAvoidanceClient;
+
+const BINARY: &str = env!("CARGO_BIN_EXE_linkavoid-server");
+
+fn iiwa14_path() -> String {
+    format!("{}/../urdf/iiwa14.urdf", env!("CARGO_MANIFEST_DIR"))
+}
+
+#[test]
+fn help_explains_every_option() {
+    let output = Command::new(BINARY).arg("--help").output().unwrap();
+    assert!(output.status.success());
+    let help = String::from_utf8(output.stdout).unwrap();
+    for option in [
+        "--listen",
+        "--robot",
+        "--no-default-robot",
+        "--tls-cert",
+        "--tls-key",
+        "--tls-client-ca",
+        "--max-message-bytes",
+        "--max-obstacles",
+        "--max-concurrent-requests",
+        "--max-streams-per-connection",
+        "--max-dmp-samples",
+        "--request-timeout",
+        "--shutdown-grace",
+        "--enable-echo",
+        "RUST_LOG",
+        "127.0.0.1:50051",
+    ] {
+        assert!(help.contains(option), "--help does not mention {option}");
+    }
+}
+
+#[test]
+fn a_missing_urdf_stops_the_server_with_its_path() {
+    let output = Command::new(BINARY)
+        .args([
+            "--listen",
+            "127.0.0.1:0",
+            "--robot",
+            "arm=/no/such/arm.urdf",
+        ])
+        .env("RUST_LOG", "error")
+        .output()
+        .unwrap();
+    assert_eq!(output.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("/no/such/arm.urdf"), "{stderr}");
+}
+
+#[test]
+fn no_robot_at_all_is_refused() {
+    let output = Command::new(BINARY)
+        .args(["--listen", "127.0.0.1:0", "--no-default-robot"])
+        .output()
+        .unwrap();
+    assert_eq!(output.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&output.stderr).contains("no robot to serve"));
+}
+
+#[test]
+fn robots_from_the_command_line_join_the_built_in_one() {
+    let mut child = Command::new(BINARY)
+        .args(["--listen", "127.0.0.1:0", "--robot"])
+        .arg(format!("iiwa14_from_file={}", iiwa14_path()))
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let address = line
+        .trim()
+        .strip_prefix("listening on ")
+        .unwrap()
+        .to_string();
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    let names = runtime.block_on(async {
+        let channel = tonic::transport::Channel::from_shared(format!("http://{address}"))
+            .unwrap()
+            .timeout(Duration::from_secs(10))
+            .connect()
+            .await
+            .unwrap();
+        LinkAvoidanceClient::new(channel)
+            .list_robots(pb::ListRobotsRequest {})
+            .await
+            .unwrap()
+            .into_inner()
+            .robots
+            .into_iter()
+            .map(|r| (r.name, r.joints.len()))
+            .collect::<Vec<_>>()
+    });
+    let _ = child.kill();
+    let _ = child.wait();
+    assert_eq!(
+        names,
+        vec![
+            ("iiwa14".to_string(), 7),
+            ("iiwa14_from_file".to_string(), 7)
+        ]
+    );
+}
