@@ -68,6 +68,9 @@ impl ObstacleShape {
     /// # Errors
     /// [`Error::InvalidInput`] for a size that is not finite and positive.
     pub fn validate(&self, prefix: &str) -> Result<()> {
+        if self.sizes_valid() {
+            return Ok(());
+        }
         let field = |name: &str| format!("{prefix}.{}.{name}", self.kind());
         match self {
             ObstacleShape::Sphere { radius } => ensure_positive(&field("radius"), *radius),
@@ -93,6 +96,25 @@ impl ObstacleShape {
                 Ok(())
             }
             ObstacleShape::ConvexHull(_) => Ok(()),
+        }
+    }
+
+    /// The checks of [`ObstacleShape::validate`] without naming anything: the field names are
+    /// only formatted once a size is known to be bad, which keeps a valid step allocation-free.
+    fn sizes_valid(&self) -> bool {
+        let positive = |v: f64| v.is_finite() && v > 0.0;
+        match self {
+            ObstacleShape::Sphere { radius } => positive(*radius),
+            ObstacleShape::Box { half_extents } => half_extents.iter().all(|v| positive(*v)),
+            ObstacleShape::Capsule {
+                half_length,
+                radius,
+            } => positive(*radius) && half_length.is_finite() && *half_length >= 0.0,
+            ObstacleShape::Cylinder {
+                half_length,
+                radius,
+            } => positive(*radius) && positive(*half_length),
+            ObstacleShape::ConvexHull(_) => true,
         }
     }
 
@@ -151,6 +173,15 @@ impl Obstacle {
     /// # Errors
     /// [`Error::InvalidInput`] naming the first bad field.
     pub fn validate(&self, index: usize) -> Result<()> {
+        let finite = |values: &[f64]| values.iter().all(|v| v.is_finite());
+        if self.shape.sizes_valid()
+            && finite(self.pose.translation.vector.as_slice())
+            && finite(self.pose.rotation.coords.as_slice())
+            && finite(self.velocity.as_slice())
+        {
+            return Ok(());
+        }
+        // Something is bad: the checks below find and name the first bad field.
         let prefix = format!("obstacles[{index}]");
         self.shape.validate(&prefix)?;
         ensure_all_finite(
