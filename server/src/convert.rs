@@ -17,34 +17,54 @@ use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vect
 
 type Result<T> = std::result::Result<T, Error>;
 
+/// A field path, spelt out only when an error needs it: valid requests (the common case at a
+/// control rate) then format no strings.
+pub trait FieldPath: Copy {
+    /// The path as the error message gives it.
+    fn path(self) -> String;
+}
+
+impl FieldPath for &str {
+    fn path(self) -> String {
+        self.to_string()
+    }
+}
+
+/// `(owner, name)`: the path `owner.name`.
+impl FieldPath for (&str, &str) {
+    fn path(self) -> String {
+        format!("{}.{}", self.0, self.1)
+    }
+}
+
 /// Checks that `values` are finite, naming `field[i]` of the first that is not.
-fn all_finite(field: &str, values: &[f64]) -> Result<()> {
+fn all_finite(field: impl FieldPath, values: &[f64]) -> Result<()> {
     match values.iter().position(|v| !v.is_finite()) {
         None => Ok(()),
         Some(i) => Err(Error::invalid(
-            format!("{field}[{i}]"),
+            format!("{}[{i}]", field.path()),
             format!("must be finite, got {}", values[i]),
         )),
     }
 }
 
 /// A finite scalar.
-fn finite(field: &str, value: f64) -> Result<f64> {
+fn finite(field: impl FieldPath, value: f64) -> Result<f64> {
     if value.is_finite() {
         Ok(value)
     } else {
         Err(Error::invalid(
-            field,
+            field.path(),
             format!("must be finite, got {value}"),
         ))
     }
 }
 
 /// A 3-vector from exactly three finite values.
-pub fn vector3(field: &str, values: &[f64]) -> Result<Vector3<f64>> {
+pub fn vector3(field: impl FieldPath, values: &[f64]) -> Result<Vector3<f64>> {
     if values.len() != 3 {
         return Err(Error::invalid(
-            field,
+            field.path(),
             format!("must have 3 values [x, y, z], got {}", values.len()),
         ));
     }
@@ -53,7 +73,7 @@ pub fn vector3(field: &str, values: &[f64]) -> Result<Vector3<f64>> {
 }
 
 /// A 3-vector that may be left empty (then zero).
-fn optional_vector3(field: &str, values: &[f64]) -> Result<Vector3<f64>> {
+fn optional_vector3(field: impl FieldPath, values: &[f64]) -> Result<Vector3<f64>> {
     if values.is_empty() {
         Ok(Vector3::zeros())
     } else {
@@ -61,23 +81,23 @@ fn optional_vector3(field: &str, values: &[f64]) -> Result<Vector3<f64>> {
     }
 }
 
-/// A pose from `position` [x, y, z] (empty: origin) and `orientation` [x, y, z, w] (empty:
-/// identity), the quaternion normalised.
-pub fn pose_from_proto(field: &str, msg: Option<&pb::Pose>) -> Result<Isometry3<f64>> {
+/// The pose `owner.pose` from `position` [x, y, z] (empty: origin) and `orientation`
+/// [x, y, z, w] (empty: identity), the quaternion normalised.
+pub fn pose_from_proto(owner: &str, msg: Option<&pb::Pose>) -> Result<Isometry3<f64>> {
     let Some(msg) = msg else {
         return Ok(Isometry3::identity());
     };
-    let position = optional_vector3(&format!("{field}.position"), &msg.position)?;
-    let orientation_field = format!("{field}.orientation");
+    let position = optional_vector3((owner, "pose.position"), &msg.position)?;
+    let orientation_field = (owner, "pose.orientation");
     let rotation = match msg.orientation.as_slice() {
         [] => UnitQuaternion::identity(),
         values @ [x, y, z, w] => {
-            all_finite(&orientation_field, values)?;
+            all_finite(orientation_field, values)?;
             let q = Quaternion::new(*w, *x, *y, *z);
             let norm = q.norm();
             if !norm.is_finite() || norm <= 1e-9 {
                 return Err(Error::invalid(
-                    orientation_field,
+                    orientation_field.path(),
                     format!("must be a non-zero quaternion [x, y, z, w], got norm {norm}"),
                 ));
             }
@@ -85,7 +105,7 @@ pub fn pose_from_proto(field: &str, msg: Option<&pb::Pose>) -> Result<Isometry3<
         }
         values => {
             return Err(Error::invalid(
-                orientation_field,
+                orientation_field.path(),
                 format!(
                     "must have 4 values [x, y, z, w] or none, got {}",
                     values.len()
@@ -103,6 +123,7 @@ pub fn pose_from_proto(field: &str, msg: Option<&pb::Pose>) -> Result<Isometry3<
 pub fn obstacle_from_proto(index: usize, msg: &pb::Obstacle) -> Result<Obstacle> {
     use pb::obstacle::Shape;
     let prefix = format!("obstacles[{index}]");
+    let p = prefix.as_str();
     let shape = match &msg.shape {
         None => {
             return Err(Error::invalid(
@@ -111,18 +132,18 @@ pub fn obstacle_from_proto(index: usize, msg: &pb::Obstacle) -> Result<Obstacle>
             ))
         }
         Some(Shape::Sphere(s)) => ObstacleShape::Sphere {
-            radius: finite(&format!("{prefix}.sphere.radius"), s.radius)?,
+            radius: finite((p, "sphere.radius"), s.radius)?,
         },
         Some(Shape::Box(b)) => ObstacleShape::Box {
-            half_extents: vector3(&format!("{prefix}.box.half_extents"), &b.half_extents)?,
+            half_extents: vector3((p, "box.half_extents"), &b.half_extents)?,
         },
         Some(Shape::Capsule(c)) => ObstacleShape::Capsule {
-            half_length: finite(&format!("{prefix}.capsule.half_length"), c.half_length)?,
-            radius: finite(&format!("{prefix}.capsule.radius"), c.radius)?,
+            half_length: finite((p, "capsule.half_length"), c.half_length)?,
+            radius: finite((p, "capsule.radius"), c.radius)?,
         },
         Some(Shape::Cylinder(c)) => ObstacleShape::Cylinder {
-            half_length: finite(&format!("{prefix}.cylinder.half_length"), c.half_length)?,
-            radius: finite(&format!("{prefix}.cylinder.radius"), c.radius)?,
+            half_length: finite((p, "cylinder.half_length"), c.half_length)?,
+            radius: finite((p, "cylinder.radius"), c.radius)?,
         },
         Some(Shape::Convex(c)) => {
             let field = format!("{prefix}.convex.points");
@@ -135,7 +156,7 @@ pub fn obstacle_from_proto(index: usize, msg: &pb::Obstacle) -> Result<Obstacle>
                     ),
                 ));
             }
-            all_finite(&field, &c.points)?;
+            all_finite(field.as_str(), &c.points)?;
             let points: Vec<Point3<f64>> = c
                 .points
                 .chunks_exact(3)
@@ -157,10 +178,11 @@ pub fn obstacle_from_proto(index: usize, msg: &pb::Obstacle) -> Result<Obstacle>
     }
     let obstacle = Obstacle {
         shape,
-        pose: pose_from_proto(&format!("{prefix}.pose"), msg.pose.as_ref())?,
-        velocity: optional_vector3(&format!("{prefix}.velocity"), &msg.velocity)?,
+        pose: pose_from_proto(p, msg.pose.as_ref())?,
+        velocity: optional_vector3((p, "velocity"), &msg.velocity)?,
     };
-    obstacle.validate(index)?;
+    // Sizes and the rest are checked by the core's step (`Obstacle::validate`), which names the
+    // same paths; a caller that does not step calls `validate` itself.
     Ok(obstacle)
 }
 
@@ -238,7 +260,7 @@ pub fn params_from_proto(msg: Option<&pb::Params>, defaults: &Params) -> Result<
     ];
     for (name, value, slot) in overrides {
         if let Some(value) = value {
-            *slot = finite(&format!("params.{name}"), value)?;
+            *slot = finite(("params", name), value)?;
         }
     }
     params.mode = match pb::AvoidanceMode::try_from(msg.mode) {
@@ -255,7 +277,7 @@ pub fn params_from_proto(msg: Option<&pb::Params>, defaults: &Params) -> Result<
             ))
         }
     };
-    params.validate()?;
+    // The ranges are checked by the core's step (`Params::validate`).
     Ok(params)
 }
 
@@ -507,9 +529,9 @@ pub fn demonstration_from_proto(index: usize, msg: &pb::Demonstration) -> Result
 
 /// A movement, named under `field`.
 pub fn movement_from_proto(field: &str, msg: &pb::Movement) -> Result<Movement> {
-    let start = vector3(&format!("{field}.start"), &msg.start)?;
-    let goal = vector3(&format!("{field}.goal"), &msg.goal)?;
-    let tau = finite(&format!("{field}.tau"), msg.tau)?;
+    let start = vector3((field, "start"), &msg.start)?;
+    let goal = vector3((field, "goal"), &msg.goal)?;
+    let tau = finite((field, "tau"), msg.tau)?;
     if tau <= 0.0 {
         return Err(Error::invalid(
             format!("{field}.tau"),
@@ -620,7 +642,7 @@ mod tests {
     #[test]
     fn quaternion_is_normalised_and_ordered_xyzw() {
         let pose = pose_from_proto(
-            "p",
+            "obstacles[1]",
             Some(&pb::Pose {
                 position: vec![1.0, 2.0, 3.0],
                 orientation: vec![0.0, 0.0, 2.0, 0.0],
@@ -636,7 +658,7 @@ mod tests {
     #[test]
     fn zero_quaternion_is_refused() {
         let err = pose_from_proto(
-            "obstacles[0].pose",
+            "obstacles[0]",
             Some(&pb::Pose {
                 position: vec![],
                 orientation: vec![0.0; 4],

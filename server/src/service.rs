@@ -317,9 +317,11 @@ impl LinkAvoidanceService {
             .iter()
             .enumerate()
             .map(|(i, o)| {
-                convert::obstacle_from_proto(i, o).map(|o| SphereObstacle::from_obstacle(&o))
+                let obstacle = convert::obstacle_from_proto(i, o)?;
+                obstacle.validate(i)?;
+                Ok(SphereObstacle::from_obstacle(&obstacle))
             })
-            .collect::<Result<Vec<_>, _>>()?;
+            .collect::<Result<Vec<_>, linkavoid::Error>>()?;
         let dt = request.dt;
         if !(dt.is_finite() && dt > 0.0) {
             return Err(
