@@ -100,6 +100,8 @@ pub(crate) struct Dls {
     /// Whether the last [`Dls::factor`] used the r×r form, and succeeded.
     wide: bool,
     factored: bool,
+    /// `lambda^2` of the last factor.
+    lambda2: f64,
     /// `dls(M)`, `cols × rows` of the matrix given to [`Dls::compute`].
     pub pinv: Mat,
 }
@@ -181,6 +183,7 @@ impl Dls {
             self.gram.set(i, i, g);
         }
         self.factored = cholesky_in_place(&mut self.gram);
+        self.lambda2 = lambda2;
         lambda2.sqrt()
     }
 
@@ -248,6 +251,29 @@ impl Dls {
                 }
             }
         }
+    }
+
+    /// `out = left (I - dls(m) m)`: `left` projected into the null space of `m`, with the
+    /// factor of the last [`Dls::factor`] of `m` (`product` is scratch).
+    ///
+    /// For a tall `m` the projector has a closed form: with `G = M^T M + lambda^2 I`,
+    /// `dls(M) M = G^-1 (G - lambda^2 I) = I - lambda^2 G^-1`, so `left N = lambda^2 left G^-1`
+    /// (G symmetric): one solve per row of `left`, and no cancellation of `I - dls(M) M`.
+    pub fn null_space_left(&mut self, left: &Mat, m: &Mat, out: &mut Mat, product: &mut Mat) {
+        if self.factored && !self.wide && m.rows > 0 && m.cols > 0 {
+            out.copy_from(left);
+            for i in 0..out.rows {
+                let row = out.row_mut(i);
+                cholesky_solve(&self.gram, row);
+                for v in row.iter_mut() {
+                    *v *= self.lambda2;
+                }
+            }
+            return;
+        }
+        self.left_mul(left, m, product);
+        out.copy_from(left);
+        out.sub_mul(product, m);
     }
 
     /// Writes `dls(m)` (`cols × rows`) into `pinv` with the factor of the last
@@ -657,6 +683,36 @@ mod tests {
         assert_eq!(lambda_short, 0.05);
         for (x, y) in full.pinv.data.iter().zip(&shortcut.pinv.data) {
             assert!((x - y).abs() < 1e-6 * (1.0 + x.abs()), "{x} vs {y}");
+        }
+    }
+
+    #[test]
+    fn closed_form_null_space_of_a_tall_matrix_matches_the_explicit_one() {
+        // 9×4 tall matrices, damped (rank 2) and undamped (full rank): lambda^2 L G^-1 against
+        // L - (L M+) M with the explicit pseudo-inverse.
+        let left = nalgebra::DMatrix::from_fn(3, 4, |i, j| ((i * 4 + j) as f64 * 0.9).sin());
+        let full = nalgebra::DMatrix::from_fn(9, 4, |i, j| {
+            f64::from(u8::from(i % 4 == j)) + 0.2 * ((i * 4 + j) as f64 * 0.37).cos()
+        });
+        let b = nalgebra::DMatrix::from_fn(9, 2, |i, j| ((i * 2 + j) as f64 * 0.7).sin());
+        let c = nalgebra::DMatrix::from_fn(2, 4, |i, j| ((i * 4 + j) as f64 * 1.3).cos());
+        let to_mat =
+            |d: &nalgebra::DMatrix<f64>| mat(d.nrows(), d.ncols(), d.transpose().as_slice());
+        let l = to_mat(&left);
+        for (m, damped) in [(to_mat(&full), false), (to_mat(&(b * c)), true)] {
+            let mut dls = Dls::default();
+            let lambda = dls.compute(&m, 0.05, 0.05);
+            assert_eq!(lambda > 0.0, damped, "{lambda}");
+            let mut expected = Mat::default();
+            let mut tmp = Mat::default();
+            l.mul_to(&dls.pinv, &mut tmp);
+            expected.copy_from(&l);
+            expected.sub_mul(&tmp, &m);
+            let (mut got, mut scratch) = (Mat::default(), Mat::default());
+            dls.null_space_left(&l, &m, &mut got, &mut scratch);
+            for (x, y) in got.data.iter().zip(&expected.data) {
+                assert!((x - y).abs() < 1e-12, "{x} vs {y}");
+            }
         }
     }
 

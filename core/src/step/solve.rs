@@ -53,10 +53,9 @@ pub(crate) fn solve(
             .extend((0..m).map(|i| s.b[i] - dot(s.a.row(i), &s.e_lim)));
         s.qdot.copy_from_slice(&s.e_lim);
         s.avoidance.apply(&s.a, &s.tmp_r, &mut s.qdot);
-        // M = J_e - (J_e A+) A
-        s.avoidance.left_mul(&s.je, &s.a, &mut s.product);
-        s.projected.copy_from(&s.je);
-        s.projected.sub_mul(&s.product, &s.a);
+        // M = J_e N_A = J_e (I - A+ A)
+        s.avoidance
+            .null_space_left(&s.je, &s.a, &mut s.projected, &mut s.product);
         // c = xdot_e - J_e qdot_1
         s.rhs.clear();
         s.rhs
