@@ -47,6 +47,7 @@ impl Mat {
     }
 
     /// `out = self * other`.
+    #[cfg(test)]
     pub fn mul_to(&self, other: &Mat, out: &mut Mat) {
         out.reset(self.rows, other.cols);
         for i in 0..self.rows {
@@ -102,7 +103,9 @@ pub(crate) struct Dls {
     factored: bool,
     /// `lambda^2` of the last factor.
     lambda2: f64,
-    /// `dls(M)`, `cols × rows` of the matrix given to [`Dls::compute`].
+    /// `dls(M)`, `cols × rows` of the matrix given to [`Dls::compute`] (the step applies the
+    /// factor instead; the explicit form is for the tests).
+    #[cfg(test)]
     pub pinv: Mat,
 }
 
@@ -112,6 +115,7 @@ impl Dls {
     /// `lambda`. The r×r form is used when `m` has no more rows than columns, the c×c form
     /// otherwise. A non-positive-definite system (only possible with non-finite input) leaves
     /// NaN in `pinv`, which the step turns into `Stuck`.
+    #[cfg(test)]
     pub fn compute(&mut self, m: &Mat, lambda_max: f64, eps: f64) -> f64 {
         let lambda = self.factor(m, lambda_max, eps);
         self.explicit(m);
@@ -278,6 +282,7 @@ impl Dls {
 
     /// Writes `dls(m)` (`cols × rows`) into `pinv` with the factor of the last
     /// [`Dls::factor`] of `m`; NaN if that failed.
+    #[cfg(test)]
     pub fn explicit(&mut self, m: &Mat) {
         let (r, c) = (m.rows, m.cols);
         self.pinv.reset(c, r);

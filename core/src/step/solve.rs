@@ -67,15 +67,14 @@ pub(crate) fn solve(
             avoidance: lambda_a,
         }
     } else {
-        let lambda_e = s.task.compute(&s.je, lambda_max, eps);
-        primary_with_push(
-            &s.task.pinv,
-            &s.je,
-            xdot_e,
-            &s.e_lim,
-            &mut s.tmp_r,
-            &mut s.qdot,
-        );
+        // qdot_1 = Je+ xdot_e + N e_lim = e_lim + Je+ (xdot_e - J_e e_lim), applied with the
+        // factor of J_e J_e^T + lambda^2 I: Je+ is never formed.
+        let lambda_e = s.task.factor(&s.je, lambda_max, eps);
+        s.tmp_r.clear();
+        s.tmp_r
+            .extend((0..s.je.rows).map(|i| xdot_e[i] - dot(s.je.row(i), &s.e_lim)));
+        s.qdot.copy_from_slice(&s.e_lim);
+        s.task.apply(&s.je, &s.tmp_r, &mut s.qdot);
         if m == 0 {
             return Damping {
                 task: lambda_e,
@@ -83,9 +82,8 @@ pub(crate) fn solve(
             };
         }
         // M = A N = A - (A Je+) J_e
-        s.a.mul_to(&s.task.pinv, &mut s.product);
-        s.projected.copy_from(&s.a);
-        s.projected.sub_mul(&s.product, &s.je);
+        s.task
+            .null_space_left(&s.a, &s.je, &mut s.projected, &mut s.product);
         // c = b - A qdot_1
         s.rhs.clear();
         s.rhs.resize(m, 0.0);
@@ -108,23 +106,5 @@ pub(crate) fn solve(
             task: lambda_e,
             avoidance: lambda_a,
         }
-    }
-}
-
-/// `out = P t + e - P (T e)`: the primary task `T` solved with its pseudo-inverse `P`, plus the
-/// push `e` projected into its null space `I - P T`.
-fn primary_with_push(
-    pinv: &Mat,
-    task: &Mat,
-    target: &[f64],
-    push: &[f64],
-    tmp: &mut Vec<f64>,
-    out: &mut [f64],
-) {
-    // tmp = t - T e, so that P t - P T e = P tmp.
-    tmp.clear();
-    tmp.extend((0..task.rows).map(|i| target[i] - dot(task.row(i), push)));
-    for (j, o) in out.iter_mut().enumerate() {
-        *o = push[j] + dot(pinv.row(j), tmp);
     }
 }
