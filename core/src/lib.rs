@@ -12,6 +12,7 @@ pub mod mesh;
 pub mod model;
 pub mod obstacle;
 pub mod proximity;
+pub mod robots;
 pub mod urdf;
 
 pub use error::{Error, Result};
@@ -21,8 +22,14 @@ pub use model::{
 };
 pub use obstacle::{Obstacle, ObstacleShape};
 pub use proximity::{link_obstacle_proximity, Proximity};
+pub use robots::IIWA14_URDF;
 pub use urdf::UrdfOptions;
 pub mod step;
 pub use step::{
     step, ActivePoint, AvoidanceMode, Params, Status, StepData, StepInput, StepOutput, Task,
 };
+
+// The README's Rust example is compiled and run as a doctest.
+#[cfg(doctest)]
+#[doc = include_str!("../../README.md")]
+pub struct ReadmeDoctests;

@@ -15,7 +15,6 @@ pub mod status;
 
 use std::collections::BTreeMap;
 use std::future::Future;
-use std::path::Path;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -35,16 +34,15 @@ pub const DEFAULT_ADDRESS: &str = "127.0.0.1:50051";
 /// The name the shipped KUKA LBR iiwa 14 is served under.
 pub const IIWA14_NAME: &str = "iiwa14";
 
-/// The shipped iiwa14 description, embedded at build time (it has primitives only, so nothing
-/// else needs resolving).
-pub const IIWA14_URDF: &str = include_str!("../../urdf/iiwa14.urdf");
+/// The shipped iiwa14 description (the core builds it in).
+pub use linkavoid::IIWA14_URDF;
 
 /// The shipped iiwa14 model.
 ///
 /// # Errors
-/// The core's error if the embedded description does not load (a build of a broken file).
+/// The core's error if the built-in description does not load (a build of a broken file).
 pub fn iiwa14() -> linkavoid::Result<RobotModel> {
-    RobotModel::from_urdf_str(IIWA14_URDF, Path::new("."), &UrdfOptions::default())
+    RobotModel::iiwa14()
 }
 
 /// Limits that keep one client from taking the server down. Past any of them the request gets
