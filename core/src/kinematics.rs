@@ -108,6 +108,25 @@ impl RobotModel {
         Ok(())
     }
 
+    /// Column `j` of [`RobotModel::linear_jacobian`] for `point` on a link that joint `j` moves
+    /// (`j` below the link's index), without the checks: for callers that got the link and a
+    /// finite point from this model and `data`.
+    #[inline]
+    pub(crate) fn linear_jacobian_column(
+        &self,
+        data: &KinematicsData,
+        j: usize,
+        point: &Point3<f64>,
+    ) -> Vector3<f64> {
+        let axis = data.joint_axes[j];
+        match self.joints[j].kind {
+            JointKind::Revolute | JointKind::Continuous => {
+                axis.cross(&(point - data.joint_origins[j]))
+            }
+            JointKind::Prismatic => axis,
+        }
+    }
+
     /// Writes into `out` (6 × n) the full geometric Jacobian of `point` on `link` in the world
     /// frame: linear rows first, then angular (`[pdot; omega] = J qdot`).
     ///

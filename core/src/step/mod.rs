@@ -336,30 +336,38 @@ pub fn step(model: &RobotModel, data: &mut StepData, input: &StepInput) -> Resul
         AvoidanceMode::ClosestPoint => 3,
     };
     let s = &mut data.solve;
-    model.end_effector_jacobian(&data.kinematics, &mut data.jacobian);
-    copy_jacobian(&data.jacobian, &mut s.je);
+    end_effector_jacobian(model, &data.kinematics, &mut data.jacobian, &mut s.je);
     s.a.reset(rows_per_point * data.active.len(), n);
     s.b.clear();
     for (k, point) in data.active.iter().enumerate() {
         let proximity = &point.proximity;
-        model.linear_jacobian(
-            &data.kinematics,
-            proximity.link,
-            &proximity.point_on_link,
-            &mut data.jacobian,
-        )?;
         let w = point.weight;
+        let link = proximity.link;
+        let x0 = &proximity.point_on_link;
+        let direct = link < model.links.len()
+            && data.kinematics.joint_axes.len() == n
+            && x0.iter().all(|v| v.is_finite());
+        if !direct {
+            // Only reached with a bad point: the checked Jacobian names what is wrong.
+            model.linear_jacobian(&data.kinematics, link, x0, &mut data.jacobian)?;
+        }
+        // The rows are built column by column of the linear Jacobian (zero for the joints
+        // that do not move the link; `a` is all zeros already).
         if rows_per_point == 1 {
             let normal = proximity.normal.into_inner();
-            for (j, column) in data.jacobian.column_iter().enumerate() {
+            for j in 0..link.min(n) {
+                let column = model.linear_jacobian_column(&data.kinematics, j, x0);
                 s.a.set(k, j, w * normal.dot(&column));
             }
             s.b.push(w * point.desired_velocity.dot(&normal));
         } else {
-            for r in 0..3 {
-                for j in 0..n {
-                    s.a.set(3 * k + r, j, w * data.jacobian[(r, j)]);
+            for j in 0..link.min(n) {
+                let column = model.linear_jacobian_column(&data.kinematics, j, x0);
+                for r in 0..3 {
+                    s.a.set(3 * k + r, j, w * column[r]);
                 }
+            }
+            for r in 0..3 {
                 s.b.push(w * point.desired_velocity[r]);
             }
         }
@@ -459,11 +467,34 @@ fn active_point(proximity: &Proximity, input: &StepInput, params: &Params) -> Ac
     }
 }
 
-fn copy_jacobian(j: &Matrix3xX<f64>, out: &mut pinv::Mat) {
-    out.reset(3, j.ncols());
-    for r in 0..3 {
-        for c in 0..j.ncols() {
-            out.set(r, c, j[(r, c)]);
+/// `J_e` (3 × n) into `out`, as [`RobotModel::end_effector_jacobian`] gives it, built
+/// straight into the solve's matrix; `scratch` only serves the checked fallback.
+fn end_effector_jacobian(
+    model: &RobotModel,
+    kinematics: &KinematicsData,
+    scratch: &mut Matrix3xX<f64>,
+    out: &mut pinv::Mat,
+) {
+    let n = model.dof();
+    let link = model.end_effector.link;
+    let point = kinematics.end_effector_position();
+    out.reset(3, n);
+    let direct = link < model.links.len()
+        && kinematics.joint_axes.len() == n
+        && point.iter().all(|v| v.is_finite());
+    if !direct {
+        model.end_effector_jacobian(kinematics, scratch);
+        for r in 0..3 {
+            for c in 0..scratch.ncols().min(n) {
+                out.set(r, c, scratch[(r, c)]);
+            }
+        }
+        return;
+    }
+    for j in 0..link.min(n) {
+        let column = model.linear_jacobian_column(kinematics, j, &point);
+        for r in 0..3 {
+            out.set(r, j, column[r]);
         }
     }
 }
