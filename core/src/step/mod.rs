@@ -196,6 +196,10 @@ impl Params {
     /// # Errors
     /// [`crate::Error::InvalidInput`].
     pub fn validate(&self) -> Result<()> {
+        if self.all_valid() {
+            return Ok(());
+        }
+        // Something is bad: the checks below find and name the first bad field.
         ensure_positive("params.influence_distance", self.influence_distance)?;
         ensure_non_negative("params.link_gain", self.link_gain)?;
         ensure_non_negative("params.link_rate", self.link_rate)?;
@@ -232,6 +236,28 @@ impl Params {
             ));
         }
         ensure_positive("params.position_limit_margin", self.position_limit_margin)
+    }
+}
+
+impl Params {
+    /// The rules of [`Params::validate`] as one test, without naming anything.
+    fn all_valid(&self) -> bool {
+        let positive = |v: f64| v.is_finite() && v > 0.0;
+        let non_negative = |v: f64| v.is_finite() && v >= 0.0;
+        positive(self.influence_distance)
+            && non_negative(self.link_gain)
+            && non_negative(self.link_rate)
+            && positive(self.max_repulsion_speed)
+            && non_negative(self.critical_distance)
+            && self.critical_distance < self.influence_distance
+            && non_negative(self.attractive_gain)
+            && non_negative(self.end_effector_repulsive_gain)
+            && positive(self.max_end_effector_speed)
+            && positive(self.damping)
+            && positive(self.singular_value_threshold)
+            && positive(self.velocity_limit_fraction)
+            && self.velocity_limit_fraction <= 1.0
+            && positive(self.position_limit_margin)
     }
 }
 
