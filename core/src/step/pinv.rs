@@ -103,6 +103,8 @@ pub(crate) struct Dls {
     factored: bool,
     /// `lambda^2` of the last factor.
     lambda2: f64,
+    /// A tall matrix's columns, each contiguous (column-major copy).
+    columns: Vec<f64>,
     /// `dls(M)`, `cols × rows` of the matrix given to [`Dls::compute`] (the step applies the
     /// factor instead; the explicit form is for the tests).
     #[cfg(test)]
@@ -147,12 +149,25 @@ impl Dls {
         self.wide = wide;
         let k = if wide { r } else { c };
         self.gram.reset(k, k);
+        if !wide {
+            // Column pairs of M become contiguous dot products (same sums, same order).
+            self.columns.clear();
+            self.columns.resize(r * c, 0.0);
+            for (l, row) in m.data.chunks_exact(c).enumerate() {
+                for (j, &v) in row.iter().enumerate() {
+                    self.columns[j * r + l] = v;
+                }
+            }
+        }
         for i in 0..k {
             for j in 0..=i {
                 let g = if wide {
                     dot(m.row(i), m.row(j))
                 } else {
-                    (0..r).map(|l| m.at(l, i) * m.at(l, j)).sum()
+                    dot(
+                        &self.columns[i * r..(i + 1) * r],
+                        &self.columns[j * r..(j + 1) * r],
+                    )
                 };
                 self.gram.set(i, j, g);
                 self.gram.set(j, i, g);
