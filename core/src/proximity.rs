@@ -93,6 +93,7 @@ pub fn link_obstacle_proximity(
     out: &mut Vec<Proximity>,
 ) {
     out.clear();
+    let mut hoisted = [(Isometry3::identity(), None); HOISTED_SHAPES];
     for (link_index, link) in model.links.iter().enumerate() {
         let (Some(bound), Some(link_pose)) =
             (link.bounding_sphere, data.link_poses.get(link_index))
@@ -100,19 +101,37 @@ pub fn link_obstacle_proximity(
             continue;
         };
         let link_center = link_pose * bound.center;
+        // The world pose and rounded core of the link's first shapes, once per link rather
+        // than once per obstacle, when the first obstacle gets past the bounding spheres (a
+        // link of more shapes makes the rest per obstacle).
+        let mut hoisted_ready = false;
         for (obstacle_index, obstacle) in obstacles.iter().enumerate() {
             let (obstacle_center, obstacle_radius) = bounding_sphere(obstacle);
             let gap = (obstacle_center - link_center).norm() - obstacle_radius - bound.radius;
             if gap >= influence_distance {
                 continue;
             }
+            if !hoisted_ready {
+                for (slot, shape) in hoisted.iter_mut().zip(&link.shapes) {
+                    let shape_pose = link_pose * shape.pose;
+                    *slot = (shape_pose, link_core(shape.shape.as_ref(), &shape_pose));
+                }
+                hoisted_ready = true;
+            }
             let obstacle_pose = obstacle.shape_pose();
             let mut best: Option<Pair> = None;
-            for shape in &link.shapes {
-                let shape_pose = link_pose * shape.pose;
-                let pair = narrow_phase(
+            for (s, shape) in link.shapes.iter().enumerate() {
+                let (shape_pose, core) = match hoisted.get(s) {
+                    Some(&slot) => slot,
+                    None => {
+                        let shape_pose = link_pose * shape.pose;
+                        (shape_pose, link_core(shape.shape.as_ref(), &shape_pose))
+                    }
+                };
+                let pair = narrow_phase_with_core(
                     shape.shape.as_ref(),
                     &shape_pose,
+                    core,
                     obstacle,
                     &obstacle_pose,
                     influence_distance,
@@ -182,6 +201,9 @@ pub fn link_obstacle_proximity_checked(
     link_obstacle_proximity(model, data, obstacles, influence_distance, out);
     Ok(())
 }
+
+/// Shapes per link whose world pose and core are computed once per link.
+const HOISTED_SHAPES: usize = 4;
 
 /// Below this length (m) a direction is taken as undefined.
 const DEGENERATE: f64 = 1e-12;
@@ -253,6 +275,7 @@ fn obstacle_core(shape: &ObstacleShape, pose: &Isometry3<f64>) -> Option<Rounded
 /// a point is an exact projection and for a segment against a polytope converges exactly,
 /// where the rounded shape itself would leave GJK at its tolerance. Other pairs go to parry
 /// as they are.
+#[cfg(test)]
 fn narrow_phase(
     link_shape: &dyn Shape,
     shape_pose: &Isometry3<f64>,
@@ -261,6 +284,26 @@ fn narrow_phase(
     prediction: f64,
 ) -> Option<Pair> {
     let link = link_core(link_shape, shape_pose);
+    narrow_phase_with_core(
+        link_shape,
+        shape_pose,
+        link,
+        obstacle,
+        obstacle_pose,
+        prediction,
+    )
+}
+
+/// `narrow_phase` (the behaviour described there) with the link shape's rounded core
+/// (`link_core`) already computed.
+fn narrow_phase_with_core(
+    link_shape: &dyn Shape,
+    shape_pose: &Isometry3<f64>,
+    link: Option<Rounded>,
+    obstacle: &Obstacle,
+    obstacle_pose: &Isometry3<f64>,
+    prediction: f64,
+) -> Option<Pair> {
     let other = obstacle_core(&obstacle.shape, obstacle_pose);
     match (link, other) {
         (Some(link), Some(other)) => Some(rounded_pair(&link, &other)),
