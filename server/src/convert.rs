@@ -147,7 +147,7 @@ pub fn obstacle_from_proto(index: usize, msg: &pb::Obstacle) -> Result<Obstacle>
         },
         Some(Shape::Convex(c)) => {
             let field = format!("{prefix}.convex.points");
-            if c.points.len() % 3 != 0 {
+            if !c.points.len().is_multiple_of(3) {
                 return Err(Error::invalid(
                     field,
                     format!(
@@ -490,7 +490,7 @@ pub fn dmp_params_to_proto(params: &DmpParams) -> pb::DmpParams {
 
 /// Flattened [x0, y0, z0, x1, ...] points.
 fn points(field: &str, values: &[f64]) -> Result<Vec<Point3<f64>>> {
-    if values.len() % 3 != 0 {
+    if !values.len().is_multiple_of(3) {
         return Err(Error::invalid(
             field,
             format!(
