@@ -107,7 +107,7 @@ async fn client(index: usize, address: String, until: Instant) -> (u64, u64) {
     let mut request = common::request();
     request.obstacles = common::obstacles(1 + index % 16);
     let (mut calls, mut errors) = (0u64, 0u64);
-    if index % 2 == 0 {
+    if index.is_multiple_of(2) {
         while Instant::now() < until {
             match client.compute_joint_velocities(request.clone()).await {
                 Ok(answer) if answer.get_ref().qdot.len() == 7 => {}

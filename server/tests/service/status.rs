@@ -478,14 +478,14 @@ async fn random_bad_requests_never_give_internal() {
                 }
             })
             .collect();
-        if rng.next() % 2 == 0 {
+        if rng.next().is_multiple_of(2) {
             request.task = Some(pb::Task {
                 kind: Some(pb::task::Kind::Goal(pb::GoalPosition {
                     position: rng.values(5),
                 })),
             });
         }
-        if rng.next() % 2 == 0 {
+        if rng.next().is_multiple_of(2) {
             request.params = Some(pb::Params {
                 influence_distance: Some(rng.value()),
                 damping: Some(rng.value()),
