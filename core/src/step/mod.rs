@@ -50,7 +50,10 @@ pub struct Params {
     /// `p0`, m: obstacles farther than this from a link do not act on it. Default 0.2 (the
     /// report's setting).
     pub influence_distance: f64,
-    /// `eta` of eq. 20: strength of the link repulsive potential, m^4/s. Default 0.001.
+    /// `eta` of eq. 20: strength of the link repulsive potential, m^4/s. Default 2e-5:
+    /// the repulsion ramps from 1 cm/s at 0.1 m to its bound at about 3 cm (with 1e-3 it sits
+    /// at the bound over most of the influence distance and drives the arm into its joint
+    /// limits; measured in the random scenarios of the Python experiments).
     pub link_gain: f64,
     /// `gamma_L` of eq. 21: rate that turns the potential gradient into a velocity. Default 1.0.
     pub link_rate: f64,
@@ -83,7 +86,7 @@ impl Default for Params {
     fn default() -> Self {
         Self {
             influence_distance: 0.2,
-            link_gain: 0.001,
+            link_gain: 2e-5,
             link_rate: 1.0,
             max_repulsion_speed: 0.5,
             critical_distance: 0.02,

@@ -109,14 +109,17 @@ async fn a_rollout_past_the_deadline_is_deadline_exceeded() {
                 times,
                 positions: positions.iter().flat_map(|p| [p.x, p.y, p.z]).collect(),
             }],
-            params: None,
+            params: Some(pb::DmpParams {
+                n_basis: 1000,
+                ..Default::default()
+            }),
         })
         .await
         .unwrap()
         .into_inner()
         .dmp;
-    // 99 999 steps (the default limit) with 50 bases take seconds in a debug build, some
-    // 100 ms in a release one: the 1 s deadline must cut it in the first case. The server
+    // 99 999 steps with 1000 basis functions cost seconds even in an optimised build, so a
+    // 200 ms deadline always cuts the call, on a slow machine or a fast one. The server
     // answers at 90 % of the deadline, so that its answer beats the client's own timer.
     let mut request = tonic::Request::new(pb::RolloutDmpRequest {
         dmp: fitted,
@@ -126,17 +129,18 @@ async fn a_rollout_past_the_deadline_is_deadline_exceeded() {
         dt: 0.000_01,
         steps: 99_999,
     });
-    request.set_timeout(std::time::Duration::from_secs(1));
+    request.set_timeout(std::time::Duration::from_millis(200));
     let started = std::time::Instant::now();
-    match client.rollout_dmp(request).await {
-        Err(status) => assert_eq!(status.code(), tonic::Code::DeadlineExceeded, "{status:?}"),
-        Ok(_) => {
-            // A fast (optimised) build may finish in time; it must then have.
-            if cfg!(debug_assertions) {
-                panic!("a debug build cannot finish in time");
-            }
-            assert!(started.elapsed() < std::time::Duration::from_secs(1));
-        }
-    }
+    let status = client
+        .rollout_dmp(request)
+        .await
+        .expect_err("a rollout of seconds cannot finish within 200 ms");
+    assert_eq!(status.code(), tonic::Code::DeadlineExceeded, "{status:?}");
+    // Answered at the deadline, not after the whole rollout.
+    assert!(
+        started.elapsed() < std::time::Duration::from_secs(2),
+        "{:?}",
+        started.elapsed()
+    );
     server.stop().await;
 }

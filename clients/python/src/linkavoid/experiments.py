@@ -48,10 +48,10 @@ __all__ = [
     "report_runs",
 ]
 
-# The report's "field on": influence distance 0.2 m. eta = 2e-5 m^4/s instead of the core's
-# default 1e-3: with 1e-3 every link within 0.1 m is pushed away at the full 0.5 m/s, the null
-# space motion drives the arm into its joint limits and most random runs stall short of the
-# target (measured: 4 of 12 reached, against 12 of 12 with 2e-5, both without a collision).
+# The report's "field on": influence distance 0.2 m, with the core's default eta = 2e-5 m^4/s.
+# With eta = 1e-3 every link within 0.1 m is pushed away at the full 0.5 m/s, the null space
+# motion drives the arm into its joint limits and most random runs stall short of the target
+# (measured: 4 of 12 reached, against 12 of 12 with 2e-5, both without a collision).
 FIELD_ON = Params(influence_distance=0.2, link_gain=2e-5)
 CONTROLLERS = ("pseudo-inverse", "end-effector field", "link avoidance", "DMP + link avoidance")
 

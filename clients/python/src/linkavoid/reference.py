@@ -61,7 +61,7 @@ Array = npt.NDArray[np.float64]
 # docs/step.md section 0: the defaults and the fixed constants.
 DEFAULT_PARAMS = Params(
     influence_distance=0.2,
-    link_gain=0.001,
+    link_gain=2e-5,
     link_rate=1.0,
     max_repulsion_speed=0.5,
     critical_distance=0.02,
