@@ -103,38 +103,29 @@ class Box(_Posed):
         return f"Box(center={self.center.tolist()}, half_extents={self.half_extents.tolist()})"
 
 
-class Capsule(_Posed):
+class _AxialShape(_Posed):
+    """A shape round about its frame's z axis, `2 * half_length` long, of `radius`."""
+
+    def __init__(
+        self,
+        center: ArrayLike,
+        half_length: float,
+        radius: float,
+        *,
+        orientation: ArrayLike | None = None,
+        velocity: ArrayLike | None = None,
+    ) -> None:
+        self._init_pose(center, orientation, velocity)
+        self.half_length = float(half_length)
+        self.radius = float(radius)
+
+
+class Capsule(_AxialShape):
     """A capsule along its frame's z axis: a segment of `2 * half_length` swept by `radius`."""
 
-    def __init__(
-        self,
-        center: ArrayLike,
-        half_length: float,
-        radius: float,
-        *,
-        orientation: ArrayLike | None = None,
-        velocity: ArrayLike | None = None,
-    ) -> None:
-        self._init_pose(center, orientation, velocity)
-        self.half_length = float(half_length)
-        self.radius = float(radius)
 
-
-class Cylinder(_Posed):
+class Cylinder(_AxialShape):
     """A cylinder along its frame's z axis, `2 * half_length` high."""
-
-    def __init__(
-        self,
-        center: ArrayLike,
-        half_length: float,
-        radius: float,
-        *,
-        orientation: ArrayLike | None = None,
-        velocity: ArrayLike | None = None,
-    ) -> None:
-        self._init_pose(center, orientation, velocity)
-        self.half_length = float(half_length)
-        self.radius = float(radius)
 
 
 class ConvexHull(_Posed):
