@@ -26,7 +26,7 @@ pub use robots::IIWA14_URDF;
 pub use urdf::UrdfOptions;
 pub mod step;
 pub use step::{
-    step, ActivePoint, AvoidanceMode, Params, Status, StepData, StepInput, StepOutput, Task,
+    step, ActivePoint, AvoidanceMode, Params, StepData, StepInput, StepOutput, StepStatus, Task,
 };
 
 // The README's Rust example is compiled and run as a doctest.

@@ -77,7 +77,7 @@ fn run(
         };
         let out = step(model, &mut data, &input).unwrap();
         max_residual = max_residual.max(out.task_residual);
-        suspended += usize::from(out.status == linkavoid::Status::TaskSuspended);
+        suspended += usize::from(out.status == linkavoid::StepStatus::TaskSuspended);
         // The true distance, whatever the controller was told.
         model.forward_kinematics(&q, &mut data.kinematics).unwrap();
         link_obstacle_proximity(model, &data.kinematics, obstacles, 1.0, &mut pairs);

@@ -8,8 +8,8 @@
 mod step_support;
 
 use linkavoid::{
-    step, AvoidanceMode, Obstacle, ObstacleShape, Params, RobotModel, Status, StepData, StepInput,
-    StepOutput, Task,
+    step, AvoidanceMode, Obstacle, ObstacleShape, Params, RobotModel, StepData, StepInput,
+    StepOutput, StepStatus, Task,
 };
 use nalgebra::{DMatrix, DVector, Isometry3, Matrix3xX, Point3, UnitQuaternion, Vector3};
 use std::cell::{Cell, RefCell};
@@ -204,7 +204,7 @@ fn exact(out: &StepOutput) -> bool {
         && out.avoidance_damping == 0.0
         && out.velocity_scale == 1.0
         && !out.position_limited
-        && out.status != Status::Stuck
+        && out.status != StepStatus::Stuck
 }
 
 fn check(condition: bool, message: String) -> Result<(), TestCaseError> {
@@ -265,7 +265,10 @@ fn with_no_obstacle_in_range_the_task_is_tracked() {
             // Far away: 3 m from the base.
             world.obstacles = vec![Obstacle::sphere(Point3::new(3.0, 0.0, 0.0), 0.2)];
             let out = run(&model, data, &world);
-            check(out.status == Status::Tracking, format!("{:?}", out.status))?;
+            check(
+                out.status == StepStatus::Tracking,
+                format!("{:?}", out.status),
+            )?;
             check(out.active_points.is_empty(), "active points".into())?;
             let xdot = DVector::from_column_slice(out.end_effector_velocity.as_slice());
             let residual =
@@ -316,7 +319,7 @@ fn where_the_null_space_has_room_the_task_is_kept_and_points_escape() {
             // exact solve.
             world.params.singular_value_threshold = 0.002;
             let out = run(&model, data, &world);
-            if !exact(&out) || out.active_points.is_empty() || out.status != Status::Avoiding {
+            if !exact(&out) || out.active_points.is_empty() || out.status != StepStatus::Avoiding {
                 return Ok(());
             }
             checked.set(checked.get() + 1);
@@ -369,7 +372,7 @@ fn eq_25_and_eq_26_agree_with_step_where_the_pseudo_inverses_are_exact() {
                 goal => goal,
             };
             let out = run(&model, data, &world);
-            if !exact(&out) || out.status != Status::Avoiding {
+            if !exact(&out) || out.status != StepStatus::Avoiding {
                 return Ok(());
             }
             checked.set(checked.get() + 1);
@@ -425,7 +428,8 @@ fn below_the_critical_distance_the_escape_outranks_the_task() {
     let model = step_support::iiwa();
     let data = RefCell::new(StepData::new(&model));
     let checked = Cell::new(0u32);
-    runner(5)
+    // More cases than the others: the checked ones (undamped, untouched by the layer) are rarer.
+    runner_with(5, 3 * CASES)
         .run(&case(0.1, 0.9, 1..2, 0..8), |case| {
             let mut data = data.borrow_mut();
             let data = &mut *data;
@@ -435,16 +439,24 @@ fn below_the_critical_distance_the_escape_outranks_the_task() {
             world.params.singular_value_threshold = 0.002;
             world.params.max_end_effector_speed = 0.1;
             let out = run(&model, data, &world);
-            let critical = out
+            // The hand-over band is [p_c, 2 p_c] (docs/step.md, section 6).
+            let band = 2.0 * world.params.critical_distance;
+            let in_band = out
                 .active_points
                 .iter()
-                .any(|p| p.proximity.distance < world.params.critical_distance);
+                .any(|p| p.proximity.distance < band);
             check(
-                critical == (out.status == Status::TaskSuspended) || out.status == Status::Stuck,
-                format!("status {:?} with critical = {critical}", out.status),
+                in_band == (out.status == StepStatus::TaskSuspended)
+                    || matches!(out.status, StepStatus::Stuck | StepStatus::Infeasible),
+                format!(
+                    "status {:?} with a pair in the band = {in_band}",
+                    out.status
+                ),
             )?;
-            if out.status != Status::TaskSuspended
+            if out.status != StepStatus::TaskSuspended
+                || out.escape_weight != 1.0
                 || out.avoidance_damping != 0.0
+                || out.safety_active
                 || out.velocity_scale != 1.0
                 || out.position_limited
             {
@@ -452,8 +464,18 @@ fn below_the_critical_distance_the_escape_outranks_the_task() {
             }
             checked.set(checked.get() + 1);
             let qdot = DVector::from_column_slice(&out.qdot);
+            // Each link's closest pair within the band escapes at the speed asked, whatever
+            // the task wants.
             for p in &out.active_points {
                 let pr = &p.proximity;
+                let closest_of_link = out
+                    .active_points
+                    .iter()
+                    .filter(|o| o.proximity.link == pr.link)
+                    .all(|o| o.proximity.distance >= pr.distance);
+                if pr.distance >= band || !closest_of_link {
+                    continue;
+                }
                 let v = jacobian_at(&model, data, pr.link, &pr.point_on_link) * &qdot;
                 let along = v.dot(&DVector::from_column_slice(pr.normal.as_slice()));
                 let asked = p.desired_velocity.dot(&pr.normal);
@@ -525,9 +547,12 @@ fn a_step_that_cannot_move_says_so_and_nothing_is_latched() {
     let mut data = StepData::new(&model);
     let q = step_support::HOME;
     let task = Task::Velocity(Vector3::new(0.1, 0.0, 0.0));
-    // A margin far wider than any range: every joint is slowed to < 1% of its motion.
+    // A margin far wider than any range: every joint is slowed to < 1% of its motion. (The
+    // report's path, where the slowing is a factor on each joint; with the safety layer the
+    // margin makes a bound instead, tested in step_safety.)
     let blocked = Params {
         position_limit_margin: 1000.0,
+        safety_layer: false,
         ..Params::default()
     };
     let stuck = step(
@@ -541,7 +566,7 @@ fn a_step_that_cannot_move_says_so_and_nothing_is_latched() {
         },
     )
     .unwrap();
-    assert_eq!(stuck.status, Status::Stuck);
+    assert_eq!(stuck.status, StepStatus::Stuck);
     assert!(stuck.position_limited);
     assert!(stuck.qdot.iter().all(|v| v.is_finite()));
     let free = Params::default();
@@ -556,7 +581,7 @@ fn a_step_that_cannot_move_says_so_and_nothing_is_latched() {
         },
     )
     .unwrap();
-    assert_eq!(next.status, Status::Tracking);
+    assert_eq!(next.status, StepStatus::Tracking);
     assert!(next.task_residual < 1e-9, "residual {}", next.task_residual);
 }
 
@@ -623,7 +648,7 @@ fn extreme_but_finite_input_gives_finite_output() {
                 out.end_effector_velocity.iter().all(|v| v.is_finite()),
                 "{out:?}"
             );
-            if out.status == Status::Stuck && !out.qdot.iter().all(|v| *v == 0.0) {
+            if out.status == StepStatus::Stuck && !out.qdot.iter().all(|v| *v == 0.0) {
                 // Stuck from the limits is allowed a finite command; from overflow it is zero.
                 assert!(out.position_limited || out.velocity_scale < 1.0, "{out:?}");
             }

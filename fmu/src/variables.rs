@@ -183,13 +183,14 @@ pub const UNITS: &[(&str, [i32; 4])] = &[
     ("1/s", [0, 0, -1, 0]),
 ];
 
-/// The status output's codes, in [`linkavoid::Status`] order.
-pub fn status_code(status: linkavoid::Status) -> i32 {
+/// The status output's codes, in [`linkavoid::StepStatus`] order.
+pub fn status_code(status: linkavoid::StepStatus) -> i32 {
     match status {
-        linkavoid::Status::Tracking => 0,
-        linkavoid::Status::Avoiding => 1,
-        linkavoid::Status::TaskSuspended => 2,
-        linkavoid::Status::Stuck => 3,
+        linkavoid::StepStatus::Tracking => 0,
+        linkavoid::StepStatus::Avoiding => 1,
+        linkavoid::StepStatus::TaskSuspended => 2,
+        linkavoid::StepStatus::Stuck => 3,
+        linkavoid::StepStatus::Infeasible => 4,
     }
 }
 

@@ -10,7 +10,7 @@
 use linkavoid::dmp::{Coupling, Demonstration, Dmp, DmpParams, Movement, Rollout};
 use linkavoid::{
     ActivePoint, AvoidanceMode, Error, JointKind, Obstacle, ObstacleShape, Params, Proximity,
-    RobotModel, Status, StepOutput, Task,
+    RobotModel, StepOutput, StepStatus, Task,
 };
 use linkavoid_proto::v1 as pb;
 use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
@@ -208,7 +208,7 @@ pub fn params_from_proto(msg: Option<&pb::Params>, defaults: &Params) -> Result<
     let Some(msg) = msg else {
         return Ok(params);
     };
-    let overrides: [(&str, Option<f64>, &mut f64); 12] = [
+    let overrides: [(&str, Option<f64>, &mut f64); 14] = [
         (
             "influence_distance",
             msg.influence_distance,
@@ -257,11 +257,20 @@ pub fn params_from_proto(msg: Option<&pb::Params>, defaults: &Params) -> Result<
             msg.position_limit_margin,
             &mut params.position_limit_margin,
         ),
+        ("damper_gain", msg.damper_gain, &mut params.damper_gain),
+        (
+            "stopping_distance",
+            msg.stopping_distance,
+            &mut params.stopping_distance,
+        ),
     ];
     for (name, value, slot) in overrides {
         if let Some(value) = value {
             *slot = finite(("params", name), value)?;
         }
+    }
+    if let Some(on) = msg.safety_layer {
+        params.safety_layer = on;
     }
     params.mode = match pb::AvoidanceMode::try_from(msg.mode) {
         Ok(pb::AvoidanceMode::Unspecified) => defaults.mode,
@@ -300,6 +309,9 @@ pub fn params_to_proto(params: &Params) -> pb::Params {
         } as i32,
         velocity_limit_fraction: Some(params.velocity_limit_fraction),
         position_limit_margin: Some(params.position_limit_margin),
+        safety_layer: Some(params.safety_layer),
+        damper_gain: Some(params.damper_gain),
+        stopping_distance: Some(params.stopping_distance),
     }
 }
 
@@ -314,12 +326,13 @@ pub fn joint_positions(robot: &str, model: &RobotModel, q: &[f64]) -> Result<()>
     all_finite("q", q)
 }
 
-fn status_to_proto(status: Status) -> pb::StepStatus {
+fn status_to_proto(status: StepStatus) -> pb::StepStatus {
     match status {
-        Status::Tracking => pb::StepStatus::Tracking,
-        Status::Avoiding => pb::StepStatus::Avoiding,
-        Status::TaskSuspended => pb::StepStatus::TaskSuspended,
-        Status::Stuck => pb::StepStatus::Stuck,
+        StepStatus::Tracking => pb::StepStatus::Tracking,
+        StepStatus::Avoiding => pb::StepStatus::Avoiding,
+        StepStatus::TaskSuspended => pb::StepStatus::TaskSuspended,
+        StepStatus::Stuck => pb::StepStatus::Stuck,
+        StepStatus::Infeasible => pb::StepStatus::Infeasible,
     }
 }
 
@@ -370,6 +383,9 @@ pub fn step_output_to_proto(
         position_limited: out.position_limited,
         task_damping: out.task_damping,
         avoidance_damping: out.avoidance_damping,
+        escape_weight: out.escape_weight,
+        safety_active: out.safety_active,
+        constraint_violation: out.constraint_violation,
     }
 }
 

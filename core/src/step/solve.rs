@@ -1,5 +1,7 @@
 //! The solve of eq. 26 and its priority swap (`docs/step.md`, section 6).
 
+use nalgebra::DMatrix;
+
 use super::pinv::{dot, Dls, Mat};
 
 /// Scratch of the solve, reused across steps.
@@ -13,8 +15,13 @@ pub(crate) struct SolveScratch {
     pub b: Vec<f64>,
     /// The joint-limit push `e_lim`, n.
     pub e_lim: Vec<f64>,
-    /// The result, n.
+    /// The result of eq. 26, n.
     pub qdot: Vec<f64>,
+    /// The escape stack of the priority swap `E` (k×n) and its targets `t` (k).
+    pub escape: Mat,
+    pub escape_target: Vec<f64>,
+    /// The result of the priority swap, n.
+    pub qdot_escape: Vec<f64>,
     task: Dls,
     avoidance: Dls,
     product: Mat,
@@ -30,43 +37,14 @@ pub(crate) struct Damping {
     pub avoidance: f64,
 }
 
-/// Solves for `qdot` (into `s.qdot`) from `s.je`, `s.a`, `s.b`, `s.e_lim` and `xdot_e`.
-///
-/// Normal case (eq. 26): `qdot = Je+ xdot_e + N e_lim + dls(A N) (b - A qdot_1)`.
-/// Swapped (`critical`): `qdot = A+ b + N_A e_lim + dls(J_e N_A) (xdot_e - J_e qdot_1)`.
-pub(crate) fn solve(
-    s: &mut SolveScratch,
-    xdot_e: &[f64; 3],
-    critical: bool,
-    lambda_max: f64,
-    eps: f64,
-) -> Damping {
+/// Eq. 26 with the limit push: `qdot = Je+ xdot_e + N e_lim + dls(A N) (b - A qdot_1)` into
+/// `s.qdot`, from `s.je`, `s.a`, `s.b`, `s.e_lim` and `xdot_e` (section 6, normal case).
+pub(crate) fn solve(s: &mut SolveScratch, xdot_e: &[f64; 3], lambda_max: f64, eps: f64) -> Damping {
     let n = s.je.cols;
     s.qdot.clear();
     s.qdot.resize(n, 0.0);
     let m = s.a.rows;
-    if critical && m > 0 {
-        let lambda_a = s.avoidance.factor(&s.a, lambda_max, eps);
-        // qdot_1 = A+ (b - A e_lim) + e_lim
-        s.tmp_r.clear();
-        s.tmp_r
-            .extend((0..m).map(|i| s.b[i] - dot(s.a.row(i), &s.e_lim)));
-        s.qdot.copy_from_slice(&s.e_lim);
-        s.avoidance.apply(&s.a, &s.tmp_r, &mut s.qdot);
-        // M = J_e N_A = J_e (I - A+ A)
-        s.avoidance
-            .null_space_left(&s.je, &s.a, &mut s.projected, &mut s.product);
-        // c = xdot_e - J_e qdot_1
-        s.rhs.clear();
-        s.rhs
-            .extend((0..3).map(|i| xdot_e[i] - dot(s.je.row(i), &s.qdot)));
-        let lambda_e = s.task.factor(&s.projected, lambda_max, eps);
-        s.task.apply(&s.projected, &s.rhs, &mut s.qdot);
-        Damping {
-            task: lambda_e,
-            avoidance: lambda_a,
-        }
-    } else {
+    {
         // qdot_1 = Je+ xdot_e + N e_lim = e_lim + Je+ (xdot_e - J_e e_lim), applied with the
         // factor of J_e J_e^T + lambda^2 I: Je+ is never formed.
         let lambda_e = s.task.factor(&s.je, lambda_max, eps);
@@ -106,5 +84,85 @@ pub(crate) fn solve(
             task: lambda_e,
             avoidance: lambda_a,
         }
+    }
+}
+
+/// Singular values below this fraction of the largest are numerically zero: the escape
+/// stack's rank is the count of the others.
+const RANK_TOLERANCE: f64 = 1e-12;
+
+/// The priority swap (section 6) into `s.qdot_escape`: the escape stack `E` first, the task in
+/// its null space,
+///
+/// ```text
+/// qdot_1 = E# t + N_E e_lim,   qdot = qdot_1 + dls(J_e N_E) (xdot_e - J_e qdot_1)
+/// ```
+///
+/// with `E = sum_i sigma_i u_i v_i^T` (SVD, rank-revealing), `E# = sum_i f_i v_i u_i^T`,
+/// `N_E = I - sum_i g_i v_i v_i^T`, `f_i = sigma_i / (sigma_i^2 + lambda_i^2)`,
+/// `g_i = sigma_i^2 / (sigma_i^2 + lambda_i^2)` and `lambda_i` the damping schedule of
+/// section 5 applied to each `sigma_i` on its own. Every singular direction with
+/// `sigma_i >= eps` is undamped and `N_E` projects it out exactly, so `E dls(J_e N_E) = 0`
+/// there: no task term reduces a well-conditioned escape. Weaker directions are damped
+/// smoothly (no switch as a row fades in). Returns the dampings (the avoidance one is the
+/// largest `lambda_i`).
+pub(crate) fn escape_first(
+    s: &mut SolveScratch,
+    xdot_e: &[f64; 3],
+    lambda_max: f64,
+    eps: f64,
+) -> Damping {
+    let n = s.je.cols;
+    let k = s.escape.rows;
+    let e = DMatrix::from_row_slice(k, n, &s.escape.data);
+    let svd = e.svd(true, true);
+    let (Some(u), Some(v_t)) = (svd.u, svd.v_t) else {
+        // Only non-finite input makes the decomposition fail: the step turns NaN into Stuck.
+        s.qdot_escape.clear();
+        s.qdot_escape.resize(n, f64::NAN);
+        return Damping {
+            task: f64::NAN,
+            avoidance: f64::NAN,
+        };
+    };
+    let sigma_max = svd.singular_values.iter().fold(0.0_f64, |a, &b| a.max(b));
+    s.qdot_escape.clear();
+    s.qdot_escape.extend_from_slice(&s.e_lim);
+    // M = J_e N_E, built as J_e - sum_i g_i (J_e v_i) v_i^T.
+    s.projected.copy_from(&s.je);
+    let mut lambda_escape: f64 = 0.0;
+    for (i, &sigma) in svd.singular_values.iter().enumerate() {
+        if sigma.is_nan() || sigma <= RANK_TOLERANCE * sigma_max {
+            continue;
+        }
+        let lambda2 = if sigma < eps {
+            (1.0 - (sigma / eps).powi(2)) * lambda_max * lambda_max
+        } else {
+            0.0
+        };
+        lambda_escape = lambda_escape.max(lambda2.sqrt());
+        let f = sigma / (sigma * sigma + lambda2);
+        let g = sigma * sigma / (sigma * sigma + lambda2);
+        let v: Vec<f64> = v_t.row(i).iter().copied().collect();
+        let ut: f64 = (0..k).map(|r| u[(r, i)] * s.escape_target[r]).sum();
+        let ve = dot(&v, &s.e_lim);
+        for (q, &vj) in s.qdot_escape.iter_mut().zip(&v) {
+            *q += (f * ut - g * ve) * vj;
+        }
+        for r in 0..s.projected.rows {
+            let jv = dot(s.je.row(r), &v);
+            for (m, &vj) in s.projected.row_mut(r).iter_mut().zip(&v) {
+                *m -= g * jv * vj;
+            }
+        }
+    }
+    s.rhs.clear();
+    s.rhs
+        .extend((0..s.je.rows).map(|i| xdot_e[i] - dot(s.je.row(i), &s.qdot_escape)));
+    let lambda_task = s.task.factor(&s.projected, lambda_max, eps);
+    s.task.apply(&s.projected, &s.rhs, &mut s.qdot_escape);
+    Damping {
+        task: lambda_task,
+        avoidance: lambda_escape,
     }
 }

@@ -138,10 +138,11 @@ async fn unary_answer_is_the_cores_step_bit_for_bit() {
         );
         assert_eq!(answer.position_limited, expected.position_limited);
         let status = match expected.status {
-            linkavoid::Status::Tracking => pb::StepStatus::Tracking,
-            linkavoid::Status::Avoiding => pb::StepStatus::Avoiding,
-            linkavoid::Status::TaskSuspended => pb::StepStatus::TaskSuspended,
-            linkavoid::Status::Stuck => pb::StepStatus::Stuck,
+            linkavoid::StepStatus::Tracking => pb::StepStatus::Tracking,
+            linkavoid::StepStatus::Avoiding => pb::StepStatus::Avoiding,
+            linkavoid::StepStatus::TaskSuspended => pb::StepStatus::TaskSuspended,
+            linkavoid::StepStatus::Stuck => pb::StepStatus::Stuck,
+            linkavoid::StepStatus::Infeasible => pb::StepStatus::Infeasible,
         };
         assert_eq!(answer.status, status as i32);
         statuses.insert(answer.status);

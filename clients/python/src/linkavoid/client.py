@@ -49,7 +49,9 @@ from linkavoid.types import (
 __all__ = ["DEFAULT_TARGET", "Client", "StepSession"]
 
 DEFAULT_TARGET = "127.0.0.1:50051"
-_PARAM_FIELDS = [name for name in Params.__dataclass_fields__ if name != "mode"]
+_PARAM_FIELDS = [
+    name for name in Params.__dataclass_fields__ if name not in ("mode", "safety_layer")
+]
 _JOINT_KINDS = {1: "revolute", 2: "continuous", 3: "prismatic"}
 
 
@@ -92,6 +94,8 @@ def params_to_proto(params: Params | None) -> pb.Params | None:
             setattr(message, name, float(value))
     if params.mode is not None:
         message.mode = params.mode.value
+    if params.safety_layer is not None:
+        message.safety_layer = bool(params.safety_layer)
     return message
 
 
@@ -101,6 +105,7 @@ def params_from_proto(message: pb.Params) -> Params:
         name: getattr(message, name) if message.HasField(name) else None for name in _PARAM_FIELDS
     }
     values["mode"] = AvoidanceMode(message.mode) if message.mode else None
+    values["safety_layer"] = message.safety_layer if message.HasField("safety_layer") else None
     return Params(**values)  # type: ignore[arg-type]
 
 
@@ -166,6 +171,9 @@ def result_from_proto(message: pb.ComputeJointVelocitiesResponse) -> StepResult:
         position_limited=message.position_limited,
         task_damping=message.task_damping,
         avoidance_damping=message.avoidance_damping,
+        escape_weight=message.escape_weight,
+        safety_active=message.safety_active,
+        constraint_violation=message.constraint_violation,
     )
 
 

@@ -73,6 +73,9 @@ DEFAULT_PARAMS = Params(
     mode=AvoidanceMode.ALL_LINKS,
     velocity_limit_fraction=1.0,
     position_limit_margin=0.1,
+    safety_layer=True,
+    damper_gain=0.5,
+    stopping_distance=0.005,
 )
 FADE_FRACTION = 0.5
 LIMIT_PUSH_SPEED = 0.5

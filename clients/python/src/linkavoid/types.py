@@ -164,9 +164,11 @@ class StepStatus(enum.Enum):
     AVOIDING = 2
     """Avoidance active in the null space of the task."""
     TASK_SUSPENDED = 3
-    """A point is closer than the critical distance: its escape outranked the task."""
+    """A link is within twice the critical distance: its escape outranks the task (in part)."""
     STUCK = 4
-    """No safe motion was found; qdot is the best safe command (possibly zero)."""
+    """The limits took (nearly) all the motion; qdot is the best safe command (possibly 0)."""
+    INFEASIBLE = 5
+    """The dampers and joint bounds cannot all hold: qdot is the least-violating command."""
 
 
 @dataclass
@@ -189,6 +191,9 @@ class Params:
     mode: AvoidanceMode | None = None
     velocity_limit_fraction: float | None = None
     position_limit_margin: float | None = None
+    safety_layer: bool | None = None
+    damper_gain: float | None = None
+    stopping_distance: float | None = None
 
     def merged(self, defaults: Params) -> Params:
         """These overrides on top of `defaults` (for a fully set parameter set)."""
@@ -242,6 +247,12 @@ class StepResult:
     position_limited: bool
     task_damping: float
     avoidance_damping: float
+    escape_weight: float = 0.0
+    """The share of the priority swap (escape first) in the command, in [0, 1]."""
+    safety_active: bool = False
+    """True when the safety layer changed the eq. 26 command."""
+    constraint_violation: float = 0.0
+    """The largest velocity-damper violation left, m/s (0 unless INFEASIBLE)."""
 
 
 @dataclass(frozen=True)

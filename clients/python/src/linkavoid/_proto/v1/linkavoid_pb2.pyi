@@ -20,6 +20,7 @@ class StepStatus(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     STEP_STATUS_AVOIDING: _ClassVar[StepStatus]
     STEP_STATUS_TASK_SUSPENDED: _ClassVar[StepStatus]
     STEP_STATUS_STUCK: _ClassVar[StepStatus]
+    STEP_STATUS_INFEASIBLE: _ClassVar[StepStatus]
 
 class JointKind(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     __slots__ = ()
@@ -35,6 +36,7 @@ STEP_STATUS_TRACKING: StepStatus
 STEP_STATUS_AVOIDING: StepStatus
 STEP_STATUS_TASK_SUSPENDED: StepStatus
 STEP_STATUS_STUCK: StepStatus
+STEP_STATUS_INFEASIBLE: StepStatus
 JOINT_KIND_UNSPECIFIED: JointKind
 JOINT_KIND_REVOLUTE: JointKind
 JOINT_KIND_CONTINUOUS: JointKind
@@ -55,7 +57,7 @@ class ComputeJointVelocitiesRequest(_message.Message):
     def __init__(self, robot: _Optional[str] = ..., q: _Optional[_Iterable[float]] = ..., obstacles: _Optional[_Iterable[_Union[Obstacle, _Mapping]]] = ..., task: _Optional[_Union[Task, _Mapping]] = ..., params: _Optional[_Union[Params, _Mapping]] = ...) -> None: ...
 
 class ComputeJointVelocitiesResponse(_message.Message):
-    __slots__ = ("qdot", "status", "min_distance", "active_points", "end_effector_velocity", "task_residual", "velocity_scale", "position_limited", "task_damping", "avoidance_damping")
+    __slots__ = ("qdot", "status", "min_distance", "active_points", "end_effector_velocity", "task_residual", "velocity_scale", "position_limited", "task_damping", "avoidance_damping", "escape_weight", "safety_active", "constraint_violation")
     QDOT_FIELD_NUMBER: _ClassVar[int]
     STATUS_FIELD_NUMBER: _ClassVar[int]
     MIN_DISTANCE_FIELD_NUMBER: _ClassVar[int]
@@ -66,6 +68,9 @@ class ComputeJointVelocitiesResponse(_message.Message):
     POSITION_LIMITED_FIELD_NUMBER: _ClassVar[int]
     TASK_DAMPING_FIELD_NUMBER: _ClassVar[int]
     AVOIDANCE_DAMPING_FIELD_NUMBER: _ClassVar[int]
+    ESCAPE_WEIGHT_FIELD_NUMBER: _ClassVar[int]
+    SAFETY_ACTIVE_FIELD_NUMBER: _ClassVar[int]
+    CONSTRAINT_VIOLATION_FIELD_NUMBER: _ClassVar[int]
     qdot: _containers.RepeatedScalarFieldContainer[float]
     status: StepStatus
     min_distance: Proximity
@@ -76,7 +81,10 @@ class ComputeJointVelocitiesResponse(_message.Message):
     position_limited: bool
     task_damping: float
     avoidance_damping: float
-    def __init__(self, qdot: _Optional[_Iterable[float]] = ..., status: _Optional[_Union[StepStatus, str]] = ..., min_distance: _Optional[_Union[Proximity, _Mapping]] = ..., active_points: _Optional[_Iterable[_Union[ActivePoint, _Mapping]]] = ..., end_effector_velocity: _Optional[_Iterable[float]] = ..., task_residual: _Optional[float] = ..., velocity_scale: _Optional[float] = ..., position_limited: _Optional[bool] = ..., task_damping: _Optional[float] = ..., avoidance_damping: _Optional[float] = ...) -> None: ...
+    escape_weight: float
+    safety_active: bool
+    constraint_violation: float
+    def __init__(self, qdot: _Optional[_Iterable[float]] = ..., status: _Optional[_Union[StepStatus, str]] = ..., min_distance: _Optional[_Union[Proximity, _Mapping]] = ..., active_points: _Optional[_Iterable[_Union[ActivePoint, _Mapping]]] = ..., end_effector_velocity: _Optional[_Iterable[float]] = ..., task_residual: _Optional[float] = ..., velocity_scale: _Optional[float] = ..., position_limited: _Optional[bool] = ..., task_damping: _Optional[float] = ..., avoidance_damping: _Optional[float] = ..., escape_weight: _Optional[float] = ..., safety_active: _Optional[bool] = ..., constraint_violation: _Optional[float] = ...) -> None: ...
 
 class StreamJointVelocitiesRequest(_message.Message):
     __slots__ = ("sequence", "request")
@@ -185,7 +193,7 @@ class GoalPosition(_message.Message):
     def __init__(self, position: _Optional[_Iterable[float]] = ...) -> None: ...
 
 class Params(_message.Message):
-    __slots__ = ("influence_distance", "link_gain", "link_rate", "max_repulsion_speed", "critical_distance", "attractive_gain", "end_effector_repulsive_gain", "max_end_effector_speed", "damping", "singular_value_threshold", "mode", "velocity_limit_fraction", "position_limit_margin")
+    __slots__ = ("influence_distance", "link_gain", "link_rate", "max_repulsion_speed", "critical_distance", "attractive_gain", "end_effector_repulsive_gain", "max_end_effector_speed", "damping", "singular_value_threshold", "mode", "velocity_limit_fraction", "position_limit_margin", "safety_layer", "damper_gain", "stopping_distance")
     INFLUENCE_DISTANCE_FIELD_NUMBER: _ClassVar[int]
     LINK_GAIN_FIELD_NUMBER: _ClassVar[int]
     LINK_RATE_FIELD_NUMBER: _ClassVar[int]
@@ -199,6 +207,9 @@ class Params(_message.Message):
     MODE_FIELD_NUMBER: _ClassVar[int]
     VELOCITY_LIMIT_FRACTION_FIELD_NUMBER: _ClassVar[int]
     POSITION_LIMIT_MARGIN_FIELD_NUMBER: _ClassVar[int]
+    SAFETY_LAYER_FIELD_NUMBER: _ClassVar[int]
+    DAMPER_GAIN_FIELD_NUMBER: _ClassVar[int]
+    STOPPING_DISTANCE_FIELD_NUMBER: _ClassVar[int]
     influence_distance: float
     link_gain: float
     link_rate: float
@@ -212,7 +223,10 @@ class Params(_message.Message):
     mode: AvoidanceMode
     velocity_limit_fraction: float
     position_limit_margin: float
-    def __init__(self, influence_distance: _Optional[float] = ..., link_gain: _Optional[float] = ..., link_rate: _Optional[float] = ..., max_repulsion_speed: _Optional[float] = ..., critical_distance: _Optional[float] = ..., attractive_gain: _Optional[float] = ..., end_effector_repulsive_gain: _Optional[float] = ..., max_end_effector_speed: _Optional[float] = ..., damping: _Optional[float] = ..., singular_value_threshold: _Optional[float] = ..., mode: _Optional[_Union[AvoidanceMode, str]] = ..., velocity_limit_fraction: _Optional[float] = ..., position_limit_margin: _Optional[float] = ...) -> None: ...
+    safety_layer: bool
+    damper_gain: float
+    stopping_distance: float
+    def __init__(self, influence_distance: _Optional[float] = ..., link_gain: _Optional[float] = ..., link_rate: _Optional[float] = ..., max_repulsion_speed: _Optional[float] = ..., critical_distance: _Optional[float] = ..., attractive_gain: _Optional[float] = ..., end_effector_repulsive_gain: _Optional[float] = ..., max_end_effector_speed: _Optional[float] = ..., damping: _Optional[float] = ..., singular_value_threshold: _Optional[float] = ..., mode: _Optional[_Union[AvoidanceMode, str]] = ..., velocity_limit_fraction: _Optional[float] = ..., position_limit_margin: _Optional[float] = ..., safety_layer: _Optional[bool] = ..., damper_gain: _Optional[float] = ..., stopping_distance: _Optional[float] = ...) -> None: ...
 
 class Proximity(_message.Message):
     __slots__ = ("link", "link_name", "obstacle", "distance", "point_on_link", "point_on_obstacle", "normal")

@@ -1,0 +1,150 @@
+//! The tuning of one step (`docs/step.md`, section 0): every field, its default and its rule.
+
+use crate::error::{ensure_non_negative, ensure_positive, Error, Result};
+
+/// Which points of the arm are pushed away from obstacles.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum AvoidanceMode {
+    /// Every (link, obstacle) pair within the influence distance, stacked, each faded in
+    /// smoothly as it enters the influence distance.
+    #[default]
+    AllLinks,
+    /// Only the single closest point of the whole arm, as in the report.
+    ClosestPoint,
+}
+
+/// Tuning of one step. Every field has a documented default ([`Params::default`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Params {
+    /// `p0`, m: obstacles farther than this from a link do not act on it. Default 0.2 (the
+    /// report's setting).
+    pub influence_distance: f64,
+    /// `eta` of eq. 20: strength of the link repulsive potential, m^4/s. Default 2e-5:
+    /// the repulsion ramps from 1 cm/s at 0.1 m to its bound at about 3 cm (with 1e-3 it sits
+    /// at the bound over most of the influence distance and drives the arm into its joint
+    /// limits; measured in the random scenarios of the Python experiments).
+    pub link_gain: f64,
+    /// `gamma_L` of eq. 21: rate that turns the potential gradient into a velocity. Default 1.0.
+    pub link_rate: f64,
+    /// Largest repulsion speed of a link point, m/s: keeps eq. 22 bounded as `p -> 0`.
+    /// Default 0.5.
+    pub max_repulsion_speed: f64,
+    /// `p_c`, m: below this distance the escape of a link outranks the end-effector task
+    /// (blended in over the band `[p_c, 2 p_c]`). Must be below `influence_distance`.
+    /// Default 0.02.
+    pub critical_distance: f64,
+    /// `K_att` of eq. 5-7, 1/s: attraction towards a goal. Default 2.0.
+    pub attractive_gain: f64,
+    /// `K_obst` of eq. 9: end-effector repulsion from obstacles. Default 0.0005.
+    pub end_effector_repulsive_gain: f64,
+    /// Saturation of the end-effector speed produced from a goal, m/s. Default 0.3.
+    pub max_end_effector_speed: f64,
+    /// Largest damping `lambda_max` of the damped least-squares pseudo-inverses. Default 0.05.
+    pub damping: f64,
+    /// Smallest singular value below which damping sets in. Default 0.05.
+    pub singular_value_threshold: f64,
+    /// Which points are avoided.
+    pub mode: AvoidanceMode,
+    /// Fraction of each joint's velocity limit that may be used, in (0, 1]. Default 1.0.
+    pub velocity_limit_fraction: f64,
+    /// Distance to a joint position limit (rad or m) over which the joint is slowed down.
+    /// Default 0.1.
+    pub position_limit_margin: f64,
+    /// The safety layer after the solve (`docs/step.md`, section 8): the smallest change of the
+    /// eq. 26 command that keeps every pair within its velocity damper and every joint within
+    /// its bounds. Default on; off gives the report's eq. 26 with the limits applied as a
+    /// scale afterwards.
+    pub safety_layer: bool,
+    /// `xi`, m/s: the velocity damper's approach speed at the influence distance; a pair at
+    /// distance `p` may approach at most at `xi (p - p_s) / (p0 - p_s)`. Default 0.5.
+    pub damper_gain: f64,
+    /// `p_s`, m: the stopping distance of the velocity damper, below the critical distance;
+    /// closer than this a pair must move apart. Default 0.005.
+    pub stopping_distance: f64,
+}
+
+impl Default for Params {
+    fn default() -> Self {
+        Self {
+            influence_distance: 0.2,
+            link_gain: 2e-5,
+            link_rate: 1.0,
+            max_repulsion_speed: 0.5,
+            critical_distance: 0.02,
+            attractive_gain: 2.0,
+            end_effector_repulsive_gain: 0.0005,
+            max_end_effector_speed: 0.3,
+            damping: 0.05,
+            singular_value_threshold: 0.05,
+            mode: AvoidanceMode::AllLinks,
+            velocity_limit_fraction: 1.0,
+            position_limit_margin: 0.1,
+            safety_layer: true,
+            damper_gain: 0.5,
+            stopping_distance: 0.005,
+        }
+    }
+}
+
+impl Params {
+    /// Checks every field in the order of `docs/step.md`, section 0, naming the first bad one
+    /// as `params.<field>`.
+    ///
+    /// # Errors
+    /// [`crate::Error::InvalidInput`].
+    pub fn validate(&self) -> Result<()> {
+        ensure_positive("params.influence_distance", self.influence_distance)?;
+        ensure_non_negative("params.link_gain", self.link_gain)?;
+        ensure_non_negative("params.link_rate", self.link_rate)?;
+        ensure_positive("params.max_repulsion_speed", self.max_repulsion_speed)?;
+        ensure_non_negative("params.critical_distance", self.critical_distance)?;
+        ensure_below(
+            "params.critical_distance",
+            self.critical_distance,
+            "params.influence_distance",
+            self.influence_distance,
+        )?;
+        ensure_non_negative("params.attractive_gain", self.attractive_gain)?;
+        ensure_non_negative(
+            "params.end_effector_repulsive_gain",
+            self.end_effector_repulsive_gain,
+        )?;
+        ensure_positive("params.max_end_effector_speed", self.max_end_effector_speed)?;
+        ensure_positive("params.damping", self.damping)?;
+        ensure_positive(
+            "params.singular_value_threshold",
+            self.singular_value_threshold,
+        )?;
+        ensure_positive(
+            "params.velocity_limit_fraction",
+            self.velocity_limit_fraction,
+        )?;
+        if self.velocity_limit_fraction > 1.0 {
+            return Err(Error::invalid(
+                "params.velocity_limit_fraction",
+                format!("must be at most 1, got {}", self.velocity_limit_fraction),
+            ));
+        }
+        ensure_positive("params.position_limit_margin", self.position_limit_margin)?;
+        ensure_positive("params.damper_gain", self.damper_gain)?;
+        ensure_non_negative("params.stopping_distance", self.stopping_distance)?;
+        ensure_below(
+            "params.stopping_distance",
+            self.stopping_distance,
+            "params.influence_distance",
+            self.influence_distance,
+        )
+    }
+}
+
+/// `value < limit`, naming both fields otherwise.
+fn ensure_below(field: &str, value: f64, limit_field: &str, limit: f64) -> Result<()> {
+    if value < limit {
+        Ok(())
+    } else {
+        Err(Error::invalid(
+            field,
+            format!("must be below {limit_field} ({limit}), got {value}"),
+        ))
+    }
+}

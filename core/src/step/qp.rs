@@ -1,0 +1,307 @@
+//! The least-distance QP of the safety layer (`docs/step.md`, section 8):
+//!
+//! ```text
+//! minimise  1/2 |x - x0|^2 + 1/2 sum_i r_i s_i^2   subject to   c_i . x + r_i s_i >= d_i
+//! ```
+//!
+//! with one row `c_i` per constraint and a regularisation `r_i >= 0` (0: a hard constraint;
+//! `r_i > 0`: a soft one whose violation costs `1 / r_i` per squared unit). Solved exactly by
+//! the dual active-set method of Goldfarb and Idnani (1983) for an identity Hessian: start at
+//! the unconstrained minimum `x0`, add the most violated constraint, step along the direction
+//! that keeps the active ones tight, and drop an active constraint whose multiplier would turn
+//! negative. Every iterate is dual feasible, so the first primal-feasible one is optimal, and a
+//! violated constraint that no step can reach proves the hard problem infeasible.
+//!
+//! For the few variables of an arm (n joints, at most n hard constraints tight at once) the
+//! active-set system is solved afresh by Cholesky at every iteration: no factor updates to
+//! keep consistent.
+
+/// How a solve ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Outcome {
+    /// The optimum: every constraint holds (soft ones through their slack).
+    Solved,
+    /// The hard constraints admit no `x`: a violated one lies in the span of the active
+    /// ones with no multiplier left to release (or the iteration cap was reached).
+    Infeasible,
+}
+
+/// A violation at or below this (in the constraint's own unit) counts as satisfied.
+pub(crate) const FEASIBILITY_TOLERANCE: f64 = 1e-12;
+
+/// The constraint rows, their bounds and the solver's scratch, reused across steps.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Qp {
+    n: usize,
+    /// Row `i` is `rows[i n .. (i + 1) n]`.
+    rows: Vec<f64>,
+    lower: Vec<f64>,
+    regularisation: Vec<f64>,
+    multipliers: Vec<f64>,
+    active: Vec<usize>,
+    gram: Vec<f64>,
+    coupling: Vec<f64>,
+    direction: Vec<f64>,
+}
+
+impl Qp {
+    /// Clears the rows for a problem in `n` variables.
+    pub fn reset(&mut self, n: usize) {
+        self.n = n;
+        self.rows.clear();
+        self.lower.clear();
+        self.regularisation.clear();
+    }
+
+    /// Adds the hard constraint `row . x >= lower`.
+    pub fn push(&mut self, row: &[f64], lower: f64) {
+        debug_assert_eq!(row.len(), self.n);
+        self.rows.extend_from_slice(row);
+        self.lower.push(lower);
+        self.regularisation.push(0.0);
+    }
+
+    /// Adds the hard bound `sign x_j >= lower` (`sign` is 1 or -1).
+    pub fn push_bound(&mut self, j: usize, sign: f64, lower: f64) {
+        let start = self.rows.len();
+        self.rows.resize(start + self.n, 0.0);
+        self.rows[start + j] = sign;
+        self.lower.push(lower);
+        self.regularisation.push(0.0);
+    }
+
+    /// Number of constraints.
+    pub fn len(&self) -> usize {
+        self.lower.len()
+    }
+
+    /// Row `i`.
+    pub fn row(&self, i: usize) -> &[f64] {
+        &self.rows[i * self.n..(i + 1) * self.n]
+    }
+
+    /// Makes row `i` soft with regularisation `r > 0`.
+    pub fn soften(&mut self, i: usize, r: f64) {
+        self.regularisation[i] = r;
+    }
+
+    /// `lower_i - row_i . x`: how far `x` falls short of row `i` (negative when it holds).
+    pub fn shortfall(&self, i: usize, x: &[f64]) -> f64 {
+        self.lower[i] - dot(self.row(i), x)
+    }
+
+    /// Solves from `x0` into `x`.
+    pub fn solve(&mut self, x0: &[f64], x: &mut Vec<f64>) -> Outcome {
+        let (n, m) = (self.n, self.len());
+        x.clear();
+        x.extend_from_slice(x0);
+        self.multipliers.clear();
+        self.multipliers.resize(m, 0.0);
+        self.active.clear();
+        // Each outer iteration adds one constraint for good; each inner one drops one. Neither
+        // can repeat a working set, so these caps are never reached by exact arithmetic.
+        let max_steps = 4 * (m + n) + 16;
+        let mut steps = 0;
+        loop {
+            let mut entering = None;
+            let mut worst = FEASIBILITY_TOLERANCE;
+            for i in 0..m {
+                if self.active.contains(&i) {
+                    continue;
+                }
+                let shortfall = self.shortfall(i, x);
+                if shortfall > worst {
+                    worst = shortfall;
+                    entering = Some(i);
+                }
+            }
+            let Some(p) = entering else {
+                return Outcome::Solved;
+            };
+            loop {
+                steps += 1;
+                if steps > max_steps {
+                    return Outcome::Infeasible;
+                }
+                let k = self.active.len();
+                // u = -H_AA^-1 H_Ap; z = c_p + C_A^T u: the primal step per unit of lambda_p.
+                self.gram.clear();
+                self.coupling.clear();
+                for (a, &i) in self.active.iter().enumerate() {
+                    for &j in &self.active[..=a] {
+                        self.gram.push(dot(self.row(i), self.row(j)));
+                    }
+                    let diagonal = self.gram.len() - 1;
+                    self.gram[diagonal] += self.regularisation[i];
+                    self.coupling.push(-dot(self.row(i), self.row(p)));
+                }
+                if !cholesky_packed(&mut self.gram, k) {
+                    return Outcome::Infeasible;
+                }
+                solve_packed(&self.gram, k, &mut self.coupling);
+                self.direction.clear();
+                self.direction
+                    .extend_from_slice(&self.rows[p * n..(p + 1) * n]);
+                for (&i, &u) in self.active.iter().zip(&self.coupling) {
+                    let row = &self.rows[i * n..(i + 1) * n];
+                    for (z, &c) in self.direction.iter_mut().zip(row) {
+                        *z += u * c;
+                    }
+                }
+                let row_p = self.row(p);
+                let norm2 = dot(row_p, row_p) + self.regularisation[p];
+                let curvature = dot(row_p, &self.direction) + self.regularisation[p];
+                let shortfall = self.shortfall(p, x) - self.regularisation[p] * self.multipliers[p];
+                let full_step = if curvature > 1e-14 * norm2 {
+                    shortfall / curvature
+                } else {
+                    f64::INFINITY
+                };
+                let mut partial_step = f64::INFINITY;
+                let mut blocking = None;
+                for (a, (&i, &u)) in self.active.iter().zip(&self.coupling).enumerate() {
+                    if u < 0.0 {
+                        let t = self.multipliers[i] / -u;
+                        if t < partial_step {
+                            partial_step = t;
+                            blocking = Some(a);
+                        }
+                    }
+                }
+                let t = full_step.min(partial_step);
+                if !t.is_finite() {
+                    return Outcome::Infeasible;
+                }
+                for (xi, &z) in x.iter_mut().zip(&self.direction) {
+                    *xi += t * z;
+                }
+                for (&i, &u) in self.active.iter().zip(&self.coupling) {
+                    self.multipliers[i] += t * u;
+                }
+                self.multipliers[p] += t;
+                match blocking {
+                    Some(a) if partial_step < full_step => {
+                        let i = self.active.swap_remove(a);
+                        self.multipliers[i] = 0.0;
+                    }
+                    _ => {
+                        self.active.push(p);
+                        break;
+                    }
+                }
+            }
+        }
+    }
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// Index of `(i, j)`, `j <= i`, in a packed lower triangle.
+fn packed(i: usize, j: usize) -> usize {
+    i * (i + 1) / 2 + j
+}
+
+/// Cholesky `L L^T` of a packed lower triangle of size `k`, in place; false if not positive
+/// definite.
+fn cholesky_packed(a: &mut [f64], k: usize) -> bool {
+    for i in 0..k {
+        for j in 0..=i {
+            let mut sum = a[packed(i, j)];
+            for l in 0..j {
+                sum -= a[packed(i, l)] * a[packed(j, l)];
+            }
+            if i == j {
+                if sum.is_nan() || sum <= 0.0 {
+                    return false;
+                }
+                a[packed(i, i)] = sum.sqrt();
+            } else {
+                a[packed(i, j)] = sum / a[packed(j, j)];
+            }
+        }
+    }
+    true
+}
+
+/// Solves `L L^T y = y` in place with the packed factor of [`cholesky_packed`].
+fn solve_packed(l: &[f64], k: usize, y: &mut [f64]) {
+    for i in 0..k {
+        let mut sum = y[i];
+        for j in 0..i {
+            sum -= l[packed(i, j)] * y[j];
+        }
+        y[i] = sum / l[packed(i, i)];
+    }
+    for i in (0..k).rev() {
+        let mut sum = y[i];
+        for j in (i + 1)..k {
+            sum -= l[packed(j, i)] * y[j];
+        }
+        y[i] = sum / l[packed(i, i)];
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unconstrained_optimum_is_x0() {
+        let mut qp = Qp::default();
+        qp.reset(2);
+        qp.push(&[1.0, 0.0], -1.0);
+        let mut x = Vec::new();
+        assert_eq!(qp.solve(&[0.5, 0.5], &mut x), Outcome::Solved);
+        assert_eq!(x, vec![0.5, 0.5]);
+    }
+
+    #[test]
+    fn projection_onto_a_half_plane_and_a_corner() {
+        let mut qp = Qp::default();
+        qp.reset(2);
+        qp.push(&[1.0, 1.0], 2.0);
+        let mut x = Vec::new();
+        assert_eq!(qp.solve(&[0.0, 0.0], &mut x), Outcome::Solved);
+        assert!((x[0] - 1.0).abs() < 1e-15 && (x[1] - 1.0).abs() < 1e-15);
+        // Add x <= 0.5: the corner (0.5, 1.5).
+        qp.push_bound(0, -1.0, -0.5);
+        assert_eq!(qp.solve(&[0.0, 0.0], &mut x), Outcome::Solved);
+        assert!(
+            (x[0] - 0.5).abs() < 1e-15 && (x[1] - 1.5).abs() < 1e-15,
+            "{x:?}"
+        );
+    }
+
+    #[test]
+    fn contradictory_bounds_are_infeasible_and_softening_finds_the_middle() {
+        let mut qp = Qp::default();
+        qp.reset(1);
+        qp.push(&[1.0], 1.0); // x >= 1
+        qp.push(&[-1.0], 1.0); // x <= -1
+        let mut x = Vec::new();
+        assert_eq!(qp.solve(&[0.3], &mut x), Outcome::Infeasible);
+        qp.soften(0, 1e-6);
+        qp.soften(1, 1e-6);
+        assert_eq!(qp.solve(&[0.3], &mut x), Outcome::Solved);
+        assert!(x[0].abs() < 1e-6, "{x:?}");
+    }
+
+    #[test]
+    fn a_dropped_constraint_is_released() {
+        // From (0, 0): first x >= 1 is added; then x + y >= 3 with y <= 1 forces x = 2: the
+        // first constraint ends inactive (its multiplier released).
+        let mut qp = Qp::default();
+        qp.reset(2);
+        qp.push(&[1.0, 0.0], 1.0);
+        qp.push(&[1.0, 1.0], 3.0);
+        qp.push_bound(1, -1.0, -1.0);
+        let mut x = Vec::new();
+        assert_eq!(qp.solve(&[0.0, 0.0], &mut x), Outcome::Solved);
+        assert!(
+            (x[0] - 2.0).abs() < 1e-14 && (x[1] - 1.0).abs() < 1e-14,
+            "{x:?}"
+        );
+    }
+}

@@ -1,0 +1,191 @@
+//! The rows of one step (`docs/step.md`, sections 2 and 4): `J_e`, the normal row of every
+//! pair that can move, the avoidance stack `A, b` of eq. 26 and the escape stack of the
+//! priority swap.
+
+use super::fields;
+use super::pinv::Mat;
+use super::solve::SolveScratch;
+use super::{ActivePoint, AvoidanceMode, Params, StepInput};
+use crate::kinematics::KinematicsData;
+use crate::model::RobotModel;
+use crate::proximity::Proximity;
+
+/// The pairs of links that can move (link index >= 1) within the influence distance, each
+/// with its normal row and repulsion speed.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Pairs {
+    /// Index into the step's proximities.
+    pub proximity: Vec<usize>,
+    /// `g_k = n_k^T J_0k` (1×n per pair): the pair's distance rate per joint velocity,
+    /// `pdot_k = g_k qdot - n_k . v_obs`.
+    pub normal_rows: Mat,
+    /// `s_k` of section 3.3: the speed along `n_k` the link field asks for.
+    pub speed: Vec<f64>,
+}
+
+/// `J_e` (3 × n), the linear Jacobian of the end-effector position, world frame.
+pub(crate) fn end_effector_jacobian(
+    model: &RobotModel,
+    kinematics: &KinematicsData,
+    out: &mut Mat,
+) {
+    let point = kinematics.end_effector_position();
+    out.reset(3, model.dof());
+    for j in 0..model.end_effector.link.min(model.dof()) {
+        let column = model.linear_jacobian_column(kinematics, j, &point);
+        for r in 0..3 {
+            out.set(r, j, column[r]);
+        }
+    }
+}
+
+/// Fills `pairs` from the step's proximities, in (link, obstacle) order.
+pub(crate) fn movable_pairs(
+    model: &RobotModel,
+    kinematics: &KinematicsData,
+    proximities: &[Proximity],
+    input: &StepInput,
+    pairs: &mut Pairs,
+) {
+    pairs.proximity.clear();
+    pairs.speed.clear();
+    pairs
+        .proximity
+        .extend((0..proximities.len()).filter(|&k| proximities[k].link >= 1));
+    pairs.normal_rows.reset(pairs.proximity.len(), model.dof());
+    for (row, &k) in pairs.proximity.iter().enumerate() {
+        let proximity = &proximities[k];
+        let normal = proximity.normal.into_inner();
+        // Joints past the link do not move it: their entries stay zero.
+        for j in 0..proximity.link.min(model.dof()) {
+            let column = model.linear_jacobian_column(kinematics, j, &proximity.point_on_link);
+            pairs.normal_rows.set(row, j, normal.dot(&column));
+        }
+        pairs.speed.push(fields::link_repulsion_speed(
+            proximity.distance,
+            &normal,
+            &input.obstacles[proximity.obstacle].velocity,
+            input.params,
+        ));
+    }
+}
+
+/// Section 4: the active points of the mode and their stacked rows `a` and targets `b`.
+pub(crate) fn avoidance_rows(
+    model: &RobotModel,
+    kinematics: &KinematicsData,
+    proximities: &[Proximity],
+    pairs: &Pairs,
+    params: &Params,
+    active: &mut Vec<ActivePoint>,
+    solve: &mut SolveScratch,
+) {
+    let (a, b) = (&mut solve.a, &mut solve.b);
+    active.clear();
+    b.clear();
+    let point = |row: usize| {
+        let proximity = proximities[pairs.proximity[row]];
+        ActivePoint {
+            proximity,
+            desired_velocity: pairs.speed[row] * proximity.normal.into_inner(),
+            weight: fields::fade_weight(proximity.distance, params.influence_distance),
+        }
+    };
+    let n = model.dof();
+    match params.mode {
+        AvoidanceMode::AllLinks => {
+            a.reset(pairs.proximity.len(), n);
+            for row in 0..pairs.proximity.len() {
+                let p = point(row);
+                for (out, &g) in a.row_mut(row).iter_mut().zip(pairs.normal_rows.row(row)) {
+                    *out = p.weight * g;
+                }
+                b.push(p.weight * pairs.speed[row]);
+                active.push(p);
+            }
+        }
+        AvoidanceMode::ClosestPoint => {
+            // The first pair of smallest distance.
+            let closest = (0..pairs.proximity.len()).reduce(|best, row| {
+                if proximities[pairs.proximity[row]].distance
+                    < proximities[pairs.proximity[best]].distance
+                {
+                    row
+                } else {
+                    best
+                }
+            });
+            a.reset(3 * usize::from(closest.is_some()), n);
+            if let Some(row) = closest {
+                let p = point(row);
+                let proximity = &p.proximity;
+                for j in 0..proximity.link.min(n) {
+                    let column =
+                        model.linear_jacobian_column(kinematics, j, &proximity.point_on_link);
+                    for r in 0..3 {
+                        a.set(r, j, p.weight * column[r]);
+                    }
+                }
+                b.extend((0..3).map(|r| p.weight * p.desired_velocity[r]));
+                active.push(p);
+            }
+        }
+    }
+}
+
+/// Section 6: the escape stack of the priority swap, one row per link whose closest pair is
+/// within the hand-over band `p < 2 p_c`: `omega_k g_k` with target `omega_k s_k`, where
+/// `omega_k` rises smoothly from 0 at `2 p_c` to 1 at `p_c`. Returns the hand-over weight
+/// `beta = max_k omega_k` (0: eq. 26 alone; 1: the escape first alone).
+pub(crate) fn escape_rows(
+    proximities: &[Proximity],
+    pairs: &Pairs,
+    critical_distance: f64,
+    e: &mut Mat,
+    target: &mut Vec<f64>,
+) -> f64 {
+    let n = pairs.normal_rows.cols;
+    target.clear();
+    e.reset(0, n);
+    let mut beta: f64 = 0.0;
+    let mut row = 0;
+    while row < pairs.proximity.len() {
+        // Rows come in (link, obstacle) order: find this link's closest pair.
+        let link = proximities[pairs.proximity[row]].link;
+        let mut closest = row;
+        let mut next = row + 1;
+        while next < pairs.proximity.len() && proximities[pairs.proximity[next]].link == link {
+            if proximities[pairs.proximity[next]].distance
+                < proximities[pairs.proximity[closest]].distance
+            {
+                closest = next;
+            }
+            next += 1;
+        }
+        row = next;
+        let omega = hand_over_weight(
+            proximities[pairs.proximity[closest]].distance,
+            critical_distance,
+        );
+        if omega > 0.0 {
+            beta = beta.max(omega);
+            let k = e.rows;
+            e.rows += 1;
+            e.data.resize(e.rows * n, 0.0);
+            for (out, &g) in e.row_mut(k).iter_mut().zip(pairs.normal_rows.row(closest)) {
+                *out = omega * g;
+            }
+            target.push(omega * pairs.speed[closest]);
+        }
+    }
+    beta
+}
+
+/// `omega(p)`: 1 at or below `p_c`, 0 at or beyond `2 p_c`, smoothstep between.
+pub(crate) fn hand_over_weight(distance: f64, critical_distance: f64) -> f64 {
+    if critical_distance <= 0.0 {
+        return 0.0;
+    }
+    let t = ((2.0 * critical_distance - distance) / critical_distance).clamp(0.0, 1.0);
+    t * t * (3.0 - 2.0 * t)
+}
