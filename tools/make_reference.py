@@ -2,7 +2,8 @@
 
     .venv/bin/python tools/make_reference.py            # write the files
     .venv/bin/python tools/make_reference.py --check    # regenerate in memory, compare, exit 1
-                                                        # if the committed files differ
+                                                        # if the committed files differ (JSON
+                                                        # numbers by 1e-14, copies in bytes)
 
 Everything is seeded, so two runs with the same PyBullet give the same files. PyBullet runs in
 DIRECT mode with fixed bases at the world origin.
@@ -53,9 +54,18 @@ Of 306 pairs drawn, 5 are dropped: 2 penetrating capsule-box pairs where PyBulle
 wrong (by 0.06 m and 0.16 m in distance), and 3 spheres with their centre inside a box where
 PyBullet's points are off by 1.5e-9 to 2e-8 m. No cylinder pairs are made (the schema allows them).
 The file's top-level `tolerance` is PROXIMITY_TOL.
+
+PyBullet's own files (`pybullet_data/`). The Rust tests load some of PyBullet's robot
+descriptions and meshes with our loader (PYBULLET_FILES: the URDFs of the kinematics references
+and the collision meshes they name, and the kuka_iiwa meshes the envelope test reads). So that
+`cargo test` needs no Python environment, the script copies them byte for byte from the installed
+`pybullet_data` (PyBullet 3.2.7) into tests/reference/pybullet_data/ under the same relative
+paths, with PyBullet's license (zlib) and a README naming the source; `--check` compares the
+copies too.
 """
 
 import argparse
+import importlib.metadata
 import json
 import math
 import sys
@@ -89,6 +99,19 @@ ROBOTS = [
         15,
     ),
     ("panda", "pybullet_data/franka_panda/panda.urdf", "panda_link0", "panda_hand", 16),
+]
+
+
+# PyBullet's files the Rust tests read, relative to pybullet_data (copied by `pybullet_files`).
+PYBULLET_FILES = [
+    "kuka_iiwa/model.urdf",
+    *(f"kuka_iiwa/meshes/link_{i}.{ext}" for i in range(8) for ext in ("stl", "obj")),
+    "franka_panda/LICENSE.txt",
+    "franka_panda/panda.urdf",
+    *(
+        f"franka_panda/meshes/collision/{name}.obj"
+        for name in ["finger", "hand"] + [f"link{i}" for i in range(8)]
+    ),
 ]
 
 
@@ -697,6 +720,59 @@ def proximity(client, verbose=False):
 # ----------------------------------------------------------------------------------------------
 
 
+def pybullet_files():
+    """The copies of PYBULLET_FILES, PyBullet's license and a README, as {relative path: bytes}."""
+    version = importlib.metadata.version("pybullet")
+    dist = importlib.metadata.distribution("pybullet")
+    license_text = next(f for f in dist.files if f.name == "LICENSE.txt").read_text()
+    readme = f"""# PyBullet's robot descriptions, for the Rust tests
+
+Copied byte for byte by `tools/make_reference.py` from the `pybullet_data` folder of PyBullet
+{version} (the `pybullet` package; its license, zlib, is in `LICENSE-pybullet.txt`), so that the
+core's tests run with cargo alone. `franka_panda/LICENSE.txt` is the Panda description's own
+license (Apache 2.0), shipped with it in `pybullet_data`. Do not edit: `make_reference.py
+--check` compares these files with the installed PyBullet's.
+
+Files: {", ".join(PYBULLET_FILES)}.
+"""
+    files = {
+        f"pybullet_data/{name}": (PB_DATA / name).read_bytes()
+        for name in PYBULLET_FILES
+    }
+    files["pybullet_data/LICENSE-pybullet.txt"] = license_text.encode()
+    files["pybullet_data/README.md"] = readme.encode()
+    return files
+
+
+def same_values(a, b, tol=1e-14):
+    """Whether two JSON values agree, numbers to `tol`: numpy and BLAS builds differ in the
+    last bit of some sums, so a regenerated file can differ from the committed one by 1e-16."""
+    if isinstance(a, dict):
+        return (
+            isinstance(b, dict)
+            and a.keys() == b.keys()
+            and all(same_values(a[k], b[k], tol) for k in a)
+        )
+    if isinstance(a, list):
+        return (
+            isinstance(b, list)
+            and len(a) == len(b)
+            and all(same_values(x, y, tol) for x, y in zip(a, b))
+        )
+    if isinstance(a, float) or isinstance(b, float):
+        return abs(a - b) <= tol
+    return a == b
+
+
+def same_file(path, text):
+    """Whether the committed file at `path` holds `text`: JSON to 1e-14, copies byte for byte."""
+    if not path.is_file():
+        return False
+    if path.suffix == ".json":
+        return same_values(json.loads(path.read_bytes()), json.loads(text))
+    return path.read_bytes() == text
+
+
 def dumps(data):
     return json.dumps(data, separators=(",", ":")) + "\n"
 
@@ -714,19 +790,20 @@ def main():
     for robot, urdf, base, tip, seed in ROBOTS:
         files[f"kinematics_{robot}.json"] = dumps(
             kinematics(client, robot, urdf, base, tip, seed)
-        )
-    files["proximity_primitives.json"] = dumps(proximity(client))
+        ).encode()
+    files["proximity_primitives.json"] = dumps(proximity(client)).encode()
     p.disconnect(client)
+    files.update(pybullet_files())
     status = 0
     for name, text in files.items():
         path = OUT / name
         if args.check:
-            same = path.is_file() and path.read_text() == text
+            same = same_file(path, text)
             print(f"{path.relative_to(REPO)}: {'matches' if same else 'DIFFERS'}")
             status |= not same
         else:
-            OUT.mkdir(parents=True, exist_ok=True)
-            path.write_text(text)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_bytes(text)
             print(f"wrote {path.relative_to(REPO)} ({len(text) / 1e6:.1f} MB)")
     return status
 

@@ -103,3 +103,66 @@ pub(crate) fn ensure_all_finite(field: &str, values: &[f64]) -> Result<()> {
         )),
     }
 }
+
+/// `value` written short for a message: plain where that is short, otherwise in exponent
+/// notation (`1e308`, not 309 digits).
+pub fn short(value: f64) -> String {
+    let plain = value.to_string();
+    if plain.len() <= 12 {
+        plain
+    } else {
+        format!("{value:e}")
+    }
+}
+
+/// How a size must lie, for [`check_size`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum SizeRule {
+    /// Finite and strictly positive.
+    Positive,
+    /// Finite and not negative.
+    NonNegative,
+}
+
+/// Checks that `value` follows `rule` and is at most `max`; the field's name is made by
+/// `field` only when it does not, so a valid value costs no allocation.
+pub(crate) fn check_size(
+    field: impl FnOnce() -> String,
+    value: f64,
+    rule: SizeRule,
+    max: f64,
+) -> Result<()> {
+    let reason = if !value.is_finite() {
+        format!("must be finite, got {value}")
+    } else if rule == SizeRule::Positive && value <= 0.0 {
+        format!("must be positive, got {}", short(value))
+    } else if value < 0.0 {
+        format!("must not be negative, got {}", short(value))
+    } else if value > max {
+        format!("must be at most {}, got {}", short(max), short(value))
+    } else {
+        return Ok(());
+    };
+    Err(Error::invalid(field(), reason))
+}
+
+/// Checks that every element of `values` is finite and within `±max`, naming the first that
+/// is not (`field[i]`, the name made by `field` only then).
+pub(crate) fn check_all_within(
+    field: impl FnOnce() -> String,
+    values: &[f64],
+    max: f64,
+) -> Result<()> {
+    match values.iter().position(|v| !v.is_finite() || v.abs() > max) {
+        None => Ok(()),
+        Some(i) => {
+            let v = values[i];
+            let reason = if v.is_finite() {
+                format!("must be within ±{}, got {}", short(max), short(v))
+            } else {
+                format!("must be finite, got {v}")
+            };
+            Err(Error::invalid(format!("{}[{i}]", field()), reason))
+        }
+    }
+}

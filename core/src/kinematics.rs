@@ -1,4 +1,10 @@
-//! Forward kinematics and geometric Jacobians, all in the world frame (the base link's frame).
+//! Forward kinematics and geometric Jacobians.
+//!
+//! Poses are `worldMlink`, in the world frame (the base link's frame). Every Jacobian here is
+//! what pinocchio calls `LOCAL_WORLD_ALIGNED` and PyBullet's `calculateJacobian` returns: the
+//! velocity of a point fixed to a link (linear rows, then the link's angular velocity), both
+//! expressed in the world frame's axes, `[pdot; omega] = J qdot`. It is not pinocchio's `WORLD`
+//! Jacobian (the spatial velocity at the world origin) nor its `LOCAL` one (link axes).
 
 use nalgebra::{Isometry3, Matrix3xX, Matrix6xX, Point3, Translation3, UnitQuaternion, Vector3};
 
@@ -71,7 +77,8 @@ impl RobotModel {
     }
 
     /// Writes into `out` (3 × n) the linear geometric Jacobian of the point `point` (world
-    /// coordinates) taken as fixed to link `link`: `pdot = J qdot`, world frame.
+    /// coordinates) taken as fixed to link `link`: `pdot = J qdot`, in the world frame's axes
+    /// (the linear rows of [`RobotModel::jacobian`], `LOCAL_WORLD_ALIGNED`).
     ///
     /// # Behavior
     /// Columns of joints that do not move `link` are zero. `data` must come from
@@ -87,30 +94,41 @@ impl RobotModel {
         point: &Point3<f64>,
         out: &mut Matrix3xX<f64>,
     ) -> Result<()> {
-        self.check_link(link)?;
-        self.check_data(data)?;
-        crate::error::ensure_all_finite("point", point.coords.as_slice())?;
+        self.check_jacobian_inputs(data, link, point)?;
         if out.ncols() != self.dof() {
             *out = Matrix3xX::zeros(self.dof());
         }
-        let columns = out.as_mut_slice();
-        columns.fill(0.0);
-        for (j, column) in columns.chunks_exact_mut(3).enumerate().take(link) {
-            let axis = data.joint_axes[j];
-            let linear = match self.joints[j].kind {
-                JointKind::Revolute | JointKind::Continuous => {
-                    axis.cross(&(point - data.joint_origins[j]))
-                }
-                JointKind::Prismatic => axis,
-            };
-            column.copy_from_slice(linear.as_slice());
+        out.fill(0.0);
+        for j in 0..link.min(self.dof()) {
+            out.set_column(j, &self.linear_jacobian_column(data, j, point));
         }
         Ok(())
     }
 
-    /// Column `j` of [`RobotModel::linear_jacobian`] for `point` on a link that joint `j` moves
-    /// (`j` below the link's index), without the checks: for callers that got the link and a
-    /// finite point from this model and `data`.
+    /// Column `j` of the Jacobian of `point` (world coordinates) fixed to a link that joint `j`
+    /// moves (`j` below the link's index), linear part then angular part, world frame's axes:
+    /// `(a_j × (point - o_j), a_j)` for a revolute or continuous joint of world axis `a_j`
+    /// through `o_j`, `(a_j, 0)` for a prismatic one.
+    ///
+    /// The one place the Jacobian's columns are written; unchecked, for callers that got the
+    /// link and a finite point from this model and `data`.
+    #[inline]
+    pub(crate) fn jacobian_column(
+        &self,
+        data: &KinematicsData,
+        j: usize,
+        point: &Point3<f64>,
+    ) -> (Vector3<f64>, Vector3<f64>) {
+        let axis = data.joint_axes[j];
+        match self.joints[j].kind {
+            JointKind::Revolute | JointKind::Continuous => {
+                (axis.cross(&(point - data.joint_origins[j])), axis)
+            }
+            JointKind::Prismatic => (axis, Vector3::zeros()),
+        }
+    }
+
+    /// The linear part of [`RobotModel::jacobian_column`].
     #[inline]
     pub(crate) fn linear_jacobian_column(
         &self,
@@ -118,17 +136,17 @@ impl RobotModel {
         j: usize,
         point: &Point3<f64>,
     ) -> Vector3<f64> {
-        let axis = data.joint_axes[j];
-        match self.joints[j].kind {
-            JointKind::Revolute | JointKind::Continuous => {
-                axis.cross(&(point - data.joint_origins[j]))
-            }
-            JointKind::Prismatic => axis,
-        }
+        self.jacobian_column(data, j, point).0
     }
 
-    /// Writes into `out` (6 × n) the full geometric Jacobian of `point` on `link` in the world
-    /// frame: linear rows first, then angular (`[pdot; omega] = J qdot`).
+    /// Writes into `out` (6 × n) the full geometric Jacobian of `point` (world coordinates)
+    /// taken as fixed to `link`: linear rows first, then angular (`[pdot; omega] = J qdot`),
+    /// both in the world frame's axes. This is pinocchio's `LOCAL_WORLD_ALIGNED` frame at
+    /// `point`, and what PyBullet's `calculateJacobian` gives.
+    ///
+    /// # Behavior
+    /// Columns of joints that do not move `link` are zero. `data` must come from
+    /// [`RobotModel::forward_kinematics`].
     ///
     /// # Errors
     /// [`Error::InvalidInput`] naming `link` when it is out of range, `point[i]` when a
@@ -140,39 +158,51 @@ impl RobotModel {
         point: &Point3<f64>,
         out: &mut Matrix6xX<f64>,
     ) -> Result<()> {
-        self.check_link(link)?;
-        self.check_data(data)?;
-        crate::error::ensure_all_finite("point", point.coords.as_slice())?;
+        self.check_jacobian_inputs(data, link, point)?;
         if out.ncols() != self.dof() {
             *out = Matrix6xX::zeros(self.dof());
         }
-        // Column-major storage: column j is `columns[6 j .. 6 j + 6]`, linear rows first.
-        let columns = out.as_mut_slice();
-        columns.fill(0.0);
-        for (j, column) in columns.chunks_exact_mut(6).enumerate().take(link) {
-            let axis = data.joint_axes[j];
-            let (linear, angular) = match self.joints[j].kind {
-                JointKind::Revolute | JointKind::Continuous => {
-                    (axis.cross(&(point - data.joint_origins[j])), axis)
-                }
-                JointKind::Prismatic => (axis, Vector3::zeros()),
-            };
-            column[..3].copy_from_slice(linear.as_slice());
-            column[3..].copy_from_slice(angular.as_slice());
+        out.fill(0.0);
+        for j in 0..link.min(self.dof()) {
+            let (linear, angular) = self.jacobian_column(data, j, point);
+            out.fixed_view_mut::<3, 1>(0, j).copy_from(&linear);
+            out.fixed_view_mut::<3, 1>(3, j).copy_from(&angular);
         }
         Ok(())
     }
 
-    /// The linear Jacobian of the end-effector position (3 × n), world frame.
-    pub fn end_effector_jacobian(&self, data: &KinematicsData, out: &mut Matrix3xX<f64>) {
+    /// The linear Jacobian of the end-effector position (3 × n), world frame's axes.
+    ///
+    /// # Errors
+    /// [`Error::InvalidInput`] naming `data` when it was not sized for this model, or
+    /// `end_effector.link` when a hand-built model's end-effector link is out of range, or
+    /// `end_effector` when its position in `data` is not finite.
+    pub fn end_effector_linear_jacobian(
+        &self,
+        data: &KinematicsData,
+        out: &mut Matrix3xX<f64>,
+    ) -> Result<()> {
+        let link = self.end_effector.link;
+        if link >= self.links.len() {
+            return Err(Error::invalid(
+                "end_effector.link",
+                format!(
+                    "index {link} is out of range; the model has {} links",
+                    self.links.len()
+                ),
+            ));
+        }
         let point = data.end_effector_position();
-        // The end-effector link is in range by construction, so this cannot fail; should a
-        // hand-built model break that, `out` is left zero rather than panicking.
-        if self
-            .linear_jacobian(data, self.end_effector.link, &point, out)
-            .is_err()
-        {
-            out.fill(0.0);
+        crate::error::ensure_all_finite("end_effector", point.coords.as_slice())?;
+        self.linear_jacobian(data, link, &point, out)
+    }
+
+    /// [`RobotModel::end_effector_linear_jacobian`] for callers that have already checked the
+    /// model and `data`; on the inconsistent model that one refuses, `out` is left zero.
+    /// Prefer the checked form: this one stays for existing callers only.
+    pub fn end_effector_jacobian(&self, data: &KinematicsData, out: &mut Matrix3xX<f64>) {
+        if self.end_effector_linear_jacobian(data, out).is_err() {
+            *out = Matrix3xX::zeros(self.dof());
         }
     }
 
@@ -191,6 +221,19 @@ impl RobotModel {
             Error::invalid("data", "kinematics data does not match the model's links")
         })?;
         Ok(world_m_body * body_m_link)
+    }
+
+    /// The checks shared by every Jacobian: `link` in range, `data` sized for the model, a
+    /// finite `point`.
+    fn check_jacobian_inputs(
+        &self,
+        data: &KinematicsData,
+        link: usize,
+        point: &Point3<f64>,
+    ) -> Result<()> {
+        self.check_link(link)?;
+        self.check_data(data)?;
+        crate::error::ensure_all_finite("point", point.coords.as_slice())
     }
 
     /// Checks that `data` was sized for this model (by [`KinematicsData::new`]).

@@ -3,7 +3,10 @@
 use nalgebra::{Isometry3, Point3, Vector3};
 use parry3d_f64::shape::{Ball, Capsule, ConvexPolyhedron, Cuboid, Cylinder, Shape};
 
-use crate::error::{ensure_all_finite, ensure_positive, Error, Result};
+use crate::error::{check_all_within, check_size, ensure_all_finite, Error, Result, SizeRule};
+
+/// The largest size of an obstacle, in m.
+const MAX_SIZE: f64 = f64::INFINITY;
 
 /// The shape of an obstacle, in its own frame. Sizes in m.
 #[derive(Debug, Clone)]
@@ -66,55 +69,44 @@ impl ObstacleShape {
     /// Checks every size, naming the field `{prefix}.{kind}.{size}` of the first bad one.
     ///
     /// # Errors
-    /// [`Error::InvalidInput`] for a size that is not finite and positive.
+    /// [`Error::InvalidInput`] for a size that is not finite and positive (a capsule's
+    /// `half_length` may be 0: a sphere).
     pub fn validate(&self, prefix: &str) -> Result<()> {
-        if self.sizes_valid() {
-            return Ok(());
-        }
-        let field = |name: &str| format!("{prefix}.{}.{name}", self.kind());
+        self.check_sizes(|size| format!("{prefix}.{}.{size}", self.kind()))
+    }
+
+    /// The one statement of the size rules; `field` names a size (`radius`, `half_extents.x`)
+    /// and is called only for a bad one, so a valid obstacle is checked without allocating.
+    fn check_sizes(&self, field: impl Fn(&str) -> String) -> Result<()> {
+        use SizeRule::{NonNegative, Positive};
+        let size = |name: &str, value: f64, rule| check_size(|| field(name), value, rule, MAX_SIZE);
         match self {
-            ObstacleShape::Sphere { radius } => ensure_positive(&field("radius"), *radius),
+            ObstacleShape::Sphere { radius } => size("radius", *radius, Positive),
             ObstacleShape::Box { half_extents } => {
-                for (axis, v) in ["x", "y", "z"].iter().zip(half_extents.iter()) {
-                    ensure_positive(&field(&format!("half_extents.{axis}")), *v)?;
+                for (name, v) in ["half_extents.x", "half_extents.y", "half_extents.z"]
+                    .into_iter()
+                    .zip(half_extents.iter())
+                {
+                    size(name, *v, Positive)?;
                 }
                 Ok(())
             }
             ObstacleShape::Capsule {
-                half_length,
-                radius,
-            }
-            | ObstacleShape::Cylinder {
                 half_length,
                 radius,
             } => {
-                ensure_positive(&field("radius"), *radius)?;
-                crate::error::ensure_non_negative(&field("half_length"), *half_length)?;
-                if matches!(self, ObstacleShape::Cylinder { .. }) {
-                    ensure_positive(&field("half_length"), *half_length)?;
-                }
-                Ok(())
+                size("radius", *radius, Positive)?;
+                size("half_length", *half_length, NonNegative)
             }
-            ObstacleShape::ConvexHull(_) => Ok(()),
-        }
-    }
-
-    /// The checks of [`ObstacleShape::validate`] without naming anything: the field names are
-    /// only formatted once a size is known to be bad, which keeps a valid step allocation-free.
-    fn sizes_valid(&self) -> bool {
-        let positive = |v: f64| v.is_finite() && v > 0.0;
-        match self {
-            ObstacleShape::Sphere { radius } => positive(*radius),
-            ObstacleShape::Box { half_extents } => half_extents.iter().all(|v| positive(*v)),
-            ObstacleShape::Capsule {
-                half_length,
-                radius,
-            } => positive(*radius) && half_length.is_finite() && *half_length >= 0.0,
             ObstacleShape::Cylinder {
                 half_length,
                 radius,
-            } => positive(*radius) && positive(*half_length),
-            ObstacleShape::ConvexHull(_) => true,
+            } => {
+                size("radius", *radius, Positive)?;
+                size("half_length", *half_length, Positive)
+            }
+            // Its points were checked when it was built (`ObstacleShape::convex_hull`).
+            ObstacleShape::ConvexHull(_) => Ok(()),
         }
     }
 
@@ -173,26 +165,24 @@ impl Obstacle {
     /// # Errors
     /// [`Error::InvalidInput`] naming the first bad field.
     pub fn validate(&self, index: usize) -> Result<()> {
-        let finite = |values: &[f64]| values.iter().all(|v| v.is_finite());
-        if self.shape.sizes_valid()
-            && finite(self.pose.translation.vector.as_slice())
-            && finite(self.pose.rotation.coords.as_slice())
-            && finite(self.velocity.as_slice())
-        {
-            return Ok(());
-        }
-        // Something is bad: the checks below find and name the first bad field.
-        let prefix = format!("obstacles[{index}]");
-        self.shape.validate(&prefix)?;
-        ensure_all_finite(
-            &format!("{prefix}.pose.position"),
+        let field = |name: &str| format!("obstacles[{index}].{name}");
+        self.shape
+            .check_sizes(|size| field(&format!("{}.{size}", self.shape.kind())))?;
+        check_all_within(
+            || field("pose.position"),
             self.pose.translation.vector.as_slice(),
+            f64::INFINITY,
         )?;
-        ensure_all_finite(
-            &format!("{prefix}.pose.orientation"),
+        check_all_within(
+            || field("pose.orientation"),
             self.pose.rotation.coords.as_slice(),
+            f64::INFINITY,
         )?;
-        ensure_all_finite(&format!("{prefix}.velocity"), self.velocity.as_slice())
+        check_all_within(
+            || field("velocity"),
+            self.velocity.as_slice(),
+            f64::INFINITY,
+        )
     }
 
     /// The pose of the parry shape (the obstacle pose with the shape's frame offset).

@@ -307,18 +307,8 @@ fn narrow_phase_with_core(
     let other = obstacle_core(&obstacle.shape, obstacle_pose);
     match (link, other) {
         (Some(link), Some(other)) => Some(rounded_pair(&link, &other)),
-        (Some(link), None) if link.is_point() => obstacle.shape.with_shape(|obstacle_shape| {
-            generic_pair(
-                link_shape,
-                shape_pose,
-                0.0,
-                obstacle_shape,
-                obstacle_pose,
-                0.0,
-                prediction,
-            )
-        }),
-        (Some(link), None) => obstacle.shape.with_shape(|obstacle_shape| {
+        // A capsule against a polytope: its segment, grown by the radius afterwards.
+        (Some(link), None) if !link.is_point() => obstacle.shape.with_shape(|obstacle_shape| {
             generic_pair(
                 &Segment::new(link.a, link.b),
                 &Isometry3::identity(),
@@ -329,18 +319,7 @@ fn narrow_phase_with_core(
                 prediction,
             )
         }),
-        (None, Some(other)) if other.is_point() => obstacle.shape.with_shape(|obstacle_shape| {
-            generic_pair(
-                link_shape,
-                shape_pose,
-                0.0,
-                obstacle_shape,
-                obstacle_pose,
-                0.0,
-                prediction,
-            )
-        }),
-        (None, Some(other)) => generic_pair(
+        (None, Some(other)) if !other.is_point() => generic_pair(
             link_shape,
             shape_pose,
             0.0,
@@ -349,7 +328,9 @@ fn narrow_phase_with_core(
             other.radius,
             prediction,
         ),
-        (None, None) => obstacle.shape.with_shape(|obstacle_shape| {
+        // A ball against a polytope (parry's ball queries are exact projections already), or
+        // two polytopes: the shapes as they are.
+        _ => obstacle.shape.with_shape(|obstacle_shape| {
             generic_pair(
                 link_shape,
                 shape_pose,

@@ -348,8 +348,31 @@ fn joint_kind(joint: &urdf_rs::Joint) -> std::result::Result<Option<JointKind>, 
     }
 }
 
+/// The model's limits of a joint from its `<limit>`.
+///
+/// # Behavior
+/// A revolute or prismatic joint keeps the position limits its description gives, as
+/// [`JointKind::Revolute`] defines it: URDF requires a `<limit>` for both and reads absent
+/// `lower` and `upper` as 0, so `lower = upper = 0` is a joint held at 0, not an unlimited one
+/// (a joint without position limits is `continuous`). A revolute or prismatic joint without a
+/// `<limit>` (read as all zeros) is refused, as URDF has it. A continuous joint has no position
+/// limits. A velocity
+/// of 0 is read as none given (`+inf`): it is what an absent `<limit>` gives, and a joint that
+/// may not move at all is written `fixed`.
 fn limits(joint: &urdf_rs::Joint, kind: JointKind) -> std::result::Result<JointLimits, String> {
     let l = &joint.limit;
+    if kind != JointKind::Continuous && *l == urdf_rs::JointLimit::default() {
+        return Err(format!(
+            "joint '{}': a {} joint needs a <limit> with lower, upper and velocity (URDF \
+             requires it); a joint without position limits is type=\"continuous\"",
+            joint.name,
+            if kind == JointKind::Revolute {
+                "revolute"
+            } else {
+                "prismatic"
+            }
+        ));
+    }
     let velocity = if l.velocity > 0.0 {
         l.velocity
     } else {
@@ -357,9 +380,7 @@ fn limits(joint: &urdf_rs::Joint, kind: JointKind) -> std::result::Result<JointL
     };
     let (lower, upper) = match kind {
         JointKind::Continuous => (f64::NEG_INFINITY, f64::INFINITY),
-        // urdf-rs reads an absent <limit> as 0..0; a joint locked at 0 is no use in a chain.
-        _ if l.lower == 0.0 && l.upper == 0.0 => (f64::NEG_INFINITY, f64::INFINITY),
-        _ => (l.lower, l.upper),
+        JointKind::Revolute | JointKind::Prismatic => (l.lower, l.upper),
     };
     if lower.is_nan() || upper.is_nan() || velocity.is_nan() || lower > upper {
         return Err(format!(

@@ -439,3 +439,45 @@ fn model_is_shared_across_threads_with_own_data() {
         assert_eq!(result, serial);
     }
 }
+
+/// The end-effector Jacobian of a model whose end-effector link is out of range, or of data made
+/// for another model, is an error naming the cause (it used to be a silent zero matrix); the
+/// unchecked form still fills zeros there.
+#[test]
+fn end_effector_jacobian_of_an_inconsistent_model_is_an_error() {
+    let model = iiwa14();
+    let mut data = KinematicsData::new(&model);
+    model
+        .forward_kinematics(&Rng::new(8).configuration(&model), &mut data)
+        .unwrap();
+    let mut checked = Matrix3xX::zeros(model.dof());
+    model
+        .end_effector_linear_jacobian(&data, &mut checked)
+        .unwrap();
+    let mut linear = Matrix3xX::zeros(model.dof());
+    model
+        .linear_jacobian(
+            &data,
+            model.end_effector.link,
+            &data.end_effector_position(),
+            &mut linear,
+        )
+        .unwrap();
+    assert_eq!(checked, linear);
+    assert!(checked.norm() > 0.1);
+
+    let mut broken = model.clone();
+    broken.end_effector.link = broken.links.len();
+    let err = broken
+        .end_effector_linear_jacobian(&data, &mut checked)
+        .unwrap_err();
+    assert_eq!(err.field(), Some("end_effector.link"), "{err}");
+    let other = fixture_chain();
+    let err = model
+        .end_effector_linear_jacobian(&KinematicsData::new(&other), &mut checked)
+        .unwrap_err();
+    assert_eq!(err.field(), Some("data"), "{err}");
+    let mut unchecked = Matrix3xX::from_element(model.dof(), 1.0);
+    broken.end_effector_jacobian(&data, &mut unchecked);
+    assert_eq!(unchecked, Matrix3xX::zeros(model.dof()));
+}

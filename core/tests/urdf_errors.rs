@@ -389,3 +389,40 @@ fn bad_obstacles_name_the_field() {
     let err = ObstacleShape::convex_hull("obstacles[0].convex.points", &nan).unwrap_err();
     assert_eq!(err.field(), Some("obstacles[0].convex.points[2][1]"));
 }
+
+/// A revolute or prismatic joint keeps the range its description gives, as `JointKind::Revolute`
+/// defines it: `lower = upper = 0` (URDF's defaults for an absent `lower` and `upper`) holds the
+/// joint at 0 rather than freeing it; without any `<limit>` (which URDF requires for both types)
+/// the joint is refused.
+#[test]
+fn revolute_and_prismatic_joints_keep_the_range_given() {
+    let sphere = "<geometry><sphere radius=\"0.1\"/></geometry>";
+    for kind in ["revolute", "prismatic"] {
+        let held = one_link(sphere).replace(
+            "type=\"continuous\"",
+            &format!("type=\"{kind}\"><limit velocity=\"1.5\" effort=\"1\"/"),
+        );
+        let limits = load(&held).unwrap().joints[0].limits;
+        assert_eq!(
+            (limits.lower, limits.upper, limits.velocity),
+            (0.0, 0.0, 1.5),
+            "{kind}"
+        );
+        let without_limit =
+            one_link(sphere).replace("type=\"continuous\"", &format!("type=\"{kind}\""));
+        let err = load_err(&without_limit);
+        assert!(
+            matches!(err, Error::UrdfInvalid { .. })
+                && err
+                    .to_string()
+                    .contains(&format!("joint 'j': a {kind} joint needs a <limit>")),
+            "{err:?}"
+        );
+    }
+    // A continuous joint needs none and has no position limits.
+    let limits = load(&one_link(sphere)).unwrap().joints[0].limits;
+    assert_eq!(
+        (limits.lower, limits.upper),
+        (f64::NEG_INFINITY, f64::INFINITY)
+    );
+}

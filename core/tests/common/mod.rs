@@ -1,5 +1,5 @@
-//! Helpers shared by the integration tests: fixture paths, a seeded generator, the PyBullet
-//! data folder, and the reference files.
+//! Helpers shared by the integration tests: fixture paths, a seeded generator, the copy of
+//! PyBullet's data, and the reference files.
 #![allow(dead_code)] // each test binary uses a different subset
 
 use std::path::{Path, PathBuf};
@@ -45,37 +45,24 @@ pub fn iiwa14() -> RobotModel {
     .expect("urdf/iiwa14.urdf loads")
 }
 
-/// The installed `pybullet_data` folder of the workspace's virtual environment.
+/// PyBullet's robot descriptions and meshes the tests read: `tests/reference/pybullet_data`,
+/// copied from PyBullet's `pybullet_data` by `tools/make_reference.py` (its README names the
+/// source and license), so the tests need no Python environment.
 ///
 /// # Panics
-/// With a message saying how to get it when it is absent: the tests that need it must fail,
-/// not skip (`scripts/test` installs the environment first).
+/// Naming the folder and the script that makes it when it is absent.
 pub fn pybullet_data() -> PathBuf {
-    let lib = workspace().join(".venv/lib");
-    let found = std::fs::read_dir(&lib).ok().and_then(|entries| {
-        entries
-            .filter_map(|e| e.ok())
-            .map(|e| e.path().join("site-packages/pybullet_data"))
-            .find(|p| {
-                p.is_dir()
-                    && p.parent()
-                        .and_then(|s| s.parent())
-                        .and_then(|v| v.file_name())
-                        .and_then(|n| n.to_str())
-                        .is_some_and(|n| n.starts_with("python3"))
-            })
-    });
-    found.unwrap_or_else(|| {
-        panic!(
-            "pybullet_data not found under {}/python3*/site-packages; run scripts/setup-env \
-             (it installs pybullet into .venv)",
-            lib.display()
-        )
-    })
+    let folder = workspace().join("tests/reference/pybullet_data");
+    assert!(
+        folder.join("README.md").is_file(),
+        "{} is missing; it is made by tools/make_reference.py and committed",
+        folder.display()
+    );
+    folder
 }
 
-/// Resolves a reference file's `urdf` entry: `pybullet_data/...` inside the installed
-/// PyBullet data, anything else relative to the workspace.
+/// Resolves a reference file's `urdf` entry: `pybullet_data/...` inside [`pybullet_data`],
+/// anything else relative to the workspace.
 pub fn reference_urdf(path: &str) -> PathBuf {
     match path.strip_prefix("pybullet_data/") {
         Some(rest) => pybullet_data().join(rest),
