@@ -1,23 +1,34 @@
 //! Reading the vertices of collision meshes (STL, binary or ASCII, and Wavefront OBJ). Only the
 //! vertices matter: the model keeps each mesh's convex hull.
 
+use std::io::Read;
 use std::path::Path;
 
 use nalgebra::Point3;
 
 use crate::error::{Error, Result};
 
+/// The largest collision mesh file read, in bytes (64 MiB). A collision mesh is a coarse
+/// envelope: robot descriptions ship them at well under 1 MB.
+pub const MAX_MESH_BYTES: u64 = 64 << 20;
+
+/// The most triangles of one STL collision mesh (200,000; an OBJ may have three vertices per
+/// triangle, 600,000). Its hull then builds in well under a second.
+pub const MAX_MESH_TRIANGLES: usize = 200_000;
+
 /// Reads every vertex of the mesh at `path`, chosen by its extension (`.stl`, `.obj`).
 ///
 /// # Errors
-/// [`Error::Mesh`] naming the file for a missing or unreadable file, an unknown extension, a
-/// malformed file, or one with fewer than four vertices.
+/// [`Error::Mesh`] naming the file for a missing or unreadable file, one that is not a regular
+/// file (a FIFO or a device is never opened, so nothing blocks), one beyond [`MAX_MESH_BYTES`]
+/// or [`MAX_MESH_TRIANGLES`], an unknown extension, a malformed file, or one with fewer than
+/// four vertices.
 pub fn read_vertices(path: &Path) -> Result<Vec<Point3<f64>>> {
     let fail = |reason: String| Error::Mesh {
         path: path.display().to_string(),
         reason,
     };
-    let bytes = std::fs::read(path).map_err(|e| fail(e.to_string()))?;
+    let bytes = read_regular_file(path, MAX_MESH_BYTES).map_err(fail)?;
     let extension = path
         .extension()
         .and_then(|e| e.to_str())
@@ -78,6 +89,42 @@ pub fn spans_volume(points: &[Point3<f64>]) -> bool {
     height > 1e-9 * extent
 }
 
+/// Reads the regular file at `path` if it holds at most `max_bytes`; anything else (a FIFO, a
+/// device, a folder) is refused without being opened.
+pub(crate) fn read_regular_file(
+    path: &Path,
+    max_bytes: u64,
+) -> std::result::Result<Vec<u8>, String> {
+    let metadata = std::fs::metadata(path).map_err(|e| e.to_string())?;
+    if !metadata.is_file() {
+        return Err("not a regular file".into());
+    }
+    if metadata.len() > max_bytes {
+        return Err(format!(
+            "{} bytes; at most {max_bytes} bytes are read",
+            metadata.len()
+        ));
+    }
+    let mut bytes = Vec::with_capacity(metadata.len() as usize);
+    // `take`: the file may grow between the size check and the read.
+    std::fs::File::open(path)
+        .and_then(|f| f.take(max_bytes + 1).read_to_end(&mut bytes))
+        .map_err(|e| e.to_string())?;
+    if bytes.len() as u64 > max_bytes {
+        return Err(format!(
+            "more than {max_bytes} bytes; at most {max_bytes} bytes are read"
+        ));
+    }
+    Ok(bytes)
+}
+
+fn too_many_vertices(count: usize) -> String {
+    format!(
+        "more than {count} vertices; at most {} vertices are read",
+        3 * MAX_MESH_TRIANGLES
+    )
+}
+
 fn read_obj(bytes: &[u8]) -> std::result::Result<Vec<Point3<f64>>, String> {
     let text = std::str::from_utf8(bytes).map_err(|e| format!("not UTF-8 text: {e}"))?;
     let mut points = Vec::new();
@@ -94,6 +141,9 @@ fn read_obj(bytes: &[u8]) -> std::result::Result<Vec<Point3<f64>>, String> {
         if coords.len() != 3 {
             return Err(format!("line {}: a vertex needs x, y and z", number + 1));
         }
+        if points.len() == 3 * MAX_MESH_TRIANGLES {
+            return Err(too_many_vertices(points.len()));
+        }
         points.push(Point3::new(coords[0], coords[1], coords[2]));
     }
     Ok(points)
@@ -105,6 +155,11 @@ fn read_stl(bytes: &[u8]) -> std::result::Result<Vec<Point3<f64>>, String> {
     if bytes.len() >= 84 {
         let count = u32::from_le_bytes([bytes[80], bytes[81], bytes[82], bytes[83]]) as usize;
         if count.checked_mul(50).and_then(|n| n.checked_add(84)) == Some(bytes.len()) {
+            if count > MAX_MESH_TRIANGLES {
+                return Err(format!(
+                    "{count} triangles; at most {MAX_MESH_TRIANGLES} triangles are read"
+                ));
+            }
             let mut points = Vec::with_capacity(count * 3);
             for triangle in bytes[84..].chunks_exact(50) {
                 for vertex in 0..3 {
@@ -143,6 +198,12 @@ fn read_stl(bytes: &[u8]) -> std::result::Result<Vec<Point3<f64>>, String> {
             .map_err(|e| format!("line {}: bad vertex: {e}", number + 1))?;
         if coords.len() != 3 {
             return Err(format!("line {}: a vertex needs x, y and z", number + 1));
+        }
+        if points.len() == 3 * MAX_MESH_TRIANGLES {
+            return Err(format!(
+                "more than {MAX_MESH_TRIANGLES} triangles; at most {MAX_MESH_TRIANGLES} \
+                 triangles are read"
+            ));
         }
         points.push(Point3::new(coords[0], coords[1], coords[2]));
     }

@@ -3,10 +3,13 @@
 use nalgebra::{Isometry3, Point3, Vector3};
 use parry3d_f64::shape::{Ball, Capsule, ConvexPolyhedron, Cuboid, Cylinder, Shape};
 
-use crate::error::{check_all_within, check_size, ensure_all_finite, Error, Result, SizeRule};
+use crate::error::{check_all_within, check_size, Error, Result, SizeRule};
 
-/// The largest size of an obstacle, in m.
-const MAX_SIZE: f64 = f64::INFINITY;
+/// The largest size of an obstacle (a radius, half extent or half length) and the largest
+/// coordinate of a hull's point, in m: 1e6 m (1000 km) is beyond any scene, and keeps every sum
+/// and square the proximity query forms finite (a capsule half length of 1e308 used to
+/// overflow into a NaN blamed on a point).
+pub const MAX_OBSTACLE_SIZE: f64 = 1e6;
 
 /// The shape of an obstacle, in its own frame. Sizes in m.
 #[derive(Debug, Clone)]
@@ -28,11 +31,15 @@ impl ObstacleShape {
     /// The convex hull of `points` (obstacle frame).
     ///
     /// # Errors
-    /// [`Error::InvalidInput`] naming `field` when a point is not finite or the points span no
-    /// volume (fewer than 4, or all on a plane).
+    /// [`Error::InvalidInput`] naming `field` when a coordinate is not finite or beyond
+    /// ±[`MAX_OBSTACLE_SIZE`], or the points span no volume (fewer than 4, or all on a plane).
     pub fn convex_hull(field: &str, points: &[Point3<f64>]) -> Result<Self> {
         for (i, p) in points.iter().enumerate() {
-            ensure_all_finite(&format!("{field}[{i}]"), p.coords.as_slice())?;
+            check_all_within(
+                || format!("{field}[{i}]"),
+                p.coords.as_slice(),
+                MAX_OBSTACLE_SIZE,
+            )?;
         }
         if points.len() < 4 {
             return Err(Error::invalid(
@@ -70,7 +77,7 @@ impl ObstacleShape {
     ///
     /// # Errors
     /// [`Error::InvalidInput`] for a size that is not finite and positive (a capsule's
-    /// `half_length` may be 0: a sphere).
+    /// `half_length` may be 0: a sphere) or above [`MAX_OBSTACLE_SIZE`].
     pub fn validate(&self, prefix: &str) -> Result<()> {
         self.check_sizes(|size| format!("{prefix}.{}.{size}", self.kind()))
     }
@@ -79,7 +86,9 @@ impl ObstacleShape {
     /// and is called only for a bad one, so a valid obstacle is checked without allocating.
     fn check_sizes(&self, field: impl Fn(&str) -> String) -> Result<()> {
         use SizeRule::{NonNegative, Positive};
-        let size = |name: &str, value: f64, rule| check_size(|| field(name), value, rule, MAX_SIZE);
+        let size = |name: &str, value: f64, rule| {
+            check_size(|| field(name), value, rule, MAX_OBSTACLE_SIZE)
+        };
         match self {
             ObstacleShape::Sphere { radius } => size("radius", *radius, Positive),
             ObstacleShape::Box { half_extents } => {

@@ -8,7 +8,24 @@ use parry3d_f64::shape::SharedShape;
 
 use crate::error::{Error, Result};
 use crate::mesh;
+pub use crate::mesh::{MAX_MESH_BYTES, MAX_MESH_TRIANGLES};
 use crate::model::{CollisionShape, EndEffector, Joint, JointKind, JointLimits, Link, RobotModel};
+
+/// The largest robot description read, in bytes (16 MiB; real ones are tens of kB).
+pub const MAX_URDF_BYTES: u64 = 16 << 20;
+
+/// The deepest nesting of XML elements accepted (64; URDF needs 5: robot, link, collision,
+/// geometry, mesh). Checked before parsing, so deep input cannot exhaust the parser's stack.
+pub const MAX_XML_DEPTH: usize = 64;
+
+/// The most links (and the most joints) of a description (1,000).
+pub const MAX_LINKS: usize = 1000;
+
+/// The most triangles of all of a model's meshes together (1,000,000).
+pub const MAX_MODEL_MESH_TRIANGLES: usize = 1_000_000;
+
+/// How many names an error lists before it counts the rest.
+const LISTED_NAMES: usize = 10;
 
 /// Choices made when turning a URDF into a [`RobotModel`].
 #[derive(Debug, Clone, Default)]
@@ -21,6 +38,11 @@ pub struct UrdfOptions {
     /// Folders searched for `package://NAME/...` mesh paths: `NAME` is looked up under each of
     /// them in turn; the URDF's own folder and its parents are searched after these.
     pub package_paths: Vec<PathBuf>,
+    /// The folder outside which no mesh is read (after `..` and symbolic links are resolved).
+    /// Default (`None`): the URDF's folder, each of [`UrdfOptions::package_paths`], and the
+    /// folder of a `package://` package found in or above the URDF's folder. A mesh path that
+    /// leads elsewhere (`../`, an absolute path, `/dev/zero`) is refused before it is opened.
+    pub mesh_root: Option<PathBuf>,
 }
 
 impl RobotModel {
@@ -44,10 +66,13 @@ impl RobotModel {
     /// [`Error::UnknownLink`] for a base or tip that does not exist.
     pub fn from_urdf_file(path: impl AsRef<Path>, options: &UrdfOptions) -> Result<Self> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|e| Error::UrdfRead {
+        let read_error = |reason: String| Error::UrdfRead {
             path: path.display().to_string(),
-            reason: e.to_string(),
-        })?;
+            reason,
+        };
+        let bytes = mesh::read_regular_file(path, MAX_URDF_BYTES).map_err(read_error)?;
+        let text =
+            String::from_utf8(bytes).map_err(|e| read_error(format!("not UTF-8 text: {e}")))?;
         let dir = path.parent().unwrap_or(Path::new("."));
         from_urdf_str_at(&text, &path.display().to_string(), dir, options)
     }
@@ -62,16 +87,129 @@ impl RobotModel {
 }
 
 /// Parses URDF text, turning a panic of the XML layer (should there be one) into an error.
+///
+/// # Errors
+/// [`Error::UrdfRead`] for text beyond [`MAX_URDF_BYTES`] or [`MAX_XML_DEPTH`], or that does
+/// not parse; [`Error::UrdfInvalid`] for more than [`MAX_LINKS`] links or joints. The limits
+/// are checked on the raw text first, so the parser never sees input that could exhaust it.
 fn parse(text: &str, source: &str) -> Result<urdf_rs::Robot> {
     let read_error = |reason: String| Error::UrdfRead {
         path: source.to_string(),
         reason,
     };
+    if text.len() as u64 > MAX_URDF_BYTES {
+        return Err(read_error(format!(
+            "{} bytes; at most {MAX_URDF_BYTES} bytes are read",
+            text.len()
+        )));
+    }
+    let shape = xml_shape(text.as_bytes()).map_err(read_error)?;
+    for (what, count) in [("links", shape.links), ("joints", shape.joints)] {
+        if count > MAX_LINKS {
+            return Err(Error::UrdfInvalid {
+                path: source.to_string(),
+                reason: format!(
+                    "the description has {count} {what}; at most {MAX_LINKS} {what} are supported"
+                ),
+            });
+        }
+    }
     match std::panic::catch_unwind(|| urdf_rs::read_from_string(text)) {
         Ok(Ok(robot)) => Ok(robot),
         Ok(Err(e)) => Err(read_error(e.to_string())),
         Err(_) => Err(read_error("the XML parser failed on this input".into())),
     }
+}
+
+/// What [`xml_shape`] finds: the `<link>` and `<joint>` elements under the root.
+struct XmlShape {
+    links: usize,
+    joints: usize,
+}
+
+/// Scans XML text for its nesting depth and its link and joint count, without building
+/// anything: comments, CDATA, processing instructions, declarations and quoted attribute
+/// values are skipped; the parser judges everything else afterwards.
+///
+/// # Errors
+/// A short reason when elements nest deeper than [`MAX_XML_DEPTH`].
+fn xml_shape(bytes: &[u8]) -> std::result::Result<XmlShape, String> {
+    let find = |from: usize, needle: &[u8]| {
+        bytes[from..]
+            .windows(needle.len())
+            .position(|w| w == needle)
+            .map_or(bytes.len(), |i| from + i + needle.len())
+    };
+    let mut shape = XmlShape {
+        links: 0,
+        joints: 0,
+    };
+    let (mut depth, mut i) = (0usize, 0usize);
+    while i < bytes.len() {
+        if bytes[i] != b'<' {
+            i += 1;
+            continue;
+        }
+        let rest = &bytes[i..];
+        if rest.starts_with(b"<!--") {
+            i = find(i + 4, b"-->");
+        } else if rest.starts_with(b"<![CDATA[") {
+            i = find(i + 9, b"]]>");
+        } else if rest.starts_with(b"<?") {
+            i = find(i + 2, b"?>");
+        } else if rest.starts_with(b"<!") {
+            i = find(i + 2, b">");
+        } else if rest.starts_with(b"</") {
+            depth = depth.saturating_sub(1);
+            i = find(i + 2, b">");
+        } else {
+            let name_end = rest[1..]
+                .iter()
+                .position(|&b| b.is_ascii_whitespace() || b == b'>' || b == b'/')
+                .map_or(rest.len(), |n| n + 1);
+            let name = &rest[1..name_end];
+            // The end of the tag, past quoted attribute values (which may hold '>').
+            let (mut j, mut quote) = (i + name_end, None);
+            while j < bytes.len() {
+                match (quote, bytes[j]) {
+                    (None, b'"' | b'\'') => quote = Some(bytes[j]),
+                    (Some(q), b) if b == q => quote = None,
+                    (None, b'>') => break,
+                    _ => {}
+                }
+                j += 1;
+            }
+            let self_closing = j > i && bytes.get(j - 1) == Some(&b'/');
+            depth += 1;
+            if depth > MAX_XML_DEPTH {
+                return Err(format!(
+                    "XML elements nested deeper than {MAX_XML_DEPTH} elements (at byte {i})"
+                ));
+            }
+            if depth == 2 {
+                match name {
+                    b"link" => shape.links += 1,
+                    b"joint" => shape.joints += 1,
+                    _ => {}
+                }
+            }
+            if self_closing {
+                depth -= 1;
+            }
+            i = j + 1;
+        }
+    }
+    Ok(shape)
+}
+
+/// `names` joined with ", ", the first [`LISTED_NAMES`] of them and a count of the rest.
+fn list_names<'n>(names: impl IntoIterator<Item = &'n str>) -> String {
+    let names: Vec<&str> = names.into_iter().collect();
+    let mut listed = names[..names.len().min(LISTED_NAMES)].join(", ");
+    if names.len() > LISTED_NAMES {
+        listed.push_str(&format!(" and {} more", names.len() - LISTED_NAMES));
+    }
+    listed
 }
 
 /// The description as a tree, with the lookups the chain building needs.
@@ -83,6 +221,48 @@ struct Tree<'a> {
     parent_joint: HashMap<&'a str, &'a urdf_rs::Joint>,
     /// The joints whose parent each link is, in the description's order.
     child_joints: HashMap<&'a str, Vec<&'a urdf_rs::Joint>>,
+}
+
+/// Checks that following parent joints up from every link ends at a root: with one parent per
+/// link, the only other way is a cycle, which may lie apart from the root's tree.
+fn check_no_cycle(
+    robot: &urdf_rs::Robot,
+    parent_joint: &HashMap<&str, &urdf_rs::Joint>,
+) -> std::result::Result<(), String> {
+    #[derive(Clone, Copy, PartialEq)]
+    enum Seen {
+        OnPath,
+        Done,
+    }
+    let mut seen: HashMap<&str, Seen> = HashMap::new();
+    for link in &robot.links {
+        let mut path = Vec::new();
+        let mut current = link.name.as_str();
+        loop {
+            match seen.get(current) {
+                Some(Seen::Done) => break,
+                Some(Seen::OnPath) => {
+                    let start = path.iter().position(|l| *l == current).unwrap_or(0);
+                    return Err(format!(
+                        "links {} form a cycle; the description is not a tree",
+                        list_names(path[start..].iter().copied())
+                    ));
+                }
+                None => {
+                    seen.insert(current, Seen::OnPath);
+                    path.push(current);
+                    match parent_joint.get(current) {
+                        Some(joint) => current = joint.parent.link.as_str(),
+                        None => break,
+                    }
+                }
+            }
+        }
+        for l in path {
+            seen.insert(l, Seen::Done);
+        }
+    }
+    Ok(())
 }
 
 impl<'a> Tree<'a> {
@@ -127,6 +307,7 @@ impl<'a> Tree<'a> {
                 .or_default()
                 .push(joint);
         }
+        check_no_cycle(robot, &parent_joint).map_err(invalid)?;
         Ok(Self {
             source,
             robot,
@@ -146,13 +327,7 @@ impl<'a> Tree<'a> {
     fn unknown_link(&self, name: &str) -> Error {
         Error::UnknownLink {
             name: name.to_string(),
-            known: self
-                .robot
-                .links
-                .iter()
-                .map(|l| l.name.as_str())
-                .collect::<Vec<_>>()
-                .join(", "),
+            known: list_names(self.robot.links.iter().map(|l| l.name.as_str())),
         }
     }
 
@@ -181,7 +356,7 @@ impl<'a> Tree<'a> {
             _ => Err(self.invalid(format!(
                 "expected one root link, found {}: {}",
                 roots.len(),
-                roots.join(", ")
+                list_names(roots.iter().copied())
             ))),
         }
     }
@@ -204,7 +379,7 @@ impl<'a> Tree<'a> {
             _ => Err(self.invalid(format!(
                 "the tree below '{base}' has {} leaves ({}); choose the tip link",
                 leaves.len(),
-                leaves.join(", ")
+                list_names(leaves.iter().copied())
             ))),
         }
     }
@@ -248,7 +423,9 @@ fn from_urdf_str_at(
         meshes: MeshResolver {
             urdf_dir: dir.to_path_buf(),
             package_paths: options.package_paths.clone(),
+            mesh_root: options.mesh_root.clone(),
         },
+        mesh_triangles: std::cell::Cell::new(0),
         on_chain,
     };
     let mut links = vec![new_body(&base)];
@@ -373,6 +550,21 @@ fn limits(joint: &urdf_rs::Joint, kind: JointKind) -> std::result::Result<JointL
             }
         ));
     }
+    for (name, value) in [("lower", l.lower), ("upper", l.upper)] {
+        if value.is_nan() {
+            return Err(format!(
+                "joint '{}': limit {name} must be a number, got NaN",
+                joint.name
+            ));
+        }
+    }
+    if l.velocity.is_nan() || l.velocity < 0.0 {
+        return Err(format!(
+            "joint '{}': limit velocity must be positive (or 0 for none), got {}",
+            joint.name,
+            crate::error::short(l.velocity)
+        ));
+    }
     let velocity = if l.velocity > 0.0 {
         l.velocity
     } else {
@@ -382,10 +574,12 @@ fn limits(joint: &urdf_rs::Joint, kind: JointKind) -> std::result::Result<JointL
         JointKind::Continuous => (f64::NEG_INFINITY, f64::INFINITY),
         JointKind::Revolute | JointKind::Prismatic => (l.lower, l.upper),
     };
-    if lower.is_nan() || upper.is_nan() || velocity.is_nan() || lower > upper {
+    if lower > upper {
         return Err(format!(
-            "joint '{}': limits must satisfy lower <= upper, got lower {lower}, upper {upper}",
-            joint.name
+            "joint '{}': limits must satisfy lower <= upper, got lower {}, upper {}",
+            joint.name,
+            crate::error::short(lower),
+            crate::error::short(upper)
         ));
     }
     Ok(JointLimits {
@@ -412,32 +606,81 @@ fn pose(p: &urdf_rs::Pose, what: &str, source: &str) -> Result<Isometry3<f64>> {
     ))
 }
 
-/// Finds mesh files named in a description.
+/// Finds mesh files named in a description, inside the mesh roots only.
 struct MeshResolver {
     urdf_dir: PathBuf,
     package_paths: Vec<PathBuf>,
+    /// [`UrdfOptions::mesh_root`].
+    mesh_root: Option<PathBuf>,
 }
 
 impl MeshResolver {
+    /// The file `filename` names, once it is known to lie inside the mesh roots.
     fn resolve(&self, filename: &str) -> Result<PathBuf> {
+        let (candidate, package_folder) = self.locate(filename)?;
+        let mut roots: Vec<&Path> = match &self.mesh_root {
+            Some(root) => vec![root],
+            None => std::iter::once(self.urdf_dir.as_path())
+                .chain(self.package_paths.iter().map(PathBuf::as_path))
+                .collect(),
+        };
+        if self.mesh_root.is_none() {
+            roots.extend(package_folder.as_deref());
+        }
+        let outside = || Error::Mesh {
+            path: filename.to_string(),
+            reason: format!(
+                "outside the mesh roots ({}); UrdfOptions::mesh_root widens them",
+                roots
+                    .iter()
+                    .map(|r| r.display().to_string())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        };
+        // First by the path as written (nothing is opened for a path out of the roots), then
+        // by the file it really is (a symbolic link may point elsewhere).
+        let lexical = |p: &Path| std::path::absolute(p).map(|p| normalize(&p)).ok();
+        let written = lexical(&candidate).ok_or_else(outside)?;
+        if !roots
+            .iter()
+            .filter_map(|r| lexical(r))
+            .any(|r| written.starts_with(r))
+        {
+            return Err(outside());
+        }
+        let real = std::fs::canonicalize(&written).map_err(|e| Error::Mesh {
+            path: candidate.display().to_string(),
+            reason: e.to_string(),
+        })?;
+        if !roots
+            .iter()
+            .filter_map(|r| std::fs::canonicalize(r).ok())
+            .any(|r| real.starts_with(r))
+        {
+            return Err(outside());
+        }
+        Ok(real)
+    }
+
+    /// The path `filename` names, and for `package://` the package's folder.
+    fn locate(&self, filename: &str) -> Result<(PathBuf, Option<PathBuf>)> {
         if let Some(rest) = filename.strip_prefix("package://") {
             let (package, relative) = rest.split_once('/').unwrap_or((rest, ""));
-            let mut candidates: Vec<PathBuf> = self
-                .package_paths
-                .iter()
-                .map(|p| p.join(package).join(relative))
-                .collect();
+            let mut candidates: Vec<PathBuf> =
+                self.package_paths.iter().map(|p| p.join(package)).collect();
             // Descriptions often live inside their package: try the URDF's folder and parents,
             // both as the folder holding the package and as the package itself.
             for ancestor in self.urdf_dir.ancestors() {
-                candidates.push(ancestor.join(package).join(relative));
+                candidates.push(ancestor.join(package));
                 if ancestor.file_name().is_some_and(|n| n == package) {
-                    candidates.push(ancestor.join(relative));
+                    candidates.push(ancestor.to_path_buf());
                 }
             }
             return candidates
                 .into_iter()
-                .find(|c| c.is_file())
+                .find(|c| c.join(relative).is_file())
+                .map(|folder| (folder.join(relative), Some(folder)))
                 .ok_or_else(|| Error::Mesh {
                     path: filename.to_string(),
                     reason: format!(
@@ -453,8 +696,23 @@ impl MeshResolver {
                 });
         }
         let relative = filename.strip_prefix("file://").unwrap_or(filename);
-        Ok(self.urdf_dir.join(relative))
+        Ok((self.urdf_dir.join(relative), None))
     }
+}
+
+/// `path` with `.` and `..` resolved by name (no file is consulted).
+fn normalize(path: &Path) -> PathBuf {
+    let mut out = PathBuf::new();
+    for component in path.components() {
+        match component {
+            std::path::Component::CurDir => {}
+            std::path::Component::ParentDir => {
+                out.pop();
+            }
+            other => out.push(other),
+        }
+    }
+    out
 }
 
 /// Builds the bodies of the chain from the description.
@@ -463,6 +721,8 @@ struct Builder<'a> {
     meshes: MeshResolver,
     /// Names of the joints on the base–tip path.
     on_chain: HashSet<&'a str>,
+    /// Triangles read so far (vertex records / 3), against [`MAX_MODEL_MESH_TRIANGLES`].
+    mesh_triangles: std::cell::Cell<usize>,
 }
 
 impl Builder<'_> {
@@ -587,6 +847,14 @@ impl Builder<'_> {
             )));
         }
         let points = mesh::read_vertices(&path).map_err(context)?;
+        let triangles = self.mesh_triangles.get() + points.len() / 3;
+        if triangles > MAX_MODEL_MESH_TRIANGLES {
+            return Err(fail(format!(
+                "the model's meshes have more than {MAX_MODEL_MESH_TRIANGLES} triangles \
+                 together; at most {MAX_MODEL_MESH_TRIANGLES} are read"
+            )));
+        }
+        self.mesh_triangles.set(triangles);
         let mut scaled: Vec<Point3<f64>> = points
             .iter()
             .map(|p| Point3::new(p.x * scale[0], p.y * scale[1], p.z * scale[2]))

@@ -931,3 +931,52 @@ proptest::proptest! {
         proptest::prop_assert!((0.0..=1.0).contains(&next.x) && next.x <= x);
     }
 }
+
+/// Gains so large that the fit overflowed (`alpha_z = 1e308` used to be blamed on
+/// `weights.x[0]`) are refused naming the gain, with its bound and the value written short.
+#[test]
+fn overflowing_gains_are_refused_naming_the_gain() {
+    use linkavoid::dmp::{MAX_PHASE_GAIN, MAX_TRANSFORMATION_GAIN};
+    let demo = demonstration(10.0);
+    let d = DmpParams::default();
+    for (params, name, bound) in [
+        (
+            DmpParams {
+                alpha_z: 1e308,
+                ..d
+            },
+            "params.alpha_z",
+            MAX_TRANSFORMATION_GAIN,
+        ),
+        (
+            DmpParams { beta_z: 1e300, ..d },
+            "params.beta_z",
+            MAX_TRANSFORMATION_GAIN,
+        ),
+        (
+            DmpParams {
+                alpha_x: 800.0,
+                ..d
+            },
+            "params.alpha_x",
+            MAX_PHASE_GAIN,
+        ),
+    ] {
+        let err = Dmp::fit(&demo, &params).unwrap_err();
+        assert_eq!(field(&err), name);
+        let message = err.to_string();
+        assert!(
+            message.contains(&format!("must be at most {bound}")) && message.len() < 80,
+            "{message}"
+        );
+    }
+    // At the bounds a DMP still fits and rolls out finitely.
+    let params = DmpParams {
+        alpha_z: MAX_TRANSFORMATION_GAIN,
+        beta_z: MAX_TRANSFORMATION_GAIN / 4.0,
+        alpha_x: MAX_PHASE_GAIN,
+        ..d
+    };
+    let dmp = Dmp::fit(&demo, &params).unwrap();
+    assert!(dmp.weights().iter().flatten().all(|w| w.is_finite()));
+}

@@ -303,7 +303,7 @@ fn check_against_pybullet(file: &str) {
     let options = UrdfOptions {
         base_link: reference["base_link"].as_str().map(str::to_string),
         tip_link: reference["tip_link"].as_str().map(str::to_string),
-        package_paths: vec![],
+        ..UrdfOptions::default()
     };
     let model = RobotModel::from_urdf_file(&urdf, &options)
         .unwrap_or_else(|e| panic!("{file}: {}: {e}", urdf.display()));

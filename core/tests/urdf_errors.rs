@@ -426,3 +426,67 @@ fn revolute_and_prismatic_joints_keep_the_range_given() {
         (f64::NEG_INFINITY, f64::INFINITY)
     );
 }
+
+/// Obstacle sizes that overflow the proximity query (a capsule half length of 1e308 used to
+/// come back as `point[0]: must be finite, got NaN`) are refused naming the size, with the bound
+/// and the value written short.
+#[test]
+fn overflowing_obstacle_sizes_are_refused_naming_the_size() {
+    use linkavoid::obstacle::MAX_OBSTACLE_SIZE;
+    let cases = [
+        (
+            ObstacleShape::Capsule {
+                half_length: 1e308,
+                radius: 0.1,
+            },
+            "obstacles[0].capsule.half_length",
+        ),
+        (
+            ObstacleShape::Sphere { radius: 2e6 },
+            "obstacles[0].sphere.radius",
+        ),
+        (
+            ObstacleShape::Box {
+                half_extents: Vector3::new(0.1, 0.1, 1e200),
+            },
+            "obstacles[0].box.half_extents.z",
+        ),
+        (
+            ObstacleShape::Cylinder {
+                half_length: 1e7,
+                radius: 0.1,
+            },
+            "obstacles[0].cylinder.half_length",
+        ),
+    ];
+    for (shape, field) in cases {
+        let obstacle = Obstacle {
+            shape,
+            pose: Isometry3::identity(),
+            velocity: Vector3::zeros(),
+        };
+        let err = obstacle.validate(0).unwrap_err();
+        assert_eq!(err.field(), Some(field));
+        let message = err.to_string();
+        assert!(
+            message.contains(&format!(
+                "must be at most {}",
+                linkavoid::error::short(MAX_OBSTACLE_SIZE)
+            )) && message.len() < 90,
+            "{message}"
+        );
+    }
+    let far = [
+        Point3::new(0.0, 0.0, 0.0),
+        Point3::new(1.0, 0.0, 0.0),
+        Point3::new(0.0, 1.0, 0.0),
+        Point3::new(0.0, 0.0, 1e300),
+    ];
+    let err = ObstacleShape::convex_hull("obstacles[0].convex.points", &far).unwrap_err();
+    assert_eq!(err.field(), Some("obstacles[0].convex.points[3][2]"));
+    assert!(err.to_string().len() < 90, "{err}");
+    // Numbers in messages are short: no 309-digit 1e308.
+    assert_eq!(linkavoid::error::short(1e308), "1e308");
+    assert_eq!(linkavoid::error::short(-0.25), "-0.25");
+    assert_eq!(linkavoid::error::short(1e6), "1000000");
+}

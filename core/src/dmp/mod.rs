@@ -63,7 +63,9 @@ pub use demonstration::{Demonstration, Derivatives, MIN_DEMONSTRATION_SAMPLES};
 
 use nalgebra::{Point3, Vector3};
 
-use crate::error::{ensure_all_finite, ensure_finite, ensure_positive, Error, Result};
+use crate::error::{
+    check_size, ensure_all_finite, ensure_finite, ensure_positive, Error, Result, SizeRule,
+};
 
 /// The most basis functions a DMP may have (per axis): enough for any demonstration, few enough
 /// that a request cannot make a step arbitrarily slow.
@@ -72,6 +74,14 @@ pub const MAX_BASIS_FUNCTIONS: usize = 1000;
 /// The most steps one rollout may take (a million, 1000 s at 1 kHz, about 90 MB of path), so a
 /// request cannot exhaust memory.
 pub const MAX_ROLLOUT_STEPS: usize = 1_000_000;
+
+/// The largest `alpha_z` and `beta_z` (1e4): a time constant of `tau / 5000` and a stiffness
+/// `K` of 1e8 are far beyond any useful DMP, and larger gains overflow the forcing term's fit.
+pub const MAX_TRANSFORMATION_GAIN: f64 = 1e4;
+
+/// The largest `alpha_x` (100: the phase falls to `e^-100` at `t = tau`); beyond it the basis
+/// centres underflow and their widths overflow.
+pub const MAX_PHASE_GAIN: f64 = 100.0;
 
 /// The parameters of a DMP, fixed when it is fitted.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -120,8 +130,9 @@ impl DmpParams {
     /// Checks every parameter, naming `params.{name}`.
     ///
     /// # Errors
-    /// [`Error::InvalidInput`] for `n_basis` outside `1..=MAX_BASIS_FUNCTIONS` or a gain that is
-    /// not finite and positive (`min_amplitude` may be zero).
+    /// [`Error::InvalidInput`] for `n_basis` outside `1..=MAX_BASIS_FUNCTIONS`, a gain that is
+    /// not finite and positive or above its bound ([`MAX_TRANSFORMATION_GAIN`] for `alpha_z`
+    /// and `beta_z`, [`MAX_PHASE_GAIN`] for `alpha_x`), or a negative `min_amplitude`.
     pub fn validate(&self) -> Result<()> {
         if self.n_basis == 0 || self.n_basis > MAX_BASIS_FUNCTIONS {
             return Err(Error::invalid(
@@ -132,9 +143,13 @@ impl DmpParams {
                 ),
             ));
         }
-        ensure_positive("params.alpha_z", self.alpha_z)?;
-        ensure_positive("params.beta_z", self.beta_z)?;
-        ensure_positive("params.alpha_x", self.alpha_x)?;
+        for (name, value, max) in [
+            ("params.alpha_z", self.alpha_z, MAX_TRANSFORMATION_GAIN),
+            ("params.beta_z", self.beta_z, MAX_TRANSFORMATION_GAIN),
+            ("params.alpha_x", self.alpha_x, MAX_PHASE_GAIN),
+        ] {
+            check_size(|| name.to_string(), value, SizeRule::Positive, max)?;
+        }
         crate::error::ensure_non_negative("params.min_amplitude", self.min_amplitude)
     }
 

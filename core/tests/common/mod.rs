@@ -27,6 +27,7 @@ pub fn fixture_options(tip: Option<&str>) -> UrdfOptions {
         base_link: None,
         tip_link: tip.map(str::to_string),
         package_paths: vec![fixture("packages")],
+        mesh_root: None,
     }
 }
 
