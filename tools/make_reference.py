@@ -8,7 +8,8 @@
 Everything is seeded, so two runs with the same PyBullet give the same files. PyBullet runs in
 DIRECT mode with fixed bases at the world origin.
 
-Kinematics (`kinematics_<robot>.json`, three robots). Per sample: `q`, the URDF link frame of
+Kinematics (`kinematics_<robot>.json`, four robots: our iiwa14, PyBullet's kuka_iiwa, panda and
+xarm6). Per sample: `q`, the URDF link frame of
 every link on the base-tip chain (fixed links included), and linear and angular Jacobians at two
 world points: on a random link of the chain before the tip, and on the tip link, each within
 0.1 m of its link's origin along every axis of the link frame.
@@ -19,11 +20,14 @@ world points: on a random link of the chain before the tip, and on the tip link,
   frame `[0:2]` and the link's inertial frame `[2:4]` (`worldMlink = worldMcom * inv(linkMcom)`),
   and assert that it agrees with `[4:6]` to single precision. Quaternions are written with w >= 0.
 - Jacobians. PyBullet's guide says `calculateJacobian` takes the point in the link's
-  centre-of-mass frame, but PyBullet 3.2.7 takes it in the URDF link frame (with the COM-frame
-  reading the linear Jacobians are off by centimetres, at links whose COM is off their origin).
-  We convert the world point into the link frame, and check both Jacobians against central
-  finite differences of the double-precision link frames (to 1e-6), so a change of convention
-  in PyBullet would stop the script rather than slip into the data.
+  centre-of-mass frame, but PyBullet 3.2.7 takes it from the URDF link frame's origin along the
+  axes of the inertial frame (PyBullet turns that frame to the inertia's principal axes when the
+  tensor has products of inertia, as the xarm6's links do; for the iiwa and the panda it is the
+  link frame's axes). With the COM-frame reading the linear Jacobians are off by centimetres at
+  links whose COM is off their origin, with the link frame's axes by up to 2.4 cm on the xarm6.
+  We convert the world point accordingly, and check both Jacobians against central finite
+  differences of the double-precision link frames (to 1e-6), so a change of convention in
+  PyBullet would stop the script rather than slip into the data.
 - For the Panda, PyBullet also counts the two finger joints as degrees of freedom: their
   Jacobian columns (always zero on the arm's chain) are dropped and the fingers stay at 0.
 
@@ -99,6 +103,7 @@ ROBOTS = [
         15,
     ),
     ("panda", "pybullet_data/franka_panda/panda.urdf", "panda_link0", "panda_hand", 16),
+    ("xarm6", "pybullet_data/xarm/xarm6_robot.urdf", "world", "link6", 17),
 ]
 
 
@@ -111,6 +116,11 @@ PYBULLET_FILES = [
     *(
         f"franka_panda/meshes/collision/{name}.obj"
         for name in ["finger", "hand"] + [f"link{i}" for i in range(8)]
+    ),
+    "xarm/xarm6_robot.urdf",
+    *(
+        f"xarm/xarm_description/meshes/xarm6/collision/{name}_vhacd.obj"
+        for name in ["base"] + [f"link{i}" for i in range(1, 7)]
     ),
 ]
 
@@ -238,14 +248,20 @@ class Chain:
             assert d < FLOAT32_TOL, f"link frame differs from getLinkState[4:6] by {d}"
         return pos, np.array(q)
 
+    def inertial_orientation(self, link):
+        """The inertial frame's orientation in the link frame (PyBullet's, principal axes)."""
+        return p.getDynamicsInfo(self.body, link, physicsClientId=self.c)[4]
+
     def frames(self):
         return {j: self.frame(j) for j in self.chain}
 
     def jacobian(self, full_q, link, world_point):
         # PyBullet's guide says localPosition is relative to the centre of mass; this PyBullet
-        # takes it in the URDF link frame (finite differences below tell the two apart).
+        # takes it from the URDF link frame's origin along the axes of the inertial frame
+        # (finite differences below tell the readings apart).
         pos, quat = self.frame(link)
-        local = quat_matrix(quat).T @ (world_point - pos)
+        inertial = self.inertial_orientation(link)
+        local = quat_matrix(quat_mul(quat, inertial)).T @ (world_point - pos)
         zeros = [0.0] * len(full_q)
         lin, ang = p.calculateJacobian(
             self.body,

@@ -1,7 +1,8 @@
 //! Forward kinematics and geometric Jacobians: against an independent matrix implementation
 //! of the fixture chain, against central finite differences of the forward kinematics, against
 //! PyBullet's reference data (`tests/reference/kinematics_*.json`, made by
-//! `tools/make_reference.py`), and across threads sharing one model.
+//! `tools/make_reference.py`: link frames and the 6 x n Jacobian of `calculateJacobian` for the
+//! iiwa14, PyBullet's kuka_iiwa, the panda and the xarm6), and across threads sharing one model.
 
 mod common;
 
@@ -404,6 +405,13 @@ fn pybullet_kuka_iiwa_matches_pybullet() {
 #[test]
 fn panda_matches_pybullet() {
     check_against_pybullet("kinematics_panda.json");
+}
+
+/// The 6 x n Jacobian (linear and angular rows) of the xarm6 at a point of a random link and of
+/// the tip, on 1000 seeded configurations, to 1e-9.
+#[test]
+fn xarm6_matches_pybullet() {
+    check_against_pybullet("kinematics_xarm6.json");
 }
 
 #[test]
