@@ -329,19 +329,119 @@ fn too_large_is_resource_exhausted<B>(mut response: http::Response<B>) -> http::
     response
 }
 
-/// Loads the robots named on a command line: each `(name, path)` a URDF file.
+/// A robot as `--robot` gives it: `NAME=FILE.urdf` and options after commas,
+/// `tip=LINK`, `base=LINK` and `package=DIR` (repeatable), e.g.
+/// `panda=/data/panda.urdf,tip=panda_hand`. The options are the core's [`UrdfOptions`], so an
+/// arm shipped with a gripper (several leaves) is served without editing its file.
+#[derive(Debug, Clone)]
+pub struct RobotSpec {
+    /// The name requests use.
+    pub name: String,
+    /// The URDF file.
+    pub path: std::path::PathBuf,
+    /// The base, the tip and the package search paths.
+    pub options: UrdfOptions,
+}
+
+impl std::str::FromStr for RobotSpec {
+    type Err = String;
+
+    fn from_str(text: &str) -> Result<Self, String> {
+        const FORM: &str = "NAME=FILE.urdf[,tip=LINK][,base=LINK][,package=DIR]...";
+        let mut parts = text.split(',');
+        let head = parts.next().unwrap_or_default();
+        let (name, path) = match head.split_once('=') {
+            Some((name, path)) if !name.is_empty() && !path.is_empty() => (name, path),
+            _ => return Err(format!("expected {FORM}, got '{}'", shortened(text))),
+        };
+        let mut options = UrdfOptions::default();
+        for part in parts {
+            let (key, value) = part
+                .split_once('=')
+                .filter(|(_, value)| !value.is_empty())
+                .ok_or_else(|| {
+                    format!(
+                        "'{}': an option is KEY=VALUE with KEY one of tip, base, package",
+                        shortened(part)
+                    )
+                })?;
+            let once = |slot: &mut Option<String>| match slot {
+                Some(_) => Err(format!("'{key}=' given twice")),
+                None => {
+                    *slot = Some(value.to_string());
+                    Ok(())
+                }
+            };
+            match key {
+                "tip" => once(&mut options.tip_link)?,
+                "base" => once(&mut options.base_link)?,
+                "package" => options.package_paths.push(value.into()),
+                _ => {
+                    return Err(format!(
+                        "unknown option '{}=' (expected tip=, base= or package=)",
+                        shortened(key)
+                    ))
+                }
+            }
+        }
+        Ok(Self {
+            name: name.to_string(),
+            path: path.into(),
+            options,
+        })
+    }
+}
+
+/// Why a robot of the command line did not load.
+#[derive(Debug, thiserror::Error)]
+#[error("robot '{name}': {source}{hint}")]
+pub struct RobotLoadError {
+    /// The robot's name.
+    pub name: String,
+    /// Its file.
+    pub path: std::path::PathBuf,
+    /// What the core said.
+    pub source: linkavoid::Error,
+    hint: &'static str,
+}
+
+/// Loads the robots named on a command line.
 ///
 /// # Errors
-/// The core's error for the first file that does not load, with its path.
-pub fn load_robots(
-    specs: &[(String, std::path::PathBuf)],
-) -> linkavoid::Result<Vec<(String, RobotModel)>> {
+/// The first robot that does not load, with the core's reason; a tree with several leaves and
+/// no tip chosen says how to choose it (`tip=` of `--robot`).
+pub fn load_robots(specs: &[RobotSpec]) -> Result<Vec<(String, RobotModel)>, RobotLoadError> {
     specs
         .iter()
-        .map(|(name, path)| {
-            RobotModel::from_urdf_file(path, &UrdfOptions::default()).map(|m| (name.clone(), m))
+        .map(|spec| {
+            RobotModel::from_urdf_file(&spec.path, &spec.options)
+                .map(|model| (spec.name.clone(), model))
+                .map_err(|source| {
+                    let several_leaves = spec.options.tip_link.is_none()
+                        && matches!(&source, linkavoid::Error::UrdfInvalid { reason, .. }
+                            if reason.contains("choose the tip link"));
+                    RobotLoadError {
+                        name: spec.name.clone(),
+                        path: spec.path.clone(),
+                        source,
+                        hint: if several_leaves {
+                            " with tip= of --robot, e.g. --robot NAME=FILE.urdf,tip=LINK"
+                        } else {
+                            ""
+                        },
+                    }
+                })
         })
         .collect()
+}
+
+/// `text` cut to a length fit for a message line (the rest counted, not printed).
+pub(crate) fn shortened(text: &str) -> std::borrow::Cow<'_, str> {
+    const MAX_CHARS: usize = 64;
+    match text.char_indices().nth(MAX_CHARS) {
+        None => text.into(),
+        Some((end, _)) => format!("{}... ({} bytes)", &text[..end], text.len()).into(),
+    }
 }
 
 #[cfg(test)]
@@ -358,5 +458,40 @@ mod tests {
         assert_eq!(parse_grpc_timeout("5x"), None);
         assert_eq!(parse_grpc_timeout(""), None);
         assert_eq!(parse_grpc_timeout("m"), None);
+    }
+
+    #[test]
+    fn robot_specs_take_tip_base_and_package_paths() {
+        let spec: RobotSpec = "arm=/a/arm.urdf,tip=hand,base=root,package=/p,package=/q"
+            .parse()
+            .unwrap();
+        assert_eq!(spec.name, "arm");
+        assert_eq!(spec.path, std::path::PathBuf::from("/a/arm.urdf"));
+        assert_eq!(spec.options.tip_link.as_deref(), Some("hand"));
+        assert_eq!(spec.options.base_link.as_deref(), Some("root"));
+        assert_eq!(
+            spec.options.package_paths,
+            vec![std::path::PathBuf::from("/p"), "/q".into()]
+        );
+        let plain: RobotSpec = "arm=arm.urdf".parse().unwrap();
+        assert!(plain.options.tip_link.is_none() && plain.options.base_link.is_none());
+        assert!(plain.options.package_paths.is_empty());
+    }
+
+    #[test]
+    fn bad_robot_specs_say_what_is_wrong() {
+        for (text, expected) in [
+            ("arm", "expected NAME=FILE.urdf"),
+            ("=arm.urdf", "expected NAME=FILE.urdf"),
+            ("arm=a.urdf,tip", "KEY=VALUE"),
+            ("arm=a.urdf,tip=", "KEY=VALUE"),
+            ("arm=a.urdf,tip=a,tip=b", "'tip=' given twice"),
+            ("arm=a.urdf,colour=red", "unknown option 'colour='"),
+        ] {
+            let error = text.parse::<RobotSpec>().unwrap_err();
+            assert!(error.contains(expected), "{text}: {error}");
+        }
+        let long = format!("arm=a.urdf,{}=1", "k".repeat(10_000));
+        assert!(long.parse::<RobotSpec>().unwrap_err().len() < 200);
     }
 }

@@ -6,7 +6,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::Parser;
-use linkavoid_server::{Config, Limits, TlsPem, DEFAULT_ADDRESS, IIWA14_NAME};
+use linkavoid_server::{Config, Limits, RobotSpec, TlsPem, DEFAULT_ADDRESS, IIWA14_NAME};
 
 /// Serves linkavoid.v1.LinkAvoidance: the joint velocities of the null-space link avoidance
 /// step (eq. 26) for a joint state, obstacles and an end-effector task, one call at a time or
@@ -23,11 +23,18 @@ struct Cli {
     #[arg(long, default_value = DEFAULT_ADDRESS)]
     listen: SocketAddr,
 
-    /// A robot to serve, as NAME=path/to/robot.urdf (repeatable). The shipped KUKA LBR iiwa 14
-    /// is always served as "iiwa14" (its description is built in) unless a --robot gives that
-    /// name another file.
-    #[arg(long = "robot", value_name = "NAME=URDF", value_parser = parse_robot)]
-    robots: Vec<(String, PathBuf)>,
+    /// A robot to serve (repeatable), as NAME=path/to/robot.urdf with options after commas:
+    /// tip=LINK the end effector (needed when the tree has several leaves, e.g. an arm with a
+    /// gripper), base=LINK the link fixed to the world (default: the root), package=DIR a folder
+    /// searched for package://NAME/... meshes (repeatable; the URDF's folder and its parents are
+    /// searched after them). Example: --robot panda=panda.urdf,tip=panda_hand. The shipped KUKA
+    /// LBR iiwa 14 is always served as "iiwa14" (its description is built in) unless a --robot
+    /// gives that name another file.
+    #[arg(
+        long = "robot",
+        value_name = "NAME=URDF[,tip=LINK][,base=LINK][,package=DIR]"
+    )]
+    robots: Vec<RobotSpec>,
 
     /// Do not serve the built-in iiwa14 (then at least one --robot is needed).
     #[arg(long)]
@@ -79,15 +86,6 @@ struct Cli {
     /// Also serve linkavoid.v1.Echo, a no-op with the same messages (for benchmarks only).
     #[arg(long)]
     enable_echo: bool,
-}
-
-fn parse_robot(text: &str) -> Result<(String, PathBuf), String> {
-    match text.split_once('=') {
-        Some((name, path)) if !name.is_empty() && !path.is_empty() => {
-            Ok((name.to_string(), PathBuf::from(path)))
-        }
-        _ => Err(format!("expected NAME=path/to/robot.urdf, got '{text}'")),
-    }
 }
 
 fn seconds(name: &str, value: f64) -> Result<Duration, String> {

@@ -17,6 +17,7 @@ from types import TracebackType
 
 import grpc
 import numpy as np
+import numpy.typing as npt
 from grpc_health.v1 import health_pb2, health_pb2_grpc
 
 from linkavoid._proto.v1 import linkavoid_pb2 as pb
@@ -190,7 +191,19 @@ def robot_from_proto(message: pb.Robot) -> RobotInfo:
         end_effector_link=message.end_effector.link,
         default_params=params_from_proto(message.default_params),
         max_obstacles=message.max_obstacles,
+        end_effector_offset_position=_pose_position(message.end_effector.offset),
+        end_effector_offset_orientation=_pose_orientation(message.end_effector.offset),
     )
+
+
+def _pose_position(pose: pb.Pose) -> npt.NDArray[np.float64]:
+    """A pose's origin; an empty one is the origin."""
+    return np.array(pose.position) if len(pose.position) else np.zeros(3)
+
+
+def _pose_orientation(pose: pb.Pose) -> npt.NDArray[np.float64]:
+    """A pose's quaternion [x, y, z, w]; an empty one is the identity."""
+    return np.array(pose.orientation) if len(pose.orientation) else np.array([0.0, 0.0, 0.0, 1.0])
 
 
 def _floats(value: ArrayLike) -> list[float]:

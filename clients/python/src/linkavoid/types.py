@@ -6,6 +6,7 @@ m, rad, s; everything in the world frame (the robot's base frame); quaternions `
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -265,9 +266,17 @@ class RobotInfo:
     joints: list[JointInfo]
     links: list[str]
     end_effector: str
+    """The tip: the description's link that is the end effector (`tip=` of `--robot`)."""
     end_effector_link: int
+    """Index in `links` of the body the tip is fixed to."""
     default_params: Params
     max_obstacles: int
+    end_effector_offset_position: Vector = dataclasses.field(default_factory=lambda: np.zeros(3))
+    """The tip's origin in the frame of `links[end_effector_link]`, m."""
+    end_effector_offset_orientation: Vector = dataclasses.field(
+        default_factory=lambda: np.array(_IDENTITY_QUATERNION)
+    )
+    """The tip's orientation in that frame, quaternion [x, y, z, w]."""
 
     @property
     def dof(self) -> int:
