@@ -9,6 +9,7 @@
 //! [`serve`] runs the service on a listener until a shutdown future completes; the
 //! `linkavoid-server` binary is a command line over it.
 
+mod codec;
 pub mod convert;
 mod service;
 pub mod status;
@@ -183,9 +184,13 @@ pub async fn serve(
     }
     let limits = config.limits;
     let service = LinkAvoidanceService::new(config.robots.clone(), limits);
-    let avoidance = LinkAvoidanceServer::new(service)
-        .max_decoding_message_size(limits.max_message_bytes)
-        .max_encoding_message_size(limits.max_message_bytes);
+    let avoidance = codec::AvoidanceRoutes {
+        generated: LinkAvoidanceServer::new(service.clone())
+            .max_decoding_message_size(limits.max_message_bytes)
+            .max_encoding_message_size(limits.max_message_bytes),
+        service,
+        max_message_bytes: limits.max_message_bytes,
+    };
     let echo = config.echo.clone().map(|echo| {
         EchoServer::new(echo)
             .max_decoding_message_size(limits.max_message_bytes)
@@ -229,7 +234,7 @@ pub async fn serve(
             record_deadline as fn(http::Request<_>) -> _,
         ))
         .layer(tower::util::MapResponseLayer::new(
-            too_large_is_resource_exhausted as fn(_) -> _,
+            transport_statuses as fn(_) -> _,
         ))
         .add_service(health_service)
         .add_service(reflection_v1)
@@ -311,20 +316,26 @@ fn parse_grpc_timeout(value: &str) -> Option<Duration> {
     })
 }
 
-/// tonic answers a request over the decoding limit with `OUT_OF_RANGE` before any handler runs;
-/// this rewrites it to `RESOURCE_EXHAUSTED` (see [`status::map_transport_status`]).
-fn too_large_is_resource_exhausted<B>(mut response: http::Response<B>) -> http::Response<B> {
+/// tonic answers some requests itself, before any handler runs or around it (a message over
+/// the decoding limit, bytes that do not decode, a call with no message), with codes that are
+/// not this service's; this gives them the codes [`status::transport_code`] says.
+fn transport_statuses<B>(mut response: http::Response<B>) -> http::Response<B> {
     let headers = response.headers_mut();
-    let too_large = headers.get("grpc-status").is_some_and(|v| v == "11")
-        && headers.get("grpc-message").is_some_and(|m| {
-            let m = String::from_utf8_lossy(m.as_bytes()).replace("%20", " ");
-            status::is_message_too_large(tonic::Code::OutOfRange, &m)
-        });
-    if too_large {
-        headers.insert(
-            "grpc-status",
-            http::HeaderValue::from(tonic::Code::ResourceExhausted as i32),
-        );
+    let Some(code) = headers
+        .get("grpc-status")
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.parse::<i32>().ok())
+        .map(tonic::Code::from)
+    else {
+        return response;
+    };
+    let message = headers
+        .get("grpc-message")
+        .map(|m| String::from_utf8_lossy(m.as_bytes()).replace("%20", " "))
+        .unwrap_or_default();
+    let mapped = status::transport_code(code, &message);
+    if mapped != code {
+        headers.insert("grpc-status", http::HeaderValue::from(mapped as i32));
     }
     response
 }

@@ -14,11 +14,12 @@ use tokio::sync::{OwnedSemaphorePermit, Semaphore};
 use tokio_stream::{Stream, StreamExt};
 use tonic::{Request, Response, Status, Streaming};
 
+use crate::codec::Inbound;
 use crate::convert;
 use crate::status::{map_transport_status, ServiceError};
-use crate::{Limits, RobotEntry};
+use crate::{shortened, Limits, RobotEntry};
 
-type ResponseStream =
+pub(crate) type ResponseStream =
     Pin<Box<dyn Stream<Item = Result<pb::StreamJointVelocitiesResponse, Status>> + Send>>;
 
 /// `linkavoid.v1.LinkAvoidance`: shares the robot models, holds no session state.
@@ -62,7 +63,7 @@ impl LinkAvoidanceService {
             .get(name)
             .ok_or_else(|| ServiceError::UnknownRobot {
                 field,
-                name: name.to_string(),
+                name: shortened(name).into_owned(),
                 known: self.inner.known.clone(),
             })
     }
@@ -93,6 +94,65 @@ impl LinkAvoidanceService {
             .map_err(|_| ServiceError::Busy {
                 limit: self.inner.limits.max_concurrent_requests,
             })
+    }
+
+    /// `StreamJointVelocities` over messages decoded by [`crate::codec`].
+    pub(crate) fn stream(
+        &self,
+        request: Request<Streaming<Inbound>>,
+    ) -> Result<Response<ResponseStream>, Status> {
+        let slot = self.slot()?;
+        Ok(Response::new(self.respond(slot, request.into_inner())))
+    }
+
+    /// One response per inbound message, in order: the step's answer, or the error of a message
+    /// that is refused or does not decode (the stream goes on); a transport error ends it.
+    fn respond(
+        &self,
+        slot: OwnedSemaphorePermit,
+        inbound: impl Stream<Item = Result<Inbound, Status>> + Send + 'static,
+    ) -> ResponseStream {
+        let service = self.clone();
+        let mut scratch: Option<Scratch> = None;
+        // Mapping the inbound stream keeps order and backpressure with no task or channel: each
+        // response is computed when the transport asks for the next one. The stream holds its
+        // slot for its lifetime.
+        let outbound = inbound.map(move |message| {
+            let _slot = &slot;
+            let (sequence, result) = match message.map_err(map_transport_status)? {
+                Inbound::Undecodable { sequence, reason } => (
+                    sequence,
+                    Err(ServiceError::Undecodable {
+                        reason: shortened(&reason).into_owned(),
+                    }),
+                ),
+                Inbound::Message(message) => (
+                    message.sequence,
+                    match &message.request {
+                        None => Err(ServiceError::from(linkavoid::Error::invalid(
+                            "request",
+                            "is required",
+                        ))),
+                        Some(request) => service.compute(request, &mut scratch),
+                    },
+                ),
+            };
+            let result = match result {
+                Ok(response) => pb::stream_joint_velocities_response::Result::Response(response),
+                Err(err) => {
+                    log_refusal("StreamJointVelocities", &err);
+                    pb::stream_joint_velocities_response::Result::Error(pb::StreamError {
+                        code: err.code() as i32,
+                        message: err.to_string(),
+                    })
+                }
+            };
+            Ok(pb::StreamJointVelocitiesResponse {
+                sequence,
+                result: Some(result),
+            })
+        });
+        Box::pin(outbound)
     }
 
     /// One step: the whole of `ComputeJointVelocities`, shared by the unary call and the stream.
@@ -182,44 +242,17 @@ impl LinkAvoidance for LinkAvoidanceService {
 
     type StreamJointVelocitiesStream = ResponseStream;
 
+    /// Served through [`crate::codec`] (which decodes the payloads itself); this typed entry
+    /// point answers the same way for callers that hold decoded messages.
     async fn stream_joint_velocities(
         &self,
         request: Request<Streaming<pb::StreamJointVelocitiesRequest>>,
     ) -> Result<Response<Self::StreamJointVelocitiesStream>, Status> {
-        // The stream holds one slot for its lifetime: it serves one message at a time.
         let slot = self.slot()?;
-        let service = self.clone();
-        let mut scratch: Option<Scratch> = None;
-        let inbound = request.into_inner();
-        // Mapping the inbound stream keeps order and backpressure with no task or channel: each
-        // response is computed when the transport asks for the next one.
-        let outbound = inbound.map(move |message| {
-            let _slot = &slot;
-            let message = message.map_err(map_transport_status)?;
-            let sequence = message.sequence;
-            let result = match &message.request {
-                None => Err(ServiceError::from(linkavoid::Error::invalid(
-                    "request",
-                    "is required",
-                ))),
-                Some(request) => service.compute(request, &mut scratch),
-            };
-            let result = match result {
-                Ok(response) => pb::stream_joint_velocities_response::Result::Response(response),
-                Err(err) => {
-                    log_refusal("StreamJointVelocities", &err);
-                    pb::stream_joint_velocities_response::Result::Error(pb::StreamError {
-                        code: err.code() as i32,
-                        message: err.to_string(),
-                    })
-                }
-            };
-            Ok(pb::StreamJointVelocitiesResponse {
-                sequence,
-                result: Some(result),
-            })
-        });
-        Ok(Response::new(Box::pin(outbound)))
+        let inbound = request
+            .into_inner()
+            .map(|message| message.map(Inbound::Message));
+        Ok(Response::new(self.respond(slot, inbound)))
     }
 
     async fn list_robots(

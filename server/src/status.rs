@@ -29,6 +29,9 @@ pub enum ServiceError {
         got: usize,
         limit: usize,
     },
+    /// A message of a stream that is not a valid protobuf encoding of its type.
+    #[error("{reason}")]
+    Undecodable { reason: String },
     /// Every request slot is taken.
     #[error("server busy: {limit} requests already in flight")]
     Busy { limit: usize },
@@ -46,6 +49,7 @@ impl ServiceError {
                 | linkavoid::Error::UrdfRead { .. }
                 | linkavoid::Error::UrdfInvalid { .. } => Code::InvalidArgument,
             },
+            ServiceError::Undecodable { .. } => Code::InvalidArgument,
             ServiceError::UnknownRobot { .. } => Code::NotFound,
             ServiceError::TooManyObstacles { .. }
             | ServiceError::TooLarge { .. }
@@ -60,13 +64,33 @@ impl From<ServiceError> for Status {
     }
 }
 
-/// tonic refuses a message over the decoding limit with `OUT_OF_RANGE`; the gRPC convention
-/// (and this service's contract) for a limit is `RESOURCE_EXHAUSTED`.
-pub fn map_transport_status(status: Status) -> Status {
-    if is_message_too_large(status.code(), status.message()) {
-        Status::new(Code::ResourceExhausted, status.message().to_string())
+/// The code a status tonic made itself (before or around a handler) should have:
+/// a message over the decoding limit is `OUT_OF_RANGE` in tonic, `RESOURCE_EXHAUSTED` by the
+/// gRPC convention for a limit (and this service's contract); bytes that do not decode, a
+/// truncated frame and a unary call with no message are `INTERNAL` in tonic, though the client
+/// sent them: `INVALID_ARGUMENT`. Any other status keeps its code.
+pub fn transport_code(code: Code, message: &str) -> Code {
+    const CLIENT_FAULTS: [&str; 3] = [
+        "failed to decode Protobuf message",
+        "Unexpected EOF decoding stream",
+        "Missing request message",
+    ];
+    if is_message_too_large(code, message) {
+        Code::ResourceExhausted
+    } else if code == Code::Internal && CLIENT_FAULTS.iter().any(|f| message.starts_with(f)) {
+        Code::InvalidArgument
     } else {
+        code
+    }
+}
+
+/// A status of the transport with the code [`transport_code`] gives it.
+pub fn map_transport_status(status: Status) -> Status {
+    let code = transport_code(status.code(), status.message());
+    if code == status.code() {
         status
+    } else {
+        Status::new(code, status.message().to_string())
     }
 }
 
@@ -110,5 +134,11 @@ mod tests {
         assert_eq!(s.code(), Code::ResourceExhausted);
         let other = map_transport_status(Status::out_of_range("something else"));
         assert_eq!(other.code(), Code::OutOfRange);
+        let undecodable = map_transport_status(Status::internal(
+            "failed to decode Protobuf message: buffer underflow",
+        ));
+        assert_eq!(undecodable.code(), Code::InvalidArgument);
+        let ours = map_transport_status(Status::internal("the computation failed"));
+        assert_eq!(ours.code(), Code::Internal);
     }
 }

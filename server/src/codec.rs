@@ -1,0 +1,195 @@
+//! `StreamJointVelocities` with its own codec, so that a message that does not decode is
+//! answered with its error and the stream goes on (tonic's protobuf codec would end the stream
+//! with `INTERNAL`): the payload is decoded here, and what does not decode becomes an
+//! [`Inbound::Undecodable`] the handler answers like any refused request.
+//!
+//! [`AvoidanceRoutes`] serves `linkavoid.v1.LinkAvoidance`: this one method through the lenient
+//! codec, every other through the generated server.
+
+use std::convert::Infallible;
+use std::task::{Context, Poll};
+
+use bytes::Buf;
+use linkavoid_proto::v1 as pb;
+use linkavoid_proto::v1::link_avoidance_server::LinkAvoidanceServer;
+use prost::Message;
+use tonic::body::Body;
+use tonic::codec::{Codec, DecodeBuf, Decoder, EncodeBuf, Encoder};
+use tonic::codegen::{http, BoxFuture, Service};
+use tonic::server::NamedService;
+use tonic::Status;
+
+use crate::service::LinkAvoidanceService;
+
+/// The method this module serves itself.
+pub(crate) const STREAM_PATH: &str = "/linkavoid.v1.LinkAvoidance/StreamJointVelocities";
+
+/// One message of the inbound stream.
+#[derive(Debug)]
+#[expect(
+    clippy::large_enum_variant,
+    reason = "nearly every message decodes; boxing it would allocate once per message"
+)]
+pub(crate) enum Inbound {
+    /// A message that decoded.
+    Message(pb::StreamJointVelocitiesRequest),
+    /// A message that did not; `sequence` is its sequence number if one could be read before
+    /// the damage (else 0).
+    Undecodable { sequence: u64, reason: String },
+}
+
+/// Decodes a `StreamJointVelocitiesRequest` payload; what does not decode is an
+/// [`Inbound::Undecodable`] carrying prost's reason.
+pub(crate) fn decode_stream_message(mut payload: impl Buf) -> Inbound {
+    let bytes = payload.copy_to_bytes(payload.remaining());
+    match pb::StreamJointVelocitiesRequest::decode(bytes.clone()) {
+        Ok(message) => Inbound::Message(message),
+        Err(e) => Inbound::Undecodable {
+            sequence: salvage_sequence(&bytes),
+            reason: format!("failed to decode Protobuf message: {e}"),
+        },
+    }
+}
+
+/// The last `sequence` (field 1, varint) of the top-level fields that can be read before the
+/// first damaged one; 0 if none.
+fn salvage_sequence(mut bytes: &[u8]) -> u64 {
+    use prost::encoding::decode_varint;
+    let mut sequence = 0;
+    while !bytes.is_empty() {
+        let Ok(key) = decode_varint(&mut bytes) else {
+            break;
+        };
+        let skip = match (key >> 3, key & 7) {
+            (1, 0) => match decode_varint(&mut bytes) {
+                Ok(value) => {
+                    sequence = value;
+                    0
+                }
+                Err(_) => break,
+            },
+            (_, 0) => match decode_varint(&mut bytes) {
+                Ok(_) => 0,
+                Err(_) => break,
+            },
+            (_, 1) => 8,
+            (_, 5) => 4,
+            (_, 2) => match decode_varint(&mut bytes) {
+                Ok(len) => len,
+                Err(_) => break,
+            },
+            _ => break,
+        };
+        match usize::try_from(skip) {
+            Ok(skip) if skip <= bytes.len() => bytes = &bytes[skip..],
+            _ => break,
+        }
+    }
+    sequence
+}
+
+/// Encodes responses with prost, decodes requests into [`Inbound`] (never an error for the
+/// payload itself; framing errors still end the stream, there being no next message).
+#[derive(Debug, Default, Clone, Copy)]
+struct LenientCodec;
+
+impl Codec for LenientCodec {
+    type Encode = pb::StreamJointVelocitiesResponse;
+    type Decode = Inbound;
+    type Encoder = LenientCodec;
+    type Decoder = LenientCodec;
+
+    fn encoder(&mut self) -> Self::Encoder {
+        *self
+    }
+
+    fn decoder(&mut self) -> Self::Decoder {
+        *self
+    }
+}
+
+impl Encoder for LenientCodec {
+    type Item = pb::StreamJointVelocitiesResponse;
+    type Error = Status;
+
+    fn encode(&mut self, item: Self::Item, dst: &mut EncodeBuf<'_>) -> Result<(), Status> {
+        dst.reserve(item.encoded_len());
+        item.encode(dst)
+            .map_err(|e| Status::internal(format!("encoding a response: {e}")))
+    }
+}
+
+impl Decoder for LenientCodec {
+    type Item = Inbound;
+    type Error = Status;
+
+    fn decode(&mut self, src: &mut DecodeBuf<'_>) -> Result<Option<Inbound>, Status> {
+        Ok(Some(decode_stream_message(src)))
+    }
+}
+
+/// The generated handler's shape for the stream, over [`Inbound`] messages.
+struct StreamHandler(LinkAvoidanceService);
+
+impl tonic::server::StreamingService<Inbound> for StreamHandler {
+    type Response = pb::StreamJointVelocitiesResponse;
+    type ResponseStream = crate::service::ResponseStream;
+    type Future = BoxFuture<tonic::Response<Self::ResponseStream>, Status>;
+
+    fn call(&mut self, request: tonic::Request<tonic::Streaming<Inbound>>) -> Self::Future {
+        let service = self.0.clone();
+        Box::pin(async move { service.stream(request) })
+    }
+}
+
+/// `linkavoid.v1.LinkAvoidance`: the stream through [`LenientCodec`], the rest generated.
+#[derive(Debug, Clone)]
+pub(crate) struct AvoidanceRoutes {
+    pub(crate) generated: LinkAvoidanceServer<LinkAvoidanceService>,
+    pub(crate) service: LinkAvoidanceService,
+    pub(crate) max_message_bytes: usize,
+}
+
+impl NamedService for AvoidanceRoutes {
+    const NAME: &'static str = <LinkAvoidanceServer<LinkAvoidanceService> as NamedService>::NAME;
+}
+
+impl Service<http::Request<Body>> for AvoidanceRoutes {
+    type Response = http::Response<Body>;
+    type Error = Infallible;
+    type Future = BoxFuture<Self::Response, Infallible>;
+
+    fn poll_ready(&mut self, _cx: &mut Context<'_>) -> Poll<Result<(), Infallible>> {
+        Poll::Ready(Ok(()))
+    }
+
+    fn call(&mut self, request: http::Request<Body>) -> Self::Future {
+        if request.uri().path() != STREAM_PATH {
+            return Box::pin(self.generated.call(request));
+        }
+        let handler = StreamHandler(self.service.clone());
+        let limit = self.max_message_bytes;
+        Box::pin(async move {
+            let mut grpc = tonic::server::Grpc::new(LenientCodec)
+                .apply_max_message_size_config(Some(limit), Some(limit));
+            Ok(grpc.streaming(handler, request).await)
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_sequence_is_salvaged_from_before_the_damage() {
+        assert_eq!(salvage_sequence(&[0x08, 0x07, 0x0f, 0x00]), 7);
+        assert_eq!(salvage_sequence(&[0x0f, 0x08, 0x07]), 0);
+        // A length-delimited field skipped whole, then the sequence, then a bad length.
+        assert_eq!(
+            salvage_sequence(&[0x12, 0x01, 0x00, 0x08, 0x2a, 0x12, 0x7f]),
+            42
+        );
+        assert_eq!(salvage_sequence(&[0x08, 0xff]), 0);
+    }
+}

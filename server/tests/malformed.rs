@@ -1,0 +1,212 @@
+//! Bytes no client library would send, straight onto HTTP/2 to the real server over a real
+//! socket: undecodable protobuf, truncated gRPC frames, a call with no message. Every one is
+//! `INVALID_ARGUMENT`, never `INTERNAL`; in a stream the undecodable message gets its error
+//! answer and the stream goes on. Also the sizes checked before work starts and the long names
+//! cut in messages.
+
+mod common;
+
+use bytes::{Buf, Bytes};
+use linkavoid_proto::v1 as pb;
+use prost::Message;
+
+use common::TestServer;
+
+const STEP: &str = "/linkavoid.v1.LinkAvoidance/ComputeJointVelocities";
+const STREAM: &str = "/linkavoid.v1.LinkAvoidance/StreamJointVelocities";
+
+/// What came back from one raw call.
+#[derive(Debug)]
+struct Answer {
+    /// grpc-status (from the trailers, or the headers of a trailers-only answer).
+    status: i32,
+    message: String,
+    /// The messages of the body, undecoded.
+    messages: Vec<Bytes>,
+}
+
+/// A gRPC frame: uncompressed flag, big-endian length, payload.
+fn frame(payload: &[u8]) -> Vec<u8> {
+    let mut out = vec![0u8];
+    out.extend_from_slice(&(payload.len() as u32).to_be_bytes());
+    out.extend_from_slice(payload);
+    out
+}
+
+/// Posts `body` (already framed, possibly broken) to `path`; `None` body sends HEADERS with
+/// END_STREAM and nothing else.
+async fn raw_call(server: &TestServer, path: &str, body: Option<Vec<u8>>) -> Answer {
+    let tcp = tokio::net::TcpStream::connect(server.address)
+        .await
+        .unwrap();
+    let (client, connection) = h2::client::handshake(tcp).await.unwrap();
+    tokio::spawn(connection);
+    let mut client = client.ready().await.unwrap();
+    let request = http::Request::post(format!("http://{}{path}", server.address))
+        .header("content-type", "application/grpc")
+        .header("te", "trailers")
+        .body(())
+        .unwrap();
+    let (response, mut send) = client.send_request(request, body.is_none()).unwrap();
+    if let Some(body) = body {
+        send.send_data(body.into(), true).unwrap();
+    }
+    let response = response.await.unwrap();
+    let (head, mut body) = response.into_parts();
+    let mut data = Vec::new();
+    while let Some(chunk) = body.data().await {
+        let chunk = chunk.unwrap();
+        let _ = body.flow_control().release_capacity(chunk.len());
+        data.extend_from_slice(&chunk);
+    }
+    let trailers = body.trailers().await.unwrap();
+    let headers = trailers.as_ref().unwrap_or(&head.headers);
+    let status = headers
+        .get("grpc-status")
+        .map(|v| v.to_str().unwrap().parse().unwrap())
+        .unwrap_or(-1);
+    let message = headers
+        .get("grpc-message")
+        .map(|v| percent_decode(v.as_bytes()))
+        .unwrap_or_default();
+    let mut messages = Vec::new();
+    let mut rest = Bytes::from(data);
+    while rest.len() >= 5 {
+        let _compressed = rest.get_u8();
+        let len = rest.get_u32() as usize;
+        messages.push(rest.split_to(len));
+    }
+    Answer {
+        status,
+        message,
+        messages,
+    }
+}
+
+fn percent_decode(bytes: &[u8]) -> String {
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < bytes.len() {
+        if bytes[i] == b'%' && i + 2 < bytes.len() {
+            let hex = std::str::from_utf8(&bytes[i + 1..i + 3]).unwrap();
+            out.push(u8::from_str_radix(hex, 16).unwrap());
+            i += 3;
+        } else {
+            out.push(bytes[i]);
+            i += 1;
+        }
+    }
+    String::from_utf8_lossy(&out).into_owned()
+}
+
+const INVALID_ARGUMENT: i32 = 3;
+const NOT_FOUND: i32 = 5;
+
+#[tokio::test]
+async fn undecodable_protobuf_is_invalid_argument() {
+    let server = TestServer::iiwa14().await;
+    for (what, payload) in [
+        // Field 1 (robot) with a length varint of 2^32 - 1 and one byte of it.
+        (
+            "a length past the end",
+            vec![0x0a, 0xff, 0xff, 0xff, 0xff, 0x0f, 0x61],
+        ),
+        // Field 1 (robot), 2 bytes that are not UTF-8.
+        (
+            "a robot name that is not UTF-8",
+            vec![0x0a, 0x02, 0xff, 0xfe],
+        ),
+        // Field 1 with wire type 7, which does not exist.
+        ("an unknown wire type", vec![0x0f, 0x00]),
+    ] {
+        let answer = raw_call(&server, STEP, Some(frame(&payload))).await;
+        assert_eq!(answer.status, INVALID_ARGUMENT, "{what}: {answer:?}");
+        assert!(answer.message.contains("decode"), "{what}: {answer:?}");
+    }
+}
+
+#[tokio::test]
+async fn broken_framing_is_invalid_argument() {
+    let server = TestServer::iiwa14().await;
+    // The frame's length says 10 bytes; 3 come, then END_STREAM.
+    let mut truncated = vec![0u8, 0, 0, 0, 10];
+    truncated.extend_from_slice(&[0x0a, 0x01, 0x61]);
+    let answer = raw_call(&server, STEP, Some(truncated)).await;
+    assert_eq!(
+        answer.status, INVALID_ARGUMENT,
+        "truncated frame: {answer:?}"
+    );
+    // HEADERS with END_STREAM: a unary call with no request message.
+    let answer = raw_call(&server, STEP, None).await;
+    assert_eq!(answer.status, INVALID_ARGUMENT, "no message: {answer:?}");
+    assert!(answer.message.contains("request message"), "{answer:?}");
+}
+
+fn stream_message(sequence: u64) -> Vec<u8> {
+    pb::StreamJointVelocitiesRequest {
+        sequence,
+        request: Some(common::request()),
+    }
+    .encode_to_vec()
+}
+
+#[tokio::test]
+async fn a_stream_answers_an_undecodable_message_and_goes_on() {
+    let server = TestServer::iiwa14().await;
+    let mut body = frame(&stream_message(1));
+    // Sequence 2 then a field with wire type 7: the sequence is read before the damage.
+    body.extend(frame(&[0x08, 0x02, 0x0f, 0x00]));
+    // Damage before any sequence number: answered with sequence 0.
+    body.extend(frame(&[0x0f, 0x00]));
+    body.extend(frame(&stream_message(3)));
+    let answer = raw_call(&server, STREAM, Some(body)).await;
+    assert_eq!(answer.status, 0, "{answer:?}");
+    let responses: Vec<pb::StreamJointVelocitiesResponse> = answer
+        .messages
+        .iter()
+        .map(|m| pb::StreamJointVelocitiesResponse::decode(m.clone()).unwrap())
+        .collect();
+    use pb::stream_joint_velocities_response::Result as R;
+    let summary: Vec<(u64, Option<i32>)> = responses
+        .iter()
+        .map(|r| match r.result.as_ref().unwrap() {
+            R::Response(_) => (r.sequence, None),
+            R::Error(e) => (r.sequence, Some(e.code)),
+        })
+        .collect();
+    assert_eq!(
+        summary,
+        vec![
+            (1, None),
+            (2, Some(INVALID_ARGUMENT)),
+            (0, Some(INVALID_ARGUMENT)),
+            (3, None)
+        ]
+    );
+    let R::Error(error) = responses[1].result.as_ref().unwrap() else {
+        unreachable!()
+    };
+    assert!(error.message.contains("decode"), "{error:?}");
+}
+
+#[tokio::test]
+async fn a_truncated_frame_ends_a_stream_with_invalid_argument() {
+    let server = TestServer::iiwa14().await;
+    let mut body = frame(&stream_message(1));
+    body.extend_from_slice(&[0u8, 0, 0, 0, 50, 0x08]);
+    let answer = raw_call(&server, STREAM, Some(body)).await;
+    assert_eq!(answer.messages.len(), 1, "{answer:?}");
+    assert_eq!(answer.status, INVALID_ARGUMENT, "{answer:?}");
+}
+
+#[tokio::test]
+async fn a_long_unknown_robot_name_is_not_found_and_cut_in_the_message() {
+    let server = TestServer::iiwa14().await;
+    let mut request = common::request();
+    request.robot = "r".repeat(17_000);
+    let answer = raw_call(&server, STEP, Some(frame(&request.encode_to_vec()))).await;
+    assert_eq!(answer.status, NOT_FOUND, "{answer:?}");
+    assert!(answer.message.len() < 300, "{}", answer.message);
+    assert!(answer.message.contains("17000 bytes"), "{}", answer.message);
+    assert!(answer.message.contains("iiwa14"), "{}", answer.message);
+}
