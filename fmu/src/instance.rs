@@ -50,11 +50,11 @@ impl Failure {
 pub type Outcome<T = ()> = Result<T, Failure>;
 
 /// The states of the calling sequence (FMI 2.0 4.2.4, FMI 3.0 4.2; FMI 2's stepComplete is
-/// `Step`). A rejected call leaves the state as it was; only a panic moves to `Error`.
+/// `Step`; FMI 3's Configuration Mode is never entered: the FMU has no structural parameter).
+/// A rejected call leaves the state as it was; only a panic moves to `Error`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum State {
     Instantiated,
-    Configuration,
     Initialization,
     Step,
     Terminated,
@@ -103,6 +103,14 @@ impl Values {
         self.floats[table().get(var).offset]
     }
 }
+
+/// The states in which an FMU state may be saved and restored (FMI 2.0 4.2.4, FMI 3.0 4.2).
+const STATE_CALLS: &[State] = &[
+    State::Instantiated,
+    State::Initialization,
+    State::Step,
+    State::Terminated,
+];
 
 /// A saved FMU state (`fmi2FMUstate` / `fmi3FMUState` point at one of these).
 #[derive(Debug, Clone, PartialEq)]
@@ -300,13 +308,14 @@ impl Instance {
         self.logger.log(status, category, message);
     }
 
-    /// Fails unless the instance is in one of `allowed`, naming the call and the state.
-    pub fn require(&self, call: &str, allowed: &[State]) -> Outcome {
+    /// Fails unless the instance is in one of `allowed`, naming the state (the caller's log
+    /// line names the call).
+    pub fn require(&self, allowed: &[State]) -> Outcome {
         if allowed.contains(&self.state) {
             Ok(())
         } else {
             Err(Failure::error(format!(
-                "{call} is not allowed in state {:?} (allowed in {})",
+                "not allowed in state {:?} (allowed in {})",
                 self.state,
                 allowed
                     .iter()
@@ -364,16 +373,13 @@ impl Instance {
     }
 
     /// Whether values may be read now.
-    pub fn check_gettable(&self, call: &str) -> Outcome {
-        self.require(
-            call,
-            &[
-                State::Initialization,
-                State::Step,
-                State::Terminated,
-                State::Error,
-            ],
-        )
+    pub fn check_gettable(&self) -> Outcome {
+        self.require(&[
+            State::Initialization,
+            State::Step,
+            State::Terminated,
+            State::Error,
+        ])
     }
 
     /// Resolves value references to (variable, first element, element count): FMI 2 refers to
@@ -454,13 +460,12 @@ impl Instance {
     /// Copies values of `kind` out.
     pub fn get<T>(
         &self,
-        call: &str,
         kind: Kind,
         vrs: &[u32],
         out: &mut [T],
         mut load: impl FnMut(&Values, usize) -> T,
     ) -> Outcome {
-        self.check_gettable(call)?;
+        self.check_gettable()?;
         let resolved = self.resolve(kind, vrs)?;
         Self::check_count(&resolved, out.len())?;
         let mut slots = out.iter_mut();
@@ -469,6 +474,13 @@ impl Instance {
                 *slots.next().expect("count checked") = load(&self.values, v.offset + k);
             }
         }
+        Ok(())
+    }
+
+    /// `Terminate`: from Step Mode to Terminated (only Reset and FreeInstance remain).
+    pub fn terminate(&mut self) -> Outcome {
+        self.require(&[State::Step])?;
+        self.state = State::Terminated;
         Ok(())
     }
 
@@ -482,8 +494,8 @@ impl Instance {
     }
 
     /// `EnterInitializationMode`.
-    pub fn enter_initialization(&mut self, call: &str, start_time: f64) -> Outcome {
-        self.require(call, &[State::Instantiated])?;
+    pub fn enter_initialization(&mut self, start_time: f64) -> Outcome {
+        self.require(&[State::Instantiated])?;
         if !start_time.is_finite() {
             return Err(Failure::error(format!(
                 "startTime must be finite, got {start_time}"
@@ -496,8 +508,8 @@ impl Instance {
 
     /// `ExitInitializationMode`: loads the robot file if it was changed, then computes the
     /// outputs from the current inputs so that their values at the start time mean something.
-    pub fn exit_initialization(&mut self, call: &str) -> Outcome {
-        self.require(call, &[State::Initialization])?;
+    pub fn exit_initialization(&mut self) -> Outcome {
+        self.require(&[State::Initialization])?;
         self.ensure_robot_loaded()?;
         self.compute()?;
         self.state = State::Step;
@@ -505,8 +517,8 @@ impl Instance {
     }
 
     /// `DoStep`: the controller's command for `[t, t + h]` from the inputs set at `t`.
-    pub fn do_step(&mut self, call: &str, t: f64, h: f64) -> Outcome {
-        self.require(call, &[State::Step])?;
+    pub fn do_step(&mut self, t: f64, h: f64) -> Outcome {
+        self.require(&[State::Step])?;
         if !(h > 0.0 && h.is_finite()) {
             return Err(Failure::error(format!(
                 "communicationStepSize must be positive and finite, got {h}"
@@ -603,15 +615,17 @@ impl Instance {
         Ok(())
     }
 
-    /// A copy of the dynamic state.
-    pub fn save(&self) -> SavedState {
-        SavedState {
+    /// A copy of the dynamic state (`GetFMUState`).
+    pub fn save(&self) -> Outcome<SavedState> {
+        self.require(STATE_CALLS)?;
+        Ok(SavedState {
             values: self.values.clone(),
-        }
+        })
     }
 
-    /// Restores a saved state (loading its robot file if it differs).
+    /// Restores a saved state (`SetFMUState`; loading its robot file if it differs).
     pub fn restore(&mut self, saved: &SavedState) -> Outcome {
+        self.require(STATE_CALLS)?;
         let before = std::mem::replace(&mut self.values, saved.values.clone());
         if let Err(e) = self.ensure_robot_loaded() {
             self.values = before;

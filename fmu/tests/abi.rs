@@ -497,7 +497,7 @@ fn calls_in_the_wrong_state_are_refused_and_logged() {
     assert_eq!(fmu.do_step(0.0, 1e-3), Status::Error);
     assert!(
         log.text()
-            .contains("fmi3DoStep is not allowed in state Instantiated"),
+            .contains("fmi3DoStep: not allowed in state Instantiated"),
         "{}",
         log.text()
     );
@@ -506,7 +506,7 @@ fn calls_in_the_wrong_state_are_refused_and_logged() {
     assert_eq!(unsafe { fmi3ExitInitializationMode(fmu.c) }, Status::Error);
     assert!(
         log.text()
-            .contains("fmi3ExitInitializationMode is not allowed"),
+            .contains("fmi3ExitInitializationMode: not allowed"),
         "{}",
         log.text()
     );
@@ -733,4 +733,39 @@ fn a_missing_robot_file_or_a_wrong_token_refuses_to_instantiate_with_a_reason() 
         "{}",
         log.text()
     );
+}
+
+#[test]
+fn every_log_line_names_its_call_once() {
+    let log = Log::default();
+    let fmu = Fmu::new(FmiVersion::V3, Some(&log));
+    let q_vr = table().get(Var::Q).fmi3_vr();
+    let mut out = [0.0f64; 7];
+    let mut out32 = [0.0f32; 7];
+    // SAFETY: live instance; the arrays hold what is announced.
+    unsafe {
+        assert_eq!(
+            fmi3GetFloat64(fmu.c, &q_vr, 1, out.as_mut_ptr(), 7),
+            Status::Error
+        );
+        assert_eq!(
+            fmi3GetFloat32(fmu.c, &q_vr, 1, out32.as_mut_ptr(), 7),
+            Status::Error
+        );
+        assert_eq!(fmi3Terminate(fmu.c), Status::Error);
+        assert_eq!(fmi3ExitConfigurationMode(fmu.c), Status::Error);
+    }
+    assert_eq!(fmu.do_step(0.0, 1e-3), Status::Error);
+    let text = log.text();
+    assert!(
+        text.contains("fmi3GetFloat32: value reference 1 is q of type Float"),
+        "{text}"
+    );
+    let lines: Vec<_> = text.lines().collect();
+    assert_eq!(lines.len(), 5, "{text}");
+    for line in lines {
+        let (call, rest) = line.split_once(": ").expect("a line starts with its call");
+        assert!(call.starts_with("fmi3"), "{line}");
+        assert!(!rest.contains(call), "{line}");
+    }
 }

@@ -97,7 +97,7 @@ def test_fmi2_errors_give_error_status_and_a_log_line(unzipped, fmu2):
     try:
         with pytest.raises(FMICallException, match="status 3"):
             s.doStep(0.0, 1e-3)
-        assert "fmi2DoStep is not allowed in state Instantiated" in log.text()
+        assert "fmi2DoStep: not allowed in state Instantiated" in log.text()
         s.setupExperiment(startTime=0.0)
         s.enterInitializationMode()
         s.exitInitializationMode()
