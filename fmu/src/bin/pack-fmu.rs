@@ -5,12 +5,7 @@
 //! cargo run --release -p linkavoid-fmu --bin pack-fmu -- --out target/fmu
 //! ```
 //!
-//! Options: `--out DIR` (default `target/fmu`), `--lib PATH` (default: build the library with
-//! cargo, same profile and target folder as this program, and take it from there), `--urdf PATH` (default: the
-//! workspace's `urdf/iiwa14.urdf`), `--strip` (drop the debug information, with binutils'
-//! `strip`: about 25 MB down to 2.5 MB), and `--binary PLATFORM=PATH` (repeatable) to merge a
-//! library built for another platform, e.g. `--binary x86_64-windows=linkavoid.dll`: FMI 3.0
-//! platform tuples, translated to FMI 2.0 folder names for the FMI 2.0 archive.
+//! The options are those of [`USAGE`] (`pack-fmu --help` prints it).
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -18,6 +13,26 @@ use std::time::{SystemTime, UNIX_EPOCH};
 
 use linkavoid_fmu::model_description::FmiVersion;
 use linkavoid_fmu::pack::{fmu_entries, timestamps, write_zip};
+
+/// What `--help` prints: every option.
+const USAGE: &str = "\
+usage: pack-fmu [--out DIR] [--lib PATH] [--urdf PATH] [--strip] [--binary PLATFORM=PATH]...
+
+Writes DIR/linkavoid.fmu (FMI 2.0) and DIR/linkavoid-fmi3.fmu (FMI 3.0).
+
+  --out DIR               where to write the FMUs (default: target/fmu)
+  --lib PATH              the Linux x86-64 library to pack (default: build it with cargo, in
+                          this program's profile and target folder, and take it from there)
+  --urdf PATH             the robot file shipped in resources/ (default: urdf/iiwa14.urdf of
+                          the workspace); set robot_file to its name when it is not iiwa14.urdf
+  --strip                 pack a copy of the library without debug information (binutils'
+                          strip --strip-debug): worth it for a library built with debug info;
+                          the release profile has none (2.49 MB -> 2.42 MB)
+  --binary PLATFORM=PATH  merge a library built for another platform (repeatable), PLATFORM an
+                          FMI 3.0 platform tuple such as x86_64-windows; the FMI 2.0 archive
+                          gets it under the matching FMI 2.0 folder (win64)
+  -h, --help              print this help
+";
 
 fn fmi2_platform(tuple: &str) -> Option<&'static str> {
     Some(match tuple {
@@ -64,8 +79,8 @@ fn build_library() -> Result<PathBuf, String> {
     Ok(dir.join("liblinkavoid_fmu.so"))
 }
 
-/// The library without its debug information (`strip --strip-debug` on a copy): the release
-/// profile keeps line tables, which make the binary ten times larger.
+/// The library without its debug information (`strip --strip-debug` on a copy), for a library
+/// built with debug information (`CARGO_PROFILE_RELEASE_DEBUG=1`, or `--lib` from elsewhere).
 fn stripped(lib: &Path, out: &Path) -> Result<Vec<u8>, String> {
     std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
     let copy = out.join(".linkavoid-stripped.so");
@@ -105,12 +120,14 @@ fn run() -> Result<(), String> {
                 extra.push((platform.to_string(), PathBuf::from(path)));
             }
             "-h" | "--help" => {
-                println!(
-                    "pack-fmu [--out DIR] [--lib PATH] [--urdf PATH] [--binary PLATFORM=PATH]..."
-                );
+                print!("{USAGE}");
                 return Ok(());
             }
-            other => return Err(format!("unknown argument {other}")),
+            other => {
+                return Err(format!(
+                    "unknown argument {other} (pack-fmu --help lists the options)"
+                ))
+            }
         }
     }
     let lib = match lib {
@@ -196,6 +213,30 @@ fn main() -> ExitCode {
         Err(e) => {
             eprintln!("pack-fmu: {e}");
             ExitCode::FAILURE
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::USAGE;
+
+    #[test]
+    fn help_lists_every_option_the_parser_takes() {
+        let source = include_str!("pack-fmu.rs");
+        let parsed: Vec<&str> = source
+            .lines()
+            .filter_map(|l| l.trim().strip_prefix('"'))
+            .filter_map(|l| l.split_once("\" =>").map(|(opt, _)| opt))
+            .flat_map(|opts| opts.split("\" | \""))
+            .filter(|opt| opt.starts_with('-'))
+            .collect();
+        assert!(
+            parsed.contains(&"--strip") && parsed.len() == 7,
+            "{parsed:?}"
+        );
+        for option in parsed {
+            assert!(USAGE.contains(option), "--help does not list {option}");
         }
     }
 }
