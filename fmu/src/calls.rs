@@ -484,7 +484,8 @@ pub unsafe fn serialize_state(
     })
 }
 
-/// `DeserializeFMUState`: checks the bytes (format, table, sizes) before making a state.
+/// `DeserializeFMUState`: checks the bytes (format, table, sizes, every value's range) before
+/// making a state.
 ///
 /// # Safety
 /// `ptr` is an instance of this FMU; `bytes` holds `size` bytes; `state` points to NULL or to
@@ -496,10 +497,10 @@ pub unsafe fn deserialize_state(
     size: usize,
     state: *mut *mut c_void,
 ) -> Status {
-    with_instance(ptr, call, |_| {
+    with_instance(ptr, call, |inst| {
         // SAFETY: per this function's contract.
         let b = unsafe { slice(bytes, size, "serializedState") }?;
-        let s = SavedState::deserialize(b)
+        let s = SavedState::deserialize(b, inst.version)
             .map_err(|e| Failure::error(format!("bad serialized state: {e}")))?;
         // SAFETY: per this function's contract.
         unsafe { store_state(state, s) }

@@ -147,11 +147,13 @@ impl SavedState {
         b
     }
 
-    /// Reads [`SavedState::serialize`]'s bytes, checking magic, format, table and sizes.
+    /// Reads [`SavedState::serialize`]'s bytes, checking magic, format, table and sizes, then
+    /// every value as Set would check it ([`SavedState::check_values`]): well-formed bytes
+    /// from elsewhere may still hold `n_obstacles = 1000` or a NaN time.
     ///
     /// # Errors
-    /// A message saying what does not match.
-    pub fn deserialize(bytes: &[u8]) -> Result<Self, String> {
+    /// A message saying what does not match, naming a bad value as `version` names it.
+    pub fn deserialize(bytes: &[u8], version: FmiVersion) -> Result<Self, String> {
         let mut r = Reader { bytes, at: 0 };
         if r.take(4)? != STATE_MAGIC {
             return Err("not a linkavoid FMU state (bad magic)".into());
@@ -195,14 +197,38 @@ impl SavedState {
         if r.at != bytes.len() {
             return Err(format!("{} bytes left over", bytes.len() - r.at));
         }
-        Ok(SavedState {
+        let state = SavedState {
             values: Values {
                 floats,
                 ints,
                 bools,
                 strings,
             },
-        })
+        };
+        state.check_values(version)?;
+        Ok(state)
+    }
+
+    /// Checks every number against the table, as Set checks it: floats finite (outputs and
+    /// time included: no NaN ever comes out), numbers within the declared bounds. Booleans
+    /// and strings are checked when read.
+    ///
+    /// # Errors
+    /// The first bad element, named as `version` names it, and why.
+    fn check_values(&self, version: FmiVersion) -> Result<(), String> {
+        let v = &self.values;
+        for var in &table().variables {
+            for k in 0..var.len() {
+                let i = var.offset + k;
+                let checked = match var.kind {
+                    Kind::Float => check_float(var, v.floats[i]).map(drop),
+                    Kind::Int => check_int(var, v.ints[i]).map(drop),
+                    Kind::Bool | Kind::Str => Ok(()),
+                };
+                checked.map_err(|e| format!("{}: {e}", var.element_name_in(version, k)))?;
+            }
+        }
+        Ok(())
     }
 }
 
@@ -771,13 +797,13 @@ mod tests {
         values.strings[0] = "other.urdf".into();
         let s = SavedState { values };
         let b = s.serialize();
-        assert_eq!(SavedState::deserialize(&b).unwrap(), s);
-        assert!(SavedState::deserialize(&b[..b.len() - 1]).is_err());
+        assert_eq!(SavedState::deserialize(&b, FmiVersion::V3).unwrap(), s);
+        assert!(SavedState::deserialize(&b[..b.len() - 1], FmiVersion::V3).is_err());
         let mut bad = b.clone();
         bad[4] = 9;
-        assert!(SavedState::deserialize(&bad)
+        assert!(SavedState::deserialize(&bad, FmiVersion::V3)
             .unwrap_err()
             .contains("format"));
-        assert!(SavedState::deserialize(b"junk").is_err());
+        assert!(SavedState::deserialize(b"junk", FmiVersion::V3).is_err());
     }
 }

@@ -552,22 +552,29 @@ fn build() -> Table {
             Some("m"),
             &[],
         ),
-        output(
-            Var::Status,
-            "status",
-            "0 tracking, 1 avoiding, 2 task suspended (critical distance), 3 stuck",
-            Int,
-            None,
-            &[],
-        ),
-        output(
-            Var::NActivePoints,
-            "n_active_points",
-            "Points of the arm pushed away from obstacles this step",
-            Int,
-            None,
-            &[],
-        ),
+        Variable {
+            min: Some(0.0),
+            max: Some(3.0),
+            ..output(
+                Var::Status,
+                "status",
+                "0 tracking, 1 avoiding, 2 task suspended (critical distance), 3 stuck",
+                Int,
+                None,
+                &[],
+            )
+        },
+        Variable {
+            min: Some(0.0),
+            ..output(
+                Var::NActivePoints,
+                "n_active_points",
+                "Points of the arm pushed away from obstacles this step",
+                Int,
+                None,
+                &[],
+            )
+        },
         output(
             Var::TaskResidual,
             "task_residual",

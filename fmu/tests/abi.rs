@@ -769,3 +769,78 @@ fn every_log_line_names_its_call_once() {
         assert!(!rest.contains(call), "{line}");
     }
 }
+
+/// Byte offset, in a serialized state, of storage element `index` of `kind` (the layout of
+/// `SavedState::serialize`: magic, format, table token, four sizes, then floats, ints, ...).
+fn state_offset(kind: Kind, index: usize) -> usize {
+    let header = 4 + 4 + token(FmiVersion::V2).len() + 4 * 4;
+    match kind {
+        Kind::Float => header + 8 * index,
+        Kind::Int => header + 8 * table().sizes[0] + 4 * index,
+        _ => unreachable!("only numbers are tampered with"),
+    }
+}
+
+#[test]
+fn a_tampered_but_well_formed_state_is_refused_naming_the_value() {
+    let n_obstacles = state_offset(Kind::Int, table().get(Var::NObstacles).offset);
+    let time = state_offset(Kind::Float, table().get(Var::Time).offset);
+    let radius_2 = state_offset(Kind::Float, table().get(Var::ObstacleRadius).offset + 1);
+    let q_5 = state_offset(Kind::Float, table().get(Var::Q).offset + 4);
+    let status = state_offset(Kind::Int, table().get(Var::Status).offset);
+    let cases: [(usize, Vec<u8>, &str); 5] = [
+        (
+            n_obstacles,
+            1000i32.to_le_bytes().to_vec(),
+            "n_obstacles: 1000 is above the maximum 16",
+        ),
+        (
+            time,
+            f64::NAN.to_le_bytes().to_vec(),
+            "time: must be finite, got NaN",
+        ),
+        (
+            radius_2,
+            (-1.0f64).to_le_bytes().to_vec(),
+            "obstacle_radius[2]: -1 is below the minimum 0",
+        ),
+        (
+            q_5,
+            f64::INFINITY.to_le_bytes().to_vec(),
+            "q[5]: must be finite, got inf",
+        ),
+        (
+            status,
+            7i32.to_le_bytes().to_vec(),
+            "status: 7 is above the maximum 3",
+        ),
+    ];
+    let log = Log::default();
+    for version in [FmiVersion::V2, FmiVersion::V3] {
+        let fmu = Fmu::new(version, Some(&log));
+        fmu.init();
+        set_obstacles(&fmu, &[NEAR_FOREARM]);
+        assert_eq!(fmu.do_step(0.0, 1e-3), Status::Ok);
+        let bytes = fmu.serialized_state();
+        assert_eq!(fmu.restore_serialized(&bytes), Status::Ok);
+        for (at, value, fmi3_message) in &cases {
+            let mut tampered = bytes.clone();
+            tampered[*at..*at + value.len()].copy_from_slice(value);
+            log.clear();
+            assert_eq!(
+                fmu.restore_serialized(&tampered),
+                Status::Error,
+                "{version:?} {fmi3_message}"
+            );
+            if version == FmiVersion::V3 {
+                // FMI 2 instances here log nowhere (see `Fmu::with_resources`); the Python
+                // tests read the FMI 2 line through fmpy.
+                let want = format!("fmi3DeserializeFMUState: bad serialized state: {fmi3_message}");
+                assert!(log.text().contains(&want), "{}", log.text());
+            }
+        }
+        // Nothing was restored: the instance steps on from where it was.
+        assert_eq!(fmu.do_step(1e-3, 1e-3), Status::Ok);
+        assert_eq!(fmu.get(Var::Time), vec![2e-3]);
+    }
+}

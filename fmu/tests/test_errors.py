@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import shutil
+import struct
 from pathlib import Path
 
 import pytest
@@ -194,3 +195,80 @@ def test_a_resource_path_with_spaces_is_decoded(unzipped, fmu2, tmp):
     finally:
         s.freeInstance()
     assert log.lines == []
+
+
+def state_offsets(fmu2: Path) -> dict[str, int]:
+    """Byte offsets of a few values in a serialized state: magic, format, table token (the
+    FMI 2 GUID), four sizes, then the floats and the ints in storage order, which is the
+    FMI 2 value-reference order of each type."""
+    md = read_model_description(str(fmu2))
+    n_reals = sum(1 for v in md.modelVariables if v.type == "Real")
+    header = 4 + 4 + len(md.guid) + 4 * 4
+    by_name = {v.name: v for v in md.modelVariables}
+
+    def offset(name: str) -> int:
+        v = by_name[name]
+        if v.type == "Real":
+            return header + 8 * v.valueReference
+        return header + 8 * n_reals + 4 * v.valueReference
+
+    return {n: offset(n) for n in ("n_obstacles", "time", "obstacle[2].radius")}
+
+
+# (FMI 2 name of the value, its tampered bytes, the reason logged by FMI 2 and by FMI 3)
+TAMPERED = [
+    (
+        "n_obstacles",
+        struct.pack("<i", 1000),
+        {v: "n_obstacles: 1000 is above the maximum 16" for v in (2, 3)},
+    ),
+    (
+        "time",
+        struct.pack("<d", math.nan),
+        {v: "time: must be finite, got NaN" for v in (2, 3)},
+    ),
+    (
+        "obstacle[2].radius",
+        struct.pack("<d", -1.0),
+        {
+            2: "obstacle[2].radius: -1 is below the minimum 0",
+            3: "obstacle_radius[2]: -1 is below the minimum 0",
+        },
+    ),
+]
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_a_tampered_but_well_formed_state_is_refused_with_a_reason(
+    unzipped, fmu2, fmu3, version
+):
+    at = state_offsets(fmu2)
+    if version == 2:
+        log = Fmi2Log()
+        s = slave2(unzipped[2], fmu2, log)
+        s.setupExperiment(startTime=0.0)
+        get_state, serialize = s.getFMUstate, s.serializeFMUstate
+        deserialize, call = s.deSerializeFMUstate, "fmi2DeSerializeFMUstate"
+    else:
+        log = Fmi3Log()
+        s = slave3(unzipped[3], fmu3, log)
+        get_state, serialize = s.getFMUState, s.serializeFMUState
+        deserialize, call = s.deserializeFMUState, "fmi3DeserializeFMUState"
+    try:
+        s.enterInitializationMode(**({"startTime": 0.0} if version == 3 else {}))
+        s.exitInitializationMode()
+        s.doStep(0.0, 1e-3)
+        good = serialize(get_state())
+        deserialize(good)  # the untouched bytes restore
+        for name, value, reasons in TAMPERED:
+            bad = bytearray(good)
+            bad[at[name] : at[name] + len(value)] = value
+            log.lines.clear()
+            with pytest.raises(FMICallException):
+                deserialize(bytes(bad))
+            want = f"{call}: bad serialized state: {reasons[version]}"
+            assert want in log.text(), log.text()
+        s.doStep(1e-3, 1e-3)
+        s.terminate()
+    finally:
+        s.freeInstance()
