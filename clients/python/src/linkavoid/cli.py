@@ -29,6 +29,8 @@ def _service(args: argparse.Namespace, *, echo: bool = False) -> Iterator[Client
 
 
 def _experiment(args: argparse.Namespace) -> int:
+    if args.which == "clutter":
+        return _clutter(args)
     from linkavoid import experiments
     from linkavoid.sim import Simulation, report_scenario
 
@@ -73,6 +75,32 @@ def _experiment(args: argparse.Namespace) -> int:
     return 0
 
 
+def _clutter(args: argparse.Namespace) -> int:
+    from linkavoid import clutter
+    from linkavoid.server import ServerProcess
+
+    arm = clutter.ARMS[args.robot]
+    with contextlib.ExitStack() as stack:
+        if args.server:
+            target = args.server
+        else:
+            server = stack.enter_context(ServerProcess(extra_args=arm.server_args()))
+            print(f"started {' '.join(server.command())}", file=sys.stderr)
+            target = server.target
+        client = stack.enter_context(Client(target, robot=arm.name))
+        session = stack.enter_context(client.session())
+        world = stack.enter_context(clutter.ArmWorld(arm))
+        rows, _, _ = clutter.run_benchmark(
+            world, session, args.n, seed=args.seed, progress=not args.no_progress
+        )
+    print(
+        f"\n{arm.name}: {args.n} clutter problems (seeds {args.seed}..{args.seed + args.n - 1}; "
+        f"scenes {', '.join(clutter.SCENES)} in turn):\n"
+    )
+    print(clutter.format_clutter_table(rows))
+    return 0
+
+
 def _bench(args: argparse.Namespace) -> int:
     from linkavoid.bench import format_bench, run_bench
 
@@ -103,22 +131,32 @@ def _health(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `linkavoid` command."""
+    from linkavoid.clutter import ARMS
+
     parser = argparse.ArgumentParser(prog="linkavoid", description=__doc__)
     parser.add_argument(
         "--server", help="host:port of a running server (default: start one on a free port)"
     )
     sub = parser.add_subparsers(dest="command", required=True)
-    exp = sub.add_parser("experiment", help="the report's figures and the random batch")
-    exp.add_argument("which", choices=["figures", "batch", "all"])
+    exp = sub.add_parser(
+        "experiment", help="the report's figures, the random batch, the clutter benchmark"
+    )
+    exp.add_argument("which", choices=["figures", "batch", "all", "clutter"])
     exp.add_argument("--out", default="out", help="folder for the PNG files (default out/)")
-    exp.add_argument("--n", type=int, default=100, help="batch: number of scenarios")
-    exp.add_argument("--seed", type=int, default=0, help="batch: first seed")
+    exp.add_argument("--n", type=int, default=100, help="batch, clutter: number of scenarios")
+    exp.add_argument("--seed", type=int, default=0, help="batch, clutter: first seed")
     exp.add_argument(
         "--controllers",
         default="pseudo-inverse,end-effector field,link avoidance",
         help="batch: comma-separated controllers (also: DMP + link avoidance)",
     )
     exp.add_argument("--moving", action="store_true", help="batch: the obstacle drifts")
+    exp.add_argument(
+        "--robot",
+        choices=sorted(ARMS),
+        default="iiwa14",
+        help="clutter: the arm (the server is started serving it)",
+    )
     exp.add_argument("--gui", action="store_true", help="show PyBullet's window")
     exp.add_argument("--no-progress", action="store_true", help="no progress bar")
     exp.set_defaults(func=_experiment)
