@@ -90,14 +90,17 @@ def _clutter(args: argparse.Namespace) -> int:
         client = stack.enter_context(Client(target, robot=arm.name))
         session = stack.enter_context(client.session())
         world = stack.enter_context(clutter.ArmWorld(arm))
-        rows, _, _ = clutter.run_benchmark(
-            world, session, args.n, seed=args.seed, progress=not args.no_progress
+        rows = clutter.available_rows()
+        table, records, _ = clutter.run_benchmark(
+            world, session, args.n, seed=args.seed, rows=rows, progress=not args.no_progress
         )
     print(
         f"\n{arm.name}: {args.n} clutter problems (seeds {args.seed}..{args.seed + args.n - 1}; "
         f"scenes {', '.join(clutter.SCENES)} in turn):\n"
     )
-    print(clutter.format_clutter_table(rows))
+    print(clutter.format_clutter_table(table))
+    print()
+    print(clutter.format_by_scene(records, rows))
     return 0
 
 

@@ -46,6 +46,7 @@ __all__ = [
     "Row",
     "RunRecord",
     "available_rows",
+    "format_by_scene",
     "format_clutter_table",
     "make_problem",
     "run_benchmark",
@@ -516,7 +517,7 @@ def available_rows() -> list[Row]:
     off = Params(safety_layer=False) if layer else Params()  # type: ignore[call-arg]
     rows = [
         Row("plain pseudo-inverse", off, avoid=False),
-        Row("eq. 26 (report)", off, avoid=True),
+        Row("eq. 26, safety layer off", off, avoid=True),
     ]
     if layer:
         rows.append(Row("eq. 26 + safety layer", Params(safety_layer=True), avoid=True))  # type: ignore[call-arg]
@@ -683,6 +684,23 @@ def format_clutter_table(rows: Sequence[ClutterRow]) -> str:
             links = ", ".join(f"{k} {v}" for k, v in sorted(r.collision_links.items()))
             statuses = ", ".join(f"{k} {v}" for k, v in sorted(r.collision_statuses.items()))
             lines.append(f"\n{r.controller}: first contact by link: {links}; status: {statuses}")
+    return "\n".join(lines)
+
+
+def format_by_scene(records: Sequence[RunRecord], rows: Sequence[Row]) -> str:
+    """Collision-free and reached per scene and row, as Markdown."""
+    lines = [
+        "| scene | " + " | ".join(r.name for r in rows) + " |",
+        "|---|" + "---:|" * len(rows),
+    ]
+    for scene in SCENES:
+        cells = []
+        for row in rows:
+            runs = [r for r in records if r.row == row.name and r.scene == scene]
+            free = sum(not r.collided for r in runs)
+            reached = sum(r.reached for r in runs)
+            cells.append(f"{free}/{len(runs)} free, {reached}/{len(runs)} reached")
+        lines.append(f"| {scene} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
