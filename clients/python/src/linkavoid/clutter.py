@@ -544,6 +544,10 @@ class RunRecord:
     """The service's status at that step."""
     over_limits: bool
     """A joint left its position limits."""
+    final_error: float
+    """Distance from the end effector to the goal at the end, m."""
+    final_status: StepStatus | None
+    """The service's status at the last step."""
     step_ms: list[float] = field(default_factory=list)
 
     @property
@@ -582,6 +586,7 @@ def run_problem(
     step_ms: list[float] = []
     steps = round(duration / dt)
     reached_at = math.nan
+    error = math.inf
     for k in range(steps + 1):
         world.set_q(q)
         clearance, link = world.clearance()
@@ -591,7 +596,8 @@ def run_problem(
             collision_link, collision_status = link, status
         over_limits = over_limits or bool(np.any(q < world.lower) or np.any(q > world.upper))
         x_e = world.end_effector()
-        if np.linalg.norm(x_e - problem.goal) < tolerance:
+        error = float(np.linalg.norm(x_e - problem.goal))
+        if error < tolerance:
             reached_at = k * dt
             break
         if k == steps:
@@ -613,6 +619,8 @@ def run_problem(
         collision_link=collision_link,
         collision_status=collision_status,
         over_limits=over_limits,
+        final_error=error,
+        final_status=status,
         step_ms=step_ms,
     )
 
