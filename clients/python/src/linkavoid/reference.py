@@ -47,6 +47,7 @@ __all__ = [
     "STUCK_FLOOR",
     "STUCK_RATIO",
     "CapsuleShape",
+    "InfeasibleQpError",
     "ReferenceModel",
     "default_urdf",
     "dls",
@@ -54,6 +55,7 @@ __all__ = [
     "fade_weight",
     "link_point_jacobian",
     "link_repulsion_speed",
+    "solve_qp",
 ]
 
 Array = npt.NDArray[np.float64]
@@ -591,3 +593,85 @@ def _closest_on_segment(a: Array, b: Array, point: Array) -> Array:
         return a
     t = min(max(float((point - a) @ ab) / length2, 0.0), 1.0)
     return a + t * ab
+
+
+# ----------------------------------------------------------------------------------------------
+# The safety layer's quadratic program, solved exactly
+
+
+class InfeasibleQpError(ValueError):
+    """The constraints of [`solve_qp`][] cannot all hold at once."""
+
+
+def solve_qp(
+    hessian: Array, linear: Array, rows: Array, bounds: Array, *, tol: float = 1e-12
+) -> tuple[Array, list[int], Array]:
+    """`min 1/2 x^T H x + c^T x` subject to `rows @ x >= bounds`, exactly (H positive definite).
+
+    The dual active-set method of Goldfarb and Idnani (Math. Programming 27, 1983): start at the
+    unconstrained minimum, add the most violated constraint, step in primal and dual until it
+    holds, dropping constraints whose multiplier would turn negative. Each iterate is optimal
+    for the constraints in its active set, so the method ends at the optimum or proves that no
+    point satisfies every constraint. The answer is re-solved from the KKT system of the final
+    active set, so it carries no rounding of the steps.
+
+    Returns:
+        The minimizer, the indices of the active constraints and their multipliers (>= 0).
+
+    Raises:
+        InfeasibleQpError: when the constraints contradict each other.
+    """
+    n = linear.shape[0]
+    count = bounds.shape[0]
+    h_inv = np.linalg.inv(hessian)
+    x = -h_inv @ linear
+    active: list[int] = []
+    duals: list[float] = []
+    scale = np.maximum(np.linalg.norm(rows, axis=1), 1.0) if count else np.zeros(0)
+    for _ in range(10 * (count + n) + 10):
+        violation = (rows @ x - bounds) / scale if count else np.zeros(0)
+        candidates = [i for i in range(count) if i not in active and violation[i] < -tol]
+        if not candidates:
+            if not active:
+                return x, active, np.zeros(0)
+            k = len(active)
+            kkt = np.block([[hessian, -rows[active].T], [rows[active], np.zeros((k, k))]])
+            solution = np.linalg.solve(kkt, np.concatenate([-linear, bounds[active]]))
+            return solution[:n], active, solution[n:]
+        p = min(candidates, key=lambda i: float(violation[i]))
+        n_p = rows[p]
+        u_p = 0.0
+        while True:
+            if active:
+                normals = rows[active].T
+                r = np.linalg.solve(normals.T @ h_inv @ normals, normals.T @ h_inv @ n_p)
+                z = h_inv @ (n_p - normals @ r)
+            else:
+                r = np.zeros(0)
+                z = h_inv @ n_p
+            # The dual step that first zeroes an active multiplier (a partial step).
+            t_dual, drop = math.inf, -1
+            for j, r_j in enumerate(r):
+                if r_j > tol and duals[j] / r_j < t_dual:
+                    t_dual, drop = duals[j] / r_j, j
+            # z = 0 (up to rounding, relative to n_p's own curvature) when n_p is dependent.
+            curvature = float(z @ n_p)
+            if len(active) == n or curvature <= 1e-10 * float(n_p @ h_inv @ n_p):
+                # n_p lies in the span of the active normals: only the dual can move.
+                if drop < 0:
+                    raise InfeasibleQpError(f"constraint {p} contradicts the active ones {active}")
+                duals = [d - t_dual * r_j for d, r_j in zip(duals, r, strict=True)]
+                u_p += t_dual
+                del active[drop], duals[drop]
+                continue
+            t_primal = -(float(n_p @ x) - float(bounds[p])) / curvature
+            t = min(t_dual, t_primal)
+            x = x + t * z
+            duals = [d - t * r_j for d, r_j in zip(duals, r, strict=True)]
+            u_p += t
+            if t_primal <= t_dual:
+                active.append(p)
+                duals.append(u_p)
+                break
+            del active[drop], duals[drop]
+    raise RuntimeError("solve_qp: no convergence (cycling)")
