@@ -26,6 +26,10 @@ pub(crate) enum Outcome {
     Infeasible,
 }
 
+/// A constraint whose component orthogonal to the active ones has less than this fraction of
+/// its squared norm counts as dependent on them (a step along it would be ill-conditioned).
+const DEPENDENCE_TOLERANCE: f64 = 1e-12;
+
 /// A violation at or below this (in the constraint's own unit) counts as satisfied.
 pub(crate) const FEASIBILITY_TOLERANCE: f64 = 1e-12;
 
@@ -123,36 +127,28 @@ impl Qp {
                 if steps > max_steps {
                     return Outcome::Infeasible;
                 }
-                let k = self.active.len();
-                // u = -H_AA^-1 H_Ap; z = c_p + C_A^T u: the primal step per unit of lambda_p.
-                self.gram.clear();
-                self.coupling.clear();
-                for (a, &i) in self.active.iter().enumerate() {
-                    for &j in &self.active[..=a] {
-                        self.gram.push(dot(self.row(i), self.row(j)));
-                    }
-                    let diagonal = self.gram.len() - 1;
-                    self.gram[diagonal] += self.regularisation[i];
-                    self.coupling.push(-dot(self.row(i), self.row(p)));
-                }
-                if !cholesky_packed(&mut self.gram, k) {
+                let soft = self
+                    .active
+                    .iter()
+                    .chain([&p])
+                    .any(|&i| self.regularisation[i] > 0.0);
+                let conditioned = if soft {
+                    self.direction_from_gram(p)
+                } else {
+                    self.direction_from_qr(p)
+                };
+                if !conditioned {
                     return Outcome::Infeasible;
-                }
-                solve_packed(&self.gram, k, &mut self.coupling);
-                self.direction.clear();
-                self.direction
-                    .extend_from_slice(&self.rows[p * n..(p + 1) * n]);
-                for (&i, &u) in self.active.iter().zip(&self.coupling) {
-                    let row = &self.rows[i * n..(i + 1) * n];
-                    for (z, &c) in self.direction.iter_mut().zip(row) {
-                        *z += u * c;
-                    }
                 }
                 let row_p = self.row(p);
                 let norm2 = dot(row_p, row_p) + self.regularisation[p];
-                let curvature = dot(row_p, &self.direction) + self.regularisation[p];
+                let curvature = if soft {
+                    dot(row_p, &self.direction) + self.regularisation[p]
+                } else {
+                    dot(&self.direction, &self.direction)
+                };
                 let shortfall = self.shortfall(p, x) - self.regularisation[p] * self.multipliers[p];
-                let full_step = if curvature > 1e-14 * norm2 {
+                let full_step = if curvature > DEPENDENCE_TOLERANCE * norm2 {
                     shortfall / curvature
                 } else {
                     f64::INFINITY
@@ -191,6 +187,100 @@ impl Qp {
                 }
             }
         }
+    }
+}
+
+impl Qp {
+    /// For hard constraints only: `u = -(C_A C_A^T)^-1 C_A c_p` into `coupling` and
+    /// `z = c_p + C_A^T u` (the part of `c_p` orthogonal to the active rows) into `direction`,
+    /// through a QR factorisation `C_A^T = Q R` by modified Gram-Schmidt, reorthogonalised:
+    /// the conditioning of the rows themselves, not of their Gram matrix. False if the active
+    /// rows are numerically dependent (never by construction).
+    fn direction_from_qr(&mut self, p: usize) -> bool {
+        let n = self.n;
+        let k = self.active.len();
+        // gram holds Q (k rows of n), then R (k×k, row-major) after it.
+        self.gram.clear();
+        self.gram.resize(k * n + k * k, 0.0);
+        let (q, r) = self.gram.split_at_mut(k * n);
+        for (a, &i) in self.active.iter().enumerate() {
+            let (done, rest) = q.split_at_mut(a * n);
+            let v = &mut rest[..n];
+            v.copy_from_slice(&self.rows[i * n..(i + 1) * n]);
+            let norm = dot(v, v).sqrt();
+            for _ in 0..2 {
+                for b in 0..a {
+                    let basis = &done[b * n..(b + 1) * n];
+                    let h = dot(basis, v);
+                    r[b * k + a] += h;
+                    for (x, &e) in v.iter_mut().zip(basis) {
+                        *x -= h * e;
+                    }
+                }
+            }
+            let rest_norm = dot(v, v).sqrt();
+            if rest_norm.is_nan() || rest_norm <= 1e-9 * norm {
+                return false;
+            }
+            r[a * k + a] = rest_norm;
+            v.iter_mut().for_each(|x| *x /= rest_norm);
+        }
+        // w = Q^T c_p, z = c_p - Q w (twice), then R r = w, u = -r.
+        self.direction.clear();
+        self.direction
+            .extend_from_slice(&self.rows[p * n..(p + 1) * n]);
+        self.coupling.clear();
+        self.coupling.resize(k, 0.0);
+        for _ in 0..2 {
+            for a in 0..k {
+                let basis = &q[a * n..(a + 1) * n];
+                let h = dot(basis, &self.direction);
+                self.coupling[a] += h;
+                for (x, &e) in self.direction.iter_mut().zip(basis) {
+                    *x -= h * e;
+                }
+            }
+        }
+        for a in (0..k).rev() {
+            let mut sum = self.coupling[a];
+            for b in (a + 1)..k {
+                sum -= r[a * k + b] * self.coupling[b];
+            }
+            self.coupling[a] = sum / r[a * k + a];
+        }
+        self.coupling.iter_mut().for_each(|u| *u = -*u);
+        true
+    }
+
+    /// With soft rows: `u = -H_AA^-1 H_Ap` for `H = C C^T + diag(r)` (positive definite: each
+    /// soft row has its own slack) into `coupling`, and `z = c_p + C_A^T u` into `direction`.
+    fn direction_from_gram(&mut self, p: usize) -> bool {
+        let n = self.n;
+        let k = self.active.len();
+        self.gram.clear();
+        self.coupling.clear();
+        for (a, &i) in self.active.iter().enumerate() {
+            for &j in &self.active[..=a] {
+                self.gram.push(dot(self.row(i), self.row(j)));
+            }
+            let diagonal = self.gram.len() - 1;
+            self.gram[diagonal] += self.regularisation[i];
+            self.coupling.push(-dot(self.row(i), self.row(p)));
+        }
+        if !cholesky_packed(&mut self.gram, k) {
+            return false;
+        }
+        solve_packed(&self.gram, k, &mut self.coupling);
+        self.direction.clear();
+        self.direction
+            .extend_from_slice(&self.rows[p * n..(p + 1) * n]);
+        for (&i, &u) in self.active.iter().zip(&self.coupling) {
+            let row = &self.rows[i * n..(i + 1) * n];
+            for (z, &c) in self.direction.iter_mut().zip(row) {
+                *z += u * c;
+            }
+        }
+        true
     }
 }
 
