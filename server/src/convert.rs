@@ -98,7 +98,7 @@ pub fn pose_from_proto(owner: &str, msg: Option<&pb::Pose>) -> Result<Isometry3<
             if !norm.is_finite() || norm <= 1e-9 {
                 return Err(Error::invalid(
                     orientation_field.path(),
-                    format!("must be a non-zero quaternion [x, y, z, w], got norm {norm}"),
+                    format!("must be a non-zero quaternion [x, y, z, w], got norm {norm:?}"),
                 ));
             }
             UnitQuaternion::from_quaternion(q)
@@ -171,7 +171,7 @@ pub fn obstacle_from_proto(index: usize, msg: &pb::Obstacle) -> Result<Obstacle>
             if *v <= 0.0 {
                 return Err(Error::invalid(
                     format!("{prefix}.box.half_extents[{i}]"),
-                    format!("must be positive, got {v}"),
+                    format!("must be positive, got {v:?}"),
                 ));
             }
         }
@@ -535,7 +535,7 @@ pub fn movement_from_proto(field: &str, msg: &pb::Movement) -> Result<Movement> 
     if tau <= 0.0 {
         return Err(Error::invalid(
             format!("{field}.tau"),
-            format!("must be positive, got {tau}"),
+            format!("must be positive, got {tau:?}"),
         ));
     }
     Ok(Movement::new(Point3::from(start), Point3::from(goal), tau))
@@ -610,6 +610,24 @@ pub fn coupling_from_proto(msg: Option<&pb::Coupling>) -> Result<Coupling> {
 }
 
 /// The generated path.
+/// The encoded size of the `RolloutDmpResponse` of `samples` samples, bytes: five packed
+/// `repeated double` fields (`times` and `phase` one value per sample, the three others three),
+/// each a one-byte tag, the varint of its length and 8 bytes per value. Known before the
+/// rollout runs, so a rollout whose answer could not be sent is refused before it starts.
+pub fn rollout_encoded_len(samples: usize) -> usize {
+    let field = |values: usize| {
+        let bytes = values.saturating_mul(8);
+        if bytes == 0 {
+            0
+        } else {
+            1 + prost::encoding::encoded_len_varint(bytes as u64) + bytes
+        }
+    };
+    let scalar = field(samples);
+    let vector = field(samples.saturating_mul(3));
+    (2 * scalar).saturating_add(3 * vector)
+}
+
 pub fn rollout_to_proto(rollout: Rollout) -> pb::RolloutDmpResponse {
     pb::RolloutDmpResponse {
         positions: flatten(rollout.positions.iter().map(|p| &p.coords)),
@@ -623,6 +641,24 @@ pub fn rollout_to_proto(rollout: Rollout) -> pb::RolloutDmpResponse {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_rollout_size_is_known_before_the_rollout() {
+        for samples in [0, 1, 2, 15, 16, 1000, 47_000] {
+            let response = pb::RolloutDmpResponse {
+                times: vec![0.5; samples],
+                positions: vec![0.5; 3 * samples],
+                velocities: vec![0.5; 3 * samples],
+                accelerations: vec![0.5; 3 * samples],
+                phase: vec![0.5; samples],
+            };
+            assert_eq!(
+                rollout_encoded_len(samples),
+                prost::Message::encoded_len(&response),
+                "{samples}"
+            );
+        }
+    }
 
     #[test]
     fn vector_of_wrong_length_names_the_field() {

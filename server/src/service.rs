@@ -34,6 +34,9 @@ struct Inner {
     known: String,
     limits: Limits,
     slots: Arc<Semaphore>,
+    /// The longest rollout whose answer (steps + 1 samples) fits both the sample and the
+    /// message limits, checked before any work.
+    max_rollout_steps: usize,
 }
 
 /// Scratch of the step, kept by a stream across its messages (never state: each step starts
@@ -53,6 +56,7 @@ impl LinkAvoidanceService {
                 known,
                 limits,
                 slots: Arc::new(Semaphore::new(limits.max_concurrent_requests)),
+                max_rollout_steps: max_rollout_steps(&limits),
             }),
         }
     }
@@ -195,6 +199,29 @@ impl LinkAvoidanceService {
         let output = linkavoid::step(&robot.model, &mut scratch.data, &input)?;
         Ok(convert::step_output_to_proto(output, &robot.model))
     }
+}
+
+/// The most steps a rollout may have under `limits`: its steps + 1 samples within
+/// `max_dmp_samples`, and its answer within `max_message_bytes` (the size grows with the steps,
+/// so a binary search finds the last that fits).
+fn max_rollout_steps(limits: &Limits) -> usize {
+    let fits = |steps: usize| {
+        steps < limits.max_dmp_samples
+            && convert::rollout_encoded_len(steps + 1) <= limits.max_message_bytes
+    };
+    let (mut fitting, mut too_many) = (0, limits.max_dmp_samples);
+    if !fits(0) {
+        return 0;
+    }
+    while too_many - fitting > 1 {
+        let mid = fitting + (too_many - fitting) / 2;
+        if fits(mid) {
+            fitting = mid;
+        } else {
+            too_many = mid;
+        }
+    }
+    fitting
 }
 
 /// Runs a computation that may take milliseconds (a DMP) off the async workers, answering
@@ -358,7 +385,7 @@ impl LinkAvoidanceService {
         let dt = request.dt;
         if !(dt.is_finite() && dt > 0.0) {
             return Err(
-                linkavoid::Error::invalid("dt", format!("must be positive, got {dt}")).into(),
+                linkavoid::Error::invalid("dt", format!("must be positive, got {dt:?}")).into(),
             );
         }
         let steps = if request.steps == 0 {
@@ -367,11 +394,12 @@ impl LinkAvoidanceService {
         } else {
             request.steps as usize
         };
-        if steps >= limits.max_dmp_samples {
+        let most_steps = self.inner.max_rollout_steps;
+        if steps > most_steps {
             return Err(ServiceError::TooLarge {
                 field: "steps".into(),
                 got: steps,
-                limit: limits.max_dmp_samples.saturating_sub(1),
+                limit: most_steps,
             });
         }
         let rollout = dmp.rollout(&movement, &coupling, &obstacles, dt, steps)?;

@@ -100,7 +100,10 @@ async fn fit_and_rollout_equal_the_cores() {
 
 #[tokio::test]
 async fn a_rollout_past_the_deadline_is_deadline_exceeded() {
-    let server = TestServer::iiwa14().await;
+    // Room for the answer of 99 999 steps (8.8 MB), so that the deadline is what stops it.
+    let mut config = common::iiwa14_config();
+    config.limits.max_message_bytes = 16 << 20;
+    let server = TestServer::start(config).await;
     let mut client = server.client().await;
     let (times, positions) = demonstration();
     let fitted = client
