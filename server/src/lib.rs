@@ -89,6 +89,84 @@ pub struct TlsPem {
     pub client_ca: Option<Vec<u8>>,
 }
 
+/// Which part of the TLS material is bad.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TlsPart {
+    /// [`TlsPem::cert`].
+    Cert,
+    /// [`TlsPem::key`].
+    Key,
+    /// [`TlsPem::client_ca`].
+    ClientCa,
+    /// The certificate and the key do not go together.
+    Pair,
+}
+
+/// Why TLS material is refused, and which part.
+#[derive(Debug, Clone, thiserror::Error)]
+#[error("{reason}")]
+pub struct TlsProblem {
+    /// The part at fault.
+    pub part: TlsPart,
+    /// What is wrong with it.
+    pub reason: String,
+}
+
+impl TlsPem {
+    /// Checks every part before anything listens: each PEM holds what it should, and the
+    /// certificate and key make an identity the TLS stack accepts.
+    ///
+    /// # Errors
+    /// [`TlsProblem`] naming the bad part.
+    pub fn check(&self) -> Result<(), TlsProblem> {
+        use rustls_pki_types::pem::PemObject;
+        use rustls_pki_types::{CertificateDer, PrivateKeyDer};
+        let problem = |part, reason: String| TlsProblem { part, reason };
+        let certificates = |part, pem: &[u8]| match CertificateDer::pem_slice_iter(pem)
+            .collect::<Result<Vec<_>, _>>()
+        {
+            Ok(chain) if !chain.is_empty() => Ok(()),
+            Ok(_) => Err(problem(part, "no PEM certificate in it".into())),
+            Err(e) => Err(problem(part, format!("not a PEM certificate chain: {e}"))),
+        };
+        certificates(TlsPart::Cert, &self.cert)?;
+        PrivateKeyDer::from_pem_slice(&self.key)
+            .map_err(|e| problem(TlsPart::Key, format!("not a PEM private key: {e}")))?;
+        if let Some(ca) = &self.client_ca {
+            certificates(TlsPart::ClientCa, ca)?;
+        }
+        tonic::transport::Server::builder()
+            .tls_config(self.server_config())
+            .map(drop)
+            .map_err(|e| problem(TlsPart::Pair, error_chain(&e)))
+    }
+
+    fn server_config(&self) -> ServerTlsConfig {
+        let mut config = ServerTlsConfig::new()
+            .identity(Identity::from_pem(&self.cert, &self.key))
+            .timeout(HANDSHAKE_TIMEOUT);
+        if let Some(ca) = &self.client_ca {
+            config = config.client_ca_root(Certificate::from_pem(ca));
+        }
+        config
+    }
+}
+
+/// An error and its sources, `: `-joined (tonic's own text is only "transport error").
+fn error_chain(error: &dyn std::error::Error) -> String {
+    let mut text = error.to_string();
+    let mut source = error.source();
+    while let Some(e) = source {
+        text.push_str(": ");
+        text.push_str(&e.to_string());
+        source = e.source();
+    }
+    text
+}
+
+/// Longest a TLS handshake may take before the connection is closed.
+pub const HANDSHAKE_TIMEOUT: Duration = Duration::from_secs(5);
+
 /// One robot the server serves.
 #[derive(Debug)]
 pub struct RobotEntry {
@@ -220,14 +298,10 @@ pub async fn serve(
         .max_concurrent_streams(limits.max_streams_per_connection)
         .tcp_nodelay(true);
     if let Some(tls) = &config.tls {
-        let mut tls_config =
-            ServerTlsConfig::new().identity(Identity::from_pem(&tls.cert, &tls.key));
-        if let Some(ca) = &tls.client_ca {
-            tls_config = tls_config.client_ca_root(Certificate::from_pem(ca));
-        }
+        tls.check().map_err(|e| ServeError::Tls(e.to_string()))?;
         builder = builder
-            .tls_config(tls_config)
-            .map_err(|e| ServeError::Tls(e.to_string()))?;
+            .tls_config(tls.server_config())
+            .map_err(|e| ServeError::Tls(error_chain(&e)))?;
     }
     let router = builder
         .layer(tower::util::MapRequestLayer::new(

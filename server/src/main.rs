@@ -6,7 +6,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::Parser;
-use linkavoid_server::{Config, Limits, RobotSpec, TlsPem, DEFAULT_ADDRESS, IIWA14_NAME};
+use linkavoid_server::{Config, Limits, RobotSpec, TlsPart, TlsPem, DEFAULT_ADDRESS, IIWA14_NAME};
 
 /// Serves linkavoid.v1.LinkAvoidance: the joint velocities of the null-space link avoidance
 /// step (eq. 26) for a joint state, obstacles and an end-effector task, one call at a time or
@@ -119,7 +119,7 @@ fn config(cli: &Cli) -> Result<Config, String> {
     config.shutdown_grace = seconds("shutdown-grace", cli.shutdown_grace)?;
     config.echo = cli.enable_echo.then(linkavoid_server::EchoService::default);
     if let (Some(cert), Some(key)) = (&cli.tls_cert, &cli.tls_key) {
-        config.tls = Some(TlsPem {
+        let tls = TlsPem {
             cert: read(cert, "--tls-cert")?,
             key: read(key, "--tls-key")?,
             client_ca: cli
@@ -127,7 +127,23 @@ fn config(cli: &Cli) -> Result<Config, String> {
                 .as_ref()
                 .map(|ca| read(ca, "--tls-client-ca"))
                 .transpose()?,
-        });
+        };
+        // Checked here, so that a bad file stops the server before it says it listens.
+        tls.check().map_err(|e| {
+            let file = |option: &str, path: &PathBuf| format!("{option} {}", path.display());
+            let which = match (e.part, &cli.tls_client_ca) {
+                (TlsPart::Cert, _) => file("--tls-cert", cert),
+                (TlsPart::Key, _) => file("--tls-key", key),
+                (TlsPart::ClientCa, Some(ca)) => file("--tls-client-ca", ca),
+                _ => format!(
+                    "{} and {}",
+                    file("--tls-cert", cert),
+                    file("--tls-key", key)
+                ),
+            };
+            format!("{which}: {e}")
+        })?;
+        config.tls = Some(tls);
     }
     Ok(config)
 }
@@ -188,6 +204,13 @@ fn main() -> ExitCode {
             .await
             .map_err(|e| format!("cannot listen on {}: {e}", cli.listen))?;
         let address = listener.local_addr().map_err(|e| e.to_string())?;
+        if !address.ip().is_loopback() && config.tls.is_none() {
+            tracing::warn!(
+                %address,
+                "listening beyond loopback without TLS: anyone who can reach this address can \
+                 command the robots; give --tls-cert and --tls-key (and --tls-client-ca)"
+            );
+        }
         // One line on stdout with the bound address, so a parent process (a test, a script)
         // that asked for port 0 learns the port.
         println!("listening on {address}");

@@ -117,3 +117,75 @@ fn robots_from_the_command_line_join_the_built_in_one() {
         ]
     );
 }
+
+/// Runs the server until it prints its first stdout line (or exits), then stops it; returns
+/// (stdout, stderr, exit code if it exited by itself).
+fn run_briefly(args: &[&str]) -> (String, String, Option<i32>) {
+    use std::io::Read;
+    let mut child = Command::new(BINARY)
+        .args(args)
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let exited = child.try_wait().unwrap().map(|s| s.code());
+    let code = match exited {
+        Some(code) => code,
+        None => {
+            // Still serving: stop it (SIGKILL; the stderr so far is what we check).
+            let _ = child.kill();
+            let status = child.wait().unwrap();
+            if line.is_empty() {
+                status.code()
+            } else {
+                None
+            }
+        }
+    };
+    let mut stderr = String::new();
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut stderr)
+        .unwrap();
+    (line, stderr, code)
+}
+
+#[test]
+fn listening_beyond_loopback_without_tls_warns() {
+    let (stdout, stderr, _) = run_briefly(&["--listen", "0.0.0.0:0"]);
+    assert!(stdout.starts_with("listening on 0.0.0.0:"), "{stdout}");
+    assert!(stderr.contains("beyond loopback without TLS"), "{stderr}");
+    let (_, stderr, _) = run_briefly(&["--listen", "127.0.0.1:0"]);
+    assert!(!stderr.contains("without TLS"), "{stderr}");
+}
+
+#[test]
+fn a_bad_tls_file_is_named_before_anything_listens() {
+    let dir = std::env::temp_dir().join(format!("linkavoid-cli-tls-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let garbage = dir.join("garbage.pem");
+    std::fs::write(&garbage, "not a certificate\n").unwrap();
+    let garbage = garbage.to_str().unwrap();
+    let (stdout, stderr, code) = run_briefly(&[
+        "--listen",
+        "127.0.0.1:0",
+        "--tls-cert",
+        garbage,
+        "--tls-key",
+        garbage,
+    ]);
+    assert_eq!(stdout, "", "nothing may listen: {stdout}");
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(
+        stderr.contains(&format!("--tls-cert {garbage}: ")),
+        "{stderr}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
