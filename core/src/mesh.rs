@@ -1,5 +1,5 @@
-//! Reading the vertices of collision meshes (STL, binary or ASCII, and Wavefront OBJ). Only the
-//! vertices matter: the model keeps each mesh's convex hull.
+//! Reading the vertices of collision meshes (STL, binary or ASCII, and Wavefront OBJ), whole or
+//! by convex piece. Only the vertices matter: the model keeps the convex hull of each piece.
 
 use std::io::Read;
 use std::path::Path;
@@ -16,6 +16,15 @@ pub const MAX_MESH_BYTES: u64 = 64 << 20;
 /// triangle, 600,000). Its hull then builds in well under a second.
 pub const MAX_MESH_TRIANGLES: usize = 200_000;
 
+/// The vertices of a mesh file and the pieces they make.
+struct MeshData {
+    /// Every vertex record, in file order.
+    points: Vec<Point3<f64>>,
+    /// Each piece as indices into `points`: an OBJ's objects or groups (`o`, `g`) by the
+    /// vertices their faces use, an STL's connected components (triangles that share a vertex).
+    pieces: Vec<Vec<usize>>,
+}
+
 /// Reads every vertex of the mesh at `path`, chosen by its extension (`.stl`, `.obj`).
 ///
 /// # Errors
@@ -24,6 +33,26 @@ pub const MAX_MESH_TRIANGLES: usize = 200_000;
 /// or [`MAX_MESH_TRIANGLES`], an unknown extension, a malformed file, or one with fewer than
 /// four vertices.
 pub fn read_vertices(path: &Path) -> Result<Vec<Point3<f64>>> {
+    Ok(read_mesh(path)?.points)
+}
+
+/// Reads the mesh at `path` as its pieces, each the list of its vertices: the objects or groups
+/// of an OBJ file (`o` and `g` lines; the vertices each one's faces use), the connected
+/// components of an STL file (triangles joined where they share a vertex exactly). An OBJ
+/// without faces is one piece of all its vertices.
+///
+/// # Errors
+/// As [`read_vertices`], and for an OBJ face that names a vertex the file does not have.
+pub fn read_pieces(path: &Path) -> Result<Vec<Vec<Point3<f64>>>> {
+    let mesh = read_mesh(path)?;
+    Ok(mesh
+        .pieces
+        .iter()
+        .map(|piece| piece.iter().map(|&i| mesh.points[i]).collect())
+        .collect())
+}
+
+fn read_mesh(path: &Path) -> Result<MeshData> {
     let fail = |reason: String| Error::Mesh {
         path: path.display().to_string(),
         reason,
@@ -33,8 +62,12 @@ pub fn read_vertices(path: &Path) -> Result<Vec<Point3<f64>>> {
         .extension()
         .and_then(|e| e.to_str())
         .map(str::to_ascii_lowercase);
-    let points = match extension.as_deref() {
-        Some("stl") => read_stl(&bytes).map_err(fail)?,
+    let mesh = match extension.as_deref() {
+        Some("stl") => {
+            let points = read_stl(&bytes).map_err(fail)?;
+            let pieces = stl_components(&points);
+            MeshData { points, pieces }
+        }
         Some("obj") => read_obj(&bytes).map_err(fail)?,
         other => {
             return Err(fail(format!(
@@ -43,6 +76,7 @@ pub fn read_vertices(path: &Path) -> Result<Vec<Point3<f64>>> {
             )))
         }
     };
+    let points = &mesh.points;
     if points.len() < 4 {
         return Err(fail(format!(
             "has {} vertices; a collision mesh needs at least 4",
@@ -55,7 +89,43 @@ pub fn read_vertices(path: &Path) -> Result<Vec<Point3<f64>>> {
     {
         return Err(fail("has a vertex that is not finite".into()));
     }
-    Ok(points)
+    Ok(mesh)
+}
+
+/// The connected components of an STL's triangles (vertex records `3 t .. 3 t + 3`), joined
+/// where they share a vertex bit for bit; each as the indices of its vertex records.
+fn stl_components(points: &[Point3<f64>]) -> Vec<Vec<usize>> {
+    let triangles = points.len() / 3;
+    let mut parent: Vec<usize> = (0..triangles).collect();
+    fn root(parent: &mut [usize], mut t: usize) -> usize {
+        while parent[t] != t {
+            parent[t] = parent[parent[t]];
+            t = parent[t];
+        }
+        t
+    }
+    let mut first_triangle: std::collections::HashMap<[u64; 3], usize> =
+        std::collections::HashMap::with_capacity(points.len());
+    for (i, p) in points.iter().enumerate().take(3 * triangles) {
+        let key = [p.x.to_bits(), p.y.to_bits(), p.z.to_bits()];
+        let t = i / 3;
+        let other = *first_triangle.entry(key).or_insert(t);
+        let (a, b) = (root(&mut parent, t), root(&mut parent, other));
+        if a != b {
+            parent[a.max(b)] = a.min(b);
+        }
+    }
+    let mut piece_of_root = std::collections::HashMap::new();
+    let mut pieces: Vec<Vec<usize>> = Vec::new();
+    for t in 0..triangles {
+        let r = root(&mut parent, t);
+        let piece = *piece_of_root.entry(r).or_insert_with(|| {
+            pieces.push(Vec::new());
+            pieces.len() - 1
+        });
+        pieces[piece].extend(3 * t..3 * t + 3);
+    }
+    pieces
 }
 
 /// Whether `points` span a volume: not all (nearly) on one plane, relative to their extent.
@@ -125,13 +195,48 @@ fn too_many_vertices(count: usize) -> String {
     )
 }
 
-fn read_obj(bytes: &[u8]) -> std::result::Result<Vec<Point3<f64>>, String> {
+fn read_obj(bytes: &[u8]) -> std::result::Result<MeshData, String> {
     let text = std::str::from_utf8(bytes).map_err(|e| format!("not UTF-8 text: {e}"))?;
     let mut points = Vec::new();
+    let mut pieces: Vec<Vec<usize>> = vec![Vec::new()];
     for (number, line) in text.lines().enumerate() {
         let mut words = line.split_whitespace();
-        if words.next() != Some("v") {
-            continue;
+        match words.next() {
+            Some("v") => {}
+            // A new object or group starts a new piece (once the current one has faces).
+            Some("o" | "g") => {
+                if pieces.last().is_some_and(|p| !p.is_empty()) {
+                    pieces.push(Vec::new());
+                }
+                continue;
+            }
+            Some("f") => {
+                for word in words {
+                    let index = word.split('/').next().unwrap_or("");
+                    let index: i64 = index
+                        .parse()
+                        .map_err(|e| format!("line {}: bad face index: {e}", number + 1))?;
+                    // 1-based, or negative: counted back from the last vertex so far.
+                    let resolved = if index > 0 {
+                        index - 1
+                    } else {
+                        points.len() as i64 + index
+                    };
+                    if index == 0 || resolved < 0 || resolved >= points.len() as i64 {
+                        return Err(format!(
+                            "line {}: face index {index} names no vertex ({} so far)",
+                            number + 1,
+                            points.len()
+                        ));
+                    }
+                    pieces
+                        .last_mut()
+                        .expect("pieces start with one")
+                        .push(resolved as usize);
+                }
+                continue;
+            }
+            _ => continue,
         }
         let coords: Vec<f64> = words
             .take(3)
@@ -146,7 +251,15 @@ fn read_obj(bytes: &[u8]) -> std::result::Result<Vec<Point3<f64>>, String> {
         }
         points.push(Point3::new(coords[0], coords[1], coords[2]));
     }
-    Ok(points)
+    pieces.retain(|p| !p.is_empty());
+    for piece in &mut pieces {
+        piece.sort_unstable();
+        piece.dedup();
+    }
+    if pieces.is_empty() {
+        pieces.push((0..points.len()).collect());
+    }
+    Ok(MeshData { points, pieces })
 }
 
 fn read_stl(bytes: &[u8]) -> std::result::Result<Vec<Point3<f64>>, String> {

@@ -47,7 +47,7 @@ pub struct Joint {
 /// One collision shape rigidly attached to a link.
 #[derive(Clone)]
 pub struct CollisionShape {
-    /// The convex shape (meshes are reduced to their convex hull).
+    /// The convex shape (a mesh becomes one convex hull per convex piece, each a shape).
     pub shape: SharedShape,
     /// `linkMshape`: the shape's pose in its link's frame.
     pub pose: Isometry3<f64>,

@@ -24,6 +24,29 @@ pub const MAX_LINKS: usize = 1000;
 /// The most triangles of all of a model's meshes together (1,000,000).
 pub const MAX_MODEL_MESH_TRIANGLES: usize = 1_000_000;
 
+/// The most convex pieces a mesh becomes (16); a mesh of more is one hull (the proximity query
+/// visits every shape of a link).
+pub const MAX_MESH_PIECES: usize = 16;
+
+/// The convex hull of `points` (duplicates allowed), or `None` when they span no volume.
+fn hull(mut points: Vec<Point3<f64>>) -> Option<SharedShape> {
+    // Triangle soups (STL) repeat every vertex several times; the hull needs each once.
+    points.sort_unstable_by(|a, b| {
+        a.coords
+            .as_slice()
+            .partial_cmp(b.coords.as_slice())
+            .unwrap_or(std::cmp::Ordering::Equal)
+    });
+    points.dedup();
+    if !mesh::spans_volume(&points) {
+        return None;
+    }
+    // parry's hull can panic on some degenerate inputs: a bad mesh must be an error.
+    std::panic::catch_unwind(|| SharedShape::convex_hull(&points))
+        .ok()
+        .flatten()
+}
+
 /// How many names an error lists before it counts the rest.
 const LISTED_NAMES: usize = 10;
 
@@ -55,8 +78,10 @@ impl RobotModel {
     /// every subtree hanging off a body through fixed joints only (a sensor, a tool) joins that
     /// body too, since it moves with it. Links reached from the path through any other joint are
     /// left out. Meshes (STL, OBJ) are read relative to the URDF or through `package://`
-    /// ([`UrdfOptions::package_paths`]), scaled, and reduced to their convex hull; capsules and
-    /// cylinders stand along their local z axis, as URDF has them.
+    /// ([`UrdfOptions::package_paths`]) inside [`UrdfOptions::mesh_root`], scaled, and reduced
+    /// to one convex hull per convex piece (OBJ objects or groups, STL connected components, up
+    /// to [`MAX_MESH_PIECES`]); capsules and cylinders stand along their local z axis, as URDF
+    /// has them.
     ///
     /// # Errors
     /// [`Error::UrdfRead`] for a missing or malformed file, [`Error::UrdfInvalid`] for a
@@ -739,12 +764,14 @@ impl Builder<'_> {
                 &format!("{what} origin"),
                 self.tree.source,
             )?;
-            let (shape, shape_m_parry) = self.shape(&collision.geometry, &what)?;
-            body.shapes.push(CollisionShape {
-                shape,
-                pose: body_m_link * origin * shape_m_parry,
-                source_link: link.name.clone(),
-            });
+            let (shapes, shape_m_parry) = self.shapes(&collision.geometry, &what)?;
+            for shape in shapes {
+                body.shapes.push(CollisionShape {
+                    shape,
+                    pose: body_m_link * origin * shape_m_parry,
+                    source_link: link.name.clone(),
+                });
+            }
         }
         let fixed_off_chain = self
             .tree
@@ -767,12 +794,13 @@ impl Builder<'_> {
         Ok(())
     }
 
-    /// The parry shape of a URDF geometry and its pose in the geometry's frame.
-    fn shape(
+    /// The parry shapes of a URDF geometry (one, or one per convex piece of a mesh) and their
+    /// pose in the geometry's frame.
+    fn shapes(
         &self,
         geometry: &urdf_rs::Geometry,
         what: &str,
-    ) -> Result<(SharedShape, Isometry3<f64>)> {
+    ) -> Result<(Vec<SharedShape>, Isometry3<f64>)> {
         let positive = |name: &str, v: f64| {
             if v.is_finite() && v > 0.0 {
                 Ok(v)
@@ -783,7 +811,7 @@ impl Builder<'_> {
             }
         };
         let identity = Isometry3::identity();
-        Ok(match geometry {
+        let (shape, frame) = match geometry {
             urdf_rs::Geometry::Sphere { radius } => (
                 SharedShape::ball(positive("sphere radius", *radius)?),
                 identity,
@@ -814,18 +842,27 @@ impl Builder<'_> {
                 identity,
             ),
             urdf_rs::Geometry::Mesh { filename, scale } => {
-                (self.mesh_hull(filename, scale.as_ref(), what)?, identity)
+                return Ok((self.mesh_hulls(filename, scale.as_ref(), what)?, identity));
             }
-        })
+        };
+        Ok((vec![shape], frame))
     }
 
-    /// The convex hull of a scaled mesh.
-    fn mesh_hull(
+    /// The convex hulls of a scaled mesh: one per piece ([`mesh::read_pieces`]: an OBJ's
+    /// objects or groups, an STL's connected components), so the envelope follows a mesh made of
+    /// several convex parts.
+    ///
+    /// # Behavior
+    /// Pieces whose points span no volume (a flat plate, a lone triangle) are hulled together;
+    /// should those together span none either, or should the mesh have more than
+    /// [`MAX_MESH_PIECES`] pieces, the mesh becomes the one hull of all its vertices. Each way
+    /// every vertex of the mesh lies in a hull.
+    fn mesh_hulls(
         &self,
         filename: &str,
         scale: Option<&urdf_rs::Vec3>,
         what: &str,
-    ) -> Result<SharedShape> {
+    ) -> Result<Vec<SharedShape>> {
         let context = |e: Error| match e {
             Error::Mesh { path, reason } => Error::Mesh {
                 path,
@@ -846,8 +883,9 @@ impl Builder<'_> {
                 "scale must be finite and non-zero, got {scale:?}"
             )));
         }
-        let points = mesh::read_vertices(&path).map_err(context)?;
-        let triangles = self.mesh_triangles.get() + points.len() / 3;
+        let pieces = mesh::read_pieces(&path).map_err(context)?;
+        let vertices: usize = pieces.iter().map(Vec::len).sum();
+        let triangles = self.mesh_triangles.get() + vertices / 3;
         if triangles > MAX_MODEL_MESH_TRIANGLES {
             return Err(fail(format!(
                 "the model's meshes have more than {MAX_MODEL_MESH_TRIANGLES} triangles \
@@ -855,30 +893,34 @@ impl Builder<'_> {
             )));
         }
         self.mesh_triangles.set(triangles);
-        let mut scaled: Vec<Point3<f64>> = points
-            .iter()
-            .map(|p| Point3::new(p.x * scale[0], p.y * scale[1], p.z * scale[2]))
-            .collect();
-        // Triangle soups (STL) repeat every vertex several times; the hull needs each once.
-        scaled.sort_unstable_by(|a, b| {
-            a.coords
-                .as_slice()
-                .partial_cmp(b.coords.as_slice())
-                .unwrap_or(std::cmp::Ordering::Equal)
-        });
-        scaled.dedup();
-        if !mesh::spans_volume(&scaled) {
-            return Err(fail(
-                "its vertices span no volume (no convex hull)".to_string(),
-            ));
+        let scaled = |points: &[Point3<f64>]| -> Vec<Point3<f64>> {
+            points
+                .iter()
+                .map(|p| Point3::new(p.x * scale[0], p.y * scale[1], p.z * scale[2]))
+                .collect()
+        };
+        let no_volume = || fail("its vertices span no volume (no convex hull)".to_string());
+        let whole = || -> Result<Vec<SharedShape>> {
+            let all: Vec<Point3<f64>> = pieces.iter().flatten().copied().collect();
+            Ok(vec![hull(scaled(&all)).ok_or_else(no_volume)?])
+        };
+        if pieces.len() == 1 || pieces.len() > MAX_MESH_PIECES {
+            return whole();
         }
-        // parry's hull can panic on some degenerate inputs: a bad mesh must be an error.
-        let hull = std::panic::catch_unwind(|| SharedShape::convex_hull(&scaled));
-        match hull {
-            Ok(Some(hull)) => Ok(hull),
-            Ok(None) | Err(_) => Err(fail(
-                "its vertices span no volume (no convex hull)".to_string(),
-            )),
+        let mut hulls = Vec::with_capacity(pieces.len());
+        let mut flat: Vec<Point3<f64>> = Vec::new();
+        for piece in &pieces {
+            match hull(scaled(piece)) {
+                Some(h) => hulls.push(h),
+                None => flat.extend(scaled(piece)),
+            }
         }
+        if !flat.is_empty() {
+            match hull(flat) {
+                Some(h) => hulls.push(h),
+                None => return whole(),
+            }
+        }
+        Ok(hulls)
     }
 }
