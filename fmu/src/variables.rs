@@ -183,13 +183,14 @@ pub const UNITS: &[(&str, [i32; 4])] = &[
     ("1/s", [0, 0, -1, 0]),
 ];
 
-/// The status output's codes, in [`linkavoid::Status`] order.
-pub fn status_code(status: linkavoid::Status) -> i32 {
+/// The status output's codes, in [`linkavoid::StepStatus`] order.
+pub fn status_code(status: linkavoid::StepStatus) -> i32 {
     match status {
-        linkavoid::Status::Tracking => 0,
-        linkavoid::Status::Avoiding => 1,
-        linkavoid::Status::TaskSuspended => 2,
-        linkavoid::Status::Stuck => 3,
+        linkavoid::StepStatus::Tracking => 0,
+        linkavoid::StepStatus::Avoiding => 1,
+        linkavoid::StepStatus::TaskSuspended => 2,
+        linkavoid::StepStatus::Stuck => 3,
+        linkavoid::StepStatus::Infeasible => 4,
     }
 }
 
@@ -552,22 +553,29 @@ fn build() -> Table {
             Some("m"),
             &[],
         ),
-        output(
-            Var::Status,
-            "status",
-            "0 tracking, 1 avoiding, 2 task suspended (critical distance), 3 stuck",
-            Int,
-            None,
-            &[],
-        ),
-        output(
-            Var::NActivePoints,
-            "n_active_points",
-            "Points of the arm pushed away from obstacles this step",
-            Int,
-            None,
-            &[],
-        ),
+        Variable {
+            min: Some(0.0),
+            max: Some(3.0),
+            ..output(
+                Var::Status,
+                "status",
+                "0 tracking, 1 avoiding, 2 task suspended (critical distance), 3 stuck",
+                Int,
+                None,
+                &[],
+            )
+        },
+        Variable {
+            min: Some(0.0),
+            ..output(
+                Var::NActivePoints,
+                "n_active_points",
+                "Points of the arm pushed away from obstacles this step",
+                Int,
+                None,
+                &[],
+            )
+        },
         output(
             Var::TaskResidual,
             "task_residual",
