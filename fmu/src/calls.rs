@@ -14,8 +14,8 @@ use crate::ffi::{guard, opt_str, resource_dir, slice, slice_mut, with_instance};
 use crate::instance::Status;
 use crate::instance::{check_float, check_int, Failure, Instance, Outcome, SavedState, Values};
 use crate::log::{c_string, Category, Logger, Sink};
-use crate::model_description::{token, FmiVersion};
-use crate::variables::{table, Kind, Variable};
+use crate::model_description::{token_of, FmiVersion};
+use crate::variables::{Kind, Layout, Table, Variable};
 
 /// How one standard's C type of values is read and written: the base type it addresses, the
 /// C types `Get` writes and `Set` reads, and the conversion to what the instance stores.
@@ -208,9 +208,9 @@ pub unsafe fn set<E: Element>(
     })
 }
 
-/// `Instantiate` (co-simulation): checks the name, `precheck` (FMI 2's fmuType), the token,
-/// reads the resource location and loads the robot file; logs the reason and returns NULL
-/// when any of that fails.
+/// `Instantiate` (co-simulation): checks the name and `precheck` (FMI 2's fmuType), reads the
+/// resource location and the FMU's layout there, checks the token against the layout's and
+/// loads the robot file; logs the reason and returns NULL when any of that fails.
 ///
 /// # Safety
 /// The strings are NULL or NUL-terminated.
@@ -245,18 +245,6 @@ pub unsafe fn instantiate(
             return fail(e);
         }
         // SAFETY: NULL or NUL-terminated per this function's contract.
-        let given = unsafe { opt_str(instantiation_token) }.unwrap_or_default();
-        if given != token(version) {
-            let what = match version {
-                FmiVersion::V2 => "GUID",
-                FmiVersion::V3 => "instantiationToken",
-            };
-            return fail(format!(
-                "{what} '{given}' does not match this binary's '{}' (modelDescription.xml from another build?)",
-                token(version)
-            ));
-        }
-        // SAFETY: NULL or NUL-terminated per this function's contract.
         let resources: Option<PathBuf> = match unsafe { opt_str(resource_location) } {
             None => None,
             Some(location) => match resource_dir(&location) {
@@ -264,8 +252,24 @@ pub unsafe fn instantiate(
                 Err(e) => return fail(e),
             },
         };
+        let table = match Layout::from_resources(resources.as_deref()) {
+            Ok(layout) => Table::of(&layout),
+            Err(e) => return fail(e),
+        };
+        // SAFETY: NULL or NUL-terminated per this function's contract.
+        let given = unsafe { opt_str(instantiation_token) }.unwrap_or_default();
+        let expected = token_of(table, version);
+        if given != expected {
+            let what = match version {
+                FmiVersion::V2 => "GUID",
+                FmiVersion::V3 => "instantiationToken",
+            };
+            return fail(format!(
+                "{what} '{given}' does not match this binary's '{expected}' for the layout in its resources (modelDescription.xml from another build?)"
+            ));
+        }
         let logger = Logger::new(sink, environment, name, logging_on);
-        match Instance::new(version, logger, resources) {
+        match Instance::with_table(version, logger, resources, table) {
             Ok(instance) => Box::into_raw(Box::new(instance)).cast(),
             Err(e) => fail(e),
         }
@@ -353,12 +357,12 @@ pub unsafe fn no_variable_of_type(
     nvr: usize,
     type_name: &str,
 ) -> Status {
-    with_instance(ptr, call, |_| {
+    with_instance(ptr, call, |inst| {
         // SAFETY: per this function's contract.
         let vrs = unsafe { slice(vrs, nvr, "valueReferences") }?;
         match vrs.first() {
             None => Ok(()),
-            Some(&vr) => Err(Failure::error(match table().by_fmi3_vr(vr) {
+            Some(&vr) => Err(Failure::error(match inst.table.by_fmi3_vr(vr) {
                 Some(v) => format!(
                     "value reference {vr} is {} of type {:?}, and this FMU has no {type_name} variable",
                     v.name, v.kind
@@ -449,10 +453,10 @@ pub unsafe fn state_size(
     state: *mut c_void,
     size: *mut usize,
 ) -> Status {
-    with_instance(ptr, call, |_| {
+    with_instance(ptr, call, |inst| {
         // SAFETY: per this function's contract.
         let (s, size) = unsafe { (saved(state)?, size.as_mut()) };
-        *size.ok_or_else(|| Failure::error("size is NULL"))? = s.serialize().len();
+        *size.ok_or_else(|| Failure::error("size is NULL"))? = s.serialize(inst.table).len();
         Ok(())
     })
 }
@@ -468,10 +472,10 @@ pub unsafe fn serialize_state(
     bytes: *mut u8,
     size: usize,
 ) -> Status {
-    with_instance(ptr, call, |_| {
+    with_instance(ptr, call, |inst| {
         // SAFETY: per this function's contract.
         let (s, out) = unsafe { (saved(state)?, slice_mut(bytes, size, "serializedState")?) };
-        let b = s.serialize();
+        let b = s.serialize(inst.table);
         if b.len() != out.len() {
             return Err(Failure::error(format!(
                 "size {} given, the serialized state has {} bytes",
@@ -500,7 +504,7 @@ pub unsafe fn deserialize_state(
     with_instance(ptr, call, |inst| {
         // SAFETY: per this function's contract.
         let b = unsafe { slice(bytes, size, "serializedState") }?;
-        let s = SavedState::deserialize(b, inst.version)
+        let s = SavedState::deserialize(b, inst.table, inst.version)
             .map_err(|e| Failure::error(format!("bad serialized state: {e}")))?;
         // SAFETY: per this function's contract.
         unsafe { store_state(state, s) }

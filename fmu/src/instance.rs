@@ -13,9 +13,10 @@ use linkavoid::{
 use nalgebra::{Point3, Vector3};
 
 use crate::log::{Category, Logger};
+use crate::model_description::token_of;
 use crate::model_description::FmiVersion;
 use crate::variables::{
-    status_code, table, Causality, Kind, Start, Var, Variability, Variable, MAX_OBSTACLES, N_JOINTS,
+    status_code, Causality, Kind, Layout, Start, Table, Var, Variability, Variable,
 };
 
 /// FMI status codes (the same numbers in FMI 2.0 and 3.0).
@@ -71,9 +72,8 @@ pub struct Values {
 }
 
 impl Values {
-    /// The start values of the table.
-    pub fn start() -> Self {
-        let t = table();
+    /// The start values of `t`.
+    pub fn start(t: &Table) -> Self {
         let mut v = Values {
             floats: vec![0.0; t.sizes[0]],
             ints: vec![0; t.sizes[1]],
@@ -93,14 +93,10 @@ impl Values {
         v
     }
 
-    /// The float elements of `var`.
-    pub fn floats_of(&self, var: Var) -> &[f64] {
-        let v = table().get(var);
+    /// The float elements of `var` in `t`'s layout.
+    pub fn floats_of(&self, t: &Table, var: Var) -> &[f64] {
+        let v = t.get(var);
         &self.floats[v.offset..v.offset + v.len()]
-    }
-
-    fn float(&self, var: Var) -> f64 {
-        self.floats[table().get(var).offset]
     }
 }
 
@@ -122,13 +118,14 @@ const STATE_MAGIC: &[u8; 4] = b"LAFS";
 const STATE_FORMAT: u32 = 1;
 
 impl SavedState {
-    /// Versioned little-endian bytes: magic, format, the variable table's token, the storage
+    /// Versioned little-endian bytes: magic, format, the variable table's token (`t`'s FMI 2
+    /// GUID: both standards share the table, so a state moves between them), the storage
     /// sizes, then every value (time included). No pointers, so they restore in any process.
-    pub fn serialize(&self) -> Vec<u8> {
+    pub fn serialize(&self, t: &'static Table) -> Vec<u8> {
         let mut b = Vec::new();
         b.extend_from_slice(STATE_MAGIC);
         b.extend_from_slice(&STATE_FORMAT.to_le_bytes());
-        b.extend_from_slice(table_token().as_bytes());
+        b.extend_from_slice(token_of(t, FmiVersion::V2).as_bytes());
         let v = &self.values;
         for n in [v.floats.len(), v.ints.len(), v.bools.len(), v.strings.len()] {
             b.extend_from_slice(&(n as u32).to_le_bytes());
@@ -148,12 +145,16 @@ impl SavedState {
     }
 
     /// Reads [`SavedState::serialize`]'s bytes, checking magic, format, table and sizes, then
-    /// every value as Set would check it ([`SavedState::check_values`]): well-formed bytes
+    /// every value as Set would check it (`check_values`): well-formed bytes
     /// from elsewhere may still hold `n_obstacles = 1000` or a NaN time.
     ///
     /// # Errors
     /// A message saying what does not match, naming a bad value as `version` names it.
-    pub fn deserialize(bytes: &[u8], version: FmiVersion) -> Result<Self, String> {
+    pub fn deserialize(
+        bytes: &[u8],
+        t: &'static Table,
+        version: FmiVersion,
+    ) -> Result<Self, String> {
         let mut r = Reader { bytes, at: 0 };
         if r.take(4)? != STATE_MAGIC {
             return Err("not a linkavoid FMU state (bad magic)".into());
@@ -164,11 +165,10 @@ impl SavedState {
                 "state format {format}, this FMU reads format {STATE_FORMAT}"
             ));
         }
-        let token = table_token();
+        let token = token_of(t, FmiVersion::V2);
         if r.take(token.len())? != token.as_bytes() {
             return Err("state saved by an FMU with another variable table".into());
         }
-        let t = table();
         for (i, kind) in ["float", "integer", "boolean", "string"].iter().enumerate() {
             let n = r.u32()? as usize;
             if n != t.sizes[i] {
@@ -205,7 +205,7 @@ impl SavedState {
                 strings,
             },
         };
-        state.check_values(version)?;
+        state.check_values(t, version)?;
         Ok(state)
     }
 
@@ -215,9 +215,9 @@ impl SavedState {
     ///
     /// # Errors
     /// The first bad element, named as `version` names it, and why.
-    fn check_values(&self, version: FmiVersion) -> Result<(), String> {
+    fn check_values(&self, t: &Table, version: FmiVersion) -> Result<(), String> {
         let v = &self.values;
-        for var in &table().variables {
+        for var in &t.variables {
             for k in 0..var.len() {
                 let i = var.offset + k;
                 let checked = match var.kind {
@@ -230,12 +230,6 @@ impl SavedState {
         }
         Ok(())
     }
-}
-
-/// Identifies the variable table in saved states (the FMI 2 GUID; both standards share the
-/// table, so a state moves between them).
-fn table_token() -> &'static str {
-    crate::model_description::token(FmiVersion::V2)
 }
 
 struct Reader<'a> {
@@ -267,23 +261,102 @@ pub fn sphere_obstacle(center: [f64; 3], radius: f64, velocity: [f64; 3]) -> Obs
     o
 }
 
-/// Loads the robot description at `path`, checking that it fits the variable table.
-pub fn load_robot(path: &Path) -> Result<RobotModel, String> {
-    let model = RobotModel::from_urdf_file(path, &UrdfOptions::default())
-        .map_err(|e| format!("robot_file: {e}"))?;
-    if model.dof() != N_JOINTS {
+/// Loads the robot description at `path`, from its base to `tip_link` (`None`: its only
+/// leaf). The JSON oracle loads robots with the same function.
+pub fn load_robot(path: &Path, tip_link: Option<&str>) -> Result<RobotModel, String> {
+    let options = UrdfOptions {
+        tip_link: tip_link.map(str::to_string),
+        ..UrdfOptions::default()
+    };
+    RobotModel::from_urdf_file(path, &options).map_err(|e| format!("robot_file: {e}"))
+}
+
+/// Loads the robot description at `path` for `layout`, checking that it fits the table.
+fn load_robot_for(path: &Path, layout: &Layout) -> Result<RobotModel, String> {
+    let model = load_robot(path, layout.tip_link.as_deref())?;
+    if model.dof() != layout.joints {
         return Err(format!(
-            "robot_file: {} has {} joints; this FMU's q and qdot have {N_JOINTS}",
+            "robot_file: {} has {} joints; this FMU's q and qdot have {}",
             path.display(),
-            model.dof()
+            model.dof(),
+            layout.joints
         ));
     }
     Ok(model)
 }
 
+/// The name, in the FMU's `resources/`, of the file that records its [`Layout`] (written by
+/// `pack-fmu`; without it the FMU has the default layout).
+pub const LAYOUT_FILE: &str = "linkavoid-layout.json";
+
+impl Layout {
+    /// The layout recorded in `resources` ([`LAYOUT_FILE`]), the default one without it.
+    ///
+    /// # Errors
+    /// An unreadable or malformed file, naming it and the field.
+    pub fn from_resources(resources: Option<&Path>) -> Result<Self, String> {
+        let Some(path) = resources.map(|r| r.join(LAYOUT_FILE)) else {
+            return Ok(Self::default());
+        };
+        if !path.exists() {
+            return Ok(Self::default());
+        }
+        let text =
+            std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+        Self::from_json(&text).map_err(|e| format!("{}: {e}", path.display()))
+    }
+
+    /// Reads [`Layout::to_json`]'s text.
+    ///
+    /// # Errors
+    /// The field that is missing or of the wrong type.
+    pub fn from_json(text: &str) -> Result<Self, String> {
+        let v: serde_json::Value = serde_json::from_str(text).map_err(|e| e.to_string())?;
+        let count = |name: &str| {
+            v.get(name)
+                .and_then(serde_json::Value::as_u64)
+                .and_then(|n| usize::try_from(n).ok())
+                .filter(|&n| n > 0)
+                .ok_or(format!("{name}: expected a positive integer"))
+        };
+        let robot_file = v
+            .get("robot_file")
+            .and_then(serde_json::Value::as_str)
+            .ok_or("robot_file: expected a string")?
+            .to_string();
+        let tip_link = match v.get("tip_link") {
+            None | Some(serde_json::Value::Null) => None,
+            Some(t) => Some(
+                t.as_str()
+                    .ok_or("tip_link: expected a string or null")?
+                    .to_string(),
+            ),
+        };
+        Ok(Self {
+            joints: count("joints")?,
+            obstacles: count("obstacles")?,
+            robot_file,
+            tip_link,
+        })
+    }
+
+    /// The layout as the JSON text of [`LAYOUT_FILE`].
+    pub fn to_json(&self) -> String {
+        serde_json::json!({
+            "joints": self.joints,
+            "obstacles": self.obstacles,
+            "robot_file": self.robot_file,
+            "tip_link": self.tip_link,
+        })
+        .to_string()
+    }
+}
+
 /// One instance.
 pub struct Instance {
     pub version: FmiVersion,
+    /// The variable table of the FMU's layout.
+    pub table: &'static Table,
     pub logger: Logger,
     pub state: State,
     /// The FMU's `resources/` folder, where relative robot files are found.
@@ -300,23 +373,38 @@ pub struct Instance {
 }
 
 impl Instance {
-    /// A new instance in `Instantiated` with the start values, loading the default robot
-    /// file from `resources`.
+    /// A new instance in `Instantiated` with the start values, for the layout recorded in
+    /// `resources` ([`Layout::from_resources`]), loading the default robot file from there.
     ///
     /// # Errors
-    /// The reason when the robot file cannot be loaded.
+    /// The reason when the layout or the robot file cannot be read.
     pub fn new(
         version: FmiVersion,
         logger: Logger,
         resources: Option<PathBuf>,
     ) -> Result<Self, String> {
-        let values = Values::start();
-        let robot_file = values.strings[table().get(Var::RobotFile).offset].clone();
+        let table = Table::of(&Layout::from_resources(resources.as_deref())?);
+        Self::with_table(version, logger, resources, table)
+    }
+
+    /// A new instance of `table`'s layout (see [`Instance::new`]).
+    ///
+    /// # Errors
+    /// The reason when the robot file cannot be loaded.
+    pub fn with_table(
+        version: FmiVersion,
+        logger: Logger,
+        resources: Option<PathBuf>,
+        table: &'static Table,
+    ) -> Result<Self, String> {
+        let values = Values::start(table);
+        let robot_file = values.strings[table.get(Var::RobotFile).offset].clone();
         let path = robot_path(resources.as_deref(), &robot_file)?;
-        let model = load_robot(&path)?;
+        let model = load_robot_for(&path, &table.layout)?;
         let data = StepData::new(&model);
         Ok(Self {
             version,
+            table,
             logger,
             state: State::Instantiated,
             resources,
@@ -324,7 +412,7 @@ impl Instance {
             model: Arc::new(model),
             data,
             values,
-            obstacles: Vec::with_capacity(MAX_OBSTACLES),
+            obstacles: Vec::with_capacity(table.layout.obstacles),
             string_buffer: Vec::new(),
         })
     }
@@ -355,19 +443,19 @@ impl Instance {
     /// Back to `Instantiated` with the start values (keeps the model when the robot file is
     /// the default one).
     pub fn reset(&mut self) -> Outcome {
-        self.values = Values::start();
+        self.values = Values::start(self.table);
         self.state = State::Instantiated;
         self.ensure_robot_loaded()
     }
 
     /// Loads the model again when `robot_file` changed since it was loaded.
     pub fn ensure_robot_loaded(&mut self) -> Outcome {
-        let wanted = self.values.strings[table().get(Var::RobotFile).offset].clone();
+        let wanted = self.values.strings[self.table.get(Var::RobotFile).offset].clone();
         if wanted == self.loaded_robot_file {
             return Ok(());
         }
         let model = robot_path(self.resources.as_deref(), &wanted)
-            .and_then(|p| load_robot(&p))
+            .and_then(|p| load_robot_for(&p, &self.table.layout))
             .map_err(Failure::error)?;
         self.data = StepData::new(&model);
         self.model = Arc::new(model);
@@ -415,7 +503,7 @@ impl Instance {
         kind: Kind,
         vrs: &[u32],
     ) -> Outcome<Vec<(&'static Variable, usize, usize)>> {
-        let t = table();
+        let t = self.table;
         vrs.iter()
             .map(|&vr| {
                 let found = match self.version {
@@ -512,11 +600,11 @@ impl Instance {
 
     /// The last communication point reached (stored as the `time` variable).
     pub fn time(&self) -> f64 {
-        self.values.floats[table().get(Var::Time).offset]
+        self.values.floats[self.table.get(Var::Time).offset]
     }
 
     pub(crate) fn set_time(&mut self, t: f64) {
-        self.values.floats[table().get(Var::Time).offset] = t;
+        self.values.floats[self.table.get(Var::Time).offset] = t;
     }
 
     /// `EnterInitializationMode`.
@@ -563,12 +651,12 @@ impl Instance {
     /// The step's parameters from the parameter variables.
     pub fn params(&self) -> Params {
         let mut p = Params::default();
-        for v in &table().variables {
+        for v in &self.table.variables {
             if let Some(field) = v.param {
                 *field(&mut p) = self.values.floats[v.offset];
             }
         }
-        if self.values.bools[table().get(Var::AvoidClosestPointOnly).offset] {
+        if self.values.bools[self.table.get(Var::AvoidClosestPointOnly).offset] {
             p.mode = AvoidanceMode::ClosestPoint;
         } else {
             p.mode = AvoidanceMode::AllLinks;
@@ -578,13 +666,13 @@ impl Instance {
 
     /// The task from the task inputs.
     pub fn task(&self) -> Task {
-        let t = table();
+        let t = self.table;
         let v = &self.values;
         if v.bools[t.get(Var::UseGoal).offset] {
-            let g = v.floats_of(Var::Goal);
+            let g = v.floats_of(t, Var::Goal);
             Task::Goal(Point3::new(g[0], g[1], g[2]))
         } else {
-            let x = v.floats_of(Var::EndEffectorVelocity);
+            let x = v.floats_of(t, Var::EndEffectorVelocity);
             Task::Velocity(Vector3::new(x[0], x[1], x[2]))
         }
     }
@@ -592,14 +680,16 @@ impl Instance {
     /// Runs the core step on the current values and writes the outputs; on failure the
     /// outputs keep their previous values.
     pub fn compute(&mut self) -> Outcome {
-        let t = table();
+        let t = self.table;
         let n = self.values.ints[t.get(Var::NObstacles).offset];
-        let n = usize::try_from(n).unwrap_or(usize::MAX).min(MAX_OBSTACLES);
+        let n = usize::try_from(n)
+            .unwrap_or(usize::MAX)
+            .min(t.layout.obstacles);
         self.obstacles.clear();
         {
-            let c = self.values.floats_of(Var::ObstacleCenter);
-            let r = self.values.floats_of(Var::ObstacleRadius);
-            let w = self.values.floats_of(Var::ObstacleVelocity);
+            let c = self.values.floats_of(t, Var::ObstacleCenter);
+            let r = self.values.floats_of(t, Var::ObstacleRadius);
+            let w = self.values.floats_of(t, Var::ObstacleVelocity);
             for i in 0..n {
                 self.obstacles.push(sphere_obstacle(
                     [c[3 * i], c[3 * i + 1], c[3 * i + 2]],
@@ -610,13 +700,13 @@ impl Instance {
         }
         let params = self.params();
         let input = StepInput {
-            q: self.values.floats_of(Var::Q),
+            q: self.values.floats_of(t, Var::Q),
             obstacles: &self.obstacles,
             task: self.task(),
             params: &params,
         };
         let out = linkavoid::step(&self.model, &mut self.data, &input).map_err(|e| {
-            let field = e.field().map(|f| fmu_variable_name(self.version, f));
+            let field = e.field().map(|f| fmu_variable_name(t, self.version, f));
             Failure::error(match field {
                 Some(name) => format!("input rejected by the step: {name}: {e}"),
                 None => format!("the step failed: {e}"),
@@ -630,7 +720,7 @@ impl Instance {
         }
         let v = &mut self.values;
         let qdot = t.get(Var::Qdot);
-        v.floats[qdot.offset..qdot.offset + N_JOINTS].copy_from_slice(&out.qdot);
+        v.floats[qdot.offset..qdot.offset + qdot.len()].copy_from_slice(&out.qdot);
         v.floats[t.get(Var::MinDistance).offset] = out
             .min_distance
             .map_or(params.influence_distance, |p| p.distance);
@@ -662,7 +752,7 @@ impl Instance {
 
     /// The current minimum distance output (for tests and benches).
     pub fn min_distance(&self) -> f64 {
-        self.values.float(Var::MinDistance)
+        self.values.floats[self.table.get(Var::MinDistance).offset]
     }
 }
 
@@ -713,13 +803,12 @@ fn check_range(v: &Variable, x: f64) -> Result<(), String> {
 
 /// The FMU variable element a core field path is about (`obstacles[2].sphere.radius` ->
 /// obstacle_radius element 2, `q[0]` -> q element 0, `params.damping` -> damping).
-pub fn fmu_element(field: &str) -> Option<(Var, usize)> {
+pub fn fmu_element(t: &Table, field: &str) -> Option<(Var, usize)> {
     fn index(s: &str) -> Option<(usize, &str)> {
         let s = s.strip_prefix('[')?;
         let close = s.find(']')?;
         Some((s[..close].parse().ok()?, &s[close + 1..]))
     }
-    let t = table();
     if let Some(p) = field.strip_prefix("params.") {
         if p == "mode" {
             return Some((Var::AvoidClosestPointOnly, 0));
@@ -756,9 +845,9 @@ pub fn fmu_element(field: &str) -> Option<(Var, usize)> {
 }
 
 /// The FMU's name (as `version` spells it) for a core field path, or the path itself.
-pub fn fmu_variable_name(version: FmiVersion, field: &str) -> String {
-    match fmu_element(field) {
-        Some((var, k)) => table().get(var).element_name_in(version, k),
+pub fn fmu_variable_name(t: &Table, version: FmiVersion, field: &str) -> String {
+    match fmu_element(t, field) {
+        Some((var, k)) => t.get(var).element_name_in(version, k),
         None => field.to_string(),
     }
 }
@@ -766,44 +855,71 @@ pub fn fmu_variable_name(version: FmiVersion, field: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::variables::table;
 
     #[test]
     fn core_fields_map_to_fmu_variables() {
         use FmiVersion::{V2, V3};
-        assert_eq!(fmu_variable_name(V2, "q[0]"), "q[1]");
+        assert_eq!(fmu_variable_name(table(), V2, "q[0]"), "q[1]");
         assert_eq!(
-            fmu_variable_name(V2, "obstacles[2].sphere.radius"),
+            fmu_variable_name(table(), V2, "obstacles[2].sphere.radius"),
             "obstacle[3].radius"
         );
         assert_eq!(
-            fmu_variable_name(V3, "obstacles[2].sphere.radius"),
+            fmu_variable_name(table(), V3, "obstacles[2].sphere.radius"),
             "obstacle_radius[3]"
         );
         assert_eq!(
-            fmu_variable_name(V2, "obstacles[0].pose.position[2]"),
+            fmu_variable_name(table(), V2, "obstacles[0].pose.position[2]"),
             "obstacle[1].center[3]"
         );
         assert_eq!(
-            fmu_variable_name(V3, "obstacles[1].velocity[0]"),
+            fmu_variable_name(table(), V3, "obstacles[1].velocity[0]"),
             "obstacle_velocity[2,1]"
         );
-        assert_eq!(fmu_variable_name(V2, "params.damping"), "damping");
+        assert_eq!(fmu_variable_name(table(), V2, "params.damping"), "damping");
     }
 
     #[test]
     fn state_bytes_round_trip_and_garbage_is_refused() {
-        let mut values = Values::start();
+        let mut values = Values::start(table());
         values.floats[3] = 0.25;
         values.strings[0] = "other.urdf".into();
         let s = SavedState { values };
-        let b = s.serialize();
-        assert_eq!(SavedState::deserialize(&b, FmiVersion::V3).unwrap(), s);
-        assert!(SavedState::deserialize(&b[..b.len() - 1], FmiVersion::V3).is_err());
+        let b = s.serialize(table());
+        assert_eq!(
+            SavedState::deserialize(&b, table(), FmiVersion::V3).unwrap(),
+            s
+        );
+        assert!(SavedState::deserialize(&b[..b.len() - 1], table(), FmiVersion::V3).is_err());
         let mut bad = b.clone();
         bad[4] = 9;
-        assert!(SavedState::deserialize(&bad, FmiVersion::V3)
+        assert!(SavedState::deserialize(&bad, table(), FmiVersion::V3)
             .unwrap_err()
             .contains("format"));
-        assert!(SavedState::deserialize(b"junk", FmiVersion::V3).is_err());
+        assert!(SavedState::deserialize(b"junk", table(), FmiVersion::V3).is_err());
+    }
+
+    #[test]
+    fn a_layout_reads_back_and_a_bad_one_names_the_field() {
+        let layout = Layout {
+            joints: 6,
+            obstacles: 4,
+            robot_file: "xarm/xarm6.urdf".into(),
+            tip_link: Some("link6".into()),
+        };
+        assert_eq!(Layout::from_json(&layout.to_json()).unwrap(), layout);
+        let bad = layout.to_json().replace("\"joints\":6", "\"joints\":0");
+        assert!(Layout::from_json(&bad).unwrap_err().contains("joints"));
+        assert_eq!(Layout::from_resources(None).unwrap(), Layout::default());
+        let t = Table::of(&layout);
+        assert_eq!(t.get(Var::Q).dims, vec![6]);
+        assert_eq!(t.get(Var::ObstacleCenter).dims, vec![4, 3]);
+        assert_eq!(t.get(Var::NObstacles).max, Some(4.0));
+        assert!(std::ptr::eq(t, Table::of(&layout)));
+        assert_ne!(
+            token_of(t, FmiVersion::V2),
+            token_of(table(), FmiVersion::V2)
+        );
     }
 }

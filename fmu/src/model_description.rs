@@ -1,12 +1,11 @@
-//! Both `modelDescription.xml` files, generated from the variable table
-//! ([`crate::variables::table`]), and the GUID / instantiation token that ties each file to the
+//! Both `modelDescription.xml` files, generated from a variable table
+//! ([`crate::variables::Table`]), and the GUID / instantiation token that ties each file to the
 //! binary (a hash of the file's own text, computed the same way at packing time and at
-//! instantiation).
+//! instantiation). The functions without a table are about the default one.
 
 use std::fmt::Write;
-use std::sync::OnceLock;
 
-use crate::variables::{table, Causality, Kind, Start, Var, Variability, Variable, UNITS};
+use crate::variables::{table, Causality, Kind, Start, Table, Var, Variability, Variable, UNITS};
 
 /// The `modelIdentifier`: the name of the shared library inside the FMU.
 pub const MODEL_IDENTIFIER: &str = "linkavoid";
@@ -47,8 +46,7 @@ fn output_dependencies(var: Var) -> Option<&'static [Var]> {
 }
 
 /// The knowns an output depends on, as variables.
-fn dependency_vars(v: &Variable) -> Vec<&'static Variable> {
-    let t = table();
+fn dependency_vars<'t>(t: &'t Table, v: &Variable) -> Vec<&'t Variable> {
     match output_dependencies(v.var) {
         Some(vars) => vars.iter().map(|&d| t.get(d)).collect(),
         None => t
@@ -59,21 +57,33 @@ fn dependency_vars(v: &Variable) -> Vec<&'static Variable> {
     }
 }
 
-/// The GUID (FMI 2) or instantiation token (FMI 3) the binary expects.
+/// The GUID (FMI 2) or instantiation token (FMI 3) of the default table.
 pub fn token(version: FmiVersion) -> &'static str {
-    static V2: OnceLock<String> = OnceLock::new();
-    static V3: OnceLock<String> = OnceLock::new();
-    let cell = match version {
-        FmiVersion::V2 => &V2,
-        FmiVersion::V3 => &V3,
-    };
-    cell.get_or_init(|| uuid_from_hash(fnv1a_128(render(version, "", None).as_bytes())))
+    token_of(table(), version)
 }
 
-/// The `modelDescription.xml` for `version`, stamped with `generated_at` (an ISO 8601 UTC
-/// time, left out of the hash so that rebuilding does not change the token).
+/// The GUID (FMI 2) or instantiation token (FMI 3) of `t`'s model descriptions.
+pub fn token_of(t: &'static Table, version: FmiVersion) -> &'static str {
+    let cell = match version {
+        FmiVersion::V2 => &t.tokens[0],
+        FmiVersion::V3 => &t.tokens[1],
+    };
+    cell.get_or_init(|| uuid_from_hash(fnv1a_128(render(t, version, "", None).as_bytes())))
+}
+
+/// The default table's `modelDescription.xml` for `version` (see [`model_description_of`]).
 pub fn model_description(version: FmiVersion, generated_at: Option<&str>) -> String {
-    render(version, token(version), generated_at)
+    model_description_of(table(), version, generated_at)
+}
+
+/// `t`'s `modelDescription.xml` for `version`, stamped with `generated_at` (an ISO 8601 UTC
+/// time, left out of the hash so that rebuilding does not change the token).
+pub fn model_description_of(
+    t: &'static Table,
+    version: FmiVersion,
+    generated_at: Option<&str>,
+) -> String {
+    render(t, version, token_of(t, version), generated_at)
 }
 
 /// FNV-1a, 128 bits: enough to tell two variable tables apart; not a security measure.
@@ -126,7 +136,7 @@ fn number(x: f64) -> String {
     format!("{x:?}")
 }
 
-fn render(version: FmiVersion, token: &str, generated_at: Option<&str>) -> String {
+fn render(t: &Table, version: FmiVersion, token: &str, generated_at: Option<&str>) -> String {
     let mut x = String::new();
     let (fmi_version, token_attr) = match version {
         FmiVersion::V2 => ("2.0", "guid"),
@@ -187,14 +197,14 @@ fn render(version: FmiVersion, token: &str, generated_at: Option<&str>) -> Strin
     );
     let _ = writeln!(x, "  <ModelVariables>");
     match version {
-        FmiVersion::V2 => variables_fmi2(&mut x),
-        FmiVersion::V3 => variables_fmi3(&mut x),
+        FmiVersion::V2 => variables_fmi2(t, &mut x),
+        FmiVersion::V3 => variables_fmi3(t, &mut x),
     }
     let _ = writeln!(x, "  </ModelVariables>");
     let _ = writeln!(x, "  <ModelStructure>");
     match version {
-        FmiVersion::V2 => structure_fmi2(&mut x),
-        FmiVersion::V3 => structure_fmi3(&mut x),
+        FmiVersion::V2 => structure_fmi2(t, &mut x),
+        FmiVersion::V3 => structure_fmi3(t, &mut x),
     }
     let _ = writeln!(x, "  </ModelStructure>");
     let _ = writeln!(x, "</fmiModelDescription>");
@@ -248,9 +258,9 @@ fn type_attributes(v: &Variable) -> String {
     a
 }
 
-fn variables_fmi2(x: &mut String) {
+fn variables_fmi2(t: &Table, x: &mut String) {
     let mut index = 1;
-    for v in &table().variables {
+    for v in &t.variables {
         let element = match v.kind {
             Kind::Float => "Real",
             Kind::Int => "Integer",
@@ -273,8 +283,8 @@ fn variables_fmi2(x: &mut String) {
     }
 }
 
-fn variables_fmi3(x: &mut String) {
-    for v in &table().variables {
+fn variables_fmi3(t: &Table, x: &mut String) {
+    for v in &t.variables {
         let element = match v.kind {
             Kind::Float => "Float64",
             Kind::Int => "Int32",
@@ -287,7 +297,7 @@ fn variables_fmi3(x: &mut String) {
             type_attributes(v)
         );
         let mut children = String::new();
-        for d in v.dims {
+        for d in &v.dims {
             let _ = write!(children, r#"<Dimension start="{d}"/>"#);
         }
         if let Start::Str(s) = &v.start {
@@ -302,17 +312,16 @@ fn variables_fmi3(x: &mut String) {
 }
 
 /// 1-based index of each FMI 2 scalar of `v` in ModelVariables.
-fn fmi2_indices(v: &Variable) -> std::ops::Range<usize> {
-    let before: usize = table().variables[..v.var as usize]
+fn fmi2_indices(t: &Table, v: &Variable) -> std::ops::Range<usize> {
+    let before: usize = t.variables[..v.var as usize]
         .iter()
         .map(Variable::len)
         .sum();
     before + 1..before + 1 + v.len()
 }
 
-fn outputs() -> impl Iterator<Item = &'static Variable> {
-    table()
-        .variables
+fn outputs(t: &Table) -> impl Iterator<Item = &Variable> {
+    t.variables
         .iter()
         .filter(|v| v.causality == Causality::Output)
 }
@@ -328,34 +337,42 @@ fn join<I: IntoIterator<Item = usize>>(items: I) -> String {
 // Outputs at a communication point come from the inputs of the previous one (doStep computes
 // them; Get does not): no direct feedthrough, hence `dependencies=""`. At initialization they
 // are computed from the current knowns, which InitialUnknowns lists.
-fn structure_fmi2(x: &mut String) {
+fn structure_fmi2(t: &Table, x: &mut String) {
     let _ = writeln!(x, "    <Outputs>");
-    for v in outputs() {
-        for i in fmi2_indices(v) {
+    for v in outputs(t) {
+        for i in fmi2_indices(t, v) {
             let _ = writeln!(x, r#"      <Unknown index="{i}" dependencies=""/>"#);
         }
     }
     let _ = writeln!(x, "    </Outputs>");
     let _ = writeln!(x, "    <InitialUnknowns>");
-    for v in outputs() {
-        let deps = join(dependency_vars(v).into_iter().flat_map(fmi2_indices));
-        for i in fmi2_indices(v) {
+    for v in outputs(t) {
+        let deps = join(
+            dependency_vars(t, v)
+                .into_iter()
+                .flat_map(|d| fmi2_indices(t, d)),
+        );
+        for i in fmi2_indices(t, v) {
             let _ = writeln!(x, r#"      <Unknown index="{i}" dependencies="{deps}"/>"#);
         }
     }
     let _ = writeln!(x, "    </InitialUnknowns>");
 }
 
-fn structure_fmi3(x: &mut String) {
-    for v in outputs() {
+fn structure_fmi3(t: &Table, x: &mut String) {
+    for v in outputs(t) {
         let _ = writeln!(
             x,
             r#"    <Output valueReference="{}" dependencies=""/>"#,
             v.fmi3_vr()
         );
     }
-    for v in outputs() {
-        let deps = join(dependency_vars(v).into_iter().map(|d| d.fmi3_vr() as usize));
+    for v in outputs(t) {
+        let deps = join(
+            dependency_vars(t, v)
+                .into_iter()
+                .map(|d| d.fmi3_vr() as usize),
+        );
         let _ = writeln!(
             x,
             r#"    <InitialUnknown valueReference="{}" dependencies="{deps}"/>"#,

@@ -9,8 +9,9 @@
 use std::fmt::Write as _;
 use std::io::{self, Write};
 
-use crate::model_description::{FmiVersion, MODEL_IDENTIFIER};
-use crate::variables::table;
+use crate::instance::LAYOUT_FILE;
+use crate::model_description::{model_description_of, FmiVersion, MODEL_IDENTIFIER};
+use crate::variables::Table;
 
 /// One file of an archive.
 pub struct Entry {
@@ -118,14 +119,15 @@ pub fn platform_folder(version: FmiVersion) -> &'static str {
     }
 }
 
-/// The entries of one FMU.
+/// The entries of one FMU of `table`'s layout (recorded in `resources/` as [`LAYOUT_FILE`]).
 ///
 /// # Arguments
 /// * `library` — the shared library's bytes (`liblinkavoid_fmu.so`).
-/// * `resources` — (file name, bytes) to place under `resources/`.
+/// * `resources` — (path with `/`, bytes) to place under `resources/`.
 /// * `extra_binaries` — (platform folder, file name, bytes) built elsewhere, merged in.
 /// * `generated_at` — ISO 8601 UTC time for `generationDateAndTime`.
 pub fn fmu_entries(
+    table: &'static Table,
     version: FmiVersion,
     library: &[u8],
     resources: &[(String, Vec<u8>)],
@@ -135,8 +137,7 @@ pub fn fmu_entries(
     let mut entries = vec![
         Entry {
             name: "modelDescription.xml".into(),
-            data: crate::model_description::model_description(version, Some(generated_at))
-                .into_bytes(),
+            data: model_description_of(table, version, Some(generated_at)).into_bytes(),
         },
         Entry {
             name: format!(
@@ -159,14 +160,18 @@ pub fn fmu_entries(
         });
     }
     entries.push(Entry {
+        name: format!("resources/{LAYOUT_FILE}"),
+        data: table.layout.to_json().into_bytes(),
+    });
+    entries.push(Entry {
         name: "documentation/index.html".into(),
-        data: documentation(version).into_bytes(),
+        data: documentation(table, version).into_bytes(),
     });
     entries
 }
 
 /// A page listing the variables, generated from the table like the model descriptions.
-fn documentation(version: FmiVersion) -> String {
+fn documentation(table: &Table, version: FmiVersion) -> String {
     let mut h = String::from(
         "<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>linkavoid FMU</title></head><body>\n",
     );
@@ -178,8 +183,21 @@ fn documentation(version: FmiVersion) -> String {
             FmiVersion::V3 => "FMI 3.0 co-simulation",
         }
     );
+    let layout = &table.layout;
+    let _ = writeln!(
+        h,
+        "<p>Robot: {} (end effector: {}), {} joints; up to {} obstacles.</p>",
+        layout.robot_file.replace('<', "&lt;"),
+        layout
+            .tip_link
+            .as_deref()
+            .unwrap_or("the only leaf")
+            .replace('<', "&lt;"),
+        layout.joints,
+        layout.obstacles
+    );
     h.push_str("<table border=\"1\"><tr><th>name</th><th>size</th><th>causality</th><th>unit</th><th>description</th></tr>\n");
-    for v in &table().variables {
+    for v in &table.variables {
         let _ = writeln!(
             h,
             "<tr><td>{}</td><td>{:?}</td><td>{:?}</td><td>{}</td><td>{}</td></tr>",

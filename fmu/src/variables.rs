@@ -1,18 +1,46 @@
 //! The one table of the FMU's variables. Both `modelDescription.xml` files, the value
 //! references of both interfaces, the start values and the storage layout of an instance are
-//! derived from [`table`]; nothing about a variable is written anywhere else.
+//! derived from a [`Table`]; nothing about a variable is written anywhere else. A table is
+//! built for a [`Layout`] (the robot's joint count, the obstacle capacity, the robot file and
+//! its tip), chosen when the FMU is packed; [`table`] is the default one (the iiwa14).
 //!
 //! A variable is an array in FMI 3.0 (`q`, dimension 7) and a set of scalars in FMI 2.0
 //! (`q[1]` .. `q[7]`, 1-based, row-major for 2-D arrays: `obstacle_center[2,3]`).
 
-use std::sync::OnceLock;
+use std::sync::{Mutex, OnceLock};
 
 use linkavoid::Params;
 
-/// Joints of the shipped robot (the iiwa14); a robot file with another count is refused.
+/// Joints of the default robot (the iiwa14).
 pub const N_JOINTS: usize = 7;
-/// Capacity of the obstacle table; `n_obstacles` says how many rows are in use.
+/// Obstacle capacity of the default FMU.
 pub const MAX_OBSTACLES: usize = 16;
+
+/// What a packed FMU is built for: the sizes of its arrays and the robot it loads.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub struct Layout {
+    /// Joints of the robot: the size of `q` and `qdot`; a robot file with another count is
+    /// refused.
+    pub joints: usize,
+    /// Rows of the obstacle table; `n_obstacles` says how many are in use.
+    pub obstacles: usize,
+    /// The start value of `robot_file` (relative to the FMU's `resources/`).
+    pub robot_file: String,
+    /// The end-effector link of the robot; `None`: the only leaf of its tree.
+    pub tip_link: Option<String>,
+}
+
+impl Default for Layout {
+    /// The iiwa14 with 16 obstacles.
+    fn default() -> Self {
+        Self {
+            joints: N_JOINTS,
+            obstacles: MAX_OBSTACLES,
+            robot_file: DEFAULT_ROBOT_FILE.to_string(),
+            tip_link: None,
+        }
+    }
+}
 
 /// The base type of a variable.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -106,7 +134,7 @@ pub struct Variable {
     /// Declared unit, from [`UNITS`].
     pub unit: Option<&'static str>,
     /// Array dimensions; empty for a scalar.
-    pub dims: &'static [usize],
+    pub dims: Vec<usize>,
     pub start: Start,
     /// Inclusive bounds, checked when the value is set.
     pub min: Option<f64>,
@@ -141,7 +169,7 @@ impl Variable {
     /// record, `obstacle[2].center[3]`, which also keeps commas out of the names that CSV
     /// tools split on).
     pub fn element_name(&self, k: usize) -> String {
-        match (self.record, self.dims) {
+        match (self.record, self.dims.as_slice()) {
             (Some((record, field)), [_]) => format!("{record}[{}].{field}", k + 1),
             (Some((record, field)), [_, cols]) => {
                 format!("{record}[{}].{field}[{}]", k / cols + 1, k % cols + 1)
@@ -152,7 +180,7 @@ impl Variable {
 
     /// Element `k` as FMI 3 messages name it (`obstacle_center[2,3]`, 1-based).
     pub fn element_label(&self, k: usize) -> String {
-        match self.dims {
+        match self.dims.as_slice() {
             [] => self.name.to_string(),
             [_] => format!("{}[{}]", self.name, k + 1),
             [_, cols] => format!("{}[{},{}]", self.name, k / cols + 1, k % cols + 1),
@@ -193,15 +221,19 @@ pub fn status_code(status: linkavoid::Status) -> i32 {
     }
 }
 
-/// The variable table and its derived look-ups, built once (immutable afterwards, shared by
-/// every instance).
+/// The variable table of a layout and its derived look-ups, built once per layout (immutable
+/// afterwards, shared by every instance of that layout).
 #[derive(Debug)]
 pub struct Table {
+    pub layout: Layout,
     pub variables: Vec<Variable>,
     /// Storage sizes per kind: floats, ints, bools, strings.
     pub sizes: [usize; 4],
     /// For each kind, storage index -> (variable index, element).
     pub owners: [Vec<(usize, usize)>; 4],
+    /// The FMI 2 GUID and FMI 3 token of the table's model descriptions (computed on first use
+    /// by [`crate::model_description::token_of`]).
+    pub tokens: [OnceLock<String>; 2],
 }
 
 impl Table {
@@ -236,10 +268,25 @@ pub fn kind_index(kind: Kind) -> usize {
 /// The default robot file, relative to the FMU's `resources/`.
 pub const DEFAULT_ROBOT_FILE: &str = "iiwa14.urdf";
 
-/// The table (built on first use).
+/// The table of the default layout (built on first use).
 pub fn table() -> &'static Table {
-    static TABLE: OnceLock<Table> = OnceLock::new();
-    TABLE.get_or_init(build)
+    static TABLE: OnceLock<&'static Table> = OnceLock::new();
+    TABLE.get_or_init(|| Table::of(&Layout::default()))
+}
+
+impl Table {
+    /// The table of `layout`, built on first use and kept for the process (one per layout a
+    /// process packs or loads: immutable, shared by the instances of that layout).
+    pub fn of(layout: &Layout) -> &'static Table {
+        static TABLES: Mutex<Vec<&'static Table>> = Mutex::new(Vec::new());
+        let mut tables = TABLES.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(t) = tables.iter().find(|t| t.layout == *layout) {
+            return t;
+        }
+        let t: &'static Table = Box::leak(Box::new(build(layout)));
+        tables.push(t);
+        t
+    }
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -251,7 +298,7 @@ fn row(
     causality: Causality,
     variability: Variability,
     unit: Option<&'static str>,
-    dims: &'static [usize],
+    dims: &[usize],
     start: Start,
 ) -> Variable {
     Variable {
@@ -262,7 +309,7 @@ fn row(
         causality,
         variability,
         unit,
-        dims,
+        dims: dims.to_vec(),
         start,
         min: None,
         max: None,
@@ -297,11 +344,12 @@ fn param(
     }
 }
 
-fn build() -> Table {
+fn build(layout: &Layout) -> Table {
+    let (n_joints, n_obstacles) = (layout.joints, layout.obstacles);
     use Causality::*;
     use Kind::*;
     use Variability::*;
-    let output = |var, name, description, kind, unit, dims: &'static [usize]| {
+    let output = |var, name, description, kind, unit, dims: &[usize]| {
         let variability = if kind == Float { Continuous } else { Discrete };
         row(
             var,
@@ -335,7 +383,7 @@ fn build() -> Table {
             Input,
             Continuous,
             Some("rad"),
-            &[N_JOINTS],
+            &[n_joints],
             Start::Float(0.0),
         ),
         row(
@@ -373,7 +421,7 @@ fn build() -> Table {
         ),
         Variable {
             min: Some(0.0),
-            max: Some(MAX_OBSTACLES as f64),
+            max: Some(n_obstacles as f64),
             ..row(
                 Var::NObstacles,
                 "n_obstacles",
@@ -396,7 +444,7 @@ fn build() -> Table {
             Input,
             Continuous,
             Some("m"),
-            &[MAX_OBSTACLES, 3],
+            &[n_obstacles, 3],
             Start::Float(0.0),
         )},
         Variable {
@@ -410,7 +458,7 @@ fn build() -> Table {
                 Input,
                 Continuous,
                 Some("m"),
-                &[MAX_OBSTACLES],
+                &[n_obstacles],
                 Start::Float(0.05),
             )
         },
@@ -424,7 +472,7 @@ fn build() -> Table {
             Input,
             Continuous,
             Some("m/s"),
-            &[MAX_OBSTACLES, 3],
+            &[n_obstacles, 3],
             Start::Float(0.0),
         )},
         param(
@@ -534,7 +582,7 @@ fn build() -> Table {
             Fixed,
             None,
             &[],
-            Start::Str(DEFAULT_ROBOT_FILE.to_string()),
+            Start::Str(layout.robot_file.clone()),
         ),
         output(
             Var::Qdot,
@@ -542,7 +590,7 @@ fn build() -> Table {
             "Joint velocity command (eq. 26), computed from the inputs of the previous communication point",
             Float,
             Some("rad/s"),
-            &[N_JOINTS],
+            &[n_joints],
         ),
         output(
             Var::MinDistance,
@@ -602,9 +650,11 @@ fn build() -> Table {
         owners[k].extend((0..v.len()).map(|e| (i, e)));
     }
     Table {
+        layout: layout.clone(),
         variables,
         sizes,
         owners,
+        tokens: Default::default(),
     }
 }
 

@@ -9,11 +9,11 @@
 //!   "task": {"velocity": [0.1, 0, 0]},            // or {"goal": [0.4, 0, 0.6]}
 //!   "obstacles": [{"center": [0.5,0,0.5], "radius": 0.05, "velocity": [0,0,0]}],
 //!   "params": {"influence_distance": 0.2, "avoid_closest_point_only": false},
-//!   "robot": "urdf/iiwa14.urdf"}]
+//!   "robot": "urdf/iiwa14.urdf", "tip": null}]
 //! ```
 //! Parameters are named as the FMU's parameters; the ones left out keep the core defaults.
-//! `robot` defaults to the workspace's `urdf/iiwa14.urdf`. An input the core refuses gives
-//! `{"error": "..."}`.
+//! `robot` defaults to the workspace's `urdf/iiwa14.urdf`, `tip` (its end-effector link) to
+//! the only leaf of its tree. An input the core refuses gives `{"error": "..."}`.
 
 use std::collections::HashMap;
 use std::io::Read;
@@ -68,17 +68,22 @@ fn params(v: Option<&Value>) -> Result<Params, String> {
     Ok(p)
 }
 
-fn one(input: &Value, models: &mut HashMap<PathBuf, RobotModel>) -> Result<Value, String> {
+/// Robot models by (file, tip link).
+type Models = HashMap<(PathBuf, Option<String>), RobotModel>;
+
+fn one(input: &Value, models: &mut Models) -> Result<Value, String> {
     let robot = input
         .get("robot")
         .and_then(Value::as_str)
         .map(PathBuf::from)
         .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../urdf/iiwa14.urdf"));
-    if !models.contains_key(&robot) {
-        let m = load_robot(&robot)?;
-        models.insert(robot.clone(), m);
+    let tip = input.get("tip").and_then(Value::as_str).map(str::to_string);
+    let key = (robot, tip);
+    if !models.contains_key(&key) {
+        let m = load_robot(&key.0, key.1.as_deref())?;
+        models.insert(key.clone(), m);
     }
-    let model = &models[&robot];
+    let model = &models[&key];
     let q: Vec<f64> = input
         .get("q")
         .and_then(Value::as_array)

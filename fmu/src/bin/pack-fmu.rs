@@ -11,20 +11,29 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::{SystemTime, UNIX_EPOCH};
 
+use linkavoid_fmu::instance::load_robot;
 use linkavoid_fmu::model_description::FmiVersion;
 use linkavoid_fmu::pack::{fmu_entries, timestamps, write_zip};
+use linkavoid_fmu::variables::{Layout, Table};
 
 /// What `--help` prints: every option.
 const USAGE: &str = "\
-usage: pack-fmu [--out DIR] [--lib PATH] [--urdf PATH] [--strip] [--binary PLATFORM=PATH]...
+usage: pack-fmu [--out DIR] [--lib PATH] [--urdf PATH] [--tip LINK] [--obstacles N]
+                [--resources DIR] [--strip] [--binary PLATFORM=PATH]...
 
-Writes DIR/linkavoid.fmu (FMI 2.0) and DIR/linkavoid-fmi3.fmu (FMI 3.0).
+Writes DIR/linkavoid.fmu (FMI 2.0) and DIR/linkavoid-fmi3.fmu (FMI 3.0) for the robot of
+--urdf: q and qdot have as many elements as its chain from the root to --tip has joints, the
+obstacle table --obstacles rows. Without options: the iiwa14 with 16 obstacles.
 
   --out DIR               where to write the FMUs (default: target/fmu)
   --lib PATH              the Linux x86-64 library to pack (default: build it with cargo, in
                           this program's profile and target folder, and take it from there)
-  --urdf PATH             the robot file shipped in resources/ (default: urdf/iiwa14.urdf of
-                          the workspace); set robot_file to its name when it is not iiwa14.urdf
+  --urdf PATH             the robot file, shipped in resources/ and robot_file's start value
+                          (default: urdf/iiwa14.urdf of the workspace)
+  --tip LINK              the robot's end-effector link (default: the only leaf of its tree)
+  --obstacles N           rows of the obstacle table (default: 16)
+  --resources DIR         ship all of DIR in resources/ (the robot file and its meshes, which
+                          are then found as they are beside the file); --urdf must be in DIR
   --strip                 pack a copy of the library without debug information (binutils'
                           strip --strip-debug): worth it for a library built with debug info;
                           the release profile has none (2.49 MB -> 2.42 MB)
@@ -98,12 +107,48 @@ fn stripped(lib: &Path, out: &Path) -> Result<Vec<u8>, String> {
     bytes
 }
 
+/// `path` (relative) with `/` separators, as archive entries name files.
+fn archive_path(path: &Path) -> Result<String, String> {
+    let parts: Option<Vec<&str>> = path.components().map(|c| c.as_os_str().to_str()).collect();
+    parts
+        .map(|p| p.join("/"))
+        .ok_or(format!("{}: not a UTF-8 path", path.display()))
+}
+
+/// Every regular file under `dir` as (path relative to `dir`, bytes), in a stable order.
+fn files_under(dir: &Path) -> Result<Vec<(String, Vec<u8>)>, String> {
+    let mut files = Vec::new();
+    let mut folders = vec![dir.to_path_buf()];
+    while let Some(folder) = folders.pop() {
+        let entries =
+            std::fs::read_dir(&folder).map_err(|e| format!("{}: {e}", folder.display()))?;
+        for entry in entries {
+            let path = entry
+                .map_err(|e| format!("{}: {e}", folder.display()))?
+                .path();
+            let kind = std::fs::metadata(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+            if kind.is_dir() {
+                folders.push(path);
+            } else if kind.is_file() {
+                let name = archive_path(path.strip_prefix(dir).expect("listed under dir"))?;
+                let bytes = std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+                files.push((name, bytes));
+            }
+        }
+    }
+    files.sort_by(|a, b| a.0.cmp(&b.0));
+    Ok(files)
+}
+
 fn run() -> Result<(), String> {
     let mut out = PathBuf::from("target/fmu");
     let mut lib: Option<PathBuf> = None;
     let mut urdf = Path::new(env!("CARGO_MANIFEST_DIR")).join("../urdf/iiwa14.urdf");
     let mut extra: Vec<(String, PathBuf)> = Vec::new();
     let mut strip = false;
+    let mut tip: Option<String> = None;
+    let mut obstacles = linkavoid_fmu::variables::MAX_OBSTACLES;
+    let mut resources_dir: Option<PathBuf> = None;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         let mut value = || args.next().ok_or(format!("{a} needs a value"));
@@ -112,6 +157,16 @@ fn run() -> Result<(), String> {
             "--lib" => lib = Some(PathBuf::from(value()?)),
             "--urdf" => urdf = PathBuf::from(value()?),
             "--strip" => strip = true,
+            "--tip" => tip = Some(value()?),
+            "--obstacles" => {
+                let v = value()?;
+                obstacles = v
+                    .parse()
+                    .ok()
+                    .filter(|&n: &usize| n > 0)
+                    .ok_or(format!("--obstacles wants a positive integer, got {v}"))?;
+            }
+            "--resources" => resources_dir = Some(PathBuf::from(value()?)),
             "--binary" => {
                 let v = value()?;
                 let (platform, path) = v
@@ -140,18 +195,36 @@ fn run() -> Result<(), String> {
     } else {
         read(&lib)?
     };
-    let urdf_name = urdf
-        .file_name()
-        .and_then(|n| n.to_str())
-        .ok_or(format!("{}: not a file name", urdf.display()))?
-        .to_string();
-    if urdf_name != linkavoid_fmu::variables::DEFAULT_ROBOT_FILE {
-        eprintln!(
-            "note: {urdf_name} is shipped; set robot_file to it (the default is {})",
-            linkavoid_fmu::variables::DEFAULT_ROBOT_FILE
-        );
-    }
-    let resources = vec![(urdf_name, read(&urdf)?)];
+    let (robot_file, resources) = match &resources_dir {
+        None => {
+            let name = urdf
+                .file_name()
+                .and_then(|n| n.to_str())
+                .ok_or(format!("{}: not a file name", urdf.display()))?
+                .to_string();
+            let bytes = read(&urdf)?;
+            (name.clone(), vec![(name, bytes)])
+        }
+        Some(dir) => {
+            let inside = urdf.strip_prefix(dir).map_err(|_| {
+                format!(
+                    "--urdf {} is not in --resources {}",
+                    urdf.display(),
+                    dir.display()
+                )
+            })?;
+            (archive_path(inside)?, files_under(dir)?)
+        }
+    };
+    // The robot decides the joint count; loading it here also proves the tip and the meshes.
+    let model = load_robot(&urdf, tip.as_deref())?;
+    let layout = Layout {
+        joints: model.dof(),
+        obstacles,
+        robot_file,
+        tip_link: tip,
+    };
+    let table = Table::of(&layout);
     let mut extras = Vec::new();
     for (platform, path) in &extra {
         let file = path
@@ -194,7 +267,14 @@ fn run() -> Result<(), String> {
                     .ok_or(format!("no FMI 2.0 platform folder for {p}"))
             })
             .collect::<Result<_, _>>()?;
-        let entries = fmu_entries(version, &library, &resources, &extra_for_version, &iso);
+        let entries = fmu_entries(
+            table,
+            version,
+            &library,
+            &resources,
+            &extra_for_version,
+            &iso,
+        );
         let path = out.join(file);
         let mut f = std::io::BufWriter::new(
             std::fs::File::create(&path).map_err(|e| format!("{}: {e}", path.display()))?,
@@ -232,7 +312,7 @@ mod tests {
             .filter(|opt| opt.starts_with('-'))
             .collect();
         assert!(
-            parsed.contains(&"--strip") && parsed.len() == 7,
+            parsed.contains(&"--strip") && parsed.len() == 10,
             "{parsed:?}"
         );
         for option in parsed {
