@@ -7,16 +7,14 @@ use std::ffi::CString;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use linkavoid::{
-    AvoidanceMode, Obstacle, Params, RobotModel, StepData, StepInput, Task, UrdfOptions,
-};
+use linkavoid::{Obstacle, Params, RobotModel, StepData, StepInput, Task, UrdfOptions};
 use nalgebra::{Point3, Vector3};
 
 use crate::log::{Category, Logger};
 use crate::model_description::token_of;
 use crate::model_description::FmiVersion;
 use crate::variables::{
-    status_code, Causality, Kind, Layout, Start, Table, Var, Variability, Variable,
+    status_code, Causality, Kind, Layout, ParamField, Start, Table, Var, Variability, Variable,
 };
 
 /// FMI status codes (the same numbers in FMI 2.0 and 3.0).
@@ -652,14 +650,11 @@ impl Instance {
     pub fn params(&self) -> Params {
         let mut p = Params::default();
         for v in &self.table.variables {
-            if let Some(field) = v.param {
-                *field(&mut p) = self.values.floats[v.offset];
+            match v.param {
+                Some(ParamField::Float(field)) => *field(&mut p) = self.values.floats[v.offset],
+                Some(ParamField::Bool { set, .. }) => set(&mut p, self.values.bools[v.offset]),
+                None => {}
             }
-        }
-        if self.values.bools[self.table.get(Var::AvoidClosestPointOnly).offset] {
-            p.mode = AvoidanceMode::ClosestPoint;
-        } else {
-            p.mode = AvoidanceMode::AllLinks;
         }
         p
     }

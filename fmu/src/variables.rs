@@ -9,7 +9,7 @@
 
 use std::sync::{Mutex, OnceLock};
 
-use linkavoid::Params;
+use linkavoid::{AvoidanceMode, Params};
 
 /// Joints of the default robot (the iiwa14).
 pub const N_JOINTS: usize = 7;
@@ -120,6 +120,18 @@ pub enum Var {
     VelocityScale,
 }
 
+/// Where a parameter variable lives in the core's [`Params`]: the start value is read from
+/// `Params::default()`, the step's `Params` written from the variable. A new core parameter is
+/// one row of [`param`] or [`bool_param`] in the table.
+#[derive(Debug, Clone, Copy)]
+pub enum ParamField {
+    Float(fn(&mut Params) -> &mut f64),
+    Bool {
+        get: fn(&Params) -> bool,
+        set: fn(&mut Params, bool),
+    },
+}
+
 /// One row of the table.
 #[derive(Debug, Clone)]
 pub struct Variable {
@@ -142,8 +154,8 @@ pub struct Variable {
     /// FMI 2 only: (record, field) when each row of the array is a record element
     /// (`obstacle[k].center[j]`).
     pub record: Option<(&'static str, &'static str)>,
-    /// For a `Params` field: where it lives.
-    pub param: Option<fn(&mut Params) -> &mut f64>,
+    /// For a parameter of the core's `Params`: how it is read and written.
+    pub param: Option<ParamField>,
     /// Offset of the first element in the instance's storage of its kind. In FMI 2 the value
     /// reference of element `k` is `offset + k` (references are unique per base type there).
     pub offset: usize,
@@ -319,6 +331,7 @@ fn row(
     }
 }
 
+/// A tunable float parameter of the core, at least 0.
 fn param(
     var: Var,
     name: &'static str,
@@ -329,7 +342,7 @@ fn param(
     let start = *field(&mut Params::default());
     Variable {
         min: Some(0.0),
-        param: Some(field),
+        param: Some(ParamField::Float(field)),
         ..row(
             var,
             name,
@@ -340,6 +353,30 @@ fn param(
             unit,
             &[],
             Start::Float(start),
+        )
+    }
+}
+
+/// A tunable boolean parameter of the core.
+fn bool_param(
+    var: Var,
+    name: &'static str,
+    description: &'static str,
+    get: fn(&Params) -> bool,
+    set: fn(&mut Params, bool),
+) -> Variable {
+    Variable {
+        param: Some(ParamField::Bool { get, set }),
+        ..row(
+            var,
+            name,
+            description,
+            Kind::Bool,
+            Causality::Parameter,
+            Variability::Tunable,
+            None,
+            &[],
+            Start::Bool(get(&Params::default())),
         )
     }
 }
@@ -562,16 +599,18 @@ fn build(layout: &Layout) -> Table {
             Some("rad"),
             |p| &mut p.position_limit_margin,
         ),
-        row(
+        bool_param(
             Var::AvoidClosestPointOnly,
             "avoid_closest_point_only",
             "Avoid only the single closest point of the arm (the report's mode) instead of all links",
-            Bool,
-            Parameter,
-            Tunable,
-            None,
-            &[],
-            Start::Bool(Params::default().mode == linkavoid::AvoidanceMode::ClosestPoint),
+            |p| p.mode == AvoidanceMode::ClosestPoint,
+            |p, on| {
+                p.mode = if on {
+                    AvoidanceMode::ClosestPoint
+                } else {
+                    AvoidanceMode::AllLinks
+                }
+            },
         ),
         row(
             Var::RobotFile,

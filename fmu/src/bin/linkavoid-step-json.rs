@@ -20,9 +20,9 @@ use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use linkavoid::{AvoidanceMode, Params, RobotModel, StepData, StepInput, Task};
+use linkavoid::{Params, RobotModel, StepData, StepInput, Task};
 use linkavoid_fmu::instance::{load_robot, sphere_obstacle};
-use linkavoid_fmu::variables::{status_code, table};
+use linkavoid_fmu::variables::{status_code, table, ParamField};
 use nalgebra::{Point3, Vector3};
 use serde_json::{json, Value};
 
@@ -44,26 +44,27 @@ fn params(v: Option<&Value>) -> Result<Params, String> {
         return Ok(p);
     };
     for (name, value) in map {
-        if name == "avoid_closest_point_only" {
-            let on = value
-                .as_bool()
-                .ok_or("avoid_closest_point_only: not a boolean")?;
-            p.mode = if on {
-                AvoidanceMode::ClosestPoint
-            } else {
-                AvoidanceMode::AllLinks
-            };
-            continue;
-        }
         let field = table()
             .variables
             .iter()
             .find(|t| t.name == name)
             .and_then(|t| t.param)
             .ok_or(format!("params: unknown parameter {name}"))?;
-        *field(&mut p) = value
-            .as_f64()
-            .ok_or(format!("params.{name}: not a number"))?;
+        match field {
+            ParamField::Float(field) => {
+                *field(&mut p) = value
+                    .as_f64()
+                    .ok_or(format!("params.{name}: not a number"))?;
+            }
+            ParamField::Bool { set, .. } => {
+                set(
+                    &mut p,
+                    value
+                        .as_bool()
+                        .ok_or(format!("params.{name}: not a boolean"))?,
+                );
+            }
+        }
     }
     Ok(p)
 }
