@@ -17,6 +17,7 @@ from types import TracebackType
 
 import grpc
 import numpy as np
+import numpy.typing as npt
 from grpc_health.v1 import health_pb2, health_pb2_grpc
 
 from linkavoid._proto.v1 import linkavoid_pb2 as pb
@@ -49,7 +50,9 @@ from linkavoid.types import (
 __all__ = ["DEFAULT_TARGET", "Client", "StepSession"]
 
 DEFAULT_TARGET = "127.0.0.1:50051"
-_PARAM_FIELDS = [name for name in Params.__dataclass_fields__ if name != "mode"]
+_PARAM_FIELDS = [
+    name for name in Params.__dataclass_fields__ if name not in ("mode", "safety_layer")
+]
 _JOINT_KINDS = {1: "revolute", 2: "continuous", 3: "prismatic"}
 
 
@@ -92,6 +95,8 @@ def params_to_proto(params: Params | None) -> pb.Params | None:
             setattr(message, name, float(value))
     if params.mode is not None:
         message.mode = params.mode.value
+    if params.safety_layer is not None:
+        message.safety_layer = bool(params.safety_layer)
     return message
 
 
@@ -101,6 +106,7 @@ def params_from_proto(message: pb.Params) -> Params:
         name: getattr(message, name) if message.HasField(name) else None for name in _PARAM_FIELDS
     }
     values["mode"] = AvoidanceMode(message.mode) if message.mode else None
+    values["safety_layer"] = message.safety_layer if message.HasField("safety_layer") else None
     return Params(**values)  # type: ignore[arg-type]
 
 
@@ -166,6 +172,9 @@ def result_from_proto(message: pb.ComputeJointVelocitiesResponse) -> StepResult:
         position_limited=message.position_limited,
         task_damping=message.task_damping,
         avoidance_damping=message.avoidance_damping,
+        escape_weight=message.escape_weight,
+        safety_active=message.safety_active,
+        constraint_violation=message.constraint_violation,
     )
 
 
@@ -190,7 +199,19 @@ def robot_from_proto(message: pb.Robot) -> RobotInfo:
         end_effector_link=message.end_effector.link,
         default_params=params_from_proto(message.default_params),
         max_obstacles=message.max_obstacles,
+        end_effector_offset_position=_pose_position(message.end_effector.offset),
+        end_effector_offset_orientation=_pose_orientation(message.end_effector.offset),
     )
+
+
+def _pose_position(pose: pb.Pose) -> npt.NDArray[np.float64]:
+    """A pose's origin; an empty one is the origin."""
+    return np.array(pose.position) if len(pose.position) else np.zeros(3)
+
+
+def _pose_orientation(pose: pb.Pose) -> npt.NDArray[np.float64]:
+    """A pose's quaternion [x, y, z, w]; an empty one is the identity."""
+    return np.array(pose.orientation) if len(pose.orientation) else np.array([0.0, 0.0, 0.0, 1.0])
 
 
 def _floats(value: ArrayLike) -> list[float]:
