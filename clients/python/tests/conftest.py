@@ -1,4 +1,5 @@
-"""Fixtures: the real server binary, started once per session on a free port."""
+"""Fixtures: the real server binary, started once per session on a free port, and the core in
+process."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ from collections.abc import Iterator
 
 import pytest
 
-from linkavoid import Client, ServerProcess, ServerProcessError
+from linkavoid import Client, Controller, ServerProcess, ServerProcessError
 from linkavoid.reference import ReferenceModel
 from linkavoid.server import find_server_binary
 
@@ -33,3 +34,15 @@ def reference_model() -> Iterator[ReferenceModel]:
     model = ReferenceModel()
     yield model
     model.close()
+
+
+@pytest.fixture(scope="session")
+def controller() -> Controller:
+    """The core in process, the shipped iiwa14."""
+    return Controller("iiwa14")
+
+
+@pytest.fixture(scope="session", params=["service", "in process"])
+def stepper(request: pytest.FixtureRequest, client: Client, controller: Controller):
+    """Each of the two ways to step, for tests that must hold for both."""
+    return client if request.param == "service" else controller

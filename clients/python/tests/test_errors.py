@@ -11,8 +11,11 @@ import pytest
 
 from linkavoid import (
     Box,
+    Capsule,
     Client,
+    Controller,
     ConvexHull,
+    Cylinder,
     DeadlineExceededError,
     InvalidArgumentError,
     NotFoundError,
@@ -62,12 +65,12 @@ GOAL = [0.4, 0.0, 0.5]
         ({"goal": [0.4, math.nan, 0.5]}, "task.goal", "finite"),
     ],
 )
-def test_invalid_argument_names_the_field(client: Client, kwargs: dict, field: str, words: str):
+def test_invalid_argument_names_the_field(stepper, kwargs: dict, field: str, words: str):
     args = {"q": Q, "obstacles": [], "goal": GOAL, **kwargs}
     q = args.pop("q")
     obstacles = args.pop("obstacles")
     with pytest.raises(InvalidArgumentError) as caught:
-        client.step(q, obstacles, **args)
+        stepper.step(q, obstacles, **args)
     error = caught.value
     assert error.code is grpc.StatusCode.INVALID_ARGUMENT
     assert error.message.startswith(field), error.message
@@ -76,17 +79,57 @@ def test_invalid_argument_names_the_field(client: Client, kwargs: dict, field: s
     assert field in str(error)
 
 
+def test_the_service_and_the_core_in_process_refuse_alike(
+    client: Client, controller: Controller
+) -> None:
+    """Same exception class, same message, for every kind of bad value."""
+    cases = [
+        {"q": Q[:6], "goal": GOAL},
+        {"q": np.where(np.arange(7) == 3, math.nan, Q), "goal": GOAL},
+        {"q": Q, "velocity": [0.1, 0.0], "goal": None},
+        {"q": Q, "velocity": [0.1, math.inf, 0.0], "goal": None},
+        {"q": Q, "goal": GOAL, "obstacles": [Sphere([0.5, 0, 0.5], math.nan)]},
+        {"q": Q, "goal": GOAL, "obstacles": [Box([0.5, 0, 0.5], [0.1, -0.1, 0.1])]},
+        {"q": Q, "goal": GOAL, "obstacles": [Capsule([0.5, 0, 0.5], -0.1, 0.05)]},
+        {"q": Q, "goal": GOAL, "obstacles": [Cylinder([0.5, 0, 0.5], 0.1, 0.0)]},
+        {"q": Q, "goal": GOAL, "obstacles": [ConvexHull([[0, 0, 0], [1, 0, 0], [2, 0, 0]])]},
+        {"q": Q, "goal": GOAL, "obstacles": [Sphere([0, 0, 0], 0.1, velocity=[0, math.nan, 0])]},
+        {"q": Q, "goal": GOAL, "params": Params(link_gain=math.nan)},
+        {"q": Q, "goal": GOAL, "params": Params(damping=-1.0)},
+    ]
+    for kwargs in cases:
+        args = dict(kwargs)
+        q, obstacles = args.pop("q"), args.pop("obstacles", [])
+        errors = []
+        for stepper in (client, controller):
+            with pytest.raises(InvalidArgumentError) as caught:
+                stepper.step(q, obstacles, **args)
+            errors.append(caught.value)
+        service, in_process = errors
+        assert type(service) is type(in_process), kwargs
+        assert service.message == in_process.message, kwargs
+        assert service.field == in_process.field is not None, kwargs
+    for stepper in (client, controller):
+        with pytest.raises(ValueError, match="exactly one of velocity= or goal="):
+            stepper.step(Q, velocity=[0, 0, 0.1], goal=GOAL)
+    with pytest.raises(TypeError, match="not an obstacle"):
+        controller.step(Q, ["sphere"], goal=GOAL)
+
+
 def test_missing_task_and_zero_quaternion_are_invalid(client: Client) -> None:
     request = pb.ComputeJointVelocitiesRequest(robot="iiwa14", q=Q.tolist())
     with pytest.raises(InvalidArgumentError, match="task"):
         client.step_request(request)
     obstacle = Sphere([0.5, 0.0, 0.5], 0.1)
     obstacle.orientation = np.zeros(4)
-    with pytest.raises(InvalidArgumentError, match=r"obstacles\[0\]\.pose\.orientation"):
-        client.step(Q, [obstacle], goal=GOAL)
+    for stepper in (client, Controller()):
+        with pytest.raises(InvalidArgumentError, match=r"obstacles\[0\]\.pose\.orientation"):
+            stepper.step(Q, [obstacle], goal=GOAL)
 
 
 def test_unknown_robot_is_not_found_and_lists_the_known_ones(server: ServerProcess) -> None:
+    with pytest.raises(NotFoundError, match=r"nonesuch.*iiwa14"):
+        Controller("nonesuch")
     with server.client(robot="nonesuch") as other:
         with pytest.raises(NotFoundError) as caught:
             other.step(Q, goal=GOAL)

@@ -2,21 +2,45 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
 
 from linkavoid import Client, ServerProcessError
+from linkavoid import server as server_module
 from linkavoid.reference import DEFAULT_PARAMS, ReferenceModel
-from linkavoid.server import find_server_binary
+from linkavoid.server import find_server_binary, installed_binary
 
 
-def test_a_missing_binary_fails_with_how_to_build_it(monkeypatch, tmp_path) -> None:
+def test_the_server_binary_is_the_one_the_wheel_installed(monkeypatch) -> None:
+    monkeypatch.delenv("LINKAVOID_SERVER", raising=False)
+    assert installed_binary().is_file(), "the wheel installs linkavoid-server beside python"
+    assert find_server_binary() == installed_binary()
+
+
+def test_the_server_binary_is_found_on_path(monkeypatch, tmp_path) -> None:
+    monkeypatch.delenv("LINKAVOID_SERVER", raising=False)
+    monkeypatch.setattr(server_module, "installed_binary", lambda: tmp_path / "not-installed")
+    folder = tmp_path / "bin"
+    folder.mkdir()
+    fake = folder / "linkavoid-server"
+    fake.write_text("#!/bin/sh\n")
+    fake.chmod(0o755)
+    monkeypatch.setenv("PATH", f"{folder}{os.pathsep}{os.environ.get('PATH', '')}")
+    assert find_server_binary() == fake
+
+
+def test_a_missing_binary_fails_with_where_it_looked(monkeypatch, tmp_path) -> None:
     monkeypatch.setenv("LINKAVOID_SERVER", str(tmp_path / "nothing-here"))
     with pytest.raises(ServerProcessError, match="LINKAVOID_SERVER"):
         find_server_binary()
     monkeypatch.delenv("LINKAVOID_SERVER")
-    monkeypatch.setenv("CARGO_TARGET_DIR", str(tmp_path))
-    with pytest.raises(ServerProcessError, match="cargo build --release -p linkavoid-server"):
+    monkeypatch.setattr(server_module, "installed_binary", lambda: tmp_path / "not-installed")
+    monkeypatch.setattr(server_module, "_checkout_binary", lambda: None)
+    monkeypatch.setenv("PATH", str(tmp_path))
+    with pytest.raises(ServerProcessError, match=r"not-installed.*on PATH") as caught:
         find_server_binary()
+    assert "cargo build --release -p linkavoid-server" in str(caught.value)
 
 
 def test_health_is_serving(client: Client) -> None:

@@ -1,9 +1,14 @@
 """linkavoid: real-time link collision avoidance for redundant robot arms (Python side).
 
-The client of the gRPC service, an independent reference of the step, a PyBullet harness and
-the report's experiments.
+The core in process ([`Controller`][]), the client of the gRPC service ([`Client`][]; the wheel
+carries the server binary, [`ServerProcess`][] runs it), an independent numpy reference of the
+step, and (with the `sim` extra) a PyBullet harness and the report's experiments.
+
+`Controller(...).step` and `Client(...).session().step` take and return the same values and
+raise the same exceptions: switching between the two is one line.
 """
 
+from linkavoid._core import Controller, StepBatch
 from linkavoid.client import Client, StepSession
 from linkavoid.errors import (
     DeadlineExceededError,
@@ -25,6 +30,8 @@ from linkavoid.types import (
     Capsule,
     ConvexHull,
     Cylinder,
+    Dmp,
+    DmpParams,
     Params,
     Proximity,
     RobotInfo,
@@ -39,9 +46,12 @@ __all__ = [
     "Box",
     "Capsule",
     "Client",
+    "Controller",
     "ConvexHull",
     "Cylinder",
     "DeadlineExceededError",
+    "Dmp",
+    "DmpParams",
     "InternalError",
     "InvalidArgumentError",
     "LinkAvoidError",
@@ -54,6 +64,7 @@ __all__ = [
     "ServerProcessError",
     "ServiceError",
     "Sphere",
+    "StepBatch",
     "StepResult",
     "StepSession",
     "StepStatus",

@@ -35,6 +35,8 @@ from linkavoid.types import (
     Capsule,
     ConvexHull,
     Cylinder,
+    Dmp,
+    DmpParams,
     JointInfo,
     Obstacle,
     Params,
@@ -193,6 +195,47 @@ def robot_from_proto(message: pb.Robot) -> RobotInfo:
     )
 
 
+def dmp_from_proto(message: pb.Dmp) -> Dmp:
+    """A protobuf DMP as [`Dmp`][]."""
+    p, w, demo = message.params, message.weights, message.demonstration
+    return Dmp(
+        params=DmpParams(
+            n_basis=p.n_basis,
+            alpha_z=p.alpha_z,
+            beta_z=p.beta_z,
+            alpha_x=p.alpha_x,
+            min_amplitude=p.min_amplitude,
+        ),
+        weights=np.column_stack([np.array(w.x), np.array(w.y), np.array(w.z)]).reshape(-1, 3),
+        start=np.array(demo.start),
+        goal=np.array(demo.goal),
+        tau=demo.tau,
+        centers=np.array(message.centers),
+        widths=np.array(message.widths),
+    )
+
+
+def dmp_to_proto(dmp: Dmp) -> pb.Dmp:
+    """[`Dmp`][] as its protobuf message (every field set, as the server returned it)."""
+    p = dmp.params
+    weights = np.asarray(dmp.weights, dtype=np.float64).reshape(-1, 3)
+    return pb.Dmp(
+        params=pb.DmpParams(
+            n_basis=p.n_basis,
+            alpha_z=p.alpha_z,
+            beta_z=p.beta_z,
+            alpha_x=p.alpha_x,
+            min_amplitude=p.min_amplitude,
+        ),
+        weights=pb.DmpWeights(
+            x=weights[:, 0].tolist(), y=weights[:, 1].tolist(), z=weights[:, 2].tolist()
+        ),
+        demonstration=pb.Movement(start=_floats(dmp.start), goal=_floats(dmp.goal), tau=dmp.tau),
+        centers=_floats(dmp.centers),
+        widths=_floats(dmp.widths),
+    )
+
+
 def _floats(value: ArrayLike) -> list[float]:
     return np.asarray(value, dtype=np.float64).reshape(-1).tolist()
 
@@ -316,7 +359,7 @@ class Client:
         positions: ArrayLike,
         *,
         n_basis: int = 0,
-    ) -> pb.Dmp:
+    ) -> Dmp:
         """Fits a DMP (eq. 1) to one demonstrated end-effector path.
 
         Args:
@@ -331,11 +374,11 @@ class Client:
             demonstrations=[pb.Demonstration(times=_floats(times), positions=_floats(positions))],
             params=pb.DmpParams(n_basis=n_basis),
         )
-        return self._call(self._stub.FitDmp, request).dmp
+        return dmp_from_proto(self._call(self._stub.FitDmp, request).dmp)
 
     def rollout_dmp(
         self,
-        dmp: pb.Dmp,
+        dmp: Dmp,
         *,
         dt: float,
         start: ArrayLike | None = None,
@@ -360,15 +403,14 @@ class Client:
         Returns:
             times (N), positions (N x 3), velocities (N x 3).
         """
-        demo = dmp.demonstration
         movement = pb.Movement(
-            start=list(demo.start) if start is None else _floats(start),
-            goal=list(demo.goal) if goal is None else _floats(goal),
-            tau=demo.tau if tau is None else float(tau),
+            start=_floats(dmp.start if start is None else start),
+            goal=_floats(dmp.goal if goal is None else goal),
+            tau=dmp.tau if tau is None else float(tau),
         )
         obstacle_list = as_obstacle_list(obstacles)
         request = pb.RolloutDmpRequest(
-            dmp=dmp,
+            dmp=dmp_to_proto(dmp),
             movement=movement,
             obstacles=[obstacle_to_proto(o) for o in obstacle_list],
             dt=dt,

@@ -1,11 +1,12 @@
-"""An independent numpy + PyBullet implementation of the step: the test oracle and the baseline.
+"""An independent numpy implementation of the step: the test oracle and the baseline.
 
 Written from the report (`shared/reference/collision-avoidance-potential-field.md`, eq. 5-10 and
 20-26) and from the step's specification `docs/step.md` (the multi-point form, its damping,
 fade-in weights, priority swap and limits), not from the Rust code:
 
-- kinematics and Jacobians come from PyBullet (`getLinkState`, `calculateJacobian`) on
-  `urdf/iiwa14.urdf`;
+- kinematics and Jacobians are computed here from the URDF's joint origins and axes (the default,
+  numpy alone), or taken from PyBullet (`getLinkState`, `calculateJacobian`) with
+  `kinematics="pybullet"`, which needs the `sim` extra (`pip install linkavoid[sim]`);
 - distances between the robot's capsules and sphere obstacles are computed in closed form here
   (segment-point), not by parry.
 
@@ -24,7 +25,6 @@ from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
-import pybullet as pb
 
 from linkavoid.types import (
     ActivePoint,
@@ -81,8 +81,19 @@ STUCK_FLOOR = 1e-9
 
 
 def default_urdf() -> Path:
-    """`<repo>/urdf/iiwa14.urdf`."""
-    return Path(__file__).resolve().parents[4] / "urdf" / "iiwa14.urdf"
+    """The shipped iiwa14 description (`urdf/iiwa14.urdf` of the repository, in the package)."""
+    return Path(__file__).resolve().parent / "data" / "iiwa14.urdf"
+
+
+def _pybullet():  # noqa: ANN202 (the module)
+    """PyBullet, from the `sim` extra."""
+    try:
+        import pybullet
+    except ImportError as error:
+        raise ImportError(
+            "kinematics='pybullet' needs PyBullet: pip install 'linkavoid[sim]'"
+        ) from error
+    return pybullet
 
 
 # ----------------------------------------------------------------------------------------------
@@ -201,6 +212,27 @@ def _axis_angle(axis: Array, angle: float) -> Array:
     return np.eye(3) + math.sin(angle) * k + (1.0 - math.cos(angle)) * (k @ k)
 
 
+def _chain(root: ET.Element) -> list[tuple[str, str, str]]:
+    """(name, type, child link) of every joint from the root link to the tip, in order."""
+    joints = root.findall("joint")
+    children = {j.find("child").get("link") for j in joints}  # type: ignore[union-attr]
+    link = next(
+        name
+        for element in root.findall("link")
+        if (name := element.get("name", "")) not in children
+    )
+    chain = []
+    while True:
+        below = [j for j in joints if j.find("parent").get("link") == link]  # type: ignore[union-attr]
+        if not below:
+            return chain
+        if len(below) > 1:
+            raise NotImplementedError(f"link {link}: the reference takes a serial chain only")
+        joint = below[0]
+        link = joint.find("child").get("link")  # type: ignore[union-attr]
+        chain.append((joint.get("name", ""), joint.get("type", ""), link))
+
+
 def _floats_attr(element: ET.Element | None, name: str, default: str) -> list[float]:
     text = default if element is None else element.get(name, default)
     return [float(v) for v in text.split()]
@@ -224,22 +256,30 @@ class ReferenceModel:
         self.kinematics = kinematics
         self._q = np.zeros(0)
         self.urdf = Path(urdf or default_urdf())
-        self.client = pb.connect(pb.DIRECT)
-        self.body = pb.loadURDF(str(self.urdf), useFixedBase=True, physicsClientId=self.client)
-        names = [
-            pb.getJointInfo(self.body, j, physicsClientId=self.client)
-            for j in range(pb.getNumJoints(self.body, physicsClientId=self.client))
-        ]
-        self.joint_indices = [info[0] for info in names if info[2] != pb.JOINT_FIXED]
-        self.joint_names = [names[j][1].decode() for j in self.joint_indices]
-        self.link_names = ["base"] + [info[12].decode() for info in names]
+        root = ET.parse(self.urdf).getroot()
+        # The serial chain from the root link, every joint in order (fixed ones too): PyBullet
+        # numbers its joints (and their child links) the same way.
+        chain = _chain(root)
+        self.joint_indices = [k for k, (_, kind, _) in enumerate(chain) if kind != "fixed"]
+        self.joint_names = [chain[k][0] for k in self.joint_indices]
+        self.link_names = ["base"] + [child for _, _, child in chain]
         self.dof = len(self.joint_indices)
         # PyBullet link of the end effector: the fixed child of the last joint.
-        self.ee_link = next(info[0] for info in names if info[12].decode() == "iiwa_link_ee")
-        self._parse_urdf()
+        self.ee_link = next(k for k, (_, _, child) in enumerate(chain) if child == "iiwa_link_ee")
+        self.client: int | None = None
+        if kinematics == "pybullet":
+            pb = _pybullet()
+            self.client = pb.connect(pb.DIRECT)
+            self.body = pb.loadURDF(str(self.urdf), useFixedBase=True, physicsClientId=self.client)
+            names = [
+                pb.getJointInfo(self.body, j, physicsClientId=self.client)[1].decode()
+                for j in range(pb.getNumJoints(self.body, physicsClientId=self.client))
+            ]
+            if names != [name for name, _, _ in chain]:
+                raise ValueError(f"{self.urdf}: PyBullet orders the joints as {names}")
+        self._parse_urdf(root)
 
-    def _parse_urdf(self) -> None:
-        root = ET.parse(self.urdf).getroot()
+    def _parse_urdf(self, root: ET.Element) -> None:
         lower, upper, velocity = [], [], []
         for name in self.joint_names:
             joint = root.find(f"joint[@name='{name}']")
@@ -275,8 +315,7 @@ class ReferenceModel:
         self._ee_offset = np.array(_floats_attr(ee_origin, "xyz", "0 0 0"))
         # Service link k <- URDF link of PyBullet link k - 1 (base: k = 0).
         urdf_link_names = [root.find("link").get("name")] + [  # type: ignore[union-attr]
-            pb.getJointInfo(self.body, j, physicsClientId=self.client)[12].decode()
-            for j in self.joint_indices
+            self.link_names[j + 1] for j in self.joint_indices
         ]
         self.shapes: list[CapsuleShape] = []
         for k, link_name in enumerate(urdf_link_names):
@@ -297,20 +336,26 @@ class ReferenceModel:
                 )
 
     def close(self) -> None:
-        """Disconnects the PyBullet client."""
-        if pb.isConnected(self.client):
-            pb.disconnect(self.client)
+        """Disconnects the PyBullet client (if any)."""
+        if self.client is not None:
+            pb = _pybullet()
+            if pb.isConnected(self.client):
+                pb.disconnect(self.client)
+            self.client = None
 
     # -- kinematics --------------------------------------------------------------------------
 
     def set_q(self, q: Array) -> None:
-        """Puts the PyBullet body at `q`."""
+        """Puts the robot (and the PyBullet body, in that mode) at `q`."""
         self._q = np.array(q, dtype=np.float64)
-        # The PyBullet body follows in both modes, so that PyBullet's queries see the same q.
-        for j, value in zip(self.joint_indices, q, strict=True):
-            pb.resetJointState(self.body, j, float(value), physicsClientId=self.client)
+        if self._q.shape != (self.dof,):
+            raise ValueError(f"q: expected {self.dof} values, got {self._q.size}")
         if self.kinematics == "numpy":
             self._numpy_frames()
+            return
+        pb = _pybullet()
+        for j, value in zip(self.joint_indices, q, strict=True):
+            pb.resetJointState(self.body, j, float(value), physicsClientId=self.client)
 
     def _numpy_frames(self) -> None:
         """Forward kinematics in double precision.
@@ -334,6 +379,7 @@ class ReferenceModel:
         """`worldMlink` (position, rotation) of every service link at the current q."""
         if self.kinematics == "numpy":
             return list(self._frames)
+        pb = _pybullet()
         frames = [(np.zeros(3), np.eye(3))]
         states = pb.getLinkStates(
             self.body, self.joint_indices, computeForwardKinematics=1, physicsClientId=self.client
@@ -347,13 +393,14 @@ class ReferenceModel:
         if self.kinematics == "numpy":
             position, rotation = self._frames[-1]
             return position + rotation @ self._ee_offset
+        pb = _pybullet()
         state = pb.getLinkState(
             self.body, self.ee_link, computeForwardKinematics=1, physicsClientId=self.client
         )
         return np.array(state[4])
 
     def _rotation(self, quaternion: Sequence[float]) -> Array:
-        return np.array(pb.getMatrixFromQuaternion(quaternion)).reshape(3, 3)
+        return np.array(_pybullet().getMatrixFromQuaternion(quaternion)).reshape(3, 3)
 
     def jacobian(self, pybullet_link: int, point: Array, q: Array) -> Array:
         """Linear Jacobian (3 x n, world frame) of world `point` fixed to a PyBullet link.
@@ -567,6 +614,7 @@ def link_point_jacobian(
     client: int, body: int, pybullet_link: int, point: Array, q: Array
 ) -> Array:
     """Linear Jacobian (3 x n, world) of world `point` fixed to a link of a PyBullet body at `q`."""
+    pb = _pybullet()
     state = pb.getLinkState(body, pybullet_link, computeForwardKinematics=1, physicsClientId=client)
     rotation = np.array(pb.getMatrixFromQuaternion(state[5])).reshape(3, 3)
     local = rotation.T @ (point - np.array(state[4]))

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import socket
 import subprocess
+import sysconfig
 import tempfile
 import time
 from pathlib import Path
@@ -14,24 +16,52 @@ from types import TracebackType
 from linkavoid.client import Client
 from linkavoid.errors import ServerProcessError, ServiceError
 
-__all__ = ["ServerProcess", "find_server_binary", "free_port", "repository_root"]
+__all__ = [
+    "ServerProcess",
+    "find_server_binary",
+    "free_port",
+    "installed_binary",
+    "repository_root",
+]
 
 BINARY = "linkavoid-server"
 
 
 def repository_root() -> Path:
-    """The repository this package lives in (`clients/python/src/linkavoid` -> the root)."""
+    """The checkout this package's source lies in (`clients/python/src/linkavoid` -> the root).
+
+    Meaningful only for a package used from its source (an editable install); an installed
+    wheel lies in `site-packages`, where this is some unrelated folder.
+    """
     return Path(__file__).resolve().parents[4]
 
 
-def find_server_binary() -> Path:
-    """The server binary to run.
+def installed_binary() -> Path:
+    """Where the wheel installs the server: beside the interpreter (the environment's `bin/`)."""
+    return Path(sysconfig.get_path("scripts")) / BINARY
 
-    `$LINKAVOID_SERVER` if set, else `$CARGO_TARGET_DIR/release/linkavoid-server`, else
-    `<repo>/target/release/linkavoid-server`.
+
+def _checkout_binary() -> Path | None:
+    """In a checkout: `$CARGO_TARGET_DIR/release/linkavoid-server` or `<repo>/target/...`."""
+    root = repository_root()
+    if not (root / "Cargo.toml").is_file():
+        return None
+    target_dir = Path(os.environ.get("CARGO_TARGET_DIR") or root / "target")
+    if not target_dir.is_absolute():
+        target_dir = root / target_dir
+    return target_dir / "release" / BINARY
+
+
+def find_server_binary() -> Path:
+    """The server binary to run: the first that exists of these.
+
+    1. `$LINKAVOID_SERVER` (when set, it must exist);
+    2. the one the wheel installed beside the interpreter ([`installed_binary`][]);
+    3. `linkavoid-server` on `PATH`;
+    4. for a package used from its checkout, the release build in the checkout's target folder.
 
     Raises:
-        ServerProcessError: when the binary is missing, with how to build it.
+        ServerProcessError: when there is none, with where it looked and how to get one.
     """
     explicit = os.environ.get("LINKAVOID_SERVER")
     if explicit:
@@ -39,16 +69,21 @@ def find_server_binary() -> Path:
         if not path.is_file():
             raise ServerProcessError(f"LINKAVOID_SERVER={explicit} is not a file")
         return path
-    target_dir = Path(os.environ.get("CARGO_TARGET_DIR") or repository_root() / "target")
-    if not target_dir.is_absolute():
-        target_dir = repository_root() / target_dir
-    path = target_dir / "release" / BINARY
-    if not path.is_file():
-        raise ServerProcessError(
-            f"the server binary {path} is missing: build it with "
-            f"`cargo build --release -p {BINARY}` (or set LINKAVOID_SERVER to its path)"
-        )
-    return path
+    installed = installed_binary()
+    if installed.is_file():
+        return installed
+    on_path = shutil.which(BINARY)
+    if on_path:
+        return Path(on_path)
+    checkout = _checkout_binary()
+    if checkout is not None and checkout.is_file():
+        return checkout
+    looked = [str(installed), f"{BINARY} on PATH"] + ([str(checkout)] if checkout else [])
+    raise ServerProcessError(
+        f"the server binary {BINARY} is missing (looked at: {', '.join(looked)}): install the "
+        f"linkavoid wheel, which carries it, or build it with "
+        f"`cargo build --release -p {BINARY}` and put it on PATH (or set LINKAVOID_SERVER)"
+    )
 
 
 def free_port() -> int:

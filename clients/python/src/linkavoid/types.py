@@ -22,6 +22,8 @@ __all__ = [
     "Capsule",
     "ConvexHull",
     "Cylinder",
+    "Dmp",
+    "DmpParams",
     "JointInfo",
     "Obstacle",
     "Params",
@@ -288,6 +290,39 @@ class RobotInfo:
     def velocity_limits(self) -> Vector:
         """Joint speed limits."""
         return np.array([j.velocity for j in self.joints])
+
+
+@dataclass(frozen=True)
+class DmpParams:
+    """The parameters of a fitted DMP (eq. 1); the fields of `linkavoid.v1.DmpParams`."""
+
+    n_basis: int
+    alpha_z: float
+    beta_z: float
+    alpha_x: float
+    min_amplitude: float
+
+
+@dataclass(frozen=True)
+class Dmp:
+    """A fitted dynamic movement primitive of the end-effector position (eq. 1).
+
+    Everything a rollout needs: the client keeps it and sends it back with each rollout.
+    """
+
+    params: DmpParams
+    weights: Vector
+    """Forcing-term weights `w_i`, m: (n_basis, 3), one column per axis."""
+    start: Vector
+    """The demonstration's start `y0_d`, m."""
+    goal: Vector
+    """The demonstration's goal `g_d`, m."""
+    tau: float
+    """The demonstration's duration `tau_d`, s."""
+    centers: Vector
+    """Basis centres `c_i` (phase values), for information."""
+    widths: Vector
+    """Basis widths `h_i`, for information."""
 
 
 def as_obstacle_list(obstacles: Obstacle | Sequence[Obstacle] | None) -> list[Obstacle]:
