@@ -12,9 +12,9 @@ from linkavoid import Client, ServerProcess
 from linkavoid.clutter import (
     ARMS,
     GOAL_POINT_CLEARANCE,
+    ROWS,
     START_CLEARANCE,
     ArmWorld,
-    available_rows,
     format_clutter_table,
     make_problem,
     point_box_distance,
@@ -31,7 +31,7 @@ def test_two_iiwa_problems_give_a_sane_table(client: Client) -> None:
             assert world.clearance()[0] >= START_CLEARANCE
             nearest = min(point_box_distance(problem.goal, b) for b in problem.boxes)
             assert GOAL_POINT_CLEARANCE[0] <= nearest <= GOAL_POINT_CLEARANCE[1]
-    assert [r.controller for r in rows] == [r.name for r in available_rows()]
+    assert [r.controller for r in rows] == [r.name for r in ROWS]
     assert len(records) == 2 * len(rows)
     for row in rows:
         assert row.runs == 2
@@ -48,7 +48,7 @@ def test_two_iiwa_problems_give_a_sane_table(client: Client) -> None:
         assert f"| {row.controller} | 2 |" in table
 
 
-@pytest.mark.parametrize("name", ["iiwa14", "xarm6"])
+@pytest.mark.parametrize("name", ["iiwa14", "panda", "xarm6"])
 def test_end_effector_is_the_services(name: str, server: ServerProcess) -> None:
     """J_e qdot from PyBullet's description equals the task velocity the service tracked."""
     arm = ARMS[name]

@@ -90,7 +90,7 @@ def _clutter(args: argparse.Namespace) -> int:
         client = stack.enter_context(Client(target, robot=arm.name))
         session = stack.enter_context(client.session())
         world = stack.enter_context(clutter.ArmWorld(arm))
-        rows = clutter.available_rows()
+        rows = clutter.ROWS
         table, records, _ = clutter.run_benchmark(
             world, session, args.n, seed=args.seed, rows=rows, progress=not args.no_progress
         )

@@ -13,9 +13,8 @@ The collision truth is PyBullet's own description of each arm with its real mesh
 (`kuka_iiwa/model.urdf`, `franka_panda/panda.urdf`, `xarm/xarm6_robot.urdf` from pybullet_data):
 `getClosestPoints` between every link and every box, every step.
 
-Each row of the table is one way of asking the service (its parameters, and whether it is told
-about the obstacles at all); the rows that need parameters the service does not have yet are
-left out.
+Each row of the table is one way of asking the service: its parameters, and whether it is told
+about the obstacles at all ([`ROWS`][]).
 """
 
 from __future__ import annotations
@@ -38,6 +37,7 @@ from linkavoid.types import Box, Params, StepStatus
 
 __all__ = [
     "ARMS",
+    "ROWS",
     "SCENES",
     "Arm",
     "ArmWorld",
@@ -45,7 +45,6 @@ __all__ = [
     "Problem",
     "Row",
     "RunRecord",
-    "available_rows",
     "format_by_scene",
     "format_clutter_table",
     "make_problem",
@@ -507,21 +506,13 @@ class Row:
     avoid: bool
 
 
-def _has_param(name: str) -> bool:
-    return name in Params.__dataclass_fields__
-
-
-def available_rows() -> list[Row]:
-    """The rows the service's parameters allow: the safety-layer row needs `safety_layer`."""
-    layer = _has_param("safety_layer")
-    off = Params(safety_layer=False) if layer else Params()  # type: ignore[call-arg]
-    rows = [
-        Row("plain pseudo-inverse", off, avoid=False),
-        Row("eq. 26, safety layer off", off, avoid=True),
-    ]
-    if layer:
-        rows.append(Row("eq. 26 + safety layer", Params(safety_layer=True), avoid=True))  # type: ignore[call-arg]
-    return rows
+ROWS = (
+    Row("plain pseudo-inverse", Params(safety_layer=False), avoid=False),
+    Row("eq. 26, safety layer off", Params(safety_layer=False), avoid=True),
+    Row("eq. 26 + safety layer", Params(safety_layer=True), avoid=True),
+)
+"""The table's rows: no avoidance (the task alone, the report's limit scaling), the report's
+eq. 26 (docs/step.md sections 6-7), and eq. 26 with the safety layer (section 8)."""
 
 
 @dataclass
@@ -730,7 +721,7 @@ def run_benchmark(
     """
     from tqdm import tqdm
 
-    rows = list(rows or available_rows())
+    rows = list(rows or ROWS)
     problems = [make_problem(world, seed + i) for i in range(n)]
     records = []
     bar = tqdm(total=n * len(rows), desc=world.arm.name, unit="run", disable=not progress)

@@ -43,9 +43,13 @@ from linkavoid.types import (
 __all__ = [
     "DEFAULT_PARAMS",
     "FADE_FRACTION",
+    "FEASIBILITY_TOLERANCE",
     "LIMIT_PUSH_SPEED",
+    "RANK_TOLERANCE",
     "STUCK_FLOOR",
     "STUCK_RATIO",
+    "UNLIMITED_JOINT_SPEED",
+    "VIOLATION_WEIGHT",
     "CapsuleShape",
     "InfeasibleQpError",
     "ReferenceModel",
@@ -55,6 +59,7 @@ __all__ = [
     "fade_weight",
     "link_point_jacobian",
     "link_repulsion_speed",
+    "safety_qp",
     "solve_qp",
 ]
 
@@ -83,6 +88,10 @@ FADE_FRACTION = 0.5
 LIMIT_PUSH_SPEED = 0.5
 STUCK_RATIO = 0.01
 STUCK_FLOOR = 1e-9
+RANK_TOLERANCE = 1e-12
+UNLIMITED_JOINT_SPEED = 1.0
+VIOLATION_WEIGHT = 1e8
+FEASIBILITY_TOLERANCE = 1e-12
 
 
 def default_urdf() -> Path:
@@ -228,6 +237,7 @@ class ReferenceModel:
             raise ValueError(f"kinematics: 'numpy' or 'pybullet', got {kinematics!r}")
         self.kinematics = kinematics
         self._q = np.zeros(0)
+        self.last_safety_rule = 0
         self.urdf = Path(urdf or default_urdf())
         self.client = pb.connect(pb.DIRECT)
         self.body = pb.loadURDF(str(self.urdf), useFixedBase=True, physicsClientId=self.client)
@@ -495,42 +505,97 @@ class ReferenceModel:
         r_hi = np.clip(1.0 - d_hi / delta, 0.0, 1.0)
         e_lim = np.where(finite, LIMIT_PUSH_SPEED * (r_lo - r_hi), 0.0)
 
-        # Section 6: the solve (eq. 26) and the priority swap.
+        # Section 6: the solve (eq. 26), the escape stack and the blended priority swap.
+        p_c = _f(prm.critical_distance)
+        movable = [pr for pr in pairs if pr.link >= 1]
+        normal_rows = [
+            pr.normal @ self.jacobian(pr.link - 1, pr.point_on_link, q) for pr in movable
+        ]
+        speeds = [
+            link_repulsion_speed(pr.distance, prm)
+            + max(0.0, float(pr.normal @ spheres_[pr.obstacle].velocity))
+            for pr in movable
+        ]
         identity = np.eye(self.dof)
-        suspended = any(pr.proximity.distance < _f(prm.critical_distance) for pr in active)
-        if not suspended:
-            je_pinv, task_damping = dls(j_e, lam_max, eps)
-            null = identity - je_pinv @ j_e
-            qdot_1 = je_pinv @ xdot_e + null @ e_lim
-            m_pinv, avoidance_damping = dls(a @ null, lam_max, eps)
-            qdot_raw = qdot_1 + m_pinv @ (b - a @ qdot_1)
-        else:
-            a_pinv, avoidance_damping = dls(a, lam_max, eps)
-            null_a = identity - a_pinv @ a
-            qdot_1 = a_pinv @ b + null_a @ e_lim
-            m_pinv, task_damping = dls(j_e @ null_a, lam_max, eps)
-            qdot_raw = qdot_1 + m_pinv @ (xdot_e - j_e @ qdot_1)
+        je_pinv, task_damping = dls(j_e, lam_max, eps)
+        null = identity - je_pinv @ j_e
+        qdot_1 = je_pinv @ xdot_e + null @ e_lim
+        m_pinv, avoidance_damping = dls(a @ null, lam_max, eps)
+        qdot_raw = qdot_1 + m_pinv @ (b - a @ qdot_1)
+        escape_rows, escape_targets, omegas = [], [], []
+        for link in sorted({pr.link for pr in movable}):
+            k = min(
+                (i for i, pr in enumerate(movable) if pr.link == link),
+                key=lambda i: movable[i].distance,
+            )
+            if p_c > 0.0 and movable[k].distance < 2.0 * p_c:
+                t = min(max((2.0 * p_c - movable[k].distance) / p_c, 0.0), 1.0)
+                omega = t * t * (3.0 - 2.0 * t)
+                escape_rows.append(omega * normal_rows[k])
+                escape_targets.append(omega * speeds[k])
+                omegas.append(omega)
+        beta = max(omegas, default=0.0)
+        if beta > 0.0:
+            qdot_swap, task_damping, avoidance_damping = self._swap(
+                np.vstack(escape_rows), np.array(escape_targets), j_e, xdot_e, e_lim, prm
+            )
+            qdot_raw = (1.0 - beta) * qdot_raw + beta * qdot_swap
+        suspended = beta > 0.0
 
-        # Section 7 (second half): slow the motion towards a limit.
-        qdot = qdot_raw.copy()
-        factor = np.ones(self.dof)
-        towards_lo = finite & (qdot < 0.0)
-        towards_hi = finite & (qdot > 0.0)
-        factor[towards_lo] = np.clip(d_lo[towards_lo] / delta, 0.0, 1.0)
-        factor[towards_hi] = np.clip(d_hi[towards_hi] / delta, 0.0, 1.0)
-        position_limited = bool(np.any((factor < 1.0) & (qdot != 0.0)))
-        qdot = qdot * factor
-
-        # Section 8: one common velocity scale.
         limits = _f(prm.velocity_limit_fraction) * self.velocity_limits
-        moving = qdot != 0.0
-        scale = (
-            min(1.0, float(np.min(limits[moving] / np.abs(qdot[moving])))) if moving.any() else 1.0
-        )
-        qdot = scale * qdot
+        # Which rule of section 8 gave the command (1-4; 0 with the layer off), for tests.
+        self.last_safety_rule = 0
+        infeasible = False
+        safety_active = False
+        violation = 0.0
+        if not prm.safety_layer:
+            # Section 7 (second half): slow the motion towards a limit; 7.1: one common scale.
+            qdot = qdot_raw.copy()
+            factor = np.ones(self.dof)
+            towards_lo = finite & (qdot < 0.0)
+            towards_hi = finite & (qdot > 0.0)
+            factor[towards_lo] = np.clip(d_lo[towards_lo] / delta, 0.0, 1.0)
+            factor[towards_hi] = np.clip(d_hi[towards_hi] / delta, 0.0, 1.0)
+            position_limited = bool(np.any((factor < 1.0) & (qdot != 0.0)))
+            qdot = qdot * factor
+            scale = _common_scale(qdot, limits)
+            qdot = scale * qdot
+        else:
+            # Section 8: the safety layer.
+            lo, hi = _joint_bounds(q, self.lower, self.upper, limits, delta)
+            p0_s = _f(prm.stopping_distance)
+            xi = _f(prm.damper_gain)
+            g = np.vstack(normal_rows) if normal_rows else np.zeros((0, self.dof))
+            h = np.array(
+                [
+                    float(pr.normal @ spheres_[pr.obstacle].velocity)
+                    - xi * (pr.distance - p0_s) / (p0 - p0_s)
+                    for pr in movable
+                ]
+            )
+            lowered = (hi < limits) & (qdot_raw > hi) | (-lo < limits) & (qdot_raw < lo)
+            position_limited = bool(np.any(lowered))
+            scale = 1.0
+            qdot = qdot_raw
+            self.last_safety_rule = 1
+            if not _meets(qdot_raw, lo, hi, g, h):
+                safety_active = True
+                scale = _common_scale(qdot_raw, limits)
+                qdot = scale * qdot_raw
+                self.last_safety_rule = 2
+                if not _meets(qdot, lo, hi, g, h):
+                    qdot, infeasible = safety_qp(qdot, lo, hi, g, h)
+                    self.last_safety_rule = 4 if infeasible else 3
+                    if infeasible:
+                        violation = max(0.0, float(np.max(h - g @ qdot)))
 
         # Section 9: status.
-        computed = [qdot_raw, qdot, xdot_e, np.array([task_damping, avoidance_damping])]
+        computed = [
+            qdot_raw,
+            qdot,
+            xdot_e,
+            np.array([task_damping, avoidance_damping, violation]),
+        ]
         if not all(np.all(np.isfinite(v)) for v in computed):
             residual = float(np.linalg.norm(xdot_e)) if np.all(np.isfinite(xdot_e)) else 0.0
             return StepResult(
@@ -544,9 +609,13 @@ class ReferenceModel:
                 position_limited=position_limited,
                 task_damping=task_damping,
                 avoidance_damping=avoidance_damping,
+                escape_weight=beta,
+                safety_active=safety_active,
             )
         raw_norm = float(np.linalg.norm(qdot_raw))
-        if raw_norm > STUCK_FLOOR and float(np.linalg.norm(qdot)) < STUCK_RATIO * raw_norm:
+        if infeasible:
+            status = StepStatus.INFEASIBLE
+        elif raw_norm > STUCK_FLOOR and float(np.linalg.norm(qdot)) < STUCK_RATIO * raw_norm:
             status = StepStatus.STUCK
         elif suspended:
             status = StepStatus.TASK_SUSPENDED
@@ -565,7 +634,108 @@ class ReferenceModel:
             position_limited=position_limited,
             task_damping=task_damping,
             avoidance_damping=avoidance_damping,
+            escape_weight=beta,
+            safety_active=safety_active,
+            constraint_violation=violation,
         )
+
+    def _swap(
+        self, e: Array, t: Array, j_e: Array, xdot_e: Array, e_lim: Array, prm: Params
+    ) -> tuple[Array, float, float]:
+        """The priority swap of docs/step.md section 6: the escape stack `E` first.
+
+        Returns `qdot_sw`, the task damping (of `dls(J_e N_E)`) and the escape's largest damping.
+        """
+        lam_max = _f(prm.damping)
+        eps = _f(prm.singular_value_threshold)
+        u, sigma, vt = np.linalg.svd(e, full_matrices=False)
+        e_pinv = np.zeros((self.dof, e.shape[0]))
+        projector = np.eye(self.dof)
+        largest = 0.0
+        sigma_max = float(sigma[0]) if sigma.size else 0.0
+        for i, s_i in enumerate(sigma):
+            if s_i <= RANK_TOLERANCE * sigma_max:
+                continue
+            lam2 = (1.0 - (s_i / eps) ** 2) * lam_max**2 if s_i < eps else 0.0
+            largest = max(largest, math.sqrt(lam2))
+            e_pinv += s_i / (s_i**2 + lam2) * np.outer(vt[i], u[:, i])
+            projector -= s_i**2 / (s_i**2 + lam2) * np.outer(vt[i], vt[i])
+        qdot_1 = e_pinv @ t + projector @ e_lim
+        m_pinv, task_damping = dls(j_e @ projector, lam_max, eps)
+        return qdot_1 + m_pinv @ (xdot_e - j_e @ qdot_1), task_damping, largest
+
+
+def _common_scale(qdot: Array, limits: Array) -> float:
+    """docs/step.md 7.1: `min(1, min over moving joints of v_j / |qdot_j|)`."""
+    moving = qdot != 0.0
+    if not moving.any():
+        return 1.0
+    return min(1.0, float(np.min(limits[moving] / np.abs(qdot[moving]))))
+
+
+def _joint_bounds(
+    q: Array, lower: Array, upper: Array, limits: Array, delta: float
+) -> tuple[Array, Array]:
+    """docs/step.md section 8: `lo <= qdot <= hi`, lowered near a position limit."""
+    lo, hi = -limits.copy(), limits.copy()
+    for j in range(len(q)):
+        if not (math.isfinite(lower[j]) and math.isfinite(upper[j])):
+            continue
+        speed = limits[j] if math.isfinite(limits[j]) else UNLIMITED_JOINT_SPEED
+        f_hi = min(max((upper[j] - q[j]) / delta, 0.0), 1.0)
+        f_lo = min(max((q[j] - lower[j]) / delta, 0.0), 1.0)
+        if f_hi != 1.0:
+            hi[j] = f_hi * speed
+        if f_lo != 1.0:
+            lo[j] = -f_lo * speed
+    return lo, hi
+
+
+def _meets(qdot: Array, lo: Array, hi: Array, g: Array, h: Array) -> bool:
+    """Every bound and damper holds, compared exactly."""
+    return bool(np.all(lo <= qdot) and np.all(qdot <= hi) and np.all(g @ qdot >= h))
+
+
+def safety_qp(qdot_s: Array, lo: Array, hi: Array, g: Array, h: Array) -> tuple[Array, bool]:
+    """docs/step.md section 8, steps 3-4: the command nearest `qdot_s` under the constraints.
+
+    `min |qdot - qdot_s|^2` under `lo <= qdot <= hi` and the dampers `g qdot >= h`; when they
+    cannot all hold, the dampers become soft with weight `VIOLATION_WEIGHT` on their squared
+    shortfall (a slack `s_k >= h_k - g_k qdot` per damper, `min |qdot - qdot_s|^2 + W |s|^2`;
+    a negative slack is never optimal, so `s >= 0` needs no row). Either result is clamped to
+    the bounds (rounding only).
+
+    Returns:
+        The command, and True when the dampers had to be softened (status `Infeasible`).
+    """
+    n, m = len(qdot_s), len(h)
+    eye = np.eye(n)
+    finite_hi, finite_lo = np.isfinite(hi), np.isfinite(lo)
+    bound_rows = np.vstack([eye[finite_lo], -eye[finite_hi]])
+    bound_values = np.concatenate([lo[finite_lo], -hi[finite_hi]])
+    try:
+        qdot, _, _ = solve_qp(
+            eye,
+            -qdot_s,
+            np.vstack([g, bound_rows]),
+            np.concatenate([h, bound_values]),
+            tol=FEASIBILITY_TOLERANCE,
+        )
+        infeasible = False
+    except InfeasibleQpError:
+        hessian = np.diag(np.concatenate([np.ones(n), np.full(m, VIOLATION_WEIGHT)]))
+        rows = np.vstack(
+            [np.hstack([g, np.eye(m)]), np.hstack([bound_rows, np.zeros((len(bound_values), m))])]
+        )
+        solution, _, _ = solve_qp(
+            hessian,
+            np.concatenate([-qdot_s, np.zeros(m)]),
+            rows,
+            np.concatenate([h, bound_values]),
+            tol=FEASIBILITY_TOLERANCE,
+        )
+        qdot, infeasible = solution[:n], True
+    return np.clip(qdot, lo, hi), infeasible
 
 
 def link_point_jacobian(
@@ -615,8 +785,10 @@ def solve_qp(
     unconstrained minimum, add the most violated constraint, step in primal and dual until it
     holds, dropping constraints whose multiplier would turn negative. Each iterate is optimal
     for the constraints in its active set, so the method ends at the optimum or proves that no
-    point satisfies every constraint. The answer is re-solved from the KKT system of the final
-    active set, so it carries no rounding of the steps.
+    point satisfies every constraint. It works in the coordinates `y = L^T x` (`H = L L^T`),
+    where the Hessian is the identity, with orthogonal (QR) projections onto the active normals;
+    the answer is re-solved from the final active set, so it carries no rounding of the steps.
+    A constraint short by at most `tol` counts as met.
 
     Returns:
         The minimizer, the indices of the active constraints and their multipliers (>= 0).
@@ -626,40 +798,35 @@ def solve_qp(
     """
     n = linear.shape[0]
     count = bounds.shape[0]
-    h_inv = np.linalg.inv(hessian)
-    x = -h_inv @ linear
+    l_inv = np.linalg.inv(np.linalg.cholesky(hessian))
+    normals_y = rows @ l_inv.T if count else np.zeros((0, n))  # a_i in y coordinates
+    c_y = l_inv @ linear
+    y = -c_y
     active: list[int] = []
     duals: list[float] = []
-    scale = np.maximum(np.linalg.norm(rows, axis=1), 1.0) if count else np.zeros(0)
     for _ in range(10 * (count + n) + 10):
-        violation = (rows @ x - bounds) / scale if count else np.zeros(0)
+        violation = normals_y @ y - bounds if count else np.zeros(0)
         candidates = [i for i in range(count) if i not in active and violation[i] < -tol]
         if not candidates:
-            if not active:
-                return x, active, np.zeros(0)
-            k = len(active)
-            kkt = np.block([[hessian, -rows[active].T], [rows[active], np.zeros((k, k))]])
-            solution = np.linalg.solve(kkt, np.concatenate([-linear, bounds[active]]))
-            return solution[:n], active, solution[n:]
+            y, multipliers = _active_set_solution(normals_y[active], bounds[active], c_y)
+            return l_inv.T @ y, active, multipliers
         p = min(candidates, key=lambda i: float(violation[i]))
-        n_p = rows[p]
+        n_p = normals_y[p]
         u_p = 0.0
         while True:
             if active:
-                normals = rows[active].T
-                r = np.linalg.solve(normals.T @ h_inv @ normals, normals.T @ h_inv @ n_p)
-                z = h_inv @ (n_p - normals @ r)
+                # r: n_p's coordinates on the active normals; z: the part orthogonal to them.
+                r = np.linalg.lstsq(normals_y[active].T, n_p, rcond=None)[0]
+                z = n_p - normals_y[active].T @ r
             else:
                 r = np.zeros(0)
-                z = h_inv @ n_p
+                z = n_p.copy()
             # The dual step that first zeroes an active multiplier (a partial step).
             t_dual, drop = math.inf, -1
             for j, r_j in enumerate(r):
-                if r_j > tol and duals[j] / r_j < t_dual:
+                if r_j > 0.0 and duals[j] / r_j < t_dual:
                     t_dual, drop = duals[j] / r_j, j
-            # z = 0 (up to rounding, relative to n_p's own curvature) when n_p is dependent.
-            curvature = float(z @ n_p)
-            if len(active) == n or curvature <= 1e-10 * float(n_p @ h_inv @ n_p):
+            if float(np.linalg.norm(z)) <= 1e-10 * float(np.linalg.norm(n_p)):
                 # n_p lies in the span of the active normals: only the dual can move.
                 if drop < 0:
                     raise InfeasibleQpError(f"constraint {p} contradicts the active ones {active}")
@@ -667,9 +834,9 @@ def solve_qp(
                 u_p += t_dual
                 del active[drop], duals[drop]
                 continue
-            t_primal = -(float(n_p @ x) - float(bounds[p])) / curvature
+            t_primal = -(float(n_p @ y) - float(bounds[p])) / float(z @ z)
             t = min(t_dual, t_primal)
-            x = x + t * z
+            y = y + t * z
             duals = [d - t * r_j for d, r_j in zip(duals, r, strict=True)]
             u_p += t
             if t_primal <= t_dual:
@@ -678,3 +845,17 @@ def solve_qp(
                 break
             del active[drop], duals[drop]
     raise RuntimeError("solve_qp: no convergence (cycling)")
+
+
+def _active_set_solution(normals: Array, bounds: Array, c: Array) -> tuple[Array, Array]:
+    """`min 1/2 |y|^2 + c^T y` with `normals @ y = bounds` (independent rows).
+
+    With `normals^T = Q R`: `y = -(I - Q Q^T) c + Q R^-T b`; returns `y` and the multipliers.
+    """
+    if normals.shape[0] == 0:
+        return -c, np.zeros(0)
+    q, r = np.linalg.qr(normals.T)
+    w = np.linalg.solve(r.T, bounds)
+    y = -c + q @ (q.T @ c) + q @ w
+    multipliers = np.linalg.solve(r, w + q.T @ c)
+    return y, multipliers
