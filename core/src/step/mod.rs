@@ -22,6 +22,7 @@ use crate::proximity::{link_obstacle_proximity, Proximity};
 pub use fields::FADE_FRACTION;
 pub use limits::LIMIT_PUSH_SPEED;
 pub use params::{AvoidanceMode, Params};
+pub use qp::{LeastDistanceQp, QpOutcome, FEASIBILITY_TOLERANCE};
 pub use safety::{UNLIMITED_JOINT_SPEED, VIOLATION_WEIGHT};
 
 /// Less than this fraction of the solve's motion surviving the limits makes the step `Stuck`.

@@ -18,7 +18,7 @@
 
 /// How a solve ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(crate) enum Outcome {
+pub enum QpOutcome {
     /// The optimum: every constraint holds (soft ones through their slack).
     Solved,
     /// The hard constraints admit no `x`: a violated one lies in the span of the active
@@ -31,11 +31,23 @@ pub(crate) enum Outcome {
 const DEPENDENCE_TOLERANCE: f64 = 1e-12;
 
 /// A violation at or below this (in the constraint's own unit) counts as satisfied.
-pub(crate) const FEASIBILITY_TOLERANCE: f64 = 1e-12;
+pub const FEASIBILITY_TOLERANCE: f64 = 1e-12;
 
-/// The constraint rows, their bounds and the solver's scratch, reused across steps.
+/// The constraint rows, their bounds and the solver's scratch, reused across steps. Public
+/// for benchmarks and for callers with a least-distance problem of their own.
+///
+/// # Example
+/// ```
+/// use linkavoid::step::{LeastDistanceQp, QpOutcome};
+/// let mut qp = LeastDistanceQp::default();
+/// qp.reset(2);
+/// qp.push(&[1.0, 1.0], 2.0); // x + y >= 2
+/// let mut x = Vec::new();
+/// assert_eq!(qp.solve(&[0.0, 0.0], &mut x), QpOutcome::Solved);
+/// assert!((x[0] - 1.0).abs() < 1e-15 && (x[1] - 1.0).abs() < 1e-15);
+/// ```
 #[derive(Debug, Clone, Default)]
-pub(crate) struct Qp {
+pub struct LeastDistanceQp {
     n: usize,
     /// Row `i` is `rows[i n .. (i + 1) n]`.
     rows: Vec<f64>,
@@ -48,7 +60,7 @@ pub(crate) struct Qp {
     direction: Vec<f64>,
 }
 
-impl Qp {
+impl LeastDistanceQp {
     /// Clears the rows for a problem in `n` variables.
     pub fn reset(&mut self, n: usize) {
         self.n = n;
@@ -58,8 +70,11 @@ impl Qp {
     }
 
     /// Adds the hard constraint `row . x >= lower`.
+    ///
+    /// # Panics
+    /// If `row` does not have one entry per variable.
     pub fn push(&mut self, row: &[f64], lower: f64) {
-        debug_assert_eq!(row.len(), self.n);
+        assert_eq!(row.len(), self.n, "a row has one entry per variable");
         self.rows.extend_from_slice(row);
         self.lower.push(lower);
         self.regularisation.push(0.0);
@@ -75,6 +90,7 @@ impl Qp {
     }
 
     /// Number of constraints.
+    #[allow(clippy::len_without_is_empty)]
     pub fn len(&self) -> usize {
         self.lower.len()
     }
@@ -95,7 +111,7 @@ impl Qp {
     }
 
     /// Solves from `x0` into `x`.
-    pub fn solve(&mut self, x0: &[f64], x: &mut Vec<f64>) -> Outcome {
+    pub fn solve(&mut self, x0: &[f64], x: &mut Vec<f64>) -> QpOutcome {
         let (n, m) = (self.n, self.len());
         x.clear();
         x.extend_from_slice(x0);
@@ -120,12 +136,12 @@ impl Qp {
                 }
             }
             let Some(p) = entering else {
-                return Outcome::Solved;
+                return QpOutcome::Solved;
             };
             loop {
                 steps += 1;
                 if steps > max_steps {
-                    return Outcome::Infeasible;
+                    return QpOutcome::Infeasible;
                 }
                 let soft = self
                     .active
@@ -138,7 +154,7 @@ impl Qp {
                     self.direction_from_qr(p)
                 };
                 if !conditioned {
-                    return Outcome::Infeasible;
+                    return QpOutcome::Infeasible;
                 }
                 let row_p = self.row(p);
                 let norm2 = dot(row_p, row_p) + self.regularisation[p];
@@ -166,7 +182,7 @@ impl Qp {
                 }
                 let t = full_step.min(partial_step);
                 if !t.is_finite() {
-                    return Outcome::Infeasible;
+                    return QpOutcome::Infeasible;
                 }
                 for (xi, &z) in x.iter_mut().zip(&self.direction) {
                     *xi += t * z;
@@ -190,7 +206,7 @@ impl Qp {
     }
 }
 
-impl Qp {
+impl LeastDistanceQp {
     /// For hard constraints only: `u = -(C_A C_A^T)^-1 C_A c_p` into `coupling` and
     /// `z = c_p + C_A^T u` (the part of `c_p` orthogonal to the active rows) into `direction`,
     /// through a QR factorisation `C_A^T = Q R` by modified Gram-Schmidt, reorthogonalised:
@@ -339,25 +355,25 @@ mod tests {
 
     #[test]
     fn unconstrained_optimum_is_x0() {
-        let mut qp = Qp::default();
+        let mut qp = LeastDistanceQp::default();
         qp.reset(2);
         qp.push(&[1.0, 0.0], -1.0);
         let mut x = Vec::new();
-        assert_eq!(qp.solve(&[0.5, 0.5], &mut x), Outcome::Solved);
+        assert_eq!(qp.solve(&[0.5, 0.5], &mut x), QpOutcome::Solved);
         assert_eq!(x, vec![0.5, 0.5]);
     }
 
     #[test]
     fn projection_onto_a_half_plane_and_a_corner() {
-        let mut qp = Qp::default();
+        let mut qp = LeastDistanceQp::default();
         qp.reset(2);
         qp.push(&[1.0, 1.0], 2.0);
         let mut x = Vec::new();
-        assert_eq!(qp.solve(&[0.0, 0.0], &mut x), Outcome::Solved);
+        assert_eq!(qp.solve(&[0.0, 0.0], &mut x), QpOutcome::Solved);
         assert!((x[0] - 1.0).abs() < 1e-15 && (x[1] - 1.0).abs() < 1e-15);
         // Add x <= 0.5: the corner (0.5, 1.5).
         qp.push_bound(0, -1.0, -0.5);
-        assert_eq!(qp.solve(&[0.0, 0.0], &mut x), Outcome::Solved);
+        assert_eq!(qp.solve(&[0.0, 0.0], &mut x), QpOutcome::Solved);
         assert!(
             (x[0] - 0.5).abs() < 1e-15 && (x[1] - 1.5).abs() < 1e-15,
             "{x:?}"
@@ -366,15 +382,15 @@ mod tests {
 
     #[test]
     fn contradictory_bounds_are_infeasible_and_softening_finds_the_middle() {
-        let mut qp = Qp::default();
+        let mut qp = LeastDistanceQp::default();
         qp.reset(1);
         qp.push(&[1.0], 1.0); // x >= 1
         qp.push(&[-1.0], 1.0); // x <= -1
         let mut x = Vec::new();
-        assert_eq!(qp.solve(&[0.3], &mut x), Outcome::Infeasible);
+        assert_eq!(qp.solve(&[0.3], &mut x), QpOutcome::Infeasible);
         qp.soften(0, 1e-6);
         qp.soften(1, 1e-6);
-        assert_eq!(qp.solve(&[0.3], &mut x), Outcome::Solved);
+        assert_eq!(qp.solve(&[0.3], &mut x), QpOutcome::Solved);
         assert!(x[0].abs() < 1e-6, "{x:?}");
     }
 
@@ -382,13 +398,13 @@ mod tests {
     fn a_dropped_constraint_is_released() {
         // From (0, 0): first x >= 1 is added; then x + y >= 3 with y <= 1 forces x = 2: the
         // first constraint ends inactive (its multiplier released).
-        let mut qp = Qp::default();
+        let mut qp = LeastDistanceQp::default();
         qp.reset(2);
         qp.push(&[1.0, 0.0], 1.0);
         qp.push(&[1.0, 1.0], 3.0);
         qp.push_bound(1, -1.0, -1.0);
         let mut x = Vec::new();
-        assert_eq!(qp.solve(&[0.0, 0.0], &mut x), Outcome::Solved);
+        assert_eq!(qp.solve(&[0.0, 0.0], &mut x), QpOutcome::Solved);
         assert!(
             (x[0] - 2.0).abs() < 1e-14 && (x[1] - 1.0).abs() < 1e-14,
             "{x:?}"

@@ -2,7 +2,7 @@
 //! command that keeps every pair within its velocity damper and every joint within its
 //! velocity and position bounds.
 
-use super::qp::{Outcome, Qp, FEASIBILITY_TOLERANCE};
+use super::qp::{LeastDistanceQp, QpOutcome, FEASIBILITY_TOLERANCE};
 use super::rows::Pairs;
 use super::{limits, Params};
 use crate::model::RobotModel;
@@ -39,7 +39,7 @@ pub(crate) struct SafetyScratch {
     lower: Vec<f64>,
     upper: Vec<f64>,
     damper_bound: Vec<f64>,
-    qp: Qp,
+    qp: LeastDistanceQp,
     solution: Vec<f64>,
 }
 
@@ -118,7 +118,7 @@ pub(crate) fn enforce(
     for k in 0..s.damper_bound.len() {
         s.qp.push(pairs.normal_rows.row(k), s.damper_bound[k]);
     }
-    if s.qp.solve(qdot, &mut s.solution) == Outcome::Infeasible {
+    if s.qp.solve(qdot, &mut s.solution) == QpOutcome::Infeasible {
         report.infeasible = true;
         for i in first_damper..s.qp.len() {
             s.qp.soften(i, 1.0 / VIOLATION_WEIGHT);

@@ -9,7 +9,7 @@
 
 use linkavoid::{
     ActivePoint, AvoidanceMode, Error, Obstacle, ObstacleShape, Params, Proximity, RobotModel,
-    Status, StepOutput, Task,
+    StepOutput, StepStatus, Task,
 };
 use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
 use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
@@ -17,7 +17,7 @@ use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::intern;
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
-use pyo3::types::{PyList, PyString, PyTuple};
+use pyo3::types::{PyDict, PyList, PyString, PyTuple};
 
 /// gRPC status codes (google.rpc.Code) of the refusals the in-process step shares with the
 /// service; `linkavoid.errors.error_from_code` turns them into the same exception classes.
@@ -27,7 +27,7 @@ pub const NOT_FOUND: i32 = 5;
 /// Every floating-point field of [`Params`] a caller may override, by the name the Python
 /// `Params` dataclass (and the `.proto`) gives it. A new field of the core is one line here.
 type FloatField = fn(&mut Params) -> &mut f64;
-const FLOAT_PARAMS: [(&str, FloatField); 12] = [
+const FLOAT_PARAMS: [(&str, FloatField); 14] = [
     ("influence_distance", |p| &mut p.influence_distance),
     ("link_gain", |p| &mut p.link_gain),
     ("link_rate", |p| &mut p.link_rate),
@@ -46,6 +46,8 @@ const FLOAT_PARAMS: [(&str, FloatField); 12] = [
         &mut p.velocity_limit_fraction
     }),
     ("position_limit_margin", |p| &mut p.position_limit_margin),
+    ("damper_gain", |p| &mut p.damper_gain),
+    ("stopping_distance", |p| &mut p.stopping_distance),
 ];
 
 /// The Python classes the conversions build or recognise, looked up once.
@@ -60,7 +62,7 @@ pub struct PyTypes {
     step_result: Py<PyAny>,
     proximity: Py<PyAny>,
     active_point: Py<PyAny>,
-    /// `StepStatus` members, by value (0 UNSPECIFIED .. 4 STUCK).
+    /// `StepStatus` members, by value (0 UNSPECIFIED .. 5 INFEASIBLE).
     statuses: Vec<Py<PyAny>>,
     error_from_code: Py<PyAny>,
     asarray: Py<PyAny>,
@@ -92,7 +94,7 @@ pub fn types(py: Python<'_>) -> PyResult<&PyTypes> {
             step_result: get("StepResult")?,
             proximity: get("Proximity")?,
             active_point: get("ActivePoint")?,
-            statuses: (0..5)
+            statuses: (0..6)
                 .map(|v| Ok(status.call1((v,))?.unbind()))
                 .collect::<PyResult<_>>()?,
             error_from_code: errors.getattr("error_from_code")?.unbind(),
@@ -321,6 +323,10 @@ pub fn params(
             Err(e) => return Ok(Err(e)),
         }
     }
+    let safety_layer = value.getattr(intern!(py, "safety_layer"))?;
+    if !safety_layer.is_none() {
+        params.safety_layer = safety_layer.is_truthy()?;
+    }
     let mode = value.getattr(intern!(py, "mode"))?;
     if !mode.is_none() {
         params.mode = if mode.is(t.avoidance_modes[0].bind(py)) {
@@ -350,6 +356,7 @@ pub fn params_to_py<'py>(py: Python<'py>, params: &Params) -> PyResult<Bound<'py
         AvoidanceMode::ClosestPoint => &t.avoidance_modes[1],
     };
     object.setattr(intern!(py, "mode"), mode.bind(py))?;
+    object.setattr(intern!(py, "safety_layer"), params.safety_layer)?;
     Ok(object)
 }
 
@@ -561,12 +568,13 @@ fn active_point_to_py<'py>(
 }
 
 /// The `StepStatus` value of a core status (the numbering of the `.proto`).
-pub fn status_value(status: Status) -> u8 {
+pub fn status_value(status: StepStatus) -> u8 {
     match status {
-        Status::Tracking => 1,
-        Status::Avoiding => 2,
-        Status::TaskSuspended => 3,
-        Status::Stuck => 4,
+        StepStatus::Tracking => 1,
+        StepStatus::Avoiding => 2,
+        StepStatus::TaskSuspended => 3,
+        StepStatus::Stuck => 4,
+        StepStatus::Infeasible => 5,
     }
 }
 
@@ -586,16 +594,27 @@ pub fn step_result<'py>(
         active.append(active_point_to_py(py, t, link_names, a)?)?;
     }
     let status = t.statuses[usize::from(status_value(out.status))].bind(py);
-    t.step_result.bind(py).call1((
-        PyArray1::from_vec(py, out.qdot),
-        status,
-        min_distance,
-        active,
-        vector_to_py(py, out.end_effector_velocity.as_slice()),
-        out.task_residual,
-        out.velocity_scale,
-        out.position_limited,
-        out.task_damping,
-        out.avoidance_damping,
-    ))
+    // The safety layer's diagnostics by keyword (a positional tuple stops at twelve).
+    let safety = PyDict::new(py);
+    safety.set_item(intern!(py, "escape_weight"), out.escape_weight)?;
+    safety.set_item(intern!(py, "safety_active"), out.safety_active)?;
+    safety.set_item(
+        intern!(py, "constraint_violation"),
+        out.constraint_violation,
+    )?;
+    t.step_result.bind(py).call(
+        (
+            PyArray1::from_vec(py, out.qdot),
+            status,
+            min_distance,
+            active,
+            vector_to_py(py, out.end_effector_velocity.as_slice()),
+            out.task_residual,
+            out.velocity_scale,
+            out.position_limited,
+            out.task_damping,
+            out.avoidance_damping,
+        ),
+        Some(&safety),
+    )
 }

@@ -121,6 +121,7 @@ impl Controller {
             base_link: base,
             tip_link: tip,
             package_paths: package_paths.unwrap_or_default(),
+            ..linkavoid::UrdfOptions::default()
         };
         let model = py.detach(|| RobotModel::from_urdf_file(&path, &options));
         let model = refused(py, model)?;
@@ -457,7 +458,7 @@ impl StepBatch {
         PyArray1::from_vec(py, all).reshape([self.outputs.len(), self.dof])
     }
 
-    /// (B,) `StepStatus` values (1 TRACKING, 2 AVOIDING, 3 TASK_SUSPENDED, 4 STUCK).
+    /// (B,) `StepStatus` values (1 TRACKING, 2 AVOIDING, 3 TASK_SUSPENDED, 4 STUCK, 5 INFEASIBLE).
     #[getter]
     fn status<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<u8>> {
         PyArray1::from_iter(
