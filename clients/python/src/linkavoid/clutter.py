@@ -63,6 +63,9 @@ GOAL_CLEARANCE = 0.015
 """Least mesh clearance of the arm solved at the goal, m."""
 START_CLEARANCE = 0.03
 """Least mesh clearance of the arm at the start, m."""
+LIMIT_TOLERANCE = 1e-6
+"""A joint counts as over its position limit beyond this, rad (PyBullet keeps the limits of
+its description rounded: 2.96705972839 for the service's 2.9670597283903604)."""
 GOAL_POINT_CLEARANCE = (0.04, 0.12)
 """The goal point's distance to the nearest box lies in this range, m: near, but clear."""
 
@@ -125,7 +128,7 @@ ARMS = {
             (0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785),
             (0.0, 0.3, 0.0, -2.0, 0.0, 3.1, 0.785),
         ),
-        scale=0.8,
+        scale=0.9,
         center=(0.5, 0.0, 0.4),
         server_urdf="franka_panda/panda.urdf",
         server_options=",tip=panda_hand",
@@ -448,7 +451,7 @@ def _draw(rng: np.random.Generator, regions: Sequence[tuple[Array, Array]]) -> A
     return rng.uniform(low, high)
 
 
-def make_problem(world: ArmWorld, seed: int, *, attempts: int = 200) -> Problem:
+def make_problem(world: ArmWorld, seed: int, *, attempts: int = 1000) -> Problem:
     """The seeded problem `seed`: scene `SCENES[seed % 3]`, its layout, start and goal.
 
     Scenes are redrawn until a goal point lies within [`GOAL_POINT_CLEARANCE`][] of the boxes
@@ -534,7 +537,7 @@ class RunRecord:
     collision_status: StepStatus | None
     """The service's status at that step."""
     over_limits: bool
-    """A joint left its position limits."""
+    """A joint left its position limits by more than [`LIMIT_TOLERANCE`][]."""
     final_error: float
     """Distance from the end effector to the goal at the end, m."""
     final_status: StepStatus | None
@@ -573,7 +576,7 @@ def run_problem(
     collision_link: str | None = None
     collision_status: StepStatus | None = None
     status: StepStatus | None = None
-    over_limits = False
+    excess = -math.inf
     step_ms: list[float] = []
     steps = round(duration / dt)
     reached_at = math.nan
@@ -585,7 +588,7 @@ def run_problem(
             best, closest = clearance, link
         if clearance <= 0.0 and collision_link is None:
             collision_link, collision_status = link, status
-        over_limits = over_limits or bool(np.any(q < world.lower) or np.any(q > world.upper))
+        excess = max(excess, float(np.max(np.maximum(world.lower - q, q - world.upper))))
         x_e = world.end_effector()
         error = float(np.linalg.norm(x_e - problem.goal))
         if error < tolerance:
@@ -609,7 +612,7 @@ def run_problem(
         closest_link=closest,
         collision_link=collision_link,
         collision_status=collision_status,
-        over_limits=over_limits,
+        over_limits=excess > LIMIT_TOLERANCE,
         final_error=error,
         final_status=status,
         step_ms=step_ms,
