@@ -8,9 +8,7 @@ report's single-closest-point mode. Coverage of each case is asserted.
 Excluded inputs (documented criterion, counted in the test): those where the step is
 discontinuous, so that 1e-9 of difference in a distance may flip the answer:
 - an active distance within 1e-6 of the critical distance (the priority swap switches there);
-- in closest-point mode, two candidate distances within 1e-6 of each other (the choice flips);
-- a damper violation the service leaves without the INFEASIBLE status (a known defect, pinned
-  by `test_safety_layer.py::test_service_flags_every_infeasible_step`).
+- in closest-point mode, two candidate distances within 1e-6 of each other (the choice flips).
 """
 
 from __future__ import annotations
@@ -183,11 +181,7 @@ def outcomes(client: Client, reference_model: ReferenceModel):
         kwargs = {"velocity": case.velocity, "goal": case.goal, "params": case.params}
         service = client.step(case.q, case.obstacles, **kwargs)
         ref = reference_model.step(case.q, case.obstacles, **kwargs)
-        excluded = (
-            _excluded(ref, case.params)
-            or _closest_point_tie(reference_model, case)
-            or (service.constraint_violation > 0 and service.status is not StepStatus.INFEASIBLE)
-        )
+        excluded = _excluded(ref, case.params) or _closest_point_tie(reference_model, case)
         results.append((case, service, ref, excluded))
     return results
 

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from linkavoid import Client, ServerProcess
+from linkavoid.cli import CLUTTER_ARMS
 from linkavoid.clutter import (
     ARMS,
     GOAL_POINT_CLEARANCE,
@@ -20,6 +21,10 @@ from linkavoid.clutter import (
     point_box_distance,
     run_benchmark,
 )
+
+
+def test_the_command_offers_every_arm() -> None:
+    assert sorted(ARMS) == CLUTTER_ARMS
 
 
 def test_two_iiwa_problems_give_a_sane_table(client: Client) -> None:

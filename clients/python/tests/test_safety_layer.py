@@ -186,31 +186,25 @@ def _unflagged_violation(service) -> bool:
 
 
 def test_service_agrees_with_the_reference_layer(layer_outcomes) -> None:
-    """Same qdot (1e-9; 1e-7 for the soft QP), status, violation and diagnostics.
-
-    The inputs where the service leaves a violation unflagged are counted apart (see
-    `test_service_flags_every_infeasible_step`).
-    """
-    failures, compared = [], 0
+    """Same qdot (1e-9; 1e-7 for the soft QP), status, violation and diagnostics."""
+    failures = []
     for i, (case, service, ref, rule) in enumerate(layer_outcomes):
-        if _unflagged_violation(service):
-            continue
-        compared += 1
         problems = _layer_problems(service, ref, rule)
         if problems:
             failures.append(f"input {i} ({case['kind']}, rule {rule}): " + "; ".join(problems))
-    assert compared >= 0.9 * len(layer_outcomes)
-    assert not failures, f"{len(failures)} of {compared} disagree:\n" + "\n".join(failures[:15])
+    assert not failures, f"{len(failures)} of {len(layer_outcomes)} disagree:\n" + "\n".join(
+        failures[:15]
+    )
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the service answers some infeasible steps (dampers that cannot all hold, as an "
-    "LP confirms) with TASK_SUSPENDED, a violation > 0 and not the least-violating command",
-)
 def test_service_flags_every_infeasible_step(layer_outcomes) -> None:
-    """Where the reference proves the dampers and bounds cannot all hold (rule 4), the service
-    says INFEASIBLE and returns the same least-violating command."""
+    """No violation is left without the INFEASIBLE status.
+
+    Regression: the service's QP once let a dependent row into its active set (its Gram matrix
+    squared the rows' conditioning), declared a violated step solved and answered
+    TASK_SUSPENDED with a violation > 0 and a command that was not the least-violating one (19
+    of these inputs; an LP confirmed each was infeasible). The hard phase now uses a QR of the
+    active rows."""
     wrong = [
         f"input {i} ({case['kind']}): " + "; ".join(_layer_problems(service, ref, rule))
         for i, (case, service, ref, rule) in enumerate(layer_outcomes)

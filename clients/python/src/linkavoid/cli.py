@@ -12,6 +12,10 @@ from linkavoid.client import Client
 
 __all__ = ["main"]
 
+# The keys of `linkavoid.clutter.ARMS` (that module needs PyBullet, the `sim` extra; the
+# command parses its arguments without it). tests/test_clutter.py checks that they agree.
+CLUTTER_ARMS = ["iiwa14", "panda", "xarm6"]
+
 
 @contextlib.contextmanager
 def _service(args: argparse.Namespace, *, echo: bool = False) -> Iterator[Client]:
@@ -134,8 +138,6 @@ def _health(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `linkavoid` command."""
-    from linkavoid.clutter import ARMS
-
     parser = argparse.ArgumentParser(prog="linkavoid", description=__doc__)
     parser.add_argument(
         "--server", help="host:port of a running server (default: start one on a free port)"
@@ -156,7 +158,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     exp.add_argument("--moving", action="store_true", help="batch: the obstacle drifts")
     exp.add_argument(
         "--robot",
-        choices=sorted(ARMS),
+        choices=CLUTTER_ARMS,
         default="iiwa14",
         help="clutter: the arm (the server is started serving it)",
     )
