@@ -63,8 +63,9 @@ def test_qp_solver_matches_brute_force_over_active_sets() -> None:
 LAYER_TOLERANCE = 1e-9
 # The soft QP of rule 4 weighs a damper's squared shortfall by VIOLATION_WEIGHT = 1e8: its
 # optimality conditions mix entries of 1 and 1e8, so rounding (1e-16) reaches ~1e-8 in qdot in
-# either implementation (measured: at most 1.1e-8 over these inputs).
-SOFT_TOLERANCE = 1e-7
+# either implementation (measured: at most 7.2e-8 over these inputs, each side the lower
+# objective in about half of them). docs/step.md promises 1e-6 overall.
+SOFT_TOLERANCE = 1e-6
 LAYER_COUNT = 400
 
 
