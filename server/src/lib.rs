@@ -9,6 +9,7 @@
 //! [`serve`] runs the service on a listener until a shutdown future completes; the
 //! `linkavoid-server` binary is a command line over it.
 
+mod batch;
 pub mod convert;
 mod service;
 pub mod status;

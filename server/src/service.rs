@@ -37,7 +37,7 @@ struct Inner {
 
 /// Scratch of the step, kept by a stream across its messages (never state: each step starts
 /// fresh) and made anew for each unary call.
-struct Scratch {
+pub(crate) struct Scratch {
     robot: Arc<RobotEntry>,
     data: StepData,
 }
@@ -85,7 +85,7 @@ impl LinkAvoidanceService {
         }
     }
 
-    fn slot(&self) -> Result<OwnedSemaphorePermit, ServiceError> {
+    pub(crate) fn slot(&self) -> Result<OwnedSemaphorePermit, ServiceError> {
         self.inner
             .slots
             .clone()
@@ -96,7 +96,7 @@ impl LinkAvoidanceService {
     }
 
     /// One step: the whole of `ComputeJointVelocities`, shared by the unary call and the stream.
-    fn compute(
+    pub(crate) fn compute(
         &self,
         request: &pb::ComputeJointVelocitiesRequest,
         scratch: &mut Option<Scratch>,
@@ -268,6 +268,13 @@ impl LinkAvoidance for LinkAvoidanceService {
             "RolloutDmp",
         )
         .await
+    }
+
+    async fn compute_joint_velocities_batch(
+        &self,
+        request: Request<pb::ComputeJointVelocitiesBatchRequest>,
+    ) -> Result<Response<pb::ComputeJointVelocitiesBatchResponse>, Status> {
+        self.compute_batch(request).await
     }
 }
 

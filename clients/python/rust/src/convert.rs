@@ -358,23 +358,38 @@ pub fn obstacles(value: Option<&Bound<'_, PyAny>>) -> PyResult<Result<Vec<Obstac
     let Some(value) = value.filter(|v| !v.is_none()) else {
         return Ok(Ok(Vec::new()));
     };
-    let py = value.py();
     if shape_kind(value)?.is_some() {
         return Ok(obstacle(0, value)?.map(|o| vec![o]));
     }
     let mut out = Vec::new();
-    let items = if let Ok(list) = value.cast::<PyList>() {
-        list.as_sequence().to_tuple()?
-    } else if let Ok(tuple) = value.cast::<PyTuple>() {
-        tuple.clone()
-    } else {
-        PyTuple::new(py, value.try_iter()?.collect::<PyResult<Vec<_>>>()?)?
+    // A list or tuple is read in place (no temporary sequence: at a batch's rate the garbage
+    // collector would notice); any other iterable is collected first.
+    let mut push = |index: usize, item: &Bound<'_, PyAny>| -> PyResult<Option<Error>> {
+        match obstacle(index, item)? {
+            Ok(o) => {
+                out.push(o);
+                Ok(None)
+            }
+            Err(e) => Ok(Some(e)),
+        }
     };
-    out.reserve(items.len());
-    for (index, item) in items.iter().enumerate() {
-        match obstacle(index, &item)? {
-            Ok(o) => out.push(o),
-            Err(e) => return Ok(Err(e)),
+    if let Ok(list) = value.cast::<PyList>() {
+        for (index, item) in list.iter().enumerate() {
+            if let Some(e) = push(index, &item)? {
+                return Ok(Err(e));
+            }
+        }
+    } else if let Ok(tuple) = value.cast::<PyTuple>() {
+        for (index, item) in tuple.iter().enumerate() {
+            if let Some(e) = push(index, &item)? {
+                return Ok(Err(e));
+            }
+        }
+    } else {
+        for (index, item) in value.try_iter()?.enumerate() {
+            if let Some(e) = push(index, &item?)? {
+                return Ok(Err(e));
+            }
         }
     }
     Ok(Ok(out))

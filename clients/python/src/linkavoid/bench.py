@@ -1,7 +1,10 @@
-"""`linkavoid bench`: the service against `linkavoid.reference`, and its round trip.
+"""`linkavoid bench`: the core in process and the service against `linkavoid.reference`.
 
-The step through the service and the reference run on the same inputs in the same run; the
-round trip is timed unary and streaming (p50, p99).
+On the same seeded inputs in one run: the PyBullet + numpy implementation of eq. 26 (the
+reference with PyBullet's kinematics), the numpy reference, the core in process
+(`Controller.step`, and `step_many` for batches of 1, 64 and 1024 arms, per arm), the service
+unary and streaming (p50, p99), the no-op Echo stream, and one batch call of 64 arms against
+64 single calls.
 
 The server-side cost of the step is estimated as the step's round trip minus the Echo service's
 round trip for the same request (Echo answers without computing; the server must run with
@@ -17,7 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from linkavoid.client import Client, request_to_proto
+from linkavoid._core import Controller
+from linkavoid.client import Client, batch_request_to_proto, request_to_proto
 from linkavoid.errors import UnimplementedError
 from linkavoid.reference import ReferenceModel
 from linkavoid.types import Params, Sphere
@@ -77,14 +81,46 @@ def bench_inputs(model: ReferenceModel, count: int, *, seed: int = 0) -> list[Be
     return inputs
 
 
-def _time(name: str, calls: list[Callable[[], object]], repeat: int) -> Timing:
+def _time(name: str, calls: list[Callable[[], object]], repeat: int, *, per: int = 1) -> Timing:
+    """Each call's time, µs, divided by `per` (the arms of a batch)."""
     samples = []
     for _ in range(repeat):
         for call in calls:
             start = time.perf_counter_ns()
             call()
-            samples.append((time.perf_counter_ns() - start) / 1e3)
+            samples.append((time.perf_counter_ns() - start) / 1e3 / per)
     return Timing(name, samples)
+
+
+BATCH_SIZES = (1, 64, 1024)
+
+
+def _in_process(
+    inputs: list[BenchInput], params: Params, repeat: int, timings: dict[str, Timing]
+) -> None:
+    """The core in process: single steps, and `step_many` for each of `BATCH_SIZES`."""
+    controller = Controller("iiwa14")
+    for i in inputs[:20]:
+        controller.step(i.q, i.obstacles, goal=i.goal, params=params)
+    timings["in process"] = _time(
+        "in process, Controller.step",
+        [lambda i=i: controller.step(i.q, i.obstacles, goal=i.goal, params=params) for i in inputs],
+        repeat,
+    )
+    for size in BATCH_SIZES:
+        chosen = [inputs[k % len(inputs)] for k in range(size)]
+        qs = np.array([i.q for i in chosen])
+        obstacles = [i.obstacles for i in chosen]
+        goals = np.array([i.goal for i in chosen])
+        calls = max(3, min(200, 20_000 // size))
+        controller.step_many(qs, obstacles, goals=goals, params=params)
+        timings[f"step_many {size}"] = _time(
+            f"in process, step_many B = {size} (per arm)",
+            [lambda q=qs, o=obstacles, g=goals: controller.step_many(q, o, goals=g, params=params)]
+            * calls,
+            max(1, repeat // 2),
+            per=size,
+        )
 
 
 def run_bench(
@@ -106,11 +142,19 @@ def run_bench(
     for request in requests[:20]:
         client.step_request(request)
     timings: dict[str, Timing] = {}
+    bullet = ReferenceModel(kinematics="pybullet")
+    timings["pybullet"] = _time(
+        "PyBullet + numpy eq. 26 (the reference on PyBullet's kinematics)",
+        [lambda i=i: bullet.step(i.q, i.obstacles, goal=i.goal) for i in inputs],
+        max(1, repeat // 2),
+    )
+    bullet.close()
     timings["reference"] = _time(
-        "reference (numpy + PyBullet)",
+        "numpy reference (its own kinematics)",
         [lambda i=i: model.step(i.q, i.obstacles, goal=i.goal) for i in inputs],
         max(1, repeat // 2),
     )
+    _in_process(inputs, params, repeat, timings)
     timings["unary"] = _time(
         "service, unary", [lambda r=r: client.step_request(r) for r in requests], repeat
     )
@@ -146,9 +190,35 @@ def run_bench(
             timings["step minus echo"] = Timing("stream step minus Echo, paired", differences)
     except UnimplementedError:
         pass
+    # One batch call of 64 arms against 64 single unary calls, on the same 64 inputs.
+    chosen = [inputs[k % len(inputs)] for k in range(64)]
+    batch = batch_request_to_proto(
+        client.robot,
+        [i.q for i in chosen],
+        [i.obstacles for i in chosen],
+        None,
+        [i.goal for i in chosen],
+        params,
+    )
+    client.step_batch_request(batch)
+    calls = max(5, 10 * repeat)
+    timings["batch 64"] = _time(
+        "service, one batch call of 64 arms", [lambda: client.step_batch_request(batch)], calls
+    )
+    timings["64 unary"] = _time(
+        "service, 64 unary calls",
+        [lambda: [client.step_request(r) for r in batch.requests]],
+        calls,
+    )
     model.close()
     result: dict[str, object] = {"timings": timings, "inputs": count}
     reference = timings["reference"].p50
+    baseline = timings["pybullet"].p50
+    result["ratio PyBullet + numpy / in process"] = baseline / timings["in process"].p50
+    result["step_many B = 1024, us per arm"] = timings["step_many 1024"].p50
+    result["ratio 64 unary calls / one batch of 64"] = (
+        timings["64 unary"].p50 / timings["batch 64"].p50
+    )
     result["ratio end to end (stream)"] = reference / timings["stream"].p50
     if "step minus echo" in timings:
         step = timings["step minus echo"].p50
@@ -171,6 +241,9 @@ def format_bench(result: dict[str, object]) -> str:
         lines.append(f"| {t.name} | {t.mean:.1f} | {t.p50:.1f} | {t.p99:.1f} |")
     lines.append("")
     for key in (
+        "ratio PyBullet + numpy / in process",
+        "step_many B = 1024, us per arm",
+        "ratio 64 unary calls / one batch of 64",
         "server step estimate (us)",
         "ratio step (reference / server step)",
         "ratio end to end (stream)",

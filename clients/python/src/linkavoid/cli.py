@@ -122,7 +122,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     exp.add_argument("--gui", action="store_true", help="show PyBullet's window")
     exp.add_argument("--no-progress", action="store_true", help="no progress bar")
     exp.set_defaults(func=_experiment)
-    bench = sub.add_parser("bench", help="service vs reference; round-trip latency")
+    bench = sub.add_parser(
+        "bench", help="in process, service, batches vs the PyBullet + numpy reference"
+    )
     bench.add_argument("--count", type=int, default=200, help="seeded inputs")
     bench.add_argument("--repeat", type=int, default=5, help="passes over the inputs")
     bench.add_argument("--seed", type=int, default=0)

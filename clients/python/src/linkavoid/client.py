@@ -133,6 +133,34 @@ def request_to_proto(
     )
 
 
+def batch_request_to_proto(
+    robot: str,
+    qs: ArrayLike,
+    obstacles: Sequence[Obstacle | Sequence[Obstacle] | None] | None,
+    velocities: ArrayLike | None,
+    goals: ArrayLike | None,
+    params: Params | None,
+) -> pb.ComputeJointVelocitiesBatchRequest:
+    """B steps' request: arm `i` at `qs[i]`, around `obstacles[i]`, with its task row."""
+    if (velocities is None) == (goals is None):
+        raise ValueError("task: give exactly one of velocities= or goals=")
+    rows = np.asarray(qs, dtype=np.float64)
+    tasks = np.asarray(velocities if goals is None else goals, dtype=np.float64)
+    arms = obstacles if obstacles is not None else [None] * len(rows)
+    requests = [
+        request_to_proto(
+            robot,
+            q,
+            arm,
+            None if goals is not None else task,
+            task if goals is not None else None,
+            params,
+        )
+        for q, arm, task in zip(rows, arms, tasks, strict=True)
+    ]
+    return pb.ComputeJointVelocitiesBatchRequest(requests=requests)
+
+
 def proximity_from_proto(message: pb.Proximity) -> Proximity:
     """A protobuf proximity as [`Proximity`][]."""
     return Proximity(
@@ -339,6 +367,46 @@ class Client:
     def step_request(self, request: pb.ComputeJointVelocitiesRequest) -> StepResult:
         """One step from a prepared protobuf request (for benchmarks and raw tests)."""
         return result_from_proto(self._call(self._stub.ComputeJointVelocities, request))
+
+    def step_many(
+        self,
+        qs: ArrayLike,
+        obstacles: Sequence[Obstacle | Sequence[Obstacle] | None] | None = None,
+        *,
+        velocities: ArrayLike | None = None,
+        goals: ArrayLike | None = None,
+        params: Params | None = None,
+    ) -> list[StepResult]:
+        """B steps in one call (`ComputeJointVelocitiesBatch`), as `Controller.step_many`.
+
+        Args:
+            qs: (B, n) joint positions.
+            obstacles: B entries, each None, one obstacle or a sequence of them.
+            velocities: (B, 3) desired end-effector velocities, m/s (or give `goals`).
+            goals: (B, 3) end-effector goal positions, m.
+            params: overrides of the robot's default parameters, for every arm.
+
+        Returns:
+            Each arm's [`StepResult`][], in order.
+
+        Raises:
+            ServiceError: for the first refused arm, its message under `arms[i].` (as the
+                server answered that request alone).
+        """
+        request = batch_request_to_proto(self.robot, qs, obstacles, velocities, goals, params)
+        return self.step_batch_request(request)
+
+    def step_batch_request(
+        self, request: pb.ComputeJointVelocitiesBatchRequest
+    ) -> list[StepResult]:
+        """B steps from a prepared protobuf batch request (for benchmarks and raw tests)."""
+        response = self._call(self._stub.ComputeJointVelocitiesBatch, request)
+        results = []
+        for i, slot in enumerate(response.results):
+            if slot.HasField("error"):
+                raise error_from_code(slot.error.code, f"arms[{i}].{slot.error.message}")
+            results.append(result_from_proto(slot.response))
+        return results
 
     def echo(self, request: pb.ComputeJointVelocitiesRequest) -> int:
         """The Echo service (server started with `--enable-echo`): returns len(qdot)."""

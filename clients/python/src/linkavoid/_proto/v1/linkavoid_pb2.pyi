@@ -434,3 +434,23 @@ class RolloutDmpResponse(_message.Message):
     accelerations: _containers.RepeatedScalarFieldContainer[float]
     phase: _containers.RepeatedScalarFieldContainer[float]
     def __init__(self, times: _Optional[_Iterable[float]] = ..., positions: _Optional[_Iterable[float]] = ..., velocities: _Optional[_Iterable[float]] = ..., accelerations: _Optional[_Iterable[float]] = ..., phase: _Optional[_Iterable[float]] = ...) -> None: ...
+
+class ComputeJointVelocitiesBatchRequest(_message.Message):
+    __slots__ = ("requests",)
+    REQUESTS_FIELD_NUMBER: _ClassVar[int]
+    requests: _containers.RepeatedCompositeFieldContainer[ComputeJointVelocitiesRequest]
+    def __init__(self, requests: _Optional[_Iterable[_Union[ComputeJointVelocitiesRequest, _Mapping]]] = ...) -> None: ...
+
+class ComputeJointVelocitiesBatchResponse(_message.Message):
+    __slots__ = ("results",)
+    RESULTS_FIELD_NUMBER: _ClassVar[int]
+    results: _containers.RepeatedCompositeFieldContainer[BatchStepResult]
+    def __init__(self, results: _Optional[_Iterable[_Union[BatchStepResult, _Mapping]]] = ...) -> None: ...
+
+class BatchStepResult(_message.Message):
+    __slots__ = ("response", "error")
+    RESPONSE_FIELD_NUMBER: _ClassVar[int]
+    ERROR_FIELD_NUMBER: _ClassVar[int]
+    response: ComputeJointVelocitiesResponse
+    error: StreamError
+    def __init__(self, response: _Optional[_Union[ComputeJointVelocitiesResponse, _Mapping]] = ..., error: _Optional[_Union[StreamError, _Mapping]] = ...) -> None: ...

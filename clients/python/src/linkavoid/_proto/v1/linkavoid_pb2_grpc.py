@@ -65,6 +65,11 @@ class LinkAvoidanceStub:
                 request_serializer=linkavoid_dot_v1_dot_linkavoid__pb2.RolloutDmpRequest.SerializeToString,
                 response_deserializer=linkavoid_dot_v1_dot_linkavoid__pb2.RolloutDmpResponse.FromString,
                 _registered_method=True)
+        self.ComputeJointVelocitiesBatch = channel.unary_unary(
+                '/linkavoid.v1.LinkAvoidance/ComputeJointVelocitiesBatch',
+                request_serializer=linkavoid_dot_v1_dot_linkavoid__pb2.ComputeJointVelocitiesBatchRequest.SerializeToString,
+                response_deserializer=linkavoid_dot_v1_dot_linkavoid__pb2.ComputeJointVelocitiesBatchResponse.FromString,
+                _registered_method=True)
 
 
 class LinkAvoidanceServicer:
@@ -116,6 +121,16 @@ class LinkAvoidanceServicer:
         context.set_details('Method not implemented!')
         raise NotImplementedError('Method not implemented!')
 
+    def ComputeJointVelocitiesBatch(self, request, context):
+        """Many steps in one call (vectorised simulations, learning loops): each request exactly as
+        ComputeJointVelocities takes it, each answered exactly as it would answer it, in order; a
+        bad request gets its error in its own slot and the others are served. Large batches are
+        spread over the server's cores.
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
 
 def add_LinkAvoidanceServicer_to_server(servicer, server):
     rpc_method_handlers = {
@@ -148,6 +163,11 @@ def add_LinkAvoidanceServicer_to_server(servicer, server):
                     servicer.RolloutDmp,
                     request_deserializer=linkavoid_dot_v1_dot_linkavoid__pb2.RolloutDmpRequest.FromString,
                     response_serializer=linkavoid_dot_v1_dot_linkavoid__pb2.RolloutDmpResponse.SerializeToString,
+            ),
+            'ComputeJointVelocitiesBatch': grpc.unary_unary_rpc_method_handler(
+                    servicer.ComputeJointVelocitiesBatch,
+                    request_deserializer=linkavoid_dot_v1_dot_linkavoid__pb2.ComputeJointVelocitiesBatchRequest.FromString,
+                    response_serializer=linkavoid_dot_v1_dot_linkavoid__pb2.ComputeJointVelocitiesBatchResponse.SerializeToString,
             ),
     }
     generic_handler = grpc.method_handlers_generic_handler(
@@ -313,6 +333,33 @@ class LinkAvoidance:
             '/linkavoid.v1.LinkAvoidance/RolloutDmp',
             linkavoid_dot_v1_dot_linkavoid__pb2.RolloutDmpRequest.SerializeToString,
             linkavoid_dot_v1_dot_linkavoid__pb2.RolloutDmpResponse.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def ComputeJointVelocitiesBatch(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/linkavoid.v1.LinkAvoidance/ComputeJointVelocitiesBatch',
+            linkavoid_dot_v1_dot_linkavoid__pb2.ComputeJointVelocitiesBatchRequest.SerializeToString,
+            linkavoid_dot_v1_dot_linkavoid__pb2.ComputeJointVelocitiesBatchResponse.FromString,
             options,
             channel_credentials,
             insecure,
