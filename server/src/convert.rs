@@ -10,7 +10,7 @@
 use linkavoid::dmp::{Coupling, Demonstration, Dmp, DmpParams, Movement, Rollout};
 use linkavoid::{
     ActivePoint, AvoidanceMode, Error, JointKind, Obstacle, ObstacleShape, Params, Proximity,
-    RobotModel, Status, StepOutput, Task,
+    RobotModel, StepOutput, StepStatus, Task,
 };
 use linkavoid_proto::v1 as pb;
 use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
@@ -98,7 +98,7 @@ pub fn pose_from_proto(owner: &str, msg: Option<&pb::Pose>) -> Result<Isometry3<
             if !norm.is_finite() || norm <= 1e-9 {
                 return Err(Error::invalid(
                     orientation_field.path(),
-                    format!("must be a non-zero quaternion [x, y, z, w], got norm {norm}"),
+                    format!("must be a non-zero quaternion [x, y, z, w], got norm {norm:?}"),
                 ));
             }
             UnitQuaternion::from_quaternion(q)
@@ -171,7 +171,7 @@ pub fn obstacle_from_proto(index: usize, msg: &pb::Obstacle) -> Result<Obstacle>
             if *v <= 0.0 {
                 return Err(Error::invalid(
                     format!("{prefix}.box.half_extents[{i}]"),
-                    format!("must be positive, got {v}"),
+                    format!("must be positive, got {v:?}"),
                 ));
             }
         }
@@ -208,7 +208,7 @@ pub fn params_from_proto(msg: Option<&pb::Params>, defaults: &Params) -> Result<
     let Some(msg) = msg else {
         return Ok(params);
     };
-    let overrides: [(&str, Option<f64>, &mut f64); 12] = [
+    let overrides: [(&str, Option<f64>, &mut f64); 14] = [
         (
             "influence_distance",
             msg.influence_distance,
@@ -257,11 +257,20 @@ pub fn params_from_proto(msg: Option<&pb::Params>, defaults: &Params) -> Result<
             msg.position_limit_margin,
             &mut params.position_limit_margin,
         ),
+        ("damper_gain", msg.damper_gain, &mut params.damper_gain),
+        (
+            "stopping_distance",
+            msg.stopping_distance,
+            &mut params.stopping_distance,
+        ),
     ];
     for (name, value, slot) in overrides {
         if let Some(value) = value {
             *slot = finite(("params", name), value)?;
         }
+    }
+    if let Some(on) = msg.safety_layer {
+        params.safety_layer = on;
     }
     params.mode = match pb::AvoidanceMode::try_from(msg.mode) {
         Ok(pb::AvoidanceMode::Unspecified) => defaults.mode,
@@ -300,6 +309,9 @@ pub fn params_to_proto(params: &Params) -> pb::Params {
         } as i32,
         velocity_limit_fraction: Some(params.velocity_limit_fraction),
         position_limit_margin: Some(params.position_limit_margin),
+        safety_layer: Some(params.safety_layer),
+        damper_gain: Some(params.damper_gain),
+        stopping_distance: Some(params.stopping_distance),
     }
 }
 
@@ -314,12 +326,13 @@ pub fn joint_positions(robot: &str, model: &RobotModel, q: &[f64]) -> Result<()>
     all_finite("q", q)
 }
 
-fn status_to_proto(status: Status) -> pb::StepStatus {
+fn status_to_proto(status: StepStatus) -> pb::StepStatus {
     match status {
-        Status::Tracking => pb::StepStatus::Tracking,
-        Status::Avoiding => pb::StepStatus::Avoiding,
-        Status::TaskSuspended => pb::StepStatus::TaskSuspended,
-        Status::Stuck => pb::StepStatus::Stuck,
+        StepStatus::Tracking => pb::StepStatus::Tracking,
+        StepStatus::Avoiding => pb::StepStatus::Avoiding,
+        StepStatus::TaskSuspended => pb::StepStatus::TaskSuspended,
+        StepStatus::Stuck => pb::StepStatus::Stuck,
+        StepStatus::Infeasible => pb::StepStatus::Infeasible,
     }
 }
 
@@ -370,6 +383,9 @@ pub fn step_output_to_proto(
         position_limited: out.position_limited,
         task_damping: out.task_damping,
         avoidance_damping: out.avoidance_damping,
+        escape_weight: out.escape_weight,
+        safety_active: out.safety_active,
+        constraint_violation: out.constraint_violation,
     }
 }
 
@@ -535,7 +551,7 @@ pub fn movement_from_proto(field: &str, msg: &pb::Movement) -> Result<Movement> 
     if tau <= 0.0 {
         return Err(Error::invalid(
             format!("{field}.tau"),
-            format!("must be positive, got {tau}"),
+            format!("must be positive, got {tau:?}"),
         ));
     }
     Ok(Movement::new(Point3::from(start), Point3::from(goal), tau))
@@ -610,6 +626,24 @@ pub fn coupling_from_proto(msg: Option<&pb::Coupling>) -> Result<Coupling> {
 }
 
 /// The generated path.
+/// The encoded size of the `RolloutDmpResponse` of `samples` samples, bytes: five packed
+/// `repeated double` fields (`times` and `phase` one value per sample, the three others three),
+/// each a one-byte tag, the varint of its length and 8 bytes per value. Known before the
+/// rollout runs, so a rollout whose answer could not be sent is refused before it starts.
+pub fn rollout_encoded_len(samples: usize) -> usize {
+    let field = |values: usize| {
+        let bytes = values.saturating_mul(8);
+        if bytes == 0 {
+            0
+        } else {
+            1 + prost::encoding::encoded_len_varint(bytes as u64) + bytes
+        }
+    };
+    let scalar = field(samples);
+    let vector = field(samples.saturating_mul(3));
+    (2 * scalar).saturating_add(3 * vector)
+}
+
 pub fn rollout_to_proto(rollout: Rollout) -> pb::RolloutDmpResponse {
     pb::RolloutDmpResponse {
         positions: flatten(rollout.positions.iter().map(|p| &p.coords)),
@@ -623,6 +657,24 @@ pub fn rollout_to_proto(rollout: Rollout) -> pb::RolloutDmpResponse {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_rollout_size_is_known_before_the_rollout() {
+        for samples in [0, 1, 2, 15, 16, 1000, 47_000] {
+            let response = pb::RolloutDmpResponse {
+                times: vec![0.5; samples],
+                positions: vec![0.5; 3 * samples],
+                velocities: vec![0.5; 3 * samples],
+                accelerations: vec![0.5; 3 * samples],
+                phase: vec![0.5; samples],
+            };
+            assert_eq!(
+                rollout_encoded_len(samples),
+                prost::Message::encoded_len(&response),
+                "{samples}"
+            );
+        }
+    }
 
     #[test]
     fn vector_of_wrong_length_names_the_field() {

@@ -10,6 +10,7 @@
 //! `linkavoid-server` binary is a command line over it.
 
 mod batch;
+mod codec;
 pub mod convert;
 mod service;
 pub mod status;
@@ -88,6 +89,84 @@ pub struct TlsPem {
     /// With it, clients must present a certificate signed by this CA (mutual TLS).
     pub client_ca: Option<Vec<u8>>,
 }
+
+/// Which part of the TLS material is bad.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TlsPart {
+    /// [`TlsPem::cert`].
+    Cert,
+    /// [`TlsPem::key`].
+    Key,
+    /// [`TlsPem::client_ca`].
+    ClientCa,
+    /// The certificate and the key do not go together.
+    Pair,
+}
+
+/// Why TLS material is refused, and which part.
+#[derive(Debug, Clone, thiserror::Error)]
+#[error("{reason}")]
+pub struct TlsProblem {
+    /// The part at fault.
+    pub part: TlsPart,
+    /// What is wrong with it.
+    pub reason: String,
+}
+
+impl TlsPem {
+    /// Checks every part before anything listens: each PEM holds what it should, and the
+    /// certificate and key make an identity the TLS stack accepts.
+    ///
+    /// # Errors
+    /// [`TlsProblem`] naming the bad part.
+    pub fn check(&self) -> Result<(), TlsProblem> {
+        use rustls_pki_types::pem::PemObject;
+        use rustls_pki_types::{CertificateDer, PrivateKeyDer};
+        let problem = |part, reason: String| TlsProblem { part, reason };
+        let certificates = |part, pem: &[u8]| match CertificateDer::pem_slice_iter(pem)
+            .collect::<Result<Vec<_>, _>>()
+        {
+            Ok(chain) if !chain.is_empty() => Ok(()),
+            Ok(_) => Err(problem(part, "no PEM certificate in it".into())),
+            Err(e) => Err(problem(part, format!("not a PEM certificate chain: {e}"))),
+        };
+        certificates(TlsPart::Cert, &self.cert)?;
+        PrivateKeyDer::from_pem_slice(&self.key)
+            .map_err(|e| problem(TlsPart::Key, format!("not a PEM private key: {e}")))?;
+        if let Some(ca) = &self.client_ca {
+            certificates(TlsPart::ClientCa, ca)?;
+        }
+        tonic::transport::Server::builder()
+            .tls_config(self.server_config())
+            .map(drop)
+            .map_err(|e| problem(TlsPart::Pair, error_chain(&e)))
+    }
+
+    fn server_config(&self) -> ServerTlsConfig {
+        let mut config = ServerTlsConfig::new()
+            .identity(Identity::from_pem(&self.cert, &self.key))
+            .timeout(HANDSHAKE_TIMEOUT);
+        if let Some(ca) = &self.client_ca {
+            config = config.client_ca_root(Certificate::from_pem(ca));
+        }
+        config
+    }
+}
+
+/// An error and its sources, `: `-joined (tonic's own text is only "transport error").
+fn error_chain(error: &dyn std::error::Error) -> String {
+    let mut text = error.to_string();
+    let mut source = error.source();
+    while let Some(e) = source {
+        text.push_str(": ");
+        text.push_str(&e.to_string());
+        source = e.source();
+    }
+    text
+}
+
+/// Longest a TLS handshake may take before the connection is closed.
+pub const HANDSHAKE_TIMEOUT: Duration = Duration::from_secs(5);
 
 /// One robot the server serves.
 #[derive(Debug)]
@@ -184,9 +263,13 @@ pub async fn serve(
     }
     let limits = config.limits;
     let service = LinkAvoidanceService::new(config.robots.clone(), limits);
-    let avoidance = LinkAvoidanceServer::new(service)
-        .max_decoding_message_size(limits.max_message_bytes)
-        .max_encoding_message_size(limits.max_message_bytes);
+    let avoidance = codec::AvoidanceRoutes {
+        generated: LinkAvoidanceServer::new(service.clone())
+            .max_decoding_message_size(limits.max_message_bytes)
+            .max_encoding_message_size(limits.max_message_bytes),
+        service,
+        max_message_bytes: limits.max_message_bytes,
+    };
     let echo = config.echo.clone().map(|echo| {
         EchoServer::new(echo)
             .max_decoding_message_size(limits.max_message_bytes)
@@ -216,21 +299,17 @@ pub async fn serve(
         .max_concurrent_streams(limits.max_streams_per_connection)
         .tcp_nodelay(true);
     if let Some(tls) = &config.tls {
-        let mut tls_config =
-            ServerTlsConfig::new().identity(Identity::from_pem(&tls.cert, &tls.key));
-        if let Some(ca) = &tls.client_ca {
-            tls_config = tls_config.client_ca_root(Certificate::from_pem(ca));
-        }
+        tls.check().map_err(|e| ServeError::Tls(e.to_string()))?;
         builder = builder
-            .tls_config(tls_config)
-            .map_err(|e| ServeError::Tls(e.to_string()))?;
+            .tls_config(tls.server_config())
+            .map_err(|e| ServeError::Tls(error_chain(&e)))?;
     }
     let router = builder
         .layer(tower::util::MapRequestLayer::new(
             record_deadline as fn(http::Request<_>) -> _,
         ))
         .layer(tower::util::MapResponseLayer::new(
-            too_large_is_resource_exhausted as fn(_) -> _,
+            transport_statuses as fn(_) -> _,
         ))
         .add_service(health_service)
         .add_service(reflection_v1)
@@ -312,37 +391,143 @@ fn parse_grpc_timeout(value: &str) -> Option<Duration> {
     })
 }
 
-/// tonic answers a request over the decoding limit with `OUT_OF_RANGE` before any handler runs;
-/// this rewrites it to `RESOURCE_EXHAUSTED` (see [`status::map_transport_status`]).
-fn too_large_is_resource_exhausted<B>(mut response: http::Response<B>) -> http::Response<B> {
+/// tonic answers some requests itself, before any handler runs or around it (a message over
+/// the decoding limit, bytes that do not decode, a call with no message), with codes that are
+/// not this service's; this gives them the codes [`status::transport_code`] says.
+fn transport_statuses<B>(mut response: http::Response<B>) -> http::Response<B> {
     let headers = response.headers_mut();
-    let too_large = headers.get("grpc-status").is_some_and(|v| v == "11")
-        && headers.get("grpc-message").is_some_and(|m| {
-            let m = String::from_utf8_lossy(m.as_bytes()).replace("%20", " ");
-            status::is_message_too_large(tonic::Code::OutOfRange, &m)
-        });
-    if too_large {
-        headers.insert(
-            "grpc-status",
-            http::HeaderValue::from(tonic::Code::ResourceExhausted as i32),
-        );
+    let Some(code) = headers
+        .get("grpc-status")
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.parse::<i32>().ok())
+        .map(tonic::Code::from)
+    else {
+        return response;
+    };
+    let message = headers
+        .get("grpc-message")
+        .map(|m| String::from_utf8_lossy(m.as_bytes()).replace("%20", " "))
+        .unwrap_or_default();
+    let mapped = status::transport_code(code, &message);
+    if mapped != code {
+        headers.insert("grpc-status", http::HeaderValue::from(mapped as i32));
     }
     response
 }
 
-/// Loads the robots named on a command line: each `(name, path)` a URDF file.
+/// A robot as `--robot` gives it: `NAME=FILE.urdf` and options after commas,
+/// `tip=LINK`, `base=LINK` and `package=DIR` (repeatable), e.g.
+/// `panda=/data/panda.urdf,tip=panda_hand`. The options are the core's [`UrdfOptions`], so an
+/// arm shipped with a gripper (several leaves) is served without editing its file.
+#[derive(Debug, Clone)]
+pub struct RobotSpec {
+    /// The name requests use.
+    pub name: String,
+    /// The URDF file.
+    pub path: std::path::PathBuf,
+    /// The base, the tip and the package search paths.
+    pub options: UrdfOptions,
+}
+
+impl std::str::FromStr for RobotSpec {
+    type Err = String;
+
+    fn from_str(text: &str) -> Result<Self, String> {
+        const FORM: &str = "NAME=FILE.urdf[,tip=LINK][,base=LINK][,package=DIR]...";
+        let mut parts = text.split(',');
+        let head = parts.next().unwrap_or_default();
+        let (name, path) = match head.split_once('=') {
+            Some((name, path)) if !name.is_empty() && !path.is_empty() => (name, path),
+            _ => return Err(format!("expected {FORM}, got '{}'", shortened(text))),
+        };
+        let mut options = UrdfOptions::default();
+        for part in parts {
+            let (key, value) = part
+                .split_once('=')
+                .filter(|(_, value)| !value.is_empty())
+                .ok_or_else(|| {
+                    format!(
+                        "'{}': an option is KEY=VALUE with KEY one of tip, base, package",
+                        shortened(part)
+                    )
+                })?;
+            let once = |slot: &mut Option<String>| match slot {
+                Some(_) => Err(format!("'{key}=' given twice")),
+                None => {
+                    *slot = Some(value.to_string());
+                    Ok(())
+                }
+            };
+            match key {
+                "tip" => once(&mut options.tip_link)?,
+                "base" => once(&mut options.base_link)?,
+                "package" => options.package_paths.push(value.into()),
+                _ => {
+                    return Err(format!(
+                        "unknown option '{}=' (expected tip=, base= or package=)",
+                        shortened(key)
+                    ))
+                }
+            }
+        }
+        Ok(Self {
+            name: name.to_string(),
+            path: path.into(),
+            options,
+        })
+    }
+}
+
+/// Why a robot of the command line did not load.
+#[derive(Debug, thiserror::Error)]
+#[error("robot '{name}': {source}{hint}")]
+pub struct RobotLoadError {
+    /// The robot's name.
+    pub name: String,
+    /// Its file.
+    pub path: std::path::PathBuf,
+    /// What the core said.
+    pub source: linkavoid::Error,
+    hint: &'static str,
+}
+
+/// Loads the robots named on a command line.
 ///
 /// # Errors
-/// The core's error for the first file that does not load, with its path.
-pub fn load_robots(
-    specs: &[(String, std::path::PathBuf)],
-) -> linkavoid::Result<Vec<(String, RobotModel)>> {
+/// The first robot that does not load, with the core's reason; a tree with several leaves and
+/// no tip chosen says how to choose it (`tip=` of `--robot`).
+pub fn load_robots(specs: &[RobotSpec]) -> Result<Vec<(String, RobotModel)>, RobotLoadError> {
     specs
         .iter()
-        .map(|(name, path)| {
-            RobotModel::from_urdf_file(path, &UrdfOptions::default()).map(|m| (name.clone(), m))
+        .map(|spec| {
+            RobotModel::from_urdf_file(&spec.path, &spec.options)
+                .map(|model| (spec.name.clone(), model))
+                .map_err(|source| {
+                    let several_leaves = spec.options.tip_link.is_none()
+                        && matches!(&source, linkavoid::Error::UrdfInvalid { reason, .. }
+                            if reason.contains("choose the tip link"));
+                    RobotLoadError {
+                        name: spec.name.clone(),
+                        path: spec.path.clone(),
+                        source,
+                        hint: if several_leaves {
+                            " with tip= of --robot, e.g. --robot NAME=FILE.urdf,tip=LINK"
+                        } else {
+                            ""
+                        },
+                    }
+                })
         })
         .collect()
+}
+
+/// `text` cut to a length fit for a message line (the rest counted, not printed).
+pub(crate) fn shortened(text: &str) -> std::borrow::Cow<'_, str> {
+    const MAX_CHARS: usize = 64;
+    match text.char_indices().nth(MAX_CHARS) {
+        None => text.into(),
+        Some((end, _)) => format!("{}... ({} bytes)", &text[..end], text.len()).into(),
+    }
 }
 
 #[cfg(test)]
@@ -359,5 +544,40 @@ mod tests {
         assert_eq!(parse_grpc_timeout("5x"), None);
         assert_eq!(parse_grpc_timeout(""), None);
         assert_eq!(parse_grpc_timeout("m"), None);
+    }
+
+    #[test]
+    fn robot_specs_take_tip_base_and_package_paths() {
+        let spec: RobotSpec = "arm=/a/arm.urdf,tip=hand,base=root,package=/p,package=/q"
+            .parse()
+            .unwrap();
+        assert_eq!(spec.name, "arm");
+        assert_eq!(spec.path, std::path::PathBuf::from("/a/arm.urdf"));
+        assert_eq!(spec.options.tip_link.as_deref(), Some("hand"));
+        assert_eq!(spec.options.base_link.as_deref(), Some("root"));
+        assert_eq!(
+            spec.options.package_paths,
+            vec![std::path::PathBuf::from("/p"), "/q".into()]
+        );
+        let plain: RobotSpec = "arm=arm.urdf".parse().unwrap();
+        assert!(plain.options.tip_link.is_none() && plain.options.base_link.is_none());
+        assert!(plain.options.package_paths.is_empty());
+    }
+
+    #[test]
+    fn bad_robot_specs_say_what_is_wrong() {
+        for (text, expected) in [
+            ("arm", "expected NAME=FILE.urdf"),
+            ("=arm.urdf", "expected NAME=FILE.urdf"),
+            ("arm=a.urdf,tip", "KEY=VALUE"),
+            ("arm=a.urdf,tip=", "KEY=VALUE"),
+            ("arm=a.urdf,tip=a,tip=b", "'tip=' given twice"),
+            ("arm=a.urdf,colour=red", "unknown option 'colour='"),
+        ] {
+            let error = text.parse::<RobotSpec>().unwrap_err();
+            assert!(error.contains(expected), "{text}: {error}");
+        }
+        let long = format!("arm=a.urdf,{}=1", "k".repeat(10_000));
+        assert!(long.parse::<RobotSpec>().unwrap_err().len() < 200);
     }
 }

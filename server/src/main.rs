@@ -6,7 +6,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::Parser;
-use linkavoid_server::{Config, Limits, TlsPem, DEFAULT_ADDRESS, IIWA14_NAME};
+use linkavoid_server::{Config, Limits, RobotSpec, TlsPart, TlsPem, DEFAULT_ADDRESS, IIWA14_NAME};
 
 /// Serves linkavoid.v1.LinkAvoidance: the joint velocities of the null-space link avoidance
 /// step (eq. 26) for a joint state, obstacles and an end-effector task, one call at a time or
@@ -23,11 +23,18 @@ struct Cli {
     #[arg(long, default_value = DEFAULT_ADDRESS)]
     listen: SocketAddr,
 
-    /// A robot to serve, as NAME=path/to/robot.urdf (repeatable). The shipped KUKA LBR iiwa 14
-    /// is always served as "iiwa14" (its description is built in) unless a --robot gives that
-    /// name another file.
-    #[arg(long = "robot", value_name = "NAME=URDF", value_parser = parse_robot)]
-    robots: Vec<(String, PathBuf)>,
+    /// A robot to serve (repeatable), as NAME=path/to/robot.urdf with options after commas:
+    /// tip=LINK the end effector (needed when the tree has several leaves, e.g. an arm with a
+    /// gripper), base=LINK the link fixed to the world (default: the root), package=DIR a folder
+    /// searched for package://NAME/... meshes (repeatable; the URDF's folder and its parents are
+    /// searched after them). Example: --robot panda=panda.urdf,tip=panda_hand. The shipped KUKA
+    /// LBR iiwa 14 is always served as "iiwa14" (its description is built in) unless a --robot
+    /// gives that name another file.
+    #[arg(
+        long = "robot",
+        value_name = "NAME=URDF[,tip=LINK][,base=LINK][,package=DIR]"
+    )]
+    robots: Vec<RobotSpec>,
 
     /// Do not serve the built-in iiwa14 (then at least one --robot is needed).
     #[arg(long)]
@@ -81,15 +88,6 @@ struct Cli {
     enable_echo: bool,
 }
 
-fn parse_robot(text: &str) -> Result<(String, PathBuf), String> {
-    match text.split_once('=') {
-        Some((name, path)) if !name.is_empty() && !path.is_empty() => {
-            Ok((name.to_string(), PathBuf::from(path)))
-        }
-        _ => Err(format!("expected NAME=path/to/robot.urdf, got '{text}'")),
-    }
-}
-
 fn seconds(name: &str, value: f64) -> Result<Duration, String> {
     Duration::try_from_secs_f64(value).map_err(|_| format!("--{name}: not a duration: {value}"))
 }
@@ -121,7 +119,7 @@ fn config(cli: &Cli) -> Result<Config, String> {
     config.shutdown_grace = seconds("shutdown-grace", cli.shutdown_grace)?;
     config.echo = cli.enable_echo.then(linkavoid_server::EchoService::default);
     if let (Some(cert), Some(key)) = (&cli.tls_cert, &cli.tls_key) {
-        config.tls = Some(TlsPem {
+        let tls = TlsPem {
             cert: read(cert, "--tls-cert")?,
             key: read(key, "--tls-key")?,
             client_ca: cli
@@ -129,7 +127,23 @@ fn config(cli: &Cli) -> Result<Config, String> {
                 .as_ref()
                 .map(|ca| read(ca, "--tls-client-ca"))
                 .transpose()?,
-        });
+        };
+        // Checked here, so that a bad file stops the server before it says it listens.
+        tls.check().map_err(|e| {
+            let file = |option: &str, path: &PathBuf| format!("{option} {}", path.display());
+            let which = match (e.part, &cli.tls_client_ca) {
+                (TlsPart::Cert, _) => file("--tls-cert", cert),
+                (TlsPart::Key, _) => file("--tls-key", key),
+                (TlsPart::ClientCa, Some(ca)) => file("--tls-client-ca", ca),
+                _ => format!(
+                    "{} and {}",
+                    file("--tls-cert", cert),
+                    file("--tls-key", key)
+                ),
+            };
+            format!("{which}: {e}")
+        })?;
+        config.tls = Some(tls);
     }
     Ok(config)
 }
@@ -190,6 +204,13 @@ fn main() -> ExitCode {
             .await
             .map_err(|e| format!("cannot listen on {}: {e}", cli.listen))?;
         let address = listener.local_addr().map_err(|e| e.to_string())?;
+        if !address.ip().is_loopback() && config.tls.is_none() {
+            tracing::warn!(
+                %address,
+                "listening beyond loopback without TLS: anyone who can reach this address can \
+                 command the robots; give --tls-cert and --tls-key (and --tls-client-ca)"
+            );
+        }
         // One line on stdout with the bound address, so a parent process (a test, a script)
         // that asked for port 0 learns the port.
         println!("listening on {address}");

@@ -16,6 +16,7 @@ from linkavoid._core import PARALLEL_FROM
 from test_agreement import COUNT, make_cases
 
 from linkavoid import (
+    AvoidanceMode,
     Box,
     Capsule,
     Client,
@@ -23,6 +24,7 @@ from linkavoid import (
     ConvexHull,
     Cylinder,
     InvalidArgumentError,
+    Params,
     Sphere,
     StepBatch,
     StepResult,
@@ -48,6 +50,9 @@ def differences(one: StepResult, other: StepResult) -> list[str]:
         "velocity_scale",
         "task_damping",
         "avoidance_damping",
+        "escape_weight",
+        "safety_active",
+        "constraint_violation",
     ):
         if not _same_bits(getattr(one, name), getattr(other, name)):
             problems.append(f"{name}: {getattr(one, name)!r} vs {getattr(other, name)!r}")
@@ -257,3 +262,24 @@ def test_numpy_inputs_are_read_in_place_and_any_layout_is_accepted(controller: C
     as_list = controller.step(Q.tolist(), goal=goal)
     for q in (Q, strided[::2], Q.reshape(7, 1), tuple(Q)):
         assert _same_bits(controller.step(q, goal=goal).qdot, as_list.qdot)
+
+
+@pytest.mark.parametrize(
+    "params",
+    [
+        Params(safety_layer=False),
+        Params(safety_layer=True, damper_gain=0.2, stopping_distance=0.01),
+        Params(mode=AvoidanceMode.CLOSEST_POINT, critical_distance=0.05, damping=0.02),
+    ],
+)
+def test_every_parameter_reaches_the_core_as_through_the_service(
+    client: Client, controller: Controller, params: Params
+) -> None:
+    obstacles = [Sphere([0.35, 0.0, 0.55], 0.05), Sphere([0.2, 0.2, 0.7], 0.05)]
+    for goal in ([0.4, 0.2, 0.5], [0.3, -0.3, 0.6]):
+        remote = client.step(Q, obstacles, goal=goal, params=params)
+        local = controller.step(Q, obstacles, goal=goal, params=params)
+        assert not differences(remote, local)
+        if params.safety_layer is False:
+            assert not local.safety_active
+            assert controller.step(Q, obstacles, goal=goal).safety_active

@@ -9,20 +9,20 @@
 //!   "task": {"velocity": [0.1, 0, 0]},            // or {"goal": [0.4, 0, 0.6]}
 //!   "obstacles": [{"center": [0.5,0,0.5], "radius": 0.05, "velocity": [0,0,0]}],
 //!   "params": {"influence_distance": 0.2, "avoid_closest_point_only": false},
-//!   "robot": "urdf/iiwa14.urdf"}]
+//!   "robot": "urdf/iiwa14.urdf", "tip": null}]
 //! ```
 //! Parameters are named as the FMU's parameters; the ones left out keep the core defaults.
-//! `robot` defaults to the workspace's `urdf/iiwa14.urdf`. An input the core refuses gives
-//! `{"error": "..."}`.
+//! `robot` defaults to the workspace's `urdf/iiwa14.urdf`, `tip` (its end-effector link) to
+//! the only leaf of its tree. An input the core refuses gives `{"error": "..."}`.
 
 use std::collections::HashMap;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use linkavoid::{AvoidanceMode, Params, RobotModel, StepData, StepInput, Task};
+use linkavoid::{Params, RobotModel, StepData, StepInput, Task};
 use linkavoid_fmu::instance::{load_robot, sphere_obstacle};
-use linkavoid_fmu::variables::{status_code, table};
+use linkavoid_fmu::variables::{status_code, table, ParamField};
 use nalgebra::{Point3, Vector3};
 use serde_json::{json, Value};
 
@@ -44,41 +44,47 @@ fn params(v: Option<&Value>) -> Result<Params, String> {
         return Ok(p);
     };
     for (name, value) in map {
-        if name == "avoid_closest_point_only" {
-            let on = value
-                .as_bool()
-                .ok_or("avoid_closest_point_only: not a boolean")?;
-            p.mode = if on {
-                AvoidanceMode::ClosestPoint
-            } else {
-                AvoidanceMode::AllLinks
-            };
-            continue;
-        }
         let field = table()
             .variables
             .iter()
             .find(|t| t.name == name)
             .and_then(|t| t.param)
             .ok_or(format!("params: unknown parameter {name}"))?;
-        *field(&mut p) = value
-            .as_f64()
-            .ok_or(format!("params.{name}: not a number"))?;
+        match field {
+            ParamField::Float(field) => {
+                *field(&mut p) = value
+                    .as_f64()
+                    .ok_or(format!("params.{name}: not a number"))?;
+            }
+            ParamField::Bool { set, .. } => {
+                set(
+                    &mut p,
+                    value
+                        .as_bool()
+                        .ok_or(format!("params.{name}: not a boolean"))?,
+                );
+            }
+        }
     }
     Ok(p)
 }
 
-fn one(input: &Value, models: &mut HashMap<PathBuf, RobotModel>) -> Result<Value, String> {
+/// Robot models by (file, tip link).
+type Models = HashMap<(PathBuf, Option<String>), RobotModel>;
+
+fn one(input: &Value, models: &mut Models) -> Result<Value, String> {
     let robot = input
         .get("robot")
         .and_then(Value::as_str)
         .map(PathBuf::from)
         .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../urdf/iiwa14.urdf"));
-    if !models.contains_key(&robot) {
-        let m = load_robot(&robot)?;
-        models.insert(robot.clone(), m);
+    let tip = input.get("tip").and_then(Value::as_str).map(str::to_string);
+    let key = (robot, tip);
+    if !models.contains_key(&key) {
+        let m = load_robot(&key.0, key.1.as_deref())?;
+        models.insert(key.clone(), m);
     }
-    let model = &models[&robot];
+    let model = &models[&key];
     let q: Vec<f64> = input
         .get("q")
         .and_then(Value::as_array)

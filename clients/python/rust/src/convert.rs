@@ -9,7 +9,7 @@
 
 use linkavoid::{
     ActivePoint, AvoidanceMode, Error, Obstacle, ObstacleShape, Params, Proximity, RobotModel,
-    Status, StepOutput, Task,
+    StepOutput, StepStatus, Task,
 };
 use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
 use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
@@ -17,7 +17,7 @@ use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::intern;
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
-use pyo3::types::{PyList, PyString, PyTuple};
+use pyo3::types::{PyBool, PyFloat, PyList, PyString, PyTuple};
 
 /// gRPC status codes (google.rpc.Code) of the refusals the in-process step shares with the
 /// service; `linkavoid.errors.error_from_code` turns them into the same exception classes.
@@ -27,7 +27,7 @@ pub const NOT_FOUND: i32 = 5;
 /// Every floating-point field of [`Params`] a caller may override, by the name the Python
 /// `Params` dataclass (and the `.proto`) gives it. A new field of the core is one line here.
 type FloatField = fn(&mut Params) -> &mut f64;
-const FLOAT_PARAMS: [(&str, FloatField); 12] = [
+const FLOAT_PARAMS: [(&str, FloatField); 14] = [
     ("influence_distance", |p| &mut p.influence_distance),
     ("link_gain", |p| &mut p.link_gain),
     ("link_rate", |p| &mut p.link_rate),
@@ -46,7 +46,13 @@ const FLOAT_PARAMS: [(&str, FloatField); 12] = [
         &mut p.velocity_limit_fraction
     }),
     ("position_limit_margin", |p| &mut p.position_limit_margin),
+    ("damper_gain", |p| &mut p.damper_gain),
+    ("stopping_distance", |p| &mut p.stopping_distance),
 ];
+
+/// Every on/off field of [`Params`], likewise.
+type BoolField = fn(&mut Params) -> &mut bool;
+const BOOL_PARAMS: [(&str, BoolField); 1] = [("safety_layer", |p| &mut p.safety_layer)];
 
 /// The Python classes the conversions build or recognise, looked up once.
 pub struct PyTypes {
@@ -60,7 +66,7 @@ pub struct PyTypes {
     step_result: Py<PyAny>,
     proximity: Py<PyAny>,
     active_point: Py<PyAny>,
-    /// `StepStatus` members, by value (0 UNSPECIFIED .. 4 STUCK).
+    /// `StepStatus` members, by value (0 UNSPECIFIED .. 5 INFEASIBLE).
     statuses: Vec<Py<PyAny>>,
     error_from_code: Py<PyAny>,
     asarray: Py<PyAny>,
@@ -92,7 +98,7 @@ pub fn types(py: Python<'_>) -> PyResult<&PyTypes> {
             step_result: get("StepResult")?,
             proximity: get("Proximity")?,
             active_point: get("ActivePoint")?,
-            statuses: (0..5)
+            statuses: (0..6)
                 .map(|v| Ok(status.call1((v,))?.unbind()))
                 .collect::<PyResult<_>>()?,
             error_from_code: errors.getattr("error_from_code")?.unbind(),
@@ -321,6 +327,13 @@ pub fn params(
             Err(e) => return Ok(Err(e)),
         }
     }
+    for (name, slot) in BOOL_PARAMS {
+        let field = value.getattr(name)?;
+        if !field.is_none() {
+            // As the client sends it: `bool(value)`.
+            *slot(&mut params) = field.is_truthy()?;
+        }
+    }
     let mode = value.getattr(intern!(py, "mode"))?;
     if !mode.is_none() {
         params.mode = if mode.is(t.avoidance_modes[0].bind(py)) {
@@ -343,6 +356,9 @@ pub fn params_to_py<'py>(py: Python<'py>, params: &Params) -> PyResult<Bound<'py
     let object = t.params.bind(py).call0()?;
     let mut copy = *params;
     for (name, slot) in FLOAT_PARAMS {
+        object.setattr(name, *slot(&mut copy))?;
+    }
+    for (name, slot) in BOOL_PARAMS {
         object.setattr(name, *slot(&mut copy))?;
     }
     let mode = match params.mode {
@@ -576,12 +592,13 @@ fn active_point_to_py<'py>(
 }
 
 /// The `StepStatus` value of a core status (the numbering of the `.proto`).
-pub fn status_value(status: Status) -> u8 {
+pub fn status_value(status: StepStatus) -> u8 {
     match status {
-        Status::Tracking => 1,
-        Status::Avoiding => 2,
-        Status::TaskSuspended => 3,
-        Status::Stuck => 4,
+        StepStatus::Tracking => 1,
+        StepStatus::Avoiding => 2,
+        StepStatus::TaskSuspended => 3,
+        StepStatus::Stuck => 4,
+        StepStatus::Infeasible => 5,
     }
 }
 
@@ -601,16 +618,23 @@ pub fn step_result<'py>(
         active.append(active_point_to_py(py, t, link_names, a)?)?;
     }
     let status = t.statuses[usize::from(status_value(out.status))].bind(py);
-    t.step_result.bind(py).call1((
-        PyArray1::from_vec(py, out.qdot),
-        status,
+    let float = |v: f64| PyFloat::new(py, v).into_any();
+    let boolean = |v: bool| PyBool::new(py, v).to_owned().into_any();
+    // In the order of the dataclass's fields.
+    let fields = [
+        PyArray1::from_vec(py, out.qdot).into_any(),
+        status.clone(),
         min_distance,
-        active,
+        active.into_any(),
         vector_to_py(py, out.end_effector_velocity.as_slice()),
-        out.task_residual,
-        out.velocity_scale,
-        out.position_limited,
-        out.task_damping,
-        out.avoidance_damping,
-    ))
+        float(out.task_residual),
+        float(out.velocity_scale),
+        boolean(out.position_limited),
+        float(out.task_damping),
+        float(out.avoidance_damping),
+        float(out.escape_weight),
+        boolean(out.safety_active),
+        float(out.constraint_violation),
+    ];
+    t.step_result.bind(py).call1(PyTuple::new(py, fields)?)
 }

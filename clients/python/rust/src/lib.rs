@@ -121,6 +121,7 @@ impl Controller {
             base_link: base,
             tip_link: tip,
             package_paths: package_paths.unwrap_or_default(),
+            ..Default::default()
         };
         let model = py.detach(|| RobotModel::from_urdf_file(&path, &options));
         let model = refused(py, model)?;
@@ -457,7 +458,8 @@ impl StepBatch {
         PyArray1::from_vec(py, all).reshape([self.outputs.len(), self.dof])
     }
 
-    /// (B,) `StepStatus` values (1 TRACKING, 2 AVOIDING, 3 TASK_SUSPENDED, 4 STUCK).
+    /// (B,) `StepStatus` values (1 TRACKING, 2 AVOIDING, 3 TASK_SUSPENDED, 4 STUCK,
+    /// 5 INFEASIBLE).
     #[getter]
     fn status<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<u8>> {
         PyArray1::from_iter(
@@ -521,6 +523,24 @@ impl StepBatch {
     #[getter]
     fn avoidance_damping<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
         self.column(py, |o| o.avoidance_damping)
+    }
+
+    /// (B,) weight of the escape over the task (the blended priority swap), in [0, 1].
+    #[getter]
+    fn escape_weight<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        self.column(py, |o| o.escape_weight)
+    }
+
+    /// (B,) whether the safety layer changed the eq. 26 command.
+    #[getter]
+    fn safety_active<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<bool>> {
+        PyArray1::from_iter(py, self.outputs.iter().map(|o| o.safety_active))
+    }
+
+    /// (B,) the largest velocity-damper violation left, m/s (0 unless INFEASIBLE).
+    #[getter]
+    fn constraint_violation<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        self.column(py, |o| o.constraint_violation)
     }
 
     fn __repr__(&self) -> String {

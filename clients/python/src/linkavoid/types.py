@@ -6,6 +6,7 @@ m, rad, s; everything in the world frame (the robot's base frame); quaternions `
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -166,9 +167,11 @@ class StepStatus(enum.Enum):
     AVOIDING = 2
     """Avoidance active in the null space of the task."""
     TASK_SUSPENDED = 3
-    """A point is closer than the critical distance: its escape outranked the task."""
+    """A link is within twice the critical distance: its escape outranks the task (in part)."""
     STUCK = 4
-    """No safe motion was found; qdot is the best safe command (possibly zero)."""
+    """The limits took (nearly) all the motion; qdot is the best safe command (possibly 0)."""
+    INFEASIBLE = 5
+    """The dampers and joint bounds cannot all hold: qdot is the least-violating command."""
 
 
 @dataclass
@@ -191,6 +194,9 @@ class Params:
     mode: AvoidanceMode | None = None
     velocity_limit_fraction: float | None = None
     position_limit_margin: float | None = None
+    safety_layer: bool | None = None
+    damper_gain: float | None = None
+    stopping_distance: float | None = None
 
     def merged(self, defaults: Params) -> Params:
         """These overrides on top of `defaults` (for a fully set parameter set)."""
@@ -244,6 +250,12 @@ class StepResult:
     position_limited: bool
     task_damping: float
     avoidance_damping: float
+    escape_weight: float = 0.0
+    """The share of the priority swap (escape first) in the command, in [0, 1]."""
+    safety_active: bool = False
+    """True when the safety layer changed the eq. 26 command."""
+    constraint_violation: float = 0.0
+    """The largest velocity-damper violation left, m/s (0 unless INFEASIBLE)."""
 
 
 @dataclass(frozen=True)
@@ -267,9 +279,17 @@ class RobotInfo:
     joints: list[JointInfo]
     links: list[str]
     end_effector: str
+    """The tip: the description's link that is the end effector (`tip=` of `--robot`)."""
     end_effector_link: int
+    """Index in `links` of the body the tip is fixed to."""
     default_params: Params
     max_obstacles: int
+    end_effector_offset_position: Vector = dataclasses.field(default_factory=lambda: np.zeros(3))
+    """The tip's origin in the frame of `links[end_effector_link]`, m."""
+    end_effector_offset_orientation: Vector = dataclasses.field(
+        default_factory=lambda: np.array(_IDENTITY_QUATERNION)
+    )
+    """The tip's orientation in that frame, quaternion [x, y, z, w]."""
 
     @property
     def dof(self) -> int:
