@@ -17,7 +17,7 @@ use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::intern;
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
-use pyo3::types::{PyDict, PyList, PyString, PyTuple};
+use pyo3::types::{PyBool, PyFloat, PyList, PyString, PyTuple};
 
 /// gRPC status codes (google.rpc.Code) of the refusals the in-process step shares with the
 /// service; `linkavoid.errors.error_from_code` turns them into the same exception classes.
@@ -49,6 +49,10 @@ const FLOAT_PARAMS: [(&str, FloatField); 14] = [
     ("damper_gain", |p| &mut p.damper_gain),
     ("stopping_distance", |p| &mut p.stopping_distance),
 ];
+
+/// Every on/off field of [`Params`], likewise.
+type BoolField = fn(&mut Params) -> &mut bool;
+const BOOL_PARAMS: [(&str, BoolField); 1] = [("safety_layer", |p| &mut p.safety_layer)];
 
 /// The Python classes the conversions build or recognise, looked up once.
 pub struct PyTypes {
@@ -323,9 +327,12 @@ pub fn params(
             Err(e) => return Ok(Err(e)),
         }
     }
-    let safety_layer = value.getattr(intern!(py, "safety_layer"))?;
-    if !safety_layer.is_none() {
-        params.safety_layer = safety_layer.is_truthy()?;
+    for (name, slot) in BOOL_PARAMS {
+        let field = value.getattr(name)?;
+        if !field.is_none() {
+            // As the client sends it: `bool(value)`.
+            *slot(&mut params) = field.is_truthy()?;
+        }
     }
     let mode = value.getattr(intern!(py, "mode"))?;
     if !mode.is_none() {
@@ -351,12 +358,14 @@ pub fn params_to_py<'py>(py: Python<'py>, params: &Params) -> PyResult<Bound<'py
     for (name, slot) in FLOAT_PARAMS {
         object.setattr(name, *slot(&mut copy))?;
     }
+    for (name, slot) in BOOL_PARAMS {
+        object.setattr(name, *slot(&mut copy))?;
+    }
     let mode = match params.mode {
         AvoidanceMode::AllLinks => &t.avoidance_modes[0],
         AvoidanceMode::ClosestPoint => &t.avoidance_modes[1],
     };
     object.setattr(intern!(py, "mode"), mode.bind(py))?;
-    object.setattr(intern!(py, "safety_layer"), params.safety_layer)?;
     Ok(object)
 }
 
@@ -365,23 +374,38 @@ pub fn obstacles(value: Option<&Bound<'_, PyAny>>) -> PyResult<Result<Vec<Obstac
     let Some(value) = value.filter(|v| !v.is_none()) else {
         return Ok(Ok(Vec::new()));
     };
-    let py = value.py();
     if shape_kind(value)?.is_some() {
         return Ok(obstacle(0, value)?.map(|o| vec![o]));
     }
     let mut out = Vec::new();
-    let items = if let Ok(list) = value.cast::<PyList>() {
-        list.as_sequence().to_tuple()?
-    } else if let Ok(tuple) = value.cast::<PyTuple>() {
-        tuple.clone()
-    } else {
-        PyTuple::new(py, value.try_iter()?.collect::<PyResult<Vec<_>>>()?)?
+    // A list or tuple is read in place (no temporary sequence: at a batch's rate the garbage
+    // collector would notice); any other iterable is collected first.
+    let mut push = |index: usize, item: &Bound<'_, PyAny>| -> PyResult<Option<Error>> {
+        match obstacle(index, item)? {
+            Ok(o) => {
+                out.push(o);
+                Ok(None)
+            }
+            Err(e) => Ok(Some(e)),
+        }
     };
-    out.reserve(items.len());
-    for (index, item) in items.iter().enumerate() {
-        match obstacle(index, &item)? {
-            Ok(o) => out.push(o),
-            Err(e) => return Ok(Err(e)),
+    if let Ok(list) = value.cast::<PyList>() {
+        for (index, item) in list.iter().enumerate() {
+            if let Some(e) = push(index, &item)? {
+                return Ok(Err(e));
+            }
+        }
+    } else if let Ok(tuple) = value.cast::<PyTuple>() {
+        for (index, item) in tuple.iter().enumerate() {
+            if let Some(e) = push(index, &item)? {
+                return Ok(Err(e));
+            }
+        }
+    } else {
+        for (index, item) in value.try_iter()?.enumerate() {
+            if let Some(e) = push(index, &item?)? {
+                return Ok(Err(e));
+            }
         }
     }
     Ok(Ok(out))
@@ -594,27 +618,23 @@ pub fn step_result<'py>(
         active.append(active_point_to_py(py, t, link_names, a)?)?;
     }
     let status = t.statuses[usize::from(status_value(out.status))].bind(py);
-    // The safety layer's diagnostics by keyword (a positional tuple stops at twelve).
-    let safety = PyDict::new(py);
-    safety.set_item(intern!(py, "escape_weight"), out.escape_weight)?;
-    safety.set_item(intern!(py, "safety_active"), out.safety_active)?;
-    safety.set_item(
-        intern!(py, "constraint_violation"),
-        out.constraint_violation,
-    )?;
-    t.step_result.bind(py).call(
-        (
-            PyArray1::from_vec(py, out.qdot),
-            status,
-            min_distance,
-            active,
-            vector_to_py(py, out.end_effector_velocity.as_slice()),
-            out.task_residual,
-            out.velocity_scale,
-            out.position_limited,
-            out.task_damping,
-            out.avoidance_damping,
-        ),
-        Some(&safety),
-    )
+    let float = |v: f64| PyFloat::new(py, v).into_any();
+    let boolean = |v: bool| PyBool::new(py, v).to_owned().into_any();
+    // In the order of the dataclass's fields.
+    let fields = [
+        PyArray1::from_vec(py, out.qdot).into_any(),
+        status.clone(),
+        min_distance,
+        active.into_any(),
+        vector_to_py(py, out.end_effector_velocity.as_slice()),
+        float(out.task_residual),
+        float(out.velocity_scale),
+        boolean(out.position_limited),
+        float(out.task_damping),
+        float(out.avoidance_damping),
+        float(out.escape_weight),
+        boolean(out.safety_active),
+        float(out.constraint_violation),
+    ];
+    t.step_result.bind(py).call1(PyTuple::new(py, fields)?)
 }
