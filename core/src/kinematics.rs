@@ -98,9 +98,11 @@ impl RobotModel {
         if out.ncols() != self.dof() {
             *out = Matrix3xX::zeros(self.dof());
         }
-        out.fill(0.0);
-        for j in 0..link.min(self.dof()) {
-            out.set_column(j, &self.linear_jacobian_column(data, j, point));
+        // Column-major storage: column j is `columns[3 j .. 3 j + 3]`.
+        let columns = out.as_mut_slice();
+        columns.fill(0.0);
+        for (j, column) in columns.chunks_exact_mut(3).enumerate().take(link) {
+            column.copy_from_slice(self.linear_jacobian_column(data, j, point).as_slice());
         }
         Ok(())
     }
@@ -162,11 +164,13 @@ impl RobotModel {
         if out.ncols() != self.dof() {
             *out = Matrix6xX::zeros(self.dof());
         }
-        out.fill(0.0);
-        for j in 0..link.min(self.dof()) {
+        // Column-major storage: column j is `columns[6 j .. 6 j + 6]`, linear rows first.
+        let columns = out.as_mut_slice();
+        columns.fill(0.0);
+        for (j, column) in columns.chunks_exact_mut(6).enumerate().take(link) {
             let (linear, angular) = self.jacobian_column(data, j, point);
-            out.fixed_view_mut::<3, 1>(0, j).copy_from(&linear);
-            out.fixed_view_mut::<3, 1>(3, j).copy_from(&angular);
+            column[..3].copy_from_slice(linear.as_slice());
+            column[3..].copy_from_slice(angular.as_slice());
         }
         Ok(())
     }
