@@ -12,9 +12,14 @@ use crate::error::{Error, Result};
 /// envelope: robot descriptions ship them at well under 1 MB.
 pub const MAX_MESH_BYTES: u64 = 64 << 20;
 
-/// The most triangles of one STL collision mesh (200,000; an OBJ may have three vertices per
-/// triangle, 600,000). Its hull then builds in well under a second.
-pub const MAX_MESH_TRIANGLES: usize = 200_000;
+/// The most triangles of one STL collision mesh (50,000; an OBJ may have three vertex records
+/// per triangle, 150,000). Robot descriptions ship collision meshes of a few thousand.
+pub const MAX_MESH_TRIANGLES: usize = 50_000;
+
+/// The most distinct vertices of one mesh that are hulled (30,000). parry's hull grows faster
+/// than linearly with the points on it: measured here, 40,000 points on a sphere take 0.56 s,
+/// 600,000 take 80 s.
+pub const MAX_HULL_POINTS: usize = 30_000;
 
 /// The vertices of a mesh file and the pieces they make.
 struct MeshData {

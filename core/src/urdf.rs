@@ -8,7 +8,7 @@ use parry3d_f64::shape::SharedShape;
 
 use crate::error::{Error, Result};
 use crate::mesh;
-pub use crate::mesh::{MAX_MESH_BYTES, MAX_MESH_TRIANGLES};
+pub use crate::mesh::{MAX_HULL_POINTS, MAX_MESH_BYTES, MAX_MESH_TRIANGLES};
 use crate::model::{CollisionShape, EndEffector, Joint, JointKind, JointLimits, Link, RobotModel};
 
 /// The largest robot description read, in bytes (16 MiB; real ones are tens of kB).
@@ -21,8 +21,10 @@ pub const MAX_XML_DEPTH: usize = 64;
 /// The most links (and the most joints) of a description (1,000).
 pub const MAX_LINKS: usize = 1000;
 
-/// The most triangles of all of a model's meshes together (1,000,000).
-pub const MAX_MODEL_MESH_TRIANGLES: usize = 1_000_000;
+/// The most distinct mesh vertices of a whole model that are hulled (60,000: twice
+/// [`MAX_HULL_POINTS`], which bounds the time spent on hulls to about a second and a half here;
+/// PyBullet's iiwa and panda have under 20,000).
+pub const MAX_MODEL_HULL_POINTS: usize = 60_000;
 
 /// The most convex pieces a mesh becomes (16); a mesh of more is one hull (the proximity query
 /// visits every shape of a link).
@@ -30,14 +32,7 @@ pub const MAX_MESH_PIECES: usize = 16;
 
 /// The convex hull of `points` (duplicates allowed), or `None` when they span no volume.
 fn hull(mut points: Vec<Point3<f64>>) -> Option<SharedShape> {
-    // Triangle soups (STL) repeat every vertex several times; the hull needs each once.
-    points.sort_unstable_by(|a, b| {
-        a.coords
-            .as_slice()
-            .partial_cmp(b.coords.as_slice())
-            .unwrap_or(std::cmp::Ordering::Equal)
-    });
-    points.dedup();
+    sort_and_dedup(&mut points);
     if !mesh::spans_volume(&points) {
         return None;
     }
@@ -45,6 +40,18 @@ fn hull(mut points: Vec<Point3<f64>>) -> Option<SharedShape> {
     std::panic::catch_unwind(|| SharedShape::convex_hull(&points))
         .ok()
         .flatten()
+}
+
+/// Sorts `points` and drops repeats: triangle soups (STL) repeat every vertex several times; a
+/// hull needs each once.
+fn sort_and_dedup(points: &mut Vec<Point3<f64>>) {
+    points.sort_unstable_by(|a, b| {
+        a.coords
+            .as_slice()
+            .partial_cmp(b.coords.as_slice())
+            .unwrap_or(std::cmp::Ordering::Equal)
+    });
+    points.dedup();
 }
 
 /// How many names an error lists before it counts the rest.
@@ -450,7 +457,7 @@ fn from_urdf_str_at(
             package_paths: options.package_paths.clone(),
             mesh_root: options.mesh_root.clone(),
         },
-        mesh_triangles: std::cell::Cell::new(0),
+        hull_points: std::cell::Cell::new(0),
         on_chain,
     };
     let mut links = vec![new_body(&base)];
@@ -746,8 +753,8 @@ struct Builder<'a> {
     meshes: MeshResolver,
     /// Names of the joints on the base–tip path.
     on_chain: HashSet<&'a str>,
-    /// Triangles read so far (vertex records / 3), against [`MAX_MODEL_MESH_TRIANGLES`].
-    mesh_triangles: std::cell::Cell<usize>,
+    /// Distinct mesh vertices hulled so far, against [`MAX_MODEL_HULL_POINTS`].
+    hull_points: std::cell::Cell<usize>,
 }
 
 impl Builder<'_> {
@@ -884,21 +891,28 @@ impl Builder<'_> {
             )));
         }
         let pieces = mesh::read_pieces(&path).map_err(context)?;
-        let vertices: usize = pieces.iter().map(Vec::len).sum();
-        let triangles = self.mesh_triangles.get() + vertices / 3;
-        if triangles > MAX_MODEL_MESH_TRIANGLES {
-            return Err(fail(format!(
-                "the model's meshes have more than {MAX_MODEL_MESH_TRIANGLES} triangles \
-                 together; at most {MAX_MODEL_MESH_TRIANGLES} are read"
-            )));
-        }
-        self.mesh_triangles.set(triangles);
         let scaled = |points: &[Point3<f64>]| -> Vec<Point3<f64>> {
             points
                 .iter()
                 .map(|p| Point3::new(p.x * scale[0], p.y * scale[1], p.z * scale[2]))
                 .collect()
         };
+        let mut distinct: Vec<Point3<f64>> = pieces.iter().flatten().copied().collect();
+        sort_and_dedup(&mut distinct);
+        if distinct.len() > MAX_HULL_POINTS {
+            return Err(fail(format!(
+                "{} distinct vertices; at most {MAX_HULL_POINTS} are hulled",
+                distinct.len()
+            )));
+        }
+        let hulled = self.hull_points.get() + distinct.len();
+        if hulled > MAX_MODEL_HULL_POINTS {
+            return Err(fail(format!(
+                "the model's meshes have more than {MAX_MODEL_HULL_POINTS} distinct vertices \
+                 together; at most {MAX_MODEL_HULL_POINTS} are hulled"
+            )));
+        }
+        self.hull_points.set(hulled);
         let no_volume = || fail("its vertices span no volume (no convex hull)".to_string());
         let whole = || -> Result<Vec<SharedShape>> {
             let all: Vec<Point3<f64>> = pieces.iter().flatten().copied().collect();

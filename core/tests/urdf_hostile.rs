@@ -1,7 +1,8 @@
 //! The URDF loader against hostile descriptions, each through the real loader: XML nested
 //! 100,000 deep used to overflow the stack and abort; `<limit velocity="-5">` or `"nan"` was
 //! read as no speed limit; a cycle of links not connected to the root was accepted; a FIFO named
-//! as a mesh blocked the load for ever; a mesh of a million triangles took 39 s and 745 MB;
+//! as a mesh blocked the load for ever; a mesh of a million triangles took 39 s and 745 MB (and
+//! 600,000 points on a hull take parry 80 s);
 //! 20,000 leaves took 35 s and printed a 200 KB error line; `../` and absolute mesh paths read
 //! anything (`/dev/zero` until memory ran out). Each is now refused with a short error line
 //! that names the cause and the documented limit. A seeded byte-mutation fuzz over the loader
@@ -14,7 +15,10 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use common::{fixture, fixture_options, workspace, Rng};
-use linkavoid::urdf::{MAX_LINKS, MAX_MESH_BYTES, MAX_MESH_TRIANGLES, MAX_XML_DEPTH};
+use linkavoid::urdf::{
+    MAX_HULL_POINTS, MAX_LINKS, MAX_MESH_BYTES, MAX_MESH_TRIANGLES, MAX_MODEL_HULL_POINTS,
+    MAX_XML_DEPTH,
+};
 use linkavoid::{Error, RobotModel, UrdfOptions};
 
 /// A one-joint robot whose child link has the given collision element and joint limit.
@@ -212,6 +216,25 @@ fn write_binary_stl(path: &Path, triangles: usize) {
     std::fs::write(path, bytes).unwrap();
 }
 
+/// A binary STL of `triangles` triangles whose vertices are all distinct, on a helix.
+fn write_distinct_stl(path: &Path, triangles: usize) {
+    let mut bytes = vec![0u8; 80];
+    bytes.extend_from_slice(&(triangles as u32).to_le_bytes());
+    for k in 0..3 * triangles {
+        if k % 3 == 0 {
+            bytes.extend_from_slice(&[0u8; 12]);
+        }
+        let angle = k as f64 * 0.01;
+        for c in [angle.cos(), angle.sin(), k as f64 * 1e-4] {
+            bytes.extend_from_slice(&(c as f32).to_le_bytes());
+        }
+        if k % 3 == 2 {
+            bytes.extend_from_slice(&[0, 0]);
+        }
+    }
+    std::fs::write(path, bytes).unwrap();
+}
+
 #[test]
 fn meshes_beyond_the_size_limits_are_refused_before_reading() {
     let dir = scratch("big");
@@ -223,7 +246,12 @@ fn meshes_beyond_the_size_limits_are_refused_before_reading() {
         .map(|i| format!("v {i} 0 {}\n", i % 7))
         .collect();
     std::fs::write(dir.join("many.obj"), many_obj).unwrap();
+    write_distinct_stl(&dir.join("distinct.stl"), MAX_HULL_POINTS / 3 + 1);
     for (file, expected) in [
+        (
+            "distinct.stl",
+            format!("at most {MAX_HULL_POINTS} are hulled"),
+        ),
         (
             "many.stl",
             format!("at most {MAX_MESH_TRIANGLES} triangles"),
@@ -247,10 +275,23 @@ fn meshes_beyond_the_size_limits_are_refused_before_reading() {
         assert_short(&err);
         println!("{file}: refused in {:?}", started.elapsed());
     }
-    // At the limit a mesh still loads.
+    // Under the limits a mesh still loads; three meshes of all but the limit of distinct points
+    // each exceed the model's limit together.
     write_binary_stl(&dir.join("ok.stl"), 1000);
     let text = robot("<geometry><mesh filename=\"ok.stl\"/></geometry>", LIMIT);
     load_in(&text, &dir, &UrdfOptions::default()).unwrap();
+    write_distinct_stl(&dir.join("large.stl"), MAX_HULL_POINTS / 3);
+    let large = "<geometry><mesh filename=\"large.stl\"/></geometry>";
+    let text = robot(
+        &format!("{large}</collision><collision>{large}</collision><collision>{large}"),
+        LIMIT,
+    );
+    let err = load_in(&text, &dir, &UrdfOptions::default()).unwrap_err();
+    assert!(
+        err.to_string()
+            .contains(&format!("at most {MAX_MODEL_HULL_POINTS} are hulled")),
+        "{err}"
+    );
 }
 
 #[test]
