@@ -75,7 +75,7 @@ pub(crate) fn ensure_positive(field: &str, value: f64) -> Result<()> {
     } else {
         Err(Error::invalid(
             field,
-            format!("must be positive, got {value}"),
+            format!("must be positive, got {}", short(value)),
         ))
     }
 }
@@ -88,7 +88,7 @@ pub(crate) fn ensure_non_negative(field: &str, value: f64) -> Result<()> {
     } else {
         Err(Error::invalid(
             field,
-            format!("must not be negative, got {value}"),
+            format!("must not be negative, got {}", short(value)),
         ))
     }
 }
@@ -104,14 +104,16 @@ pub(crate) fn ensure_all_finite(field: &str, values: &[f64]) -> Result<()> {
     }
 }
 
-/// `value` written short for a message: plain where that is short, otherwise in exponent
-/// notation (`1e308`, not 309 digits).
+/// `value` written short for a message: plain where that is short (up to 12 characters) or not
+/// longer than the exponent form, otherwise in exponent notation (`1e308`, not 309 digits).
+/// Either way it reads back as the same number.
 pub fn short(value: f64) -> String {
     let plain = value.to_string();
-    if plain.len() <= 12 {
+    let exponent = format!("{value:e}");
+    if plain.len() <= 12 || plain.len() <= exponent.len() {
         plain
     } else {
-        format!("{value:e}")
+        exponent
     }
 }
 

@@ -970,6 +970,20 @@ fn overflowing_gains_are_refused_naming_the_gain() {
             "{message}"
         );
     }
+    // Every number in a message is short, also where no bound applies.
+    let err = Dmp::fit(
+        &demo,
+        &DmpParams {
+            min_amplitude: -1e308,
+            ..d
+        },
+    )
+    .unwrap_err();
+    assert!(
+        err.to_string()
+            .ends_with("must not be negative, got -1e308"),
+        "{err}"
+    );
     // At the bounds a DMP still fits and rolls out finitely.
     let params = DmpParams {
         alpha_z: MAX_TRANSFORMATION_GAIN,

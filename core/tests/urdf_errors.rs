@@ -489,4 +489,6 @@ fn overflowing_obstacle_sizes_are_refused_naming_the_size() {
     assert_eq!(linkavoid::error::short(1e308), "1e308");
     assert_eq!(linkavoid::error::short(-0.25), "-0.25");
     assert_eq!(linkavoid::error::short(1e6), "1000000");
+    assert_eq!(linkavoid::error::short(0.1 + 0.2), "0.30000000000000004");
+    assert_eq!(linkavoid::error::short(-2.5e-300), "-2.5e-300");
 }
