@@ -9,7 +9,7 @@
 
 use linkavoid::{
     ActivePoint, AvoidanceMode, Error, Obstacle, ObstacleShape, Params, Proximity, RobotModel,
-    Status, StepOutput, Task,
+    StepOutput, StepStatus, Task,
 };
 use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
 use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
@@ -561,12 +561,13 @@ fn active_point_to_py<'py>(
 }
 
 /// The `StepStatus` value of a core status (the numbering of the `.proto`).
-pub fn status_value(status: Status) -> u8 {
+pub fn status_value(status: StepStatus) -> u8 {
     match status {
-        Status::Tracking => 1,
-        Status::Avoiding => 2,
-        Status::TaskSuspended => 3,
-        Status::Stuck => 4,
+        StepStatus::Tracking => 1,
+        StepStatus::Avoiding => 2,
+        StepStatus::TaskSuspended => 3,
+        StepStatus::Stuck => 4,
+        StepStatus::Infeasible => 5,
     }
 }
 

@@ -121,6 +121,7 @@ impl Controller {
             base_link: base,
             tip_link: tip,
             package_paths: package_paths.unwrap_or_default(),
+            ..linkavoid::UrdfOptions::default()
         };
         let model = py.detach(|| RobotModel::from_urdf_file(&path, &options));
         let model = refused(py, model)?;
