@@ -10,6 +10,7 @@
 //! `linkavoid-server` binary is a command line over it.
 
 mod codec;
+mod connection;
 pub mod convert;
 mod service;
 pub mod status;
@@ -23,6 +24,7 @@ use linkavoid::{Params, RobotModel, UrdfOptions};
 use linkavoid_proto::v1::echo_server::EchoServer;
 use linkavoid_proto::v1::link_avoidance_server::LinkAvoidanceServer;
 use tokio::net::TcpListener;
+use tokio_stream::StreamExt;
 use tonic::codegen::http;
 use tonic::transport::server::TcpIncoming;
 use tonic::transport::{Certificate, Identity, ServerTlsConfig};
@@ -54,8 +56,15 @@ pub struct Limits {
     pub max_message_bytes: usize,
     /// Most obstacles in one request. Default 256.
     pub max_obstacles: usize,
-    /// Most unary calls in flight plus open streams, over all connections. Default 256.
+    /// Most points of all convex obstacles of one request together (their hulls are built on
+    /// the workers that answer steps). Default 1024.
+    pub max_convex_points: usize,
+    /// Most calls computing at once (unary calls, stream messages being answered), over all
+    /// connections. Default 256.
     pub max_concurrent_requests: usize,
+    /// Most calls computing at once from one connection: its share, so that one client cannot
+    /// take every slot. Default 64.
+    pub max_in_flight_per_connection: usize,
     /// Most HTTP/2 streams (calls) open at once on one connection. Default 128.
     pub max_streams_per_connection: u32,
     /// Most samples a DMP fit takes or a rollout produces. Default 100 000.
@@ -63,6 +72,14 @@ pub struct Limits {
     /// Longest a DMP call may compute when the client sets no shorter deadline (a client's
     /// deadline is honoured by every call). Default 10 s.
     pub request_timeout: Duration,
+    /// A stream with no message for this long is ended (`DEADLINE_EXCEEDED`). Default 30 s.
+    pub stream_idle_timeout: Duration,
+    /// A connection from which nothing arrives for this long is closed (a live client answers
+    /// the server's keep-alive pings well within it). Default 60 s.
+    pub connection_idle_timeout: Duration,
+    /// How often the server pings each HTTP/2 connection; a peer that does not answer within
+    /// the same time is dropped. Default 20 s.
+    pub keepalive_interval: Duration,
 }
 
 impl Default for Limits {
@@ -70,10 +87,15 @@ impl Default for Limits {
         Self {
             max_message_bytes: 4 * 1024 * 1024,
             max_obstacles: 256,
+            max_convex_points: 1024,
             max_concurrent_requests: 256,
+            max_in_flight_per_connection: 64,
             max_streams_per_connection: 128,
             max_dmp_samples: 100_000,
             request_timeout: Duration::from_secs(10),
+            stream_idle_timeout: Duration::from_secs(30),
+            connection_idle_timeout: Duration::from_secs(60),
+            keepalive_interval: Duration::from_secs(20),
         }
     }
 }
@@ -163,6 +185,11 @@ fn error_chain(error: &dyn std::error::Error) -> String {
     }
     text
 }
+
+/// HTTP/2 receive window of one stream, bytes (a few step requests).
+const STREAM_WINDOW_BYTES: u32 = 1 << 20;
+/// HTTP/2 receive window of one connection, bytes.
+const CONNECTION_WINDOW_BYTES: u32 = 4 << 20;
 
 /// Longest a TLS handshake may take before the connection is closed.
 pub const HANDSHAKE_TIMEOUT: Duration = Duration::from_secs(5);
@@ -294,8 +321,15 @@ pub async fn serve(
         .build_v1alpha()
         .map_err(|e| ServeError::Reflection(e.to_string()))?;
 
+    // Receive windows bound what a client may have in flight towards the server; the send
+    // side is bounded by the same windows of the client, which the server never outruns (each
+    // answer is produced when the transport asks for it).
     let mut builder = tonic::transport::Server::builder()
         .max_concurrent_streams(limits.max_streams_per_connection)
+        .initial_stream_window_size(Some(STREAM_WINDOW_BYTES))
+        .initial_connection_window_size(Some(CONNECTION_WINDOW_BYTES))
+        .http2_keepalive_interval(Some(limits.keepalive_interval))
+        .http2_keepalive_timeout(Some(limits.keepalive_interval))
         .tcp_nodelay(true);
     if let Some(tls) = &config.tls {
         tls.check().map_err(|e| ServeError::Tls(e.to_string()))?;
@@ -338,7 +372,10 @@ pub async fn serve(
             .await;
         let _ = begun_tx.send(());
     };
-    let incoming = TcpIncoming::from(listener).with_nodelay(Some(true));
+    let idle = limits.connection_idle_timeout;
+    let incoming = TcpIncoming::from(listener)
+        .with_nodelay(Some(true))
+        .map(move |accepted| accepted.map(|tcp| connection::IdleTimeout::new(tcp, idle)));
     let server = router.serve_with_incoming_shutdown(incoming, signal);
     let grace = config.shutdown_grace;
     let grace_expired = async move {

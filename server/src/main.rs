@@ -61,10 +61,20 @@ struct Cli {
     #[arg(long, default_value_t = Limits::default().max_obstacles)]
     max_obstacles: usize,
 
-    /// Most unary calls in flight plus open streams, over all clients; past it calls get
-    /// RESOURCE_EXHAUSTED.
+    /// Most points of all convex obstacles of one request together; more get
+    /// RESOURCE_EXHAUSTED before any hull is built.
+    #[arg(long, default_value_t = Limits::default().max_convex_points)]
+    max_convex_points: usize,
+
+    /// Most calls computing at once (unary calls, stream messages being answered), over all
+    /// clients; past it calls get RESOURCE_EXHAUSTED. Idle streams hold none.
     #[arg(long, default_value_t = Limits::default().max_concurrent_requests)]
     max_concurrent_requests: usize,
+
+    /// Most calls computing at once from one connection (its fair share); past it its calls
+    /// get RESOURCE_EXHAUSTED while other clients are still served.
+    #[arg(long, default_value_t = Limits::default().max_in_flight_per_connection)]
+    max_in_flight_per_connection: usize,
 
     /// Most calls open at once on one HTTP/2 connection (further ones wait).
     #[arg(long, default_value_t = Limits::default().max_streams_per_connection)]
@@ -78,6 +88,20 @@ struct Cli {
     /// (DEADLINE_EXCEEDED past it). A client's deadline (grpc-timeout) is always honoured.
     #[arg(long, default_value_t = Limits::default().request_timeout.as_secs_f64())]
     request_timeout: f64,
+
+    /// Seconds a stream may go without a message before it is ended (DEADLINE_EXCEEDED).
+    #[arg(long, default_value_t = Limits::default().stream_idle_timeout.as_secs_f64())]
+    stream_idle_timeout: f64,
+
+    /// Seconds a connection may send nothing before it is closed (live clients answer the
+    /// server's keep-alive pings within it; silent sockets and stalled handshakes do not).
+    #[arg(long, default_value_t = Limits::default().connection_idle_timeout.as_secs_f64())]
+    connection_idle_timeout: f64,
+
+    /// Seconds between the server's HTTP/2 pings of each connection; a peer that does not
+    /// answer within as long is dropped.
+    #[arg(long, default_value_t = Limits::default().keepalive_interval.as_secs_f64())]
+    keepalive_interval: f64,
 
     /// Seconds open calls (streams) may go on after SIGINT/SIGTERM before they are cut.
     #[arg(long, default_value_t = 5.0)]
@@ -111,10 +135,15 @@ fn config(cli: &Cli) -> Result<Config, String> {
     config.limits = Limits {
         max_message_bytes: cli.max_message_bytes,
         max_obstacles: cli.max_obstacles,
+        max_convex_points: cli.max_convex_points,
         max_concurrent_requests: cli.max_concurrent_requests,
+        max_in_flight_per_connection: cli.max_in_flight_per_connection,
         max_streams_per_connection: cli.max_streams_per_connection,
         max_dmp_samples: cli.max_dmp_samples,
         request_timeout: seconds("request-timeout", cli.request_timeout)?,
+        stream_idle_timeout: seconds("stream-idle-timeout", cli.stream_idle_timeout)?,
+        connection_idle_timeout: seconds("connection-idle-timeout", cli.connection_idle_timeout)?,
+        keepalive_interval: seconds("keepalive-interval", cli.keepalive_interval)?,
     };
     config.shutdown_grace = seconds("shutdown-grace", cli.shutdown_grace)?;
     config.echo = cli.enable_echo.then(linkavoid_server::EchoService::default);

@@ -1,8 +1,9 @@
 //! The gRPC handlers: look the robot up, convert, call the core, convert back.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap};
+use std::net::SocketAddr;
 use std::pin::Pin;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use linkavoid::dmp::{Dmp, SphereObstacle};
@@ -33,10 +34,41 @@ struct Inner {
     robots: BTreeMap<String, Arc<RobotEntry>>,
     known: String,
     limits: Limits,
+    /// Calls computing now, over all connections.
     slots: Arc<Semaphore>,
+    /// Threads that may run heavy work (DMPs) at once: one fewer than the cores (at least
+    /// one), so that the steps always have a core.
+    heavy: Arc<Semaphore>,
+    /// Calls computing now, per connection (by its peer address), so that one client cannot
+    /// take every slot: a connection may hold [`Limits::max_in_flight_per_connection`].
+    per_connection: Mutex<HashMap<SocketAddr, usize>>,
     /// The longest rollout whose answer (steps + 1 samples) fits both the sample and the
     /// message limits, checked before any work.
     max_rollout_steps: usize,
+}
+
+/// One computation's claim on the server: a global slot and its connection's count, both
+/// given back when it is dropped.
+struct Slot {
+    _global: OwnedSemaphorePermit,
+    connection: Option<(Arc<Inner>, SocketAddr)>,
+}
+
+impl Drop for Slot {
+    fn drop(&mut self) {
+        if let Some((inner, address)) = &self.connection {
+            let mut counts = inner
+                .per_connection
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner);
+            if let Some(count) = counts.get_mut(address) {
+                *count -= 1;
+                if *count == 0 {
+                    counts.remove(address);
+                }
+            }
+        }
+    }
 }
 
 /// Scratch of the step, kept by a stream across its messages (never state: each step starts
@@ -56,6 +88,12 @@ impl LinkAvoidanceService {
                 known,
                 limits,
                 slots: Arc::new(Semaphore::new(limits.max_concurrent_requests)),
+                per_connection: Mutex::new(HashMap::new()),
+                heavy: Arc::new(Semaphore::new(
+                    std::thread::available_parallelism()
+                        .map_or(1, |n| n.get().saturating_sub(1))
+                        .max(1),
+                )),
                 max_rollout_steps: max_rollout_steps(&limits),
             }),
         }
@@ -73,9 +111,9 @@ impl LinkAvoidanceService {
     }
 
     /// How long a call may compute: the time left to the client's deadline less a tenth of it
-    /// (at least 2 ms: the timer's resolution and the trip back, so that our DEADLINE_EXCEEDED
-    /// reaches the client before its own deadline fires), or the server's request timeout,
-    /// whichever is shorter.
+    /// (at least 5 ms: the timer's resolution, a busy machine's scheduling and the trip back,
+    /// so that our DEADLINE_EXCEEDED reaches the client before its own deadline fires), or the
+    /// server's request timeout, whichever is shorter.
     fn budget(&self, extensions: &tonic::Extensions) -> Duration {
         let server = self.inner.limits.request_timeout;
         match extensions.get::<crate::Deadline>() {
@@ -83,21 +121,64 @@ impl LinkAvoidanceService {
                 let left = deadline
                     .0
                     .saturating_duration_since(std::time::Instant::now());
-                left.saturating_sub((left / 10).max(Duration::from_millis(2)))
+                left.saturating_sub((left / 10).max(Duration::from_millis(5)))
                     .min(server)
             }
             None => server,
         }
     }
 
-    fn slot(&self) -> Result<OwnedSemaphorePermit, ServiceError> {
-        self.inner
-            .slots
-            .clone()
-            .try_acquire_owned()
-            .map_err(|_| ServiceError::Busy {
-                limit: self.inner.limits.max_concurrent_requests,
+    /// A slot for one computation of a call from `connection`: refused with
+    /// `RESOURCE_EXHAUSTED` when the connection has its share in flight, or the server all.
+    fn slot(&self, connection: Option<SocketAddr>) -> Result<Slot, ServiceError> {
+        let limits = &self.inner.limits;
+        let global =
+            self.inner
+                .slots
+                .clone()
+                .try_acquire_owned()
+                .map_err(|_| ServiceError::Busy {
+                    limit: limits.max_concurrent_requests,
+                })?;
+        if let Some(address) = connection {
+            let mut counts = self
+                .inner
+                .per_connection
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner);
+            let count = counts.entry(address).or_insert(0);
+            if *count >= limits.max_in_flight_per_connection {
+                return Err(ServiceError::ConnectionBusy {
+                    limit: limits.max_in_flight_per_connection,
+                });
+            }
+            *count += 1;
+        }
+        Ok(Slot {
+            _global: global,
+            connection: connection.map(|address| (self.inner.clone(), address)),
+        })
+    }
+
+    /// The convex obstacles' points, counted before any hull is built (a hull costs about
+    /// n log n, on the worker that answers steps).
+    fn check_convex_points(&self, obstacles: &[pb::Obstacle]) -> Result<(), ServiceError> {
+        let limit = self.inner.limits.max_convex_points;
+        let points: usize = obstacles
+            .iter()
+            .map(|o| match &o.shape {
+                Some(pb::obstacle::Shape::Convex(c)) => c.points.len() / 3,
+                _ => 0,
             })
+            .sum();
+        if points > limit {
+            return Err(ServiceError::TooLarge {
+                field: "obstacles[].convex.points".into(),
+                got: points,
+                limit,
+            });
+        }
+        Ok(())
     }
 
     /// `StreamJointVelocities` over messages decoded by [`crate::codec`].
@@ -105,24 +186,32 @@ impl LinkAvoidanceService {
         &self,
         request: Request<Streaming<Inbound>>,
     ) -> Result<Response<ResponseStream>, Status> {
-        let slot = self.slot()?;
-        Ok(Response::new(self.respond(slot, request.into_inner())))
+        let connection = request.remote_addr();
+        Ok(Response::new(
+            self.respond(connection, request.into_inner()),
+        ))
     }
 
     /// One response per inbound message, in order: the step's answer, or the error of a message
     /// that is refused or does not decode (the stream goes on); a transport error ends it.
     fn respond(
         &self,
-        slot: OwnedSemaphorePermit,
+        connection: Option<SocketAddr>,
         inbound: impl Stream<Item = Result<Inbound, Status>> + Send + 'static,
     ) -> ResponseStream {
         let service = self.clone();
         let mut scratch: Option<Scratch> = None;
+        let idle = self.inner.limits.stream_idle_timeout;
         // Mapping the inbound stream keeps order and backpressure with no task or channel: each
-        // response is computed when the transport asks for the next one. The stream holds its
-        // slot for its lifetime.
-        let outbound = inbound.map(move |message| {
-            let _slot = &slot;
+        // response is computed when the transport asks for the next one. A message takes a slot
+        // while it is computed only, so idle streams hold none; a stream silent for the idle
+        // timeout is ended.
+        let outbound = inbound.timeout(idle).map(move |message| {
+            let message = message.map_err(|_| {
+                Status::deadline_exceeded(format!(
+                    "stream idle: no message for {idle:?} (the server's stream idle timeout)"
+                ))
+            })?;
             let (sequence, result) = match message.map_err(map_transport_status)? {
                 Inbound::Undecodable { sequence, reason } => (
                     sequence,
@@ -137,7 +226,9 @@ impl LinkAvoidanceService {
                             "request",
                             "is required",
                         ))),
-                        Some(request) => service.compute(request, &mut scratch),
+                        Some(request) => service
+                            .slot(connection)
+                            .and_then(|_slot| service.compute(request, &mut scratch)),
                     },
                 ),
             };
@@ -173,6 +264,7 @@ impl LinkAvoidanceService {
                 limit,
             });
         }
+        self.check_convex_points(&request.obstacles)?;
         convert::joint_positions(&robot.name, &robot.model, &request.q)?;
         let task = convert::task_from_proto(request.task.as_ref())?;
         let obstacles = request
@@ -224,22 +316,38 @@ fn max_rollout_steps(limits: &Limits) -> usize {
     fitting
 }
 
-/// Runs a computation that may take milliseconds (a DMP) off the async workers, answering
-/// `DEADLINE_EXCEEDED` when it outlasts `budget` (the computation itself runs to its end, its
-/// size being bounded by the limits).
+/// Runs a computation that may take milliseconds (a DMP) off the async workers, on at most
+/// `heavy` threads at once (so that the async workers, which answer the steps, keep a core),
+/// answering `DEADLINE_EXCEEDED` when it outlasts `budget`. Work still queued at its deadline
+/// never starts; work that started runs to its end (the core cannot be interrupted), its size
+/// bounded by the limits before it was queued.
 async fn run_blocking<T: Send + 'static>(
+    heavy: &Arc<Semaphore>,
     budget: Duration,
     work: impl FnOnce() -> Result<T, ServiceError> + Send + 'static,
     rpc: &'static str,
 ) -> Result<Response<T>, Status> {
-    match tokio::time::timeout(budget, tokio::task::spawn_blocking(work)).await {
+    let heavy = heavy.clone();
+    let queued_and_run = async move {
+        let permit = heavy
+            .acquire_owned()
+            .await
+            .map_err(|_| Status::unavailable(format!("{rpc}: the server is stopping")))?;
+        tokio::task::spawn_blocking(move || {
+            let _permit = permit;
+            work()
+        })
+        .await
+        .map_err(|join| {
+            tracing::error!(rpc, %join, "computation failed");
+            Status::internal(format!("{rpc}: the computation failed"))
+        })
+    };
+    match tokio::time::timeout(budget, queued_and_run).await {
         Err(_) => Err(Status::deadline_exceeded(format!(
             "{rpc}: deadline of {budget:?} exceeded"
         ))),
-        Ok(Err(join)) => {
-            tracing::error!(rpc, %join, "computation failed");
-            Err(Status::internal(format!("{rpc}: the computation failed")))
-        }
+        Ok(Err(status)) => Err(status),
         Ok(Ok(result)) => result.map(Response::new).map_err(|e| {
             log_refusal(rpc, &e);
             e.into()
@@ -257,7 +365,7 @@ impl LinkAvoidance for LinkAvoidanceService {
         &self,
         request: Request<pb::ComputeJointVelocitiesRequest>,
     ) -> Result<Response<pb::ComputeJointVelocitiesResponse>, Status> {
-        let _slot = self.slot()?;
+        let _slot = self.slot(request.remote_addr())?;
         let mut scratch = None;
         self.compute(request.get_ref(), &mut scratch)
             .map(Response::new)
@@ -275,11 +383,11 @@ impl LinkAvoidance for LinkAvoidanceService {
         &self,
         request: Request<Streaming<pb::StreamJointVelocitiesRequest>>,
     ) -> Result<Response<Self::StreamJointVelocitiesStream>, Status> {
-        let slot = self.slot()?;
+        let connection = request.remote_addr();
         let inbound = request
             .into_inner()
             .map(|message| message.map(Inbound::Message));
-        Ok(Response::new(self.respond(slot, inbound)))
+        Ok(Response::new(self.respond(connection, inbound)))
     }
 
     async fn list_robots(
@@ -307,24 +415,37 @@ impl LinkAvoidance for LinkAvoidanceService {
         &self,
         request: Request<pb::FitDmpRequest>,
     ) -> Result<Response<pb::FitDmpResponse>, Status> {
-        let _slot = self.slot()?;
+        let slot = self.slot(request.remote_addr())?;
         let budget = self.budget(request.extensions());
         let service = self.clone();
         let request = request.into_inner();
-        run_blocking(budget, move || service.fit_dmp_now(&request), "FitDmp").await
+        run_blocking(
+            &self.inner.heavy,
+            budget,
+            move || {
+                let _slot = slot;
+                service.fit_dmp_now(&request)
+            },
+            "FitDmp",
+        )
+        .await
     }
 
     async fn rollout_dmp(
         &self,
         request: Request<pb::RolloutDmpRequest>,
     ) -> Result<Response<pb::RolloutDmpResponse>, Status> {
-        let _slot = self.slot()?;
+        let slot = self.slot(request.remote_addr())?;
         let budget = self.budget(request.extensions());
         let service = self.clone();
         let request = request.into_inner();
         run_blocking(
+            &self.inner.heavy,
             budget,
-            move || service.rollout_dmp_now(&request),
+            move || {
+                let _slot = slot;
+                service.rollout_dmp_now(&request)
+            },
             "RolloutDmp",
         )
         .await
@@ -366,6 +487,7 @@ impl LinkAvoidanceService {
                 limit: limits.max_obstacles,
             });
         }
+        self.check_convex_points(&request.obstacles)?;
         let dmp = convert::dmp_from_proto(request.dmp.as_ref())?;
         let movement = match &request.movement {
             Some(m) => convert::movement_from_proto("movement", m)?,

@@ -35,6 +35,9 @@ pub enum ServiceError {
     /// Every request slot is taken.
     #[error("server busy: {limit} requests already in flight")]
     Busy { limit: usize },
+    /// The caller's connection has its share of the slots.
+    #[error("connection busy: {limit} requests of this connection already in flight")]
+    ConnectionBusy { limit: usize },
 }
 
 impl ServiceError {
@@ -53,7 +56,8 @@ impl ServiceError {
             ServiceError::UnknownRobot { .. } => Code::NotFound,
             ServiceError::TooManyObstacles { .. }
             | ServiceError::TooLarge { .. }
-            | ServiceError::Busy { .. } => Code::ResourceExhausted,
+            | ServiceError::Busy { .. }
+            | ServiceError::ConnectionBusy { .. } => Code::ResourceExhausted,
         }
     }
 }

@@ -144,3 +144,32 @@ async fn huge_numbers_are_printed_short() {
     let status = client.rollout_dmp(bad_dt).await.unwrap_err();
     assert_eq!(status.message(), "dt: must be positive, got -1e300");
 }
+
+#[tokio::test]
+async fn a_huge_convex_obstacle_is_refused_before_its_hull_is_built() {
+    let server = TestServer::iiwa14().await;
+    let mut client = server.client().await;
+    let mut request = common::request();
+    // 170 000 points on a sphere: a hull of seconds.
+    let points: Vec<f64> = (0..170_000)
+        .flat_map(|i| {
+            let (a, b) = (f64::from(i) * 0.618_034, f64::from(i) * 0.001);
+            [
+                0.5 + 0.1 * a.cos() * b.sin(),
+                0.1 * a.sin() * b.sin(),
+                0.5 + 0.1 * b.cos(),
+            ]
+        })
+        .collect();
+    request.obstacles = vec![pb::Obstacle {
+        shape: Some(pb::obstacle::Shape::Convex(pb::ConvexPoints { points })),
+        pose: None,
+        velocity: vec![],
+    }];
+    let status = client.compute_joint_velocities(request).await.unwrap_err();
+    assert_eq!(status.code(), tonic::Code::ResourceExhausted, "{status:?}");
+    assert_eq!(
+        status.message(),
+        "obstacles[].convex.points: 170000 exceeds the limit of 1024"
+    );
+}

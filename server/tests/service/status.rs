@@ -377,33 +377,48 @@ async fn past_the_concurrency_limit_calls_are_resource_exhausted() {
     config.limits.max_concurrent_requests = 1;
     let server = TestServer::start(config).await;
     let mut client = server.client().await;
-    // An open stream holds the only slot.
-    let (tx, rx) = tokio::sync::mpsc::channel(1);
-    let mut stream = client
-        .stream_joint_velocities(tokio_stream::wrappers::ReceiverStream::new(rx))
+    // A rollout of some 100 ms (10 000 steps, 1000 basis functions) holds the only slot.
+    let times: Vec<f64> = (0..=100).map(|i| f64::from(i) * 0.01).collect();
+    let positions = times.iter().flat_map(|&t| [0.5, 0.3 * t, 0.4]).collect();
+    let dmp = client
+        .fit_dmp(pb::FitDmpRequest {
+            demonstrations: vec![pb::Demonstration { times, positions }],
+            params: Some(pb::DmpParams {
+                n_basis: 1000,
+                ..Default::default()
+            }),
+        })
         .await
         .unwrap()
-        .into_inner();
-    tx.send(pb::StreamJointVelocitiesRequest {
-        sequence: 7,
-        request: Some(common::request()),
-    })
-    .await
-    .unwrap();
-    assert_eq!(stream.message().await.unwrap().unwrap().sequence, 7);
-    let status = client
-        .compute_joint_velocities(common::request())
+        .into_inner()
+        .dmp;
+    let mut long = server.client().await;
+    let rollout = tokio::spawn(async move {
+        long.rollout_dmp(pb::RolloutDmpRequest {
+            dmp,
+            movement: None,
+            coupling: None,
+            obstacles: vec![],
+            dt: 1e-5,
+            steps: 10_000,
+        })
         .await
-        .unwrap_err();
+    });
+    // Until the rollout holds the slot, steps pass; then they are refused.
+    let status = loop {
+        match client.compute_joint_velocities(common::request()).await {
+            Ok(_) => tokio::time::sleep(std::time::Duration::from_millis(5)).await,
+            Err(status) => break status,
+        }
+    };
     assert_eq!(status.code(), Code::ResourceExhausted);
     assert!(
         status.message().starts_with("server busy"),
         "{}",
         status.message()
     );
-    // Closing the stream frees the slot.
-    drop(tx);
-    assert!(stream.message().await.unwrap().is_none());
+    // The slot comes back when the rollout ends.
+    rollout.await.unwrap().unwrap();
     client
         .compute_joint_velocities(common::request())
         .await
