@@ -2,12 +2,14 @@
 
     .venv/bin/python tools/make_reference.py            # write the files
     .venv/bin/python tools/make_reference.py --check    # regenerate in memory, compare, exit 1
-                                                        # if the committed files differ
+                                                        # if the committed files differ (JSON
+                                                        # numbers by 1e-14, copies in bytes)
 
 Everything is seeded, so two runs with the same PyBullet give the same files. PyBullet runs in
 DIRECT mode with fixed bases at the world origin.
 
-Kinematics (`kinematics_<robot>.json`, three robots). Per sample: `q`, the URDF link frame of
+Kinematics (`kinematics_<robot>.json`, four robots: our iiwa14, PyBullet's kuka_iiwa, panda and
+xarm6). Per sample: `q`, the URDF link frame of
 every link on the base-tip chain (fixed links included), and linear and angular Jacobians at two
 world points: on a random link of the chain before the tip, and on the tip link, each within
 0.1 m of its link's origin along every axis of the link frame.
@@ -18,11 +20,14 @@ world points: on a random link of the chain before the tip, and on the tip link,
   frame `[0:2]` and the link's inertial frame `[2:4]` (`worldMlink = worldMcom * inv(linkMcom)`),
   and assert that it agrees with `[4:6]` to single precision. Quaternions are written with w >= 0.
 - Jacobians. PyBullet's guide says `calculateJacobian` takes the point in the link's
-  centre-of-mass frame, but PyBullet 3.2.7 takes it in the URDF link frame (with the COM-frame
-  reading the linear Jacobians are off by centimetres, at links whose COM is off their origin).
-  We convert the world point into the link frame, and check both Jacobians against central
-  finite differences of the double-precision link frames (to 1e-6), so a change of convention
-  in PyBullet would stop the script rather than slip into the data.
+  centre-of-mass frame, but PyBullet 3.2.7 takes it from the URDF link frame's origin along the
+  axes of the inertial frame (PyBullet turns that frame to the inertia's principal axes when the
+  tensor has products of inertia, as the xarm6's links do; for the iiwa and the panda it is the
+  link frame's axes). With the COM-frame reading the linear Jacobians are off by centimetres at
+  links whose COM is off their origin, with the link frame's axes by up to 2.4 cm on the xarm6.
+  We convert the world point accordingly, and check both Jacobians against central finite
+  differences of the double-precision link frames (to 1e-6), so a change of convention in
+  PyBullet would stop the script rather than slip into the data.
 - For the Panda, PyBullet also counts the two finger joints as degrees of freedom: their
   Jacobian columns (always zero on the arm's chain) are dropped and the fingers stay at 0.
 
@@ -53,9 +58,18 @@ Of 306 pairs drawn, 5 are dropped: 2 penetrating capsule-box pairs where PyBulle
 wrong (by 0.06 m and 0.16 m in distance), and 3 spheres with their centre inside a box where
 PyBullet's points are off by 1.5e-9 to 2e-8 m. No cylinder pairs are made (the schema allows them).
 The file's top-level `tolerance` is PROXIMITY_TOL.
+
+PyBullet's own files (`pybullet_data/`). The Rust tests load some of PyBullet's robot
+descriptions and meshes with our loader (PYBULLET_FILES: the URDFs of the kinematics references
+and the collision meshes they name, and the kuka_iiwa meshes the envelope test reads). So that
+`cargo test` needs no Python environment, the script copies them byte for byte from the installed
+`pybullet_data` (PyBullet 3.2.7) into tests/reference/pybullet_data/ under the same relative
+paths, with PyBullet's license (zlib) and a README naming the source; `--check` compares the
+copies too.
 """
 
 import argparse
+import importlib.metadata
 import json
 import math
 import sys
@@ -89,6 +103,25 @@ ROBOTS = [
         15,
     ),
     ("panda", "pybullet_data/franka_panda/panda.urdf", "panda_link0", "panda_hand", 16),
+    ("xarm6", "pybullet_data/xarm/xarm6_robot.urdf", "world", "link6", 17),
+]
+
+
+# PyBullet's files the Rust tests read, relative to pybullet_data (copied by `pybullet_files`).
+PYBULLET_FILES = [
+    "kuka_iiwa/model.urdf",
+    *(f"kuka_iiwa/meshes/link_{i}.{ext}" for i in range(8) for ext in ("stl", "obj")),
+    "franka_panda/LICENSE.txt",
+    "franka_panda/panda.urdf",
+    *(
+        f"franka_panda/meshes/collision/{name}.obj"
+        for name in ["finger", "hand"] + [f"link{i}" for i in range(8)]
+    ),
+    "xarm/xarm6_robot.urdf",
+    *(
+        f"xarm/xarm_description/meshes/xarm6/collision/{name}_vhacd.obj"
+        for name in ["base"] + [f"link{i}" for i in range(1, 7)]
+    ),
 ]
 
 
@@ -215,14 +248,20 @@ class Chain:
             assert d < FLOAT32_TOL, f"link frame differs from getLinkState[4:6] by {d}"
         return pos, np.array(q)
 
+    def inertial_orientation(self, link):
+        """The inertial frame's orientation in the link frame (PyBullet's, principal axes)."""
+        return p.getDynamicsInfo(self.body, link, physicsClientId=self.c)[4]
+
     def frames(self):
         return {j: self.frame(j) for j in self.chain}
 
     def jacobian(self, full_q, link, world_point):
         # PyBullet's guide says localPosition is relative to the centre of mass; this PyBullet
-        # takes it in the URDF link frame (finite differences below tell the two apart).
+        # takes it from the URDF link frame's origin along the axes of the inertial frame
+        # (finite differences below tell the readings apart).
         pos, quat = self.frame(link)
-        local = quat_matrix(quat).T @ (world_point - pos)
+        inertial = self.inertial_orientation(link)
+        local = quat_matrix(quat_mul(quat, inertial)).T @ (world_point - pos)
         zeros = [0.0] * len(full_q)
         lin, ang = p.calculateJacobian(
             self.body,
@@ -697,6 +736,59 @@ def proximity(client, verbose=False):
 # ----------------------------------------------------------------------------------------------
 
 
+def pybullet_files():
+    """The copies of PYBULLET_FILES, PyBullet's license and a README, as {relative path: bytes}."""
+    version = importlib.metadata.version("pybullet")
+    dist = importlib.metadata.distribution("pybullet")
+    license_text = next(f for f in dist.files if f.name == "LICENSE.txt").read_text()
+    readme = f"""# PyBullet's robot descriptions, for the Rust tests
+
+Copied byte for byte by `tools/make_reference.py` from the `pybullet_data` folder of PyBullet
+{version} (the `pybullet` package; its license, zlib, is in `LICENSE-pybullet.txt`), so that the
+core's tests run with cargo alone. `franka_panda/LICENSE.txt` is the Panda description's own
+license (Apache 2.0), shipped with it in `pybullet_data`. Do not edit: `make_reference.py
+--check` compares these files with the installed PyBullet's.
+
+Files: {", ".join(PYBULLET_FILES)}.
+"""
+    files = {
+        f"pybullet_data/{name}": (PB_DATA / name).read_bytes()
+        for name in PYBULLET_FILES
+    }
+    files["pybullet_data/LICENSE-pybullet.txt"] = license_text.encode()
+    files["pybullet_data/README.md"] = readme.encode()
+    return files
+
+
+def same_values(a, b, tol=1e-14):
+    """Whether two JSON values agree, numbers to `tol`: numpy and BLAS builds differ in the
+    last bit of some sums, so a regenerated file can differ from the committed one by 1e-16."""
+    if isinstance(a, dict):
+        return (
+            isinstance(b, dict)
+            and a.keys() == b.keys()
+            and all(same_values(a[k], b[k], tol) for k in a)
+        )
+    if isinstance(a, list):
+        return (
+            isinstance(b, list)
+            and len(a) == len(b)
+            and all(same_values(x, y, tol) for x, y in zip(a, b))
+        )
+    if isinstance(a, float) or isinstance(b, float):
+        return abs(a - b) <= tol
+    return a == b
+
+
+def same_file(path, text):
+    """Whether the committed file at `path` holds `text`: JSON to 1e-14, copies byte for byte."""
+    if not path.is_file():
+        return False
+    if path.suffix == ".json":
+        return same_values(json.loads(path.read_bytes()), json.loads(text))
+    return path.read_bytes() == text
+
+
 def dumps(data):
     return json.dumps(data, separators=(",", ":")) + "\n"
 
@@ -714,19 +806,20 @@ def main():
     for robot, urdf, base, tip, seed in ROBOTS:
         files[f"kinematics_{robot}.json"] = dumps(
             kinematics(client, robot, urdf, base, tip, seed)
-        )
-    files["proximity_primitives.json"] = dumps(proximity(client))
+        ).encode()
+    files["proximity_primitives.json"] = dumps(proximity(client)).encode()
     p.disconnect(client)
+    files.update(pybullet_files())
     status = 0
     for name, text in files.items():
         path = OUT / name
         if args.check:
-            same = path.is_file() and path.read_text() == text
+            same = same_file(path, text)
             print(f"{path.relative_to(REPO)}: {'matches' if same else 'DIFFERS'}")
             status |= not same
         else:
-            OUT.mkdir(parents=True, exist_ok=True)
-            path.write_text(text)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_bytes(text)
             print(f"wrote {path.relative_to(REPO)} ({len(text) / 1e6:.1f} MB)")
     return status
 

@@ -1,7 +1,8 @@
 //! Forward kinematics and geometric Jacobians: against an independent matrix implementation
 //! of the fixture chain, against central finite differences of the forward kinematics, against
 //! PyBullet's reference data (`tests/reference/kinematics_*.json`, made by
-//! `tools/make_reference.py`), and across threads sharing one model.
+//! `tools/make_reference.py`: link frames and the 6 x n Jacobian of `calculateJacobian` for the
+//! iiwa14, PyBullet's kuka_iiwa, the panda and the xarm6), and across threads sharing one model.
 
 mod common;
 
@@ -303,7 +304,7 @@ fn check_against_pybullet(file: &str) {
     let options = UrdfOptions {
         base_link: reference["base_link"].as_str().map(str::to_string),
         tip_link: reference["tip_link"].as_str().map(str::to_string),
-        package_paths: vec![],
+        ..UrdfOptions::default()
     };
     let model = RobotModel::from_urdf_file(&urdf, &options)
         .unwrap_or_else(|e| panic!("{file}: {}: {e}", urdf.display()));
@@ -406,6 +407,13 @@ fn panda_matches_pybullet() {
     check_against_pybullet("kinematics_panda.json");
 }
 
+/// The 6 x n Jacobian (linear and angular rows) of the xarm6 at a point of a random link and of
+/// the tip, on 1000 seeded configurations, to 1e-9.
+#[test]
+fn xarm6_matches_pybullet() {
+    check_against_pybullet("kinematics_xarm6.json");
+}
+
 #[test]
 fn model_is_shared_across_threads_with_own_data() {
     fn assert_send_sync<T: Send + Sync>() {}
@@ -438,4 +446,46 @@ fn model_is_shared_across_threads_with_own_data() {
     for result in results {
         assert_eq!(result, serial);
     }
+}
+
+/// The end-effector Jacobian of a model whose end-effector link is out of range, or of data made
+/// for another model, is an error naming the cause (it used to be a silent zero matrix); the
+/// unchecked form still fills zeros there.
+#[test]
+fn end_effector_jacobian_of_an_inconsistent_model_is_an_error() {
+    let model = iiwa14();
+    let mut data = KinematicsData::new(&model);
+    model
+        .forward_kinematics(&Rng::new(8).configuration(&model), &mut data)
+        .unwrap();
+    let mut checked = Matrix3xX::zeros(model.dof());
+    model
+        .end_effector_linear_jacobian(&data, &mut checked)
+        .unwrap();
+    let mut linear = Matrix3xX::zeros(model.dof());
+    model
+        .linear_jacobian(
+            &data,
+            model.end_effector.link,
+            &data.end_effector_position(),
+            &mut linear,
+        )
+        .unwrap();
+    assert_eq!(checked, linear);
+    assert!(checked.norm() > 0.1);
+
+    let mut broken = model.clone();
+    broken.end_effector.link = broken.links.len();
+    let err = broken
+        .end_effector_linear_jacobian(&data, &mut checked)
+        .unwrap_err();
+    assert_eq!(err.field(), Some("end_effector.link"), "{err}");
+    let other = fixture_chain();
+    let err = model
+        .end_effector_linear_jacobian(&KinematicsData::new(&other), &mut checked)
+        .unwrap_err();
+    assert_eq!(err.field(), Some("data"), "{err}");
+    let mut unchecked = Matrix3xX::from_element(model.dof(), 1.0);
+    broken.end_effector_jacobian(&data, &mut unchecked);
+    assert_eq!(unchecked, Matrix3xX::zeros(model.dof()));
 }

@@ -36,6 +36,8 @@ from linkavoid.types import (
     Capsule,
     ConvexHull,
     Cylinder,
+    Dmp,
+    DmpParams,
     JointInfo,
     Obstacle,
     Params,
@@ -50,7 +52,9 @@ from linkavoid.types import (
 __all__ = ["DEFAULT_TARGET", "Client", "StepSession"]
 
 DEFAULT_TARGET = "127.0.0.1:50051"
-_PARAM_FIELDS = [name for name in Params.__dataclass_fields__ if name != "mode"]
+_PARAM_FIELDS = [
+    name for name in Params.__dataclass_fields__ if name not in ("mode", "safety_layer")
+]
 _JOINT_KINDS = {1: "revolute", 2: "continuous", 3: "prismatic"}
 
 
@@ -93,6 +97,8 @@ def params_to_proto(params: Params | None) -> pb.Params | None:
             setattr(message, name, float(value))
     if params.mode is not None:
         message.mode = params.mode.value
+    if params.safety_layer is not None:
+        message.safety_layer = bool(params.safety_layer)
     return message
 
 
@@ -102,6 +108,7 @@ def params_from_proto(message: pb.Params) -> Params:
         name: getattr(message, name) if message.HasField(name) else None for name in _PARAM_FIELDS
     }
     values["mode"] = AvoidanceMode(message.mode) if message.mode else None
+    values["safety_layer"] = message.safety_layer if message.HasField("safety_layer") else None
     return Params(**values)  # type: ignore[arg-type]
 
 
@@ -167,6 +174,9 @@ def result_from_proto(message: pb.ComputeJointVelocitiesResponse) -> StepResult:
         position_limited=message.position_limited,
         task_damping=message.task_damping,
         avoidance_damping=message.avoidance_damping,
+        escape_weight=message.escape_weight,
+        safety_active=message.safety_active,
+        constraint_violation=message.constraint_violation,
     )
 
 
@@ -204,6 +214,47 @@ def _pose_position(pose: pb.Pose) -> npt.NDArray[np.float64]:
 def _pose_orientation(pose: pb.Pose) -> npt.NDArray[np.float64]:
     """A pose's quaternion [x, y, z, w]; an empty one is the identity."""
     return np.array(pose.orientation) if len(pose.orientation) else np.array([0.0, 0.0, 0.0, 1.0])
+
+
+def dmp_from_proto(message: pb.Dmp) -> Dmp:
+    """A protobuf DMP as [`Dmp`][]."""
+    p, w, demo = message.params, message.weights, message.demonstration
+    return Dmp(
+        params=DmpParams(
+            n_basis=p.n_basis,
+            alpha_z=p.alpha_z,
+            beta_z=p.beta_z,
+            alpha_x=p.alpha_x,
+            min_amplitude=p.min_amplitude,
+        ),
+        weights=np.column_stack([np.array(w.x), np.array(w.y), np.array(w.z)]).reshape(-1, 3),
+        start=np.array(demo.start),
+        goal=np.array(demo.goal),
+        tau=demo.tau,
+        centers=np.array(message.centers),
+        widths=np.array(message.widths),
+    )
+
+
+def dmp_to_proto(dmp: Dmp) -> pb.Dmp:
+    """[`Dmp`][] as its protobuf message (every field set, as the server returned it)."""
+    p = dmp.params
+    weights = np.asarray(dmp.weights, dtype=np.float64).reshape(-1, 3)
+    return pb.Dmp(
+        params=pb.DmpParams(
+            n_basis=p.n_basis,
+            alpha_z=p.alpha_z,
+            beta_z=p.beta_z,
+            alpha_x=p.alpha_x,
+            min_amplitude=p.min_amplitude,
+        ),
+        weights=pb.DmpWeights(
+            x=weights[:, 0].tolist(), y=weights[:, 1].tolist(), z=weights[:, 2].tolist()
+        ),
+        demonstration=pb.Movement(start=_floats(dmp.start), goal=_floats(dmp.goal), tau=dmp.tau),
+        centers=_floats(dmp.centers),
+        widths=_floats(dmp.widths),
+    )
 
 
 def _floats(value: ArrayLike) -> list[float]:
@@ -329,7 +380,7 @@ class Client:
         positions: ArrayLike,
         *,
         n_basis: int = 0,
-    ) -> pb.Dmp:
+    ) -> Dmp:
         """Fits a DMP (eq. 1) to one demonstrated end-effector path.
 
         Args:
@@ -344,11 +395,11 @@ class Client:
             demonstrations=[pb.Demonstration(times=_floats(times), positions=_floats(positions))],
             params=pb.DmpParams(n_basis=n_basis),
         )
-        return self._call(self._stub.FitDmp, request).dmp
+        return dmp_from_proto(self._call(self._stub.FitDmp, request).dmp)
 
     def rollout_dmp(
         self,
-        dmp: pb.Dmp,
+        dmp: Dmp,
         *,
         dt: float,
         start: ArrayLike | None = None,
@@ -373,15 +424,14 @@ class Client:
         Returns:
             times (N), positions (N x 3), velocities (N x 3).
         """
-        demo = dmp.demonstration
         movement = pb.Movement(
-            start=list(demo.start) if start is None else _floats(start),
-            goal=list(demo.goal) if goal is None else _floats(goal),
-            tau=demo.tau if tau is None else float(tau),
+            start=_floats(dmp.start if start is None else start),
+            goal=_floats(dmp.goal if goal is None else goal),
+            tau=dmp.tau if tau is None else float(tau),
         )
         obstacle_list = as_obstacle_list(obstacles)
         request = pb.RolloutDmpRequest(
-            dmp=dmp,
+            dmp=dmp_to_proto(dmp),
             movement=movement,
             obstacles=[obstacle_to_proto(o) for o in obstacle_list],
             dt=dt,

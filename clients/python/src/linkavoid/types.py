@@ -23,6 +23,8 @@ __all__ = [
     "Capsule",
     "ConvexHull",
     "Cylinder",
+    "Dmp",
+    "DmpParams",
     "JointInfo",
     "Obstacle",
     "Params",
@@ -165,9 +167,11 @@ class StepStatus(enum.Enum):
     AVOIDING = 2
     """Avoidance active in the null space of the task."""
     TASK_SUSPENDED = 3
-    """A point is closer than the critical distance: its escape outranked the task."""
+    """A link is within twice the critical distance: its escape outranks the task (in part)."""
     STUCK = 4
-    """No safe motion was found; qdot is the best safe command (possibly zero)."""
+    """The limits took (nearly) all the motion; qdot is the best safe command (possibly 0)."""
+    INFEASIBLE = 5
+    """The dampers and joint bounds cannot all hold: qdot is the least-violating command."""
 
 
 @dataclass
@@ -190,6 +194,9 @@ class Params:
     mode: AvoidanceMode | None = None
     velocity_limit_fraction: float | None = None
     position_limit_margin: float | None = None
+    safety_layer: bool | None = None
+    damper_gain: float | None = None
+    stopping_distance: float | None = None
 
     def merged(self, defaults: Params) -> Params:
         """These overrides on top of `defaults` (for a fully set parameter set)."""
@@ -243,6 +250,12 @@ class StepResult:
     position_limited: bool
     task_damping: float
     avoidance_damping: float
+    escape_weight: float = 0.0
+    """The share of the priority swap (escape first) in the command, in [0, 1]."""
+    safety_active: bool = False
+    """True when the safety layer changed the eq. 26 command."""
+    constraint_violation: float = 0.0
+    """The largest velocity-damper violation left, m/s (0 unless INFEASIBLE)."""
 
 
 @dataclass(frozen=True)
@@ -297,6 +310,39 @@ class RobotInfo:
     def velocity_limits(self) -> Vector:
         """Joint speed limits."""
         return np.array([j.velocity for j in self.joints])
+
+
+@dataclass(frozen=True)
+class DmpParams:
+    """The parameters of a fitted DMP (eq. 1); the fields of `linkavoid.v1.DmpParams`."""
+
+    n_basis: int
+    alpha_z: float
+    beta_z: float
+    alpha_x: float
+    min_amplitude: float
+
+
+@dataclass(frozen=True)
+class Dmp:
+    """A fitted dynamic movement primitive of the end-effector position (eq. 1).
+
+    Everything a rollout needs: the client keeps it and sends it back with each rollout.
+    """
+
+    params: DmpParams
+    weights: Vector
+    """Forcing-term weights `w_i`, m: (n_basis, 3), one column per axis."""
+    start: Vector
+    """The demonstration's start `y0_d`, m."""
+    goal: Vector
+    """The demonstration's goal `g_d`, m."""
+    tau: float
+    """The demonstration's duration `tau_d`, s."""
+    centers: Vector
+    """Basis centres `c_i` (phase values), for information."""
+    widths: Vector
+    """Basis widths `h_i`, for information."""
 
 
 def as_obstacle_list(obstacles: Obstacle | Sequence[Obstacle] | None) -> list[Obstacle]:
