@@ -289,6 +289,7 @@ pub async fn serve(
     }
     let limits = config.limits;
     let service = LinkAvoidanceService::new(config.robots.clone(), limits);
+    let stopping = service.clone();
     let avoidance = codec::AvoidanceRoutes {
         generated: LinkAvoidanceServer::new(service.clone())
             .max_decoding_message_size(limits.max_message_bytes)
@@ -364,6 +365,7 @@ pub async fn serve(
     let signal = async move {
         shutdown.await;
         tracing::info!("shutdown asked: finishing open calls");
+        stopping.stop();
         health
             .set_not_serving::<LinkAvoidanceServer<LinkAvoidanceService>>()
             .await;

@@ -177,28 +177,27 @@ fn config(cli: &Cli) -> Result<Config, String> {
     Ok(config)
 }
 
-/// Completes on SIGINT or SIGTERM.
-async fn shutdown_signal() {
-    let interrupt = tokio::signal::ctrl_c();
+/// A future that completes on SIGINT or SIGTERM. The handlers are installed when this is
+/// called, not when the future is first polled: a signal that comes right after
+/// `listening on` is printed must stop the server cleanly, not kill it by the default action.
+fn shutdown_signal() -> std::io::Result<impl std::future::Future<Output = ()> + Send + 'static> {
     #[cfg(unix)]
     {
-        let mut terminate =
-            match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-                Ok(s) => s,
-                Err(e) => {
-                    tracing::warn!(%e, "cannot listen for SIGTERM; SIGINT only");
-                    let _ = interrupt.await;
-                    return;
-                }
-            };
-        tokio::select! {
-            _ = interrupt => tracing::info!("SIGINT"),
-            _ = terminate.recv() => tracing::info!("SIGTERM"),
-        }
+        use tokio::signal::unix::{signal, SignalKind};
+        let mut interrupt = signal(SignalKind::interrupt())?;
+        let mut terminate = signal(SignalKind::terminate())?;
+        Ok(async move {
+            tokio::select! {
+                _ = interrupt.recv() => tracing::info!("SIGINT"),
+                _ = terminate.recv() => tracing::info!("SIGTERM"),
+            }
+        })
     }
     #[cfg(not(unix))]
     {
-        let _ = interrupt.await;
+        Ok(async {
+            let _ = tokio::signal::ctrl_c().await;
+        })
     }
 }
 
@@ -229,6 +228,8 @@ fn main() -> ExitCode {
         }
     };
     let result = runtime.block_on(async {
+        let shutdown =
+            shutdown_signal().map_err(|e| format!("cannot listen for SIGINT/SIGTERM: {e}"))?;
         let listener = tokio::net::TcpListener::bind(cli.listen)
             .await
             .map_err(|e| format!("cannot listen on {}: {e}", cli.listen))?;
@@ -243,7 +244,7 @@ fn main() -> ExitCode {
         // One line on stdout with the bound address, so a parent process (a test, a script)
         // that asked for port 0 learns the port.
         println!("listening on {address}");
-        linkavoid_server::serve(listener, config, shutdown_signal())
+        linkavoid_server::serve(listener, config, shutdown)
             .await
             .map_err(|e| e.to_string())
     });

@@ -42,6 +42,8 @@ struct Inner {
     /// Calls computing now, per connection (by its peer address), so that one client cannot
     /// take every slot: a connection may hold [`Limits::max_in_flight_per_connection`].
     per_connection: Mutex<HashMap<SocketAddr, usize>>,
+    /// Becomes true when shutdown begins: open streams end with `UNAVAILABLE`.
+    stopping: tokio::sync::watch::Sender<bool>,
     /// The longest rollout whose answer (steps + 1 samples) fits both the sample and the
     /// message limits, checked before any work.
     max_rollout_steps: usize,
@@ -71,6 +73,39 @@ impl Drop for Slot {
     }
 }
 
+/// A response stream that ends with `UNAVAILABLE` once shutdown begins (between two answers,
+/// never inside one), or when its inbound side ends.
+struct UntilStopped {
+    inner: ResponseStream,
+    stopped: Pin<Box<dyn std::future::Future<Output = ()> + Send>>,
+    done: bool,
+}
+
+impl Stream for UntilStopped {
+    type Item = Result<pb::StreamJointVelocitiesResponse, Status>;
+
+    fn poll_next(
+        mut self: Pin<&mut Self>,
+        cx: &mut std::task::Context<'_>,
+    ) -> std::task::Poll<Option<Self::Item>> {
+        use std::task::Poll;
+        if self.done {
+            return Poll::Ready(None);
+        }
+        if self.stopped.as_mut().poll(cx).is_ready() {
+            self.done = true;
+            return Poll::Ready(Some(Err(Status::unavailable(
+                "the server is shutting down; open a new stream (to another replica)",
+            ))));
+        }
+        let next = self.inner.as_mut().poll_next(cx);
+        if matches!(next, Poll::Ready(None)) {
+            self.done = true;
+        }
+        next
+    }
+}
+
 /// Scratch of the step, kept by a stream across its messages (never state: each step starts
 /// fresh) and made anew for each unary call.
 struct Scratch {
@@ -89,6 +124,7 @@ impl LinkAvoidanceService {
                 limits,
                 slots: Arc::new(Semaphore::new(limits.max_concurrent_requests)),
                 per_connection: Mutex::new(HashMap::new()),
+                stopping: tokio::sync::watch::Sender::new(false),
                 heavy: Arc::new(Semaphore::new(
                     std::thread::available_parallelism()
                         .map_or(1, |n| n.get().saturating_sub(1))
@@ -160,6 +196,14 @@ impl LinkAvoidanceService {
         })
     }
 
+    /// Begins shutdown: every open stream ends with `UNAVAILABLE` (a clean status the client can
+    /// act on, e.g. by going to another replica) after the answer it is computing, and heavy
+    /// work still queued is refused the same way.
+    pub(crate) fn stop(&self) {
+        self.inner.stopping.send_replace(true);
+        self.inner.heavy.close();
+    }
+
     /// The convex obstacles' points, counted before any hull is built (a hull costs about
     /// n log n, on the worker that answers steps).
     fn check_convex_points(&self, obstacles: &[pb::Obstacle]) -> Result<(), ServiceError> {
@@ -206,6 +250,12 @@ impl LinkAvoidanceService {
         // response is computed when the transport asks for the next one. A message takes a slot
         // while it is computed only, so idle streams hold none; a stream silent for the idle
         // timeout is ended.
+        let mut stopping = self.inner.stopping.subscribe();
+        let stopped = Box::pin(async move {
+            if stopping.wait_for(|stopping| *stopping).await.is_err() {
+                std::future::pending::<()>().await;
+            }
+        });
         let outbound = inbound.timeout(idle).map(move |message| {
             let message = message.map_err(|_| {
                 Status::deadline_exceeded(format!(
@@ -247,7 +297,11 @@ impl LinkAvoidanceService {
                 result: Some(result),
             })
         });
-        Box::pin(outbound)
+        Box::pin(UntilStopped {
+            inner: Box::pin(outbound),
+            stopped,
+            done: false,
+        })
     }
 
     /// One step: the whole of `ComputeJointVelocities`, shared by the unary call and the stream.
@@ -332,7 +386,7 @@ async fn run_blocking<T: Send + 'static>(
         let permit = heavy
             .acquire_owned()
             .await
-            .map_err(|_| Status::unavailable(format!("{rpc}: the server is stopping")))?;
+            .map_err(|_| Status::unavailable(format!("{rpc}: the server is shutting down")))?;
         tokio::task::spawn_blocking(move || {
             let _permit = permit;
             work()

@@ -189,3 +189,33 @@ fn a_bad_tls_file_is_named_before_anything_listens() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Sends `signal` (e.g. "TERM") to a child with the system's `kill`.
+fn send_signal(child: &std::process::Child, signal: &str) {
+    let status = Command::new("kill")
+        .args([format!("-{signal}"), child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+}
+
+#[test]
+fn sigterm_right_after_listening_stops_cleanly() {
+    for _ in 0..5 {
+        let mut child = Command::new(BINARY)
+            .args(["--listen", "127.0.0.1:0"])
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut line = String::new();
+        BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+        assert!(line.starts_with("listening on "), "{line}");
+        send_signal(&child, "TERM");
+        let status = child.wait().unwrap();
+        // Exit code 0: the handler ran (killed by the default action there is no code).
+        assert_eq!(status.code(), Some(0), "{status:?}");
+    }
+}

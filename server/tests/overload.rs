@@ -162,3 +162,38 @@ async fn one_connection_gets_its_share_and_others_are_served() {
     rollout.await.unwrap().unwrap();
     server.stop().await;
 }
+
+#[tokio::test]
+async fn shutdown_ends_open_streams_with_unavailable_within_the_grace() {
+    let mut config = common::iiwa14_config();
+    config.shutdown_grace = Duration::from_secs(5);
+    let server = TestServer::start(config).await;
+    let mut client = server.client().await;
+    let (tx, rx) = tokio::sync::mpsc::channel(4);
+    let mut stream = client
+        .stream_joint_velocities(tokio_stream::wrappers::ReceiverStream::new(rx))
+        .await
+        .unwrap()
+        .into_inner();
+    tx.send(pb::StreamJointVelocitiesRequest {
+        sequence: 1,
+        request: Some(common::request()),
+    })
+    .await
+    .unwrap();
+    assert_eq!(stream.message().await.unwrap().unwrap().sequence, 1);
+    // The client keeps its stream open (tx alive); the server stops.
+    let started = tokio::time::Instant::now();
+    let stopped = tokio::spawn(server.stop());
+    let status = stream.message().await.unwrap_err();
+    assert_eq!(status.code(), tonic::Code::Unavailable, "{status:?}");
+    assert!(status.message().contains("shutting down"), "{status:?}");
+    stopped.await.unwrap();
+    // Well within the grace: the stream did not have to be cut.
+    assert!(
+        started.elapsed() < Duration::from_secs(5),
+        "{:?}",
+        started.elapsed()
+    );
+    drop(tx);
+}
