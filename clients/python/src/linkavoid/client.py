@@ -266,12 +266,17 @@ def _floats(value: ArrayLike) -> list[float]:
 
 
 class Client:
-    """A connection to a linkavoid server.
+    """A connection to a linkavoid server, or to several replicas of it.
 
-    Use it as a context manager (the channel is closed on exit), or call [`close`][].
+    Use it as a context manager (the channels are closed on exit), or call [`close`][].
+
+    The service is stateless, so any replica answers any call: given several targets the
+    client sends its unary calls round-robin, and a call that finds its replica gone
+    (`UNAVAILABLE`: refused, reset, shutting down) is sent again to the next one, so a step
+    is not lost while any replica is up. A [`session`][] stream stays on one replica.
 
     Args:
-        target: `host:port` of the server.
+        target: `host:port` of the server, or several (a sequence, or comma-separated).
         robot: the robot the steps are for, as the server knows it (see [`robots`][]).
         timeout: deadline of each unary call, s; `None` waits for ever.
         channel: an existing channel to use instead of opening one on `target`.
@@ -279,20 +284,30 @@ class Client:
 
     def __init__(
         self,
-        target: str = DEFAULT_TARGET,
+        target: str | Sequence[str] = DEFAULT_TARGET,
         *,
         robot: str = "iiwa14",
         timeout: float | None = 10.0,
         channel: grpc.Channel | None = None,
     ) -> None:
-        self.target = target
+        targets = target.split(",") if isinstance(target, str) else list(target)
+        if not targets or not all(targets):
+            raise ValueError(f"target: expected host:port, or several, got {target!r}")
+        self.targets = targets
+        self.target = targets[0]
         self.robot = robot
         self.timeout = timeout
         self._own_channel = channel is None
-        self._channel = channel if channel is not None else grpc.insecure_channel(target)
-        self._stub = pb_grpc.LinkAvoidanceStub(self._channel)
-        self._echo = pb_grpc.EchoStub(self._channel)
-        self._health = health_pb2_grpc.HealthStub(self._channel)
+        channels = [channel] if channel is not None else [grpc.insecure_channel(t) for t in targets]
+        self._replicas = [_Replica(t, c) for t, c in zip(targets, channels, strict=True)]
+        self._next = 0
+        self.last_target = self.target
+        """The replica that answered the last unary call."""
+        first = self._replicas[0]
+        self._channel = first.channel
+        self._stub = first.stub
+        self._echo = first.echo
+        self._health = first.health
 
     def __enter__(self) -> Client:
         return self
@@ -306,9 +321,10 @@ class Client:
         self.close()
 
     def close(self) -> None:
-        """Closes the channel (if the client opened it)."""
+        """Closes the channels (if the client opened them)."""
         if self._own_channel:
-            self._channel.close()
+            for replica in self._replicas:
+                replica.channel.close()
 
     # -- service ------------------------------------------------------------------------------
 
@@ -324,14 +340,12 @@ class Client:
 
     def robots(self) -> list[RobotInfo]:
         """Every robot the server serves."""
-        response = self._call(self._stub.ListRobots, pb.ListRobotsRequest())
+        response = self._call("ListRobots", pb.ListRobotsRequest())
         return [robot_from_proto(r) for r in response.robots]
 
     def robot_info(self, name: str | None = None) -> RobotInfo:
         """The description of robot `name` (default: this client's robot)."""
-        return robot_from_proto(
-            self._call(self._stub.GetRobot, pb.GetRobotRequest(name=name or self.robot))
-        )
+        return robot_from_proto(self._call("GetRobot", pb.GetRobotRequest(name=name or self.robot)))
 
     def step(
         self,
@@ -355,15 +369,15 @@ class Client:
             ServiceError: the subclass for the server's status, with its message.
         """
         request = request_to_proto(self.robot, q, obstacles, velocity, goal, params)
-        return result_from_proto(self._call(self._stub.ComputeJointVelocities, request))
+        return result_from_proto(self._call("ComputeJointVelocities", request))
 
     def step_request(self, request: pb.ComputeJointVelocitiesRequest) -> StepResult:
         """One step from a prepared protobuf request (for benchmarks and raw tests)."""
-        return result_from_proto(self._call(self._stub.ComputeJointVelocities, request))
+        return result_from_proto(self._call("ComputeJointVelocities", request))
 
     def echo(self, request: pb.ComputeJointVelocitiesRequest) -> int:
         """The Echo service (server started with `--enable-echo`): returns len(qdot)."""
-        return len(self._call(self._echo.ComputeJointVelocities, request).qdot)
+        return len(self._call("ComputeJointVelocities", request, echo=True).qdot)
 
     def session(self, *, echo: bool = False) -> StepSession:
         """A streaming session for a control loop: one bidirectional stream, one answer per step.
@@ -371,7 +385,9 @@ class Client:
         Args:
             echo: stream to the Echo service instead (benchmarks only).
         """
-        stub = self._echo if echo else self._stub
+        replica = self._replicas[self._next % len(self._replicas)]
+        self._next += 1
+        stub = replica.echo if echo else replica.stub
         return StepSession(stub.StreamJointVelocities, self.robot)
 
     def fit_dmp(
@@ -395,7 +411,7 @@ class Client:
             demonstrations=[pb.Demonstration(times=_floats(times), positions=_floats(positions))],
             params=pb.DmpParams(n_basis=n_basis),
         )
-        return dmp_from_proto(self._call(self._stub.FitDmp, request).dmp)
+        return dmp_from_proto(self._call("FitDmp", request).dmp)
 
     def rollout_dmp(
         self,
@@ -442,17 +458,41 @@ class Client:
             if coupling_gain is not None:
                 potential.__setattr__("lambda", coupling_gain)
             request.coupling.dynamic_potential.CopyFrom(potential)
-        response = self._call(self._stub.RolloutDmp, request)
+        response = self._call("RolloutDmp", request)
         times = np.array(response.times)
         positions = np.array(response.positions).reshape(-1, 3)
         velocities = np.array(response.velocities).reshape(-1, 3)
         return times, positions, velocities
 
-    def _call(self, method: grpc.UnaryUnaryMultiCallable, request: object) -> object:
-        try:
-            return method(request, timeout=self.timeout)
-        except grpc.RpcError as error:
-            raise error_from_rpc(error) from None
+    def _call(self, method: str, request: object, *, echo: bool = False) -> object:
+        """`method` on the next replica; on `UNAVAILABLE` on each other one in turn."""
+        error: grpc.RpcError | None = None
+        for _ in range(len(self._replicas)):
+            replica = self._replicas[self._next % len(self._replicas)]
+            self._next += 1
+            stub = replica.echo if echo else replica.stub
+            try:
+                response = getattr(stub, method)(request, timeout=self.timeout)
+            except grpc.RpcError as rpc_error:
+                error = rpc_error
+                if rpc_error.code() == grpc.StatusCode.UNAVAILABLE:
+                    continue
+                break
+            self.last_target = replica.target
+            return response
+        assert error is not None
+        raise error_from_rpc(error) from None
+
+
+class _Replica:
+    """One server of a [`Client`][]: its channel and stubs."""
+
+    def __init__(self, target: str, channel: grpc.Channel) -> None:
+        self.target = target
+        self.channel = channel
+        self.stub = pb_grpc.LinkAvoidanceStub(channel)
+        self.echo = pb_grpc.EchoStub(channel)
+        self.health = health_pb2_grpc.HealthStub(channel)
 
 
 _END = object()
