@@ -219,3 +219,37 @@ fn sigterm_right_after_listening_stops_cleanly() {
         assert_eq!(status.code(), Some(0), "{status:?}");
     }
 }
+
+#[test]
+fn the_health_probe_says_whether_the_server_is_serving() {
+    const PROBE: &str = env!("CARGO_BIN_EXE_linkavoid-health");
+    let mut child = Command::new(BINARY)
+        .args(["--listen", "127.0.0.1:0"])
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let address = line
+        .trim()
+        .strip_prefix("listening on ")
+        .unwrap()
+        .to_string();
+    let probe = |service: &str| {
+        Command::new(PROBE)
+            .args([address.as_str(), service])
+            .output()
+            .unwrap()
+            .status
+            .code()
+    };
+    assert_eq!(probe(""), Some(0));
+    assert_eq!(probe("linkavoid.v1.LinkAvoidance"), Some(0));
+    assert_eq!(probe("no.such.Service"), Some(1));
+    send_signal(&child, "TERM");
+    assert_eq!(child.wait().unwrap().code(), Some(0));
+    assert_eq!(probe(""), Some(1), "nothing listens any more");
+}
