@@ -41,6 +41,9 @@ struct Cli {
     /// Run only the 1 kHz check.
     #[arg(long)]
     only_1khz: bool,
+    /// Idle streams (that never send) another client holds open during the 1 kHz check.
+    #[arg(long, default_value_t = 0)]
+    idle_streams: usize,
 }
 
 #[derive(Clone, Copy, PartialEq)]
@@ -260,25 +263,61 @@ fn measure(
 }
 
 /// One stream at 1 kHz: each message sent on a 1 ms tick, its answer awaited.
-fn one_khz(clients_runtime: &tokio::runtime::Runtime, address: SocketAddr, seconds: f64) {
+/// The 1 kHz check: one stream, one message at the start of each 1 ms period, each answer
+/// measured against the end of its own period. Periods are absolute (t0 + k ms), each reached
+/// by a sleep to just before it and a spin to it, so the tick itself is not late (tokio's
+/// timer alone wakes up to a millisecond late, which is what an interval would measure). With
+/// `idle_streams`, another client first opens that many streams that never send.
+fn one_khz(
+    clients_runtime: &tokio::runtime::Runtime,
+    address: SocketAddr,
+    seconds: f64,
+    idle_streams: usize,
+) {
+    const PERIOD: Duration = Duration::from_millis(1);
     let request = request(16);
-    let (latencies, late_ticks) = clients_runtime.block_on(async {
+    let (latencies, late, missed, tick_late_max) = clients_runtime.block_on(async {
+        let mut idle = Vec::new();
+        let mut idle_client = LinkAvoidanceClient::new(channel(address).await);
+        for i in 0..idle_streams {
+            // One connection per 100 streams (a connection carries at most 128 at once).
+            if i > 0 && i % 100 == 0 {
+                idle_client = LinkAvoidanceClient::new(channel(address).await);
+            }
+            let mut client = idle_client.clone();
+            idle.push(
+                client
+                    .stream_joint_velocities(tokio_stream::pending::<
+                        pb::StreamJointVelocitiesRequest,
+                    >())
+                    .await
+                    .expect("idle stream"),
+            );
+        }
         let (tx, rx) = tokio::sync::mpsc::channel(1);
         let mut inbound = LinkAvoidanceClient::new(channel(address).await)
             .stream_joint_velocities(tokio_stream::wrappers::ReceiverStream::new(rx))
             .await
             .expect("stream")
             .into_inner();
-        let mut tick = tokio::time::interval(Duration::from_millis(1));
-        // A control loop skips a period it missed rather than bursting to catch up.
-        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-        let until = Instant::now() + Duration::from_secs_f64(seconds);
+        let start = Instant::now() + Duration::from_millis(10);
+        let periods = (seconds * 1000.0) as u32;
         let mut latencies = Vec::new();
-        let mut late_ticks = 0u64;
+        let (mut late, mut missed) = (0u64, 0u64);
+        let mut tick_late_max = Duration::ZERO;
+        let mut period = 0u32;
         let mut sequence = 0;
-        while Instant::now() < until {
-            let scheduled = tick.tick().await.into_std();
-            let started = Instant::now();
+        while period < periods {
+            let due = start + PERIOD * period;
+            // Sleep to 200 µs before the period, then spin to it.
+            if let Some(early) = due.checked_sub(Duration::from_micros(200)) {
+                tokio::time::sleep_until(early.into()).await;
+            }
+            while Instant::now() < due {
+                std::hint::spin_loop();
+            }
+            let sent = Instant::now();
+            tick_late_max = tick_late_max.max(sent - due);
             tx.send(pb::StreamJointVelocitiesRequest {
                 sequence,
                 request: Some(request.clone()),
@@ -287,20 +326,27 @@ fn one_khz(clients_runtime: &tokio::runtime::Runtime, address: SocketAddr, secon
             .expect("send");
             let answer = inbound.message().await.expect("answer").expect("open");
             assert_eq!(answer.sequence, sequence);
-            latencies.push(started.elapsed().as_nanos() as u64);
-            // The answer came after the period it was meant for was over.
-            if scheduled.elapsed() > Duration::from_millis(1) {
-                late_ticks += 1;
+            let answered = Instant::now();
+            // From the start of its period: over 1 ms, the answer missed its period.
+            let latency = answered - due;
+            latencies.push(latency.as_nanos() as u64);
+            if latency > PERIOD {
+                late += 1;
             }
             sequence += 1;
+            // A control loop skips the periods that passed while it waited.
+            let next = ((answered - start).as_nanos() / PERIOD.as_nanos()) as u32 + 1;
+            missed += u64::from(next.saturating_sub(period + 1));
+            period = next.max(period + 1);
         }
-        (latencies, late_ticks)
+        drop(idle);
+        (latencies, late, missed, tick_late_max)
     });
     let count = latencies.len();
     let s = stats(latencies, seconds);
     println!(
-        "\n1 kHz stream, iiwa14, 16 obstacles, {seconds} s: {count} steps ({:.1} Hz), latency p50 {:.1} µs, p99 {:.1} µs, p99.9 {:.1} µs, max {:.1} µs; answers after their 1 ms period was over: {late_ticks}",
-        s.per_second, s.p50, s.p99, s.p999, s.max
+        "\n1 kHz stream, iiwa14, 16 obstacles, {seconds} s, {idle_streams} idle streams from another client: {count} answers; from the start of its period p50 {:.1} µs, p99 {:.1} µs, p99.9 {:.1} µs, max {:.1} µs; answers after their own 1 ms period: {late}; periods skipped: {missed}; latest tick {:.1} µs",
+        s.p50, s.p99, s.p999, s.max, tick_late_max.as_secs_f64() * 1e6
     );
 }
 
@@ -457,6 +503,6 @@ fn main() {
             return;
         };
         let address = server.address;
-        one_khz(&clients_runtime, address, seconds);
+        one_khz(&clients_runtime, address, seconds, cli.idle_streams);
     }
 }
