@@ -25,7 +25,7 @@ impl LinkAvoidanceService {
         &self,
         request: Request<pb::ComputeJointVelocitiesBatchRequest>,
     ) -> Result<Response<pb::ComputeJointVelocitiesBatchResponse>, Status> {
-        let _slot = self.slot()?;
+        let _slot = self.slot(request.remote_addr())?;
         let requests = request.into_inner().requests;
         if requests.len() > MAX_BATCH {
             return Err(ServiceError::TooLarge {
