@@ -203,11 +203,6 @@ def test_service_agrees_with_the_reference_layer(layer_outcomes) -> None:
     assert not failures, f"{len(failures)} of {compared} disagree:\n" + "\n".join(failures[:15])
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the service answers some infeasible steps (dampers that cannot all hold, as an "
-    "LP confirms) with TASK_SUSPENDED, a violation > 0 and not the least-violating command",
-)
 def test_service_flags_every_infeasible_step(layer_outcomes) -> None:
     """Where the reference proves the dampers and bounds cannot all hold (rule 4), the service
     says INFEASIBLE and returns the same least-violating command."""
