@@ -100,7 +100,7 @@ impl LinkAvoidanceService {
             })
     }
 
-    /// `StreamJointVelocities` over messages decoded by [`crate::codec`].
+    /// `StreamJointVelocities` over messages decoded by `crate::codec`.
     pub(crate) fn stream(
         &self,
         request: Request<Streaming<Inbound>>,
@@ -269,7 +269,7 @@ impl LinkAvoidance for LinkAvoidanceService {
 
     type StreamJointVelocitiesStream = ResponseStream;
 
-    /// Served through [`crate::codec`] (which decodes the payloads itself); this typed entry
+    /// Served through `crate::codec` (which decodes the payloads itself); this typed entry
     /// point answers the same way for callers that hold decoded messages.
     async fn stream_joint_velocities(
         &self,

@@ -1,8 +1,8 @@
 //! `linkavoid._core`: the linkavoid core in process for Python, a front like the service and the
 //! FMU. It converts at its edge (Python and numpy values <-> the core's types, all in
-//! [`convert`]) and calls the same `linkavoid::step` the service calls, with the GIL released.
+//! `convert`) and calls the same `linkavoid::step` the service calls, with the GIL released.
 //!
-//! `linkavoid.Controller` is [`Controller`]: its `step` takes and returns what
+//! `linkavoid.Controller` is `Controller`: its `step` takes and returns what
 //! `linkavoid.StepSession.step` does (the same `StepResult`, the same exceptions), so a program
 //! moves between the service and the core in process by changing the line that makes the
 //! stepper. `step_many` steps a batch of arms, each with its own obstacles and task, over the
