@@ -77,7 +77,6 @@ async fn a_rollout_too_large_to_send_is_refused_before_it_runs() {
 /// positive only, so 1e308 passes and the overflow surfaces later as a NaN under another name;
 /// the bound belongs to the core's validation (one copy of the rule), not here.
 #[tokio::test]
-#[ignore = "needs an upper bound on obstacle sizes in the core's Obstacle::validate"]
 async fn a_huge_capsule_is_refused_naming_its_half_length() {
     let server = TestServer::iiwa14().await;
     let mut client = server.client().await;
@@ -104,7 +103,6 @@ async fn a_huge_capsule_is_refused_naming_its_half_length() {
 /// Issue 12 item 7, the DMP: `alpha_z = 1e308` passes the core's `DmpParams::validate`
 /// (finite, positive) and the fit's weights overflow; the error must name `params.alpha_z`.
 #[tokio::test]
-#[ignore = "needs an upper bound on alpha_z (and beta_z, alpha_x) in the core's DmpParams::validate"]
 async fn a_huge_alpha_z_is_refused_naming_it() {
     let server = TestServer::iiwa14().await;
     let mut client = server.client().await;
