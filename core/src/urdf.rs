@@ -83,8 +83,11 @@ impl RobotModel {
     /// Fixed joints are folded into their parent body: a fixed joint on the path joins its child
     /// to the body before it (a fixed chain at the tip becomes the end-effector offset), and
     /// every subtree hanging off a body through fixed joints only (a sensor, a tool) joins that
-    /// body too, since it moves with it. Links reached from the path through any other joint are
-    /// left out. Meshes (STL, OBJ) are read relative to the URDF or through `package://`
+    /// body too, since it moves with it. A subtree hanging off the path through a revolute,
+    /// continuous or prismatic joint (a gripper's fingers past the tip) joins the body held at
+    /// that joint's zero position (the nearest limit when 0 is outside them): the model does
+    /// not move it, but its links are avoided where they stand at rest. Links behind floating,
+    /// planar or spherical joints are left out. Meshes (STL, OBJ) are read relative to the URDF or through `package://`
     /// ([`UrdfOptions::package_paths`]) inside [`UrdfOptions::mesh_root`], scaled, and reduced
     /// to one convex hull per convex piece (OBJ objects or groups, STL connected components, up
     /// to [`MAX_MESH_PIECES`]); capsules and cylinders stand along their local z axis, as URDF
@@ -537,6 +540,31 @@ fn new_body(name: &str) -> Link {
     }
 }
 
+/// The motion of an off-chain joint held at its zero position, or at the nearest limit when 0
+/// is outside them (identity for a fixed joint, or one whose axis is unusable).
+fn held_at_rest(joint: &urdf_rs::Joint, kind: Option<JointKind>) -> Isometry3<f64> {
+    let Some(kind) = kind else {
+        return Isometry3::identity();
+    };
+    let Some(axis) = Unit::try_new(Vector3::from(joint.axis.xyz.0), 1e-12) else {
+        return Isometry3::identity();
+    };
+    let (lower, upper) = (joint.limit.lower, joint.limit.upper);
+    let q = if kind != JointKind::Continuous
+        && lower.is_finite()
+        && upper.is_finite()
+        && lower <= upper
+    {
+        0.0_f64.clamp(lower, upper)
+    } else {
+        0.0
+    };
+    match kind {
+        JointKind::Prismatic => Isometry3::translation(axis.x * q, axis.y * q, axis.z * q),
+        JointKind::Revolute | JointKind::Continuous => Isometry3::rotation(axis.into_inner() * q),
+    }
+}
+
 /// `None` for a fixed joint; an error naming the joint for a type we do not support.
 fn joint_kind(joint: &urdf_rs::Joint) -> std::result::Result<Option<JointKind>, String> {
     let unsupported = |name: &str| {
@@ -780,23 +808,27 @@ impl Builder<'_> {
                 });
             }
         }
-        let fixed_off_chain = self
+        let off_chain = self
             .tree
             .child_joints
             .get(name)
             .into_iter()
             .flatten()
-            .filter(|j| {
-                !self.on_chain.contains(j.name.as_str())
-                    && j.joint_type == urdf_rs::JointType::Fixed
-            });
-        for joint in fixed_off_chain {
+            .filter(|j| !self.on_chain.contains(j.name.as_str()));
+        for joint in off_chain {
+            let Ok(kind) = joint_kind(joint) else {
+                continue; // floating, planar, spherical: not modelled
+            };
             let origin = pose(
                 &joint.origin,
                 &format!("joint '{}' origin", joint.name),
                 self.tree.source,
             )?;
-            self.add_link(body, &joint.child.link, &(body_m_link * origin))?;
+            self.add_link(
+                body,
+                &joint.child.link,
+                &(body_m_link * origin * held_at_rest(joint, kind)),
+            )?;
         }
         Ok(())
     }

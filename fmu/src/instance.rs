@@ -723,6 +723,8 @@ impl Instance {
         v.ints[t.get(Var::NActivePoints).offset] = out.active_points.len() as i32;
         v.floats[t.get(Var::TaskResidual).offset] = out.task_residual;
         v.floats[t.get(Var::VelocityScale).offset] = out.velocity_scale;
+        v.floats[t.get(Var::ConstraintViolation).offset] = out.constraint_violation;
+        v.floats[t.get(Var::EscapeWeight).offset] = out.escape_weight;
         Ok(())
     }
 

@@ -812,7 +812,7 @@ fn a_tampered_but_well_formed_state_is_refused_naming_the_value() {
         (
             status,
             7i32.to_le_bytes().to_vec(),
-            "status: 7 is above the maximum 3",
+            "status: 7 is above the maximum 4",
         ),
     ];
     let log = Log::default();
