@@ -127,7 +127,7 @@ pub enum Var {
 
 /// Where a parameter variable lives in the core's [`Params`]: the start value is read from
 /// `Params::default()`, the step's `Params` written from the variable. A new core parameter is
-/// one row of [`param`] or [`bool_param`] in the table.
+/// one row of `param` or `bool_param` in the table.
 #[derive(Debug, Clone, Copy)]
 pub enum ParamField {
     Float(fn(&mut Params) -> &mut f64),
