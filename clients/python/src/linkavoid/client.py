@@ -435,7 +435,7 @@ class Client:
         self, request: pb.ComputeJointVelocitiesBatchRequest
     ) -> list[StepResult]:
         """B steps from a prepared protobuf batch request (for benchmarks and raw tests)."""
-        response = self._call(self._stub.ComputeJointVelocitiesBatch, request)
+        response = self._call("ComputeJointVelocitiesBatch", request)
         results = []
         for i, slot in enumerate(response.results):
             if slot.HasField("error"):
