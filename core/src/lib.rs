@@ -21,7 +21,7 @@ pub use model::{
     BoundingSphere, CollisionShape, EndEffector, Joint, JointKind, JointLimits, Link, RobotModel,
 };
 pub use obstacle::{Obstacle, ObstacleShape};
-pub use proximity::{link_obstacle_proximity, Proximity};
+pub use proximity::{corner_proximities, link_obstacle_proximity, Proximity};
 pub use robots::IIWA14_URDF;
 pub use urdf::UrdfOptions;
 pub mod step;

@@ -202,6 +202,96 @@ pub fn link_obstacle_proximity_checked(
     Ok(())
 }
 
+/// The corners of the polyhedral shapes (convex hulls and boxes) of every link that has a pair
+/// in `pairs` closer than `band`, each as a [`Proximity`] to that pair's obstacle: per shape
+/// the [`CORNERS_PER_SHAPE`] nearest corners closer than `band`, nearest first, into `out`
+/// (cleared first), in the order of `pairs`.
+///
+/// # Behavior
+/// A pair's closest points stand for the whole pair only to first order: between two flat
+/// faces that are nearly parallel, a small rotation brings another corner of the link closer
+/// than the witness, so a bound on the witness's approach leaves the rest of the face free to
+/// approach. Every corner is a point of the link's surface, so holding each corner back is a
+/// restriction the link must meet anyway (`docs/step.md`, section 8); spheres and capsules
+/// have no corners (their distance is smooth). The distance of a corner is signed (negative
+/// inside the obstacle), its normal points from its projection on the obstacle's surface
+/// towards it (outwards when inside), and where the corner lies on the surface, the pair's own
+/// normal stands in. A corner that is the pair's own witness point is left out.
+pub fn corner_proximities(
+    model: &RobotModel,
+    data: &KinematicsData,
+    obstacles: &[Obstacle],
+    pairs: &[Proximity],
+    band: f64,
+    out: &mut Vec<Proximity>,
+) {
+    out.clear();
+    for pair in pairs.iter().filter(|p| p.distance < band) {
+        let (Some(link), Some(link_pose)) =
+            (model.links.get(pair.link), data.link_poses.get(pair.link))
+        else {
+            continue;
+        };
+        let obstacle = &obstacles[pair.obstacle];
+        let obstacle_pose = obstacle.shape_pose();
+        for shape in &link.shapes {
+            let shape_pose = link_pose * shape.pose;
+            // The nearest few corners of this shape, nearest first.
+            let mut nearest: [Option<Proximity>; CORNERS_PER_SHAPE] = [None; CORNERS_PER_SHAPE];
+            let mut corner = |local: Point3<f64>| {
+                let point = shape_pose * local;
+                if (point - pair.point_on_link).norm() <= DEGENERATE {
+                    return;
+                }
+                let projection = obstacle
+                    .shape
+                    .with_shape(|s| s.project_point(&obstacle_pose, &point, false));
+                let offset = point - projection.point;
+                let gap = offset.norm();
+                let sign = if projection.is_inside { -1.0 } else { 1.0 };
+                let distance = sign * gap;
+                let worst = nearest[CORNERS_PER_SHAPE - 1].map_or(band, |c| c.distance.min(band));
+                if distance >= worst {
+                    return;
+                }
+                let normal = if gap > DEGENERATE {
+                    Unit::new_unchecked(offset * (sign / gap))
+                } else {
+                    pair.normal
+                };
+                let mut candidate = Some(Proximity {
+                    link: pair.link,
+                    obstacle: pair.obstacle,
+                    distance,
+                    point_on_link: point,
+                    point_on_obstacle: projection.point,
+                    normal,
+                });
+                // Insertion into the short sorted list.
+                for slot in nearest.iter_mut() {
+                    if slot.is_none_or(|c| candidate.is_some_and(|n| n.distance < c.distance)) {
+                        std::mem::swap(slot, &mut candidate);
+                    }
+                }
+            };
+            if let Some(hull) = shape.shape.as_convex_polyhedron() {
+                hull.points().iter().copied().for_each(&mut corner);
+            } else if let Some(cuboid) = shape.shape.as_cuboid() {
+                let h = cuboid.half_extents;
+                for i in 0..8 {
+                    let sign = |bit: usize| if i & bit == 0 { -1.0 } else { 1.0 };
+                    corner(Point3::new(sign(1) * h.x, sign(2) * h.y, sign(4) * h.z));
+                }
+            }
+            out.extend(nearest.into_iter().flatten());
+        }
+    }
+}
+
+/// How many corners of one shape are held back against one obstacle: the nearest ones, which
+/// are those that can become the closest within a step (a flat face has four).
+pub const CORNERS_PER_SHAPE: usize = 4;
+
 /// Shapes per link whose world pose and core are computed once per link.
 const HOISTED_SHAPES: usize = 4;
 

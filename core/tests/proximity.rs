@@ -760,3 +760,120 @@ fn primitives_match_pybullet_closest_points() {
         pairs.len()
     );
 }
+
+/// The signed distance from `point` to a box of `half_extents` at `pose`, and its gradient (the
+/// outward normal), by hand: outside, the distance to the clamped point; inside, minus the
+/// distance to the nearest face.
+fn point_box(
+    point: Point3<f64>,
+    half_extents: Vector3<f64>,
+    pose: &Isometry3<f64>,
+) -> (f64, Vector3<f64>) {
+    let local = pose.inverse_transform_point(&point).coords;
+    let clamped = local.zip_map(&half_extents, |v, h| v.clamp(-h, h));
+    let outside = local - clamped;
+    if outside.norm() > 0.0 {
+        return (outside.norm(), pose.rotation * outside.normalize());
+    }
+    let (axis, room) = (0..3)
+        .map(|i| (i, half_extents[i] - local[i].abs()))
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .unwrap();
+    let mut normal = Vector3::zeros();
+    normal[axis] = local[axis].signum();
+    (-room, pose.rotation * normal)
+}
+
+#[test]
+fn corners_of_polyhedral_links_near_an_obstacle_are_reported_exactly() {
+    use linkavoid::proximity::{corner_proximities, CORNERS_PER_SHAPE};
+    let mut rng = Rng::new(17);
+    let band = 0.04;
+    let mut reported = 0;
+    for case in 0..300 {
+        // A tilted box and a tetrahedron hull on the link, a rotated box obstacle nearby.
+        let link_box = Isometry3::from_parts(
+            Translation3::new(rng.uniform(-0.05, 0.05), 0.0, 0.0),
+            UnitQuaternion::from_euler_angles(rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3), 0.0),
+        );
+        let hull_points = [
+            Point3::new(0.2, 0.0, 0.0),
+            Point3::new(0.3, 0.0, 0.0),
+            Point3::new(0.2, 0.1, 0.0),
+            Point3::new(0.2, 0.0, 0.1),
+        ];
+        let shapes = vec![
+            (SharedShape::cuboid(0.1, 0.05, 0.02), link_box),
+            (
+                SharedShape::convex_hull(&hull_points).unwrap(),
+                Isometry3::identity(),
+            ),
+        ];
+        let half_extents = Vector3::new(0.3, 0.3, 0.05);
+        let pose = Isometry3::from_parts(
+            Translation3::new(0.1, 0.0, -0.05 - rng.uniform(-0.01, 0.05)),
+            UnitQuaternion::from_euler_angles(rng.uniform(-0.2, 0.2), rng.uniform(-0.2, 0.2), 0.0),
+        );
+        let model = model_with(shapes);
+        let mut data = KinematicsData::new(&model);
+        model.forward_kinematics(&[0.0], &mut data).unwrap();
+        let obstacles = [obstacle(ObstacleShape::Box { half_extents }, pose)];
+        let mut pairs = Vec::new();
+        link_obstacle_proximity(&model, &data, &obstacles, 10.0, &mut pairs);
+        let mut corners = Vec::new();
+        corner_proximities(&model, &data, &obstacles, &pairs, band, &mut corners);
+        // Every corner of both shapes, by hand; per shape the nearest few within the band
+        // must be reported, and nothing else.
+        let mut box_corners = Vec::new();
+        for i in 0..8 {
+            let sign = |bit: usize| if i & bit == 0 { -1.0 } else { 1.0 };
+            box_corners.push(link_box * Point3::new(sign(1) * 0.1, sign(2) * 0.05, sign(4) * 0.02));
+        }
+        let mut found = 0;
+        for shape_corners in [box_corners, hull_points.to_vec()] {
+            let mut expected: Vec<(f64, Vector3<f64>, Point3<f64>)> = shape_corners
+                .into_iter()
+                .filter(|c| (pairs[0].point_on_link - c).norm() > 1e-12)
+                .map(|c| {
+                    let (distance, normal) = point_box(c, half_extents, &pose);
+                    (distance, normal, c)
+                })
+                .filter(|e| e.0 < band)
+                .collect();
+            expected.sort_by(|a, b| a.0.total_cmp(&b.0));
+            expected.truncate(CORNERS_PER_SHAPE);
+            for (distance, normal, corner) in expected {
+                let c = corners
+                    .iter()
+                    .find(|c| (c.point_on_link - corner).norm() < 1e-12)
+                    .unwrap_or_else(|| {
+                        panic!("case {case}: corner {corner:?} at {distance} missing")
+                    });
+                found += 1;
+                assert!(
+                    (c.distance - distance).abs() < 1e-12,
+                    "case {case}: {c:?} vs {distance}"
+                );
+                assert!(
+                    (c.normal.into_inner() - normal).norm() < 1e-9,
+                    "case {case}: {c:?} vs {normal:?}"
+                );
+                assert!(
+                    c.distance >= pairs[0].distance - 1e-12,
+                    "case {case}: closer than the pair"
+                );
+                assert_eq!((c.link, c.obstacle), (1, 0));
+            }
+        }
+        assert_eq!(
+            found,
+            corners.len(),
+            "case {case}: a point that is no nearest corner"
+        );
+        reported += found;
+    }
+    assert!(
+        reported > 300,
+        "too few corners near the obstacle to test: {reported}"
+    );
+}

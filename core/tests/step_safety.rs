@@ -1,6 +1,7 @@
 //! The safety layer as a property (`docs/step.md`, section 8), over thousands of seeded cases
 //! of 1-16 obstacles crowding the arm (spheres, boxes, capsules; several on one link; some
-//! already inside the stopping distance; some moving) for the iiwa14, PyBullet's panda (with
+//! already inside the stopping distance; some moving; the corners of polyhedral links held
+//! back beside each pair's closest points) for the iiwa14, PyBullet's panda (with
 //! its hand) and PyBullet's 6-DOF xarm6.
 //!
 //! The constraints are rebuilt here from the public API (proximity and Jacobians), not taken
@@ -12,8 +13,8 @@ mod common;
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus};
 use linkavoid::{
-    link_obstacle_proximity, step, Obstacle, ObstacleShape, Params, RobotModel, StepData,
-    StepInput, StepOutput, StepStatus, Task, UrdfOptions,
+    corner_proximities, link_obstacle_proximity, step, Obstacle, ObstacleShape, Params, RobotModel,
+    StepData, StepInput, StepOutput, StepStatus, Task, UrdfOptions,
 };
 use nalgebra::{Isometry3, Matrix3xX, UnitQuaternion, Vector3};
 
@@ -118,9 +119,20 @@ fn constraints(
         params.influence_distance,
         &mut pairs,
     );
+    // The corners of polyhedral links near an obstacle are held back too (their own test:
+    // tests/proximity.rs).
+    let mut corners = Vec::new();
+    corner_proximities(
+        model,
+        &kinematics,
+        obstacles,
+        &pairs,
+        2.0 * params.critical_distance,
+        &mut corners,
+    );
     let mut jacobian = Matrix3xX::zeros(n);
     let (mut rows, mut lower) = (Vec::new(), Vec::new());
-    for pair in pairs.iter().filter(|p| p.link >= 1) {
+    for pair in pairs.iter().chain(&corners).filter(|p| p.link >= 1) {
         model
             .linear_jacobian(&kinematics, pair.link, &pair.point_on_link, &mut jacobian)
             .unwrap();

@@ -17,7 +17,7 @@ use crate::error::{Error, Result};
 use crate::kinematics::KinematicsData;
 use crate::model::RobotModel;
 use crate::obstacle::Obstacle;
-use crate::proximity::{link_obstacle_proximity, Proximity};
+use crate::proximity::{corner_proximities, link_obstacle_proximity, Proximity};
 
 pub use fields::FADE_FRACTION;
 pub use limits::LIMIT_PUSH_SPEED;
@@ -127,6 +127,8 @@ pub struct StepData {
     /// The closest pairs found this step.
     pub proximities: Vec<Proximity>,
     pairs: rows::Pairs,
+    corners: Vec<Proximity>,
+    dampers: rows::Dampers,
     solve: solve::SolveScratch,
     safety: safety::SafetyScratch,
     active: Vec<ActivePoint>,
@@ -139,6 +141,8 @@ impl StepData {
             kinematics: KinematicsData::new(model),
             proximities: Vec::new(),
             pairs: rows::Pairs::default(),
+            corners: Vec::new(),
+            dampers: rows::Dampers::default(),
             solve: solve::SolveScratch::default(),
             safety: safety::SafetyScratch::default(),
             active: Vec::new(),
@@ -259,12 +263,27 @@ pub fn step(model: &RobotModel, data: &mut StepData, input: &StepInput) -> Resul
 
     // Sections 7-8: the limits, or the safety layer with the limits as its bounds.
     let limited = if params.safety_layer {
+        corner_proximities(
+            model,
+            &data.kinematics,
+            input.obstacles,
+            &data.proximities,
+            2.0 * params.critical_distance,
+            &mut data.corners,
+        );
+        rows::dampers(
+            model,
+            &data.kinematics,
+            &data.proximities,
+            &data.pairs,
+            &data.corners,
+            &mut data.dampers,
+        );
         safety::enforce(
             model,
             input.q,
             input.obstacles,
-            &data.proximities,
-            &data.pairs,
+            &data.dampers,
             params,
             &mut data.safety,
             &mut qdot,

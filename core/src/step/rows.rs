@@ -55,18 +55,67 @@ pub(crate) fn movable_pairs(
     pairs.normal_rows.reset(pairs.proximity.len(), model.dof());
     for (row, &k) in pairs.proximity.iter().enumerate() {
         let proximity = &proximities[k];
-        let normal = proximity.normal.into_inner();
-        // Joints past the link do not move it: their entries stay zero.
-        for j in 0..proximity.link.min(model.dof()) {
-            let column = model.linear_jacobian_column(kinematics, j, &proximity.point_on_link);
-            pairs.normal_rows.set(row, j, normal.dot(&column));
-        }
+        normal_row(model, kinematics, proximity, pairs.normal_rows.row_mut(row));
         pairs.speed.push(fields::link_repulsion_speed(
             proximity.distance,
-            &normal,
+            &proximity.normal,
             &input.obstacles[proximity.obstacle].velocity,
             input.params,
         ));
+    }
+}
+
+/// `n^T J_0` at the proximity's point on its link into `row` (zeroed first): the distance rate
+/// per joint velocity.
+fn normal_row(
+    model: &RobotModel,
+    kinematics: &KinematicsData,
+    proximity: &Proximity,
+    row: &mut [f64],
+) {
+    row.fill(0.0);
+    let normal = proximity.normal.into_inner();
+    // Joints past the link do not move it: their entries stay zero.
+    for (j, out) in row.iter_mut().enumerate().take(proximity.link) {
+        let column = model.linear_jacobian_column(kinematics, j, &proximity.point_on_link);
+        *out = normal.dot(&column);
+    }
+}
+
+/// The points the safety layer holds back (section 8): every movable pair's witness point,
+/// then the corners of polyhedral link shapes near an obstacle
+/// ([`crate::proximity::corner_proximities`]), each with its normal row.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Dampers {
+    /// The pairs' proximities (in the order of [`Pairs`]) and then the corners'.
+    pub proximity: Vec<Proximity>,
+    /// `n^T J_0` of each, one row each.
+    pub rows: Mat,
+}
+
+/// Fills `dampers` with the movable pairs (their rows copied from `pairs`) and the corners of
+/// links that can move.
+pub(crate) fn dampers(
+    model: &RobotModel,
+    kinematics: &KinematicsData,
+    proximities: &[Proximity],
+    pairs: &Pairs,
+    corners: &[Proximity],
+    dampers: &mut Dampers,
+) {
+    let n = model.dof();
+    dampers.proximity.clear();
+    dampers
+        .proximity
+        .extend(pairs.proximity.iter().map(|&k| proximities[k]));
+    dampers
+        .proximity
+        .extend(corners.iter().filter(|c| c.link >= 1));
+    dampers.rows.reset(dampers.proximity.len(), n);
+    dampers.rows.data[..pairs.normal_rows.data.len()].copy_from_slice(&pairs.normal_rows.data);
+    for row in pairs.proximity.len()..dampers.proximity.len() {
+        let proximity = dampers.proximity[row];
+        normal_row(model, kinematics, &proximity, dampers.rows.row_mut(row));
     }
 }
 

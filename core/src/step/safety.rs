@@ -3,11 +3,10 @@
 //! velocity and position bounds.
 
 use super::qp::{LeastDistanceQp, QpOutcome, FEASIBILITY_TOLERANCE};
-use super::rows::Pairs;
+use super::rows::Dampers;
 use super::{limits, Params};
 use crate::model::RobotModel;
 use crate::obstacle::Obstacle;
-use crate::proximity::Proximity;
 
 /// Speed (rad/s, m/s) that stands in for the velocity limit of a joint that has none, in the
 /// bound that slows it near a position limit.
@@ -46,8 +45,8 @@ pub(crate) struct SafetyScratch {
 /// Replaces `qdot` (the nominal command) by the safe one and says how.
 ///
 /// Bounds of joint j: `-f_lo V_j <= qdot_j <= f_hi V_j` with `V_j = f_v * velocity limit`
-/// and `f = clamp(room / margin, 0, 1)` towards each finite position limit. Damper of pair k
-/// (every pair of a link that can move): `g_k qdot >= n_k . v_obs - xi (p_k - p_s) / (p0 - p_s)`.
+/// and `f = clamp(room / margin, 0, 1)` towards each finite position limit. Damper of point k
+/// (every pair of a link that can move, and the corners near obstacles: [`Dampers`]): `g_k qdot >= n_k . v_obs - xi (p_k - p_s) / (p0 - p_s)`.
 /// In order: the nominal command if it satisfies everything (unchanged, bit for bit); else the
 /// nominal command scaled by one common factor into the velocity limits (section 8 of the
 /// report-only path), if that meets the position bounds and the dampers (the direction
@@ -58,8 +57,7 @@ pub(crate) fn enforce(
     model: &RobotModel,
     q: &[f64],
     obstacles: &[Obstacle],
-    proximities: &[Proximity],
-    pairs: &Pairs,
+    dampers: &Dampers,
     params: &Params,
     scratch: &mut SafetyScratch,
     qdot: &mut [f64],
@@ -67,13 +65,13 @@ pub(crate) fn enforce(
     joint_bounds(model, q, params, scratch);
     let s = scratch;
     s.damper_bound.clear();
-    s.damper_bound.extend(pairs.proximity.iter().map(|&k| {
-        let proximity = &proximities[k];
-        let approach = proximity
-            .normal
-            .dot(&obstacles[proximity.obstacle].velocity);
-        approach - damper_speed(proximity.distance, params)
-    }));
+    s.damper_bound
+        .extend(dampers.proximity.iter().map(|proximity| {
+            let approach = proximity
+                .normal
+                .dot(&obstacles[proximity.obstacle].velocity);
+            approach - damper_speed(proximity.distance, params)
+        }));
     let position_limited = qdot.iter().enumerate().any(|(j, &v)| {
         let limit = params.velocity_limit_fraction * model.joints[j].limits.velocity;
         (v > s.upper[j] && s.upper[j] < limit) || (v < s.lower[j] && -s.lower[j] < limit)
@@ -92,7 +90,7 @@ pub(crate) fn enforce(
     };
     let dampers_hold = |v: &[f64], s: &SafetyScratch| {
         (0..s.damper_bound.len())
-            .all(|k| super::pinv::dot(pairs.normal_rows.row(k), v) >= s.damper_bound[k])
+            .all(|k| super::pinv::dot(dampers.rows.row(k), v) >= s.damper_bound[k])
     };
     if within_bounds(qdot, s) && dampers_hold(qdot, s) {
         return report;
@@ -116,7 +114,7 @@ pub(crate) fn enforce(
     }
     let first_damper = s.qp.len();
     for k in 0..s.damper_bound.len() {
-        s.qp.push(pairs.normal_rows.row(k), s.damper_bound[k]);
+        s.qp.push(dampers.rows.row(k), s.damper_bound[k]);
     }
     if s.qp.solve(qdot, &mut s.solution) == QpOutcome::Infeasible {
         report.infeasible = true;
