@@ -56,7 +56,11 @@ pub struct Params {
     /// scale afterwards.
     pub safety_layer: bool,
     /// `xi`, m/s: the velocity damper's approach speed at the influence distance; a pair at
-    /// distance `p` may approach at most at `xi (p - p_s) / (p0 - p_s)`. Default 0.5.
+    /// distance `p` may approach at most at `xi (p - p_s) / (p0 - p_s)`. Default 2: at the
+    /// task's default 0.3 m/s the damper bites only within about 3.4 cm, leaving eq. 26's own
+    /// avoidance in charge farther out, and one step of `dt` shrinks `p - p_s` at most by the
+    /// factor `1 - xi dt / (p0 - p_s)` (0.9 at 10 ms), so it never crosses `p_s` for
+    /// `dt < (p0 - p_s) / xi` (97 ms) (`docs/step.md`, section 8).
     pub damper_gain: f64,
     /// `p_s`, m: the stopping distance of the velocity damper, below the critical distance;
     /// closer than this a pair must move apart. Default 0.005.
@@ -80,7 +84,7 @@ impl Default for Params {
             velocity_limit_fraction: 1.0,
             position_limit_margin: 0.1,
             safety_layer: true,
-            damper_gain: 0.5,
+            damper_gain: 2.0,
             stopping_distance: 0.005,
         }
     }

@@ -81,7 +81,7 @@ DEFAULT_PARAMS = Params(
     velocity_limit_fraction=1.0,
     position_limit_margin=0.1,
     safety_layer=True,
-    damper_gain=0.5,
+    damper_gain=2.0,
     stopping_distance=0.005,
 )
 FADE_FRACTION = 0.5
