@@ -93,7 +93,7 @@ pub fn link_obstacle_proximity(
     out: &mut Vec<Proximity>,
 ) {
     out.clear();
-    let mut hoisted = [(Isometry3::identity(), None); HOISTED_SHAPES];
+    let mut hoisted = [Hoisted::default(); HOISTED_SHAPES];
     for (link_index, link) in model.links.iter().enumerate() {
         let (Some(bound), Some(link_pose)) =
             (link.bounding_sphere, data.link_poses.get(link_index))
@@ -101,9 +101,9 @@ pub fn link_obstacle_proximity(
             continue;
         };
         let link_center = link_pose * bound.center;
-        // The world pose and rounded core of the link's first shapes, once per link rather
-        // than once per obstacle, when the first obstacle gets past the bounding spheres (a
-        // link of more shapes makes the rest per obstacle).
+        // The world pose, rounded core and bounding sphere of the link's first shapes, once
+        // per link rather than once per obstacle, when the first obstacle gets past the
+        // bounding spheres (a link of more shapes makes the rest per obstacle).
         let mut hoisted_ready = false;
         for (obstacle_index, obstacle) in obstacles.iter().enumerate() {
             let (obstacle_center, obstacle_radius) = bounding_sphere(obstacle);
@@ -111,23 +111,44 @@ pub fn link_obstacle_proximity(
             if gap >= influence_distance {
                 continue;
             }
+            let obstacle_pose = obstacle.shape_pose();
+            // A long box's bounding sphere is a poor bound: the exact distance of the link's
+            // centre is cheap for the primitives.
+            if cheap_point_distance(&obstacle.shape)
+                && distance_to_point(obstacle, &obstacle_pose, &link_center) - bound.radius
+                    >= influence_distance
+            {
+                continue;
+            }
             if !hoisted_ready {
                 for (slot, shape) in hoisted.iter_mut().zip(&link.shapes) {
-                    let shape_pose = link_pose * shape.pose;
-                    *slot = (shape_pose, link_core(shape.shape.as_ref(), &shape_pose));
+                    *slot = Hoisted::new(shape, link_pose);
                 }
                 hoisted_ready = true;
             }
-            let obstacle_pose = obstacle.shape_pose();
             let mut best: Option<Pair> = None;
             for (s, shape) in link.shapes.iter().enumerate() {
-                let (shape_pose, core) = match hoisted.get(s) {
+                let Hoisted {
+                    pose: shape_pose,
+                    core,
+                    center,
+                    radius,
+                } = match hoisted.get(s) {
                     Some(&slot) => slot,
-                    None => {
-                        let shape_pose = link_pose * shape.pose;
-                        (shape_pose, link_core(shape.shape.as_ref(), &shape_pose))
-                    }
+                    None => Hoisted::new(shape, link_pose),
                 };
+                // A shape whose bounding sphere is clear of the obstacle by more than the
+                // influence distance or the best pair so far cannot be nearer (skipped only
+                // when clear: a penetration's depth is not bounded this way).
+                if link.shapes.len() > 1 && cheap_point_distance(&obstacle.shape) {
+                    let clear = distance_to_point(obstacle, &obstacle_pose, &center) - radius;
+                    if clear > 0.0
+                        && (clear >= influence_distance
+                            || best.is_some_and(|b| clear >= b.distance))
+                    {
+                        continue;
+                    }
+                }
                 let pair = narrow_phase_with_core(
                     shape.shape.as_ref(),
                     &shape_pose,
@@ -236,6 +257,14 @@ pub fn corner_proximities(
         let obstacle_pose = obstacle.shape_pose();
         for shape in &link.shapes {
             let shape_pose = link_pose * shape.pose;
+            let sphere = shape.shape.compute_local_bounding_sphere();
+            if cheap_point_distance(&obstacle.shape)
+                && distance_to_point(obstacle, &obstacle_pose, &(shape_pose * sphere.center))
+                    - sphere.radius
+                    >= band
+            {
+                continue; // no corner of it can be within the band
+            }
             // The nearest few corners of this shape, nearest first.
             let mut nearest: [Option<Proximity>; CORNERS_PER_SHAPE] = [None; CORNERS_PER_SHAPE];
             let mut corner = |local: Point3<f64>| {
@@ -292,8 +321,53 @@ pub fn corner_proximities(
 /// are those that can become the closest within a step (a flat face has four).
 pub const CORNERS_PER_SHAPE: usize = 4;
 
+/// A link shape's world pose, rounded core and bounding sphere (world centre, radius).
+#[derive(Debug, Clone, Copy)]
+struct Hoisted {
+    pose: Isometry3<f64>,
+    core: Option<Rounded>,
+    center: Point3<f64>,
+    radius: f64,
+}
+
+impl Default for Hoisted {
+    fn default() -> Self {
+        Self {
+            pose: Isometry3::identity(),
+            core: None,
+            center: Point3::origin(),
+            radius: 0.0,
+        }
+    }
+}
+
+impl Hoisted {
+    fn new(shape: &crate::model::CollisionShape, link_pose: &Isometry3<f64>) -> Self {
+        let pose = link_pose * shape.pose;
+        let sphere = shape.shape.compute_local_bounding_sphere();
+        Self {
+            pose,
+            core: link_core(shape.shape.as_ref(), &pose),
+            center: pose * sphere.center,
+            radius: sphere.radius,
+        }
+    }
+}
+
+/// The obstacle kinds whose distance to a point is a closed form (a hull's is a GJK run).
+fn cheap_point_distance(shape: &ObstacleShape) -> bool {
+    !matches!(shape, ObstacleShape::ConvexHull(_))
+}
+
+/// The distance from `point` to the obstacle (0 inside).
+fn distance_to_point(obstacle: &Obstacle, pose: &Isometry3<f64>, point: &Point3<f64>) -> f64 {
+    obstacle
+        .shape
+        .with_shape(|s| s.distance_to_point(pose, point, true))
+}
+
 /// Shapes per link whose world pose and core are computed once per link.
-const HOISTED_SHAPES: usize = 4;
+const HOISTED_SHAPES: usize = 8;
 
 /// Below this length (m) a direction is taken as undefined.
 const DEGENERATE: f64 = 1e-12;

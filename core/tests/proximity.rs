@@ -877,3 +877,145 @@ fn corners_of_polyhedral_links_near_an_obstacle_are_reported_exactly() {
         "too few corners near the obstacle to test: {reported}"
     );
 }
+
+/// On arms whose links are several convex hulls (PyBullet's xarm6 and panda, as shipped), the
+/// per-link and per-shape culling loses nothing: every (link, obstacle) pair within the
+/// influence distance is reported with the distance of its nearest shape, against a brute
+/// force that queries every shape of every link with parry's own distance.
+#[test]
+fn culling_loses_nothing_on_links_of_several_hulls() {
+    use linkavoid::UrdfOptions;
+    use parry3d_f64::shape::{Capsule, ConvexPolyhedron, Cuboid, Shape};
+    let load = |file: &str, tip: Option<&str>| {
+        RobotModel::from_urdf_file(
+            common::pybullet_data().join(file),
+            &UrdfOptions {
+                tip_link: tip.map(String::from),
+                ..UrdfOptions::default()
+            },
+        )
+        .unwrap()
+    };
+    let influence = 0.2;
+    let mut rng = Rng::new(43);
+    let mut compared = 0;
+    for model in [
+        load("xarm/xarm6_robot.urdf", None),
+        load("franka_panda/panda.urdf", Some("panda_hand")),
+    ] {
+        let mut data = KinematicsData::new(&model);
+        for _ in 0..60 {
+            model
+                .forward_kinematics(&rng.configuration(&model), &mut data)
+                .unwrap();
+            let mut obstacles = Vec::new();
+            let mut parry_shapes: Vec<Box<dyn Shape>> = Vec::new();
+            for k in 0..8 {
+                let link = 1 + k % (model.links.len() - 1);
+                let origin = data.link_poses[link].translation.vector;
+                let pose = Isometry3::new(
+                    origin
+                        + Vector3::new(
+                            rng.uniform(-0.3, 0.3),
+                            rng.uniform(-0.3, 0.3),
+                            rng.uniform(-0.3, 0.3),
+                        ),
+                    Vector3::new(
+                        rng.uniform(-2.0, 2.0),
+                        rng.uniform(-2.0, 2.0),
+                        rng.uniform(-2.0, 2.0),
+                    ),
+                );
+                let (shape, parry): (ObstacleShape, Box<dyn Shape>) = match k % 4 {
+                    0 | 1 => {
+                        // Long boards as well as small boxes.
+                        let h = Vector3::new(
+                            rng.uniform(0.01, 0.6),
+                            rng.uniform(0.01, 0.3),
+                            rng.uniform(0.01, 0.05),
+                        );
+                        (
+                            ObstacleShape::Box { half_extents: h },
+                            Box::new(Cuboid::new(h)),
+                        )
+                    }
+                    2 => {
+                        let (half_length, radius) = (rng.uniform(0.0, 0.3), rng.uniform(0.01, 0.1));
+                        (
+                            ObstacleShape::Capsule {
+                                half_length,
+                                radius,
+                            },
+                            // Its segment (the radius taken off below): parry's GJK on a
+                            // rounded shape stops ~1e-5 short of the distance.
+                            Box::new(Capsule::new_z(half_length, 0.0)),
+                        )
+                    }
+                    _ => {
+                        let points: Vec<Point3<f64>> = (0..12)
+                            .map(|_| {
+                                Point3::new(
+                                    rng.uniform(-0.1, 0.1),
+                                    rng.uniform(-0.1, 0.1),
+                                    rng.uniform(-0.1, 0.1),
+                                )
+                            })
+                            .collect();
+                        (
+                            ObstacleShape::convex_hull("hull", &points).unwrap(),
+                            Box::new(ConvexPolyhedron::from_convex_hull(&points).unwrap()),
+                        )
+                    }
+                };
+                obstacles.push(obstacle(shape, pose));
+                parry_shapes.push(parry);
+            }
+            let mut found = Vec::new();
+            link_obstacle_proximity(&model, &data, &obstacles, influence, &mut found);
+            for (l, link) in model.links.iter().enumerate() {
+                if link.shapes.is_empty() {
+                    continue;
+                }
+                for (o, obstacle) in obstacles.iter().enumerate() {
+                    let nearest = link
+                        .shapes
+                        .iter()
+                        .map(|s| {
+                            query::distance(
+                                &(data.link_poses[l] * s.pose),
+                                s.shape.as_ref(),
+                                &obstacle.pose,
+                                parry_shapes[o].as_ref(),
+                            )
+                            .unwrap()
+                        })
+                        .fold(f64::INFINITY, f64::min)
+                        - match obstacle.shape {
+                            ObstacleShape::Capsule { radius, .. } => radius,
+                            _ => 0.0,
+                        };
+                    let reported = found.iter().find(|p| p.link == l && p.obstacle == o);
+                    if nearest > 1e-6 && (nearest - influence).abs() > 1e-6 {
+                        assert_eq!(
+                            reported.is_some(),
+                            nearest < influence,
+                            "link {l} obstacle {o}: nearest {nearest}, reported {reported:?}"
+                        );
+                        if let Some(p) = reported {
+                            assert!(
+                                (p.distance - nearest).abs() < 1e-9,
+                                "link {l} obstacle {o}: {} vs {nearest}",
+                                p.distance
+                            );
+                            compared += 1;
+                        }
+                    } else if nearest <= 1e-6 {
+                        // Touching or penetrating (parry's distance is 0 then).
+                        assert!(reported.is_some_and(|p| p.distance <= 1e-6));
+                    }
+                }
+            }
+        }
+    }
+    assert!(compared > 500, "too few pairs within reach: {compared}");
+}
