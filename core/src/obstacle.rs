@@ -23,8 +23,9 @@ pub enum ObstacleShape {
     /// A cylinder along the frame's z axis.
     Cylinder { half_length: f64, radius: f64 },
     /// The convex hull of points given in the obstacle frame (build with
-    /// [`ObstacleShape::convex_hull`]).
-    ConvexHull(ConvexPolyhedron),
+    /// [`ObstacleShape::convex_hull`]). Boxed: the hull is 200 bytes of vectors, and inline it
+    /// would make every obstacle, of any shape, that large to move.
+    ConvexHull(Box<ConvexPolyhedron>),
 }
 
 impl ObstacleShape {
@@ -58,7 +59,7 @@ impl ObstacleShape {
         std::panic::catch_unwind(|| ConvexPolyhedron::from_convex_hull(points))
             .ok()
             .flatten()
-            .map(ObstacleShape::ConvexHull)
+            .map(|hull| ObstacleShape::ConvexHull(Box::new(hull)))
             .ok_or_else(no_volume)
     }
 
@@ -133,7 +134,7 @@ impl ObstacleShape {
                 half_length,
                 radius,
             } => f(&Cylinder::new(*half_length, *radius)),
-            ObstacleShape::ConvexHull(hull) => f(hull),
+            ObstacleShape::ConvexHull(hull) => f(hull.as_ref()),
         }
     }
 

@@ -31,9 +31,19 @@ impl FieldPath for &str {
 }
 
 /// `(owner, name)`: the path `owner.name`.
-impl FieldPath for (&str, &str) {
+impl<P: FieldPath> FieldPath for (P, &str) {
     fn path(self) -> String {
-        format!("{}.{}", self.0, self.1)
+        format!("{}.{}", self.0.path(), self.1)
+    }
+}
+
+/// `Indexed(list, i)`: the path `list[i]`, e.g. `obstacles[3]`.
+#[derive(Debug, Clone, Copy)]
+pub struct Indexed(pub &'static str, pub usize);
+
+impl FieldPath for Indexed {
+    fn path(self) -> String {
+        format!("{}[{}]", self.0, self.1)
     }
 }
 
@@ -83,7 +93,7 @@ fn optional_vector3(field: impl FieldPath, values: &[f64]) -> Result<Vector3<f64
 
 /// The pose `owner.pose` from `position` [x, y, z] (empty: origin) and `orientation`
 /// [x, y, z, w] (empty: identity), the quaternion normalised.
-pub fn pose_from_proto(owner: &str, msg: Option<&pb::Pose>) -> Result<Isometry3<f64>> {
+pub fn pose_from_proto(owner: impl FieldPath, msg: Option<&pb::Pose>) -> Result<Isometry3<f64>> {
     let Some(msg) = msg else {
         return Ok(Isometry3::identity());
     };
@@ -101,7 +111,8 @@ pub fn pose_from_proto(owner: &str, msg: Option<&pb::Pose>) -> Result<Isometry3<
                     format!("must be a non-zero quaternion [x, y, z, w], got norm {norm:?}"),
                 ));
             }
-            UnitQuaternion::from_quaternion(q)
+            // The norm is known finite and non-zero: dividing by it is the normalisation.
+            UnitQuaternion::new_unchecked(q / norm)
         }
         values => {
             return Err(Error::invalid(
@@ -122,12 +133,12 @@ pub fn pose_from_proto(owner: &str, msg: Option<&pb::Pose>) -> Result<Isometry3<
 /// One obstacle, `index` being its place in `obstacles` (for the field path).
 pub fn obstacle_from_proto(index: usize, msg: &pb::Obstacle) -> Result<Obstacle> {
     use pb::obstacle::Shape;
-    let prefix = format!("obstacles[{index}]");
-    let p = prefix.as_str();
+    // Spelt out only for an error: a valid obstacle is converted without allocating a name.
+    let p = Indexed("obstacles", index);
     let shape = match &msg.shape {
         None => {
             return Err(Error::invalid(
-                format!("{prefix}.shape"),
+                (p, "shape").path(),
                 "is required: one of sphere, box, capsule, cylinder, convex",
             ))
         }
@@ -146,7 +157,7 @@ pub fn obstacle_from_proto(index: usize, msg: &pb::Obstacle) -> Result<Obstacle>
             radius: finite((p, "cylinder.radius"), c.radius)?,
         },
         Some(Shape::Convex(c)) => {
-            let field = format!("{prefix}.convex.points");
+            let field = (p, "convex.points").path();
             if !c.points.len().is_multiple_of(3) {
                 return Err(Error::invalid(
                     field,
@@ -170,7 +181,7 @@ pub fn obstacle_from_proto(index: usize, msg: &pb::Obstacle) -> Result<Obstacle>
         for (i, v) in half_extents.iter().enumerate() {
             if *v <= 0.0 {
                 return Err(Error::invalid(
-                    format!("{prefix}.box.half_extents[{i}]"),
+                    format!("{}.box.half_extents[{i}]", p.path()),
                     format!("must be positive, got {v:?}"),
                 ));
             }
@@ -184,6 +195,17 @@ pub fn obstacle_from_proto(index: usize, msg: &pb::Obstacle) -> Result<Obstacle>
     // Sizes and the rest are checked by the core's step (`Obstacle::validate`), which names the
     // same paths; a caller that does not step calls `validate` itself.
     Ok(obstacle)
+}
+
+/// Every obstacle of a request, into `obstacles` (cleared first, so that a caller that keeps the
+/// vector from one request to the next converts without allocating).
+pub fn obstacles_from_proto(msgs: &[pb::Obstacle], obstacles: &mut Vec<Obstacle>) -> Result<()> {
+    obstacles.clear();
+    obstacles.reserve(msgs.len());
+    for (index, msg) in msgs.iter().enumerate() {
+        obstacles.push(obstacle_from_proto(index, msg)?);
+    }
+    Ok(())
 }
 
 /// The task; it is required.

@@ -8,6 +8,12 @@ use std::time::Duration;
 use clap::Parser;
 use linkavoid_server::{Config, Limits, RobotSpec, TlsPart, TlsPem, DEFAULT_ADDRESS, IIWA14_NAME};
 
+/// mimalloc rather than the system's: a step's answer is some fifty small vectors (prost gives
+/// each 3-vector its own), which it allocates and frees in a third of the time (conversion back
+/// of a 16-obstacle answer 1.6 -> 0.66 us, `linkavoid-bench --only-in-process`).
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 /// Serves linkavoid.v1.LinkAvoidance: the joint velocities of the null-space link avoidance
 /// step (eq. 26) for a joint state, obstacles and an end-effector task, one call at a time or
 /// as a bidirectional stream for control loops. Also serves the standard gRPC health service

@@ -106,11 +106,20 @@ impl Stream for UntilStopped {
     }
 }
 
-/// Scratch of the step, kept by a stream across its messages (never state: each step starts
-/// fresh) and made anew for each unary call.
+/// Scratch of the step, kept by a stream across its messages and by each worker thread across
+/// the unary calls it answers (never state: each step starts fresh), so that a step at a
+/// control rate allocates no scratch: a fresh one cost a 16-obstacle step 3 µs more.
 pub(crate) struct Scratch {
     robot: Arc<RobotEntry>,
     data: StepData,
+    /// The request's obstacles, converted into the same vector each time.
+    obstacles: Vec<linkavoid::Obstacle>,
+}
+
+thread_local! {
+    /// The scratch of the unary calls this thread answers (one at a time: a step does not
+    /// yield).
+    static UNARY_SCRATCH: std::cell::RefCell<Option<Scratch>> = const { std::cell::RefCell::new(None) };
 }
 
 impl LinkAvoidanceService {
@@ -321,24 +330,19 @@ impl LinkAvoidanceService {
         self.check_convex_points(&request.obstacles)?;
         convert::joint_positions(&robot.name, &robot.model, &request.q)?;
         let task = convert::task_from_proto(request.task.as_ref())?;
-        let obstacles = request
-            .obstacles
-            .iter()
-            .enumerate()
-            .map(|(i, o)| convert::obstacle_from_proto(i, o))
-            .collect::<Result<Vec<_>, _>>()?;
         let params = convert::params_from_proto(request.params.as_ref(), &robot.defaults)?;
-
         let scratch = match scratch {
             Some(s) if Arc::ptr_eq(&s.robot, robot) => s,
             _ => scratch.insert(Scratch {
                 robot: robot.clone(),
                 data: StepData::new(&robot.model),
+                obstacles: Vec::new(),
             }),
         };
+        convert::obstacles_from_proto(&request.obstacles, &mut scratch.obstacles)?;
         let input = StepInput {
             q: &request.q,
-            obstacles: &obstacles,
+            obstacles: &scratch.obstacles,
             task,
             params: &params,
         };
@@ -420,8 +424,8 @@ impl LinkAvoidance for LinkAvoidanceService {
         request: Request<pb::ComputeJointVelocitiesRequest>,
     ) -> Result<Response<pb::ComputeJointVelocitiesResponse>, Status> {
         let _slot = self.slot(request.remote_addr())?;
-        let mut scratch = None;
-        self.compute(request.get_ref(), &mut scratch)
+        UNARY_SCRATCH
+            .with_borrow_mut(|scratch| self.compute(request.get_ref(), scratch))
             .map(Response::new)
             .map_err(|e| {
                 log_refusal("ComputeJointVelocities", &e);

@@ -21,6 +21,10 @@ use linkavoid_proto::v1::link_avoidance_client::LinkAvoidanceClient;
 use linkavoid_server::{Config, EchoService, IIWA14_NAME};
 use tonic::transport::Channel;
 
+/// The server's allocator (see `linkavoid-server`), so that the figures are the server's.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 /// Latency (p50, p99, p99.9) and throughput of ComputeJointVelocities and
 /// StreamJointVelocities on loopback for the iiwa14, beside a no-op RPC with messages of the
 /// same size; prints a markdown table.
@@ -44,6 +48,9 @@ struct Cli {
     /// Idle streams (that never send) another client holds open during the 1 kHz check.
     #[arg(long, default_value_t = 0)]
     idle_streams: usize,
+    /// Run only the in-process figures (conversions and step, no transport).
+    #[arg(long)]
+    only_in_process: bool,
 }
 
 #[derive(Clone, Copy, PartialEq)]
@@ -350,60 +357,104 @@ fn one_khz(
     );
 }
 
-/// Median cost (µs) of the core's step alone, and of the service's whole handling without the
-/// transport (messages to core types, step, answer to a message), in this process.
+/// Median costs (µs), in this process, of the service's handling of `request` without the
+/// transport: the conversion in (the request's fields to core types), the core's step, the
+/// conversion back (the step's output to the response message, and its drop after sending),
+/// and the three in a row, each on the scratch and obstacle vector kept from the call before
+/// (as a stream and each worker thread keep them).
+struct InProcess {
+    convert_in: f64,
+    step: f64,
+    convert_out: f64,
+    whole: f64,
+}
+
 fn in_process(
     model: &linkavoid::RobotModel,
     request: &pb::ComputeJointVelocitiesRequest,
-) -> (f64, f64) {
+) -> InProcess {
+    use linkavoid::{Obstacle, Params, StepData, StepInput, Task};
     use linkavoid_server::convert;
-    let convert_in = |r: &pb::ComputeJointVelocitiesRequest| {
-        let task = convert::task_from_proto(r.task.as_ref()).expect("task");
-        let obstacles: Vec<_> = r
-            .obstacles
-            .iter()
-            .enumerate()
-            .map(|(i, o)| convert::obstacle_from_proto(i, o).expect("obstacle"))
-            .collect();
-        let params = convert::params_from_proto(r.params.as_ref(), &linkavoid::Params::default())
-            .expect("params");
-        (task, obstacles, params)
-    };
-    let median = |mut f: Box<dyn FnMut() + '_>| {
-        let mut times: Vec<f64> = (0..5000)
+    const ROUNDS: usize = 5000;
+    // The median of `ROUNDS` timings of `measured`, each given what `setup` made untimed.
+    fn median<S>(mut setup: impl FnMut() -> S, mut measured: impl FnMut(S)) -> f64 {
+        let mut times: Vec<f64> = (0..ROUNDS)
             .map(|_| {
+                let input = setup();
                 let started = Instant::now();
-                f();
+                measured(input);
                 started.elapsed().as_nanos() as f64 / 1000.0
             })
             .collect();
         times.sort_by(f64::total_cmp);
         times[times.len() / 2]
+    }
+    let convert_in = |r: &pb::ComputeJointVelocitiesRequest, obstacles: &mut Vec<Obstacle>| {
+        convert::joint_positions(IIWA14_NAME, model, &r.q).expect("q");
+        let task = convert::task_from_proto(r.task.as_ref()).expect("task");
+        let params =
+            convert::params_from_proto(r.params.as_ref(), &Params::default()).expect("params");
+        convert::obstacles_from_proto(&r.obstacles, obstacles).expect("obstacles");
+        (task, params)
     };
-    let (task, obstacles, params) = convert_in(request);
-    let mut data = linkavoid::StepData::new(model);
-    let step = median(Box::new(|| {
-        let input = linkavoid::StepInput {
+    let mut obstacles = Vec::new();
+    let mut data = StepData::new(model);
+    let mut step_once = |task: Task, params: &Params, obstacles: &[Obstacle]| {
+        let input = StepInput {
             q: &request.q,
-            obstacles: &obstacles,
+            obstacles,
             task,
-            params: &params,
+            params,
         };
-        std::hint::black_box(linkavoid::step(model, &mut data, &input).expect("step"));
-    }));
-    let whole = median(Box::new(|| {
-        let (task, obstacles, params) = convert_in(std::hint::black_box(request));
-        let mut data = linkavoid::StepData::new(model);
-        let input = linkavoid::StepInput {
-            q: &request.q,
-            obstacles: &obstacles,
-            task,
-            params: &params,
-        };
-        let output = linkavoid::step(model, &mut data, &input).expect("step");
-        std::hint::black_box(convert::step_output_to_proto(output, model));
-    }));
-    (step, whole)
+        linkavoid::step(model, &mut data, &input).expect("step")
+    };
+    let (task, params) = convert_in(request, &mut obstacles);
+    let output = step_once(task, &params, &obstacles);
+    let mut kept = Vec::new();
+    let convert_in_time = median(
+        || (),
+        |()| {
+            std::hint::black_box(convert_in(std::hint::black_box(request), &mut kept));
+        },
+    );
+    let step = median(
+        || (),
+        |()| {
+            std::hint::black_box(step_once(task, &params, &obstacles));
+        },
+    );
+    let convert_out = median(
+        || output.clone(),
+        |output| {
+            std::hint::black_box(convert::step_output_to_proto(output, model));
+        },
+    );
+    let whole = median(
+        || (),
+        |()| {
+            let (task, params) = convert_in(std::hint::black_box(request), &mut kept);
+            let output = step_once(task, &params, &kept);
+            std::hint::black_box(convert::step_output_to_proto(output, model));
+        },
+    );
+    InProcess {
+        convert_in: convert_in_time,
+        step,
+        convert_out,
+        whole,
+    }
+}
+
+fn print_in_process(
+    model: &linkavoid::RobotModel,
+    obstacles: usize,
+    request: &pb::ComputeJointVelocitiesRequest,
+) {
+    let t = in_process(model, request);
+    println!(
+        "in process, {obstacles} obstacles: conversion in {:.2} µs, core step {:.1} µs, conversion back {:.2} µs; the three in a row {:.1} µs",
+        t.convert_in, t.step, t.convert_out, t.whole
+    );
 }
 
 fn main() {
@@ -415,6 +466,12 @@ fn main() {
         .build()
         .expect("client runtime");
     let model = linkavoid_server::iiwa14().expect("iiwa14");
+    if cli.only_in_process {
+        for &n in &cli.obstacles {
+            print_in_process(&model, n, &request(n));
+        }
+        return;
+    }
     let mut servers = Vec::new();
     for &n in &cli.obstacles {
         // The echo answers with the real response to the same request.
@@ -442,10 +499,7 @@ fn main() {
             started.elapsed().as_nanos() as f64 / rounds as f64
         );
         for (n, request, _) in &servers {
-            let (step, whole) = in_process(&model, request);
-            println!(
-                "in process, {n} obstacles: core step {step:.1} µs; conversion + step + conversion back {whole:.1} µs"
-            );
+            print_in_process(&model, *n, request);
         }
         println!();
         println!(
