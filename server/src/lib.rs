@@ -13,6 +13,7 @@ mod batch;
 mod codec;
 mod connection;
 pub mod convert;
+mod deadline;
 mod service;
 pub mod status;
 
@@ -340,9 +341,7 @@ pub async fn serve(
             .map_err(|e| ServeError::Tls(error_chain(&e)))?;
     }
     let router = builder
-        .layer(tower::util::MapRequestLayer::new(
-            record_deadline as fn(http::Request<_>) -> _,
-        ))
+        .layer(deadline::DeadlineLayer)
         .layer(tower::util::MapResponseLayer::new(
             transport_statuses as fn(_) -> _,
         ))
@@ -394,40 +393,6 @@ pub async fn serve(
     }
     tracing::info!("stopped");
     Ok(())
-}
-
-/// When the client's deadline falls (from its `grpc-timeout` header, which tonic keeps out of
-/// the handlers' metadata), kept in the request's extensions for the handlers.
-#[derive(Debug, Clone, Copy)]
-pub(crate) struct Deadline(pub(crate) std::time::Instant);
-
-fn record_deadline<B>(mut request: http::Request<B>) -> http::Request<B> {
-    if let Some(timeout) = request
-        .headers()
-        .get("grpc-timeout")
-        .and_then(|v| v.to_str().ok())
-        .and_then(parse_grpc_timeout)
-    {
-        if let Some(at) = std::time::Instant::now().checked_add(timeout) {
-            request.extensions_mut().insert(Deadline(at));
-        }
-    }
-    request
-}
-
-/// The `grpc-timeout` header (`<digits><unit>`, unit one of H M S m u n), as a duration.
-fn parse_grpc_timeout(value: &str) -> Option<Duration> {
-    let (digits, unit) = value.split_at(value.len().checked_sub(1)?);
-    let amount: u64 = digits.parse().ok()?;
-    Some(match unit {
-        "H" => Duration::from_secs(amount.saturating_mul(3600)),
-        "M" => Duration::from_secs(amount.saturating_mul(60)),
-        "S" => Duration::from_secs(amount),
-        "m" => Duration::from_millis(amount),
-        "u" => Duration::from_micros(amount),
-        "n" => Duration::from_nanos(amount),
-        _ => return None,
-    })
 }
 
 /// tonic answers some requests itself, before any handler runs or around it (a message over
@@ -572,18 +537,6 @@ pub(crate) fn shortened(text: &str) -> std::borrow::Cow<'_, str> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn grpc_timeouts_parse_in_every_unit() {
-        assert_eq!(parse_grpc_timeout("20m"), Some(Duration::from_millis(20)));
-        assert_eq!(parse_grpc_timeout("3S"), Some(Duration::from_secs(3)));
-        assert_eq!(parse_grpc_timeout("1H"), Some(Duration::from_secs(3600)));
-        assert_eq!(parse_grpc_timeout("7u"), Some(Duration::from_micros(7)));
-        assert_eq!(parse_grpc_timeout("9n"), Some(Duration::from_nanos(9)));
-        assert_eq!(parse_grpc_timeout("5x"), None);
-        assert_eq!(parse_grpc_timeout(""), None);
-        assert_eq!(parse_grpc_timeout("m"), None);
-    }
 
     #[test]
     fn robot_specs_take_tip_base_and_package_paths() {

@@ -161,7 +161,7 @@ impl LinkAvoidanceService {
     /// server's request timeout, whichever is shorter.
     fn budget(&self, extensions: &tonic::Extensions) -> Duration {
         let server = self.inner.limits.request_timeout;
-        match extensions.get::<crate::Deadline>() {
+        match extensions.get::<crate::deadline::Deadline>() {
             Some(deadline) => {
                 let left = deadline
                     .0

@@ -6,98 +6,13 @@
 
 mod common;
 
-use bytes::{Buf, Bytes};
 use linkavoid_proto::v1 as pb;
 use prost::Message;
 
-use common::TestServer;
+use common::{frame, raw_call, TestServer};
 
 const STEP: &str = "/linkavoid.v1.LinkAvoidance/ComputeJointVelocities";
 const STREAM: &str = "/linkavoid.v1.LinkAvoidance/StreamJointVelocities";
-
-/// What came back from one raw call.
-#[derive(Debug)]
-struct Answer {
-    /// grpc-status (from the trailers, or the headers of a trailers-only answer).
-    status: i32,
-    message: String,
-    /// The messages of the body, undecoded.
-    messages: Vec<Bytes>,
-}
-
-/// A gRPC frame: uncompressed flag, big-endian length, payload.
-fn frame(payload: &[u8]) -> Vec<u8> {
-    let mut out = vec![0u8];
-    out.extend_from_slice(&(payload.len() as u32).to_be_bytes());
-    out.extend_from_slice(payload);
-    out
-}
-
-/// Posts `body` (already framed, possibly broken) to `path`; `None` body sends HEADERS with
-/// END_STREAM and nothing else.
-async fn raw_call(server: &TestServer, path: &str, body: Option<Vec<u8>>) -> Answer {
-    let tcp = tokio::net::TcpStream::connect(server.address)
-        .await
-        .unwrap();
-    let (client, connection) = h2::client::handshake(tcp).await.unwrap();
-    tokio::spawn(connection);
-    let mut client = client.ready().await.unwrap();
-    let request = http::Request::post(format!("http://{}{path}", server.address))
-        .header("content-type", "application/grpc")
-        .header("te", "trailers")
-        .body(())
-        .unwrap();
-    let (response, mut send) = client.send_request(request, body.is_none()).unwrap();
-    if let Some(body) = body {
-        send.send_data(body.into(), true).unwrap();
-    }
-    let response = response.await.unwrap();
-    let (head, mut body) = response.into_parts();
-    let mut data = Vec::new();
-    while let Some(chunk) = body.data().await {
-        let chunk = chunk.unwrap();
-        let _ = body.flow_control().release_capacity(chunk.len());
-        data.extend_from_slice(&chunk);
-    }
-    let trailers = body.trailers().await.unwrap();
-    let headers = trailers.as_ref().unwrap_or(&head.headers);
-    let status = headers
-        .get("grpc-status")
-        .map(|v| v.to_str().unwrap().parse().unwrap())
-        .unwrap_or(-1);
-    let message = headers
-        .get("grpc-message")
-        .map(|v| percent_decode(v.as_bytes()))
-        .unwrap_or_default();
-    let mut messages = Vec::new();
-    let mut rest = Bytes::from(data);
-    while rest.len() >= 5 {
-        let _compressed = rest.get_u8();
-        let len = rest.get_u32() as usize;
-        messages.push(rest.split_to(len));
-    }
-    Answer {
-        status,
-        message,
-        messages,
-    }
-}
-
-fn percent_decode(bytes: &[u8]) -> String {
-    let mut out = Vec::new();
-    let mut i = 0;
-    while i < bytes.len() {
-        if bytes[i] == b'%' && i + 2 < bytes.len() {
-            let hex = std::str::from_utf8(&bytes[i + 1..i + 3]).unwrap();
-            out.push(u8::from_str_radix(hex, 16).unwrap());
-            i += 3;
-        } else {
-            out.push(bytes[i]);
-            i += 1;
-        }
-    }
-    String::from_utf8_lossy(&out).into_owned()
-}
 
 const INVALID_ARGUMENT: i32 = 3;
 const NOT_FOUND: i32 = 5;

@@ -143,3 +143,109 @@ pub fn obstacles(n: usize) -> Vec<pb::Obstacle> {
         })
         .collect()
 }
+
+/// What came back from one [`raw_call`].
+#[derive(Debug)]
+pub struct RawAnswer {
+    /// grpc-status (from the trailers, or the headers of a trailers-only answer).
+    pub status: i32,
+    pub message: String,
+    /// The messages of the body, undecoded.
+    pub messages: Vec<bytes::Bytes>,
+}
+
+/// A gRPC frame: uncompressed flag, big-endian length, payload.
+pub fn frame(payload: &[u8]) -> Vec<u8> {
+    let mut out = vec![0u8];
+    out.extend_from_slice(&(payload.len() as u32).to_be_bytes());
+    out.extend_from_slice(payload);
+    out
+}
+
+/// Posts `body` (already framed, possibly broken) to `path` straight onto HTTP/2; `None` body
+/// sends HEADERS with END_STREAM and nothing else. No client library stands between: the
+/// answer is what the server sent (a tonic client, for one, reports its own deadline's expiry
+/// as `CANCELLED`, whatever the server answers).
+pub async fn raw_call(server: &TestServer, path: &str, body: Option<Vec<u8>>) -> RawAnswer {
+    raw_call_with(server, path, &[], body, std::time::Duration::ZERO).await
+}
+
+/// [`raw_call`] with extra request `headers` (e.g. `grpc-timeout`), the body sent
+/// `body_delay` after the headers.
+pub async fn raw_call_with(
+    server: &TestServer,
+    path: &str,
+    headers: &[(&str, &str)],
+    body: Option<Vec<u8>>,
+    body_delay: std::time::Duration,
+) -> RawAnswer {
+    use bytes::Buf;
+    let tcp = tokio::net::TcpStream::connect(server.address)
+        .await
+        .unwrap();
+    let (client, connection) = h2::client::handshake(tcp).await.unwrap();
+    tokio::spawn(connection);
+    let mut client = client.ready().await.unwrap();
+    let mut request = http::Request::post(format!("http://{}{path}", server.address))
+        .header("content-type", "application/grpc")
+        .header("te", "trailers");
+    for (name, value) in headers {
+        request = request.header(*name, *value);
+    }
+    let (response, mut send) = client
+        .send_request(request.body(()).unwrap(), body.is_none())
+        .unwrap();
+    if let Some(body) = body {
+        if !body_delay.is_zero() {
+            tokio::time::sleep(body_delay).await;
+        }
+        // The server may have answered (and reset the stream) already.
+        let _ = send.send_data(body.into(), true);
+    }
+    let response = response.await.unwrap();
+    let (head, mut body) = response.into_parts();
+    let mut data = Vec::new();
+    while let Some(chunk) = body.data().await {
+        let chunk = chunk.unwrap();
+        let _ = body.flow_control().release_capacity(chunk.len());
+        data.extend_from_slice(&chunk);
+    }
+    let trailers = body.trailers().await.unwrap();
+    let headers = trailers.as_ref().unwrap_or(&head.headers);
+    let status = headers
+        .get("grpc-status")
+        .map(|v| v.to_str().unwrap().parse().unwrap())
+        .unwrap_or(-1);
+    let message = headers
+        .get("grpc-message")
+        .map(|v| percent_decode(v.as_bytes()))
+        .unwrap_or_default();
+    let mut messages = Vec::new();
+    let mut rest = bytes::Bytes::from(data);
+    while rest.len() >= 5 {
+        let _compressed = rest.get_u8();
+        let len = rest.get_u32() as usize;
+        messages.push(rest.split_to(len));
+    }
+    RawAnswer {
+        status,
+        message,
+        messages,
+    }
+}
+
+fn percent_decode(bytes: &[u8]) -> String {
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < bytes.len() {
+        if bytes[i] == b'%' && i + 2 < bytes.len() {
+            let hex = std::str::from_utf8(&bytes[i + 1..i + 3]).unwrap();
+            out.push(u8::from_str_radix(hex, 16).unwrap());
+            i += 3;
+        } else {
+            out.push(bytes[i]);
+            i += 1;
+        }
+    }
+    String::from_utf8_lossy(&out).into_owned()
+}

@@ -122,23 +122,32 @@ async fn a_rollout_past_the_deadline_is_deadline_exceeded() {
         .into_inner()
         .dmp;
     // 99 999 steps with 1000 basis functions cost seconds even in an optimised build, so a
-    // 200 ms deadline always cuts the call, on a slow machine or a fast one. The server
-    // answers at 90 % of the deadline, so that its answer beats the client's own timer.
-    let mut request = tonic::Request::new(pb::RolloutDmpRequest {
+    // 200 ms deadline always cuts the call, on a slow machine or a fast one. The rollout goes
+    // straight onto HTTP/2: a tonic client's own timer reports CANCELLED when the server's
+    // answer (sent at 90 % of the deadline) is a little late on a loaded machine, which is
+    // why this test, through one, sometimes saw CANCELLED; what the server sends is checked.
+    let request = pb::RolloutDmpRequest {
         dmp: fitted,
         movement: None,
         coupling: None,
         obstacles: vec![],
         dt: 0.000_01,
         steps: 99_999,
-    });
-    request.set_timeout(std::time::Duration::from_millis(200));
+    };
     let started = std::time::Instant::now();
-    let status = client
-        .rollout_dmp(request)
-        .await
-        .expect_err("a rollout of seconds cannot finish within 200 ms");
-    assert_eq!(status.code(), tonic::Code::DeadlineExceeded, "{status:?}");
+    let answer = common::raw_call_with(
+        &server,
+        "/linkavoid.v1.LinkAvoidance/RolloutDmp",
+        &[("grpc-timeout", "200m")],
+        Some(common::frame(&prost::Message::encode_to_vec(&request))),
+        std::time::Duration::ZERO,
+    )
+    .await;
+    assert_eq!(
+        answer.status,
+        tonic::Code::DeadlineExceeded as i32,
+        "{answer:?}"
+    );
     // Answered at the deadline, not after the whole rollout.
     assert!(
         started.elapsed() < std::time::Duration::from_secs(2),

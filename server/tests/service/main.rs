@@ -4,6 +4,7 @@
 mod common;
 
 mod batch;
+mod deadline;
 mod dmp;
 mod health;
 mod status;
