@@ -994,3 +994,68 @@ fn overflowing_gains_are_refused_naming_the_gain() {
     let dmp = Dmp::fit(&demo, &params).unwrap();
     assert!(dmp.weights().iter().flatten().all(|w| w.is_finite()));
 }
+
+// ---------------------------------------------------------------------------------------------
+// Stopping early
+
+#[test]
+fn work_told_to_stop_stops_at_its_next_check_and_work_told_to_go_on_is_the_plain_call() {
+    use linkavoid::dmp::CHECK_EVERY;
+    let demos = [demonstration(100.0)];
+    let params = DmpParams::with_basis(50);
+    let dmp = fitted();
+    let movement = *dmp.demonstration();
+    let steps = 1000;
+
+    // Always yes: the same answer as the plain call, asked once per CHECK_EVERY samples/steps.
+    let mut asked = 0;
+    let fit = Dmp::fit_many_until(&demos, &params, || {
+        asked += 1;
+        true
+    })
+    .unwrap()
+    .unwrap();
+    assert_eq!(
+        fit.weights(),
+        Dmp::fit_many(&demos, &params).unwrap().weights()
+    );
+    assert_eq!(asked, demos[0].times.len().div_ceil(CHECK_EVERY));
+    let mut asked = 0;
+    let path = dmp
+        .rollout_until(&movement, &Coupling::None, &[], DT, steps, || {
+            asked += 1;
+            true
+        })
+        .unwrap()
+        .unwrap();
+    let plain = dmp
+        .rollout(&movement, &Coupling::None, &[], DT, steps)
+        .unwrap();
+    assert_eq!(path.positions, plain.positions);
+    assert_eq!(asked, (steps + 1).div_ceil(CHECK_EVERY));
+
+    // No after the third question: nothing more is computed, None comes back.
+    let mut asked = 0;
+    let stopped = Dmp::fit_many_until(&demos, &params, || {
+        asked += 1;
+        asked < 3
+    })
+    .unwrap();
+    assert!(stopped.is_none());
+    assert_eq!(asked, 3);
+    let mut asked = 0;
+    let stopped = dmp
+        .rollout_until(&movement, &Coupling::None, &[], DT, steps, || {
+            asked += 1;
+            asked < 3
+        })
+        .unwrap();
+    assert!(stopped.is_none());
+    assert_eq!(asked, 3);
+
+    // Bad input is still refused first.
+    let e = dmp
+        .rollout_until(&movement, &Coupling::None, &[], -1.0, steps, || false)
+        .unwrap_err();
+    assert_eq!(e.field(), Some("dt"));
+}

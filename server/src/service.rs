@@ -3,6 +3,7 @@
 use std::collections::{BTreeMap, HashMap};
 use std::net::SocketAddr;
 use std::pin::Pin;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -377,14 +378,19 @@ fn max_rollout_steps(limits: &Limits) -> usize {
 /// Runs a computation that may take milliseconds (a DMP) off the async workers, on at most
 /// `heavy` threads at once (so that the async workers, which answer the steps, keep a core),
 /// answering `DEADLINE_EXCEEDED` when it outlasts `budget`. Work still queued at its deadline
-/// never starts; work that started runs to its end (the core cannot be interrupted), its size
-/// bounded by the limits before it was queued.
+/// never starts; work that started is given a `keep_going` to ask (the core asks it every
+/// [`linkavoid::dmp::CHECK_EVERY`] samples or steps), which says no once the budget is spent or
+/// the call was dropped (the client went away), so abandoned work ends within a millisecond
+/// and gives its thread, its slot and its memory back.
 async fn run_blocking<T: Send + 'static>(
     heavy: &Arc<Semaphore>,
     budget: Duration,
-    work: impl FnOnce() -> Result<T, ServiceError> + Send + 'static,
+    work: impl FnOnce(&dyn Fn() -> bool) -> Result<T, ServiceError> + Send + 'static,
     rpc: &'static str,
 ) -> Result<Response<T>, Status> {
+    let until = std::time::Instant::now() + budget;
+    let abandoned = AbandonOnDrop(Arc::new(AtomicBool::new(false)));
+    let flag = abandoned.0.clone();
     let heavy = heavy.clone();
     let queued_and_run = async move {
         let permit = heavy
@@ -393,7 +399,7 @@ async fn run_blocking<T: Send + 'static>(
             .map_err(|_| Status::unavailable(format!("{rpc}: the server is shutting down")))?;
         tokio::task::spawn_blocking(move || {
             let _permit = permit;
-            work()
+            work(&|| !flag.load(Ordering::Relaxed) && std::time::Instant::now() < until)
         })
         .await
         .map_err(|join| {
@@ -401,7 +407,9 @@ async fn run_blocking<T: Send + 'static>(
             Status::internal(format!("{rpc}: the computation failed"))
         })
     };
-    match tokio::time::timeout(budget, queued_and_run).await {
+    let outcome = tokio::time::timeout(budget, queued_and_run).await;
+    drop(abandoned);
+    match outcome {
         Err(_) => Err(Status::deadline_exceeded(format!(
             "{rpc}: deadline of {budget:?} exceeded"
         ))),
@@ -410,6 +418,15 @@ async fn run_blocking<T: Send + 'static>(
             log_refusal(rpc, &e);
             e.into()
         }),
+    }
+}
+
+/// Sets its flag when dropped: when the call's future ends, answered or dropped.
+struct AbandonOnDrop(Arc<AtomicBool>);
+
+impl Drop for AbandonOnDrop {
+    fn drop(&mut self) {
+        self.0.store(true, Ordering::Relaxed);
     }
 }
 
@@ -480,9 +497,9 @@ impl LinkAvoidance for LinkAvoidanceService {
         run_blocking(
             &self.inner.heavy,
             budget,
-            move || {
+            move |keep_going| {
                 let _slot = slot;
-                service.fit_dmp_now(&request)
+                service.fit_dmp_now(&request, keep_going)
             },
             "FitDmp",
         )
@@ -500,9 +517,9 @@ impl LinkAvoidance for LinkAvoidanceService {
         run_blocking(
             &self.inner.heavy,
             budget,
-            move || {
+            move |keep_going| {
                 let _slot = slot;
-                service.rollout_dmp_now(&request)
+                service.rollout_dmp_now(&request, keep_going)
             },
             "RolloutDmp",
         )
@@ -518,7 +535,11 @@ impl LinkAvoidance for LinkAvoidanceService {
 }
 
 impl LinkAvoidanceService {
-    fn fit_dmp_now(&self, request: &pb::FitDmpRequest) -> Result<pb::FitDmpResponse, ServiceError> {
+    fn fit_dmp_now(
+        &self,
+        request: &pb::FitDmpRequest,
+        keep_going: &dyn Fn() -> bool,
+    ) -> Result<pb::FitDmpResponse, ServiceError> {
         let limit = self.inner.limits.max_dmp_samples;
         let samples: usize = request.demonstrations.iter().map(|d| d.times.len()).sum();
         if samples > limit {
@@ -535,7 +556,8 @@ impl LinkAvoidanceService {
             .map(|(i, d)| convert::demonstration_from_proto(i, d))
             .collect::<Result<Vec<_>, _>>()?;
         let params = convert::dmp_params_from_proto(request.params.as_ref())?;
-        let dmp = Dmp::fit_many(&demonstrations, &params)?;
+        let dmp = Dmp::fit_many_until(&demonstrations, &params, keep_going)?
+            .ok_or(ServiceError::Abandoned)?;
         Ok(pb::FitDmpResponse {
             dmp: Some(convert::dmp_to_proto(&dmp)),
         })
@@ -544,6 +566,7 @@ impl LinkAvoidanceService {
     fn rollout_dmp_now(
         &self,
         request: &pb::RolloutDmpRequest,
+        keep_going: &dyn Fn() -> bool,
     ) -> Result<pb::RolloutDmpResponse, ServiceError> {
         let limits = &self.inner.limits;
         if request.obstacles.len() > limits.max_obstacles {
@@ -589,7 +612,9 @@ impl LinkAvoidanceService {
                 limit: most_steps,
             });
         }
-        let rollout = dmp.rollout(&movement, &coupling, &obstacles, dt, steps)?;
+        let rollout = dmp
+            .rollout_until(&movement, &coupling, &obstacles, dt, steps, keep_going)?
+            .ok_or(ServiceError::Abandoned)?;
         Ok(convert::rollout_to_proto(rollout))
     }
 

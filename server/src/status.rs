@@ -38,6 +38,10 @@ pub enum ServiceError {
     /// The caller's connection has its share of the slots.
     #[error("connection busy: {limit} requests of this connection already in flight")]
     ConnectionBusy { limit: usize },
+    /// Work stopped early: its caller's deadline passed or the caller went away (the caller
+    /// was answered, or is gone, before this).
+    #[error("stopped: the caller's deadline passed or the caller went away")]
+    Abandoned,
 }
 
 impl ServiceError {
@@ -54,6 +58,7 @@ impl ServiceError {
             },
             ServiceError::Undecodable { .. } => Code::InvalidArgument,
             ServiceError::UnknownRobot { .. } => Code::NotFound,
+            ServiceError::Abandoned => Code::DeadlineExceeded,
             ServiceError::TooManyObstacles { .. }
             | ServiceError::TooLarge { .. }
             | ServiceError::Busy { .. }

@@ -34,7 +34,7 @@ async fn undecodable_protobuf_is_invalid_argument() {
         // Field 1 with wire type 7, which does not exist.
         ("an unknown wire type", vec![0x0f, 0x00]),
     ] {
-        let answer = raw_call(&server, STEP, Some(frame(&payload))).await;
+        let answer = raw_call(server.address, STEP, Some(frame(&payload))).await;
         assert_eq!(answer.status, INVALID_ARGUMENT, "{what}: {answer:?}");
         assert!(answer.message.contains("decode"), "{what}: {answer:?}");
     }
@@ -46,13 +46,13 @@ async fn broken_framing_is_invalid_argument() {
     // The frame's length says 10 bytes; 3 come, then END_STREAM.
     let mut truncated = vec![0u8, 0, 0, 0, 10];
     truncated.extend_from_slice(&[0x0a, 0x01, 0x61]);
-    let answer = raw_call(&server, STEP, Some(truncated)).await;
+    let answer = raw_call(server.address, STEP, Some(truncated)).await;
     assert_eq!(
         answer.status, INVALID_ARGUMENT,
         "truncated frame: {answer:?}"
     );
     // HEADERS with END_STREAM: a unary call with no request message.
-    let answer = raw_call(&server, STEP, None).await;
+    let answer = raw_call(server.address, STEP, None).await;
     assert_eq!(answer.status, INVALID_ARGUMENT, "no message: {answer:?}");
     assert!(answer.message.contains("request message"), "{answer:?}");
 }
@@ -74,7 +74,7 @@ async fn a_stream_answers_an_undecodable_message_and_goes_on() {
     // Damage before any sequence number: answered with sequence 0.
     body.extend(frame(&[0x0f, 0x00]));
     body.extend(frame(&stream_message(3)));
-    let answer = raw_call(&server, STREAM, Some(body)).await;
+    let answer = raw_call(server.address, STREAM, Some(body)).await;
     assert_eq!(answer.status, 0, "{answer:?}");
     let responses: Vec<pb::StreamJointVelocitiesResponse> = answer
         .messages
@@ -109,7 +109,7 @@ async fn a_truncated_frame_ends_a_stream_with_invalid_argument() {
     let server = TestServer::iiwa14().await;
     let mut body = frame(&stream_message(1));
     body.extend_from_slice(&[0u8, 0, 0, 0, 50, 0x08]);
-    let answer = raw_call(&server, STREAM, Some(body)).await;
+    let answer = raw_call(server.address, STREAM, Some(body)).await;
     assert_eq!(answer.messages.len(), 1, "{answer:?}");
     assert_eq!(answer.status, INVALID_ARGUMENT, "{answer:?}");
 }
@@ -119,7 +119,7 @@ async fn a_long_unknown_robot_name_is_not_found_and_cut_in_the_message() {
     let server = TestServer::iiwa14().await;
     let mut request = common::request();
     request.robot = "r".repeat(17_000);
-    let answer = raw_call(&server, STEP, Some(frame(&request.encode_to_vec()))).await;
+    let answer = raw_call(server.address, STEP, Some(frame(&request.encode_to_vec()))).await;
     assert_eq!(answer.status, NOT_FOUND, "{answer:?}");
     assert!(answer.message.len() < 300, "{}", answer.message);
     assert!(answer.message.contains("17000 bytes"), "{}", answer.message);

@@ -67,6 +67,11 @@ use crate::error::{
     check_size, ensure_all_finite, ensure_finite, ensure_positive, Error, Result, SizeRule,
 };
 
+/// How many samples (of a fit) or steps (of a rollout) pass between two calls of the
+/// `keep_going` of [`Dmp::fit_many_until`] and [`Dmp::rollout_until`]: with the most basis
+/// functions that is about a millisecond of work, and the call costs nothing beside it.
+pub const CHECK_EVERY: usize = 64;
+
 /// The most basis functions a DMP may have (per axis): enough for any demonstration, few enough
 /// that a request cannot make a step arbitrarily slow.
 pub const MAX_BASIS_FUNCTIONS: usize = 1000;
@@ -335,9 +340,13 @@ impl Dmp {
     /// # Errors
     /// As [`Dmp::fit_many`], with fields named `demonstration.*`.
     pub fn fit(demonstration: &Demonstration, params: &DmpParams) -> Result<Self> {
-        Self::fit_named(std::slice::from_ref(demonstration), params, |_| {
-            "demonstration".to_owned()
-        })
+        Self::fit_named(
+            std::slice::from_ref(demonstration),
+            params,
+            |_| "demonstration".to_owned(),
+            || true,
+        )
+        .map(finished)
     }
 
     /// Fits one DMP to several demonstrations of the same motion, averaging them.
@@ -353,20 +362,43 @@ impl Dmp {
     /// - [`Error::InvalidInput`] (`params.*`) from [`DmpParams::validate`];
     /// - the errors of [`Demonstration::validate`], named `demonstrations[k].*`.
     pub fn fit_many(demonstrations: &[Demonstration], params: &DmpParams) -> Result<Self> {
+        Self::fit_many_until(demonstrations, params, || true).map(finished)
+    }
+
+    /// [`Dmp::fit_many`] that stops early when `keep_going` says so: it is called before the
+    /// regression and every [`CHECK_EVERY`] samples, so that work nobody waits for any more (a
+    /// caller whose deadline passed) ends within about a millisecond.
+    ///
+    /// # Returns
+    /// `Ok(None)` when `keep_going` returned false, else the fit of [`Dmp::fit_many`].
+    ///
+    /// # Errors
+    /// As [`Dmp::fit_many`].
+    pub fn fit_many_until(
+        demonstrations: &[Demonstration],
+        params: &DmpParams,
+        keep_going: impl FnMut() -> bool,
+    ) -> Result<Option<Self>> {
         if demonstrations.is_empty() {
             return Err(Error::invalid(
                 "demonstrations",
                 "at least one demonstration is needed",
             ));
         }
-        Self::fit_named(demonstrations, params, |k| format!("demonstrations[{k}]"))
+        Self::fit_named(
+            demonstrations,
+            params,
+            |k| format!("demonstrations[{k}]"),
+            keep_going,
+        )
     }
 
     fn fit_named(
         demonstrations: &[Demonstration],
         params: &DmpParams,
         name: impl Fn(usize) -> String,
-    ) -> Result<Self> {
+        mut keep_going: impl FnMut() -> bool,
+    ) -> Result<Option<Self>> {
         params.validate()?;
         for (k, demo) in demonstrations.iter().enumerate() {
             demo.validate(&name(k))?;
@@ -390,6 +422,7 @@ impl Dmp {
         let mut numerators = [0, 1, 2].map(|_| vec![0.0; params.n_basis]);
         let mut denominators = vec![0.0; params.n_basis];
         let mut psi = vec![0.0; params.n_basis];
+        let mut samples = 0usize;
         for demo in demonstrations {
             let n = demo.positions.len();
             let (y0, g) = (demo.positions[0], demo.positions[n - 1]);
@@ -402,6 +435,10 @@ impl Dmp {
             });
             let derivatives = demo.derivatives();
             for j in 0..n {
+                if samples.is_multiple_of(CHECK_EVERY) && !keep_going() {
+                    return Ok(None);
+                }
+                samples += 1;
                 let x = (-params.alpha_x * (demo.times[j] - demo.times[0]) / tau_k).exp();
                 for ((p, c), h) in psi.iter_mut().zip(&centers).zip(&widths) {
                     *p = (-h * (x - c) * (x - c)).exp();
@@ -431,7 +468,7 @@ impl Dmp {
             demonstration: Movement::new(start, goal, tau),
         };
         dmp.check_weights()?;
-        Ok(dmp)
+        Ok(Some(dmp))
     }
 
     /// Rebuilds a DMP from its parts (as a client sends back what a fit returned): the
@@ -652,6 +689,28 @@ impl Dmp {
         dt: f64,
         steps: usize,
     ) -> Result<Rollout> {
+        self.rollout_until(movement, coupling, obstacles, dt, steps, || true)
+            .map(finished)
+    }
+
+    /// [`Dmp::rollout`] that stops early when `keep_going` says so: it is called every
+    /// [`CHECK_EVERY`] steps (first before step 0), so that work nobody waits for any more (a
+    /// caller whose deadline passed) ends within about a millisecond.
+    ///
+    /// # Returns
+    /// `Ok(None)` when `keep_going` returned false, else the path of [`Dmp::rollout`].
+    ///
+    /// # Errors
+    /// As [`Dmp::rollout`].
+    pub fn rollout_until(
+        &self,
+        movement: &Movement,
+        coupling: &Coupling,
+        obstacles: &[SphereObstacle],
+        dt: f64,
+        steps: usize,
+        mut keep_going: impl FnMut() -> bool,
+    ) -> Result<Option<Rollout>> {
         self.validate_call(movement, coupling, obstacles, dt)?;
         if steps > MAX_ROLLOUT_STEPS {
             return Err(Error::invalid(
@@ -669,6 +728,9 @@ impl Dmp {
         };
         let mut state = DmpState::start(movement);
         for n in 0..=steps {
+            if n.is_multiple_of(CHECK_EVERY) && !keep_going() {
+                return Ok(None);
+            }
             let (next, zdot) = self.advance(movement, &scale, &state, coupling, obstacles, dt);
             // Times as n dt rather than a running sum, so they carry no accumulated rounding.
             path.times.push(n as f64 * dt);
@@ -685,8 +747,13 @@ impl Dmp {
         {
             return Err(diverged());
         }
-        Ok(path)
+        Ok(Some(path))
     }
+}
+
+/// The result of work whose `keep_going` always said yes.
+fn finished<T>(result: Option<T>) -> T {
+    result.expect("work told to keep going finishes")
 }
 
 fn diverged() -> Error {

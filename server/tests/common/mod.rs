@@ -166,27 +166,25 @@ pub fn frame(payload: &[u8]) -> Vec<u8> {
 /// sends HEADERS with END_STREAM and nothing else. No client library stands between: the
 /// answer is what the server sent (a tonic client, for one, reports its own deadline's expiry
 /// as `CANCELLED`, whatever the server answers).
-pub async fn raw_call(server: &TestServer, path: &str, body: Option<Vec<u8>>) -> RawAnswer {
-    raw_call_with(server, path, &[], body, std::time::Duration::ZERO).await
+pub async fn raw_call(address: SocketAddr, path: &str, body: Option<Vec<u8>>) -> RawAnswer {
+    raw_call_with(address, path, &[], body, std::time::Duration::ZERO).await
 }
 
 /// [`raw_call`] with extra request `headers` (e.g. `grpc-timeout`), the body sent
 /// `body_delay` after the headers.
 pub async fn raw_call_with(
-    server: &TestServer,
+    address: SocketAddr,
     path: &str,
     headers: &[(&str, &str)],
     body: Option<Vec<u8>>,
     body_delay: std::time::Duration,
 ) -> RawAnswer {
     use bytes::Buf;
-    let tcp = tokio::net::TcpStream::connect(server.address)
-        .await
-        .unwrap();
+    let tcp = tokio::net::TcpStream::connect(address).await.unwrap();
     let (client, connection) = h2::client::handshake(tcp).await.unwrap();
     tokio::spawn(connection);
     let mut client = client.ready().await.unwrap();
-    let mut request = http::Request::post(format!("http://{}{path}", server.address))
+    let mut request = http::Request::post(format!("http://{address}{path}"))
         .header("content-type", "application/grpc")
         .header("te", "trailers");
     for (name, value) in headers {
@@ -248,4 +246,129 @@ fn percent_decode(bytes: &[u8]) -> String {
         }
     }
     String::from_utf8_lossy(&out).into_owned()
+}
+
+/// The server binary, for the tests that need a process of its own (its CPU time, its memory,
+/// its signals, its command line).
+pub const SERVER_BINARY: &str = env!("CARGO_BIN_EXE_linkavoid-server");
+
+/// A `linkavoid-server` process on a free loopback port; killed when dropped.
+pub struct ServerProcess {
+    pub child: std::process::Child,
+    /// `host:port` as it printed `listening on`.
+    pub address: String,
+}
+
+impl ServerProcess {
+    /// Starts the server with `--listen 127.0.0.1:0` and `args`, and waits for its
+    /// `listening on` line. `Err((stderr, exit code))` when it stops instead.
+    pub fn spawn(args: &[&str]) -> Result<Self, (String, Option<i32>)> {
+        use std::io::{BufRead, Read};
+        let mut child = std::process::Command::new(SERVER_BINARY)
+            .args(["--listen", "127.0.0.1:0"])
+            .args(args)
+            .env("RUST_LOG", "warn")
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut line = String::new();
+        std::io::BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+        let stderr = child.stderr.take().unwrap();
+        match line.trim().strip_prefix("listening on ") {
+            Some(address) => {
+                // Warnings keep flowing to the test's stderr.
+                std::thread::spawn(move || {
+                    let _ = std::io::copy(&mut { stderr }, &mut std::io::stderr());
+                });
+                Ok(Self {
+                    address: address.to_string(),
+                    child,
+                })
+            }
+            None => {
+                let mut text = String::new();
+                let _ = { stderr }.read_to_string(&mut text);
+                let status = child.wait().unwrap();
+                Err((text, status.code()))
+            }
+        }
+    }
+
+    pub fn url(&self) -> String {
+        format!("http://{}", self.address)
+    }
+
+    pub fn socket_address(&self) -> SocketAddr {
+        self.address.parse().unwrap()
+    }
+
+    pub async fn client(&self) -> LinkAvoidanceClient<Channel> {
+        LinkAvoidanceClient::new(
+            Channel::from_shared(self.url())
+                .unwrap()
+                .connect()
+                .await
+                .unwrap(),
+        )
+    }
+
+    fn proc(&self, file: &str) -> String {
+        std::fs::read_to_string(format!("/proc/{}/{file}", self.child.id())).unwrap()
+    }
+
+    /// Resident memory, KiB (VmRSS).
+    pub fn rss_kib(&self) -> u64 {
+        self.proc("status")
+            .lines()
+            .find_map(|l| l.strip_prefix("VmRSS:"))
+            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+            .unwrap()
+    }
+
+    /// CPU time used so far, user and system, all threads, s.
+    pub fn cpu_seconds(&self) -> f64 {
+        let stat = self.proc("stat");
+        // After the command name in parentheses: state is field 3, utime 14 and stime 15.
+        let fields: Vec<&str> = stat[stat.rfind(')').unwrap() + 1..]
+            .split_whitespace()
+            .collect();
+        let ticks: u64 = fields[11].parse::<u64>().unwrap() + fields[12].parse::<u64>().unwrap();
+        // USER_HZ, 100 on Linux.
+        ticks as f64 / 100.0
+    }
+
+    /// Sends `signal` (a name `kill` knows: TERM, INT, ...).
+    pub fn signal(&self, signal: &str) {
+        let status = std::process::Command::new("kill")
+            .args([&format!("-{signal}"), &self.child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(status.success());
+    }
+
+    /// SIGTERM, then the exit status within 10 s.
+    pub fn terminate(mut self) -> std::process::ExitStatus {
+        self.signal("TERM");
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+        loop {
+            if let Some(status) = self.child.try_wait().unwrap() {
+                return status;
+            }
+            assert!(
+                std::time::Instant::now() < deadline,
+                "the server did not stop within 10 s of SIGTERM"
+            );
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+    }
+}
+
+impl Drop for ServerProcess {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
 }

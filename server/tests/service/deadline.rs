@@ -23,7 +23,7 @@ async fn a_step_whose_message_arrives_after_its_deadline_is_deadline_exceeded() 
     // handler still waited for the request's message.
     let server = TestServer::iiwa14().await;
     let answer = raw_call_with(
-        &server,
+        server.address,
         STEP,
         &[("grpc-timeout", "5m")],
         Some(step_body()),
@@ -40,7 +40,7 @@ async fn a_step_whose_deadline_passed_on_arrival_is_deadline_exceeded() {
     let server = TestServer::iiwa14().await;
     for timeout in ["0n", "1n", "1u"] {
         let answer = raw_call_with(
-            &server,
+            server.address,
             STEP,
             &[("grpc-timeout", timeout)],
             Some(step_body()),
@@ -56,7 +56,7 @@ async fn a_step_whose_deadline_passed_on_arrival_is_deadline_exceeded() {
 async fn a_step_within_its_deadline_is_answered() {
     let server = TestServer::iiwa14().await;
     let answer = raw_call_with(
-        &server,
+        server.address,
         STEP,
         &[("grpc-timeout", "10S")],
         Some(step_body()),

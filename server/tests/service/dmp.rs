@@ -136,7 +136,7 @@ async fn a_rollout_past_the_deadline_is_deadline_exceeded() {
     };
     let started = std::time::Instant::now();
     let answer = common::raw_call_with(
-        &server,
+        server.address,
         "/linkavoid.v1.LinkAvoidance/RolloutDmp",
         &[("grpc-timeout", "200m")],
         Some(common::frame(&prost::Message::encode_to_vec(&request))),
