@@ -3,6 +3,7 @@
 use std::collections::{BTreeMap, HashMap};
 use std::net::SocketAddr;
 use std::pin::Pin;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -106,11 +107,20 @@ impl Stream for UntilStopped {
     }
 }
 
-/// Scratch of the step, kept by a stream across its messages (never state: each step starts
-/// fresh) and made anew for each unary call.
+/// Scratch of the step, kept by a stream across its messages and by each worker thread across
+/// the unary calls it answers (never state: each step starts fresh), so that a step at a
+/// control rate allocates no scratch: a fresh one cost a 16-obstacle step 3 µs more.
 pub(crate) struct Scratch {
     robot: Arc<RobotEntry>,
     data: StepData,
+    /// The request's obstacles, converted into the same vector each time.
+    obstacles: Vec<linkavoid::Obstacle>,
+}
+
+thread_local! {
+    /// The scratch of the unary calls this thread answers (one at a time: a step does not
+    /// yield).
+    static UNARY_SCRATCH: std::cell::RefCell<Option<Scratch>> = const { std::cell::RefCell::new(None) };
 }
 
 impl LinkAvoidanceService {
@@ -152,7 +162,7 @@ impl LinkAvoidanceService {
     /// server's request timeout, whichever is shorter.
     fn budget(&self, extensions: &tonic::Extensions) -> Duration {
         let server = self.inner.limits.request_timeout;
-        match extensions.get::<crate::Deadline>() {
+        match extensions.get::<crate::deadline::Deadline>() {
             Some(deadline) => {
                 let left = deadline
                     .0
@@ -321,24 +331,19 @@ impl LinkAvoidanceService {
         self.check_convex_points(&request.obstacles)?;
         convert::joint_positions(&robot.name, &robot.model, &request.q)?;
         let task = convert::task_from_proto(request.task.as_ref())?;
-        let obstacles = request
-            .obstacles
-            .iter()
-            .enumerate()
-            .map(|(i, o)| convert::obstacle_from_proto(i, o))
-            .collect::<Result<Vec<_>, _>>()?;
         let params = convert::params_from_proto(request.params.as_ref(), &robot.defaults)?;
-
         let scratch = match scratch {
             Some(s) if Arc::ptr_eq(&s.robot, robot) => s,
             _ => scratch.insert(Scratch {
                 robot: robot.clone(),
                 data: StepData::new(&robot.model),
+                obstacles: Vec::new(),
             }),
         };
+        convert::obstacles_from_proto(&request.obstacles, &mut scratch.obstacles)?;
         let input = StepInput {
             q: &request.q,
-            obstacles: &obstacles,
+            obstacles: &scratch.obstacles,
             task,
             params: &params,
         };
@@ -373,14 +378,19 @@ fn max_rollout_steps(limits: &Limits) -> usize {
 /// Runs a computation that may take milliseconds (a DMP) off the async workers, on at most
 /// `heavy` threads at once (so that the async workers, which answer the steps, keep a core),
 /// answering `DEADLINE_EXCEEDED` when it outlasts `budget`. Work still queued at its deadline
-/// never starts; work that started runs to its end (the core cannot be interrupted), its size
-/// bounded by the limits before it was queued.
+/// never starts; work that started is given a `keep_going` to ask (the core asks it every
+/// [`linkavoid::dmp::CHECK_EVERY`] samples or steps), which says no once the budget is spent or
+/// the call was dropped (the client went away), so abandoned work ends within a millisecond
+/// and gives its thread, its slot and its memory back.
 async fn run_blocking<T: Send + 'static>(
     heavy: &Arc<Semaphore>,
     budget: Duration,
-    work: impl FnOnce() -> Result<T, ServiceError> + Send + 'static,
+    work: impl FnOnce(&dyn Fn() -> bool) -> Result<T, ServiceError> + Send + 'static,
     rpc: &'static str,
 ) -> Result<Response<T>, Status> {
+    let until = std::time::Instant::now() + budget;
+    let abandoned = AbandonOnDrop(Arc::new(AtomicBool::new(false)));
+    let flag = abandoned.0.clone();
     let heavy = heavy.clone();
     let queued_and_run = async move {
         let permit = heavy
@@ -389,7 +399,7 @@ async fn run_blocking<T: Send + 'static>(
             .map_err(|_| Status::unavailable(format!("{rpc}: the server is shutting down")))?;
         tokio::task::spawn_blocking(move || {
             let _permit = permit;
-            work()
+            work(&|| !flag.load(Ordering::Relaxed) && std::time::Instant::now() < until)
         })
         .await
         .map_err(|join| {
@@ -397,7 +407,9 @@ async fn run_blocking<T: Send + 'static>(
             Status::internal(format!("{rpc}: the computation failed"))
         })
     };
-    match tokio::time::timeout(budget, queued_and_run).await {
+    let outcome = tokio::time::timeout(budget, queued_and_run).await;
+    drop(abandoned);
+    match outcome {
         Err(_) => Err(Status::deadline_exceeded(format!(
             "{rpc}: deadline of {budget:?} exceeded"
         ))),
@@ -406,6 +418,15 @@ async fn run_blocking<T: Send + 'static>(
             log_refusal(rpc, &e);
             e.into()
         }),
+    }
+}
+
+/// Sets its flag when dropped: when the call's future ends, answered or dropped.
+struct AbandonOnDrop(Arc<AtomicBool>);
+
+impl Drop for AbandonOnDrop {
+    fn drop(&mut self) {
+        self.0.store(true, Ordering::Relaxed);
     }
 }
 
@@ -420,8 +441,8 @@ impl LinkAvoidance for LinkAvoidanceService {
         request: Request<pb::ComputeJointVelocitiesRequest>,
     ) -> Result<Response<pb::ComputeJointVelocitiesResponse>, Status> {
         let _slot = self.slot(request.remote_addr())?;
-        let mut scratch = None;
-        self.compute(request.get_ref(), &mut scratch)
+        UNARY_SCRATCH
+            .with_borrow_mut(|scratch| self.compute(request.get_ref(), scratch))
             .map(Response::new)
             .map_err(|e| {
                 log_refusal("ComputeJointVelocities", &e);
@@ -476,9 +497,9 @@ impl LinkAvoidance for LinkAvoidanceService {
         run_blocking(
             &self.inner.heavy,
             budget,
-            move || {
+            move |keep_going| {
                 let _slot = slot;
-                service.fit_dmp_now(&request)
+                service.fit_dmp_now(&request, keep_going)
             },
             "FitDmp",
         )
@@ -496,9 +517,9 @@ impl LinkAvoidance for LinkAvoidanceService {
         run_blocking(
             &self.inner.heavy,
             budget,
-            move || {
+            move |keep_going| {
                 let _slot = slot;
-                service.rollout_dmp_now(&request)
+                service.rollout_dmp_now(&request, keep_going)
             },
             "RolloutDmp",
         )
@@ -514,7 +535,11 @@ impl LinkAvoidance for LinkAvoidanceService {
 }
 
 impl LinkAvoidanceService {
-    fn fit_dmp_now(&self, request: &pb::FitDmpRequest) -> Result<pb::FitDmpResponse, ServiceError> {
+    fn fit_dmp_now(
+        &self,
+        request: &pb::FitDmpRequest,
+        keep_going: &dyn Fn() -> bool,
+    ) -> Result<pb::FitDmpResponse, ServiceError> {
         let limit = self.inner.limits.max_dmp_samples;
         let samples: usize = request.demonstrations.iter().map(|d| d.times.len()).sum();
         if samples > limit {
@@ -531,7 +556,8 @@ impl LinkAvoidanceService {
             .map(|(i, d)| convert::demonstration_from_proto(i, d))
             .collect::<Result<Vec<_>, _>>()?;
         let params = convert::dmp_params_from_proto(request.params.as_ref())?;
-        let dmp = Dmp::fit_many(&demonstrations, &params)?;
+        let dmp = Dmp::fit_many_until(&demonstrations, &params, keep_going)?
+            .ok_or(ServiceError::Abandoned)?;
         Ok(pb::FitDmpResponse {
             dmp: Some(convert::dmp_to_proto(&dmp)),
         })
@@ -540,6 +566,7 @@ impl LinkAvoidanceService {
     fn rollout_dmp_now(
         &self,
         request: &pb::RolloutDmpRequest,
+        keep_going: &dyn Fn() -> bool,
     ) -> Result<pb::RolloutDmpResponse, ServiceError> {
         let limits = &self.inner.limits;
         if request.obstacles.len() > limits.max_obstacles {
@@ -585,7 +612,9 @@ impl LinkAvoidanceService {
                 limit: most_steps,
             });
         }
-        let rollout = dmp.rollout(&movement, &coupling, &obstacles, dt, steps)?;
+        let rollout = dmp
+            .rollout_until(&movement, &coupling, &obstacles, dt, steps, keep_going)?
+            .ok_or(ServiceError::Abandoned)?;
         Ok(convert::rollout_to_proto(rollout))
     }
 
