@@ -1,5 +1,6 @@
 //! Damped least-squares pseudo-inverses (`docs/step.md`, section 5) on small dense row-major
-//! matrices. The buffers live in [`super::StepData`], so a step allocates nothing once warm.
+//! matrices. The buffers live in [`super::StepData`], so a warm step allocates nothing here
+//! but the rare eigenvalue problem above 3×3 ([`smallest_eigenvalue`]).
 
 /// A small dense matrix, row-major, whose buffer keeps its capacity across resizes.
 #[derive(Debug, Clone, Default)]
@@ -185,12 +186,8 @@ impl Dls {
         } else if cholesky_in_place(&mut self.work) {
             0.0
         } else {
-            // G is a Gram matrix (no eigenvalue below 0) and every s_min >= eps gives
-            // lambda = 0: the eigenvalue is only needed within [0, 2 eps^2].
-            let bounds = (0.0, 2.0 * eps * eps);
-            let s_min = smallest_eigenvalue_with(&self.gram, &mut self.work.data, bounds)
-                .max(0.0)
-                .sqrt();
+            // G is a Gram matrix: an eigenvalue below 0 is rounding.
+            let s_min = smallest_eigenvalue(&self.gram).max(0.0).sqrt();
             if s_min < eps {
                 (1.0 - (s_min / eps).powi(2)) * lambda_max * lambda_max
             } else {
@@ -337,18 +334,10 @@ impl Dls {
     }
 }
 
-/// The smallest eigenvalue of the symmetric matrix `a`: closed forms up to 3×3, Householder
-/// tridiagonalisation and Sturm-sequence bisection above; NaN for non-finite input.
-#[cfg(test)]
+/// The smallest eigenvalue of the symmetric matrix `a`, NaN for non-finite input: closed
+/// forms up to 3×3 (`J_e`'s Gram matrix, the common case), nalgebra's symmetric QR above (an
+/// avoidance stack near rank loss; the one allocation of a warm step outside the priority swap).
 pub(crate) fn smallest_eigenvalue(a: &Mat) -> f64 {
-    smallest_eigenvalue_with(a, &mut Vec::new(), (f64::NEG_INFINITY, f64::INFINITY))
-}
-
-/// [`smallest_eigenvalue`] with `scratch` for the tridiagonalisation (no allocation once it
-/// has grown to `k × k`). Above 3×3 the search is confined to `bounds`: an eigenvalue outside
-/// comes back as (about) the nearer bound, which spares bisection steps when the caller only
-/// needs to know that it lies beyond.
-pub(crate) fn smallest_eigenvalue_with(a: &Mat, scratch: &mut Vec<f64>, bounds: (f64, f64)) -> f64 {
     let k = a.rows;
     match k {
         0 => return f64::INFINITY,
@@ -361,141 +350,16 @@ pub(crate) fn smallest_eigenvalue_with(a: &Mat, scratch: &mut Vec<f64>, bounds: 
         }
         _ => {}
     }
+    // nalgebra's QR iterates until convergence, which NaN never reaches.
     if !a.data.iter().all(|v| v.is_finite()) {
         return f64::NAN;
     }
     if k == 3 {
         return smallest_eigenvalue_3x3(a);
     }
-    smallest_eigenvalue_tridiagonal(a, scratch, bounds)
-}
-
-/// Largest size of [`smallest_eigenvalue_tridiagonal`]'s diagonals kept on the stack.
-const STACK_DIM: usize = 16;
-
-/// The smallest eigenvalue of a finite symmetric `a` (k ≥ 2): Householder reduction to a
-/// tridiagonal `T` with the same eigenvalues, then bisection on the Sturm count of `T - x I`
-/// (its LDL^T pivots) down to an interval of `2 ulp` of the bound or `ulp * |T|`, the accuracy
-/// of a symmetric QR eigenvalue routine; only the one eigenvalue is sought.
-// The index loops mirror the textbook reduction.
-#[allow(clippy::needless_range_loop)]
-fn smallest_eigenvalue_tridiagonal(a: &Mat, w: &mut Vec<f64>, bounds: (f64, f64)) -> f64 {
-    let k = a.rows;
-    w.clear();
-    w.extend_from_slice(&a.data);
-    let mut v_buf = [0.0; STACK_DIM];
-    let mut p_buf = [0.0; STACK_DIM];
-    let mut d_buf = [0.0; STACK_DIM];
-    let mut e_buf = [0.0; STACK_DIM];
-    let mut heap = Vec::new();
-    let (v, p, d, e): (&mut [f64], &mut [f64], &mut [f64], &mut [f64]) = if k <= STACK_DIM {
-        (&mut v_buf, &mut p_buf, &mut d_buf, &mut e_buf)
-    } else {
-        heap.resize(4 * k, 0.0);
-        let (v, rest) = heap.split_at_mut(k);
-        let (p, rest) = rest.split_at_mut(k);
-        let (d, e) = rest.split_at_mut(k);
-        (v, p, d, e)
-    };
-    for c in 0..k.saturating_sub(2) {
-        // Reflect x = w[c+1.., c] onto alpha e_1; the trailing block S becomes H S H.
-        let mut norm2 = 0.0;
-        for i in (c + 1)..k {
-            norm2 += w[i * k + c] * w[i * k + c];
-        }
-        let x0 = w[(c + 1) * k + c];
-        let alpha = if x0 > 0.0 {
-            -norm2.sqrt()
-        } else {
-            norm2.sqrt()
-        };
-        e[c] = alpha;
-        for i in (c + 1)..k {
-            v[i] = w[i * k + c];
-        }
-        v[c + 1] -= alpha;
-        let vv: f64 = ((c + 1)..k).map(|i| v[i] * v[i]).sum();
-        if vv == 0.0 {
-            // x is already a multiple of e_1 (alpha = x0, rest zero).
-            e[c] = x0;
-            continue;
-        }
-        let beta = 2.0 / vv;
-        // p = beta S v, kk = beta (v^T p) / 2, q = p - kk v, S -= v q^T + q v^T.
-        for i in (c + 1)..k {
-            let mut sum = 0.0;
-            for j in (c + 1)..k {
-                sum += w[i * k + j] * v[j];
-            }
-            p[i] = beta * sum;
-        }
-        let vp: f64 = ((c + 1)..k).map(|i| v[i] * p[i]).sum();
-        let kk = 0.5 * beta * vp;
-        for i in (c + 1)..k {
-            p[i] -= kk * v[i];
-        }
-        for i in (c + 1)..k {
-            for j in (c + 1)..k {
-                w[i * k + j] -= v[i] * p[j] + p[i] * v[j];
-            }
-        }
-    }
-    for i in 0..k {
-        d[i] = w[i * k + i];
-    }
-    if k >= 2 {
-        e[k - 2] = w[(k - 1) * k + (k - 2)];
-    }
-    // Gershgorin bounds of T; the smallest eigenvalue is at most every diagonal entry.
-    let (mut lo, mut hi, mut max_e2) = (f64::INFINITY, f64::INFINITY, 0.0_f64);
-    let mut t_norm = 0.0_f64;
-    for i in 0..k {
-        let left = if i > 0 { e[i - 1].abs() } else { 0.0 };
-        let right = if i + 1 < k { e[i].abs() } else { 0.0 };
-        lo = lo.min(d[i] - left - right);
-        hi = hi.min(d[i]);
-        t_norm = t_norm.max(d[i].abs() + left + right);
-        if i + 1 < k {
-            max_e2 = max_e2.max(e[i] * e[i]);
-        }
-    }
-    lo = lo.max(bounds.0);
-    hi = hi.min(bounds.1).max(lo);
-    let pivmin = f64::MIN_POSITIVE * max_e2.max(1.0);
-    // Number of eigenvalues of T below x.
-    let below = |x: f64| {
-        let mut count = 0;
-        let mut q = d[0] - x;
-        for i in 0..k {
-            if i > 0 {
-                q = d[i] - x - e[i - 1] * e[i - 1] / q;
-            }
-            if q.abs() < pivmin {
-                q = -pivmin;
-            }
-            if q < 0.0 {
-                count += 1;
-            }
-        }
-        count
-    };
-    let abs_tol = f64::EPSILON * t_norm;
-    for _ in 0..200 {
-        let tol = (2.0 * f64::EPSILON * lo.abs().max(hi.abs())).max(abs_tol);
-        if hi - lo <= tol {
-            break;
-        }
-        let mid = 0.5 * (lo + hi);
-        if mid <= lo || mid >= hi {
-            break;
-        }
-        if below(mid) >= 1 {
-            hi = mid;
-        } else {
-            lo = mid;
-        }
-    }
-    0.5 * (lo + hi)
+    nalgebra::DMatrix::from_row_slice(k, k, &a.data)
+        .symmetric_eigenvalues()
+        .min()
 }
 
 /// Closed form for a symmetric 3×3 (the trigonometric solution of the characteristic cubic).
@@ -592,82 +456,6 @@ mod tests {
             let got = smallest_eigenvalue(&mat(3, 3, &data));
             assert!((got - expected).abs() < 1e-13, "{got} vs {expected}");
         }
-    }
-
-    #[test]
-    fn gram_matrices_of_every_rank_match_nalgebra() {
-        // Seeded pseudo-random Gram matrices B B^T of every size and rank.
-        let mut state: u64 = 12345;
-        let mut next = move || {
-            state = state
-                .wrapping_mul(6_364_136_223_846_793_005)
-                .wrapping_add(1);
-            (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        };
-        for k in 4..=8 {
-            for rank in [1, k - 2, k] {
-                let b: Vec<f64> = (0..k * rank).map(|_| next()).collect();
-                let mut g = vec![0.0; k * k];
-                for i in 0..k {
-                    for j in 0..k {
-                        g[i * k + j] = (0..rank).map(|l| b[i * rank + l] * b[j * rank + l]).sum();
-                    }
-                }
-                let expected = nalgebra::DMatrix::from_row_slice(k, k, &g)
-                    .symmetric_eigenvalues()
-                    .min();
-                let got = smallest_eigenvalue(&mat(k, k, &g));
-                assert!(
-                    (got - expected).abs() < 1e-13,
-                    "k {k} rank {rank}: {got} vs {expected}"
-                );
-            }
-        }
-    }
-
-    #[test]
-    fn bisection_matches_nalgebra_on_indefinite_and_large_matrices() {
-        // Seeded symmetric matrices, indefinite and of mixed scale, from 4×4 to 20×20 (the
-        // last ones past the stack buffers): within a few ulp of the norm of nalgebra's QR.
-        let mut state: u64 = 777;
-        let mut next = move || {
-            state = state
-                .wrapping_mul(6_364_136_223_846_793_005)
-                .wrapping_add(1_442_695_040_888_963_407);
-            (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        };
-        for k in [4, 5, 7, 9, 17, 20] {
-            for scale in [1e-4, 1.0, 300.0] {
-                let mut g = vec![0.0; k * k];
-                for i in 0..k {
-                    for j in 0..=i {
-                        let v = scale * next();
-                        g[i * k + j] = v;
-                        g[j * k + i] = v;
-                    }
-                }
-                let dense = nalgebra::DMatrix::from_row_slice(k, k, &g);
-                let expected = dense.clone().symmetric_eigenvalues().min();
-                let norm = dense.norm();
-                let got = smallest_eigenvalue(&mat(k, k, &g));
-                assert!(
-                    (got - expected).abs() < 1e-13 * norm,
-                    "k {k} scale {scale}: {got} vs {expected}"
-                );
-            }
-        }
-    }
-
-    #[test]
-    fn eigenvalue_of_a_4x4_matches_nalgebra() {
-        let data = [
-            4.0, 1.0, 0.5, 0.2, 1.0, 3.0, 0.3, 0.1, 0.5, 0.3, 2.0, 0.7, 0.2, 0.1, 0.7, 1.5,
-        ];
-        let expected = nalgebra::DMatrix::from_row_slice(4, 4, &data)
-            .symmetric_eigenvalues()
-            .min();
-        let got = smallest_eigenvalue(&mat(4, 4, &data));
-        assert!((got - expected).abs() < 1e-12, "{got} vs {expected}");
     }
 
     #[test]
