@@ -189,7 +189,7 @@ impl RobotModel {
         let link = self.end_effector.link;
         if link >= self.links.len() {
             return Err(Error::invalid(
-                "end_effector.link",
+                ("end_effector", "link"),
                 format!(
                     "index {link} is out of range; the model has {} links",
                     self.links.len()

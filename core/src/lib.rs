@@ -15,7 +15,7 @@ pub mod proximity;
 pub mod robots;
 pub mod urdf;
 
-pub use error::{Error, Result};
+pub use error::{Error, FieldPath, Result, Segment};
 pub use kinematics::KinematicsData;
 pub use model::{
     BoundingSphere, CollisionShape, EndEffector, Joint, JointKind, JointLimits, Link, RobotModel,

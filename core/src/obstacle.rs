@@ -3,7 +3,7 @@
 use nalgebra::{Isometry3, Point3, Vector3};
 use parry3d_f64::shape::{Ball, Capsule, ConvexPolyhedron, Cuboid, Cylinder, Shape};
 
-use crate::error::{check_all_within, check_size, Error, Result, SizeRule};
+use crate::error::{check_all_within, check_size, Error, FieldPath, Result, SizeRule};
 
 /// The largest size of an obstacle (a radius, half extent or half length) and the largest
 /// coordinate of a hull's point, in m: 1e6 m (1000 km) is beyond any scene, and keeps every sum
@@ -33,10 +33,11 @@ impl ObstacleShape {
     /// # Errors
     /// [`Error::InvalidInput`] naming `field` when a coordinate is not finite or beyond
     /// ±[`MAX_OBSTACLE_SIZE`], or the points span no volume (fewer than 4, or all on a plane).
-    pub fn convex_hull(field: &str, points: &[Point3<f64>]) -> Result<Self> {
+    pub fn convex_hull(field: impl Into<FieldPath>, points: &[Point3<f64>]) -> Result<Self> {
+        let field = field.into();
         for (i, p) in points.iter().enumerate() {
             check_all_within(
-                || format!("{field}[{i}]"),
+                || field.clone().index(i),
                 p.coords.as_slice(),
                 MAX_OBSTACLE_SIZE,
             )?;
@@ -73,30 +74,32 @@ impl ObstacleShape {
         }
     }
 
-    /// Checks every size, naming the field `{prefix}.{kind}.{size}` of the first bad one.
+    /// Checks every size, naming the field `{within}.{kind}.{size}` of the first bad one.
     ///
     /// # Errors
     /// [`Error::InvalidInput`] for a size that is not finite and positive (a capsule's
     /// `half_length` may be 0: a sphere) or above [`MAX_OBSTACLE_SIZE`].
-    pub fn validate(&self, prefix: &str) -> Result<()> {
-        self.check_sizes(|size| format!("{prefix}.{}.{size}", self.kind()))
+    pub fn validate(&self, within: &FieldPath) -> Result<()> {
+        self.check_sizes(|size| within.clone().field(self.kind()).field(size))
     }
 
-    /// The one statement of the size rules; `field` names a size (`radius`, `half_extents.x`)
+    /// The one statement of the size rules; `field` names a size (`radius`, `half_extents`)
     /// and is called only for a bad one, so a valid obstacle is checked without allocating.
-    fn check_sizes(&self, field: impl Fn(&str) -> String) -> Result<()> {
+    fn check_sizes(&self, field: impl Fn(&'static str) -> FieldPath) -> Result<()> {
         use SizeRule::{NonNegative, Positive};
-        let size = |name: &str, value: f64, rule| {
+        let size = |name: &'static str, value: f64, rule| {
             check_size(|| field(name), value, rule, MAX_OBSTACLE_SIZE)
         };
         match self {
             ObstacleShape::Sphere { radius } => size("radius", *radius, Positive),
             ObstacleShape::Box { half_extents } => {
-                for (name, v) in ["half_extents.x", "half_extents.y", "half_extents.z"]
-                    .into_iter()
-                    .zip(half_extents.iter())
-                {
-                    size(name, *v, Positive)?;
+                for (axis, v) in ["x", "y", "z"].into_iter().zip(half_extents.iter()) {
+                    check_size(
+                        || field("half_extents").field(axis),
+                        *v,
+                        Positive,
+                        MAX_OBSTACLE_SIZE,
+                    )?;
                 }
                 Ok(())
             }
@@ -174,16 +177,16 @@ impl Obstacle {
     /// # Errors
     /// [`Error::InvalidInput`] naming the first bad field.
     pub fn validate(&self, index: usize) -> Result<()> {
-        let field = |name: &str| format!("obstacles[{index}].{name}");
+        let field = |name: &'static str| FieldPath::new("obstacles").index(index).field(name);
         self.shape
-            .check_sizes(|size| field(&format!("{}.{size}", self.shape.kind())))?;
+            .check_sizes(|size| field(self.shape.kind()).field(size))?;
         check_all_within(
-            || field("pose.position"),
+            || field("pose").field("position"),
             self.pose.translation.vector.as_slice(),
             f64::INFINITY,
         )?;
         check_all_within(
-            || field("pose.orientation"),
+            || field("pose").field("orientation"),
             self.pose.rotation.coords.as_slice(),
             f64::INFINITY,
         )?;

@@ -650,8 +650,8 @@ fn rebuilding_from_weights_gives_the_same_dmp() {
 // ---------------------------------------------------------------------------------------------
 // Bad input
 
-fn field(error: &Error) -> &str {
-    error.field().unwrap_or("")
+fn field(error: &Error) -> String {
+    error.field().map(ToString::to_string).unwrap_or_default()
 }
 
 #[test]

@@ -270,11 +270,11 @@ fn jacobian_columns_of_joints_past_the_link_are_zero() {
     let err = model
         .jacobian(&data, model.links.len(), &Point3::origin(), &mut full)
         .unwrap_err();
-    assert_eq!(err.field(), Some("link"));
+    assert_eq!(err.field().unwrap(), "link");
     let err = model
         .jacobian(&data, 3, &Point3::new(0.0, f64::NAN, 0.0), &mut full)
         .unwrap_err();
-    assert_eq!(err.field(), Some("point[1]"));
+    assert_eq!(err.field().unwrap(), "point[1]");
     let mut linear = Matrix3xX::zeros(model.dof());
     let other = fixture_chain();
     let err = model
@@ -285,7 +285,7 @@ fn jacobian_columns_of_joints_past_the_link_are_zero() {
             &mut linear,
         )
         .unwrap_err();
-    assert_eq!(err.field(), Some("data"));
+    assert_eq!(err.field().unwrap(), "data");
 }
 
 fn vector(value: &serde_json::Value) -> Vec<f64> {
@@ -479,12 +479,12 @@ fn end_effector_jacobian_of_an_inconsistent_model_is_an_error() {
     let err = broken
         .end_effector_linear_jacobian(&data, &mut checked)
         .unwrap_err();
-    assert_eq!(err.field(), Some("end_effector.link"), "{err}");
+    assert_eq!(err.field().unwrap(), "end_effector.link", "{err}");
     let other = fixture_chain();
     let err = model
         .end_effector_linear_jacobian(&KinematicsData::new(&other), &mut checked)
         .unwrap_err();
-    assert_eq!(err.field(), Some("data"), "{err}");
+    assert_eq!(err.field().unwrap(), "data", "{err}");
     let mut unchecked = Matrix3xX::from_element(model.dof(), 1.0);
     broken.end_effector_jacobian(&data, &mut unchecked);
     assert_eq!(unchecked, Matrix3xX::zeros(model.dof()));

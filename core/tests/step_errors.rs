@@ -52,7 +52,7 @@ fn wrong_joint_count_names_q() {
             expected,
             got,
         }) => {
-            assert_eq!((field.as_str(), expected, got), ("q", 7, 6));
+            assert_eq!((field.to_string().as_str(), expected, got), ("q", 7, 6));
         }
         other => panic!("expected WrongLength, got {other:?}"),
     }
@@ -226,7 +226,7 @@ fn every_bad_parameter_is_named() {
     ];
     for (params, field) in cases {
         assert_eq!(run(&q, &[], goal(), &params), field, "{params:?}");
-        assert_eq!(params.validate().unwrap_err().field(), Some(field));
+        assert_eq!(params.validate().unwrap_err().field().unwrap(), field);
     }
     assert!(d.validate().is_ok());
 }

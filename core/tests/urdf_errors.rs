@@ -320,11 +320,11 @@ fn bad_joint_positions_name_the_field() {
     let err = model
         .forward_kinematics(&[0.0, f64::NAN, 0.0], &mut data)
         .unwrap_err();
-    assert_eq!(err.field(), Some("q[1]"));
+    assert_eq!(err.field().unwrap(), "q[1]");
     let err = model
         .forward_kinematics(&[0.0, 0.0, f64::INFINITY], &mut data)
         .unwrap_err();
-    assert_eq!(err.field(), Some("q[2]"));
+    assert_eq!(err.field().unwrap(), "q[2]");
 }
 
 #[test]
@@ -367,15 +367,18 @@ fn bad_obstacles_name_the_field() {
                 velocity: Vector3::zeros(),
             },
         ];
-        assert_eq!(obstacles[1].validate(1).unwrap_err().field(), Some(field));
+        assert_eq!(
+            obstacles[1].validate(1).unwrap_err().field().unwrap(),
+            field
+        );
         let mut out = Vec::new();
         let err =
             link_obstacle_proximity_checked(&model, &data, &obstacles, 0.2, &mut out).unwrap_err();
-        assert_eq!(err.field(), Some(field));
+        assert_eq!(err.field().unwrap(), field);
     }
     let mut out = Vec::new();
     let err = link_obstacle_proximity_checked(&model, &data, &[], -1.0, &mut out).unwrap_err();
-    assert_eq!(err.field(), Some("influence_distance"));
+    assert_eq!(err.field().unwrap(), "influence_distance");
     let flat = [
         Point3::new(0.0, 0.0, 0.0),
         Point3::new(1.0, 0.0, 0.0),
@@ -383,11 +386,11 @@ fn bad_obstacles_name_the_field() {
         Point3::new(1.0, 1.0, 0.0),
     ];
     let err = ObstacleShape::convex_hull("obstacles[0].convex.points", &flat).unwrap_err();
-    assert_eq!(err.field(), Some("obstacles[0].convex.points"));
+    assert_eq!(err.field().unwrap(), "obstacles[0].convex.points");
     let mut nan = flat;
     nan[2].y = f64::NAN;
     let err = ObstacleShape::convex_hull("obstacles[0].convex.points", &nan).unwrap_err();
-    assert_eq!(err.field(), Some("obstacles[0].convex.points[2][1]"));
+    assert_eq!(err.field().unwrap(), "obstacles[0].convex.points[2][1]");
 }
 
 /// A revolute or prismatic joint keeps the range its description gives, as `JointKind::Revolute`
@@ -466,7 +469,7 @@ fn overflowing_obstacle_sizes_are_refused_naming_the_size() {
             velocity: Vector3::zeros(),
         };
         let err = obstacle.validate(0).unwrap_err();
-        assert_eq!(err.field(), Some(field));
+        assert_eq!(err.field().unwrap(), field);
         let message = err.to_string();
         assert!(
             message.contains(&format!(
@@ -483,7 +486,7 @@ fn overflowing_obstacle_sizes_are_refused_naming_the_size() {
         Point3::new(0.0, 0.0, 1e300),
     ];
     let err = ObstacleShape::convex_hull("obstacles[0].convex.points", &far).unwrap_err();
-    assert_eq!(err.field(), Some("obstacles[0].convex.points[3][2]"));
+    assert_eq!(err.field().unwrap(), "obstacles[0].convex.points[3][2]");
     assert!(err.to_string().len() < 90, "{err}");
     // Numbers in messages are short: no 309-digit 1e308.
     assert_eq!(linkavoid::error::short(1e308), "1e308");

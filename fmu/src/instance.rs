@@ -7,7 +7,9 @@ use std::ffi::CString;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use linkavoid::{Obstacle, Params, RobotModel, StepData, StepInput, Task, UrdfOptions};
+use linkavoid::{
+    FieldPath, Obstacle, Params, RobotModel, Segment, StepData, StepInput, Task, UrdfOptions,
+};
 use nalgebra::{Point3, Vector3};
 
 use crate::log::{Category, Logger};
@@ -800,49 +802,45 @@ fn check_range(v: &Variable, x: f64) -> Result<(), String> {
 
 /// The FMU variable element a core field path is about (`obstacles[2].sphere.radius` ->
 /// obstacle_radius element 2, `q[0]` -> q element 0, `params.damping` -> damping).
-pub fn fmu_element(t: &Table, field: &str) -> Option<(Var, usize)> {
-    fn index(s: &str) -> Option<(usize, &str)> {
-        let s = s.strip_prefix('[')?;
-        let close = s.find(']')?;
-        Some((s[..close].parse().ok()?, &s[close + 1..]))
-    }
-    if let Some(p) = field.strip_prefix("params.") {
-        if p == "mode" {
-            return Some((Var::AvoidClosestPointOnly, 0));
+pub fn fmu_element(t: &Table, field: &FieldPath) -> Option<(Var, usize)> {
+    use Segment::{Index, Name};
+    let name = |segment: &Segment, wanted: &str| matches!(segment, Name(n) if n == wanted);
+    // The element of an [x, y, z] vector (its index, or 0 when the whole vector is meant).
+    let axis = |rest: &[Segment]| match rest {
+        [Index(j)] => *j,
+        _ => 0,
+    };
+    match field.segments() {
+        [params, Name(p)] if name(params, "params") => {
+            if p == "mode" {
+                return Some((Var::AvoidClosestPointOnly, 0));
+            }
+            t.variables
+                .iter()
+                .find(|v| v.param.is_some() && v.name == p.as_ref())
+                .map(|v| (v.var, 0))
         }
-        return t
-            .variables
-            .iter()
-            .find(|v| v.param.is_some() && v.name == p)
-            .map(|v| (v.var, 0));
-    }
-    if let Some((i, "")) = field.strip_prefix('q').and_then(index) {
-        return Some((Var::Q, i));
-    }
-    if let Some((o, rest)) = field.strip_prefix("obstacles").and_then(index) {
-        if rest.ends_with("radius") {
-            return Some((Var::ObstacleRadius, o));
+        [q, Index(i)] if name(q, "q") => Some((Var::Q, *i)),
+        [obstacles, Index(o), rest @ ..] if name(obstacles, "obstacles") => match rest {
+            [_, radius] if name(radius, "radius") => Some((Var::ObstacleRadius, *o)),
+            [pose, position, rest @ ..] if name(pose, "pose") && name(position, "position") => {
+                Some((Var::ObstacleCenter, 3 * o + axis(rest)))
+            }
+            [velocity, rest @ ..] if name(velocity, "velocity") => {
+                Some((Var::ObstacleVelocity, 3 * o + axis(rest)))
+            }
+            _ => None,
+        },
+        [task, goal, ..] if name(task, "task") && name(goal, "goal") => Some((Var::Goal, 0)),
+        [task, velocity, ..] if name(task, "task") && name(velocity, "velocity") => {
+            Some((Var::EndEffectorVelocity, 0))
         }
-        let j = rest
-            .rfind('[')
-            .and_then(|at| index(&rest[at..]))
-            .map_or(0, |(j, _)| j);
-        if rest.starts_with(".pose.position") {
-            return Some((Var::ObstacleCenter, 3 * o + j));
-        }
-        if rest.starts_with(".velocity") {
-            return Some((Var::ObstacleVelocity, 3 * o + j));
-        }
-    }
-    match field {
-        "task.goal" | "goal" => Some((Var::Goal, 0)),
-        "task.velocity" | "xdot_e" => Some((Var::EndEffectorVelocity, 0)),
         _ => None,
     }
 }
 
 /// The FMU's name (as `version` spells it) for a core field path, or the path itself.
-pub fn fmu_variable_name(t: &Table, version: FmiVersion, field: &str) -> String {
+pub fn fmu_variable_name(t: &Table, version: FmiVersion, field: &FieldPath) -> String {
     match fmu_element(t, field) {
         Some((var, k)) => t.get(var).element_name_in(version, k),
         None => field.to_string(),
@@ -857,24 +855,32 @@ mod tests {
     #[test]
     fn core_fields_map_to_fmu_variables() {
         use FmiVersion::{V2, V3};
-        assert_eq!(fmu_variable_name(table(), V2, "q[0]"), "q[1]");
+        let obstacle = |o: usize| FieldPath::new("obstacles").index(o);
+        let name = |version, path: FieldPath| fmu_variable_name(table(), version, &path);
+        assert_eq!(name(V2, FieldPath::new("q").index(0)), "q[1]");
+        let radius = obstacle(2).field("sphere").field("radius");
+        assert_eq!(name(V2, radius.clone()), "obstacle[3].radius");
+        assert_eq!(name(V3, radius), "obstacle_radius[3]");
         assert_eq!(
-            fmu_variable_name(table(), V2, "obstacles[2].sphere.radius"),
-            "obstacle[3].radius"
-        );
-        assert_eq!(
-            fmu_variable_name(table(), V3, "obstacles[2].sphere.radius"),
-            "obstacle_radius[3]"
-        );
-        assert_eq!(
-            fmu_variable_name(table(), V2, "obstacles[0].pose.position[2]"),
+            name(V2, obstacle(0).field("pose").field("position").index(2)),
             "obstacle[1].center[3]"
         );
         assert_eq!(
-            fmu_variable_name(table(), V3, "obstacles[1].velocity[0]"),
+            name(V3, obstacle(1).field("velocity").index(0)),
             "obstacle_velocity[2,1]"
         );
-        assert_eq!(fmu_variable_name(table(), V2, "params.damping"), "damping");
+        assert_eq!(name(V2, ("params", "damping").into()), "damping");
+        assert_eq!(
+            name(V2, ("params", "mode").into()),
+            t_name(Var::AvoidClosestPointOnly)
+        );
+        assert_eq!(name(V2, ("task", "goal").into()), t_name(Var::Goal));
+        // A path the FMU has no variable for is given as the core spells it.
+        assert_eq!(name(V2, ("params", "no_such").into()), "params.no_such");
+    }
+
+    fn t_name(var: Var) -> String {
+        table().get(var).element_name_in(FmiVersion::V2, 0)
     }
 
     #[test]

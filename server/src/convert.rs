@@ -445,27 +445,6 @@ pub fn robot_to_proto(
 // ---------------------------------------------------------------------------------------------
 // DMP
 
-/// Prefixes the field path of a core error (`weights.x` becomes `dmp.weights.x`), for errors
-/// the core names relative to a sub-message.
-fn under(prefix: &str, err: Error) -> Error {
-    match err {
-        Error::InvalidInput { field, reason } => Error::InvalidInput {
-            field: format!("{prefix}{field}"),
-            reason,
-        },
-        Error::WrongLength {
-            field,
-            expected,
-            got,
-        } => Error::WrongLength {
-            field: format!("{prefix}{field}"),
-            expected,
-            got,
-        },
-        other => other,
-    }
-}
-
 /// DMP parameters: the core's defaults with the fields `msg` sets.
 pub fn dmp_params_from_proto(msg: Option<&pb::DmpParams>) -> Result<DmpParams> {
     let mut params = DmpParams::default();
@@ -568,7 +547,7 @@ fn movement_to_proto(movement: &Movement) -> pb::Movement {
 /// The DMP a client sent back (`dmp.*`).
 pub fn dmp_from_proto(msg: Option<&pb::Dmp>) -> Result<Dmp> {
     let msg = msg.ok_or_else(|| Error::invalid("dmp", "is required: the DMP FitDmp returned"))?;
-    let params = dmp_params_from_proto(msg.params.as_ref()).map_err(|e| under("dmp.", e))?;
+    let params = dmp_params_from_proto(msg.params.as_ref()).map_err(|e| e.within("dmp"))?;
     let weights = msg.weights.clone().unwrap_or_default();
     let demonstration = movement_from_proto(
         "dmp.demonstration",
@@ -580,7 +559,7 @@ pub fn dmp_from_proto(msg: Option<&pb::Dmp>) -> Result<Dmp> {
         })?,
     )?;
     Dmp::from_weights(&params, [weights.x, weights.y, weights.z], demonstration)
-        .map_err(|e| under("dmp.", e))
+        .map_err(|e| e.within("dmp"))
 }
 
 /// A fitted DMP, for the client to keep.
@@ -688,7 +667,7 @@ mod tests {
     #[test]
     fn non_finite_element_is_named_by_index() {
         let err = vector3("v", &[1.0, f64::NAN, 2.0]).unwrap_err();
-        assert_eq!(err.field(), Some("v[1]"));
+        assert_eq!(err.field().unwrap(), "v[1]");
     }
 
     #[test]
@@ -717,7 +696,7 @@ mod tests {
             }),
         )
         .unwrap_err();
-        assert_eq!(err.field(), Some("obstacles[0].pose.orientation"));
+        assert_eq!(err.field().unwrap(), "obstacles[0].pose.orientation");
     }
 
     #[test]

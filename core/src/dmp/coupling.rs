@@ -6,7 +6,9 @@
 
 use nalgebra::{Point3, Vector3};
 
-use crate::error::{ensure_all_finite, ensure_finite, ensure_non_negative, Error, Result};
+use crate::error::{
+    ensure_all_finite, ensure_finite, ensure_non_negative, Error, FieldPath, Result,
+};
 use crate::obstacle::{Obstacle, ObstacleShape};
 
 /// The smallest distance to an obstacle surface, m, at which the dynamic potential field is
@@ -72,11 +74,9 @@ impl SphereObstacle {
     /// [`Error::InvalidInput`] for a centre that is not finite or a radius that is not finite
     /// and positive.
     pub fn validate(&self, index: usize) -> Result<()> {
-        ensure_all_finite(
-            &format!("obstacles[{index}].center"),
-            self.center.coords.as_slice(),
-        )?;
-        crate::error::ensure_positive(&format!("obstacles[{index}].radius"), self.radius)
+        let field = |name: &'static str| FieldPath::new("obstacles").index(index).field(name);
+        ensure_all_finite(|| field("center"), self.center.coords.as_slice())?;
+        crate::error::ensure_positive(|| field("radius"), self.radius)
     }
 
     /// Signed distance from `y` to the surface, m (negative inside).
@@ -175,12 +175,12 @@ impl Coupling {
     /// [`Error::InvalidInput`] for a gain that is not finite, is negative, or (dynamic
     /// potential) an exponent `beta` below 1.
     pub fn validate(&self) -> Result<()> {
-        let field = |name: &str| format!("coupling.{}.{name}", self.kind());
+        let field = |name: &'static str| FieldPath::new("coupling").field(self.kind()).field(name);
         match *self {
             Coupling::None => Ok(()),
             Coupling::DynamicPotential { lambda, beta } => {
-                ensure_non_negative(&field("lambda"), lambda)?;
-                ensure_finite(&field("beta"), beta)?;
+                ensure_non_negative(|| field("lambda"), lambda)?;
+                ensure_finite(|| field("beta"), beta)?;
                 if beta < 1.0 {
                     return Err(Error::invalid(
                         field("beta"),
@@ -190,8 +190,8 @@ impl Coupling {
                 Ok(())
             }
             Coupling::SteeringAngle { gamma, beta } => {
-                ensure_non_negative(&field("gamma"), gamma)?;
-                ensure_non_negative(&field("beta"), beta)
+                ensure_non_negative(|| field("gamma"), gamma)?;
+                ensure_non_negative(|| field("beta"), beta)
             }
         }
     }

@@ -3,7 +3,7 @@
 
 use nalgebra::{Point3, Vector3};
 
-use crate::error::{ensure_all_finite, Error, Result};
+use crate::error::{ensure_all_finite, Error, FieldPath, Result};
 
 /// The fewest samples a demonstration may have. Five is the least that gives the three-point
 /// derivative stencils of [`Demonstration::derivatives`] an interior point whose neighbours are
@@ -59,28 +59,29 @@ impl Demonstration {
     ///   [`MIN_DEMONSTRATION_SAMPLES`] samples;
     /// - [`Error::InvalidInput`] (`{prefix}.times[i]`, `{prefix}.positions[i][axis]`) for a
     ///   value that is not finite, or a time that does not increase on the one before.
-    pub fn validate(&self, prefix: &str) -> Result<()> {
+    pub fn validate(&self, prefix: &FieldPath) -> Result<()> {
+        let field = |name: &'static str| prefix.clone().field(name);
         if self.positions.len() != self.times.len() {
             return Err(Error::WrongLength {
-                field: format!("{prefix}.positions"),
+                field: field("positions"),
                 expected: self.times.len(),
                 got: self.positions.len(),
             });
         }
         if self.times.len() < MIN_DEMONSTRATION_SAMPLES {
             return Err(Error::invalid(
-                format!("{prefix}.times"),
+                field("times"),
                 format!(
                     "a demonstration needs at least {MIN_DEMONSTRATION_SAMPLES} samples, got {}",
                     self.times.len()
                 ),
             ));
         }
-        ensure_all_finite(&format!("{prefix}.times"), &self.times)?;
+        ensure_all_finite(|| field("times"), &self.times)?;
         for (i, pair) in self.times.windows(2).enumerate() {
             if pair[1] <= pair[0] {
                 return Err(Error::invalid(
-                    format!("{prefix}.times[{}]", i + 1),
+                    field("times").index(i + 1),
                     format!(
                         "times must increase strictly, got {} after {}",
                         pair[1], pair[0]
@@ -89,7 +90,7 @@ impl Demonstration {
             }
         }
         for (i, p) in self.positions.iter().enumerate() {
-            ensure_all_finite(&format!("{prefix}.positions[{i}]"), p.coords.as_slice())?;
+            ensure_all_finite(|| field("positions").index(i), p.coords.as_slice())?;
         }
         Ok(())
     }

@@ -64,7 +64,8 @@ pub use demonstration::{Demonstration, Derivatives, MIN_DEMONSTRATION_SAMPLES};
 use nalgebra::{Point3, Vector3};
 
 use crate::error::{
-    check_size, ensure_all_finite, ensure_finite, ensure_positive, Error, Result, SizeRule,
+    check_size, ensure_all_finite, ensure_finite, ensure_positive, Error, FieldPath, Result,
+    SizeRule,
 };
 
 /// The most basis functions a DMP may have (per axis): enough for any demonstration, few enough
@@ -136,7 +137,7 @@ impl DmpParams {
     pub fn validate(&self) -> Result<()> {
         if self.n_basis == 0 || self.n_basis > MAX_BASIS_FUNCTIONS {
             return Err(Error::invalid(
-                "params.n_basis",
+                ("params", "n_basis"),
                 format!(
                     "must be between 1 and {MAX_BASIS_FUNCTIONS}, got {}",
                     self.n_basis
@@ -144,13 +145,13 @@ impl DmpParams {
             ));
         }
         for (name, value, max) in [
-            ("params.alpha_z", self.alpha_z, MAX_TRANSFORMATION_GAIN),
-            ("params.beta_z", self.beta_z, MAX_TRANSFORMATION_GAIN),
-            ("params.alpha_x", self.alpha_x, MAX_PHASE_GAIN),
+            (("params", "alpha_z"), self.alpha_z, MAX_TRANSFORMATION_GAIN),
+            (("params", "beta_z"), self.beta_z, MAX_TRANSFORMATION_GAIN),
+            (("params", "alpha_x"), self.alpha_x, MAX_PHASE_GAIN),
         ] {
-            check_size(|| name.to_string(), value, SizeRule::Positive, max)?;
+            check_size(name, value, SizeRule::Positive, max)?;
         }
-        crate::error::ensure_non_negative("params.min_amplitude", self.min_amplitude)
+        crate::error::ensure_non_negative(("params", "min_amplitude"), self.min_amplitude)
     }
 
     /// `K = alpha_z beta_z` of eq. 1.
@@ -251,16 +252,16 @@ impl DmpState {
     /// # Errors
     /// [`Error::InvalidInput`] for a value that is not finite, or a phase outside `[0, 1]`.
     pub fn validate(&self) -> Result<()> {
-        ensure_finite("state.t", self.t)?;
-        ensure_finite("state.x", self.x)?;
+        ensure_finite(("state", "t"), self.t)?;
+        ensure_finite(("state", "x"), self.x)?;
         if !(0.0..=1.0).contains(&self.x) {
             return Err(Error::invalid(
-                "state.x",
+                ("state", "x"),
                 format!("the phase must lie in [0, 1], got {}", self.x),
             ));
         }
-        ensure_all_finite("state.y", self.y.coords.as_slice())?;
-        ensure_all_finite("state.z", self.z.as_slice())
+        ensure_all_finite(("state", "y"), self.y.coords.as_slice())?;
+        ensure_all_finite(("state", "z"), self.z.as_slice())
     }
 }
 
@@ -336,7 +337,7 @@ impl Dmp {
     /// As [`Dmp::fit_many`], with fields named `demonstration.*`.
     pub fn fit(demonstration: &Demonstration, params: &DmpParams) -> Result<Self> {
         Self::fit_named(std::slice::from_ref(demonstration), params, |_| {
-            "demonstration".to_owned()
+            FieldPath::new("demonstration")
         })
     }
 
@@ -359,13 +360,15 @@ impl Dmp {
                 "at least one demonstration is needed",
             ));
         }
-        Self::fit_named(demonstrations, params, |k| format!("demonstrations[{k}]"))
+        Self::fit_named(demonstrations, params, |k| {
+            FieldPath::new("demonstrations").index(k)
+        })
     }
 
     fn fit_named(
         demonstrations: &[Demonstration],
         params: &DmpParams,
-        name: impl Fn(usize) -> String,
+        name: impl Fn(usize) -> FieldPath,
     ) -> Result<Self> {
         params.validate()?;
         for (k, demo) in demonstrations.iter().enumerate() {
@@ -448,13 +451,19 @@ impl Dmp {
         demonstration: Movement,
     ) -> Result<Self> {
         params.validate()?;
-        ensure_all_finite("demonstration.start", demonstration.start.coords.as_slice())?;
-        ensure_all_finite("demonstration.goal", demonstration.goal.coords.as_slice())?;
-        ensure_positive("demonstration.tau", demonstration.tau)?;
+        ensure_all_finite(
+            ("demonstration", "start"),
+            demonstration.start.coords.as_slice(),
+        )?;
+        ensure_all_finite(
+            ("demonstration", "goal"),
+            demonstration.goal.coords.as_slice(),
+        )?;
+        ensure_positive(("demonstration", "tau"), demonstration.tau)?;
         for (axis, w) in ["x", "y", "z"].iter().zip(&weights) {
             if w.len() != params.n_basis {
                 return Err(Error::WrongLength {
-                    field: format!("weights.{axis}"),
+                    field: ("weights", *axis).into(),
                     expected: params.n_basis,
                     got: w.len(),
                 });
@@ -474,7 +483,7 @@ impl Dmp {
 
     fn check_weights(&self) -> Result<()> {
         for (axis, w) in ["x", "y", "z"].iter().zip(&self.weights) {
-            ensure_all_finite(&format!("weights.{axis}"), w)?;
+            ensure_all_finite(("weights", *axis), w)?;
         }
         Ok(())
     }

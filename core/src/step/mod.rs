@@ -13,7 +13,7 @@ mod solve;
 
 use nalgebra::{Point3, Vector3};
 
-use crate::error::{Error, Result};
+use crate::error::{Error, FieldPath, Result};
 use crate::kinematics::KinematicsData;
 use crate::model::RobotModel;
 use crate::obstacle::Obstacle;
@@ -153,13 +153,13 @@ impl Task {
     /// [`crate::Error::InvalidInput`].
     pub fn validate(&self) -> Result<()> {
         let (field, values) = match self {
-            Task::Velocity(v) => ("task.velocity", [v.x, v.y, v.z]),
-            Task::Goal(g) => ("task.goal", [g.x, g.y, g.z]),
+            Task::Velocity(v) => ("velocity", [v.x, v.y, v.z]),
+            Task::Goal(g) => ("goal", [g.x, g.y, g.z]),
         };
         for (axis, value) in ["x", "y", "z"].iter().zip(values) {
             if !value.is_finite() {
                 return Err(Error::invalid(
-                    field,
+                    FieldPath::new("task").field(field),
                     format!("{axis} must be finite, got {value}"),
                 ));
             }

@@ -1,6 +1,6 @@
 //! The tuning of one step (`docs/step.md`, section 0): every field, its default and its rule.
 
-use crate::error::{ensure_non_negative, ensure_positive, Error, Result};
+use crate::error::{ensure_non_negative, ensure_positive, Error, Names, Result};
 
 /// Which points of the arm are pushed away from obstacles.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -93,58 +93,67 @@ impl Params {
     /// # Errors
     /// [`crate::Error::InvalidInput`].
     pub fn validate(&self) -> Result<()> {
-        ensure_positive("params.influence_distance", self.influence_distance)?;
-        ensure_non_negative("params.link_gain", self.link_gain)?;
-        ensure_non_negative("params.link_rate", self.link_rate)?;
-        ensure_positive("params.max_repulsion_speed", self.max_repulsion_speed)?;
-        ensure_non_negative("params.critical_distance", self.critical_distance)?;
+        ensure_positive(("params", "influence_distance"), self.influence_distance)?;
+        ensure_non_negative(("params", "link_gain"), self.link_gain)?;
+        ensure_non_negative(("params", "link_rate"), self.link_rate)?;
+        ensure_positive(("params", "max_repulsion_speed"), self.max_repulsion_speed)?;
+        ensure_non_negative(("params", "critical_distance"), self.critical_distance)?;
         ensure_below(
-            "params.critical_distance",
+            ("params", "critical_distance"),
             self.critical_distance,
-            "params.influence_distance",
+            ("params", "influence_distance"),
             self.influence_distance,
         )?;
-        ensure_non_negative("params.attractive_gain", self.attractive_gain)?;
+        ensure_non_negative(("params", "attractive_gain"), self.attractive_gain)?;
         ensure_non_negative(
-            "params.end_effector_repulsive_gain",
+            ("params", "end_effector_repulsive_gain"),
             self.end_effector_repulsive_gain,
         )?;
-        ensure_positive("params.max_end_effector_speed", self.max_end_effector_speed)?;
-        ensure_positive("params.damping", self.damping)?;
         ensure_positive(
-            "params.singular_value_threshold",
+            ("params", "max_end_effector_speed"),
+            self.max_end_effector_speed,
+        )?;
+        ensure_positive(("params", "damping"), self.damping)?;
+        ensure_positive(
+            ("params", "singular_value_threshold"),
             self.singular_value_threshold,
         )?;
         ensure_positive(
-            "params.velocity_limit_fraction",
+            ("params", "velocity_limit_fraction"),
             self.velocity_limit_fraction,
         )?;
         if self.velocity_limit_fraction > 1.0 {
             return Err(Error::invalid(
-                "params.velocity_limit_fraction",
+                ("params", "velocity_limit_fraction"),
                 format!("must be at most 1, got {}", self.velocity_limit_fraction),
             ));
         }
-        ensure_positive("params.position_limit_margin", self.position_limit_margin)?;
-        ensure_positive("params.damper_gain", self.damper_gain)?;
-        ensure_non_negative("params.stopping_distance", self.stopping_distance)?;
+        ensure_positive(
+            ("params", "position_limit_margin"),
+            self.position_limit_margin,
+        )?;
+        ensure_positive(("params", "damper_gain"), self.damper_gain)?;
+        ensure_non_negative(("params", "stopping_distance"), self.stopping_distance)?;
         ensure_below(
-            "params.stopping_distance",
+            ("params", "stopping_distance"),
             self.stopping_distance,
-            "params.influence_distance",
+            ("params", "influence_distance"),
             self.influence_distance,
         )
     }
 }
 
 /// `value < limit`, naming both fields otherwise.
-fn ensure_below(field: &str, value: f64, limit_field: &str, limit: f64) -> Result<()> {
+fn ensure_below(field: impl Names, value: f64, limit_field: impl Names, limit: f64) -> Result<()> {
     if value < limit {
         Ok(())
     } else {
         Err(Error::invalid(
-            field,
-            format!("must be below {limit_field} ({limit}), got {value}"),
+            field.path(),
+            format!(
+                "must be below {} ({limit}), got {value}",
+                limit_field.path()
+            ),
         ))
     }
 }
