@@ -201,15 +201,6 @@ impl RobotModel {
         self.linear_jacobian(data, link, &point, out)
     }
 
-    /// [`RobotModel::end_effector_linear_jacobian`] for callers that have already checked the
-    /// model and `data`; on the inconsistent model that one refuses, `out` is left zero.
-    /// Prefer the checked form: this one stays for existing callers only.
-    pub fn end_effector_jacobian(&self, data: &KinematicsData, out: &mut Matrix3xX<f64>) {
-        if self.end_effector_linear_jacobian(data, out).is_err() {
-            *out = Matrix3xX::zeros(self.dof());
-        }
-    }
-
     /// `worldMlink`: the world frame of the description link `name` (a body's own link or one
     /// folded into it through fixed joints), at the configuration of `data`.
     ///

@@ -206,7 +206,7 @@ fn check_jacobians_by_finite_differences(model: &RobotModel, seed: u64, samples:
             }
         }
         let mut ee = Matrix3xX::zeros(n);
-        model.end_effector_jacobian(&data, &mut ee);
+        model.end_effector_linear_jacobian(&data, &mut ee).unwrap();
         let point = data.end_effector_position();
         model
             .linear_jacobian(&data, model.end_effector.link, &point, &mut linear)
@@ -449,8 +449,7 @@ fn model_is_shared_across_threads_with_own_data() {
 }
 
 /// The end-effector Jacobian of a model whose end-effector link is out of range, or of data made
-/// for another model, is an error naming the cause (it used to be a silent zero matrix); the
-/// unchecked form still fills zeros there.
+/// for another model, is an error naming the cause (it used to be a silent zero matrix).
 #[test]
 fn end_effector_jacobian_of_an_inconsistent_model_is_an_error() {
     let model = iiwa14();
@@ -485,7 +484,4 @@ fn end_effector_jacobian_of_an_inconsistent_model_is_an_error() {
         .end_effector_linear_jacobian(&KinematicsData::new(&other), &mut checked)
         .unwrap_err();
     assert_eq!(err.field().unwrap(), "data", "{err}");
-    let mut unchecked = Matrix3xX::from_element(model.dof(), 1.0);
-    broken.end_effector_jacobian(&data, &mut unchecked);
-    assert_eq!(unchecked, Matrix3xX::zeros(model.dof()));
 }

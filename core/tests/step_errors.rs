@@ -194,7 +194,13 @@ fn every_bad_parameter_is_named() {
             },
             "params.max_end_effector_speed",
         ),
-        (Params { damping: 0.0, ..d }, "params.damping"),
+        (
+            Params {
+                max_damping: 0.0,
+                ..d
+            },
+            "params.damping",
+        ),
         (
             Params {
                 singular_value_threshold: -1.0,
@@ -236,7 +242,7 @@ fn parameters_are_checked_before_the_rest() {
     // Several fields are bad at once: the order of docs/step.md, section 1, decides.
     let q = [f64::NAN; 7];
     let bad = Params {
-        damping: -1.0,
+        max_damping: -1.0,
         ..Params::default()
     };
     assert_eq!(run(&q, &[], goal(), &bad), "params.damping");

@@ -194,7 +194,9 @@ fn jacobian_at(
 
 fn je(model: &RobotModel, data: &StepData) -> DMatrix<f64> {
     let mut j = Matrix3xX::zeros(model.dof());
-    model.end_effector_jacobian(&data.kinematics, &mut j);
+    model
+        .end_effector_linear_jacobian(&data.kinematics, &mut j)
+        .unwrap();
     DMatrix::from_iterator(3, model.dof(), j.iter().copied())
 }
 

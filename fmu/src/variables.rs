@@ -579,7 +579,7 @@ fn build(layout: &Layout) -> Table {
             "damping",
             "Largest damping of the damped least-squares pseudo-inverses",
             None,
-            |p| &mut p.damping,
+            |p| &mut p.max_damping,
         ),
         param(
             Var::SingularValueThreshold,
@@ -770,6 +770,6 @@ mod tests {
             t.get(Var::InfluenceDistance).start,
             Start::Float(d.influence_distance)
         );
-        assert_eq!(t.get(Var::Damping).start, Start::Float(d.damping));
+        assert_eq!(t.get(Var::Damping).start, Start::Float(d.max_damping));
     }
 }

@@ -560,7 +560,7 @@ fn calls_in_the_wrong_state_are_refused_and_logged() {
     assert_eq!(unsafe { fmi3Reset(fmu.c) }, Status::Ok);
     assert_eq!(fmu.do_step(0.0, 1e-3), Status::Error);
     fmu.init();
-    assert_eq!(fmu.get(Var::Damping), vec![Params::default().damping]);
+    assert_eq!(fmu.get(Var::Damping), vec![Params::default().max_damping]);
     assert_eq!(fmu.do_step(0.0, 1e-3), Status::Ok);
     // Unsupported functions say so.
     log.clear();

@@ -14,7 +14,7 @@ touches the sphere: the scenario really puts the sphere in a link's way.
 from __future__ import annotations
 
 import numpy as np
-import pybullet as pb
+import pybullet
 import pytest
 from conftest import URDF
 from fmpy import read_model_description
@@ -34,44 +34,46 @@ class Arm:
     """The PyBullet side: the iiwa (velocity control) and the sphere (no contact forces)."""
 
     def __init__(self):
-        self.client = pb.connect(pb.DIRECT)
-        pb.setTimeStep(DT, physicsClientId=self.client)
-        self.robot = pb.loadURDF(
+        self.client = pybullet.connect(pybullet.DIRECT)
+        pybullet.setTimeStep(DT, physicsClientId=self.client)
+        self.robot = pybullet.loadURDF(
             str(URDF), useFixedBase=True, physicsClientId=self.client
         )
-        n = pb.getNumJoints(self.robot, physicsClientId=self.client)
+        n = pybullet.getNumJoints(self.robot, physicsClientId=self.client)
         info = [
-            pb.getJointInfo(self.robot, j, physicsClientId=self.client)
+            pybullet.getJointInfo(self.robot, j, physicsClientId=self.client)
             for j in range(n)
         ]
-        self.joints = [i[0] for i in info if i[2] == pb.JOINT_REVOLUTE]
+        self.joints = [i[0] for i in info if i[2] == pybullet.JOINT_REVOLUTE]
         self.ee = next(i[0] for i in info if i[12].decode() == "iiwa_link_ee")
-        shape = pb.createCollisionShape(
-            pb.GEOM_SPHERE, radius=SPHERE_RADIUS, physicsClientId=self.client
+        shape = pybullet.createCollisionShape(
+            pybullet.GEOM_SPHERE, radius=SPHERE_RADIUS, physicsClientId=self.client
         )
-        self.sphere = pb.createMultiBody(
+        self.sphere = pybullet.createMultiBody(
             0.0, shape, -1, SPHERE_CENTER.tolist(), physicsClientId=self.client
         )
         for link in [-1, *range(n)]:
-            pb.setCollisionFilterPair(
+            pybullet.setCollisionFilterPair(
                 self.robot, self.sphere, link, -1, 0, physicsClientId=self.client
             )
 
     def close(self):
-        pb.disconnect(self.client)
+        pybullet.disconnect(self.client)
 
     def set_q(self, q):
         for j, v in zip(self.joints, q):
-            pb.resetJointState(
+            pybullet.resetJointState(
                 self.robot, j, float(v), 0.0, physicsClientId=self.client
             )
 
     def q(self) -> np.ndarray:
-        states = pb.getJointStates(self.robot, self.joints, physicsClientId=self.client)
+        states = pybullet.getJointStates(
+            self.robot, self.joints, physicsClientId=self.client
+        )
         return np.array([s[0] for s in states])
 
     def ee_position(self) -> np.ndarray:
-        s = pb.getLinkState(
+        s = pybullet.getLinkState(
             self.robot, self.ee, computeForwardKinematics=1, physicsClientId=self.client
         )
         return np.array(s[4])
@@ -85,7 +87,7 @@ class Arm:
             if np.linalg.norm(error) < 1e-6:
                 break
             zero = [0.0] * len(q)
-            jac, _ = pb.calculateJacobian(
+            jac, _ = pybullet.calculateJacobian(
                 self.robot, self.ee, [0, 0, 0], q.tolist(), zero, zero,
                 physicsClientId=self.client,
             )  # fmt: skip
@@ -100,15 +102,15 @@ class Arm:
         return q
 
     def command(self, qdot):
-        pb.setJointMotorControlArray(
-            self.robot, self.joints, pb.VELOCITY_CONTROL, targetVelocities=list(qdot),
+        pybullet.setJointMotorControlArray(
+            self.robot, self.joints, pybullet.VELOCITY_CONTROL, targetVelocities=list(qdot),
             forces=[500.0] * len(qdot), physicsClientId=self.client,
         )  # fmt: skip
-        pb.stepSimulation(physicsClientId=self.client)
+        pybullet.stepSimulation(physicsClientId=self.client)
 
     def clearance(self) -> float:
         """Smallest distance between a moving link and the sphere (the base cannot move)."""
-        points = pb.getClosestPoints(
+        points = pybullet.getClosestPoints(
             self.robot, self.sphere, 1.0, physicsClientId=self.client
         )
         return min((p[8] for p in points if p[3] >= 0), default=1.0)

@@ -241,7 +241,7 @@ pub fn params_from_proto(msg: Option<&pb::Params>, defaults: &Params) -> Result<
             msg.max_end_effector_speed,
             &mut params.max_end_effector_speed,
         ),
-        ("damping", msg.damping, &mut params.damping),
+        ("damping", msg.damping, &mut params.max_damping),
         (
             "singular_value_threshold",
             msg.singular_value_threshold,
@@ -301,7 +301,7 @@ pub fn params_to_proto(params: &Params) -> pb::Params {
         attractive_gain: Some(params.attractive_gain),
         end_effector_repulsive_gain: Some(params.end_effector_repulsive_gain),
         max_end_effector_speed: Some(params.max_end_effector_speed),
-        damping: Some(params.damping),
+        damping: Some(params.max_damping),
         singular_value_threshold: Some(params.singular_value_threshold),
         mode: match params.mode {
             AvoidanceMode::AllLinks => pb::AvoidanceMode::AllLinks,
@@ -708,7 +708,7 @@ mod tests {
         };
         let params = params_from_proto(Some(&msg), &defaults).unwrap();
         assert_eq!(params.influence_distance, 0.3);
-        assert_eq!(params.damping, defaults.damping);
+        assert_eq!(params.max_damping, defaults.max_damping);
         assert_eq!(params.mode, defaults.mode);
     }
 

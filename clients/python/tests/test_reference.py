@@ -4,7 +4,7 @@ collision engine, numpy's pseudo-inverse, and the properties eq. 26 promises."""
 from __future__ import annotations
 
 import numpy as np
-import pybullet as pb
+import pybullet
 import pytest
 
 from linkavoid import reference
@@ -82,32 +82,34 @@ def test_numpy_kinematics_match_pybullets(model: ReferenceModel) -> None:
 def test_capsule_sphere_distance_matches_pybullets_collision_engine(model: ReferenceModel) -> None:
     """PyBullet loads the same capsules from the URDF; its closest points are the oracle."""
     rng = np.random.default_rng(2)
-    client = pb.connect(pb.DIRECT)
-    robot = pb.loadURDF(str(model.urdf), useFixedBase=True, physicsClientId=client)
+    client = pybullet.connect(pybullet.DIRECT)
+    robot = pybullet.loadURDF(str(model.urdf), useFixedBase=True, physicsClientId=client)
     checked = 0
     try:
         for _ in range(30):
             q = _random_q(rng, model)
             model.set_q(q)
             for j, value in zip(model.joint_indices, q, strict=True):
-                pb.resetJointState(robot, j, float(value), physicsClientId=client)
+                pybullet.resetJointState(robot, j, float(value), physicsClientId=client)
             center = rng.uniform([-0.5, -0.5, 0.0], [0.8, 0.5, 1.2])
             radius = float(rng.uniform(0.03, 0.15))
-            shape = pb.createCollisionShape(pb.GEOM_SPHERE, radius=radius, physicsClientId=client)
-            body = pb.createMultiBody(0, shape, -1, center.tolist(), physicsClientId=client)
+            shape = pybullet.createCollisionShape(
+                pybullet.GEOM_SPHERE, radius=radius, physicsClientId=client
+            )
+            body = pybullet.createMultiBody(0, shape, -1, center.tolist(), physicsClientId=client)
             try:
                 ours = {p.link: p for p in model.proximities([Sphere(center, radius)], 0.3)}
                 for link, proximity in ours.items():
-                    points = pb.getClosestPoints(
+                    points = pybullet.getClosestPoints(
                         robot, body, 0.5, linkIndexA=link - 1, physicsClientId=client
                     )
                     truth = min(p[8] for p in points)
                     assert proximity.distance == pytest.approx(truth, abs=1e-4)
                     checked += 1
             finally:
-                pb.removeBody(body, physicsClientId=client)
+                pybullet.removeBody(body, physicsClientId=client)
     finally:
-        pb.disconnect(client)
+        pybullet.disconnect(client)
     assert checked > 20
 
 

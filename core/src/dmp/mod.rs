@@ -154,13 +154,13 @@ impl DmpParams {
         crate::error::ensure_non_negative(("params", "min_amplitude"), self.min_amplitude)
     }
 
-    /// `K = alpha_z beta_z` of eq. 1.
-    pub fn stiffness(&self) -> f64 {
+    /// `K = alpha_z beta_z` of eq. 1, the spring's stiffness.
+    pub fn stiffness_gain(&self) -> f64 {
         self.alpha_z * self.beta_z
     }
 
-    /// `D = alpha_z` of eq. 1.
-    pub fn damping(&self) -> f64 {
+    /// `D = alpha_z` of eq. 1, the spring's damping (not the step's `Params::max_damping`).
+    pub fn damping_gain(&self) -> f64 {
         self.alpha_z
     }
 
@@ -388,7 +388,7 @@ impl Dmp {
         let reference = amplitudes(&start, &goal, params.min_amplitude);
 
         let (centers, widths) = params.basis();
-        let (k_gain, d_gain) = (params.stiffness(), params.damping());
+        let (k_gain, d_gain) = (params.stiffness_gain(), params.damping_gain());
         // Per axis and basis: sum psi x f_target, and sum psi x^2.
         let mut numerators = [0, 1, 2].map(|_| vec![0.0; params.n_basis]);
         let mut denominators = vec![0.0; params.n_basis];
@@ -553,7 +553,7 @@ impl Dmp {
         obstacles: &[SphereObstacle],
     ) -> Vector3<f64> {
         let p = &self.params;
-        ((movement.goal - state.y) * p.stiffness() - state.z * p.damping()
+        ((movement.goal - state.y) * p.stiffness_gain() - state.z * p.damping_gain()
             + self.forcing(state.x, scale)
             + coupling.phi(obstacles, &state.y, &state.z))
             / movement.tau

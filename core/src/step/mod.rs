@@ -240,7 +240,12 @@ pub fn step(model: &RobotModel, data: &mut StepData, input: &StepInput) -> Resul
     s.e_lim.resize(model.dof(), 0.0);
     limits::position_limit_push(model, input.q, params.position_limit_margin, &mut s.e_lim);
     let xdot = [xdot_e.x, xdot_e.y, xdot_e.z];
-    let mut damping = solve::solve(s, &xdot, params.damping, params.singular_value_threshold);
+    let mut damping = solve::solve(
+        s,
+        &xdot,
+        params.max_damping,
+        params.singular_value_threshold,
+    );
     let escape_weight = rows::escape_rows(
         &data.proximities,
         &data.pairs,
@@ -250,7 +255,12 @@ pub fn step(model: &RobotModel, data: &mut StepData, input: &StepInput) -> Resul
     );
     let mut qdot = s.qdot.clone();
     if escape_weight > 0.0 {
-        damping = solve::escape_first(s, &xdot, params.damping, params.singular_value_threshold);
+        damping = solve::escape_first(
+            s,
+            &xdot,
+            params.max_damping,
+            params.singular_value_threshold,
+        );
         for (q, &e) in qdot.iter_mut().zip(&s.qdot_escape) {
             *q = (1.0 - escape_weight) * *q + escape_weight * e;
         }

@@ -40,7 +40,8 @@ pub struct Params {
     /// Saturation of the end-effector speed produced from a goal, m/s. Default 0.3.
     pub max_end_effector_speed: f64,
     /// Largest damping `lambda_max` of the damped least-squares pseudo-inverses. Default 0.05.
-    pub damping: f64,
+    /// (`damping` in the service's `Params`, the FMU and the Python client.)
+    pub max_damping: f64,
     /// Smallest singular value below which damping sets in. Default 0.05.
     pub singular_value_threshold: f64,
     /// Which points are avoided.
@@ -74,7 +75,7 @@ impl Default for Params {
             attractive_gain: 2.0,
             end_effector_repulsive_gain: 0.0005,
             max_end_effector_speed: 0.3,
-            damping: 0.05,
+            max_damping: 0.05,
             singular_value_threshold: 0.05,
             mode: AvoidanceMode::AllLinks,
             velocity_limit_fraction: 1.0,
@@ -113,7 +114,7 @@ impl Params {
             ("params", "max_end_effector_speed"),
             self.max_end_effector_speed,
         )?;
-        ensure_positive(("params", "damping"), self.damping)?;
+        ensure_positive(("params", "damping"), self.max_damping)?;
         ensure_positive(
             ("params", "singular_value_threshold"),
             self.singular_value_threshold,

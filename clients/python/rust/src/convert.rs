@@ -38,7 +38,7 @@ const FLOAT_PARAMS: [(&str, FloatField); 14] = [
         &mut p.end_effector_repulsive_gain
     }),
     ("max_end_effector_speed", |p| &mut p.max_end_effector_speed),
-    ("damping", |p| &mut p.damping),
+    ("damping", |p| &mut p.max_damping),
     ("singular_value_threshold", |p| {
         &mut p.singular_value_threshold
     }),

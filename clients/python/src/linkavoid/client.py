@@ -1,7 +1,10 @@
 """The gRPC client of the `linkavoid.v1.LinkAvoidance` service.
 
-Numpy arrays in, numpy arrays out; every gRPC error becomes a [`ServiceError`][] subclass that
-carries the server's message. All protobuf conversion of the package happens in this module.
+Array-likes in (numpy arrays, lists, tuples: whatever `numpy.asarray` takes), the types of
+`linkavoid.types` out: every vector a float64 numpy array, scalars Python floats and ints, the
+status an enum. Every gRPC error becomes a [`ServiceError`][] subclass that carries the server's
+message. All protobuf conversion of the package happens in this module; only the `*_request`
+and `echo` methods (benchmarks, raw tests) take and give protobuf messages.
 
 Example:
     >>> with Client("127.0.0.1:50051") as client:  # doctest: +SKIP
@@ -397,11 +400,16 @@ class Client:
             ServiceError: the subclass for the server's status, with its message.
         """
         request = request_to_proto(self.robot, q, obstacles, velocity, goal, params)
-        return result_from_proto(self._call("ComputeJointVelocities", request))
+        return result_from_proto(self.step_request(request))
 
-    def step_request(self, request: pb.ComputeJointVelocitiesRequest) -> StepResult:
-        """One step from a prepared protobuf request (for benchmarks and raw tests)."""
-        return result_from_proto(self._call("ComputeJointVelocities", request))
+    def step_request(
+        self, request: pb.ComputeJointVelocitiesRequest
+    ) -> pb.ComputeJointVelocitiesResponse:
+        """One step from a prepared protobuf request; returns the protobuf response.
+
+        For benchmarks and raw tests, as [`StepSession.step_request`][].
+        """
+        return self._call("ComputeJointVelocities", request)
 
     def step_many(
         self,

@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
-import pybullet as pb
+import pybullet
 import pybullet_data
 
 from linkavoid.reference import DEFAULT_PARAMS, dls
@@ -151,15 +151,17 @@ class ArmWorld:
 
     def __init__(self, arm: Arm) -> None:
         self.arm = arm
-        self.client = pb.connect(pb.DIRECT)
-        pb.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=self.client)
-        self.robot = pb.loadURDF(arm.urdf, useFixedBase=True, physicsClientId=self.client)
-        count = pb.getNumJoints(self.robot, physicsClientId=self.client)
-        infos = [pb.getJointInfo(self.robot, j, physicsClientId=self.client) for j in range(count)]
+        self.client = pybullet.connect(pybullet.DIRECT)
+        pybullet.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=self.client)
+        self.robot = pybullet.loadURDF(arm.urdf, useFixedBase=True, physicsClientId=self.client)
+        count = pybullet.getNumJoints(self.robot, physicsClientId=self.client)
+        infos = [
+            pybullet.getJointInfo(self.robot, j, physicsClientId=self.client) for j in range(count)
+        ]
         self.link_names = [info[12].decode() for info in infos]
-        movable = [j for j, info in enumerate(infos) if info[2] != pb.JOINT_FIXED]
+        movable = [j for j, info in enumerate(infos) if info[2] != pybullet.JOINT_FIXED]
         # The arm's joints are its revolute ones (the panda's prismatic fingers stay closed).
-        self.joints = [j for j in movable if infos[j][2] == pb.JOINT_REVOLUTE]
+        self.joints = [j for j in movable if infos[j][2] == pybullet.JOINT_REVOLUTE]
         self._columns = [movable.index(j) for j in self.joints]
         self._movable = len(movable)
         self.lower = np.array([infos[j][8] for j in self.joints])
@@ -179,8 +181,8 @@ class ArmWorld:
 
     def close(self) -> None:
         """Disconnects PyBullet."""
-        if pb.isConnected(self.client):
-            pb.disconnect(self.client)
+        if pybullet.isConnected(self.client):
+            pybullet.disconnect(self.client)
 
     def __enter__(self) -> ArmWorld:
         return self
@@ -191,14 +193,14 @@ class ArmWorld:
     def set_q(self, q: Array) -> None:
         """Puts the arm at `q`."""
         for j, value in zip(self.joints, q, strict=True):
-            pb.resetJointState(self.robot, j, float(value), 0.0, physicsClientId=self.client)
+            pybullet.resetJointState(self.robot, j, float(value), 0.0, physicsClientId=self.client)
 
     def end_effector(self) -> Array:
         """The end-effector position at the arm's configuration, m."""
-        state = pb.getLinkState(
+        state = pybullet.getLinkState(
             self.robot, self.tip, computeForwardKinematics=1, physicsClientId=self.client
         )
-        rotation = np.array(pb.getMatrixFromQuaternion(state[5])).reshape(3, 3)
+        rotation = np.array(pybullet.getMatrixFromQuaternion(state[5])).reshape(3, 3)
         return np.array(state[4]) + rotation @ self.tip_offset
 
     def jacobian(self, q: Array) -> Array:
@@ -206,7 +208,7 @@ class ArmWorld:
         full = np.zeros(self._movable)
         full[self._columns] = q
         zeros = [0.0] * self._movable
-        linear, _ = pb.calculateJacobian(
+        linear, _ = pybullet.calculateJacobian(
             self.robot,
             self.tip,
             self.tip_offset.tolist(),
@@ -220,15 +222,17 @@ class ArmWorld:
     def set_boxes(self, boxes: Sequence[Box]) -> None:
         """Replaces the obstacle bodies (static boxes; no contact with the arm is simulated)."""
         for body in self._bodies:
-            pb.removeBody(body, physicsClientId=self.client)
+            pybullet.removeBody(body, physicsClientId=self.client)
         self.boxes = list(boxes)
         self._bodies = []
         for box in self.boxes:
-            shape = pb.createCollisionShape(
-                pb.GEOM_BOX, halfExtents=box.half_extents.tolist(), physicsClientId=self.client
+            shape = pybullet.createCollisionShape(
+                pybullet.GEOM_BOX,
+                halfExtents=box.half_extents.tolist(),
+                physicsClientId=self.client,
             )
             self._bodies.append(
-                pb.createMultiBody(
+                pybullet.createMultiBody(
                     0.0,
                     shape,
                     -1,
@@ -246,7 +250,7 @@ class ArmWorld:
         """
         best, link = horizon, ""
         for body in self._bodies:
-            for point in pb.getClosestPoints(
+            for point in pybullet.getClosestPoints(
                 self.robot, body, horizon, physicsClientId=self.client
             ):
                 if point[8] < best:
@@ -304,7 +308,7 @@ def _rotate_z(angle: float, point: Array) -> Array:
 def point_box_distance(point: Array, box: Box) -> float:
     """Distance from `point` to the box (0 inside), m."""
     x, y, z, w = box.orientation
-    rotation = np.array(pb.getMatrixFromQuaternion([x, y, z, w])).reshape(3, 3)
+    rotation = np.array(pybullet.getMatrixFromQuaternion([x, y, z, w])).reshape(3, 3)
     local = rotation.T @ (point - box.center)
     return float(np.linalg.norm(np.maximum(np.abs(local) - box.half_extents, 0.0)))
 

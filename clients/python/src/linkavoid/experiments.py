@@ -19,7 +19,7 @@ matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt
 import numpy as np
-import pybullet as pb
+import pybullet
 from tqdm import tqdm
 
 from linkavoid.client import Client
@@ -76,7 +76,7 @@ def _snapshot(
         obstacle.center = center
     sim.set_obstacles(obstacles)
     sim.set_q(q)
-    view = pb.computeViewMatrixFromYawPitchRoll(
+    view = pybullet.computeViewMatrixFromYawPitchRoll(
         cameraTargetPosition=[0.25, 0.0, 0.5],
         distance=1.6,
         yaw=60,
@@ -84,9 +84,9 @@ def _snapshot(
         roll=0,
         upAxisIndex=2,
     )
-    projection = pb.computeProjectionMatrixFOV(fov=50, aspect=4 / 3, nearVal=0.05, farVal=5.0)
-    _, _, rgba, _, _ = pb.getCameraImage(
-        640, 480, view, projection, renderer=pb.ER_TINY_RENDERER, physicsClientId=sim.client
+    projection = pybullet.computeProjectionMatrixFOV(fov=50, aspect=4 / 3, nearVal=0.05, farVal=5.0)
+    _, _, rgba, _, _ = pybullet.getCameraImage(
+        640, 480, view, projection, renderer=pybullet.ER_TINY_RENDERER, physicsClientId=sim.client
     )
     return np.reshape(np.asarray(rgba, dtype=np.uint8), (480, 640, 4))[:, :, :3]
 

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
-import pybullet as pb
+import pybullet
 import pybullet_data
 
 from linkavoid.reference import (
@@ -196,25 +196,26 @@ class Simulation:
     ) -> None:
         self.dt = dt
         self.realtime = realtime
-        self.client = pb.connect(pb.GUI if gui else pb.DIRECT)
-        pb.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=self.client)
-        pb.setGravity(0.0, 0.0, -9.81, physicsClientId=self.client)
-        pb.setTimeStep(dt, physicsClientId=self.client)
-        self.robot = pb.loadURDF(
+        self.client = pybullet.connect(pybullet.GUI if gui else pybullet.DIRECT)
+        pybullet.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=self.client)
+        pybullet.setGravity(0.0, 0.0, -9.81, physicsClientId=self.client)
+        pybullet.setTimeStep(dt, physicsClientId=self.client)
+        self.robot = pybullet.loadURDF(
             "kuka_iiwa/model.urdf", useFixedBase=True, physicsClientId=self.client
         )
-        self.joints = list(range(pb.getNumJoints(self.robot, physicsClientId=self.client)))
+        self.joints = list(range(pybullet.getNumJoints(self.robot, physicsClientId=self.client)))
         self.ee_link = self.joints[-1]
         self.forces = [
-            pb.getJointInfo(self.robot, j, physicsClientId=self.client)[10] for j in self.joints
+            pybullet.getJointInfo(self.robot, j, physicsClientId=self.client)[10]
+            for j in self.joints
         ]
         self.velocity_limits = _urdf_velocity_limits(default_urdf())
         self._bodies: list[int] = []
 
     def close(self) -> None:
         """Disconnects PyBullet."""
-        if pb.isConnected(self.client):
-            pb.disconnect(self.client)
+        if pybullet.isConnected(self.client):
+            pybullet.disconnect(self.client)
 
     def __enter__(self) -> Simulation:
         return self
@@ -227,19 +228,19 @@ class Simulation:
     def set_q(self, q: Array) -> None:
         """Puts the arm at `q`, at rest."""
         for j, value in zip(self.joints, q, strict=True):
-            pb.resetJointState(self.robot, j, float(value), 0.0, physicsClientId=self.client)
+            pybullet.resetJointState(self.robot, j, float(value), 0.0, physicsClientId=self.client)
 
     def q(self) -> Array:
         """The joint positions now."""
-        states = pb.getJointStates(self.robot, self.joints, physicsClientId=self.client)
+        states = pybullet.getJointStates(self.robot, self.joints, physicsClientId=self.client)
         return np.array([s[0] for s in states])
 
     def end_effector(self, q: Array) -> tuple[Array, Array]:
         """The end-effector position and its linear Jacobian (3 x 7) at `q` (the arm's state)."""
-        state = pb.getLinkState(
+        state = pybullet.getLinkState(
             self.robot, self.ee_link, computeForwardKinematics=1, physicsClientId=self.client
         )
-        frame_rotation = np.array(pb.getMatrixFromQuaternion(state[5])).reshape(3, 3)
+        frame_rotation = np.array(pybullet.getMatrixFromQuaternion(state[5])).reshape(3, 3)
         x_e = np.array(state[4]) + frame_rotation @ END_EFFECTOR_OFFSET
         return x_e, link_point_jacobian(self.client, self.robot, self.ee_link, x_e, q)
 
@@ -273,22 +274,24 @@ class Simulation:
     def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
         """Replaces the obstacle bodies (no contact forces with the arm)."""
         for body in self._bodies:
-            pb.removeBody(body, physicsClientId=self.client)
+            pybullet.removeBody(body, physicsClientId=self.client)
         self._bodies = []
         for obstacle in obstacles:
             if isinstance(obstacle, Sphere):
                 kwargs = {"radius": obstacle.radius}
-                shape_type = pb.GEOM_SPHERE
+                shape_type = pybullet.GEOM_SPHERE
             elif isinstance(obstacle, Box):
                 kwargs = {"halfExtents": obstacle.half_extents.tolist()}
-                shape_type = pb.GEOM_BOX
+                shape_type = pybullet.GEOM_BOX
             else:
                 raise NotImplementedError(f"the harness draws spheres and boxes, not {obstacle!r}")
-            collision = pb.createCollisionShape(shape_type, physicsClientId=self.client, **kwargs)
-            visual = pb.createVisualShape(
+            collision = pybullet.createCollisionShape(
+                shape_type, physicsClientId=self.client, **kwargs
+            )
+            visual = pybullet.createVisualShape(
                 shape_type, rgbaColor=[0.9, 0.2, 0.2, 0.6], physicsClientId=self.client, **kwargs
             )
-            body = pb.createMultiBody(
+            body = pybullet.createMultiBody(
                 0.0,
                 collision,
                 visual,
@@ -297,7 +300,7 @@ class Simulation:
                 physicsClientId=self.client,
             )
             for link in [-1, *self.joints]:
-                pb.setCollisionFilterPair(
+                pybullet.setCollisionFilterPair(
                     self.robot, body, link, -1, 0, physicsClientId=self.client
                 )
             self._bodies.append(body)
@@ -307,7 +310,7 @@ class Simulation:
         for obstacle, body in zip(obstacles, self._bodies, strict=True):
             if np.any(obstacle.velocity):
                 obstacle.center = obstacle.center + obstacle.velocity * self.dt
-                pb.resetBasePositionAndOrientation(
+                pybullet.resetBasePositionAndOrientation(
                     body,
                     obstacle.center.tolist(),
                     obstacle.orientation.tolist(),
@@ -321,7 +324,7 @@ class Simulation:
         """
         best = horizon
         for body in self._bodies:
-            for point in pb.getClosestPoints(
+            for point in pybullet.getClosestPoints(
                 self.robot, body, horizon, physicsClientId=self.client
             ):
                 if point[3] >= 0:  # link index on the arm; -1 is the base
@@ -375,15 +378,15 @@ class Simulation:
             status = getattr(controller, "last_status", None)
             if status is not None:
                 statuses.append(status)
-            pb.setJointMotorControlArray(
+            pybullet.setJointMotorControlArray(
                 self.robot,
                 self.joints,
-                pb.VELOCITY_CONTROL,
+                pybullet.VELOCITY_CONTROL,
                 targetVelocities=qdot.tolist(),
                 forces=self.forces,
                 physicsClientId=self.client,
             )
-            pb.stepSimulation(physicsClientId=self.client)
+            pybullet.stepSimulation(physicsClientId=self.client)
             self.move_obstacles(obstacles)
             if self.realtime:
                 time.sleep(self.dt)
