@@ -189,7 +189,7 @@ impl RobotModel {
         let link = self.end_effector.link;
         if link >= self.links.len() {
             return Err(Error::invalid(
-                "end_effector.link",
+                ("end_effector", "link"),
                 format!(
                     "index {link} is out of range; the model has {} links",
                     self.links.len()
@@ -199,15 +199,6 @@ impl RobotModel {
         let point = data.end_effector_position();
         crate::error::ensure_all_finite("end_effector", point.coords.as_slice())?;
         self.linear_jacobian(data, link, &point, out)
-    }
-
-    /// [`RobotModel::end_effector_linear_jacobian`] for callers that have already checked the
-    /// model and `data`; on the inconsistent model that one refuses, `out` is left zero.
-    /// Prefer the checked form: this one stays for existing callers only.
-    pub fn end_effector_jacobian(&self, data: &KinematicsData, out: &mut Matrix3xX<f64>) {
-        if self.end_effector_linear_jacobian(data, out).is_err() {
-            *out = Matrix3xX::zeros(self.dof());
-        }
     }
 
     /// `worldMlink`: the world frame of the description link `name` (a body's own link or one

@@ -206,7 +206,7 @@ fn check_jacobians_by_finite_differences(model: &RobotModel, seed: u64, samples:
             }
         }
         let mut ee = Matrix3xX::zeros(n);
-        model.end_effector_jacobian(&data, &mut ee);
+        model.end_effector_linear_jacobian(&data, &mut ee).unwrap();
         let point = data.end_effector_position();
         model
             .linear_jacobian(&data, model.end_effector.link, &point, &mut linear)
@@ -270,11 +270,11 @@ fn jacobian_columns_of_joints_past_the_link_are_zero() {
     let err = model
         .jacobian(&data, model.links.len(), &Point3::origin(), &mut full)
         .unwrap_err();
-    assert_eq!(err.field(), Some("link"));
+    assert_eq!(err.field().unwrap(), "link");
     let err = model
         .jacobian(&data, 3, &Point3::new(0.0, f64::NAN, 0.0), &mut full)
         .unwrap_err();
-    assert_eq!(err.field(), Some("point[1]"));
+    assert_eq!(err.field().unwrap(), "point[1]");
     let mut linear = Matrix3xX::zeros(model.dof());
     let other = fixture_chain();
     let err = model
@@ -285,7 +285,7 @@ fn jacobian_columns_of_joints_past_the_link_are_zero() {
             &mut linear,
         )
         .unwrap_err();
-    assert_eq!(err.field(), Some("data"));
+    assert_eq!(err.field().unwrap(), "data");
 }
 
 fn vector(value: &serde_json::Value) -> Vec<f64> {
@@ -449,8 +449,7 @@ fn model_is_shared_across_threads_with_own_data() {
 }
 
 /// The end-effector Jacobian of a model whose end-effector link is out of range, or of data made
-/// for another model, is an error naming the cause (it used to be a silent zero matrix); the
-/// unchecked form still fills zeros there.
+/// for another model, is an error naming the cause (it used to be a silent zero matrix).
 #[test]
 fn end_effector_jacobian_of_an_inconsistent_model_is_an_error() {
     let model = iiwa14();
@@ -479,13 +478,10 @@ fn end_effector_jacobian_of_an_inconsistent_model_is_an_error() {
     let err = broken
         .end_effector_linear_jacobian(&data, &mut checked)
         .unwrap_err();
-    assert_eq!(err.field(), Some("end_effector.link"), "{err}");
+    assert_eq!(err.field().unwrap(), "end_effector.link", "{err}");
     let other = fixture_chain();
     let err = model
         .end_effector_linear_jacobian(&KinematicsData::new(&other), &mut checked)
         .unwrap_err();
-    assert_eq!(err.field(), Some("data"), "{err}");
-    let mut unchecked = Matrix3xX::from_element(model.dof(), 1.0);
-    broken.end_effector_jacobian(&data, &mut unchecked);
-    assert_eq!(unchecked, Matrix3xX::zeros(model.dof()));
+    assert_eq!(err.field().unwrap(), "data", "{err}");
 }
