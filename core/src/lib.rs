@@ -27,6 +27,7 @@ pub use urdf::UrdfOptions;
 pub mod step;
 pub use step::{
     step, ActivePoint, AvoidanceMode, Params, StepData, StepInput, StepOutput, StepStatus, Task,
+    TaskRows, Twist,
 };
 
 // The README's Rust example is compiled and run as a doctest.

@@ -1,7 +1,8 @@
 //! The potential fields of one step (`docs/step.md`, sections 3 and 4): the end-effector
-//! velocity from a goal (eq. 5-10), the link repulsion (eq. 20-22) and the fade-in weight.
+//! velocity from a goal (eq. 5-10), the angular attraction to a goal orientation, the link
+//! repulsion (eq. 20-22) and the fade-in weight.
 
-use nalgebra::{Point3, Vector3};
+use nalgebra::{Point3, UnitQuaternion, Vector3};
 
 use super::Params;
 use crate::obstacle::Obstacle;
@@ -94,6 +95,42 @@ pub(crate) fn goal_velocity(
     }
 }
 
+/// The orientation error `e_o` of section 3.2 (rad, world frame): the rotation vector of
+/// `worldRgoal * worldRee^-1`, the shortest rotation (angle in [0, pi]) that takes the end
+/// effector's orientation to the goal's.
+pub(crate) fn orientation_error(
+    current: &UnitQuaternion<f64>,
+    goal: &UnitQuaternion<f64>,
+) -> Vector3<f64> {
+    let error = goal * current.inverse();
+    let (w, v) = (error.scalar(), error.vector().into_owned());
+    // q and -q are the same rotation: take the one with w >= 0 (the shorter way round).
+    let (w, v) = if w < 0.0 { (-w, -v) } else { (w, v) };
+    let s = v.norm();
+    if s == 0.0 {
+        Vector3::zeros()
+    } else {
+        v * (2.0 * s.atan2(w) / s)
+    }
+}
+
+/// `omega_e` for a goal orientation (section 3.2): the angular attraction
+/// `K_ori e_o`, saturated to `max_end_effector_angular_speed` (the analogue of eq. 5-7's
+/// saturated linear attraction).
+pub(crate) fn orientation_velocity(
+    current: &UnitQuaternion<f64>,
+    goal: &UnitQuaternion<f64>,
+    params: &Params,
+) -> Vector3<f64> {
+    let omega = params.orientation_gain * orientation_error(current, goal);
+    let norm = omega.norm();
+    if norm > params.max_end_effector_angular_speed {
+        omega * (params.max_end_effector_angular_speed / norm)
+    } else {
+        omega
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -122,5 +159,27 @@ mod tests {
         assert!((d - 0.5).abs() < 1e-12 && (u + Vector3::x()).norm() < 1e-12);
         let (d, u) = point_obstacle_distance(&sphere, &Point3::new(0.8, 0.0, 0.0)).unwrap();
         assert!((d + 0.3).abs() < 1e-12 && (u + Vector3::x()).norm() < 1e-12);
+    }
+
+    #[test]
+    fn orientation_error_is_the_rotation_vector_the_short_way() {
+        let current = UnitQuaternion::from_euler_angles(0.3, -0.2, 1.1);
+        for axis_angle in [
+            Vector3::new(0.0, 0.0, 0.0),
+            Vector3::new(1e-9, 0.0, 0.0),
+            Vector3::new(0.4, -0.7, 0.2),
+            Vector3::new(0.0, 3.0, 0.0),
+        ] {
+            let goal = UnitQuaternion::from_scaled_axis(axis_angle) * current;
+            let e = orientation_error(&current, &goal);
+            assert!((e - axis_angle).norm() < 1e-12, "{e} vs {axis_angle}");
+            // The same goal given as -q.
+            let flipped = UnitQuaternion::new_unchecked(-goal.into_inner());
+            assert!((orientation_error(&current, &flipped) - axis_angle).norm() < 1e-12);
+        }
+        // 3.5 rad one way is 2 pi - 3.5 the other.
+        let goal = UnitQuaternion::from_scaled_axis(Vector3::new(0.0, 0.0, 3.5)) * current;
+        let e = orientation_error(&current, &goal);
+        assert!((e - Vector3::new(0.0, 0.0, 3.5 - 2.0 * std::f64::consts::PI)).norm() < 1e-12);
     }
 }

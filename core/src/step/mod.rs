@@ -10,10 +10,11 @@ mod qp;
 mod rows;
 mod safety;
 mod solve;
+mod task;
 
-use nalgebra::{Point3, Vector3};
+use nalgebra::{Isometry3, Vector3};
 
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::kinematics::KinematicsData;
 use crate::model::RobotModel;
 use crate::obstacle::Obstacle;
@@ -24,21 +25,12 @@ pub use limits::LIMIT_PUSH_SPEED;
 pub use params::{AvoidanceMode, Params};
 pub use qp::{LeastDistanceQp, QpOutcome, FEASIBILITY_TOLERANCE};
 pub use safety::{UNLIMITED_JOINT_SPEED, VIOLATION_WEIGHT};
+pub use task::{Task, TaskRows, Twist, QUATERNION_NORM_TOLERANCE};
 
 /// Less than this fraction of the solve's motion surviving the limits makes the step `Stuck`.
 pub const STUCK_RATIO: f64 = 0.01;
 /// A solve's result below this norm (rad/s) counts as no motion asked.
 pub const STUCK_FLOOR: f64 = 1e-9;
-
-/// What the end effector should do this step.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Task {
-    /// `xdot_e`: the desired end-effector linear velocity in m/s, world frame.
-    Velocity(Vector3<f64>),
-    /// Go to this world position (m): attraction (eq. 5-7) plus end-effector repulsion from
-    /// every obstacle (eq. 8-10) give `xdot_e`.
-    Goal(Point3<f64>),
-}
 
 /// Everything one step needs.
 #[derive(Debug, Clone, Copy)]
@@ -96,10 +88,19 @@ pub struct StepOutput {
     pub min_distance: Option<Proximity>,
     /// The points that took part in the avoidance.
     pub active_points: Vec<ActivePoint>,
-    /// `xdot_e` the step tracked (m/s): the task's velocity, or the one the goal fields produced.
+    /// `xdot_e` the step tracked (m/s): the task's velocity, or the one the goal fields produced
+    /// (on the rows the task tracks; the others are the task's values, not tracked).
     pub end_effector_velocity: Vector3<f64>,
-    /// `|J_e qdot - xdot_e|`, m/s.
+    /// `omega_e` the step tracked (rad/s): the twist's angular part, or the angular attraction
+    /// to a goal orientation; zero for the linear tasks.
+    pub end_effector_angular_velocity: Vector3<f64>,
+    /// `|J_e qdot - xdot_e|` over the tracked rows (m/s and rad/s together).
     pub task_residual: f64,
+    /// `worldMee`: the end-effector frame at `q`.
+    pub end_effector_pose: Isometry3<f64>,
+    /// `J qdot` with the final `qdot`: the end effector's twist (6-D, world frame's axes) that
+    /// the command produces.
+    pub end_effector_twist: Twist,
     /// The common factor in (0, 1] applied to the whole command to meet the joint limits
     /// (1 when the safety layer projected it instead).
     pub velocity_scale: f64,
@@ -127,6 +128,8 @@ pub struct StepData {
     /// The closest pairs found this step.
     pub proximities: Vec<Proximity>,
     pairs: rows::Pairs,
+    /// The tracked rows of `[xdot_e; omega_e]`.
+    task_target: Vec<f64>,
     solve: solve::SolveScratch,
     safety: safety::SafetyScratch,
     active: Vec<ActivePoint>,
@@ -139,32 +142,11 @@ impl StepData {
             kinematics: KinematicsData::new(model),
             proximities: Vec::new(),
             pairs: rows::Pairs::default(),
+            task_target: Vec::new(),
             solve: solve::SolveScratch::default(),
             safety: safety::SafetyScratch::default(),
             active: Vec::new(),
         }
-    }
-}
-
-impl Task {
-    /// Checks that the task's vector is finite, naming `task.velocity` or `task.goal`.
-    ///
-    /// # Errors
-    /// [`crate::Error::InvalidInput`].
-    pub fn validate(&self) -> Result<()> {
-        let (field, values) = match self {
-            Task::Velocity(v) => ("task.velocity", [v.x, v.y, v.z]),
-            Task::Goal(g) => ("task.goal", [g.x, g.y, g.z]),
-        };
-        for (axis, value) in ["x", "y", "z"].iter().zip(values) {
-            if !value.is_finite() {
-                return Err(Error::invalid(
-                    field,
-                    format!("{axis} must be finite, got {value}"),
-                ));
-            }
-        }
-        Ok(())
     }
 }
 
@@ -215,10 +197,20 @@ pub fn step(model: &RobotModel, data: &mut StepData, input: &StepInput) -> Resul
         &mut data.proximities,
     );
     // Section 3: the end-effector velocity.
-    let xdot_e = end_effector_velocity(&data.kinematics, input);
+    let task_rows = input.task.rows();
+    let desired = task::desired_twist(
+        &data.kinematics.end_effector_pose,
+        &input.task,
+        input.obstacles,
+        params,
+    );
+    data.task_target.clear();
+    data.task_target
+        .extend(task_rows.indices().map(|i| desired.component(i)));
+    let xdot = &data.task_target;
     // Section 4: the rows.
     let s = &mut data.solve;
-    rows::end_effector_jacobian(model, &data.kinematics, &mut s.je);
+    rows::end_effector_jacobian(model, &data.kinematics, &task_rows, &mut s.je);
     rows::movable_pairs(
         model,
         &data.kinematics,
@@ -239,8 +231,7 @@ pub fn step(model: &RobotModel, data: &mut StepData, input: &StepInput) -> Resul
     s.e_lim.clear();
     s.e_lim.resize(model.dof(), 0.0);
     limits::position_limit_push(model, input.q, params.position_limit_margin, &mut s.e_lim);
-    let xdot = [xdot_e.x, xdot_e.y, xdot_e.z];
-    let mut damping = solve::solve(s, &xdot, params.damping, params.singular_value_threshold);
+    let mut damping = solve::solve(s, xdot, params.damping, params.singular_value_threshold);
     let escape_weight = rows::escape_rows(
         &data.proximities,
         &data.pairs,
@@ -250,7 +241,7 @@ pub fn step(model: &RobotModel, data: &mut StepData, input: &StepInput) -> Resul
     );
     let mut qdot = s.qdot.clone();
     if escape_weight > 0.0 {
-        damping = solve::escape_first(s, &xdot, params.damping, params.singular_value_threshold);
+        damping = solve::escape_first(s, xdot, params.damping, params.singular_value_threshold);
         for (q, &e) in qdot.iter_mut().zip(&s.qdot_escape) {
             *q = (1.0 - escape_weight) * *q + escape_weight * e;
         }
@@ -289,12 +280,15 @@ pub fn step(model: &RobotModel, data: &mut StepData, input: &StepInput) -> Resul
 
     // Section 9: diagnostics and status.
     let mut out = StepOutput {
-        task_residual: task_residual(&s.je, &qdot, &xdot_e),
+        task_residual: task_residual(&s.je, &qdot, xdot),
+        end_effector_pose: data.kinematics.end_effector_pose,
+        end_effector_twist: end_effector_twist(model, &data.kinematics, &qdot),
         qdot,
         status: StepStatus::Tracking,
         min_distance: closest(&data.proximities),
         active_points: data.active.clone(),
-        end_effector_velocity: xdot_e,
+        end_effector_velocity: desired.linear,
+        end_effector_angular_velocity: desired.angular,
         velocity_scale: limited.scale,
         position_limited: limited.position_limited,
         task_damping: damping.task,
@@ -304,7 +298,7 @@ pub fn step(model: &RobotModel, data: &mut StepData, input: &StepInput) -> Resul
         constraint_violation: limited.violation,
     };
     out.status = if !all_finite(&out) {
-        make_stuck_and_finite(&mut out);
+        make_stuck_and_finite(&mut out, xdot);
         StepStatus::Stuck
     } else if limited.infeasible {
         StepStatus::Infeasible
@@ -320,19 +314,6 @@ pub fn step(model: &RobotModel, data: &mut StepData, input: &StepInput) -> Resul
     Ok(out)
 }
 
-/// Section 3: `xdot_e` from the task.
-fn end_effector_velocity(kinematics: &KinematicsData, input: &StepInput) -> Vector3<f64> {
-    match input.task {
-        Task::Velocity(v) => v,
-        Task::Goal(goal) => fields::goal_velocity(
-            &kinematics.end_effector_position(),
-            &goal,
-            input.obstacles,
-            input.params,
-        ),
-    }
-}
-
 /// Section 2: the pair of smallest distance, the first one on ties.
 fn closest(proximities: &[Proximity]) -> Option<Proximity> {
     proximities
@@ -341,12 +322,28 @@ fn closest(proximities: &[Proximity]) -> Option<Proximity> {
         .reduce(|best, p| if p.distance < best.distance { p } else { best })
 }
 
-/// `|J_e qdot - xdot_e|`.
-fn task_residual(je: &pinv::Mat, qdot: &[f64], xdot_e: &Vector3<f64>) -> f64 {
-    (0..3)
+/// `|J_e qdot - xdot_e|` over the tracked rows.
+fn task_residual(je: &pinv::Mat, qdot: &[f64], xdot_e: &[f64]) -> f64 {
+    (0..je.rows)
         .map(|i| (pinv::dot(je.row(i), qdot) - xdot_e[i]).powi(2))
         .sum::<f64>()
         .sqrt()
+}
+
+/// `J qdot` at the end-effector point (section 9), from the 6 × n Jacobian's columns.
+fn end_effector_twist(model: &RobotModel, kinematics: &KinematicsData, qdot: &[f64]) -> Twist {
+    let point = kinematics.end_effector_position();
+    let mut twist = Twist::default();
+    for (j, &v) in qdot
+        .iter()
+        .enumerate()
+        .take(model.end_effector.link.min(model.dof()))
+    {
+        let (linear, angular) = model.jacobian_column(kinematics, j, &point);
+        twist.linear += linear * v;
+        twist.angular += angular * v;
+    }
+    twist
 }
 
 /// Whether every number of `out` is finite (section 9, rule 1).
@@ -359,13 +356,20 @@ fn all_finite(out: &StepOutput) -> bool {
         && out.constraint_violation.is_finite()
         && out.end_effector_velocity.iter().all(|v| v.is_finite())
         && out
+            .end_effector_angular_velocity
+            .iter()
+            .all(|v| v.is_finite())
+        && out.end_effector_twist.linear.iter().all(|v| v.is_finite())
+        && out.end_effector_twist.angular.iter().all(|v| v.is_finite())
+        && out
             .active_points
             .iter()
             .all(|p| p.desired_velocity.iter().all(|v| v.is_finite()))
 }
 
-/// Section 9, rule 1: zero command, and every non-finite number replaced by its neutral value.
-fn make_stuck_and_finite(out: &mut StepOutput) {
+/// Section 9, rule 1: zero command, and every non-finite number replaced by its neutral value
+/// (`xdot_e`: the tracked rows of the task's velocity).
+fn make_stuck_and_finite(out: &mut StepOutput, xdot_e: &[f64]) {
     let finite_or_zero = |v: f64| if v.is_finite() { v } else { 0.0 };
     out.qdot.iter_mut().for_each(|v| *v = 0.0);
     out.velocity_scale = 1.0;
@@ -374,11 +378,18 @@ fn make_stuck_and_finite(out: &mut StepOutput) {
             point.desired_velocity = Vector3::zeros();
         }
     }
-    let speed = out.end_effector_velocity.norm();
-    out.task_residual = finite_or_zero(speed);
+    out.task_residual = finite_or_zero(norm(xdot_e));
     if !out.end_effector_velocity.iter().all(|v| v.is_finite()) {
         out.end_effector_velocity = Vector3::zeros();
     }
+    if !out
+        .end_effector_angular_velocity
+        .iter()
+        .all(|v| v.is_finite())
+    {
+        out.end_effector_angular_velocity = Vector3::zeros();
+    }
+    out.end_effector_twist = Twist::default();
     out.task_damping = finite_or_zero(out.task_damping);
     out.avoidance_damping = finite_or_zero(out.avoidance_damping);
     out.constraint_violation = finite_or_zero(out.constraint_violation);

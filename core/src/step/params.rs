@@ -39,6 +39,12 @@ pub struct Params {
     pub end_effector_repulsive_gain: f64,
     /// Saturation of the end-effector speed produced from a goal, m/s. Default 0.3.
     pub max_end_effector_speed: f64,
+    /// `K_ori`, 1/s: angular attraction towards a goal orientation (`docs/step.md`, section
+    /// 3.2). Default 2.0 (the linear attraction's rate).
+    pub orientation_gain: f64,
+    /// Saturation of the end-effector angular speed produced from a goal orientation, rad/s.
+    /// Default 1.0.
+    pub max_end_effector_angular_speed: f64,
     /// Largest damping `lambda_max` of the damped least-squares pseudo-inverses. Default 0.05.
     pub damping: f64,
     /// Smallest singular value below which damping sets in. Default 0.05.
@@ -74,6 +80,8 @@ impl Default for Params {
             attractive_gain: 2.0,
             end_effector_repulsive_gain: 0.0005,
             max_end_effector_speed: 0.3,
+            orientation_gain: 2.0,
+            max_end_effector_angular_speed: 1.0,
             damping: 0.05,
             singular_value_threshold: 0.05,
             mode: AvoidanceMode::AllLinks,
@@ -110,6 +118,11 @@ impl Params {
             self.end_effector_repulsive_gain,
         )?;
         ensure_positive("params.max_end_effector_speed", self.max_end_effector_speed)?;
+        ensure_non_negative("params.orientation_gain", self.orientation_gain)?;
+        ensure_positive(
+            "params.max_end_effector_angular_speed",
+            self.max_end_effector_angular_speed,
+        )?;
         ensure_positive("params.damping", self.damping)?;
         ensure_positive(
             "params.singular_value_threshold",

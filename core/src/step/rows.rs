@@ -5,7 +5,7 @@
 use super::fields;
 use super::pinv::Mat;
 use super::solve::SolveScratch;
-use super::{ActivePoint, AvoidanceMode, Params, StepInput};
+use super::{ActivePoint, AvoidanceMode, Params, StepInput, TaskRows};
 use crate::kinematics::KinematicsData;
 use crate::model::RobotModel;
 use crate::proximity::Proximity;
@@ -19,22 +19,25 @@ pub(crate) struct Pairs {
     /// `g_k = n_k^T J_0k` (1×n per pair): the pair's distance rate per joint velocity,
     /// `pdot_k = g_k qdot - n_k . v_obs`.
     pub normal_rows: Mat,
-    /// `s_k` of section 3.3: the speed along `n_k` the link field asks for.
+    /// `s_k` of section 3.5: the speed along `n_k` the link field asks for.
     pub speed: Vec<f64>,
 }
 
-/// `J_e` (3 × n), the linear Jacobian of the end-effector position, world frame.
+/// `J_e` (r × n): the tracked rows of the end effector's 6 × n Jacobian (linear x, y, z,
+/// angular x, y, z; world frame's axes at the end-effector point, `LOCAL_WORLD_ALIGNED`).
+/// With the position rows, the linear Jacobian of the end-effector position.
 pub(crate) fn end_effector_jacobian(
     model: &RobotModel,
     kinematics: &KinematicsData,
+    rows: &TaskRows,
     out: &mut Mat,
 ) {
     let point = kinematics.end_effector_position();
-    out.reset(3, model.dof());
+    out.reset(rows.count(), model.dof());
     for j in 0..model.end_effector.link.min(model.dof()) {
-        let column = model.linear_jacobian_column(kinematics, j, &point);
-        for r in 0..3 {
-            out.set(r, j, column[r]);
+        let (linear, angular) = model.jacobian_column(kinematics, j, &point);
+        for (r, i) in rows.indices().enumerate() {
+            out.set(r, j, if i < 3 { linear[i] } else { angular[i - 3] });
         }
     }
 }

@@ -7,7 +7,7 @@ use super::pinv::{dot, Dls, Mat};
 /// Scratch of the solve, reused across steps.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct SolveScratch {
-    /// `J_e`, 3×n.
+    /// `J_e`, r×n (the task's tracked rows).
     pub je: Mat,
     /// The stacked, weighted avoidance rows `A`, m×n.
     pub a: Mat,
@@ -39,7 +39,7 @@ pub(crate) struct Damping {
 
 /// Eq. 26 with the limit push: `qdot = Je+ xdot_e + N e_lim + dls(A N) (b - A qdot_1)` into
 /// `s.qdot`, from `s.je`, `s.a`, `s.b`, `s.e_lim` and `xdot_e` (section 6, normal case).
-pub(crate) fn solve(s: &mut SolveScratch, xdot_e: &[f64; 3], lambda_max: f64, eps: f64) -> Damping {
+pub(crate) fn solve(s: &mut SolveScratch, xdot_e: &[f64], lambda_max: f64, eps: f64) -> Damping {
     let n = s.je.cols;
     s.qdot.clear();
     s.qdot.resize(n, 0.0);
@@ -69,10 +69,10 @@ pub(crate) fn solve(s: &mut SolveScratch, xdot_e: &[f64; 3], lambda_max: f64, ep
         for (c, &bi) in s.rhs.iter_mut().zip(&s.b) {
             *c = bi - *c;
         }
-        // With an undamped rank-3 J_e, N projects onto n - 3 dimensions: A N has at most that
-        // rank, and a taller stack has s_min = 0.
-        let rank_bound = if lambda_e == 0.0 && s.je.rows == 3 {
-            n.saturating_sub(3)
+        // With an undamped J_e of r rows (full rank r, or n if it is tall), N projects onto
+        // n - r dimensions: A N has at most that rank, and a taller stack has s_min = 0.
+        let rank_bound = if lambda_e == 0.0 {
+            n.saturating_sub(s.je.rows)
         } else {
             usize::MAX
         };
@@ -108,7 +108,7 @@ const RANK_TOLERANCE: f64 = 1e-12;
 /// largest `lambda_i`).
 pub(crate) fn escape_first(
     s: &mut SolveScratch,
-    xdot_e: &[f64; 3],
+    xdot_e: &[f64],
     lambda_max: f64,
     eps: f64,
 ) -> Damping {
