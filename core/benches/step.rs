@@ -57,6 +57,8 @@ fn bench_step(c: &mut Criterion) {
                 obstacles: &obstacles,
                 task: Task::Goal(Point3::new(0.5, 0.2, 0.5)),
                 params,
+                base_pose: None,
+                joint_velocity_limits: &[],
             };
             let out = step(&model, &mut data, &input).expect("valid input");
             eprintln!(
@@ -80,6 +82,8 @@ fn bench_step(c: &mut Criterion) {
             obstacles: &crowd,
             task: Task::Velocity(Vector3::new(0.1, 0.1, 0.0)),
             params,
+            base_pose: None,
+            joint_velocity_limits: &[],
         };
         let out = step(&model, &mut data, &input).expect("valid input");
         eprintln!(
@@ -194,6 +198,8 @@ fn crowded_scene(model: &RobotModel) -> (Vec<f64>, Vec<Obstacle>) {
                 obstacles: &obstacles,
                 task: Task::Velocity(Vector3::new(0.1, 0.1, 0.0)),
                 params: &params,
+                base_pose: None,
+                joint_velocity_limits: &[],
             },
         )
         .unwrap();
@@ -258,6 +264,8 @@ fn crowded_qp(
                 safety_layer: false,
                 ..params
             },
+            base_pose: None,
+            joint_velocity_limits: &[],
         },
     )
     .unwrap()

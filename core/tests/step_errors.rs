@@ -27,6 +27,8 @@ fn run(q: &[f64], obstacles: &[Obstacle], task: Task, params: &Params) -> String
             obstacles,
             task,
             params,
+            base_pose: None,
+            joint_velocity_limits: &[],
         },
     ))
 }
@@ -45,6 +47,8 @@ fn wrong_joint_count_names_q() {
         obstacles: &[],
         task: goal(),
         params: &params,
+        base_pose: None,
+        joint_velocity_limits: &[],
     };
     match step(&model, &mut data, &input) {
         Err(Error::WrongLength {

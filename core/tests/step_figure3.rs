@@ -34,6 +34,8 @@ fn settle_at(model: &linkavoid::RobotModel, start: Point3<f64>) -> Vec<f64> {
             obstacles: &[],
             task: Task::Goal(start),
             params: &params,
+            base_pose: None,
+            joint_velocity_limits: &[],
         };
         let out = step(model, &mut data, &input).unwrap();
         q.iter_mut()
@@ -74,6 +76,8 @@ fn run(
             obstacles: if field_on { obstacles } else { &[] },
             task: Task::Goal(target),
             params: &params,
+            base_pose: None,
+            joint_velocity_limits: &[],
         };
         let out = step(model, &mut data, &input).unwrap();
         max_residual = max_residual.max(out.task_residual);

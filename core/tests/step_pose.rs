@@ -93,6 +93,8 @@ fn twist_is_tracked_on_every_selected_row() {
             obstacles: &[],
             task: Task::Twist { twist, rows },
             params: &params,
+            base_pose: None,
+            joint_velocity_limits: &[],
         };
         let out = step(&model, &mut data, &input).unwrap();
         assert_eq!(out.status, StepStatus::Tracking);
@@ -181,6 +183,8 @@ fn avoidance_acts_in_the_null_space_of_the_selected_rows() {
             obstacles: &obstacles,
             task: Task::Twist { twist, rows },
             params: &params,
+            base_pose: None,
+            joint_velocity_limits: &[],
         };
         step(&model, data, &input).unwrap()
     };
@@ -225,6 +229,8 @@ fn goal_pose_is_reached_in_a_closed_loop() {
                 obstacles: &[],
                 task,
                 params: &params,
+                base_pose: None,
+                joint_velocity_limits: &[],
             };
             let out = step(&model, &mut data, &input).unwrap();
             assert!(out.end_effector_angular_velocity.norm() <= 1.0 + 1e-12);
@@ -289,6 +295,8 @@ fn linear_tasks_are_the_position_rows_bit_for_bit() {
                     obstacles: &obstacles,
                     task,
                     params: &params,
+                    base_pose: None,
+                    joint_velocity_limits: &[],
                 };
                 step(&model, data, &input).unwrap()
             };
@@ -313,6 +321,8 @@ fn bad_pose_tasks_name_their_field() {
             obstacles: &[],
             task,
             params: &params,
+            base_pose: None,
+            joint_velocity_limits: &[],
         };
         step(&model, &mut data, &input)
             .unwrap_err()

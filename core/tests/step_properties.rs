@@ -175,6 +175,8 @@ fn run(model: &RobotModel, data: &mut StepData, world: &World) -> StepOutput {
         obstacles: &world.obstacles,
         task: world.task,
         params: &world.params,
+        base_pose: None,
+        joint_velocity_limits: &[],
     };
     step(model, data, &input).expect("valid input is accepted")
 }
@@ -519,6 +521,8 @@ fn the_command_is_continuous_as_a_point_enters_the_influence_distance() {
             obstacles: &obstacles,
             task: Task::Velocity(Vector3::new(0.0, 0.1, 0.0)),
             params: &params,
+            base_pose: None,
+            joint_velocity_limits: &[],
         };
         let out = step(&model, &mut data, &input).unwrap();
         entered |= !out.active_points.is_empty();
@@ -563,6 +567,8 @@ fn a_step_that_cannot_move_says_so_and_nothing_is_latched() {
             obstacles: &[],
             task,
             params: &blocked,
+            base_pose: None,
+            joint_velocity_limits: &[],
         },
     )
     .unwrap();
@@ -578,6 +584,8 @@ fn a_step_that_cannot_move_says_so_and_nothing_is_latched() {
             obstacles: &[],
             task,
             params: &free,
+            base_pose: None,
+            joint_velocity_limits: &[],
         },
     )
     .unwrap();
@@ -602,6 +610,8 @@ fn a_joint_at_its_limit_is_not_driven_further() {
                 obstacles: &[],
                 task,
                 params: &params,
+                base_pose: None,
+                joint_velocity_limits: &[],
             },
         )
         .unwrap();
@@ -637,6 +647,8 @@ fn extreme_but_finite_input_gives_finite_output() {
                 obstacles: &obstacles,
                 task,
                 params: &params,
+                base_pose: None,
+                joint_velocity_limits: &[],
             };
             let out = step(&model, &mut data, &input).unwrap();
             assert!(out.qdot.iter().all(|v| v.is_finite()), "{out:?}");

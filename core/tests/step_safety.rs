@@ -248,6 +248,8 @@ fn check_case(
                 obstacles: &obstacles,
                 task,
                 params,
+                base_pose: None,
+                joint_velocity_limits: &[],
             },
         )
         .unwrap_or_else(|e| panic!("{name}: {e}"))

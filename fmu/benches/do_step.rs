@@ -152,6 +152,8 @@ fn bench(c: &mut Criterion) {
         obstacles: &obstacles,
         task: Task::Velocity(Vector3::from(XDOT)),
         params: &params,
+        base_pose: None,
+        joint_velocity_limits: &[],
     };
     let out = linkavoid::step(&model, &mut data, &input).unwrap();
     assert!(

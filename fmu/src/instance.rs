@@ -699,6 +699,8 @@ impl Instance {
             obstacles: &self.obstacles,
             task: self.task(),
             params: &params,
+            base_pose: None,
+            joint_velocity_limits: &[],
         };
         let out = linkavoid::step(&self.model, &mut self.data, &input).map_err(|e| {
             let field = e.field().map(|f| fmu_variable_name(t, self.version, f));

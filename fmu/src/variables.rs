@@ -123,6 +123,9 @@ pub enum Var {
     StoppingDistance,
     ConstraintViolation,
     EscapeWeight,
+    GoalRepulsionExponent,
+    OrientationGain,
+    MaxEndEffectorAngularSpeed,
 }
 
 /// Where a parameter variable lives in the core's [`Params`]: the start value is read from
@@ -720,6 +723,27 @@ fn build(layout: &Layout) -> Table {
             Float,
             None,
             &[],
+        ),
+        param(
+            Var::GoalRepulsionExponent,
+            "goal_repulsion_exponent",
+            "n_g: near the goal the end-effector repulsion is scaled by min(1, |x_e - goal| / influence_distance)^n_g (0: the report's field)",
+            None,
+            |p| &mut p.goal_repulsion_exponent,
+        ),
+        param(
+            Var::OrientationGain,
+            "orientation_gain",
+            "K_ori: angular attraction towards a goal orientation",
+            Some("1/s"),
+            |p| &mut p.orientation_gain,
+        ),
+        param(
+            Var::MaxEndEffectorAngularSpeed,
+            "max_end_effector_angular_speed",
+            "Saturation of the angular speed produced from a goal orientation",
+            Some("rad/s"),
+            |p| &mut p.max_end_effector_angular_speed,
         ),
     ];
     let mut sizes = [0usize; 4];

@@ -342,6 +342,8 @@ fn core_qdot(
         obstacles: &obstacles,
         task,
         params,
+        base_pose: None,
+        joint_velocity_limits: &[],
     };
     linkavoid::step(model, &mut data, &input).unwrap().qdot
 }

@@ -10,7 +10,7 @@
 use linkavoid::dmp::{Coupling, Demonstration, Dmp, DmpParams, Movement, Rollout};
 use linkavoid::{
     ActivePoint, AvoidanceMode, Error, JointKind, Obstacle, ObstacleShape, Params, Proximity,
-    RobotModel, StepOutput, StepStatus, Task,
+    RobotModel, StepOutput, StepStatus, Task, TaskRows, Twist,
 };
 use linkavoid_proto::v1 as pb;
 use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
@@ -87,8 +87,22 @@ pub fn pose_from_proto(owner: &str, msg: Option<&pb::Pose>) -> Result<Isometry3<
     let Some(msg) = msg else {
         return Ok(Isometry3::identity());
     };
-    let position = optional_vector3((owner, "pose.position"), &msg.position)?;
-    let orientation_field = (owner, "pose.orientation");
+    pose_fields_from_proto((owner, "pose.position"), (owner, "pose.orientation"), msg)
+}
+
+/// The request's `base_pose` (`worldMbase`), if given.
+pub fn base_pose_from_proto(msg: Option<&pb::Pose>) -> Result<Option<Isometry3<f64>>> {
+    msg.map(|m| pose_fields_from_proto("base_pose.position", "base_pose.orientation", m))
+        .transpose()
+}
+
+/// A pose whose two fields have the given paths.
+fn pose_fields_from_proto(
+    position_field: impl FieldPath,
+    orientation_field: impl FieldPath,
+    msg: &pb::Pose,
+) -> Result<Isometry3<f64>> {
+    let position = optional_vector3(position_field, &msg.position)?;
     let rotation = match msg.orientation.as_slice() {
         [] => UnitQuaternion::identity(),
         values @ [x, y, z, w] => {
@@ -192,13 +206,71 @@ pub fn task_from_proto(msg: Option<&pb::Task>) -> Result<Task> {
     match msg.and_then(|t| t.kind.as_ref()) {
         None => Err(Error::invalid(
             "task",
-            "is required: one of velocity (m/s) or goal (m)",
+            "is required: one of velocity (m/s), goal (m), twist or pose",
         )),
         Some(Kind::Velocity(v)) => Ok(Task::Velocity(vector3("task.velocity.linear", &v.linear)?)),
         Some(Kind::Goal(g)) => Ok(Task::Goal(Point3::from(vector3(
             "task.goal.position",
             &g.position,
         )?))),
+        Some(Kind::Twist(t)) => Ok(Task::Twist {
+            twist: Twist {
+                linear: vector3("task.twist.linear", &t.linear)?,
+                angular: vector3("task.twist.angular", &t.angular)?,
+            },
+            rows: task_rows_from_proto("task.twist.rows", t.rows.as_ref())?,
+        }),
+        Some(Kind::Pose(p)) => Ok(Task::Pose {
+            position: Point3::from(vector3("task.pose.position", &p.position)?),
+            orientation: match p.orientation.as_slice() {
+                [x, y, z, w] => UnitQuaternion::new_unchecked(Quaternion::new(*w, *x, *y, *z)),
+                values => {
+                    return Err(Error::invalid(
+                        "task.pose.orientation",
+                        format!("must have 4 values [x, y, z, w], got {}", values.len()),
+                    ))
+                }
+            },
+            rows: task_rows_from_proto("task.pose.rows", p.rows.as_ref())?,
+        }),
+    }
+}
+
+/// The rows of a twist or pose task (unset: all six). The core checks that one is selected
+/// (`task.rows`) and that a goal orientation is a unit quaternion.
+fn task_rows_from_proto(field: &str, msg: Option<&pb::TaskRows>) -> Result<TaskRows> {
+    let Some(msg) = msg else {
+        return Ok(TaskRows::FULL);
+    };
+    let set = pb::TaskRowSet::try_from(msg.set).map_err(|_| {
+        Error::invalid(
+            format!("{field}.set"),
+            format!(
+                "unknown value {}; values are 1 (FULL), 2 (POSITION), 3 (ORIENTATION)",
+                msg.set
+            ),
+        )
+    })?;
+    match (set, msg.mask.as_slice()) {
+        (pb::TaskRowSet::Unspecified, []) | (pb::TaskRowSet::Full, []) => Ok(TaskRows::FULL),
+        (pb::TaskRowSet::Position, []) => Ok(TaskRows::POSITION),
+        (pb::TaskRowSet::Orientation, []) => Ok(TaskRows::ORIENTATION),
+        (pb::TaskRowSet::Unspecified, mask) => {
+            let mask: [bool; 6] = mask.try_into().map_err(|_| {
+                Error::invalid(
+                    format!("{field}.mask"),
+                    format!(
+                        "must have 6 values [linear x, y, z, angular x, y, z], got {}",
+                        mask.len()
+                    ),
+                )
+            })?;
+            Ok(TaskRows { mask })
+        }
+        (_, _) => Err(Error::invalid(
+            format!("{field}.mask"),
+            "give either set or mask, not both",
+        )),
     }
 }
 
@@ -208,7 +280,7 @@ pub fn params_from_proto(msg: Option<&pb::Params>, defaults: &Params) -> Result<
     let Some(msg) = msg else {
         return Ok(params);
     };
-    let overrides: [(&str, Option<f64>, &mut f64); 14] = [
+    let overrides: [(&str, Option<f64>, &mut f64); 17] = [
         (
             "influence_distance",
             msg.influence_distance,
@@ -263,6 +335,21 @@ pub fn params_from_proto(msg: Option<&pb::Params>, defaults: &Params) -> Result<
             msg.stopping_distance,
             &mut params.stopping_distance,
         ),
+        (
+            "goal_repulsion_exponent",
+            msg.goal_repulsion_exponent,
+            &mut params.goal_repulsion_exponent,
+        ),
+        (
+            "orientation_gain",
+            msg.orientation_gain,
+            &mut params.orientation_gain,
+        ),
+        (
+            "max_end_effector_angular_speed",
+            msg.max_end_effector_angular_speed,
+            &mut params.max_end_effector_angular_speed,
+        ),
     ];
     for (name, value, slot) in overrides {
         if let Some(value) = value {
@@ -312,6 +399,9 @@ pub fn params_to_proto(params: &Params) -> pb::Params {
         safety_layer: Some(params.safety_layer),
         damper_gain: Some(params.damper_gain),
         stopping_distance: Some(params.stopping_distance),
+        goal_repulsion_exponent: Some(params.goal_repulsion_exponent),
+        orientation_gain: Some(params.orientation_gain),
+        max_end_effector_angular_speed: Some(params.max_end_effector_angular_speed),
     }
 }
 
@@ -378,6 +468,15 @@ pub fn step_output_to_proto(
             .map(|a| active_point_to_proto(a, model))
             .collect(),
         end_effector_velocity: out.end_effector_velocity.as_slice().to_vec(),
+        end_effector_angular_velocity: out.end_effector_angular_velocity.as_slice().to_vec(),
+        end_effector_pose: Some(pose_to_proto(&out.end_effector_pose)),
+        end_effector_twist: [
+            out.end_effector_twist.linear,
+            out.end_effector_twist.angular,
+        ]
+        .iter()
+        .flat_map(|v| v.iter().copied())
+        .collect(),
         task_residual: out.task_residual,
         velocity_scale: out.velocity_scale,
         position_limited: out.position_limited,

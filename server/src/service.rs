@@ -341,6 +341,8 @@ impl LinkAvoidanceService {
             obstacles: &obstacles,
             task,
             params: &params,
+            base_pose: convert::base_pose_from_proto(request.base_pose.as_ref())?,
+            joint_velocity_limits: &request.joint_velocity_limits,
         };
         let output = linkavoid::step(&robot.model, &mut scratch.data, &input)?;
         Ok(convert::step_output_to_proto(output, &robot.model))

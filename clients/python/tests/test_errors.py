@@ -110,7 +110,7 @@ def test_the_service_and_the_core_in_process_refuse_alike(
         assert service.message == in_process.message, kwargs
         assert service.field == in_process.field is not None, kwargs
     for stepper in (client, controller):
-        with pytest.raises(ValueError, match="exactly one of velocity= or goal="):
+        with pytest.raises(ValueError, match="exactly one of velocity=, goal=, twist= or pose="):
             stepper.step(Q, velocity=[0, 0, 0.1], goal=GOAL)
     with pytest.raises(TypeError, match="not an obstacle"):
         controller.step(Q, ["sphere"], goal=GOAL)

@@ -68,8 +68,18 @@ pub(crate) fn point_obstacle_distance(
     }
 }
 
+/// `sigma = min(1, |x_e - g| / p0)^n_g`: the factor on the end-effector repulsion near the
+/// goal (`docs/step.md`, section 3.1), after Ge & Cui's potential for goals non-reachable with
+/// obstacles nearby. 1 from `p0` away (the report's field), 0 at the goal.
+pub(crate) fn goal_repulsion_scale(distance_to_goal: f64, params: &Params) -> f64 {
+    (distance_to_goal / params.influence_distance)
+        .min(1.0)
+        .powf(params.goal_repulsion_exponent)
+}
+
 /// `xdot_e` for a goal: attraction (eq. 7) plus the bounded end-effector repulsion from every
-/// obstacle within the influence distance (eq. 8-10), saturated to `max_end_effector_speed`.
+/// obstacle within the influence distance (eq. 8-10) scaled down near the goal, saturated to
+/// `max_end_effector_speed`.
 pub(crate) fn goal_velocity(
     end_effector: &Point3<f64>,
     goal: &Point3<f64>,
@@ -77,14 +87,16 @@ pub(crate) fn goal_velocity(
     params: &Params,
 ) -> Vector3<f64> {
     let mut force = params.attractive_gain * (goal - end_effector);
+    let sigma = goal_repulsion_scale((goal - end_effector).norm(), params);
     for obstacle in obstacles {
         if let Some((d, direction)) = point_obstacle_distance(obstacle, end_effector) {
-            force += bounded_repulsion(
+            let magnitude = bounded_repulsion(
                 d,
                 params.influence_distance,
                 params.end_effector_repulsive_gain,
                 params.max_end_effector_speed,
-            ) * direction;
+            );
+            force += (sigma * magnitude) * direction;
         }
     }
     let norm = force.norm();

@@ -45,12 +45,34 @@ pub(crate) fn slow_near_position_limits(
     limited
 }
 
-/// Scales `qdot` by the one common factor in (0, 1] that brings every joint within
-/// `fraction` of its velocity limit, and returns it.
-pub(crate) fn scale_to_velocity_limits(model: &RobotModel, fraction: f64, qdot: &mut [f64]) -> f64 {
+/// The velocity limits in force (section 7.1) into `out`: `v_j = f_v limits.velocity_j`, or
+/// `f_v min(limits.velocity_j, requested_j)` when the request gives limits (one value for every
+/// joint, or one per joint; checked by [`super::StepInput::validate`]).
+pub(crate) fn joint_speed_limits(
+    model: &RobotModel,
+    fraction: f64,
+    requested: &[f64],
+    out: &mut Vec<f64>,
+) {
+    out.clear();
+    out.extend(
+        model
+            .joints
+            .iter()
+            .enumerate()
+            .map(|(j, joint)| match requested {
+                [] => fraction * joint.limits.velocity,
+                [all] => fraction * joint.limits.velocity.min(*all),
+                each => fraction * joint.limits.velocity.min(each[j]),
+            }),
+    );
+}
+
+/// Scales `qdot` by the one common factor in (0, 1] that brings every joint within its limit
+/// `limits[j]` (from [`joint_speed_limits`]), and returns it.
+pub(crate) fn scale_to_velocity_limits(limits: &[f64], qdot: &mut [f64]) -> f64 {
     let mut scale: f64 = 1.0;
-    for (v, joint) in qdot.iter().zip(&model.joints) {
-        let limit = fraction * joint.limits.velocity;
+    for (v, &limit) in qdot.iter().zip(limits) {
         if *v != 0.0 && limit.is_finite() {
             scale = scale.min(limit / v.abs());
         }

@@ -14,7 +14,7 @@ mod task;
 
 use nalgebra::{Isometry3, Vector3};
 
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::kinematics::KinematicsData;
 use crate::model::RobotModel;
 use crate::obstacle::Obstacle;
@@ -43,6 +43,14 @@ pub struct StepInput<'a> {
     pub task: Task,
     /// Tuning.
     pub params: &'a Params,
+    /// `worldMbase`: the robot's root (its base link) in the world frame, in which the
+    /// obstacles, the task and every output are then given. `None`: the world frame is the
+    /// root's.
+    pub base_pose: Option<Isometry3<f64>>,
+    /// This step's joint velocity limits, rad/s (m/s), each finite and > 0: empty for the
+    /// description's, one value for every joint, or one per joint. A joint moves within
+    /// `f_v min(description's limit, this)` (`docs/step.md`, section 7.1).
+    pub joint_velocity_limits: &'a [f64],
 }
 
 /// How the step went (the first rule of `docs/step.md`, section 9 that holds).
@@ -130,6 +138,10 @@ pub struct StepData {
     pairs: rows::Pairs,
     /// The tracked rows of `[xdot_e; omega_e]`.
     task_target: Vec<f64>,
+    /// The velocity limits in force, one per joint.
+    velocity_limits: Vec<f64>,
+    /// The obstacles in the root frame, when the input has a base pose.
+    root_obstacles: Vec<Obstacle>,
     solve: solve::SolveScratch,
     safety: safety::SafetyScratch,
     active: Vec<ActivePoint>,
@@ -143,6 +155,8 @@ impl StepData {
             proximities: Vec::new(),
             pairs: rows::Pairs::default(),
             task_target: Vec::new(),
+            velocity_limits: Vec::new(),
+            root_obstacles: Vec::new(),
             solve: solve::SolveScratch::default(),
             safety: safety::SafetyScratch::default(),
             active: Vec::new(),
@@ -152,7 +166,7 @@ impl StepData {
 
 impl StepInput<'_> {
     /// Checks the whole input against `model` in the order of `docs/step.md`, section 1:
-    /// parameters, `q`, task, obstacles.
+    /// parameters, `q`, task, obstacles, base pose, joint velocity limits.
     ///
     /// # Errors
     /// [`crate::Error`] naming the first bad field.
@@ -162,6 +176,25 @@ impl StepInput<'_> {
         self.task.validate()?;
         for (i, obstacle) in self.obstacles.iter().enumerate() {
             obstacle.validate(i)?;
+        }
+        if let Some(base) = &self.base_pose {
+            task::validate_pose("base_pose", base)?;
+        }
+        let limits = self.joint_velocity_limits;
+        if limits.len() > 1 && limits.len() != model.dof() {
+            return Err(Error::WrongLength {
+                field: "joint_velocity_limits".into(),
+                expected: model.dof(),
+                got: limits.len(),
+            });
+        }
+        for (i, &v) in limits.iter().enumerate() {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(Error::invalid(
+                    format!("joint_velocity_limits[{i}]"),
+                    format!("must be finite and positive, got {v}"),
+                ));
+            }
         }
         Ok(())
     }
@@ -185,6 +218,37 @@ impl StepInput<'_> {
 /// `task.goal`, `obstacles[i]...`, `params.<field>`).
 pub fn step(model: &RobotModel, data: &mut StepData, input: &StepInput) -> Result<StepOutput> {
     input.validate(model)?;
+    let Some(base) = input.base_pose else {
+        return step_in_root_frame(model, data, input);
+    };
+    // Section 2: the obstacles and the task into the root frame, the answer back out. Working
+    // in the root frame makes the answer independent of where the robot stands (the distance
+    // queries iterate to a tolerance, so the same scene in two frames differs beyond rounding).
+    let root_m_world = base.inverse();
+    let mut obstacles = std::mem::take(&mut data.root_obstacles);
+    obstacles.clear();
+    obstacles.extend(input.obstacles.iter().map(|o| Obstacle {
+        shape: o.shape.clone(),
+        pose: root_m_world * o.pose,
+        velocity: root_m_world.rotation * o.velocity,
+    }));
+    let local = StepInput {
+        obstacles: &obstacles,
+        task: input.task.transformed(&root_m_world),
+        base_pose: None,
+        ..*input
+    };
+    let answer = step_in_root_frame(model, data, &local);
+    data.root_obstacles = obstacles;
+    answer.map(|out| out.transformed(&base))
+}
+
+/// The step of a valid input whose obstacles and task are in the root frame.
+fn step_in_root_frame(
+    model: &RobotModel,
+    data: &mut StepData,
+    input: &StepInput,
+) -> Result<StepOutput> {
     let params = input.params;
 
     // Section 2: kinematics and proximity.
@@ -249,10 +313,17 @@ pub fn step(model: &RobotModel, data: &mut StepData, input: &StepInput) -> Resul
     let raw_norm = norm(&qdot);
 
     // Sections 7-8: the limits, or the safety layer with the limits as its bounds.
+    limits::joint_speed_limits(
+        model,
+        params.velocity_limit_fraction,
+        input.joint_velocity_limits,
+        &mut data.velocity_limits,
+    );
     let limited = if params.safety_layer {
         safety::enforce(
             model,
             input.q,
+            &data.velocity_limits,
             input.obstacles,
             &data.proximities,
             &data.pairs,
@@ -267,8 +338,7 @@ pub fn step(model: &RobotModel, data: &mut StepData, input: &StepInput) -> Resul
             params.position_limit_margin,
             &mut qdot,
         );
-        let scale =
-            limits::scale_to_velocity_limits(model, params.velocity_limit_fraction, &mut qdot);
+        let scale = limits::scale_to_velocity_limits(&data.velocity_limits, &mut qdot);
         safety::Report {
             active: false,
             scale,
@@ -312,6 +382,34 @@ pub fn step(model: &RobotModel, data: &mut StepData, input: &StepInput) -> Resul
         StepStatus::Tracking
     };
     Ok(out)
+}
+
+impl StepOutput {
+    /// Every pose, point and vector of the answer taken from the root frame into the world
+    /// frame where the root is at `world_m_root` (`qdot` and the scalars are frame-free).
+    fn transformed(mut self, world_m_root: &Isometry3<f64>) -> Self {
+        let r = world_m_root.rotation;
+        let proximity = |p: &mut Proximity| {
+            p.point_on_link = world_m_root * p.point_on_link;
+            p.point_on_obstacle = world_m_root * p.point_on_obstacle;
+            p.normal = r * p.normal;
+        };
+        if let Some(p) = self.min_distance.as_mut() {
+            proximity(p);
+        }
+        for point in &mut self.active_points {
+            proximity(&mut point.proximity);
+            point.desired_velocity = r * point.desired_velocity;
+        }
+        self.end_effector_velocity = r * self.end_effector_velocity;
+        self.end_effector_angular_velocity = r * self.end_effector_angular_velocity;
+        self.end_effector_pose = world_m_root * self.end_effector_pose;
+        self.end_effector_twist = Twist {
+            linear: r * self.end_effector_twist.linear,
+            angular: r * self.end_effector_twist.angular,
+        };
+        self
+    }
 }
 
 /// Section 2: the pair of smallest distance, the first one on ties.

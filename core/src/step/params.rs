@@ -39,6 +39,11 @@ pub struct Params {
     pub end_effector_repulsive_gain: f64,
     /// Saturation of the end-effector speed produced from a goal, m/s. Default 0.3.
     pub max_end_effector_speed: f64,
+    /// `n_g`: the end-effector repulsion is scaled by `min(1, |x_e - g| / p0)^n_g` so that it
+    /// vanishes at the goal (Ge & Cui's remedy for goals next to obstacles; `docs/step.md`,
+    /// section 3.1). Default 2.0; 0 gives the report's field, which holds the end effector
+    /// off a goal a few cm from an obstacle.
+    pub goal_repulsion_exponent: f64,
     /// `K_ori`, 1/s: angular attraction towards a goal orientation (`docs/step.md`, section
     /// 3.2). Default 2.0 (the linear attraction's rate).
     pub orientation_gain: f64,
@@ -80,6 +85,7 @@ impl Default for Params {
             attractive_gain: 2.0,
             end_effector_repulsive_gain: 0.0005,
             max_end_effector_speed: 0.3,
+            goal_repulsion_exponent: 2.0,
             orientation_gain: 2.0,
             max_end_effector_angular_speed: 1.0,
             damping: 0.05,
@@ -118,6 +124,10 @@ impl Params {
             self.end_effector_repulsive_gain,
         )?;
         ensure_positive("params.max_end_effector_speed", self.max_end_effector_speed)?;
+        ensure_non_negative(
+            "params.goal_repulsion_exponent",
+            self.goal_repulsion_exponent,
+        )?;
         ensure_non_negative("params.orientation_gain", self.orientation_gain)?;
         ensure_positive(
             "params.max_end_effector_angular_speed",

@@ -57,6 +57,7 @@ pub(crate) struct SafetyScratch {
 pub(crate) fn enforce(
     model: &RobotModel,
     q: &[f64],
+    velocity_limits: &[f64],
     obstacles: &[Obstacle],
     proximities: &[Proximity],
     pairs: &Pairs,
@@ -64,7 +65,7 @@ pub(crate) fn enforce(
     scratch: &mut SafetyScratch,
     qdot: &mut [f64],
 ) -> Report {
-    joint_bounds(model, q, params, scratch);
+    joint_bounds(model, q, velocity_limits, params, scratch);
     let s = scratch;
     s.damper_bound.clear();
     s.damper_bound.extend(pairs.proximity.iter().map(|&k| {
@@ -75,7 +76,7 @@ pub(crate) fn enforce(
         approach - damper_speed(proximity.distance, params)
     }));
     let position_limited = qdot.iter().enumerate().any(|(j, &v)| {
-        let limit = params.velocity_limit_fraction * model.joints[j].limits.velocity;
+        let limit = velocity_limits[j];
         (v > s.upper[j] && s.upper[j] < limit) || (v < s.lower[j] && -s.lower[j] < limit)
     });
     let mut report = Report {
@@ -100,7 +101,7 @@ pub(crate) fn enforce(
     report.active = true;
     // The velocity limits by one common factor (the direction kept); if that meets the
     // position bounds and the dampers too, it is the answer, else the QP's target.
-    report.scale = limits::scale_to_velocity_limits(model, params.velocity_limit_fraction, qdot);
+    report.scale = limits::scale_to_velocity_limits(velocity_limits, qdot);
     if within_bounds(qdot, s) && dampers_hold(qdot, s) {
         return report;
     }
@@ -146,11 +147,16 @@ pub(crate) fn damper_speed(distance: f64, params: &Params) -> f64 {
 }
 
 /// The joint bounds of section 8 into `s.lower`, `s.upper`.
-fn joint_bounds(model: &RobotModel, q: &[f64], params: &Params, s: &mut SafetyScratch) {
+fn joint_bounds(
+    model: &RobotModel,
+    q: &[f64],
+    velocity_limits: &[f64],
+    params: &Params,
+    s: &mut SafetyScratch,
+) {
     s.lower.clear();
     s.upper.clear();
-    for (joint, &qj) in model.joints.iter().zip(q) {
-        let limit = params.velocity_limit_fraction * joint.limits.velocity;
+    for ((joint, &qj), &limit) in model.joints.iter().zip(q).zip(velocity_limits) {
         let (lower, upper) = (joint.limits.lower, joint.limits.upper);
         if !(lower.is_finite() && upper.is_finite()) {
             s.lower.push(-limit);

@@ -1,7 +1,7 @@
 //! The end-effector task of one step (`docs/step.md`, section 3): what the end effector should
 //! do, which of its six velocity rows are tracked, and the velocity `xdot_e` it asks for.
 
-use nalgebra::{Point3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
 
 use super::{fields, Params};
 use crate::error::{Error, Result};
@@ -124,6 +124,31 @@ impl Task {
         }
     }
 
+    /// The same task in another frame: `frame_m_world` maps world coordinates into it.
+    pub fn transformed(&self, frame_m_world: &Isometry3<f64>) -> Task {
+        let r = frame_m_world.rotation;
+        match *self {
+            Task::Velocity(v) => Task::Velocity(r * v),
+            Task::Goal(g) => Task::Goal(frame_m_world * g),
+            Task::Twist { twist, rows } => Task::Twist {
+                twist: Twist {
+                    linear: r * twist.linear,
+                    angular: r * twist.angular,
+                },
+                rows,
+            },
+            Task::Pose {
+                position,
+                orientation,
+                rows,
+            } => Task::Pose {
+                position: frame_m_world * position,
+                orientation: r * orientation,
+                rows,
+            },
+        }
+    }
+
     /// Checks that the task's numbers are finite, the orientation a unit quaternion and at
     /// least one row selected, naming `task.velocity`, `task.goal`, `task.twist.linear`,
     /// `task.twist.angular`, `task.pose.position`, `task.pose.orientation` or `task.rows`.
@@ -145,29 +170,41 @@ impl Task {
                 rows,
             } => {
                 ensure_finite_xyz("task.pose.position", &position.coords)?;
-                let q = orientation.quaternion();
-                for (name, value) in ["x", "y", "z", "w"].iter().zip(q.coords.iter()) {
-                    if !value.is_finite() {
-                        return Err(Error::invalid(
-                            "task.pose.orientation",
-                            format!("{name} must be finite, got {value}"),
-                        ));
-                    }
-                }
-                let norm = q.norm();
-                if (norm - 1.0).abs() > QUATERNION_NORM_TOLERANCE {
-                    return Err(Error::invalid(
-                        "task.pose.orientation",
-                        format!(
-                            "must be a unit quaternion (norm within {QUATERNION_NORM_TOLERANCE} \
-                             of 1), got norm {norm}"
-                        ),
-                    ));
-                }
+                validate_unit_quaternion("task.pose.orientation", orientation)?;
                 rows.validate("task.rows")
             }
         }
     }
+}
+
+/// Checks that `pose` is finite and its rotation a unit quaternion, naming `field.position`
+/// or `field.orientation`.
+pub(crate) fn validate_pose(field: &str, pose: &Isometry3<f64>) -> Result<()> {
+    ensure_finite_xyz(&format!("{field}.position"), &pose.translation.vector)?;
+    validate_unit_quaternion(&format!("{field}.orientation"), &pose.rotation)
+}
+
+fn validate_unit_quaternion(field: &str, orientation: &UnitQuaternion<f64>) -> Result<()> {
+    let q = orientation.quaternion();
+    for (name, value) in ["x", "y", "z", "w"].iter().zip(q.coords.iter()) {
+        if !value.is_finite() {
+            return Err(Error::invalid(
+                field,
+                format!("{name} must be finite, got {value}"),
+            ));
+        }
+    }
+    let norm = q.norm();
+    if (norm - 1.0).abs() > QUATERNION_NORM_TOLERANCE {
+        return Err(Error::invalid(
+            field,
+            format!(
+                "must be a unit quaternion (norm within {QUATERNION_NORM_TOLERANCE} of 1), \
+                 got norm {norm}"
+            ),
+        ));
+    }
+    Ok(())
 }
 
 fn ensure_finite_xyz(field: &str, v: &Vector3<f64>) -> Result<()> {
@@ -185,7 +222,7 @@ fn ensure_finite_xyz(field: &str, v: &Vector3<f64>) -> Result<()> {
 /// Section 3: the end-effector velocity the task asks for, `[xdot_e; omega_e]` (the rows left
 /// out are computed too, and ignored by the solve).
 pub(crate) fn desired_twist(
-    end_effector: &nalgebra::Isometry3<f64>,
+    end_effector: &Isometry3<f64>,
     task: &Task,
     obstacles: &[Obstacle],
     params: &Params,

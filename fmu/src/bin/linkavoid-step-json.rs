@@ -131,6 +131,8 @@ fn one(input: &Value, models: &mut Models) -> Result<Value, String> {
         obstacles: &obstacles,
         task,
         params: &params,
+        base_pose: None,
+        joint_velocity_limits: &[],
     };
     Ok(match linkavoid::step(model, &mut data, &step_input) {
         Ok(out) => json!({

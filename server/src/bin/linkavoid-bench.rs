@@ -97,6 +97,7 @@ fn request(obstacles: usize) -> pb::ComputeJointVelocitiesRequest {
             })),
         }),
         params: None,
+        ..Default::default()
     }
 }
 
@@ -388,6 +389,8 @@ fn in_process(
             obstacles: &obstacles,
             task,
             params: &params,
+            base_pose: None,
+            joint_velocity_limits: &[],
         };
         std::hint::black_box(linkavoid::step(model, &mut data, &input).expect("step"));
     }));
@@ -399,6 +402,8 @@ fn in_process(
             obstacles: &obstacles,
             task,
             params: &params,
+            base_pose: None,
+            joint_velocity_limits: &[],
         };
         let output = linkavoid::step(model, &mut data, &input).expect("step");
         std::hint::black_box(convert::step_output_to_proto(output, model));

@@ -98,6 +98,7 @@ pub fn request() -> pb::ComputeJointVelocitiesRequest {
         obstacles: vec![sphere([0.35, 0.1, 0.75], 0.08)],
         task: Some(velocity_task([0.05, 0.0, -0.02])),
         params: None,
+        ..Default::default()
     }
 }
 

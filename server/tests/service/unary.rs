@@ -1,7 +1,7 @@
 //! `ComputeJointVelocities` answers exactly what the core's `step` answers, and the robot
 //! description lets a client build a valid request.
 
-use linkavoid::{Obstacle, ObstacleShape, Params, StepData, StepInput, Task};
+use linkavoid::{Obstacle, ObstacleShape, Params, StepData, StepInput, Task, TaskRows, Twist};
 use linkavoid_proto::v1 as pb;
 use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
 
@@ -65,10 +65,37 @@ async fn unary_answer_is_the_cores_step_bit_for_bit() {
     let model = linkavoid_server::iiwa14().unwrap();
     let mut cases = Vec::new();
     for n in [0, 1, 16] {
-        for goal in [false, true] {
+        for kind in 0..4 {
             let mut request = common::request();
             request.obstacles = common::obstacles(n);
-            if goal {
+            if kind == 2 {
+                // A goal pose on a rotated, offset base with tight joint speed limits.
+                request.task = Some(pb::Task {
+                    kind: Some(pb::task::Kind::Pose(pb::GoalPose {
+                        position: vec![1.2, -0.3, 0.7],
+                        orientation: vec![0.0, 0.6, 0.0, 0.8],
+                        rows: None,
+                    })),
+                });
+                request.base_pose = Some(pb::Pose {
+                    position: vec![1.0, -0.5, 0.1],
+                    orientation: vec![0.0, 0.0, 0.28, 0.96],
+                });
+                request.joint_velocity_limits = vec![0.3];
+            }
+            if kind == 3 {
+                request.task = Some(pb::Task {
+                    kind: Some(pb::task::Kind::Twist(pb::EndEffectorTwist {
+                        linear: vec![0.05, 0.0, -0.02],
+                        angular: vec![0.0, 0.1, 0.2],
+                        rows: Some(pb::TaskRows {
+                            set: 0,
+                            mask: vec![true, true, false, false, true, true],
+                        }),
+                    })),
+                });
+            }
+            if kind == 1 {
                 request.task = Some(pb::Task {
                     kind: Some(pb::task::Kind::Goal(pb::GoalPosition {
                         position: vec![0.4, 0.2, 0.6],
@@ -100,7 +127,37 @@ async fn unary_answer_is_the_cores_step_bit_for_bit() {
                 params.mode = linkavoid::AvoidanceMode::ClosestPoint;
                 Task::Goal(Point3::new(g.position[0], g.position[1], g.position[2]))
             }
+            pb::task::Kind::Pose(p) => Task::Pose {
+                position: Point3::from_slice(&p.position),
+                orientation: UnitQuaternion::new_unchecked(Quaternion::new(
+                    p.orientation[3],
+                    p.orientation[0],
+                    p.orientation[1],
+                    p.orientation[2],
+                )),
+                rows: TaskRows::FULL,
+            },
+            pb::task::Kind::Twist(t) => Task::Twist {
+                twist: Twist {
+                    linear: Vector3::from_column_slice(&t.linear),
+                    angular: Vector3::from_column_slice(&t.angular),
+                },
+                rows: TaskRows {
+                    mask: [true, true, false, false, true, true],
+                },
+            },
         };
+        let base_pose = request.base_pose.as_ref().map(|b| {
+            Isometry3::from_parts(
+                Translation3::new(b.position[0], b.position[1], b.position[2]),
+                UnitQuaternion::from_quaternion(Quaternion::new(
+                    b.orientation[3],
+                    b.orientation[0],
+                    b.orientation[1],
+                    b.orientation[2],
+                )),
+            )
+        });
         let mut data = StepData::new(&model);
         let expected = linkavoid::step(
             &model,
@@ -110,11 +167,27 @@ async fn unary_answer_is_the_cores_step_bit_for_bit() {
                 obstacles: &obstacles,
                 task,
                 params: &params,
+                base_pose,
+                joint_velocity_limits: &request.joint_velocity_limits,
             },
         )
         .unwrap();
 
         assert_eq!(bits(&answer.qdot), bits(&expected.qdot));
+        assert_eq!(
+            bits(&answer.end_effector_angular_velocity),
+            bits(expected.end_effector_angular_velocity.as_slice())
+        );
+        let twist = expected.end_effector_twist;
+        assert_eq!(
+            bits(&answer.end_effector_twist),
+            bits(&[twist.linear.as_slice(), twist.angular.as_slice()].concat())
+        );
+        let pose = answer.end_effector_pose.as_ref().unwrap();
+        let e = expected.end_effector_pose;
+        assert_eq!(bits(&pose.position), bits(e.translation.vector.as_slice()));
+        let r = e.rotation.quaternion();
+        assert_eq!(bits(&pose.orientation), bits(&[r.i, r.j, r.k, r.w]));
         assert_eq!(answer.qdot.len(), 7);
         assert_eq!(
             bits(&answer.end_effector_velocity),
@@ -233,6 +306,7 @@ async fn robot_description_is_enough_to_build_a_request() {
             obstacles: vec![],
             task: Some(common::velocity_task([0.0, 0.0, 0.05])),
             params: robot.default_params,
+            ..Default::default()
         })
         .await
         .unwrap()

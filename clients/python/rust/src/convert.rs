@@ -9,7 +9,7 @@
 
 use linkavoid::{
     ActivePoint, AvoidanceMode, Error, Obstacle, ObstacleShape, Params, Proximity, RobotModel,
-    StepOutput, StepStatus, Task,
+    StepOutput, StepStatus, Task, TaskRows, Twist,
 };
 use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
 use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
@@ -27,7 +27,7 @@ pub const NOT_FOUND: i32 = 5;
 /// Every floating-point field of [`Params`] a caller may override, by the name the Python
 /// `Params` dataclass (and the `.proto`) gives it. A new field of the core is one line here.
 type FloatField = fn(&mut Params) -> &mut f64;
-const FLOAT_PARAMS: [(&str, FloatField); 14] = [
+const FLOAT_PARAMS: [(&str, FloatField); 17] = [
     ("influence_distance", |p| &mut p.influence_distance),
     ("link_gain", |p| &mut p.link_gain),
     ("link_rate", |p| &mut p.link_rate),
@@ -48,6 +48,13 @@ const FLOAT_PARAMS: [(&str, FloatField); 14] = [
     ("position_limit_margin", |p| &mut p.position_limit_margin),
     ("damper_gain", |p| &mut p.damper_gain),
     ("stopping_distance", |p| &mut p.stopping_distance),
+    ("goal_repulsion_exponent", |p| {
+        &mut p.goal_repulsion_exponent
+    }),
+    ("orientation_gain", |p| &mut p.orientation_gain),
+    ("max_end_effector_angular_speed", |p| {
+        &mut p.max_end_effector_angular_speed
+    }),
 ];
 
 /// Every on/off field of [`Params`], likewise.
@@ -255,7 +262,7 @@ fn rotation(field: impl FnOnce() -> String, values: &[f64]) -> Result<UnitQuater
             if !norm.is_finite() || norm <= 1e-9 {
                 return Err(Error::invalid(
                     field(),
-                    format!("must be a non-zero quaternion [x, y, z, w], got norm {norm}"),
+                    format!("must be a non-zero quaternion [x, y, z, w], got norm {norm:?}"),
                 ));
             }
             Ok(UnitQuaternion::from_quaternion(q))
@@ -281,22 +288,126 @@ pub fn joint_positions(robot: &str, model: &RobotModel, q: &[f64]) -> Result<(),
     all_finite("q", q)
 }
 
-/// The task from exactly one of `velocity` (m/s) and `goal` (m).
-pub fn task(
+/// The keyword arguments of the pose task and the request's frame and limits.
+#[derive(Default)]
+pub struct PoseTask<'a, 'py> {
+    /// `[vx, vy, vz, wx, wy, wz]`.
+    pub twist: Option<&'a Bound<'py, PyAny>>,
+    /// `[x, y, z, qx, qy, qz, qw]`.
+    pub pose: Option<&'a Bound<'py, PyAny>>,
+    /// `"full"`, `"position"`, `"orientation"` or six booleans.
+    pub rows: Option<&'a Bound<'py, PyAny>>,
+}
+
+/// The task from exactly one of `velocity`, `goal`, `twist` and `pose` (the client's
+/// `task_to_proto` then the service's conversion, with its field paths and messages).
+pub fn pose_task(
     velocity: Option<&Bound<'_, PyAny>>,
     goal: Option<&Bound<'_, PyAny>>,
+    extra: &PoseTask,
 ) -> PyResult<Result<Task, Error>> {
-    Ok(match (velocity, goal) {
-        (Some(v), None) => Floats::new(v)?
-            .read_now(|values| vector3("task.velocity.linear", values).map(Task::Velocity))?,
-        (None, Some(g)) => Floats::new(g)?.read_now(|values| {
+    let given = [velocity, goal, extra.twist, extra.pose]
+        .iter()
+        .filter(|v| v.is_some())
+        .count();
+    if given != 1 {
+        return Err(PyValueError::new_err(
+            "task: give exactly one of velocity=, goal=, twist= or pose=",
+        ));
+    }
+    if extra.rows.is_some() && extra.twist.is_none() && extra.pose.is_none() {
+        return Err(PyValueError::new_err("rows: goes with twist= or pose="));
+    }
+    if let Some(v) = velocity {
+        return Floats::new(v)?
+            .read_now(|values| vector3("task.velocity.linear", values).map(Task::Velocity));
+    }
+    if let Some(g) = goal {
+        return Floats::new(g)?.read_now(|values| {
             vector3("task.goal.position", values).map(|p| Task::Goal(Point3::from(p)))
-        })?,
-        _ => {
-            return Err(PyValueError::new_err(
-                "task: give exactly one of velocity= or goal=",
-            ))
+        });
+    }
+    let (rows_field, values) = match (extra.twist, extra.pose) {
+        (Some(t), _) => ("task.twist.rows", Floats::new(t)?),
+        (_, Some(p)) => ("task.pose.rows", Floats::new(p)?),
+        _ => unreachable!("one task was given"),
+    };
+    let rows = match task_rows(rows_field, extra.rows)? {
+        Ok(rows) => rows,
+        Err(e) => return Ok(Err(e)),
+    };
+    let is_twist = extra.twist.is_some();
+    values.read_now(|values| {
+        let (head, tail) = values.split_at(values.len().min(3));
+        if is_twist {
+            Ok(Task::Twist {
+                twist: Twist {
+                    linear: vector3("task.twist.linear", head)?,
+                    angular: vector3("task.twist.angular", tail)?,
+                },
+                rows,
+            })
+        } else {
+            let position = Point3::from(vector3("task.pose.position", head)?);
+            let orientation = match tail {
+                [x, y, z, w] => UnitQuaternion::new_unchecked(Quaternion::new(*w, *x, *y, *z)),
+                _ => {
+                    return Err(Error::invalid(
+                        "task.pose.orientation",
+                        format!("must have 4 values [x, y, z, w], got {}", tail.len()),
+                    ))
+                }
+            };
+            Ok(Task::Pose {
+                position,
+                orientation,
+                rows,
+            })
         }
+    })
+}
+
+/// The rows of a twist or pose task: unset, a name, or six booleans.
+fn task_rows(field: &str, value: Option<&Bound<'_, PyAny>>) -> PyResult<Result<TaskRows, Error>> {
+    let Some(value) = value else {
+        return Ok(Ok(TaskRows::FULL));
+    };
+    if let Ok(name) = value.extract::<String>() {
+        return match name.as_str() {
+            "full" => Ok(Ok(TaskRows::FULL)),
+            "position" => Ok(Ok(TaskRows::POSITION)),
+            "orientation" => Ok(Ok(TaskRows::ORIENTATION)),
+            _ => Err(PyValueError::new_err(format!(
+                "rows: {name:?} is not 'full', 'position', 'orientation' or six booleans"
+            ))),
+        };
+    }
+    let mask: Vec<bool> = value.extract()?;
+    Ok(match <[bool; 6]>::try_from(mask.as_slice()) {
+        Ok(mask) => Ok(TaskRows { mask }),
+        Err(_) => Err(Error::invalid(
+            format!("{field}.mask"),
+            format!(
+                "must have 6 values [linear x, y, z, angular x, y, z], got {}",
+                mask.len()
+            ),
+        )),
+    })
+}
+
+/// The request's `base_pose` `[x, y, z, qx, qy, qz, qw]` (the client sends the first three as
+/// its position, the rest as its orientation).
+pub fn base_pose(
+    value: Option<&Bound<'_, PyAny>>,
+) -> PyResult<Result<Option<Isometry3<f64>>, Error>> {
+    let Some(value) = value else {
+        return Ok(Ok(None));
+    };
+    Floats::new(value)?.read_now(|values| {
+        let (head, tail) = values.split_at(values.len().min(3));
+        let position = optional_vector3(|| "base_pose.position".into(), head)?;
+        let rotation = rotation(|| "base_pose.orientation".into(), tail)?;
+        Ok(Some(Isometry3::from_parts(position.into(), rotation)))
     })
 }
 
@@ -602,6 +713,13 @@ pub fn status_value(status: StepStatus) -> u8 {
     }
 }
 
+/// `[x, y, z, qx, qy, qz, qw]`, the client's layout of a pose.
+fn pose_values(pose: &Isometry3<f64>) -> [f64; 7] {
+    let t = pose.translation.vector;
+    let q = pose.rotation.quaternion();
+    [t.x, t.y, t.z, q.i, q.j, q.k, q.w]
+}
+
 /// A `StepResult`; `qdot` becomes the numpy array without a copy.
 pub fn step_result<'py>(
     py: Python<'py>,
@@ -635,6 +753,16 @@ pub fn step_result<'py>(
         float(out.escape_weight),
         boolean(out.safety_active),
         float(out.constraint_violation),
+        vector_to_py(py, out.end_effector_angular_velocity.as_slice()),
+        vector_to_py(py, &pose_values(&out.end_effector_pose)),
+        vector_to_py(
+            py,
+            &[
+                out.end_effector_twist.linear.as_slice(),
+                out.end_effector_twist.angular.as_slice(),
+            ]
+            .concat(),
+        ),
     ];
     t.step_result.bind(py).call1(PyTuple::new(py, fields)?)
 }

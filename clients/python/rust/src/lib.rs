@@ -139,13 +139,25 @@ impl Controller {
     ///     velocity: the desired end-effector velocity `xdot_e`, m/s (or give `goal`).
     ///     goal: the end-effector goal position, m (eq. 5-10 turn it into `xdot_e`).
     ///     params: overrides of the robot's default parameters (`linkavoid.Params`).
+    ///     twist: a twist task `[vx, vy, vz, wx, wy, wz]` (m/s, rad/s, world frame).
+    ///     pose: a goal pose `[x, y, z, qx, qy, qz, qw]` (m, unit quaternion, world frame).
+    ///     rows: the rows a twist or pose tracks: "full" (default), "position",
+    ///         "orientation", or six booleans [linear x, y, z, angular x, y, z].
+    ///     base_pose: the robot's root in the world `[x, y, z, qx, qy, qz, qw]`; the
+    ///         obstacles, the task and the answer are then in the world frame.
+    ///     joint_velocity_limits: this step's joint speed limits, rad/s: one value, or one
+    ///         per joint (the tighter of these and the description's apply).
     ///
     /// Returns:
     ///     StepResult.
     ///
     /// Raises:
     ///     InvalidArgumentError: a bad value, the message starting with its field path.
-    #[pyo3(signature = (q, obstacles = None, *, velocity = None, goal = None, params = None))]
+    #[pyo3(signature = (
+        q, obstacles = None, *, velocity = None, goal = None, params = None, twist = None,
+        pose = None, rows = None, base_pose = None, joint_velocity_limits = None
+    ))]
+    #[allow(clippy::too_many_arguments)]
     fn step<'py>(
         &self,
         py: Python<'py>,
@@ -154,21 +166,36 @@ impl Controller {
         velocity: Option<&Bound<'py, PyAny>>,
         goal: Option<&Bound<'py, PyAny>>,
         params: Option<&Bound<'py, PyAny>>,
+        twist: Option<&Bound<'py, PyAny>>,
+        pose: Option<&Bound<'py, PyAny>>,
+        rows: Option<&Bound<'py, PyAny>>,
+        base_pose: Option<&Bound<'py, PyAny>>,
+        joint_velocity_limits: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyAny>> {
         let q = Floats::new(q)?;
-        let task = convert::task(velocity, goal)?;
+        let extra = convert::PoseTask { twist, pose, rows };
+        let task = convert::pose_task(velocity, goal, &extra)?;
         let obstacles = convert::obstacles(obstacles)?;
         let params = convert::params(params, &self.defaults)?;
+        let base_pose = convert::base_pose(base_pose)?;
+        let limits = joint_velocity_limits.map(Floats::new).transpose()?;
+        let limits = match &limits {
+            Some(l) => l.read_now(<[f64]>::to_vec)?,
+            None => Vec::new(),
+        };
         let output = q.with(|q| -> PyResult<StepOutput> {
             refused(py, self.check_q(q))?;
             let task = refused(py, task)?;
             let obstacles = refused(py, obstacles)?;
             let params = refused(py, params)?;
+            let base_pose = refused(py, base_pose)?;
             let input = StepInput {
                 q,
                 obstacles: &obstacles,
                 task,
                 params: &params,
+                base_pose,
+                joint_velocity_limits: &limits,
             };
             let result = py.detach(|| {
                 let mut data = self.data.lock().unwrap_or_else(|p| p.into_inner());
@@ -289,6 +316,8 @@ impl Controller {
                             obstacles: &obstacles[i],
                             task: tasks[i],
                             params: &params,
+                            base_pose: None,
+                            joint_velocity_limits: &[],
                         },
                     )
                 };

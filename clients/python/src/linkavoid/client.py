@@ -112,13 +112,53 @@ def params_from_proto(message: pb.Params) -> Params:
     return Params(**values)  # type: ignore[arg-type]
 
 
-def task_to_proto(velocity: ArrayLike | None, goal: ArrayLike | None) -> pb.Task:
-    """The task: exactly one of a desired end-effector velocity or a goal position."""
-    if (velocity is None) == (goal is None):
-        raise ValueError("task: give exactly one of velocity= or goal=")
+_ROW_SETS = {
+    "full": pb.TASK_ROW_SET_FULL,
+    "position": pb.TASK_ROW_SET_POSITION,
+    "orientation": pb.TASK_ROW_SET_ORIENTATION,
+}
+
+
+def task_rows_to_proto(rows: str | Sequence[bool] | None) -> pb.TaskRows | None:
+    """The rows of a twist or pose task: a name, six booleans, or None (all six)."""
+    if rows is None:
+        return None
+    if isinstance(rows, str):
+        if rows not in _ROW_SETS:
+            raise ValueError(
+                f"rows: {rows!r} is not 'full', 'position', 'orientation' or six booleans"
+            )
+        return pb.TaskRows(set=_ROW_SETS[rows])  # type: ignore[arg-type]
+    return pb.TaskRows(mask=[bool(r) for r in rows])
+
+
+def task_to_proto(
+    velocity: ArrayLike | None,
+    goal: ArrayLike | None,
+    *,
+    twist: ArrayLike | None = None,
+    pose: ArrayLike | None = None,
+    rows: str | Sequence[bool] | None = None,
+) -> pb.Task:
+    """The task: exactly one of a velocity, a goal position, a twist or a goal pose.
+
+    A twist is `[vx, vy, vz, wx, wy, wz]`, a goal pose `[x, y, z, qx, qy, qz, qw]`; both track
+    the rows `rows` selects.
+    """
+    if sum(v is not None for v in (velocity, goal, twist, pose)) != 1:
+        raise ValueError("task: give exactly one of velocity=, goal=, twist= or pose=")
+    if rows is not None and twist is None and pose is None:
+        raise ValueError("rows: goes with twist= or pose=")
     if velocity is not None:
         return pb.Task(velocity=pb.EndEffectorVelocity(linear=_floats(velocity)))
-    return pb.Task(goal=pb.GoalPosition(position=_floats(goal)))
+    if goal is not None:
+        return pb.Task(goal=pb.GoalPosition(position=_floats(goal)))
+    selected = task_rows_to_proto(rows)
+    if twist is not None:
+        t = _floats(twist)
+        return pb.Task(twist=pb.EndEffectorTwist(linear=t[:3], angular=t[3:], rows=selected))
+    p = _floats(pose)
+    return pb.Task(pose=pb.GoalPose(position=p[:3], orientation=p[3:], rows=selected))
 
 
 def request_to_proto(
@@ -128,15 +168,27 @@ def request_to_proto(
     velocity: ArrayLike | None,
     goal: ArrayLike | None,
     params: Params | None,
+    *,
+    twist: ArrayLike | None = None,
+    pose: ArrayLike | None = None,
+    rows: str | Sequence[bool] | None = None,
+    base_pose: ArrayLike | None = None,
+    joint_velocity_limits: ArrayLike | None = None,
 ) -> pb.ComputeJointVelocitiesRequest:
-    """One step's request."""
-    return pb.ComputeJointVelocitiesRequest(
+    """One step's request (the arguments of [`Client.step`][])."""
+    request = pb.ComputeJointVelocitiesRequest(
         robot=robot,
         q=_floats(q),
         obstacles=[obstacle_to_proto(o) for o in as_obstacle_list(obstacles)],
-        task=task_to_proto(velocity, goal),
+        task=task_to_proto(velocity, goal, twist=twist, pose=pose, rows=rows),
         params=params_to_proto(params),
     )
+    if base_pose is not None:
+        b = _floats(base_pose)
+        request.base_pose.CopyFrom(pb.Pose(position=b[:3], orientation=b[3:]))
+    if joint_velocity_limits is not None:
+        request.joint_velocity_limits.extend(_floats(joint_velocity_limits))
+    return request
 
 
 def batch_request_to_proto(
@@ -205,6 +257,11 @@ def result_from_proto(message: pb.ComputeJointVelocitiesResponse) -> StepResult:
         escape_weight=message.escape_weight,
         safety_active=message.safety_active,
         constraint_violation=message.constraint_violation,
+        end_effector_angular_velocity=np.array(message.end_effector_angular_velocity),
+        end_effector_pose=np.array(
+            [*message.end_effector_pose.position, *message.end_effector_pose.orientation]
+        ),
+        end_effector_twist=np.array(message.end_effector_twist),
     )
 
 
@@ -383,6 +440,11 @@ class Client:
         velocity: ArrayLike | None = None,
         goal: ArrayLike | None = None,
         params: Params | None = None,
+        twist: ArrayLike | None = None,
+        pose: ArrayLike | None = None,
+        rows: str | Sequence[bool] | None = None,
+        base_pose: ArrayLike | None = None,
+        joint_velocity_limits: ArrayLike | None = None,
     ) -> StepResult:
         """One control step (eq. 26): joint velocities for `q` around `obstacles`.
 
@@ -392,11 +454,32 @@ class Client:
             velocity: the desired end-effector velocity `xdot_e`, m/s (or give `goal`).
             goal: the end-effector goal position, m (eq. 5-10 turn it into `xdot_e`).
             params: overrides of the robot's default parameters.
+            twist: a twist task `[vx, vy, vz, wx, wy, wz]` (m/s, rad/s, world frame).
+            pose: a goal pose `[x, y, z, qx, qy, qz, qw]` (m, unit quaternion, world frame).
+            rows: the rows a twist or pose tracks: "full" (default), "position",
+                "orientation", or six booleans [linear x, y, z, angular x, y, z].
+            base_pose: the robot's root in the world `[x, y, z, qx, qy, qz, qw]` (PyBullet's
+                base position and orientation); the obstacles, the task and the answer are
+                then in the world frame.
+            joint_velocity_limits: this step's joint speed limits, rad/s: one value, or one
+                per joint (the tighter of these and the description's apply).
 
         Raises:
             ServiceError: the subclass for the server's status, with its message.
         """
-        request = request_to_proto(self.robot, q, obstacles, velocity, goal, params)
+        request = request_to_proto(
+            self.robot,
+            q,
+            obstacles,
+            velocity,
+            goal,
+            params,
+            twist=twist,
+            pose=pose,
+            rows=rows,
+            base_pose=base_pose,
+            joint_velocity_limits=joint_velocity_limits,
+        )
         return result_from_proto(self._call("ComputeJointVelocities", request))
 
     def step_request(self, request: pb.ComputeJointVelocitiesRequest) -> StepResult:
@@ -606,9 +689,26 @@ class StepSession:
         velocity: ArrayLike | None = None,
         goal: ArrayLike | None = None,
         params: Params | None = None,
+        twist: ArrayLike | None = None,
+        pose: ArrayLike | None = None,
+        rows: str | Sequence[bool] | None = None,
+        base_pose: ArrayLike | None = None,
+        joint_velocity_limits: ArrayLike | None = None,
     ) -> StepResult:
         """One step through the stream; the arguments are those of [`Client.step`][]."""
-        request = request_to_proto(self.robot, q, obstacles, velocity, goal, params)
+        request = request_to_proto(
+            self.robot,
+            q,
+            obstacles,
+            velocity,
+            goal,
+            params,
+            twist=twist,
+            pose=pose,
+            rows=rows,
+            base_pose=base_pose,
+            joint_velocity_limits=joint_velocity_limits,
+        )
         return result_from_proto(self.step_request(request))
 
     def step_request(

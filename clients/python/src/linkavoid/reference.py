@@ -83,6 +83,9 @@ DEFAULT_PARAMS = Params(
     safety_layer=True,
     damper_gain=0.5,
     stopping_distance=0.005,
+    goal_repulsion_exponent=2.0,
+    orientation_gain=2.0,
+    max_end_effector_angular_speed=1.0,
 )
 FADE_FRACTION = 0.5
 LIMIT_PUSH_SPEED = 0.5
@@ -119,14 +122,16 @@ def end_effector_velocity(
 ) -> Array:
     """`xdot_e` from a goal: attraction (eq. 7) plus bounded repulsion (eq. 8-10), saturated.
 
-    `F = K_att (g - x_e) + sum_i m_e(d_i) u_i`, `xdot_e = F min(1, v_e / |F|)`, with
-    `m_e(d) = min(K_obst (1/d - 1/p0) / d^2, v_e)` inside the influence distance (docs/step.md
+    `F = K_att (g - x_e) + sum_i sigma m_e(d_i) u_i`, `xdot_e = F min(1, v_e / |F|)`, with
+    `m_e(d) = min(K_obst (1/d - 1/p0) / d^2, v_e)` inside the influence distance and
+    `sigma = min(1, |x_e - g| / p0)^n_g` (Ge & Cui's scaling near the goal; docs/step.md
     section 3.1).
     """
     p0 = _f(params.influence_distance)
     v_e = _f(params.max_end_effector_speed)
     k_obst = _f(params.end_effector_repulsive_gain)
     force = _f(params.attractive_gain) * (goal - x_e)
+    sigma = min(1.0, float(np.linalg.norm(goal - x_e)) / p0) ** _f(params.goal_repulsion_exponent)
     for sphere in spheres:
         offset = x_e - sphere.center
         norm = float(np.linalg.norm(offset))
@@ -139,7 +144,7 @@ def end_effector_velocity(
             magnitude = min(k_obst * (1.0 / d - 1.0 / p0) / d**2, v_e)
         else:
             magnitude = v_e
-        force = force + magnitude * offset / norm
+        force = force + (sigma * magnitude) * offset / norm
     size = float(np.linalg.norm(force))
     if size == 0.0:
         return np.zeros(3)

@@ -197,6 +197,9 @@ class Params:
     safety_layer: bool | None = None
     damper_gain: float | None = None
     stopping_distance: float | None = None
+    goal_repulsion_exponent: float | None = None
+    orientation_gain: float | None = None
+    max_end_effector_angular_speed: float | None = None
 
     def merged(self, defaults: Params) -> Params:
         """These overrides on top of `defaults` (for a fully set parameter set)."""
@@ -256,6 +259,14 @@ class StepResult:
     """True when the safety layer changed the eq. 26 command."""
     constraint_violation: float = 0.0
     """The largest velocity-damper violation left, m/s (0 unless INFEASIBLE)."""
+    end_effector_angular_velocity: Vector = dataclasses.field(default_factory=lambda: np.zeros(3))
+    """The `omega_e` the step tracked, rad/s (zero for the velocity and goal tasks)."""
+    end_effector_pose: Vector = dataclasses.field(
+        default_factory=lambda: np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
+    )
+    """The end-effector frame at `q`, `[x, y, z, qx, qy, qz, qw]`, world frame."""
+    end_effector_twist: Vector = dataclasses.field(default_factory=lambda: np.zeros(6))
+    """`J qdot`: the end effector's velocity under `qdot`, `[vx, vy, vz, wx, wy, wz]`."""
 
 
 @dataclass(frozen=True)

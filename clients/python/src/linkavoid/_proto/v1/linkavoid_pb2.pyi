@@ -7,6 +7,13 @@ from typing import ClassVar as _ClassVar, Optional as _Optional, Union as _Union
 
 DESCRIPTOR: _descriptor.FileDescriptor
 
+class TaskRowSet(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    TASK_ROW_SET_UNSPECIFIED: _ClassVar[TaskRowSet]
+    TASK_ROW_SET_FULL: _ClassVar[TaskRowSet]
+    TASK_ROW_SET_POSITION: _ClassVar[TaskRowSet]
+    TASK_ROW_SET_ORIENTATION: _ClassVar[TaskRowSet]
+
 class AvoidanceMode(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     __slots__ = ()
     AVOIDANCE_MODE_UNSPECIFIED: _ClassVar[AvoidanceMode]
@@ -28,6 +35,10 @@ class JointKind(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     JOINT_KIND_REVOLUTE: _ClassVar[JointKind]
     JOINT_KIND_CONTINUOUS: _ClassVar[JointKind]
     JOINT_KIND_PRISMATIC: _ClassVar[JointKind]
+TASK_ROW_SET_UNSPECIFIED: TaskRowSet
+TASK_ROW_SET_FULL: TaskRowSet
+TASK_ROW_SET_POSITION: TaskRowSet
+TASK_ROW_SET_ORIENTATION: TaskRowSet
 AVOIDANCE_MODE_UNSPECIFIED: AvoidanceMode
 AVOIDANCE_MODE_ALL_LINKS: AvoidanceMode
 AVOIDANCE_MODE_CLOSEST_POINT: AvoidanceMode
@@ -43,21 +54,25 @@ JOINT_KIND_CONTINUOUS: JointKind
 JOINT_KIND_PRISMATIC: JointKind
 
 class ComputeJointVelocitiesRequest(_message.Message):
-    __slots__ = ("robot", "q", "obstacles", "task", "params")
+    __slots__ = ("robot", "q", "obstacles", "task", "params", "base_pose", "joint_velocity_limits")
     ROBOT_FIELD_NUMBER: _ClassVar[int]
     Q_FIELD_NUMBER: _ClassVar[int]
     OBSTACLES_FIELD_NUMBER: _ClassVar[int]
     TASK_FIELD_NUMBER: _ClassVar[int]
     PARAMS_FIELD_NUMBER: _ClassVar[int]
+    BASE_POSE_FIELD_NUMBER: _ClassVar[int]
+    JOINT_VELOCITY_LIMITS_FIELD_NUMBER: _ClassVar[int]
     robot: str
     q: _containers.RepeatedScalarFieldContainer[float]
     obstacles: _containers.RepeatedCompositeFieldContainer[Obstacle]
     task: Task
     params: Params
-    def __init__(self, robot: _Optional[str] = ..., q: _Optional[_Iterable[float]] = ..., obstacles: _Optional[_Iterable[_Union[Obstacle, _Mapping]]] = ..., task: _Optional[_Union[Task, _Mapping]] = ..., params: _Optional[_Union[Params, _Mapping]] = ...) -> None: ...
+    base_pose: Pose
+    joint_velocity_limits: _containers.RepeatedScalarFieldContainer[float]
+    def __init__(self, robot: _Optional[str] = ..., q: _Optional[_Iterable[float]] = ..., obstacles: _Optional[_Iterable[_Union[Obstacle, _Mapping]]] = ..., task: _Optional[_Union[Task, _Mapping]] = ..., params: _Optional[_Union[Params, _Mapping]] = ..., base_pose: _Optional[_Union[Pose, _Mapping]] = ..., joint_velocity_limits: _Optional[_Iterable[float]] = ...) -> None: ...
 
 class ComputeJointVelocitiesResponse(_message.Message):
-    __slots__ = ("qdot", "status", "min_distance", "active_points", "end_effector_velocity", "task_residual", "velocity_scale", "position_limited", "task_damping", "avoidance_damping", "escape_weight", "safety_active", "constraint_violation")
+    __slots__ = ("qdot", "status", "min_distance", "active_points", "end_effector_velocity", "task_residual", "velocity_scale", "position_limited", "task_damping", "avoidance_damping", "escape_weight", "safety_active", "constraint_violation", "end_effector_angular_velocity", "end_effector_pose", "end_effector_twist")
     QDOT_FIELD_NUMBER: _ClassVar[int]
     STATUS_FIELD_NUMBER: _ClassVar[int]
     MIN_DISTANCE_FIELD_NUMBER: _ClassVar[int]
@@ -71,6 +86,9 @@ class ComputeJointVelocitiesResponse(_message.Message):
     ESCAPE_WEIGHT_FIELD_NUMBER: _ClassVar[int]
     SAFETY_ACTIVE_FIELD_NUMBER: _ClassVar[int]
     CONSTRAINT_VIOLATION_FIELD_NUMBER: _ClassVar[int]
+    END_EFFECTOR_ANGULAR_VELOCITY_FIELD_NUMBER: _ClassVar[int]
+    END_EFFECTOR_POSE_FIELD_NUMBER: _ClassVar[int]
+    END_EFFECTOR_TWIST_FIELD_NUMBER: _ClassVar[int]
     qdot: _containers.RepeatedScalarFieldContainer[float]
     status: StepStatus
     min_distance: Proximity
@@ -84,7 +102,10 @@ class ComputeJointVelocitiesResponse(_message.Message):
     escape_weight: float
     safety_active: bool
     constraint_violation: float
-    def __init__(self, qdot: _Optional[_Iterable[float]] = ..., status: _Optional[_Union[StepStatus, str]] = ..., min_distance: _Optional[_Union[Proximity, _Mapping]] = ..., active_points: _Optional[_Iterable[_Union[ActivePoint, _Mapping]]] = ..., end_effector_velocity: _Optional[_Iterable[float]] = ..., task_residual: _Optional[float] = ..., velocity_scale: _Optional[float] = ..., position_limited: _Optional[bool] = ..., task_damping: _Optional[float] = ..., avoidance_damping: _Optional[float] = ..., escape_weight: _Optional[float] = ..., safety_active: _Optional[bool] = ..., constraint_violation: _Optional[float] = ...) -> None: ...
+    end_effector_angular_velocity: _containers.RepeatedScalarFieldContainer[float]
+    end_effector_pose: Pose
+    end_effector_twist: _containers.RepeatedScalarFieldContainer[float]
+    def __init__(self, qdot: _Optional[_Iterable[float]] = ..., status: _Optional[_Union[StepStatus, str]] = ..., min_distance: _Optional[_Union[Proximity, _Mapping]] = ..., active_points: _Optional[_Iterable[_Union[ActivePoint, _Mapping]]] = ..., end_effector_velocity: _Optional[_Iterable[float]] = ..., task_residual: _Optional[float] = ..., velocity_scale: _Optional[float] = ..., position_limited: _Optional[bool] = ..., task_damping: _Optional[float] = ..., avoidance_damping: _Optional[float] = ..., escape_weight: _Optional[float] = ..., safety_active: _Optional[bool] = ..., constraint_violation: _Optional[float] = ..., end_effector_angular_velocity: _Optional[_Iterable[float]] = ..., end_effector_pose: _Optional[_Union[Pose, _Mapping]] = ..., end_effector_twist: _Optional[_Iterable[float]] = ...) -> None: ...
 
 class StreamJointVelocitiesRequest(_message.Message):
     __slots__ = ("sequence", "request")
@@ -173,12 +194,44 @@ class ConvexPoints(_message.Message):
     def __init__(self, points: _Optional[_Iterable[float]] = ...) -> None: ...
 
 class Task(_message.Message):
-    __slots__ = ("velocity", "goal")
+    __slots__ = ("velocity", "goal", "twist", "pose")
     VELOCITY_FIELD_NUMBER: _ClassVar[int]
     GOAL_FIELD_NUMBER: _ClassVar[int]
+    TWIST_FIELD_NUMBER: _ClassVar[int]
+    POSE_FIELD_NUMBER: _ClassVar[int]
     velocity: EndEffectorVelocity
     goal: GoalPosition
-    def __init__(self, velocity: _Optional[_Union[EndEffectorVelocity, _Mapping]] = ..., goal: _Optional[_Union[GoalPosition, _Mapping]] = ...) -> None: ...
+    twist: EndEffectorTwist
+    pose: GoalPose
+    def __init__(self, velocity: _Optional[_Union[EndEffectorVelocity, _Mapping]] = ..., goal: _Optional[_Union[GoalPosition, _Mapping]] = ..., twist: _Optional[_Union[EndEffectorTwist, _Mapping]] = ..., pose: _Optional[_Union[GoalPose, _Mapping]] = ...) -> None: ...
+
+class EndEffectorTwist(_message.Message):
+    __slots__ = ("linear", "angular", "rows")
+    LINEAR_FIELD_NUMBER: _ClassVar[int]
+    ANGULAR_FIELD_NUMBER: _ClassVar[int]
+    ROWS_FIELD_NUMBER: _ClassVar[int]
+    linear: _containers.RepeatedScalarFieldContainer[float]
+    angular: _containers.RepeatedScalarFieldContainer[float]
+    rows: TaskRows
+    def __init__(self, linear: _Optional[_Iterable[float]] = ..., angular: _Optional[_Iterable[float]] = ..., rows: _Optional[_Union[TaskRows, _Mapping]] = ...) -> None: ...
+
+class GoalPose(_message.Message):
+    __slots__ = ("position", "orientation", "rows")
+    POSITION_FIELD_NUMBER: _ClassVar[int]
+    ORIENTATION_FIELD_NUMBER: _ClassVar[int]
+    ROWS_FIELD_NUMBER: _ClassVar[int]
+    position: _containers.RepeatedScalarFieldContainer[float]
+    orientation: _containers.RepeatedScalarFieldContainer[float]
+    rows: TaskRows
+    def __init__(self, position: _Optional[_Iterable[float]] = ..., orientation: _Optional[_Iterable[float]] = ..., rows: _Optional[_Union[TaskRows, _Mapping]] = ...) -> None: ...
+
+class TaskRows(_message.Message):
+    __slots__ = ("set", "mask")
+    SET_FIELD_NUMBER: _ClassVar[int]
+    MASK_FIELD_NUMBER: _ClassVar[int]
+    set: TaskRowSet
+    mask: _containers.RepeatedScalarFieldContainer[bool]
+    def __init__(self, set: _Optional[_Union[TaskRowSet, str]] = ..., mask: _Optional[_Iterable[bool]] = ...) -> None: ...
 
 class EndEffectorVelocity(_message.Message):
     __slots__ = ("linear",)
@@ -193,7 +246,7 @@ class GoalPosition(_message.Message):
     def __init__(self, position: _Optional[_Iterable[float]] = ...) -> None: ...
 
 class Params(_message.Message):
-    __slots__ = ("influence_distance", "link_gain", "link_rate", "max_repulsion_speed", "critical_distance", "attractive_gain", "end_effector_repulsive_gain", "max_end_effector_speed", "damping", "singular_value_threshold", "mode", "velocity_limit_fraction", "position_limit_margin", "safety_layer", "damper_gain", "stopping_distance")
+    __slots__ = ("influence_distance", "link_gain", "link_rate", "max_repulsion_speed", "critical_distance", "attractive_gain", "end_effector_repulsive_gain", "max_end_effector_speed", "damping", "singular_value_threshold", "mode", "velocity_limit_fraction", "position_limit_margin", "safety_layer", "damper_gain", "stopping_distance", "goal_repulsion_exponent", "orientation_gain", "max_end_effector_angular_speed")
     INFLUENCE_DISTANCE_FIELD_NUMBER: _ClassVar[int]
     LINK_GAIN_FIELD_NUMBER: _ClassVar[int]
     LINK_RATE_FIELD_NUMBER: _ClassVar[int]
@@ -210,6 +263,9 @@ class Params(_message.Message):
     SAFETY_LAYER_FIELD_NUMBER: _ClassVar[int]
     DAMPER_GAIN_FIELD_NUMBER: _ClassVar[int]
     STOPPING_DISTANCE_FIELD_NUMBER: _ClassVar[int]
+    GOAL_REPULSION_EXPONENT_FIELD_NUMBER: _ClassVar[int]
+    ORIENTATION_GAIN_FIELD_NUMBER: _ClassVar[int]
+    MAX_END_EFFECTOR_ANGULAR_SPEED_FIELD_NUMBER: _ClassVar[int]
     influence_distance: float
     link_gain: float
     link_rate: float
@@ -226,7 +282,10 @@ class Params(_message.Message):
     safety_layer: bool
     damper_gain: float
     stopping_distance: float
-    def __init__(self, influence_distance: _Optional[float] = ..., link_gain: _Optional[float] = ..., link_rate: _Optional[float] = ..., max_repulsion_speed: _Optional[float] = ..., critical_distance: _Optional[float] = ..., attractive_gain: _Optional[float] = ..., end_effector_repulsive_gain: _Optional[float] = ..., max_end_effector_speed: _Optional[float] = ..., damping: _Optional[float] = ..., singular_value_threshold: _Optional[float] = ..., mode: _Optional[_Union[AvoidanceMode, str]] = ..., velocity_limit_fraction: _Optional[float] = ..., position_limit_margin: _Optional[float] = ..., safety_layer: _Optional[bool] = ..., damper_gain: _Optional[float] = ..., stopping_distance: _Optional[float] = ...) -> None: ...
+    goal_repulsion_exponent: float
+    orientation_gain: float
+    max_end_effector_angular_speed: float
+    def __init__(self, influence_distance: _Optional[float] = ..., link_gain: _Optional[float] = ..., link_rate: _Optional[float] = ..., max_repulsion_speed: _Optional[float] = ..., critical_distance: _Optional[float] = ..., attractive_gain: _Optional[float] = ..., end_effector_repulsive_gain: _Optional[float] = ..., max_end_effector_speed: _Optional[float] = ..., damping: _Optional[float] = ..., singular_value_threshold: _Optional[float] = ..., mode: _Optional[_Union[AvoidanceMode, str]] = ..., velocity_limit_fraction: _Optional[float] = ..., position_limit_margin: _Optional[float] = ..., safety_layer: _Optional[bool] = ..., damper_gain: _Optional[float] = ..., stopping_distance: _Optional[float] = ..., goal_repulsion_exponent: _Optional[float] = ..., orientation_gain: _Optional[float] = ..., max_end_effector_angular_speed: _Optional[float] = ...) -> None: ...
 
 class Proximity(_message.Message):
     __slots__ = ("link", "link_name", "obstacle", "distance", "point_on_link", "point_on_obstacle", "normal")

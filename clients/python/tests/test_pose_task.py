@@ -1,0 +1,150 @@
+"""The pose task, the base pose and the request's joint speed limits through both fronts.
+
+The real server and the in-process extension get the same seeded inputs (twists on row masks,
+goal poses, a rotated and offset base, per-request limits): every field of the answers is equal
+bit for bit, and bad values are refused with the same exception and field path by both. The
+selected rows of a twist are tracked, and a closed loop on a goal pose reaches position and
+orientation.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from test_inprocess import _same_bits, differences
+
+from linkavoid import (
+    Box,
+    Client,
+    Controller,
+    InvalidArgumentError,
+    Sphere,
+    StepResult,
+)
+
+Q = np.array([0.0, 0.6, 0.0, -1.5, 0.0, 0.9, 0.0])
+MASKS = ["full", "position", "orientation", [True, False, True, False, True, True]]
+
+
+def _unit_quaternion(rng: np.random.Generator) -> np.ndarray:
+    q = rng.normal(size=4)
+    return q / np.linalg.norm(q)
+
+
+def _cases(count: int) -> list[dict]:
+    rng = np.random.default_rng(11)
+    cases = []
+    for i in range(count):
+        q = Q + rng.uniform(-0.4, 0.4, 7)
+        base = np.concatenate([rng.uniform(-1.0, 1.0, 3), _unit_quaternion(rng)])
+        centre = np.array([0.45, 0.1, 0.6]) + rng.uniform(-0.2, 0.2, 3)
+        obstacles = [
+            Sphere(centre, 0.06),
+            Box(centre + np.array([0.0, -0.3, 0.0]), [0.05, 0.04, 0.08]),
+        ]
+        kwargs: dict = {"rows": MASKS[i % len(MASKS)]}
+        if i % 2:
+            kwargs["twist"] = rng.uniform(-0.1, 0.1, 6)
+        else:
+            kwargs["pose"] = np.concatenate(
+                [centre + np.array([0.0, 0.0, 0.2]), _unit_quaternion(rng)]
+            )
+        if i % 3 == 0:
+            kwargs["joint_velocity_limits"] = 0.4 if i % 2 else rng.uniform(0.2, 1.0, 7)
+        if i % 4 == 0:
+            # The scene placed in the world by the base pose.
+            kwargs["base_pose"] = base
+            obstacles = []
+        cases.append({"q": q, "obstacles": obstacles, **kwargs})
+    return cases
+
+
+def _all_differences(one: StepResult, other: StepResult) -> list[str]:
+    problems = differences(one, other)
+    for name in ("end_effector_angular_velocity", "end_effector_pose", "end_effector_twist"):
+        if not _same_bits(getattr(one, name), getattr(other, name)):
+            problems.append(name)
+    return problems
+
+
+def test_service_and_in_process_agree_bit_for_bit(client: Client, controller: Controller) -> None:
+    for i, case in enumerate(_cases(80)):
+        case = dict(case)
+        q, obstacles = case.pop("q"), case.pop("obstacles")
+        service = client.step(q, obstacles, **case)
+        local = controller.step(q, obstacles, **case)
+        assert _all_differences(service, local) == [], f"case {i}"
+        assert service.end_effector_twist.shape == (6,)
+        assert service.end_effector_pose.shape == (7,)
+
+
+def test_twist_rows_are_tracked(controller: Controller) -> None:
+    twist = np.array([0.03, -0.02, 0.01, 0.05, 0.0, -0.04])
+    for rows, tracked in [
+        ("full", range(6)),
+        ("position", range(3)),
+        ("orientation", range(3, 6)),
+        ([True, False, False, False, False, True], (0, 5)),
+    ]:
+        result = controller.step(Q, twist=twist, rows=rows)
+        for i in tracked:
+            assert result.end_effector_twist[i] == pytest.approx(twist[i], abs=1e-9), (rows, i)
+    # Position only: the velocity task's answer, bit for bit.
+    linear = controller.step(Q, velocity=twist[:3])
+    assert _same_bits(controller.step(Q, twist=twist, rows="position").qdot, linear.qdot)
+
+
+def test_joint_velocity_limits_bound_the_command(client: Client) -> None:
+    fast = np.array([0.5, -0.4, 0.3, 0.0, 1.2, 0.6])
+    result = client.step(Q, twist=fast, joint_velocity_limits=0.15)
+    assert np.max(np.abs(result.qdot)) <= 0.15 + 1e-15
+    assert np.max(np.abs(result.qdot)) == pytest.approx(0.15)
+
+
+def test_a_goal_pose_is_reached(controller: Controller) -> None:
+    goal = np.array([0.45, 0.15, 0.55, 0.0, 1.0, 0.0, 0.0])  # pointing down
+    q = Q.copy()
+    for _ in range(600):
+        result = controller.step(q, pose=goal)
+        q = q + 0.01 * result.qdot
+    final = controller.step(q, pose=goal).end_effector_pose
+    assert np.linalg.norm(final[:3] - goal[:3]) < 1e-3
+    # |<q, q_goal>| = cos(angle / 2).
+    assert abs(float(np.dot(final[3:], goal[3:]))) > np.cos(1e-3 / 2)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"twist": [0.0, 0.0, 0.1, 0.0, 0.2]}, "task.twist.angular"),
+        ({"pose": [0.4, 0.0, 0.5, 0.0, 0.0, 0.0, 2.0]}, "task.pose.orientation"),
+        ({"pose": [0.4, 0.0, 0.5, 0.0, 0.0, 1.0]}, "task.pose.orientation"),
+        ({"twist": [0.0] * 6, "rows": [True] * 5}, "task.twist.rows.mask"),
+        ({"twist": [0.0] * 6, "rows": [False] * 6}, "task.rows"),
+        (
+            {"velocity": [0.0, 0.0, 0.1], "joint_velocity_limits": [0.1, 0.2]},
+            "joint_velocity_limits",
+        ),
+        ({"velocity": [0.0, 0.0, 0.1], "joint_velocity_limits": -1.0}, "joint_velocity_limits[0]"),
+        ({"velocity": [0.0, 0.0, 0.1], "base_pose": [0.0, 0.0, np.nan]}, "base_pose.position[2]"),
+        ({"velocity": [0.0, 0.0, 0.1], "base_pose": [0.0] * 7}, "base_pose.orientation"),
+    ],
+)
+def test_bad_values_are_refused_alike(
+    client: Client, controller: Controller, kwargs: dict, field: str
+) -> None:
+    messages = []
+    for front in (client, controller):
+        with pytest.raises(InvalidArgumentError) as error:
+            front.step(Q, **kwargs)
+        messages.append(str(error.value))
+        assert field in str(error.value), str(error.value)
+    assert messages[0] == messages[1]
+
+
+def test_rows_need_a_pose_task(client: Client, controller: Controller) -> None:
+    for front in (client, controller):
+        with pytest.raises(ValueError, match="rows"):
+            front.step(Q, velocity=[0.0, 0.0, 0.1], rows="position")
+        with pytest.raises(ValueError, match="rows"):
+            front.step(Q, twist=[0.0] * 6, rows="wrist")
