@@ -18,7 +18,7 @@ use crate::error::{Error, Result};
 use crate::kinematics::KinematicsData;
 use crate::model::RobotModel;
 use crate::obstacle::Obstacle;
-use crate::proximity::{link_obstacle_proximity, Proximity};
+use crate::proximity::{corner_proximities, link_obstacle_proximity, Proximity};
 
 pub use fields::FADE_FRACTION;
 pub use limits::LIMIT_PUSH_SPEED;
@@ -142,6 +142,8 @@ pub struct StepData {
     velocity_limits: Vec<f64>,
     /// The obstacles in the root frame, when the input has a base pose.
     root_obstacles: Vec<Obstacle>,
+    corners: Vec<Proximity>,
+    dampers: rows::Dampers,
     solve: solve::SolveScratch,
     safety: safety::SafetyScratch,
     active: Vec<ActivePoint>,
@@ -157,6 +159,8 @@ impl StepData {
             task_target: Vec::new(),
             velocity_limits: Vec::new(),
             root_obstacles: Vec::new(),
+            corners: Vec::new(),
+            dampers: rows::Dampers::default(),
             solve: solve::SolveScratch::default(),
             safety: safety::SafetyScratch::default(),
             active: Vec::new(),
@@ -320,13 +324,28 @@ fn step_in_root_frame(
         &mut data.velocity_limits,
     );
     let limited = if params.safety_layer {
+        corner_proximities(
+            model,
+            &data.kinematics,
+            input.obstacles,
+            &data.proximities,
+            2.0 * params.critical_distance,
+            &mut data.corners,
+        );
+        rows::dampers(
+            model,
+            &data.kinematics,
+            &data.proximities,
+            &data.pairs,
+            &data.corners,
+            &mut data.dampers,
+        );
         safety::enforce(
             model,
             input.q,
             &data.velocity_limits,
             input.obstacles,
-            &data.proximities,
-            &data.pairs,
+            &data.dampers,
             params,
             &mut data.safety,
             &mut qdot,
