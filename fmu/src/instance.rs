@@ -7,8 +7,11 @@ use std::ffi::CString;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use linkavoid::{Obstacle, Params, RobotModel, StepData, StepInput, Task, UrdfOptions};
-use nalgebra::{Point3, Vector3};
+use linkavoid::{
+    Obstacle, ObstacleShape, Params, RobotModel, StepData, StepInput, Task, TaskRows, Twist,
+    UrdfOptions,
+};
+use nalgebra::{Point3, UnitQuaternion, Vector3};
 
 use crate::log::{Category, Logger};
 use crate::model_description::token_of;
@@ -257,6 +260,73 @@ pub fn sphere_obstacle(center: [f64; 3], radius: f64, velocity: [f64; 3]) -> Obs
     let mut o = Obstacle::sphere(Point3::from(center), radius);
     o.velocity = Vector3::from(velocity);
     o
+}
+
+/// One row of the obstacle table: `obstacle_shape` 0 sphere, 1 box, 2 capsule, 3 cylinder
+/// (the table's bounds keep the code within 0..=3), its sizes, centre, orientation as a
+/// rotation vector and velocity. The JSON oracle builds obstacles with the same function.
+pub struct ObstacleRow {
+    pub shape: i32,
+    pub center: [f64; 3],
+    pub radius: f64,
+    pub half_extents: [f64; 3],
+    pub half_length: f64,
+    pub rotation: [f64; 3],
+    pub velocity: [f64; 3],
+}
+
+impl ObstacleRow {
+    /// The core's obstacle.
+    pub fn obstacle(&self) -> Obstacle {
+        let mut o = sphere_obstacle(self.center, self.radius, self.velocity);
+        o.pose.rotation = UnitQuaternion::from_scaled_axis(Vector3::from(self.rotation));
+        o.shape = match self.shape {
+            0 => o.shape,
+            1 => ObstacleShape::Box {
+                half_extents: Vector3::from(self.half_extents),
+            },
+            2 => ObstacleShape::Capsule {
+                half_length: self.half_length,
+                radius: self.radius,
+            },
+            _ => ObstacleShape::Cylinder {
+                half_length: self.half_length,
+                radius: self.radius,
+            },
+        };
+        o
+    }
+}
+
+/// The task of the FMU's task inputs: `task_mode` 0 the linear task (`use_goal` chooses),
+/// 1 a twist, 2 a goal pose (orientation as a rotation vector), on `task_rows`. The JSON oracle
+/// builds tasks with the same function.
+pub fn fmu_task(
+    mode: i32,
+    use_goal: bool,
+    xdot_e: [f64; 3],
+    omega_e: [f64; 3],
+    goal: [f64; 3],
+    goal_rotation: [f64; 3],
+    rows: [bool; 6],
+) -> Task {
+    let rows = TaskRows { mask: rows };
+    match (mode, use_goal) {
+        (1, _) => Task::Twist {
+            twist: Twist {
+                linear: Vector3::from(xdot_e),
+                angular: Vector3::from(omega_e),
+            },
+            rows,
+        },
+        (2, _) => Task::Pose {
+            position: Point3::from(goal),
+            orientation: UnitQuaternion::from_scaled_axis(Vector3::from(goal_rotation)),
+            rows,
+        },
+        (_, true) => Task::Goal(Point3::from(goal)),
+        (_, false) => Task::Velocity(Vector3::from(xdot_e)),
+    }
 }
 
 /// Loads the robot description at `path`, from its base to `tip_link` (`None`: its only
@@ -663,13 +733,22 @@ impl Instance {
     pub fn task(&self) -> Task {
         let t = self.table;
         let v = &self.values;
-        if v.bools[t.get(Var::UseGoal).offset] {
-            let g = v.floats_of(t, Var::Goal);
-            Task::Goal(Point3::new(g[0], g[1], g[2]))
-        } else {
-            let x = v.floats_of(t, Var::EndEffectorVelocity);
-            Task::Velocity(Vector3::new(x[0], x[1], x[2]))
-        }
+        let three = |var| -> [f64; 3] {
+            let x = v.floats_of(t, var);
+            [x[0], x[1], x[2]]
+        };
+        let rows = t.get(Var::TaskRows);
+        let mut mask = [true; 6];
+        mask.copy_from_slice(&v.bools[rows.offset..rows.offset + 6]);
+        fmu_task(
+            v.ints[t.get(Var::TaskMode).offset],
+            v.bools[t.get(Var::UseGoal).offset],
+            three(Var::EndEffectorVelocity),
+            three(Var::AngularVelocity),
+            three(Var::Goal),
+            three(Var::GoalRotation),
+            mask,
+        )
     }
 
     /// Runs the core step on the current values and writes the outputs; on failure the
@@ -682,15 +761,26 @@ impl Instance {
             .min(t.layout.obstacles);
         self.obstacles.clear();
         {
-            let c = self.values.floats_of(t, Var::ObstacleCenter);
-            let r = self.values.floats_of(t, Var::ObstacleRadius);
-            let w = self.values.floats_of(t, Var::ObstacleVelocity);
+            let v = &self.values;
+            let c = v.floats_of(t, Var::ObstacleCenter);
+            let r = v.floats_of(t, Var::ObstacleRadius);
+            let w = v.floats_of(t, Var::ObstacleVelocity);
+            let e = v.floats_of(t, Var::ObstacleHalfExtents);
+            let l = v.floats_of(t, Var::ObstacleHalfLength);
+            let a = v.floats_of(t, Var::ObstacleRotation);
+            let shapes = t.get(Var::ObstacleShape).offset;
+            let three = |x: &[f64], i: usize| [x[3 * i], x[3 * i + 1], x[3 * i + 2]];
             for i in 0..n {
-                self.obstacles.push(sphere_obstacle(
-                    [c[3 * i], c[3 * i + 1], c[3 * i + 2]],
-                    r[i],
-                    [w[3 * i], w[3 * i + 1], w[3 * i + 2]],
-                ));
+                let row = ObstacleRow {
+                    shape: v.ints[shapes + i],
+                    center: three(c, i),
+                    radius: r[i],
+                    half_extents: three(e, i),
+                    half_length: l[i],
+                    rotation: three(a, i),
+                    velocity: three(w, i),
+                };
+                self.obstacles.push(row.obstacle());
             }
         }
         let params = self.params();
@@ -835,10 +925,19 @@ pub fn fmu_element(t: &Table, field: &str) -> Option<(Var, usize)> {
         if rest.starts_with(".velocity") {
             return Some((Var::ObstacleVelocity, 3 * o + j));
         }
+        if rest.contains(".half_extents") {
+            return Some((Var::ObstacleHalfExtents, 3 * o + j));
+        }
+        if rest.ends_with("half_length") {
+            return Some((Var::ObstacleHalfLength, o));
+        }
     }
     match field {
-        "task.goal" | "goal" => Some((Var::Goal, 0)),
-        "task.velocity" | "xdot_e" => Some((Var::EndEffectorVelocity, 0)),
+        "task.goal" | "goal" | "task.pose.position" => Some((Var::Goal, 0)),
+        "task.velocity" | "xdot_e" | "task.twist.linear" => Some((Var::EndEffectorVelocity, 0)),
+        "task.twist.angular" => Some((Var::AngularVelocity, 0)),
+        "task.pose.orientation" => Some((Var::GoalRotation, 0)),
+        "task.rows" => Some((Var::TaskRows, 0)),
         _ => None,
     }
 }

@@ -8,6 +8,10 @@
 //! [{"q": [0,0,0,0,0,0,0],
 //!   "task": {"velocity": [0.1, 0, 0]},            // or {"goal": [0.4, 0, 0.6]}
 //!   "obstacles": [{"center": [0.5,0,0.5], "radius": 0.05, "velocity": [0,0,0]}],
+//!   // the FMU's other task modes and obstacle shapes, named as its inputs:
+//!   // "task": {"task_mode": 2, "goal": [...], "goal_rotation": [...], "task_rows": [6 bools]}
+//!   // "task": {"task_mode": 1, "xdot_e": [...], "omega_e": [...], "task_rows": [...]}
+//!   // {"shape": 1, "center": ..., "half_extents": [...], "rotation": [...]} (2, 3: half_length)
 //!   "params": {"influence_distance": 0.2, "avoid_closest_point_only": false},
 //!   "robot": "urdf/iiwa14.urdf", "tip": null}]
 //! ```
@@ -20,10 +24,9 @@ use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use linkavoid::{Params, RobotModel, StepData, StepInput, Task};
-use linkavoid_fmu::instance::{load_robot, sphere_obstacle};
+use linkavoid::{Params, RobotModel, StepData, StepInput};
+use linkavoid_fmu::instance::{fmu_task, load_robot, ObstacleRow};
 use linkavoid_fmu::variables::{status_code, table, ParamField};
-use nalgebra::{Point3, Vector3};
 use serde_json::{json, Value};
 
 fn floats<const N: usize>(v: &Value, what: &str) -> Result<[f64; N], String> {
@@ -93,16 +96,39 @@ fn one(input: &Value, models: &mut Models) -> Result<Value, String> {
         .map(|x| x.as_f64().ok_or("q: not a number".to_string()))
         .collect::<Result<_, _>>()?;
     let task_v = input.get("task").ok_or("task: missing")?;
-    let task = if let Some(g) = task_v.get("goal") {
-        let g = floats::<3>(g, "task.goal")?;
-        Task::Goal(Point3::from(g))
-    } else {
-        let v = floats::<3>(
-            task_v.get("velocity").ok_or("task: velocity or goal")?,
-            "task.velocity",
-        )?;
-        Task::Velocity(Vector3::from(v))
+    let three = |name: &str, aliases: &[&str]| -> Result<[f64; 3], String> {
+        match std::iter::once(name)
+            .chain(aliases.iter().copied())
+            .find_map(|n| task_v.get(n))
+        {
+            Some(v) => floats::<3>(v, &format!("task.{name}")),
+            None => Ok([0.0; 3]),
+        }
     };
+    let mode = task_v.get("task_mode").and_then(Value::as_i64).unwrap_or(0);
+    let rows = match task_v.get("task_rows") {
+        Some(Value::Array(a)) if a.len() == 6 => {
+            let mut mask = [true; 6];
+            for (m, x) in mask.iter_mut().zip(a) {
+                *m = x.as_bool().ok_or("task.task_rows: not a boolean")?;
+            }
+            mask
+        }
+        Some(_) => return Err("task.task_rows: expected 6 booleans".into()),
+        None => [true; 6],
+    };
+    if mode == 0 && task_v.get("goal").is_none() && task_v.get("velocity").is_none() {
+        return Err("task: velocity or goal".into());
+    }
+    let task = fmu_task(
+        i32::try_from(mode).map_err(|_| "task.task_mode: out of range")?,
+        task_v.get("goal").is_some() && mode == 0,
+        three("xdot_e", &["velocity"])?,
+        three("omega_e", &[])?,
+        three("goal", &[])?,
+        three("goal_rotation", &[])?,
+        rows,
+    );
     let obstacles = input
         .get("obstacles")
         .and_then(Value::as_array)
@@ -114,11 +140,20 @@ fn one(input: &Value, models: &mut Models) -> Result<Value, String> {
                         .get("radius")
                         .and_then(Value::as_f64)
                         .ok_or("radius: not a number")?;
-                    let w = match o.get("velocity") {
-                        Some(w) => floats::<3>(w, "velocity")?,
-                        None => [0.0; 3],
+                    let optional = |name: &str, default: [f64; 3]| match o.get(name) {
+                        Some(w) => floats::<3>(w, name),
+                        None => Ok(default),
                     };
-                    Ok(sphere_obstacle(c, r, w))
+                    let row = ObstacleRow {
+                        shape: o.get("shape").and_then(Value::as_i64).unwrap_or(0) as i32,
+                        center: c,
+                        radius: r,
+                        half_extents: optional("half_extents", [0.05; 3])?,
+                        half_length: o.get("half_length").and_then(Value::as_f64).unwrap_or(0.05),
+                        rotation: optional("rotation", [0.0; 3])?,
+                        velocity: optional("velocity", [0.0; 3])?,
+                    };
+                    Ok(row.obstacle())
                 })
                 .collect::<Result<Vec<_>, String>>()
         })
