@@ -13,13 +13,17 @@ from linkavoid.cli import CLUTTER_ARMS
 from linkavoid.clutter import (
     ARMS,
     GOAL_POINT_CLEARANCE,
+    POSE_ANGLE_TOLERANCE,
+    POSE_ROWS,
     ROWS,
     START_CLEARANCE,
     ArmWorld,
     format_clutter_table,
+    format_pose_table,
     make_problem,
     point_box_distance,
     run_benchmark,
+    run_pose_problem,
 )
 
 
@@ -51,6 +55,23 @@ def test_two_iiwa_problems_give_a_sane_table(client: Client) -> None:
     assert sum(line.startswith("| ") for line in table.splitlines()) == len(rows) + 1
     for row in rows:
         assert f"| {row.controller} | 2 |" in table
+
+
+def test_a_goal_pose_is_reached_where_the_position_alone_leaves_the_orientation(
+    client: Client,
+) -> None:
+    # Seed 2 (the table scene): the full pose is reached; the goal task reaches the position
+    # with the orientation off by more than the tolerance.
+    with ArmWorld(ARMS["iiwa14"]) as world, client.session() as session:
+        problem = make_problem(world, 2)
+        full, position = (run_pose_problem(world, session, problem, row) for row in POSE_ROWS)
+    assert full.reached and full.final_angle < POSE_ANGLE_TOLERANCE and full.final_error < 0.01
+    assert 0.0 < full.time_to_goal < 6.0 and not full.collided
+    assert position.position_reached and not position.reached
+    assert position.final_angle > 4 * POSE_ANGLE_TOLERANCE
+    table = format_pose_table([full, position])
+    assert "| full pose | 100% | 100% | 100% |" in table
+    assert "| position only | 0% | 100% | 100% |" in table
 
 
 @pytest.mark.parametrize("name", ["iiwa14", "panda", "xarm6"])

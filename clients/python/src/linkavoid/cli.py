@@ -35,6 +35,8 @@ def _service(args: argparse.Namespace, *, echo: bool = False) -> Iterator[Client
 def _experiment(args: argparse.Namespace) -> int:
     if args.which == "clutter":
         return _clutter(args)
+    if args.which == "pose":
+        return _pose(args)
     from linkavoid import experiments
     from linkavoid.sim import Simulation, report_scenario
 
@@ -108,6 +110,32 @@ def _clutter(args: argparse.Namespace) -> int:
     return 0
 
 
+def _pose(args: argparse.Namespace) -> int:
+    from linkavoid import clutter
+    from linkavoid.server import ServerProcess
+
+    arm = clutter.ARMS[args.robot]
+    with contextlib.ExitStack() as stack:
+        if args.server:
+            target = args.server
+        else:
+            server = stack.enter_context(ServerProcess(extra_args=arm.server_args()))
+            print(f"started {' '.join(server.command())}", file=sys.stderr)
+            target = server.target
+        client = stack.enter_context(Client(target, robot=arm.name))
+        session = stack.enter_context(client.session())
+        world = stack.enter_context(clutter.ArmWorld(arm))
+        records = clutter.run_pose_benchmark(
+            world, session, args.n, seed=args.seed, progress=not args.no_progress
+        )
+    print(
+        f"\n{arm.name}: goal poses on {args.n} clutter problems (seeds {args.seed}.."
+        f"{args.seed + args.n - 1}; the orientation of the arm solved at the goal):\n"
+    )
+    print(clutter.format_pose_table(records))
+    return 0
+
+
 def _bench(args: argparse.Namespace) -> int:
     from linkavoid.bench import format_bench, run_bench
 
@@ -146,7 +174,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     exp = sub.add_parser(
         "experiment", help="the report's figures, the random batch, the clutter benchmark"
     )
-    exp.add_argument("which", choices=["figures", "batch", "all", "clutter"])
+    exp.add_argument("which", choices=["figures", "batch", "all", "clutter", "pose"])
     exp.add_argument("--out", default="out", help="folder for the PNG files (default out/)")
     exp.add_argument("--n", type=int, default=100, help="batch, clutter: number of scenarios")
     exp.add_argument("--seed", type=int, default=0, help="batch, clutter: first seed")

@@ -444,6 +444,9 @@ class Problem:
     start_q: Array
     start: Array
     goal: Array
+    goal_q: Array | None = None
+    """The collision-free configuration solved at the goal (its orientation is the pose
+    benchmark's goal orientation)."""
 
 
 def _draw(rng: np.random.Generator, regions: Sequence[tuple[Array, Array]]) -> Array:
@@ -476,7 +479,8 @@ def make_problem(world: ArmWorld, seed: int, *, attempts: int = 1000) -> Problem
         nearest = min(point_box_distance(goal, b) for b in boxes)
         if not GOAL_POINT_CLEARANCE[0] <= nearest <= GOAL_POINT_CLEARANCE[1]:
             continue
-        if world.solve_clear(goal, rng, GOAL_CLEARANCE) is None:
+        goal_q = world.solve_clear(goal, rng, GOAL_CLEARANCE)
+        if goal_q is None:
             continue
         for _ in range(5):
             start = _rotate_z(azimuth, _draw(rng, layout.starts))
@@ -486,7 +490,9 @@ def make_problem(world: ArmWorld, seed: int, *, attempts: int = 1000) -> Problem
                 continue
             start_q = world.solve_clear(start, rng, START_CLEARANCE)
             if start_q is not None:
-                return Problem(seed, scene, boxes, start_q, world.end_effector(), goal)
+                return Problem(
+                    seed, scene, boxes, start_q, world.end_effector(), goal, goal_q=goal_q
+                )
     raise RuntimeError(f"{arm.name}: no {scene} problem for seed {seed} in {attempts} draws")
 
 
@@ -734,3 +740,147 @@ def run_benchmark(
             bar.update()
     bar.close()
     return summarize(records, rows), records, problems
+
+
+# ----------------------------------------------------------------------------------------------
+# The pose benchmark: the same problems, the goal given as a pose
+
+
+POSE_POSITION_TOLERANCE = 0.01
+"""m: a goal pose is reached within this distance..."""
+POSE_ANGLE_TOLERANCE = 0.05
+"""rad: ...and this angle."""
+
+POSE_ROWS = (("full pose", "full"), ("position only", "position"))
+"""The pose table's rows: the goal pose task on all six rows, and on the three linear ones (the
+goal task: the orientation left to the avoidance)."""
+
+
+@dataclass
+class PoseRecord:
+    """What one goal-pose run did."""
+
+    row: str
+    seed: int
+    scene: str
+    reached: bool
+    """Within [`POSE_POSITION_TOLERANCE`][] and [`POSE_ANGLE_TOLERANCE`][]."""
+    position_reached: bool
+    """Within [`POSE_POSITION_TOLERANCE`][] at some step."""
+    time_to_goal: float
+    """s, to the pose; NaN if not reached."""
+    min_clearance: float
+    """Mesh truth, m."""
+    final_error: float
+    """m."""
+    final_angle: float
+    """rad."""
+
+    @property
+    def collided(self) -> bool:
+        """True when a link touched a box (mesh distance <= 0)."""
+        return self.min_clearance <= 0.0
+
+
+def _rotation(world: ArmWorld) -> Array:
+    """PyBullet's orientation of the tip link at the arm's configuration (3 x 3)."""
+    state = pb.getLinkState(
+        world.robot, world.tip, computeForwardKinematics=1, physicsClientId=world.client
+    )
+    return np.array(pb.getMatrixFromQuaternion(state[5])).reshape(3, 3)
+
+
+def _angle(r1: Array, r2: Array) -> float:
+    """The angle of `r1 r2^T`, rad."""
+    return float(np.arccos(np.clip((np.trace(r1 @ r2.T) - 1.0) / 2.0, -1.0, 1.0)))
+
+
+def run_pose_problem(
+    world: ArmWorld,
+    session: object,
+    problem: Problem,
+    row: tuple[str, str],
+    *,
+    dt: float = 0.01,
+    duration: float = 6.0,
+) -> PoseRecord:
+    """Runs the goal pose task on one problem (the goal orientation: the tip's at `goal_q`).
+
+    The goal orientation is the core's end-effector frame at `goal_q` (as the service reports
+    it); the errors are measured with PyBullet, the angle as that of the tip link's rotation
+    relative to its rotation at `goal_q` (which does not depend on how the tip frame is fixed to
+    the link).
+    """
+    assert problem.goal_q is not None
+    name, rows = row
+    world.set_boxes(problem.boxes)
+    world.set_q(problem.goal_q)
+    goal_rotation = _rotation(world)
+    at_goal = session.step(problem.goal_q, velocity=[0.0, 0.0, 0.0])  # type: ignore[attr-defined]
+    pose = np.concatenate([problem.goal, at_goal.end_effector_pose[3:]])
+    q = problem.start_q.copy()
+    best = math.inf
+    reached_at, position_reached = math.nan, False
+    error, angle = math.inf, math.inf
+    steps = round(duration / dt)
+    for k in range(steps + 1):
+        world.set_q(q)
+        best = min(best, world.clearance()[0])
+        error = float(np.linalg.norm(world.end_effector() - problem.goal))
+        angle = _angle(_rotation(world), goal_rotation)
+        position_reached |= error < POSE_POSITION_TOLERANCE
+        if error < POSE_POSITION_TOLERANCE and angle < POSE_ANGLE_TOLERANCE:
+            reached_at = k * dt
+            break
+        if k == steps:
+            break
+        result = session.step(q, problem.boxes, pose=pose, rows=rows)  # type: ignore[attr-defined]
+        q = q + result.qdot * dt
+    return PoseRecord(
+        row=name,
+        seed=problem.seed,
+        scene=problem.scene,
+        reached=not math.isnan(reached_at),
+        position_reached=position_reached,
+        time_to_goal=reached_at,
+        min_clearance=best,
+        final_error=error,
+        final_angle=angle,
+    )
+
+
+def run_pose_benchmark(
+    world: ArmWorld, session: object, n: int, *, seed: int = 0, progress: bool = False
+) -> list[PoseRecord]:
+    """Problems `seed .. seed + n - 1`, each run with every row of [`POSE_ROWS`][]."""
+    from tqdm import tqdm
+
+    problems = [make_problem(world, seed + i) for i in range(n)]
+    records = []
+    bar = tqdm(total=n * len(POSE_ROWS), desc=world.arm.name, unit="run", disable=not progress)
+    for problem in problems:
+        for row in POSE_ROWS:
+            records.append(run_pose_problem(world, session, problem, row))
+            bar.update()
+    bar.close()
+    return records
+
+
+def format_pose_table(records: Sequence[PoseRecord]) -> str:
+    """Markdown: per row, pose reached, position reached, collision-free, median time."""
+    lines = [
+        "| task rows | pose reached (1 cm, 0.05 rad) | position reached (1 cm) "
+        "| collision-free | median time to the pose (s) | median final angle (rad) |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
+    for name, _ in POSE_ROWS:
+        runs = [r for r in records if r.row == name]
+        times = [r.time_to_goal for r in runs if r.reached]
+        lines.append(
+            f"| {name} | {sum(r.reached for r in runs) / len(runs):.0%} "
+            f"| {sum(r.position_reached for r in runs) / len(runs):.0%} "
+            f"| {sum(not r.collided for r in runs) / len(runs):.0%} "
+            f"| {statistics.median(times) if times else math.nan:.2f} "
+            f"| {statistics.median(r.final_angle for r in runs):.3f} |"
+        )
+    return "\n".join(lines)
