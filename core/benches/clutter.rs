@@ -98,6 +98,8 @@ fn record(
                 obstacles,
                 task: Task::Velocity(velocity),
                 params,
+                base_pose: None,
+                joint_velocity_limits: &[],
             };
             let qdot = step(model, &mut data, &input).unwrap().qdot;
             states.push(State {
@@ -156,6 +158,8 @@ fn bench_clutter(c: &mut Criterion) {
                         obstacles: &problems[state.problem].2,
                         task: Task::Velocity(state.velocity),
                         params,
+                        base_pose: None,
+                        joint_velocity_limits: &[],
                     };
                     step(&model, &mut data, &input).unwrap().qdot[0]
                 })
