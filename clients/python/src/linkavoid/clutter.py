@@ -855,10 +855,11 @@ def run_pose_benchmark(
     """Problems `seed .. seed + n - 1`, each run with every row of [`POSE_ROWS`][]."""
     from tqdm import tqdm
 
-    problems = [make_problem(world, seed + i) for i in range(n)]
     records = []
     bar = tqdm(total=n * len(POSE_ROWS), desc=world.arm.name, unit="run", disable=not progress)
-    for problem in problems:
+    for i in range(n):
+        # Made one at a time: the stream then never idles for the server's idle timeout.
+        problem = make_problem(world, seed + i)
         for row in POSE_ROWS:
             records.append(run_pose_problem(world, session, problem, row))
             bar.update()
