@@ -127,6 +127,8 @@ fn no_link_enters_a_box_on_the_clutter_benchmark_problems() {
                         obstacles: &obstacles,
                         task: Task::Velocity(velocity),
                         params: &params,
+                        base_pose: None,
+                        joint_velocity_limits: &[],
                     },
                 )
                 .unwrap();

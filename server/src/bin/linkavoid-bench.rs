@@ -104,6 +104,7 @@ fn request(obstacles: usize) -> pb::ComputeJointVelocitiesRequest {
             })),
         }),
         params: None,
+        ..Default::default()
     }
 }
 
@@ -405,6 +406,8 @@ fn in_process(
             obstacles,
             task,
             params,
+            base_pose: None,
+            joint_velocity_limits: &[],
         };
         linkavoid::step(model, &mut data, &input).expect("step")
     };
