@@ -5,15 +5,18 @@
 //! problems. Run with
 //! `cargo bench -p linkavoid --bench step -- --warm-up-time 1 --measurement-time 3`.
 
+#[path = "../tests/common/constraints.rs"]
+mod constraints;
+
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, NonnegativeConeT};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use linkavoid::step::LeastDistanceQp;
 use linkavoid::{
-    link_obstacle_proximity, step, KinematicsData, Obstacle, ObstacleShape, Params, RobotModel,
-    StepData, StepInput, StepStatus, Task, UrdfOptions,
+    link_obstacle_proximity, step, Obstacle, ObstacleShape, Params, RobotModel, StepData,
+    StepInput, StepStatus, Task, UrdfOptions,
 };
-use nalgebra::{Isometry3, Matrix3xX, Point3, Vector3};
+use nalgebra::{Isometry3, Point3, Vector3};
 
 const HOME: [f64; 7] = [0.0, 0.5, 0.0, -1.2, 0.0, 0.9, 0.0];
 
@@ -203,49 +206,16 @@ fn crowded_scene(model: &RobotModel) -> (Vec<f64>, Vec<Obstacle>) {
     }
 }
 
-/// The dampers of `obstacles` at `q` (rows `n^T J_0`, bounds of docs/step.md section 8, the
-/// default parameters) and the report's eq. 26 command as the point to project.
+/// The layer's constraints at `q` among `obstacles` (the default parameters; rebuilt from the
+/// public API by the step_safety test's helper) and the report's eq. 26 command as the point to
+/// project.
 fn crowded_qp(
     model: &RobotModel,
     q: &[f64],
     obstacles: &[Obstacle],
 ) -> (Vec<Vec<f64>>, Vec<f64>, Vec<f64>) {
     let params = Params::default();
-    let mut kinematics = KinematicsData::new(model);
-    model.forward_kinematics(q, &mut kinematics).unwrap();
-    let mut pairs = Vec::new();
-    link_obstacle_proximity(
-        model,
-        &kinematics,
-        obstacles,
-        params.influence_distance,
-        &mut pairs,
-    );
-    let mut jacobian = Matrix3xX::zeros(model.dof());
-    let (mut rows, mut lower) = (Vec::new(), Vec::new());
-    for pair in pairs.iter().filter(|p| p.link >= 1) {
-        model
-            .linear_jacobian(&kinematics, pair.link, &pair.point_on_link, &mut jacobian)
-            .unwrap();
-        rows.push(
-            (jacobian.transpose() * pair.normal.into_inner())
-                .as_slice()
-                .to_vec(),
-        );
-        lower.push(
-            -params.damper_gain * (pair.distance - params.stopping_distance)
-                / (params.influence_distance - params.stopping_distance),
-        );
-    }
-    for (j, joint) in model.joints.iter().enumerate() {
-        let mut unit = vec![0.0; model.dof()];
-        unit[j] = 1.0;
-        rows.push(unit.clone());
-        lower.push(-joint.limits.velocity);
-        unit[j] = -1.0;
-        rows.push(unit);
-        lower.push(-joint.limits.velocity);
-    }
+    let c = constraints::constraints(model, q, obstacles, &params);
     let mut data = StepData::new(model);
     let x0 = step(
         model,
@@ -262,8 +232,13 @@ fn crowded_qp(
     )
     .unwrap()
     .qdot;
-    eprintln!("crowded QP: {} rows, {} variables", rows.len(), x0.len());
-    (rows, lower, x0)
+    eprintln!(
+        "crowded QP: {} rows ({} dampers), {} variables",
+        c.rows.len(),
+        c.dampers,
+        x0.len()
+    );
+    (c.rows, c.lower, x0)
 }
 
 /// `min 1/2 |x - x0|^2` under `rows x >= lower` by Clarabel (set up and solved each call, as a
