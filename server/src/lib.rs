@@ -69,6 +69,13 @@ pub struct Limits {
     pub max_in_flight_per_connection: usize,
     /// Most HTTP/2 streams (calls) open at once on one connection. Default 128.
     pub max_streams_per_connection: u32,
+    /// Most bytes of answers computed and not yet taken by the transport, over all connections
+    /// (a client that does not read its answers keeps them); past it a rollout is refused before
+    /// it runs. Default 256 MiB.
+    pub max_unsent_answer_bytes: usize,
+    /// The same per connection, so that one client cannot take it all; at least
+    /// `max_message_bytes`, or the largest answers are always refused. Default 16 MiB.
+    pub max_unsent_answer_bytes_per_connection: usize,
     /// Most samples a DMP fit takes or a rollout produces. Default 100 000.
     pub max_dmp_samples: usize,
     /// Longest a DMP call may compute when the client sets no shorter deadline (a client's
@@ -93,6 +100,8 @@ impl Default for Limits {
             max_concurrent_requests: 256,
             max_in_flight_per_connection: 64,
             max_streams_per_connection: 128,
+            max_unsent_answer_bytes: 256 << 20,
+            max_unsent_answer_bytes_per_connection: 16 << 20,
             max_dmp_samples: 100_000,
             request_timeout: Duration::from_secs(10),
             stream_idle_timeout: Duration::from_secs(30),
@@ -344,6 +353,9 @@ pub async fn serve(
         .layer(deadline::DeadlineLayer)
         .layer(tower::util::MapResponseLayer::new(
             transport_statuses as fn(_) -> _,
+        ))
+        .layer(tower::util::MapResponseLayer::new(
+            service::hold_until_sent as fn(_) -> _,
         ))
         .add_service(health_service)
         .add_service(reflection_v1)

@@ -86,6 +86,16 @@ struct Cli {
     #[arg(long, default_value_t = Limits::default().max_streams_per_connection)]
     max_streams_per_connection: u32,
 
+    /// Most bytes of answers computed and not yet sent, over all clients (a client that does
+    /// not read its answers keeps them in the server); past it a rollout gets
+    /// RESOURCE_EXHAUSTED before it runs.
+    #[arg(long, default_value_t = Limits::default().max_unsent_answer_bytes)]
+    max_unsent_answer_bytes: usize,
+
+    /// The same per connection (its share); at least --max-message-bytes.
+    #[arg(long, default_value_t = Limits::default().max_unsent_answer_bytes_per_connection)]
+    max_unsent_answer_bytes_per_connection: usize,
+
     /// Most samples in a DMP fit or rollout; more get RESOURCE_EXHAUSTED.
     #[arg(long, default_value_t = Limits::default().max_dmp_samples)]
     max_dmp_samples: usize,
@@ -145,6 +155,8 @@ fn config(cli: &Cli) -> Result<Config, String> {
         max_concurrent_requests: cli.max_concurrent_requests,
         max_in_flight_per_connection: cli.max_in_flight_per_connection,
         max_streams_per_connection: cli.max_streams_per_connection,
+        max_unsent_answer_bytes: cli.max_unsent_answer_bytes,
+        max_unsent_answer_bytes_per_connection: cli.max_unsent_answer_bytes_per_connection,
         max_dmp_samples: cli.max_dmp_samples,
         request_timeout: seconds("request-timeout", cli.request_timeout)?,
         stream_idle_timeout: seconds("stream-idle-timeout", cli.stream_idle_timeout)?,

@@ -14,6 +14,7 @@ use linkavoid_proto::v1::echo_server::Echo;
 use linkavoid_proto::v1::link_avoidance_server::LinkAvoidance;
 use tokio::sync::{OwnedSemaphorePermit, Semaphore};
 use tokio_stream::{Stream, StreamExt};
+use tonic::codegen::http;
 use tonic::{Request, Response, Status, Streaming};
 
 use crate::codec::Inbound;
@@ -43,6 +44,8 @@ struct Inner {
     /// Calls computing now, per connection (by its peer address), so that one client cannot
     /// take every slot: a connection may hold [`Limits::max_in_flight_per_connection`].
     per_connection: Mutex<HashMap<SocketAddr, usize>>,
+    /// Bytes of large answers computed and not yet taken by the transport.
+    unsent: Mutex<Unsent>,
     /// Becomes true when shutdown begins: open streams end with `UNAVAILABLE`.
     stopping: tokio::sync::watch::Sender<bool>,
     /// The longest rollout whose answer (steps + 1 samples) fits both the sample and the
@@ -71,6 +74,88 @@ impl Drop for Slot {
                 }
             }
         }
+    }
+}
+
+/// Bytes of answers not yet sent, in all and per connection.
+#[derive(Debug, Default)]
+struct Unsent {
+    total: usize,
+    per_connection: HashMap<SocketAddr, usize>,
+}
+
+/// A large answer's claim on the unsent-bytes budget, given back when the last clone is dropped:
+/// it travels in the response's extensions to [`hold_until_sent`], which keeps it with the
+/// response body. hyper takes a body's next frame only when the stream has send capacity, so
+/// the body, and the claim, live until the client has read all but the last few hundred KiB.
+#[derive(Clone)]
+pub(crate) struct UnsentAnswer {
+    _claim: Arc<UnsentClaim>,
+}
+
+struct UnsentClaim {
+    inner: Arc<Inner>,
+    connection: Option<SocketAddr>,
+    bytes: usize,
+}
+
+impl Drop for UnsentClaim {
+    fn drop(&mut self) {
+        let mut unsent = self
+            .inner
+            .unsent
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        unsent.total -= self.bytes;
+        if let Some(address) = &self.connection {
+            if let Some(held) = unsent.per_connection.get_mut(address) {
+                *held -= self.bytes;
+                if *held == 0 {
+                    unsent.per_connection.remove(address);
+                }
+            }
+        }
+    }
+}
+
+/// Moves an [`UnsentAnswer`] from the response's extensions into its body.
+pub(crate) fn hold_until_sent(
+    mut response: http::Response<tonic::body::Body>,
+) -> http::Response<tonic::body::Body> {
+    if let Some(claim) = response.extensions_mut().remove::<UnsentAnswer>() {
+        response = response.map(|body| {
+            tonic::body::Body::new(Holding {
+                body,
+                _claim: claim,
+            })
+        });
+    }
+    response
+}
+
+/// A body that keeps a claim alive as long as itself.
+struct Holding {
+    body: tonic::body::Body,
+    _claim: UnsentAnswer,
+}
+
+impl http_body::Body for Holding {
+    type Data = bytes::Bytes;
+    type Error = Status;
+
+    fn poll_frame(
+        mut self: Pin<&mut Self>,
+        cx: &mut std::task::Context<'_>,
+    ) -> std::task::Poll<Option<Result<http_body::Frame<Self::Data>, Self::Error>>> {
+        Pin::new(&mut self.body).poll_frame(cx)
+    }
+
+    fn is_end_stream(&self) -> bool {
+        self.body.is_end_stream()
+    }
+
+    fn size_hint(&self) -> http_body::SizeHint {
+        self.body.size_hint()
     }
 }
 
@@ -134,6 +219,7 @@ impl LinkAvoidanceService {
                 limits,
                 slots: Arc::new(Semaphore::new(limits.max_concurrent_requests)),
                 per_connection: Mutex::new(HashMap::new()),
+                unsent: Mutex::new(Unsent::default()),
                 stopping: tokio::sync::watch::Sender::new(false),
                 heavy: Arc::new(Semaphore::new(
                     std::thread::available_parallelism()
@@ -203,6 +289,47 @@ impl LinkAvoidanceService {
         Ok(Slot {
             _global: global,
             connection: connection.map(|address| (self.inner.clone(), address)),
+        })
+    }
+
+    /// Claims `bytes` of the unsent-answer budget for an answer to `connection`, refused with
+    /// `RESOURCE_EXHAUSTED` when the connection's share or the whole budget would be passed.
+    fn claim_unsent(
+        &self,
+        connection: Option<SocketAddr>,
+        bytes: usize,
+    ) -> Result<UnsentAnswer, ServiceError> {
+        let limits = &self.inner.limits;
+        let mut unsent = self
+            .inner
+            .unsent
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        if unsent.total + bytes > limits.max_unsent_answer_bytes {
+            return Err(ServiceError::AnswersUnread {
+                held: unsent.total,
+                limit: limits.max_unsent_answer_bytes,
+                whose: "",
+            });
+        }
+        if let Some(address) = connection {
+            let held = unsent.per_connection.get(&address).copied().unwrap_or(0);
+            if held + bytes > limits.max_unsent_answer_bytes_per_connection {
+                return Err(ServiceError::AnswersUnread {
+                    held,
+                    limit: limits.max_unsent_answer_bytes_per_connection,
+                    whose: " by this connection",
+                });
+            }
+            *unsent.per_connection.entry(address).or_insert(0) += bytes;
+        }
+        unsent.total += bytes;
+        Ok(UnsentAnswer {
+            _claim: Arc::new(UnsentClaim {
+                inner: self.inner.clone(),
+                connection,
+                bytes,
+            }),
         })
     }
 
@@ -510,20 +637,25 @@ impl LinkAvoidance for LinkAvoidanceService {
         &self,
         request: Request<pb::RolloutDmpRequest>,
     ) -> Result<Response<pb::RolloutDmpResponse>, Status> {
-        let slot = self.slot(request.remote_addr())?;
+        let connection = request.remote_addr();
+        let slot = self.slot(connection)?;
         let budget = self.budget(request.extensions());
         let service = self.clone();
         let request = request.into_inner();
-        run_blocking(
+        let (answer, claim) = run_blocking(
             &self.inner.heavy,
             budget,
             move |keep_going| {
                 let _slot = slot;
-                service.rollout_dmp_now(&request, keep_going)
+                service.rollout_dmp_now(&request, connection, keep_going)
             },
             "RolloutDmp",
         )
-        .await
+        .await?
+        .into_inner();
+        let mut response = Response::new(answer);
+        response.extensions_mut().insert(claim);
+        Ok(response)
     }
 
     async fn compute_joint_velocities_batch(
@@ -566,8 +698,9 @@ impl LinkAvoidanceService {
     fn rollout_dmp_now(
         &self,
         request: &pb::RolloutDmpRequest,
+        connection: Option<SocketAddr>,
         keep_going: &dyn Fn() -> bool,
-    ) -> Result<pb::RolloutDmpResponse, ServiceError> {
+    ) -> Result<(pb::RolloutDmpResponse, UnsentAnswer), ServiceError> {
         let limits = &self.inner.limits;
         if request.obstacles.len() > limits.max_obstacles {
             return Err(ServiceError::TooManyObstacles {
@@ -612,10 +745,12 @@ impl LinkAvoidanceService {
                 limit: most_steps,
             });
         }
+        // The answer's memory is claimed before it is made, and held until it is sent.
+        let claim = self.claim_unsent(connection, convert::rollout_encoded_len(steps + 1))?;
         let rollout = dmp
             .rollout_until(&movement, &coupling, &obstacles, dt, steps, keep_going)?
             .ok_or(ServiceError::Abandoned)?;
-        Ok(convert::rollout_to_proto(rollout))
+        Ok((convert::rollout_to_proto(rollout), claim))
     }
 
     fn describe(&self, robot: &RobotEntry) -> pb::Robot {

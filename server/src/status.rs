@@ -38,6 +38,14 @@ pub enum ServiceError {
     /// The caller's connection has its share of the slots.
     #[error("connection busy: {limit} requests of this connection already in flight")]
     ConnectionBusy { limit: usize },
+    /// The answers computed for this connection (or all) and not yet sent fill their budget:
+    /// the client is not reading them.
+    #[error("{held} bytes of answers not yet read{whose}; the limit is {limit}")]
+    AnswersUnread {
+        held: usize,
+        limit: usize,
+        whose: &'static str,
+    },
     /// Work stopped early: its caller's deadline passed or the caller went away (the caller
     /// was answered, or is gone, before this).
     #[error("stopped: the caller's deadline passed or the caller went away")]
@@ -62,7 +70,8 @@ impl ServiceError {
             ServiceError::TooManyObstacles { .. }
             | ServiceError::TooLarge { .. }
             | ServiceError::Busy { .. }
-            | ServiceError::ConnectionBusy { .. } => Code::ResourceExhausted,
+            | ServiceError::ConnectionBusy { .. }
+            | ServiceError::AnswersUnread { .. } => Code::ResourceExhausted,
         }
     }
 }

@@ -133,3 +133,122 @@ async fn dmp_work_stops_when_its_caller_goes_away() {
         "{cpu} CPU-s used in the second after the caller went away"
     );
 }
+
+/// Opens `connections` HTTP/2 connections and on each sends `per_connection` rollouts whose
+/// answers are `steps + 1` samples, then never reads them (the client's windows stay at their
+/// initial 64 KiB and are never opened). Returns the connections' handles, to drop to leave.
+async fn unread_rollouts(
+    server: &ServerProcess,
+    dmp: &pb::Dmp,
+    connections: usize,
+    per_connection: usize,
+    steps: u32,
+) -> Vec<Vec<h2::client::ResponseFuture>> {
+    let request = pb::RolloutDmpRequest {
+        dmp: Some(dmp.clone()),
+        movement: None,
+        coupling: None,
+        obstacles: vec![],
+        dt: 0.000_05,
+        steps,
+    };
+    let body = common::frame(&prost::Message::encode_to_vec(&request));
+    let mut held = Vec::new();
+    for _ in 0..connections {
+        let tcp = tokio::net::TcpStream::connect(server.socket_address())
+            .await
+            .unwrap();
+        let (client, connection) = h2::client::handshake(tcp).await.unwrap();
+        tokio::spawn(connection);
+        let mut responses = Vec::new();
+        for _ in 0..per_connection {
+            let mut client = client.clone().ready().await.unwrap();
+            let head = http::Request::post(format!(
+                "http://{}/linkavoid.v1.LinkAvoidance/RolloutDmp",
+                server.address
+            ))
+            .header("content-type", "application/grpc")
+            .header("te", "trailers")
+            .body(())
+            .unwrap();
+            let (response, mut send) = client.send_request(head, false).unwrap();
+            send.send_data(body.clone().into(), true).unwrap();
+            responses.push(response);
+        }
+        held.push(responses);
+    }
+    held
+}
+
+/// Samples of a rollout answer of about 3.5 MB (88 bytes a sample).
+const ANSWER_STEPS: u32 = 39_700;
+
+/// VmRSS before, at its highest while `per_connection` unread 3.5 MB answers are asked on each
+/// of `connections` connections (for `hold`), and after the clients left, MiB.
+async fn memory_under_unread_answers(
+    connections: usize,
+    per_connection: usize,
+    hold: Duration,
+) -> (f64, f64, f64) {
+    let server = ServerProcess::spawn(&[]).unwrap();
+    let dmp = {
+        let times: Vec<f64> = (0..=100).map(|i| f64::from(i) * 0.01).collect();
+        let positions = times.iter().flat_map(|&t| [0.5, 0.3 * t, 0.4]).collect();
+        server
+            .client()
+            .await
+            .fit_dmp(pb::FitDmpRequest {
+                demonstrations: vec![pb::Demonstration { times, positions }],
+                params: None,
+            })
+            .await
+            .unwrap()
+            .into_inner()
+            .dmp
+            .unwrap()
+    };
+    let mib = |kib: u64| kib as f64 / 1024.0;
+    let before = mib(server.rss_kib());
+    let held = unread_rollouts(&server, &dmp, connections, per_connection, ANSWER_STEPS).await;
+    let mut highest = before;
+    let until = std::time::Instant::now() + hold;
+    while std::time::Instant::now() < until {
+        highest = highest.max(mib(server.rss_kib()));
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    drop(held);
+    tokio::time::sleep(Duration::from_millis(1000)).await;
+    let after = mib(server.rss_kib());
+    // The server still serves.
+    server
+        .client()
+        .await
+        .list_robots(pb::ListRobotsRequest {})
+        .await
+        .unwrap();
+    (before, highest, after)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn unread_answers_take_bounded_memory() {
+    // The symptom: 4 connections x 128 unread 3.5 MB rollouts took the server from 71 MB to
+    // 2.0 GB, and 1.17 GB stayed after the clients left.
+    // 64 unread answers of 3.5 MB took 20 -> 164 MiB; the unsent-answer budget (16 MiB a
+    // connection) holds it near 100. What stays after the clients left is the allocator's
+    // cache (mimalloc's purge delay: 98 MiB stayed, 13 with MIMALLOC_PURGE_DELAY=0
+    // MIMALLOC_PURGE_DECOMMITS=1), not held by the server, so it is printed, not bounded.
+    let (before, highest, after) = memory_under_unread_answers(2, 32, Duration::from_secs(3)).await;
+    eprintln!("VmRSS MiB: before {before:.0}, highest {highest:.0}, after {after:.0}");
+    assert!(highest - before < 112.0, "{before:.0} -> {highest:.0} MiB");
+}
+
+/// The size: 4 connections x 128 unread answers of 3.5 MB, held 20 s.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "a long run: cargo test --release -p linkavoid-server --test resources -- --ignored"]
+async fn unread_answers_take_bounded_memory_at_the_reported_size() {
+    let (before, highest, after) =
+        memory_under_unread_answers(4, 128, Duration::from_secs(20)).await;
+    eprintln!("VmRSS MiB: before {before:.0}, highest {highest:.0}, after {after:.0}");
+    // 4 connections of 16 MiB of answers each, and their conversions on the way.
+    assert!(highest - before < 256.0, "{before:.0} -> {highest:.0} MiB");
+}
