@@ -22,16 +22,19 @@ pub(crate) struct IdleTimeout<IO> {
     last_read: Instant,
     /// Fires at `last_read + idle` or earlier (then it is pushed on, not reset at each read).
     timer: Pin<Box<Sleep>>,
+    /// The connection's place in the server's connection limit, given back when it closes.
+    _place: tokio::sync::OwnedSemaphorePermit,
 }
 
 impl<IO> IdleTimeout<IO> {
-    pub(crate) fn new(io: IO, idle: Duration) -> Self {
+    pub(crate) fn new(io: IO, idle: Duration, place: tokio::sync::OwnedSemaphorePermit) -> Self {
         let now = Instant::now();
         Self {
             io,
             idle,
             last_read: now,
             timer: Box::pin(tokio::time::sleep_until(now + idle)),
+            _place: place,
         }
     }
 }

@@ -67,6 +67,11 @@ pub struct Limits {
     /// Most calls computing at once from one connection: its share, so that one client cannot
     /// take every slot. Default 64.
     pub max_in_flight_per_connection: usize,
+    /// Most connections open at once; one past it is closed as soon as it is accepted (its
+    /// client sees the connection fail and may go to another replica). Default 512, within the
+    /// usual limit of 1024 open files. Each connection may hold
+    /// `max_unsent_answer_bytes_per_connection` and `max_in_flight_per_connection`.
+    pub max_connections: usize,
     /// Most HTTP/2 streams (calls) open at once on one connection. Default 128.
     pub max_streams_per_connection: u32,
     /// Most bytes of answers computed and not yet taken by the transport, over all connections
@@ -99,6 +104,7 @@ impl Default for Limits {
             max_convex_points: 1024,
             max_concurrent_requests: 256,
             max_in_flight_per_connection: 64,
+            max_connections: 512,
             max_streams_per_connection: 128,
             max_unsent_answer_bytes: 256 << 20,
             max_unsent_answer_bytes_per_connection: 16 << 20,
@@ -387,9 +393,23 @@ pub async fn serve(
         let _ = begun_tx.send(());
     };
     let idle = limits.connection_idle_timeout;
+    let places = Arc::new(tokio::sync::Semaphore::new(limits.max_connections));
     let incoming = TcpIncoming::from(listener)
         .with_nodelay(Some(true))
-        .map(move |accepted| accepted.map(|tcp| connection::IdleTimeout::new(tcp, idle)));
+        .filter_map(move |accepted| match accepted {
+            Err(e) => Some(Err(e)),
+            Ok(tcp) => match places.clone().try_acquire_owned() {
+                Ok(place) => Some(Ok(connection::IdleTimeout::new(tcp, idle, place))),
+                Err(_) => {
+                    tracing::warn!(
+                        limit = limits.max_connections,
+                        peer = ?tcp.peer_addr().ok(),
+                        "connection refused: the server has its most connections open"
+                    );
+                    None
+                }
+            },
+        });
     let server = router.serve_with_incoming_shutdown(incoming, signal);
     let grace = config.shutdown_grace;
     let grace_expired = async move {

@@ -82,6 +82,10 @@ struct Cli {
     #[arg(long, default_value_t = Limits::default().max_in_flight_per_connection)]
     max_in_flight_per_connection: usize,
 
+    /// Most connections open at once; one past it is closed as soon as it is accepted.
+    #[arg(long, default_value_t = Limits::default().max_connections)]
+    max_connections: usize,
+
     /// Most calls open at once on one HTTP/2 connection (further ones wait).
     #[arg(long, default_value_t = Limits::default().max_streams_per_connection)]
     max_streams_per_connection: u32,
@@ -154,6 +158,7 @@ fn config(cli: &Cli) -> Result<Config, String> {
         max_convex_points: cli.max_convex_points,
         max_concurrent_requests: cli.max_concurrent_requests,
         max_in_flight_per_connection: cli.max_in_flight_per_connection,
+        max_connections: cli.max_connections,
         max_streams_per_connection: cli.max_streams_per_connection,
         max_unsent_answer_bytes: cli.max_unsent_answer_bytes,
         max_unsent_answer_bytes_per_connection: cli.max_unsent_answer_bytes_per_connection,

@@ -30,6 +30,8 @@ fn help_explains_every_option() {
         "--max-obstacles",
         "--max-concurrent-requests",
         "--max-streams-per-connection",
+        "--max-connections",
+        "--max-unsent-answer-bytes",
         "--max-dmp-samples",
         "--request-timeout",
         "--shutdown-grace",

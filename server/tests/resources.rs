@@ -7,6 +7,7 @@ mod common;
 use std::time::Duration;
 
 use linkavoid_proto::v1 as pb;
+use linkavoid_proto::v1::link_avoidance_client::LinkAvoidanceClient;
 
 use common::ServerProcess;
 
@@ -251,4 +252,53 @@ async fn unread_answers_take_bounded_memory_at_the_reported_size() {
     eprintln!("VmRSS MiB: before {before:.0}, highest {highest:.0}, after {after:.0}");
     // 4 connections of 16 MiB of answers each, and their conversions on the way.
     assert!(highest - before < 256.0, "{before:.0} -> {highest:.0} MiB");
+}
+
+/// Whether a new connection is served: connects and lists the robots.
+async fn served(server: &ServerProcess) -> Option<LinkAvoidanceClient<tonic::transport::Channel>> {
+    let channel = tonic::transport::Channel::from_shared(server.url())
+        .unwrap()
+        .connect_timeout(Duration::from_secs(2))
+        .timeout(Duration::from_secs(2))
+        .connect()
+        .await
+        .ok()?;
+    let mut client = LinkAvoidanceClient::new(channel);
+    client
+        .list_robots(pb::ListRobotsRequest {})
+        .await
+        .ok()
+        .map(|_| client)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn connections_past_the_limit_are_closed_and_places_come_back() {
+    let server = ServerProcess::spawn(&["--max-connections", "4"]).unwrap();
+    let mut open = Vec::new();
+    for i in 0..4 {
+        open.push(
+            served(&server)
+                .await
+                .unwrap_or_else(|| panic!("connection {i}")),
+        );
+    }
+    assert!(
+        served(&server).await.is_none(),
+        "a fifth connection was served"
+    );
+    // The open ones still are.
+    for client in &mut open {
+        client.list_robots(pb::ListRobotsRequest {}).await.unwrap();
+    }
+    // One leaves: its place is free again.
+    drop(open.pop());
+    let mut again = None;
+    for _ in 0..50 {
+        again = served(&server).await;
+        if again.is_some() {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    assert!(again.is_some(), "no place came back after a client left");
 }
