@@ -263,7 +263,7 @@ pub fn params_from_proto(msg: Option<&pb::Params>, defaults: &Params) -> Result<
             msg.max_end_effector_speed,
             &mut params.max_end_effector_speed,
         ),
-        ("damping", msg.damping, &mut params.damping),
+        ("damping", msg.damping, &mut params.max_damping),
         (
             "singular_value_threshold",
             msg.singular_value_threshold,
@@ -323,7 +323,7 @@ pub fn params_to_proto(params: &Params) -> pb::Params {
         attractive_gain: Some(params.attractive_gain),
         end_effector_repulsive_gain: Some(params.end_effector_repulsive_gain),
         max_end_effector_speed: Some(params.max_end_effector_speed),
-        damping: Some(params.damping),
+        damping: Some(params.max_damping),
         singular_value_threshold: Some(params.singular_value_threshold),
         mode: match params.mode {
             AvoidanceMode::AllLinks => pb::AvoidanceMode::AllLinks,
@@ -467,27 +467,6 @@ pub fn robot_to_proto(
 // ---------------------------------------------------------------------------------------------
 // DMP
 
-/// Prefixes the field path of a core error (`weights.x` becomes `dmp.weights.x`), for errors
-/// the core names relative to a sub-message.
-fn under(prefix: &str, err: Error) -> Error {
-    match err {
-        Error::InvalidInput { field, reason } => Error::InvalidInput {
-            field: format!("{prefix}{field}"),
-            reason,
-        },
-        Error::WrongLength {
-            field,
-            expected,
-            got,
-        } => Error::WrongLength {
-            field: format!("{prefix}{field}"),
-            expected,
-            got,
-        },
-        other => other,
-    }
-}
-
 /// DMP parameters: the core's defaults with the fields `msg` sets.
 pub fn dmp_params_from_proto(msg: Option<&pb::DmpParams>) -> Result<DmpParams> {
     let mut params = DmpParams::default();
@@ -590,7 +569,7 @@ fn movement_to_proto(movement: &Movement) -> pb::Movement {
 /// The DMP a client sent back (`dmp.*`).
 pub fn dmp_from_proto(msg: Option<&pb::Dmp>) -> Result<Dmp> {
     let msg = msg.ok_or_else(|| Error::invalid("dmp", "is required: the DMP FitDmp returned"))?;
-    let params = dmp_params_from_proto(msg.params.as_ref()).map_err(|e| under("dmp.", e))?;
+    let params = dmp_params_from_proto(msg.params.as_ref()).map_err(|e| e.within("dmp"))?;
     let weights = msg.weights.clone().unwrap_or_default();
     let demonstration = movement_from_proto(
         "dmp.demonstration",
@@ -602,7 +581,7 @@ pub fn dmp_from_proto(msg: Option<&pb::Dmp>) -> Result<Dmp> {
         })?,
     )?;
     Dmp::from_weights(&params, [weights.x, weights.y, weights.z], demonstration)
-        .map_err(|e| under("dmp.", e))
+        .map_err(|e| e.within("dmp"))
 }
 
 /// A fitted DMP, for the client to keep.
@@ -710,7 +689,7 @@ mod tests {
     #[test]
     fn non_finite_element_is_named_by_index() {
         let err = vector3("v", &[1.0, f64::NAN, 2.0]).unwrap_err();
-        assert_eq!(err.field(), Some("v[1]"));
+        assert_eq!(err.field().unwrap(), "v[1]");
     }
 
     #[test]
@@ -739,7 +718,7 @@ mod tests {
             }),
         )
         .unwrap_err();
-        assert_eq!(err.field(), Some("obstacles[0].pose.orientation"));
+        assert_eq!(err.field().unwrap(), "obstacles[0].pose.orientation");
     }
 
     #[test]
@@ -751,7 +730,7 @@ mod tests {
         };
         let params = params_from_proto(Some(&msg), &defaults).unwrap();
         assert_eq!(params.influence_distance, 0.3);
-        assert_eq!(params.damping, defaults.damping);
+        assert_eq!(params.max_damping, defaults.max_damping);
         assert_eq!(params.mode, defaults.mode);
     }
 

@@ -64,7 +64,8 @@ pub use demonstration::{Demonstration, Derivatives, MIN_DEMONSTRATION_SAMPLES};
 use nalgebra::{Point3, Vector3};
 
 use crate::error::{
-    check_size, ensure_all_finite, ensure_finite, ensure_positive, Error, Result, SizeRule,
+    check_size, ensure_all_finite, ensure_finite, ensure_positive, Error, FieldPath, Result,
+    SizeRule,
 };
 
 /// How many samples (of a fit) or steps (of a rollout) pass between two calls of the
@@ -141,7 +142,7 @@ impl DmpParams {
     pub fn validate(&self) -> Result<()> {
         if self.n_basis == 0 || self.n_basis > MAX_BASIS_FUNCTIONS {
             return Err(Error::invalid(
-                "params.n_basis",
+                ("params", "n_basis"),
                 format!(
                     "must be between 1 and {MAX_BASIS_FUNCTIONS}, got {}",
                     self.n_basis
@@ -149,22 +150,22 @@ impl DmpParams {
             ));
         }
         for (name, value, max) in [
-            ("params.alpha_z", self.alpha_z, MAX_TRANSFORMATION_GAIN),
-            ("params.beta_z", self.beta_z, MAX_TRANSFORMATION_GAIN),
-            ("params.alpha_x", self.alpha_x, MAX_PHASE_GAIN),
+            (("params", "alpha_z"), self.alpha_z, MAX_TRANSFORMATION_GAIN),
+            (("params", "beta_z"), self.beta_z, MAX_TRANSFORMATION_GAIN),
+            (("params", "alpha_x"), self.alpha_x, MAX_PHASE_GAIN),
         ] {
-            check_size(|| name.to_string(), value, SizeRule::Positive, max)?;
+            check_size(name, value, SizeRule::Positive, max)?;
         }
-        crate::error::ensure_non_negative("params.min_amplitude", self.min_amplitude)
+        crate::error::ensure_non_negative(("params", "min_amplitude"), self.min_amplitude)
     }
 
-    /// `K = alpha_z beta_z` of eq. 1.
-    pub fn stiffness(&self) -> f64 {
+    /// `K = alpha_z beta_z` of eq. 1, the spring's stiffness.
+    pub fn stiffness_gain(&self) -> f64 {
         self.alpha_z * self.beta_z
     }
 
-    /// `D = alpha_z` of eq. 1.
-    pub fn damping(&self) -> f64 {
+    /// `D = alpha_z` of eq. 1, the spring's damping (not the step's `Params::max_damping`).
+    pub fn damping_gain(&self) -> f64 {
         self.alpha_z
     }
 
@@ -256,16 +257,16 @@ impl DmpState {
     /// # Errors
     /// [`Error::InvalidInput`] for a value that is not finite, or a phase outside `[0, 1]`.
     pub fn validate(&self) -> Result<()> {
-        ensure_finite("state.t", self.t)?;
-        ensure_finite("state.x", self.x)?;
+        ensure_finite(("state", "t"), self.t)?;
+        ensure_finite(("state", "x"), self.x)?;
         if !(0.0..=1.0).contains(&self.x) {
             return Err(Error::invalid(
-                "state.x",
+                ("state", "x"),
                 format!("the phase must lie in [0, 1], got {}", self.x),
             ));
         }
-        ensure_all_finite("state.y", self.y.coords.as_slice())?;
-        ensure_all_finite("state.z", self.z.as_slice())
+        ensure_all_finite(("state", "y"), self.y.coords.as_slice())?;
+        ensure_all_finite(("state", "z"), self.z.as_slice())
     }
 }
 
@@ -343,7 +344,7 @@ impl Dmp {
         Self::fit_named(
             std::slice::from_ref(demonstration),
             params,
-            |_| "demonstration".to_owned(),
+            |_| FieldPath::new("demonstration"),
             || true,
         )
         .map(finished)
@@ -388,7 +389,7 @@ impl Dmp {
         Self::fit_named(
             demonstrations,
             params,
-            |k| format!("demonstrations[{k}]"),
+            |k| FieldPath::new("demonstrations").index(k),
             keep_going,
         )
     }
@@ -396,7 +397,7 @@ impl Dmp {
     fn fit_named(
         demonstrations: &[Demonstration],
         params: &DmpParams,
-        name: impl Fn(usize) -> String,
+        name: impl Fn(usize) -> FieldPath,
         mut keep_going: impl FnMut() -> bool,
     ) -> Result<Option<Self>> {
         params.validate()?;
@@ -417,7 +418,7 @@ impl Dmp {
         let reference = amplitudes(&start, &goal, params.min_amplitude);
 
         let (centers, widths) = params.basis();
-        let (k_gain, d_gain) = (params.stiffness(), params.damping());
+        let (k_gain, d_gain) = (params.stiffness_gain(), params.damping_gain());
         // Per axis and basis: sum psi x f_target, and sum psi x^2.
         let mut numerators = [0, 1, 2].map(|_| vec![0.0; params.n_basis]);
         let mut denominators = vec![0.0; params.n_basis];
@@ -485,13 +486,19 @@ impl Dmp {
         demonstration: Movement,
     ) -> Result<Self> {
         params.validate()?;
-        ensure_all_finite("demonstration.start", demonstration.start.coords.as_slice())?;
-        ensure_all_finite("demonstration.goal", demonstration.goal.coords.as_slice())?;
-        ensure_positive("demonstration.tau", demonstration.tau)?;
+        ensure_all_finite(
+            ("demonstration", "start"),
+            demonstration.start.coords.as_slice(),
+        )?;
+        ensure_all_finite(
+            ("demonstration", "goal"),
+            demonstration.goal.coords.as_slice(),
+        )?;
+        ensure_positive(("demonstration", "tau"), demonstration.tau)?;
         for (axis, w) in ["x", "y", "z"].iter().zip(&weights) {
             if w.len() != params.n_basis {
                 return Err(Error::WrongLength {
-                    field: format!("weights.{axis}"),
+                    field: ("weights", *axis).into(),
                     expected: params.n_basis,
                     got: w.len(),
                 });
@@ -511,7 +518,7 @@ impl Dmp {
 
     fn check_weights(&self) -> Result<()> {
         for (axis, w) in ["x", "y", "z"].iter().zip(&self.weights) {
-            ensure_all_finite(&format!("weights.{axis}"), w)?;
+            ensure_all_finite(("weights", *axis), w)?;
         }
         Ok(())
     }
@@ -581,7 +588,7 @@ impl Dmp {
         obstacles: &[SphereObstacle],
     ) -> Vector3<f64> {
         let p = &self.params;
-        ((movement.goal - state.y) * p.stiffness() - state.z * p.damping()
+        ((movement.goal - state.y) * p.stiffness_gain() - state.z * p.damping_gain()
             + self.forcing(state.x, scale)
             + coupling.phi(obstacles, &state.y, &state.z))
             / movement.tau

@@ -13,7 +13,7 @@ mod solve;
 
 use nalgebra::{Point3, Vector3};
 
-use crate::error::{Error, Result};
+use crate::error::{Error, FieldPath, Result};
 use crate::kinematics::KinematicsData;
 use crate::model::RobotModel;
 use crate::obstacle::Obstacle;
@@ -157,13 +157,13 @@ impl Task {
     /// [`crate::Error::InvalidInput`].
     pub fn validate(&self) -> Result<()> {
         let (field, values) = match self {
-            Task::Velocity(v) => ("task.velocity", [v.x, v.y, v.z]),
-            Task::Goal(g) => ("task.goal", [g.x, g.y, g.z]),
+            Task::Velocity(v) => ("velocity", [v.x, v.y, v.z]),
+            Task::Goal(g) => ("goal", [g.x, g.y, g.z]),
         };
         for (axis, value) in ["x", "y", "z"].iter().zip(values) {
             if !value.is_finite() {
                 return Err(Error::invalid(
-                    field,
+                    FieldPath::new("task").field(field),
                     format!("{axis} must be finite, got {value}"),
                 ));
             }
@@ -244,7 +244,12 @@ pub fn step(model: &RobotModel, data: &mut StepData, input: &StepInput) -> Resul
     s.e_lim.resize(model.dof(), 0.0);
     limits::position_limit_push(model, input.q, params.position_limit_margin, &mut s.e_lim);
     let xdot = [xdot_e.x, xdot_e.y, xdot_e.z];
-    let mut damping = solve::solve(s, &xdot, params.damping, params.singular_value_threshold);
+    let mut damping = solve::solve(
+        s,
+        &xdot,
+        params.max_damping,
+        params.singular_value_threshold,
+    );
     let escape_weight = rows::escape_rows(
         &data.proximities,
         &data.pairs,
@@ -254,7 +259,12 @@ pub fn step(model: &RobotModel, data: &mut StepData, input: &StepInput) -> Resul
     );
     let mut qdot = s.qdot.clone();
     if escape_weight > 0.0 {
-        damping = solve::escape_first(s, &xdot, params.damping, params.singular_value_threshold);
+        damping = solve::escape_first(
+            s,
+            &xdot,
+            params.max_damping,
+            params.singular_value_threshold,
+        );
         for (q, &e) in qdot.iter_mut().zip(&s.qdot_escape) {
             *q = (1.0 - escape_weight) * *q + escape_weight * e;
         }
