@@ -1057,5 +1057,5 @@ fn work_told_to_stop_stops_at_its_next_check_and_work_told_to_go_on_is_the_plain
     let e = dmp
         .rollout_until(&movement, &Coupling::None, &[], -1.0, steps, || false)
         .unwrap_err();
-    assert_eq!(e.field(), Some("dt"));
+    assert_eq!(e.field().unwrap(), "dt");
 }
