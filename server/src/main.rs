@@ -82,9 +82,23 @@ struct Cli {
     #[arg(long, default_value_t = Limits::default().max_in_flight_per_connection)]
     max_in_flight_per_connection: usize,
 
+    /// Most connections open at once; one past it is closed as soon as it is accepted.
+    #[arg(long, default_value_t = Limits::default().max_connections)]
+    max_connections: usize,
+
     /// Most calls open at once on one HTTP/2 connection (further ones wait).
     #[arg(long, default_value_t = Limits::default().max_streams_per_connection)]
     max_streams_per_connection: u32,
+
+    /// Most bytes of answers computed and not yet sent, over all clients (a client that does
+    /// not read its answers keeps them in the server); past it a rollout gets
+    /// RESOURCE_EXHAUSTED before it runs.
+    #[arg(long, default_value_t = Limits::default().max_unsent_answer_bytes)]
+    max_unsent_answer_bytes: usize,
+
+    /// The same per connection (its share); at least --max-message-bytes.
+    #[arg(long, default_value_t = Limits::default().max_unsent_answer_bytes_per_connection)]
+    max_unsent_answer_bytes_per_connection: usize,
 
     /// Most samples in a DMP fit or rollout; more get RESOURCE_EXHAUSTED.
     #[arg(long, default_value_t = Limits::default().max_dmp_samples)]
@@ -144,7 +158,10 @@ fn config(cli: &Cli) -> Result<Config, String> {
         max_convex_points: cli.max_convex_points,
         max_concurrent_requests: cli.max_concurrent_requests,
         max_in_flight_per_connection: cli.max_in_flight_per_connection,
+        max_connections: cli.max_connections,
         max_streams_per_connection: cli.max_streams_per_connection,
+        max_unsent_answer_bytes: cli.max_unsent_answer_bytes,
+        max_unsent_answer_bytes_per_connection: cli.max_unsent_answer_bytes_per_connection,
         max_dmp_samples: cli.max_dmp_samples,
         request_timeout: seconds("request-timeout", cli.request_timeout)?,
         stream_idle_timeout: seconds("stream-idle-timeout", cli.stream_idle_timeout)?,
