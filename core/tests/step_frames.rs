@@ -255,7 +255,7 @@ fn request_velocity_limits_bound_the_command() {
     // Looser than the description: the description's limits, bit for bit.
     assert_eq!(run(&[100.0]).unwrap().qdot, free.qdot);
     // Refused, naming the field.
-    let field = |r: linkavoid::Result<StepOutput>| r.unwrap_err().field().map(str::to_string);
+    let field = |r: linkavoid::Result<StepOutput>| r.unwrap_err().field().map(|f| f.to_string());
     assert_eq!(
         field(run(&[0.1, 0.2])).as_deref(),
         Some("joint_velocity_limits")
@@ -291,7 +291,7 @@ fn a_bad_base_pose_names_its_field() {
         )
         .unwrap_err()
         .field()
-        .map(str::to_string)
+        .map(|f| f.to_string())
     };
     assert_eq!(
         field(Isometry3::translation(f64::INFINITY, 0.0, 0.0)).as_deref(),

@@ -327,7 +327,7 @@ fn bad_pose_tasks_name_their_field() {
         step(&model, &mut data, &input)
             .unwrap_err()
             .field()
-            .map(str::to_string)
+            .map(|f| f.to_string())
     };
     let not_unit = UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(1.0, 0.1, 0.0, 0.0));
     let pose = |orientation, rows| Task::Pose {

@@ -118,7 +118,15 @@ def test_every_obstacle_shape_equals_the_service(client: Client, controller: Con
         remote = client.step(Q, chosen, velocity=[0.0, 0.05, 0.0])
         local = controller.step(Q, chosen, velocity=[0.0, 0.05, 0.0])
         assert not differences(remote, local), k
-    assert local.status in (StepStatus.AVOIDING, StepStatus.TASK_SUSPENDED) and local.active_points
+    # The scene puts pairs inside the stopping distance; with the default damper gain (2 m/s)
+    # the separation they must make can exceed the joint limits, so INFEASIBLE is a status of
+    # this scene too. What matters here is that avoidance acts and both sides agree.
+    assert local.active_points
+    assert local.status in (
+        StepStatus.AVOIDING,
+        StepStatus.TASK_SUSPENDED,
+        StepStatus.INFEASIBLE,
+    )
 
 
 def test_the_defaults_are_the_specs_and_the_description_the_urdfs(
