@@ -128,7 +128,10 @@ impl Params {
             ("params", "end_effector_repulsive_gain"),
             self.end_effector_repulsive_gain,
         )?;
-        ensure_positive(("params", "max_end_effector_speed"), self.max_end_effector_speed)?;
+        ensure_positive(
+            ("params", "max_end_effector_speed"),
+            self.max_end_effector_speed,
+        )?;
         ensure_non_negative(
             ("params", "goal_repulsion_exponent"),
             self.goal_repulsion_exponent,
