@@ -788,10 +788,10 @@ class PoseRecord:
 
 def _rotation(world: ArmWorld) -> Array:
     """PyBullet's orientation of the tip link at the arm's configuration (3 x 3)."""
-    state = pb.getLinkState(
+    state = pybullet.getLinkState(
         world.robot, world.tip, computeForwardKinematics=1, physicsClientId=world.client
     )
-    return np.array(pb.getMatrixFromQuaternion(state[5])).reshape(3, 3)
+    return np.array(pybullet.getMatrixFromQuaternion(state[5])).reshape(3, 3)
 
 
 def _angle(r1: Array, r2: Array) -> float:
