@@ -6,68 +6,15 @@
 //! in its share. Run with
 //! `cargo bench -p linkavoid --bench clutter -- --warm-up-time 1 --measurement-time 3`.
 
+#[path = "../tests/common/clutter_scenes.rs"]
+mod clutter_scenes;
+
 use criterion::{criterion_group, criterion_main, Criterion};
-use linkavoid::{
-    step, Obstacle, ObstacleShape, Params, RobotModel, StepData, StepInput, Task, UrdfOptions,
-};
-use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
-use serde_json::Value;
+use linkavoid::{step, Obstacle, Params, RobotModel, StepData, StepInput, Task};
+use nalgebra::{Point3, Vector3};
 
 const PROBLEMS: usize = 10;
 const STEPS: usize = 300;
-
-fn floats(value: &Value) -> Vec<f64> {
-    value
-        .as_array()
-        .expect("an array")
-        .iter()
-        .map(|v| v.as_f64().expect("a number"))
-        .collect()
-}
-
-fn model(robot: &Value) -> RobotModel {
-    let workspace = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
-    let (path, tip) = match robot["urdf"].as_str() {
-        Some(urdf) => (
-            format!("{workspace}/tests/reference/pybullet_data/{urdf}"),
-            robot["tip"].as_str().map(String::from),
-        ),
-        None => (format!("{workspace}/urdf/iiwa14.urdf"), None),
-    };
-    RobotModel::from_urdf_file(
-        &path,
-        &UrdfOptions {
-            tip_link: tip,
-            ..UrdfOptions::default()
-        },
-    )
-    .unwrap_or_else(|e| panic!("{path}: {e}"))
-}
-
-fn boxes(problem: &Value) -> Vec<Obstacle> {
-    problem["boxes"]
-        .as_array()
-        .expect("boxes")
-        .iter()
-        .map(|b| {
-            let (c, h, o) = (
-                floats(&b["center"]),
-                floats(&b["half_extents"]),
-                floats(&b["orientation"]),
-            );
-            Obstacle {
-                shape: ObstacleShape::Box {
-                    half_extents: Vector3::new(h[0], h[1], h[2]),
-                },
-                pose: Isometry3::from_parts(
-                    Translation3::new(c[0], c[1], c[2]),
-                    UnitQuaternion::from_quaternion(Quaternion::new(o[3], o[0], o[1], o[2])),
-                ),
-                velocity: Vector3::zeros(),
-            }
-        })
-        .collect()
-}
 
 /// One recorded state: the configuration, the boxes of its problem and the task.
 struct State {
@@ -116,34 +63,17 @@ fn record(
 }
 
 fn bench_clutter(c: &mut Criterion) {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../tests/reference/clutter_scenes.json"
-    );
-    let scenes: Value =
-        serde_json::from_str(&std::fs::read_to_string(path).expect("clutter_scenes.json"))
-            .expect("json");
     let on = Params::default();
     let off = Params {
         safety_layer: false,
         ..Params::default()
     };
     let mut group = c.benchmark_group("step_clutter");
-    for (name, robot) in scenes["robots"].as_object().expect("robots") {
-        let model = model(robot);
-        let problems: Vec<_> = robot["problems"]
-            .as_array()
-            .expect("problems")
-            .iter()
+    for (name, model, problems) in clutter_scenes::robots() {
+        let problems: Vec<_> = problems
+            .into_iter()
             .take(PROBLEMS)
-            .map(|p| {
-                let goal = floats(&p["goal"]);
-                (
-                    floats(&p["start_q"]),
-                    Point3::new(goal[0], goal[1], goal[2]),
-                    boxes(p),
-                )
-            })
+            .map(|p| (p.start_q, p.goal, p.boxes))
             .collect();
         let states = record(&model, &problems, &on);
         let mut data = StepData::new(&model);

@@ -10,66 +10,17 @@
 //! Python benchmark keeps PyBullet's meshes as its truth. A link may only end inside a box after
 //! a step that said so (`Infeasible`: the limits forbade the escape).
 
-mod common;
+#[path = "common/clutter_scenes.rs"]
+mod clutter_scenes;
 
 use linkavoid::{
-    link_obstacle_proximity, step, Obstacle, ObstacleShape, Params, RobotModel, StepData,
-    StepInput, StepStatus, Task, UrdfOptions,
+    link_obstacle_proximity, step, Obstacle, Params, RobotModel, StepData, StepInput, StepStatus,
+    Task,
 };
-use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
-use serde_json::Value;
 
 const DT: f64 = 0.01;
 const DURATION: f64 = 6.0;
 const TOLERANCE: f64 = 0.01;
-
-fn floats(value: &Value) -> Vec<f64> {
-    value
-        .as_array()
-        .expect("an array")
-        .iter()
-        .map(|v| v.as_f64().expect("a number"))
-        .collect()
-}
-
-fn model(robot: &Value) -> RobotModel {
-    let Some(urdf) = robot["urdf"].as_str() else {
-        return common::iiwa14();
-    };
-    RobotModel::from_urdf_file(
-        common::pybullet_data().join(urdf),
-        &UrdfOptions {
-            tip_link: robot["tip"].as_str().map(String::from),
-            ..UrdfOptions::default()
-        },
-    )
-    .unwrap_or_else(|e| panic!("{urdf}: {e}"))
-}
-
-fn boxes(problem: &Value) -> Vec<Obstacle> {
-    problem["boxes"]
-        .as_array()
-        .expect("boxes")
-        .iter()
-        .map(|b| {
-            let (c, h, o) = (
-                floats(&b["center"]),
-                floats(&b["half_extents"]),
-                floats(&b["orientation"]),
-            );
-            Obstacle {
-                shape: ObstacleShape::Box {
-                    half_extents: Vector3::new(h[0], h[1], h[2]),
-                },
-                pose: Isometry3::from_parts(
-                    Translation3::new(c[0], c[1], c[2]),
-                    UnitQuaternion::from_quaternion(Quaternion::new(o[3], o[0], o[1], o[2])),
-                ),
-                velocity: Vector3::zeros(),
-            }
-        })
-        .collect()
-}
 
 /// The smallest distance between a link that can move and a box (the influence distance when
 /// none is nearer).
@@ -86,25 +37,18 @@ fn clearance(model: &RobotModel, data: &mut StepData, q: &[f64], obstacles: &[Ob
 
 #[test]
 fn no_link_enters_a_box_on_the_clutter_benchmark_problems() {
-    let scenes = common::reference("clutter_scenes.json");
     let params = Params::default();
-    for (name, robot) in scenes["robots"].as_object().expect("robots") {
-        let model = model(robot);
+    for (name, model, problems) in clutter_scenes::robots() {
         let mut data = StepData::new(&model);
         let (mut runs, mut infeasible_runs, mut reached) = (0, 0, 0);
         let mut worst = f64::INFINITY;
-        for problem in robot["problems"].as_array().expect("problems") {
-            let (mut q, goal, obstacles) = (
-                floats(&problem["start_q"]),
-                floats(&problem["goal"]),
-                boxes(problem),
-            );
-            let goal = Point3::new(goal[0], goal[1], goal[2]);
-            let seed = &problem["seed"];
+        for problem in &problems {
+            let (mut q, goal, obstacles) = (problem.start_q.clone(), problem.goal, &problem.boxes);
+            let seed = problem.seed;
             runs += 1;
             let mut infeasible = false;
             for k in 0..=(DURATION / DT).round() as usize {
-                let distance = clearance(&model, &mut data, &q, &obstacles);
+                let distance = clearance(&model, &mut data, &q, obstacles);
                 worst = worst.min(distance);
                 assert!(
                     distance > 0.0 || infeasible,
@@ -124,7 +68,7 @@ fn no_link_enters_a_box_on_the_clutter_benchmark_problems() {
                     &mut data,
                     &StepInput {
                         q: &q,
-                        obstacles: &obstacles,
+                        obstacles,
                         task: Task::Velocity(velocity),
                         params: &params,
                         base_pose: None,
