@@ -41,6 +41,7 @@ from linkavoid.types import (
 )
 
 __all__ = [
+    "CORNERS_PER_SHAPE",
     "DEFAULT_PARAMS",
     "FADE_FRACTION",
     "FEASIBILITY_TOLERANCE",
@@ -51,6 +52,7 @@ __all__ = [
     "UNLIMITED_JOINT_SPEED",
     "VIOLATION_WEIGHT",
     "CapsuleShape",
+    "HullShape",
     "InfeasibleQpError",
     "ReferenceModel",
     "default_urdf",
@@ -59,8 +61,10 @@ __all__ = [
     "fade_weight",
     "link_point_jacobian",
     "link_repulsion_speed",
+    "orientation_velocity",
     "safety_qp",
     "solve_qp",
+    "task_rows",
 ]
 
 Array = npt.NDArray[np.float64]
@@ -95,6 +99,13 @@ RANK_TOLERANCE = 1e-12
 UNLIMITED_JOINT_SPEED = 1.0
 VIOLATION_WEIGHT = 1e8
 FEASIBILITY_TOLERANCE = 1e-12
+# proximity::CORNERS_PER_SHAPE: the corners of one hull held back against one obstacle.
+CORNERS_PER_SHAPE = 4
+# Below this, two points are one (a corner that is its pair's witness) and a gap has no
+# direction (the corner's normal is the pair's).
+DEGENERATE = 1e-12
+# A mesh of more convex pieces than this is one hull (urdf::MAX_MESH_PIECES).
+MAX_MESH_PIECES = 16
 
 
 def default_urdf() -> Path:
@@ -151,6 +162,108 @@ def end_effector_velocity(
     return force * min(1.0, v_e / size)
 
 
+def task_rows(rows: str | Sequence[bool] | None) -> npt.NDArray[np.bool_]:
+    """The six-row mask of a twist or pose task (docs/step.md 3.4).
+
+    "full" (the default), "position", "orientation", or six booleans [linear x, y, z,
+    angular x, y, z].
+    """
+    named = {
+        None: [True] * 6,
+        "full": [True] * 6,
+        "position": [True, True, True, False, False, False],
+        "orientation": [False, False, False, True, True, True],
+    }
+    if rows is None or isinstance(rows, str):
+        if rows not in named:
+            raise ValueError(f"rows: {rows!r} is not 'full', 'position' or 'orientation'")
+        return np.array(named[rows])
+    mask = np.array([bool(r) for r in rows])
+    if mask.shape != (6,) or not mask.any():
+        raise ValueError(f"rows: six booleans with at least one true, got {list(rows)}")
+    return mask
+
+
+def orientation_velocity(r_e: Array, goal: Array, params: Params) -> Array:
+    """`omega_e` towards a goal orientation `[x, y, z, w]` (docs/step.md 3.2).
+
+    The rotation vector `e_o` of `R_g R_e^T` (its quaternion taken with `w >= 0`, the shorter
+    way round), and `K_ori e_o` saturated at `w_e`.
+    """
+    norm = float(np.linalg.norm(goal))
+    if not (math.isfinite(norm) and abs(norm - 1.0) <= 1e-6):
+        raise ValueError(f"pose: the orientation must be a unit quaternion, got norm {norm}")
+    x, y, z, w = _quaternion(_quaternion_matrix(goal / norm) @ r_e.T)
+    if w < 0.0:
+        x, y, z, w = -x, -y, -z, -w
+    v = np.array([x, y, z])
+    size = float(np.linalg.norm(v))
+    if size == 0.0:
+        return np.zeros(3)
+    command = _f(params.orientation_gain) * 2.0 * math.atan2(size, w) * v / size
+    speed = float(np.linalg.norm(command))
+    if speed == 0.0:
+        return np.zeros(3)
+    return command * min(1.0, _f(params.max_end_effector_angular_speed) / speed)
+
+
+def _quaternion_matrix(quaternion: Array) -> Array:
+    """The rotation of a unit quaternion `[x, y, z, w]`."""
+    x, y, z, w = quaternion
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def _quaternion(rotation: Array) -> Array:
+    """The unit quaternion `[x, y, z, w]` of a rotation matrix, with `w >= 0`.
+
+    Shepperd's method: from the largest of the four diagonal combinations, for accuracy.
+    """
+    m = rotation
+    trace = float(np.trace(m))
+    candidates = [trace, m[0, 0], m[1, 1], m[2, 2]]
+    k = int(np.argmax(candidates))
+    if k == 0:
+        w = math.sqrt(1.0 + trace) / 2.0
+        q = [
+            (m[2, 1] - m[1, 2]) / (4 * w),
+            (m[0, 2] - m[2, 0]) / (4 * w),
+            (m[1, 0] - m[0, 1]) / (4 * w),
+            w,
+        ]
+    elif k == 1:
+        x = math.sqrt(1.0 + 2 * m[0, 0] - trace) / 2.0
+        q = [
+            x,
+            (m[0, 1] + m[1, 0]) / (4 * x),
+            (m[0, 2] + m[2, 0]) / (4 * x),
+            (m[2, 1] - m[1, 2]) / (4 * x),
+        ]
+    elif k == 2:
+        y = math.sqrt(1.0 + 2 * m[1, 1] - trace) / 2.0
+        q = [
+            (m[0, 1] + m[1, 0]) / (4 * y),
+            y,
+            (m[1, 2] + m[2, 1]) / (4 * y),
+            (m[0, 2] - m[2, 0]) / (4 * y),
+        ]
+    else:
+        z = math.sqrt(1.0 + 2 * m[2, 2] - trace) / 2.0
+        q = [
+            (m[0, 2] + m[2, 0]) / (4 * z),
+            (m[1, 2] + m[2, 1]) / (4 * z),
+            z,
+            (m[1, 0] - m[0, 1]) / (4 * z),
+        ]
+    quaternion = np.array(q)
+    return -quaternion if quaternion[3] < 0.0 else quaternion
+
+
 def link_repulsion_speed(p: float, params: Params) -> float:
     """`m(p)`: the bounded speed of eq. 21-22, `min(gamma eta (1/p - 1/p0) / p^2, v_rep)`."""
     p0 = _f(params.influence_distance)
@@ -194,7 +307,7 @@ def _f(value: float | None) -> float:
 
 
 # ----------------------------------------------------------------------------------------------
-# The robot in PyBullet, with our capsules read from the URDF
+# The robot: its serial chain and collision shapes, read from the URDF here
 
 
 @dataclass(frozen=True)
@@ -206,6 +319,21 @@ class CapsuleShape:
     rotation: Array
     half_length: float
     radius: float
+
+
+@dataclass(frozen=True)
+class HullShape:
+    """A convex polyhedron fixed to a link (one convex piece of a mesh, or a box).
+
+    Everything in the link's frame: `vertices` (k x 3) are its corners, `planes` (f x 4) its
+    facets `a . x + b = 0` with outward unit normals `a`, `triangles` (f x 3 x 3) the same
+    facets as triangles (qhull's triangulation of the hull's surface).
+    """
+
+    link: int
+    vertices: Array
+    planes: Array
+    triangles: Array
 
 
 def _rpy_matrix(rpy: Sequence[float]) -> Array:
@@ -231,25 +359,31 @@ def _axis_angle(axis: Array, angle: float) -> Array:
     return np.eye(3) + math.sin(angle) * k + (1.0 - math.cos(angle)) * (k @ k)
 
 
-def _chain(root: ET.Element) -> list[tuple[str, str, str]]:
-    """(name, type, child link) of every joint from the root link to the tip, in order."""
+def _chain(root: ET.Element, tip: str | None) -> tuple[str, list[ET.Element]]:
+    """The root link and every joint from it to the tip, in order (fixed ones too).
+
+    Without `tip` the tree must have one leaf, which is the tip (PyBullet then numbers its
+    joints, and their child links, in this order).
+    """
     joints = root.findall("joint")
-    children = {j.find("child").get("link") for j in joints}  # type: ignore[union-attr]
-    link = next(
-        name
-        for element in root.findall("link")
-        if (name := element.get("name", "")) not in children
-    )
-    chain = []
-    while True:
-        below = [j for j in joints if j.find("parent").get("link") == link]  # type: ignore[union-attr]
-        if not below:
-            return chain
-        if len(below) > 1:
-            raise NotImplementedError(f"link {link}: the reference takes a serial chain only")
-        joint = below[0]
-        link = joint.find("child").get("link")  # type: ignore[union-attr]
-        chain.append((joint.get("name", ""), joint.get("type", ""), link))
+    parent_joint = {j.find("child").get("link"): j for j in joints}  # type: ignore[union-attr]
+    names = [name for element in root.findall("link") if (name := element.get("name", ""))]
+    base = next(name for name in names if name not in parent_joint)
+    if tip is None:
+        parents = {j.find("parent").get("link") for j in joints}  # type: ignore[union-attr]
+        leaves = [name for name in names if name not in parents]
+        if len(leaves) != 1:
+            raise ValueError(f"the tree has {len(leaves)} leaves {leaves}: choose the tip")
+        tip = leaves[0]
+    if tip not in names:
+        raise ValueError(f"tip: no link {tip!r}")
+    chain: list[ET.Element] = []
+    link = tip
+    while link != base:
+        joint = parent_joint[link]
+        chain.append(joint)
+        link = joint.find("parent").get("link")  # type: ignore[union-attr]
+    return base, chain[::-1]
 
 
 def _floats_attr(element: ET.Element | None, name: str, default: str) -> list[float]:
@@ -257,35 +391,166 @@ def _floats_attr(element: ET.Element | None, name: str, default: str) -> list[fl
     return [float(v) for v in text.split()]
 
 
+def _origin(element: ET.Element | None) -> tuple[Array, Array]:
+    """An `<origin>` as (position, rotation); the identity when absent."""
+    origin = element.find("origin") if element is not None else None
+    return (
+        np.array(_floats_attr(origin, "xyz", "0 0 0")),
+        _rpy_matrix(_floats_attr(origin, "rpy", "0 0 0")),
+    )
+
+
+def _compose(a: tuple[Array, Array], b: tuple[Array, Array]) -> tuple[Array, Array]:
+    """`aMb`-style composition of (position, rotation) transforms: a * b."""
+    return a[0] + a[1] @ b[0], a[1] @ b[1]
+
+
+def _obj_pieces(path: Path) -> list[Array]:
+    """The vertices of each object or group of an OBJ file (the vertices its faces use).
+
+    A new `o` or `g` line starts a piece once the current one has faces; an OBJ without faces
+    is one piece of every vertex (as docs/step.md's robots are read: one hull per piece).
+    """
+    vertices: list[list[float]] = []
+    pieces: list[set[int]] = [set()]
+    for line in path.read_text().splitlines():
+        words = line.split()
+        if not words:
+            continue
+        if words[0] == "v":
+            vertices.append([float(w) for w in words[1:4]])
+        elif words[0] in ("o", "g"):
+            if pieces[-1]:
+                pieces.append(set())
+        elif words[0] == "f":
+            for word in words[1:]:
+                index = int(word.split("/")[0])
+                pieces[-1].add(index - 1 if index > 0 else len(vertices) + index)
+    points = np.array(vertices)
+    kept = [sorted(piece) for piece in pieces if piece]
+    if not kept:
+        return [points]
+    return [points[piece] for piece in kept]
+
+
+def _hull(link: int, points: Array) -> HullShape:
+    """The convex hull of `points` (link frame), by qhull (scipy), not by parry."""
+    try:
+        from scipy.spatial import ConvexHull
+    except ImportError as error:
+        raise ImportError("the reference needs scipy for mesh and box shapes") from error
+    hull = ConvexHull(np.unique(points, axis=0))
+    return HullShape(
+        link=link,
+        vertices=hull.points[hull.vertices],
+        planes=hull.equations,
+        triangles=hull.points[hull.simplices],
+    )
+
+
+def _closest_on_triangles(triangles: Array, point: Array) -> tuple[Array, float]:
+    """The point of a union of triangles (f x 3 x 3) closest to `point`, and its distance.
+
+    Every triangle's closest point by its Voronoi regions (vertex, edge, face: Ericson,
+    "Real-Time Collision Detection", 5.1.5), vectorised; the nearest of them.
+    """
+    a, b, c = triangles[:, 0], triangles[:, 1], triangles[:, 2]
+    ab, ac, ap = b - a, c - a, point - a
+    d1, d2 = np.einsum("ij,ij->i", ab, ap), np.einsum("ij,ij->i", ac, ap)
+    bp = point - b
+    d3, d4 = np.einsum("ij,ij->i", ab, bp), np.einsum("ij,ij->i", ac, bp)
+    cp = point - c
+    d5, d6 = np.einsum("ij,ij->i", ab, cp), np.einsum("ij,ij->i", ac, cp)
+    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        denom = 1.0 / (va + vb + vc)
+        face = a + ab * (vb * denom)[:, None] + ac * (vc * denom)[:, None]
+        on_ab = a + ab * (d1 / (d1 - d3))[:, None]
+        on_ac = a + ac * (d2 / (d2 - d6))[:, None]
+        on_bc = b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)))[:, None]
+    # The regions, tested in Ericson's order (the first that holds wins).
+    choices = [
+        ((d1 <= 0) & (d2 <= 0), a),
+        ((d3 >= 0) & (d4 <= d3), b),
+        ((vc <= 0) & (d1 >= 0) & (d3 <= 0), on_ab),
+        ((d6 >= 0) & (d5 <= d6), c),
+        ((vb <= 0) & (d2 >= 0) & (d6 <= 0), on_ac),
+        ((va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0), on_bc),
+    ]
+    closest = face
+    decided = np.zeros(len(triangles), dtype=bool)
+    for condition, candidate in choices:
+        take = condition & ~decided
+        closest = np.where(take[:, None], candidate, closest)
+        decided |= take
+    distances = np.linalg.norm(closest - point, axis=1)
+    best = int(np.argmin(distances))
+    return closest[best], float(distances[best])
+
+
+def _point_to_hull(shape: HullShape, point: Array) -> tuple[Array, float, Array]:
+    """Signed distance from a point (link frame) to the hull's solid, exactly.
+
+    Returns the closest point of the hull's surface, the signed distance (negative inside)
+    and the outward unit normal there (from the surface towards an outside point; the facet's
+    outward normal for an inside point).
+    """
+    heights = shape.planes[:, :3] @ point + shape.planes[:, 3]
+    if float(np.max(heights)) <= 0.0:
+        # Inside: the nearest facet plane is the nearest boundary (the solid is convex).
+        facet = int(np.argmax(heights))
+        normal = shape.planes[facet, :3]
+        return point - heights[facet] * normal, float(heights[facet]), normal
+    closest, distance = _closest_on_triangles(shape.triangles, point)
+    return closest, distance, (point - closest) / distance
+
+
 class ReferenceModel:
-    """The iiwa14 of `urdf/iiwa14.urdf` in its own PyBullet DIRECT client.
+    """A serial arm read from its URDF, with an optional PyBullet DIRECT client.
 
     Args:
-        urdf: the robot description (default [`default_urdf`][]).
+        urdf: the robot description (default [`default_urdf`][], the iiwa14).
+        tip: the end-effector link (default: the tree's only leaf). Fixed joints on the way
+            join their child to the body before them; the chain from the tip to the last moving
+            joint is the end-effector offset.
         kinematics: `"numpy"` (default): link frames and Jacobians computed here in double
             precision from the URDF's joint origins and axes; `"pybullet"`: from PyBullet's
-            `getLinkState` and `calculateJacobian`. PyBullet keeps the URDF's origins in single
-            precision (0.1575 m becomes 0.15749999881 m), which alone moves `qdot` by up to
-            ~1e-5 rad/s; the two are checked against each other in `tests/test_reference.py`.
+            `getLinkState` and `calculateJacobian` (serial descriptions only). PyBullet keeps
+            the URDF's origins in single precision (0.1575 m becomes 0.15749999881 m), which
+            alone moves `qdot` by up to ~1e-5 rad/s; the two are checked against each other in
+            `tests/test_reference.py`.
+        package_paths: folders searched first for `package://NAME/...` meshes (then the URDF's
+            folder and its parents).
+
+    Collision shapes: capsules (closed form), and meshes (OBJ) and boxes as convex hulls (one
+    per object or group of an OBJ, qhull's hull), whose distances to spheres are computed
+    exactly against their facets.
     """
 
-    def __init__(self, urdf: Path | None = None, *, kinematics: str = "numpy") -> None:
+    def __init__(
+        self,
+        urdf: Path | None = None,
+        *,
+        tip: str | None = None,
+        kinematics: str = "numpy",
+        package_paths: Sequence[Path] = (),
+    ) -> None:
         if kinematics not in ("numpy", "pybullet"):
             raise ValueError(f"kinematics: 'numpy' or 'pybullet', got {kinematics!r}")
         self.kinematics = kinematics
         self._q = np.zeros(0)
         self.last_safety_rule = 0
+        self.last_corner_count = 0
+        self.corner_dampers = True
         self.urdf = Path(urdf or default_urdf())
+        self.package_paths = [Path(p) for p in package_paths]
         root = ET.parse(self.urdf).getroot()
-        # The serial chain from the root link, every joint in order (fixed ones too): PyBullet
-        # numbers its joints (and their child links) the same way.
-        chain = _chain(root)
-        self.joint_indices = [k for k, (_, kind, _) in enumerate(chain) if kind != "fixed"]
-        self.joint_names = [chain[k][0] for k in self.joint_indices]
-        self.link_names = ["base"] + [child for _, _, child in chain]
+        base, chain = _chain(root, tip)
+        # PyBullet numbers the joints of a serial description in chain order.
+        self.joint_indices = [k for k, j in enumerate(chain) if j.get("type") != "fixed"]
         self.dof = len(self.joint_indices)
-        # PyBullet link of the end effector: the fixed child of the last joint.
-        self.ee_link = next(k for k, (_, _, child) in enumerate(chain) if child == "iiwa_link_ee")
+        # The PyBullet link of the end effector: the tip's joint (-1: the base).
+        self.ee_link = len(chain) - 1
         self.client: int | None = None
         if kinematics == "pybullet":
             pb = _pybullet()
@@ -295,65 +560,102 @@ class ReferenceModel:
                 pb.getJointInfo(self.body, j, physicsClientId=self.client)[1].decode()
                 for j in range(pb.getNumJoints(self.body, physicsClientId=self.client))
             ]
-            if names != [name for name, _, _ in chain]:
+            if names != [j.get("name") for j in chain]:
                 raise ValueError(f"{self.urdf}: PyBullet orders the joints as {names}")
-        self._parse_urdf(root)
+        self._parse_urdf(root, base, chain)
 
-    def _parse_urdf(self, root: ET.Element) -> None:
+    def _parse_urdf(self, root: ET.Element, base: str, chain: list[ET.Element]) -> None:
         lower, upper, velocity = [], [], []
-        for name in self.joint_names:
-            joint = root.find(f"joint[@name='{name}']")
-            limit = joint.find("limit") if joint is not None else None
-            if limit is None:
-                raise ValueError(f"{self.urdf}: joint {name} has no <limit>")
-            lower.append(float(limit.get("lower", "-inf")))
-            upper.append(float(limit.get("upper", "inf")))
-            velocity.append(float(limit.get("velocity", "inf")))
+        self.joint_names: list[str] = []
+        self._kinds: list[str] = []
+        self._axes: list[Array] = []
+        # Body k's frame to joint k's frame (fixed joints on the way, then its origin).
+        self._origins: list[tuple[Array, Array]] = []
+        identity = (np.zeros(3), np.eye(3))
+        pending = identity
+        # (URDF link, its body, bodyMlink) of every link on the chain.
+        links = [(base, 0, identity)]
+        for joint in chain:
+            pending = _compose(pending, _origin(joint))
+            child = joint.find("child").get("link")  # type: ignore[union-attr]
+            kind = joint.get("type", "")
+            if kind != "fixed":
+                if kind not in ("revolute", "continuous", "prismatic"):
+                    raise NotImplementedError(f"joint {joint.get('name')}: type {kind}")
+                limit = joint.find("limit")
+                if limit is None and kind != "continuous":
+                    raise ValueError(f"{self.urdf}: joint {joint.get('name')} has no <limit>")
+                continuous = kind == "continuous"
+                lower.append(-math.inf if continuous else float(limit.get("lower", "-inf")))  # type: ignore[union-attr]
+                upper.append(math.inf if continuous else float(limit.get("upper", "inf")))  # type: ignore[union-attr]
+                velocity.append(
+                    float(limit.get("velocity", "inf")) if limit is not None else math.inf
+                )
+                self.joint_names.append(joint.get("name", ""))
+                self._kinds.append(kind)
+                direction = np.array(_floats_attr(joint.find("axis"), "xyz", "1 0 0"))
+                self._axes.append(direction / np.linalg.norm(direction))
+                self._origins.append(pending)
+                pending = identity
+            links.append((child, len(self.joint_names), pending))
+        self._ee_offset = pending
         self.lower = np.array(lower)
         self.upper = np.array(upper)
         self.velocity_limits = np.array(velocity)
-        self._origins: list[tuple[Array, Array]] = []
-        self._axes: list[Array] = []
-        for name in self.joint_names:
-            joint = root.find(f"joint[@name='{name}']")
-            origin = joint.find("origin") if joint is not None else None
-            axis = joint.find("axis") if joint is not None else None
-            self._origins.append(
-                (
-                    np.array(_floats_attr(origin, "xyz", "0 0 0")),
-                    _rpy_matrix(_floats_attr(origin, "rpy", "0 0 0")),
-                )
-            )
-            direction = np.array(_floats_attr(axis, "xyz", "1 0 0"))
-            self._axes.append(direction / np.linalg.norm(direction))
-        ee_joint = next(
-            j
-            for j in root.findall("joint")
-            if j.find("child").get("link") == "iiwa_link_ee"  # type: ignore[union-attr]
-        )
-        ee_origin = ee_joint.find("origin")
-        self._ee_offset = np.array(_floats_attr(ee_origin, "xyz", "0 0 0"))
-        # Service link k <- URDF link of PyBullet link k - 1 (base: k = 0).
-        urdf_link_names = [root.find("link").get("name")] + [  # type: ignore[union-attr]
-            self.link_names[j + 1] for j in self.joint_indices
+        # Service link k: the body moved by joint k - 1, named by its first URDF link.
+        self.body_names = [base] + [
+            next(j.find("child").get("link") for j in chain if j.get("name") == name)  # type: ignore[union-attr]
+            for name in self.joint_names
         ]
-        self.shapes: list[CapsuleShape] = []
-        for k, link_name in enumerate(urdf_link_names):
+        self.tip = links[-1][0]
+        self.shapes: list[CapsuleShape | HullShape] = []
+        for link_name, body, body_m_link in links:
             link = root.find(f"link[@name='{link_name}']")
             for collision in link.findall("collision") if link is not None else []:
-                capsule = collision.find("geometry/capsule")
-                if capsule is None:
-                    raise NotImplementedError(f"{link_name}: only capsule collision shapes")
-                origin = collision.find("origin")
-                self.shapes.append(
-                    CapsuleShape(
-                        link=k,
-                        position=np.array(_floats_attr(origin, "xyz", "0 0 0")),
-                        rotation=_rpy_matrix(_floats_attr(origin, "rpy", "0 0 0")),
-                        half_length=float(capsule.get("length", "0")) / 2.0,
-                        radius=float(capsule.get("radius", "0")),
-                    )
+                self._add_collision(collision, body, _compose(body_m_link, _origin(collision)))
+
+    def _add_collision(
+        self, collision: ET.Element, body: int, body_m_shape: tuple[Array, Array]
+    ) -> None:
+        position, rotation = body_m_shape
+        if (capsule := collision.find("geometry/capsule")) is not None:
+            self.shapes.append(
+                CapsuleShape(
+                    link=body,
+                    position=position,
+                    rotation=rotation,
+                    half_length=float(capsule.get("length", "0")) / 2.0,
+                    radius=float(capsule.get("radius", "0")),
                 )
+            )
+        elif (box := collision.find("geometry/box")) is not None:
+            half = np.array(_floats_attr(box, "size", "0 0 0")) / 2.0
+            signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+            self.shapes.append(_hull(body, position + (signs * half) @ rotation.T))
+        elif (mesh := collision.find("geometry/mesh")) is not None:
+            scale = np.array(_floats_attr(mesh, "scale", "1 1 1"))
+            pieces = _obj_pieces(self._mesh_path(mesh.get("filename", "")))
+            if len(pieces) > MAX_MESH_PIECES:
+                pieces = [np.vstack(pieces)]
+            for piece in pieces:
+                self.shapes.append(_hull(body, position + (piece * scale) @ rotation.T))
+        else:
+            raise NotImplementedError("collision shapes: capsules, boxes and OBJ meshes only")
+
+    def _mesh_path(self, filename: str) -> Path:
+        """A mesh's file.
+
+        `package://NAME/rest` under a package path, the URDF's folder or a parent of it; other
+        names relative to the URDF's folder.
+        """
+        if not filename.startswith("package://"):
+            return (self.urdf.parent / filename).resolve()
+        rest = filename.removeprefix("package://")
+        folders = [*self.package_paths, self.urdf.parent, *self.urdf.parent.parents]
+        for folder in folders:
+            if (folder / rest).is_file():
+                return folder / rest
+        raise FileNotFoundError(f"{filename}: not found under {[str(f) for f in folders]}")
 
     def close(self) -> None:
         """Disconnects the PyBullet client (if any)."""
@@ -380,20 +682,25 @@ class ReferenceModel:
     def _numpy_frames(self) -> None:
         """Forward kinematics in double precision.
 
-        `worldMlink_k = worldMlink_(k-1) origin_k Rot(axis_k, q_k)`; joint `k`'s world origin
-        and axis are kept for the Jacobians.
+        `worldMbody_k = worldMbody_(k-1) origin_k Rot(axis_k, q_k)` (or a translation along the
+        axis for a prismatic joint); joint `k`'s world origin and axis are kept for the
+        Jacobians.
         """
-        position, rotation = np.zeros(3), np.eye(3)
-        self._frames = [(position, rotation)]
+        frame = (np.zeros(3), np.eye(3))
+        self._frames = [frame]
         self._joint_origins: list[Array] = []
         self._joint_axes: list[Array] = []
-        for (xyz, rpy), axis, value in zip(self._origins, self._axes, self._q, strict=True):
-            position = position + rotation @ xyz
-            rotation = rotation @ rpy
+        for origin, axis, kind, value in zip(
+            self._origins, self._axes, self._kinds, self._q, strict=True
+        ):
+            position, rotation = _compose(frame, origin)
             self._joint_origins.append(position)
             self._joint_axes.append(rotation @ axis)
-            rotation = rotation @ _axis_angle(axis, float(value))
-            self._frames.append((position, rotation))
+            if kind == "prismatic":
+                frame = (position + rotation @ (float(value) * axis), rotation)
+            else:
+                frame = (position, rotation @ _axis_angle(axis, float(value)))
+            self._frames.append(frame)
 
     def link_frames(self) -> list[tuple[Array, Array]]:
         """`worldMlink` (position, rotation) of every service link at the current q."""
@@ -408,16 +715,19 @@ class ReferenceModel:
             frames.append((np.array(state[4]), self._rotation(state[5])))
         return frames
 
-    def end_effector_position(self) -> Array:
-        """World position of `iiwa_link_ee` at the current q."""
+    def end_effector_frame(self) -> tuple[Array, Array]:
+        """`worldMee` (position, rotation) of the tip at the current q."""
         if self.kinematics == "numpy":
-            position, rotation = self._frames[-1]
-            return position + rotation @ self._ee_offset
+            return _compose(self._frames[-1], self._ee_offset)
         pb = _pybullet()
         state = pb.getLinkState(
             self.body, self.ee_link, computeForwardKinematics=1, physicsClientId=self.client
         )
-        return np.array(state[4])
+        return np.array(state[4]), self._rotation(state[5])
+
+    def end_effector_position(self) -> Array:
+        """World position of the tip at the current q."""
+        return self.end_effector_frame()[0]
 
     def _rotation(self, quaternion: Sequence[float]) -> Array:
         return np.array(_pybullet().getMatrixFromQuaternion(quaternion)).reshape(3, 3)
@@ -430,58 +740,121 @@ class ReferenceModel:
         the centre-of-mass frame), so the world point is expressed in that frame first. The body
         must be at `q` (see `set_q`).
         """
+        return self.full_jacobian(pybullet_link, point, q)[:3]
+
+    def full_jacobian(self, pybullet_link: int, point: Array, q: Array) -> Array:
+        """The geometric Jacobian (6 x n) of world `point` fixed to a PyBullet link.
+
+        Linear rows, then angular, world axes (PyBullet's `calculateJacobian`, docs/step.md
+        section 2).
+        """
         if self.kinematics == "numpy":
-            # The geometric Jacobian: column j = axis_j x (point - origin_j) for the joints
-            # that move the link (PyBullet link i is moved by joints 0..i).
-            jacobian = np.zeros((3, self.dof))
-            for j in range(min(pybullet_link + 1, self.dof)):
-                jacobian[:, j] = np.cross(self._joint_axes[j], point - self._joint_origins[j])
+            # Column j = (axis_j x (point - origin_j), axis_j) for a revolute joint, (axis_j, 0)
+            # for a prismatic one, for the joints that move the link (up to its own joint).
+            jacobian = np.zeros((6, self.dof))
+            for j, index in enumerate(self.joint_indices):
+                if index > pybullet_link:
+                    break
+                axis = self._joint_axes[j]
+                if self._kinds[j] == "prismatic":
+                    jacobian[:3, j] = axis
+                else:
+                    jacobian[:3, j] = np.cross(axis, point - self._joint_origins[j])
+                    jacobian[3:, j] = axis
             return jacobian
-        return link_point_jacobian(self.client, self.body, pybullet_link, point, q)
+        return link_point_jacobian(self.client, self.body, pybullet_link, point, q, angular=True)
+
+    def body_jacobian(self, link: int, point: Array, q: Array) -> Array:
+        """Linear Jacobian of world `point` fixed to service link `link` (0: the base)."""
+        pybullet_link = self.joint_indices[link - 1] if link >= 1 else -1
+        return self.jacobian(pybullet_link, point, q)
 
     # -- proximity ---------------------------------------------------------------------------
+
+    def _shape_frames(self) -> list[tuple[CapsuleShape | HullShape, Array, Array]]:
+        frames = self.link_frames()
+        return [(shape, *frames[shape.link]) for shape in self.shapes]
 
     def proximities(self, spheres: Sequence[Sphere], p0: float) -> list[Proximity]:
         """Every (link, sphere) pair closer than `p0`, in (link, obstacle) order.
 
-        Closed form: the capsule's segment point `c` closest to the sphere centre `s`;
-        `p = |c - s| - r_capsule - r_sphere`, `n = (c - s)/|c - s|`, `x0 = c - r_capsule n`,
-        `x_obs = s + r_sphere n`. A link's shapes compete; its smallest distance is kept.
+        Capsule, closed form: the segment point `c` closest to the sphere centre `s`;
+        `p = |c - s| - r_capsule - r_sphere`, `n = (c - s)/|c - s|`, `x0 = c - r_capsule n`.
+        Hull: the closest point `c` of its surface to `s`, exactly (`_point_to_hull`);
+        `p = |c - s| - r_sphere` (signed), `n` from `s` towards `c` (inside: the facet's inward
+        normal, the way the link must go). Both: `x_obs = s + r_sphere n`. A link's shapes
+        compete; its smallest distance (the first on ties) is kept.
         """
-        frames = self.link_frames()
+        shapes = self._shape_frames()
         out: list[Proximity] = []
-        for k in range(len(frames)):
-            shapes = [s for s in self.shapes if s.link == k]
-            if not shapes:
-                continue
-            position, rotation = frames[k]
+        for k in range(self.dof + 1):
             for i, sphere in enumerate(spheres):
                 best: Proximity | None = None
-                for shape in shapes:
-                    center = position + rotation @ shape.position
-                    axis = rotation @ shape.rotation[:, 2]
-                    a = center - shape.half_length * axis
-                    b = center + shape.half_length * axis
-                    c = _closest_on_segment(a, b, sphere.center)
-                    offset = c - sphere.center
-                    norm = float(np.linalg.norm(offset))
-                    if norm == 0.0:
-                        continue  # centre on the axis: no direction (never in practice)
-                    normal = offset / norm
-                    distance = norm - shape.radius - sphere.radius
+                for shape, position, rotation in shapes:
+                    if shape.link != k:
+                        continue
+                    found = _sphere_proximity(shape, position, rotation, sphere)
+                    if found is None:
+                        continue
+                    point, normal, distance = found
                     if distance >= p0 or (best is not None and best.distance <= distance):
                         continue
                     best = Proximity(
                         link=k,
-                        link_name=self.link_names[k] if k else "iiwa_link_0",
+                        link_name=self.body_names[k],
                         obstacle=i,
                         distance=distance,
-                        point_on_link=c - shape.radius * normal,
+                        point_on_link=point,
                         point_on_obstacle=sphere.center + sphere.radius * normal,
                         normal=normal,
                     )
                 if best is not None:
                     out.append(best)
+        return out
+
+    def corner_proximities(
+        self, spheres: Sequence[Sphere], pairs: Sequence[Proximity], band: float
+    ) -> list[Proximity]:
+        """The corners the safety layer holds back (docs/step.md section 8).
+
+        For every pair closer than `band` (2 p_c) and every hull of its link: the
+        `CORNERS_PER_SHAPE` vertices nearest the pair's sphere that are themselves closer than
+        `band`, nearest first (the first on ties), the pair's own witness point left out. A
+        corner `c`: distance `|c - s| - r` (negative inside), normal `(c - s)/|c - s|`.
+        """
+        shapes = self._shape_frames()
+        out: list[Proximity] = []
+        for pair in pairs:
+            if pair.distance >= band:
+                continue
+            sphere = spheres[pair.obstacle]
+            for shape, position, rotation in shapes:
+                if shape.link != pair.link or not isinstance(shape, HullShape):
+                    continue
+                corners = position + shape.vertices @ rotation.T
+                offsets = corners - sphere.center
+                gaps = np.linalg.norm(offsets, axis=1)
+                distances = gaps - sphere.radius
+                witness = np.linalg.norm(corners - pair.point_on_link, axis=1) <= DEGENERATE
+                order = [
+                    int(c)
+                    for c in np.argsort(distances, kind="stable")
+                    if distances[c] < band and not witness[c]
+                ][:CORNERS_PER_SHAPE]
+                for c in order:
+                    gap = abs(float(distances[c]))
+                    normal = offsets[c] / gaps[c] if gap > DEGENERATE else pair.normal
+                    out.append(
+                        Proximity(
+                            link=pair.link,
+                            link_name=pair.link_name,
+                            obstacle=pair.obstacle,
+                            distance=float(distances[c]),
+                            point_on_link=corners[c],
+                            point_on_obstacle=sphere.center + sphere.radius * offsets[c] / gaps[c],
+                            normal=normal,
+                        )
+                    )
         return out
 
     # -- the step ----------------------------------------------------------------------------
@@ -494,20 +867,29 @@ class ReferenceModel:
         velocity: ArrayLike | None = None,
         goal: ArrayLike | None = None,
         params: Params | None = None,
+        twist: ArrayLike | None = None,
+        pose: ArrayLike | None = None,
+        rows: str | Sequence[bool] | None = None,
+        joint_velocity_limits: ArrayLike | None = None,
     ) -> StepResult:
         """One step, as the service computes it (docs/step.md sections 2-9; eq. 5-10, 20-26).
 
-        The arguments are those of `Client.step`; `params` overrides [`DEFAULT_PARAMS`][].
+        The arguments are those of `Client.step` (no `base_pose`); `params` overrides
+        [`DEFAULT_PARAMS`][].
         """
         prm = (params or Params()).merged(DEFAULT_PARAMS)
         q = np.asarray(q, dtype=np.float64).reshape(-1)
         if q.shape != (self.dof,):
-            raise ValueError(f"q: robot iiwa14 has {self.dof} joints, got {q.size}")
+            raise ValueError(f"q: the robot has {self.dof} joints, got {q.size}")
         spheres = as_obstacle_list(obstacles)
         if not all(isinstance(o, Sphere) for o in spheres):
             raise NotImplementedError("the reference handles sphere obstacles only")
-        if (velocity is None) == (goal is None):
-            raise ValueError("task: give exactly one of velocity= or goal=")
+        tasks = [velocity, goal, twist, pose]
+        if sum(t is not None for t in tasks) != 1:
+            raise ValueError("task: give exactly one of velocity=, goal=, twist= or pose=")
+        if rows is not None and twist is None and pose is None:
+            raise ValueError("rows: only a twist or pose task selects rows")
+        mask = task_rows(rows)
         spheres_: list[Sphere] = spheres  # type: ignore[assignment]
         p0 = _f(prm.influence_distance)
         lam_max = _f(prm.damping)
@@ -515,16 +897,32 @@ class ReferenceModel:
 
         # Section 2: kinematics and proximity.
         self.set_q(q)
-        x_e = self.end_effector_position()
-        j_e = self.jacobian(self.ee_link, x_e, q)
+        x_e, r_e = self.end_effector_frame()
+        jacobian = self.full_jacobian(self.ee_link, x_e, q)
         pairs = self.proximities(spheres_, p0)
         min_distance = min(pairs, key=lambda pr: pr.distance) if pairs else None
 
-        # Section 3: the fields.
+        # Section 3: the fields, the task vector and its tracked rows (3.4).
+        omega_e = np.zeros(3)
         if goal is not None:
             xdot_e = end_effector_velocity(x_e, vec3(goal, "goal"), spheres_, prm)
-        else:
+        elif velocity is not None:
             xdot_e = vec3(velocity, "velocity")
+        elif twist is not None:
+            values = np.asarray(twist, dtype=np.float64).reshape(-1)
+            if values.shape != (6,):
+                raise ValueError(f"twist: 6 values [vx, vy, vz, wx, wy, wz], got {values.size}")
+            xdot_e, omega_e = values[:3].copy(), values[3:].copy()
+        else:
+            values = np.asarray(pose, dtype=np.float64).reshape(-1)
+            if values.shape != (7,):
+                raise ValueError(f"pose: 7 values [x, y, z, qx, qy, qz, qw], got {values.size}")
+            xdot_e = end_effector_velocity(x_e, values[:3], spheres_, prm)
+            omega_e = orientation_velocity(r_e, values[3:], prm)
+        if twist is None and pose is None:
+            mask = np.array([True, True, True, False, False, False])
+        j_e = jacobian[mask]
+        xdot_t = np.concatenate([xdot_e, omega_e])[mask]
 
         # Section 4: active points, weights and the stacked rows.
         candidates = [pr for pr in pairs if pr.link >= 1]
@@ -538,7 +936,7 @@ class ReferenceModel:
             s = link_repulsion_speed(pr.distance, prm) + max(0.0, float(pr.normal @ v_obs))
             w = fade_weight(pr.distance, p0)
             active.append(ActivePoint(proximity=pr, desired_velocity=s * pr.normal, weight=w))
-            j_0 = self.jacobian(pr.link - 1, pr.point_on_link, q)
+            j_0 = self.body_jacobian(pr.link, pr.point_on_link, q)
             if prm.mode == AvoidanceMode.CLOSEST_POINT:
                 rows.append(w * j_0)
                 targets.append(w * s * pr.normal)
@@ -561,7 +959,7 @@ class ReferenceModel:
         p_c = _f(prm.critical_distance)
         movable = [pr for pr in pairs if pr.link >= 1]
         normal_rows = [
-            pr.normal @ self.jacobian(pr.link - 1, pr.point_on_link, q) for pr in movable
+            pr.normal @ self.body_jacobian(pr.link, pr.point_on_link, q) for pr in movable
         ]
         speeds = [
             link_repulsion_speed(pr.distance, prm)
@@ -571,7 +969,7 @@ class ReferenceModel:
         identity = np.eye(self.dof)
         je_pinv, task_damping = dls(j_e, lam_max, eps)
         null = identity - je_pinv @ j_e
-        qdot_1 = je_pinv @ xdot_e + null @ e_lim
+        qdot_1 = je_pinv @ xdot_t + null @ e_lim
         m_pinv, avoidance_damping = dls(a @ null, lam_max, eps)
         qdot_raw = qdot_1 + m_pinv @ (b - a @ qdot_1)
         escape_rows, escape_targets, omegas = [], [], []
@@ -589,12 +987,12 @@ class ReferenceModel:
         beta = max(omegas, default=0.0)
         if beta > 0.0:
             qdot_swap, task_damping, avoidance_damping = self._swap(
-                np.vstack(escape_rows), np.array(escape_targets), j_e, xdot_e, e_lim, prm
+                np.vstack(escape_rows), np.array(escape_targets), j_e, xdot_t, e_lim, prm
             )
             qdot_raw = (1.0 - beta) * qdot_raw + beta * qdot_swap
         suspended = beta > 0.0
 
-        limits = _f(prm.velocity_limit_fraction) * self.velocity_limits
+        limits = _f(prm.velocity_limit_fraction) * self._speed_limits(joint_velocity_limits)
         # Which rule of section 8 gave the command (1-4; 0 with the layer off), for tests.
         self.last_safety_rule = 0
         infeasible = False
@@ -617,12 +1015,27 @@ class ReferenceModel:
             lo, hi = _joint_bounds(q, self.lower, self.upper, limits, delta)
             p0_s = _f(prm.stopping_distance)
             xi = _f(prm.damper_gain)
-            g = np.vstack(normal_rows) if normal_rows else np.zeros((0, self.dof))
+            # The dampers: every movable pair, then the corners of its link's hulls (section 8).
+            corners = [
+                c
+                for c in self.corner_proximities(spheres_, pairs, 2.0 * p_c)
+                if c.link >= 1 and self.corner_dampers
+            ]
+            self.last_corner_count = len(corners)
+            dampers = movable + corners
+            g = (
+                np.vstack(
+                    normal_rows
+                    + [c.normal @ self.body_jacobian(c.link, c.point_on_link, q) for c in corners]
+                )
+                if dampers
+                else np.zeros((0, self.dof))
+            )
             h = np.array(
                 [
                     float(pr.normal @ spheres_[pr.obstacle].velocity)
                     - xi * (pr.distance - p0_s) / (p0 - p0_s)
-                    for pr in movable
+                    for pr in dampers
                 ]
             )
             lowered = (hi < limits) & (qdot_raw > hi) | (-lo < limits) & (qdot_raw < lo)
@@ -646,16 +1059,21 @@ class ReferenceModel:
             qdot_raw,
             qdot,
             xdot_e,
+            omega_e,
             np.array([task_damping, avoidance_damping, violation]),
         ]
+        ee_pose = np.concatenate([x_e, _quaternion(r_e)])
         if not all(np.all(np.isfinite(v)) for v in computed):
-            residual = float(np.linalg.norm(xdot_e)) if np.all(np.isfinite(xdot_e)) else 0.0
+            residual = float(np.linalg.norm(xdot_t)) if np.all(np.isfinite(xdot_t)) else 0.0
             return StepResult(
                 qdot=np.zeros(self.dof),
                 status=StepStatus.STUCK,
                 min_distance=min_distance,
                 active_points=active,
-                end_effector_velocity=xdot_e,
+                end_effector_velocity=np.where(np.isfinite(xdot_e), xdot_e, 0.0),
+                end_effector_angular_velocity=np.where(np.isfinite(omega_e), omega_e, 0.0),
+                end_effector_pose=ee_pose,
+                end_effector_twist=np.zeros(6),
                 task_residual=residual,
                 velocity_scale=1.0,
                 position_limited=position_limited,
@@ -681,7 +1099,10 @@ class ReferenceModel:
             min_distance=min_distance,
             active_points=active,
             end_effector_velocity=xdot_e,
-            task_residual=float(np.linalg.norm(j_e @ qdot - xdot_e)),
+            end_effector_angular_velocity=omega_e,
+            end_effector_pose=ee_pose,
+            end_effector_twist=jacobian @ qdot,
+            task_residual=float(np.linalg.norm(j_e @ qdot - xdot_t)),
             velocity_scale=scale,
             position_limited=position_limited,
             task_damping=task_damping,
@@ -690,6 +1111,20 @@ class ReferenceModel:
             safety_active=safety_active,
             constraint_violation=violation,
         )
+
+    def _speed_limits(self, request: ArrayLike | None) -> Array:
+        """The description's joint speed limits, tightened by the request's.
+
+        docs/step.md 7.1: one value for every joint, or one per joint.
+        """
+        if request is None:
+            return self.velocity_limits
+        values = np.asarray(request, dtype=np.float64).reshape(-1)
+        if values.size not in (0, 1, self.dof):
+            raise ValueError(f"joint_velocity_limits: 1 or {self.dof} values, got {values.size}")
+        if not np.all(np.isfinite(values) & (values > 0.0)):
+            raise ValueError("joint_velocity_limits: every value must be finite and positive")
+        return np.minimum(self.velocity_limits, values) if values.size else self.velocity_limits
 
     def _swap(
         self, e: Array, t: Array, j_e: Array, xdot_e: Array, e_lim: Array, prm: Params
@@ -791,15 +1226,18 @@ def safety_qp(qdot_s: Array, lo: Array, hi: Array, g: Array, h: Array) -> tuple[
 
 
 def link_point_jacobian(
-    client: int, body: int, pybullet_link: int, point: Array, q: Array
+    client: int, body: int, pybullet_link: int, point: Array, q: Array, *, angular: bool = False
 ) -> Array:
-    """Linear Jacobian (3 x n, world) of world `point` fixed to a link of a PyBullet body at `q`."""
+    """Linear Jacobian (3 x n, world) of world `point` fixed to a link of a PyBullet body at `q`.
+
+    With `angular`, the 6 x n Jacobian (the angular rows below the linear ones).
+    """
     pb = _pybullet()
     state = pb.getLinkState(body, pybullet_link, computeForwardKinematics=1, physicsClientId=client)
     rotation = np.array(pb.getMatrixFromQuaternion(state[5])).reshape(3, 3)
     local = rotation.T @ (point - np.array(state[4]))
     zeros = [0.0] * len(q)
-    linear, _ = pb.calculateJacobian(
+    linear, rotational = pb.calculateJacobian(
         body,
         pybullet_link,
         local.tolist(),
@@ -808,7 +1246,34 @@ def link_point_jacobian(
         zeros,
         physicsClientId=client,
     )
-    return np.array(linear)
+    return np.vstack([linear, rotational]) if angular else np.array(linear)
+
+
+def _sphere_proximity(
+    shape: CapsuleShape | HullShape, position: Array, rotation: Array, sphere: Sphere
+) -> tuple[Array, Array, float] | None:
+    """The closest pair of one shape at `worldMlink = (position, rotation)` and a sphere.
+
+    Returns (point on the link, normal from the sphere towards the link, signed distance), or
+    None without a direction (a centre on the capsule's axis, never in practice).
+    """
+    if isinstance(shape, CapsuleShape):
+        center = position + rotation @ shape.position
+        axis = rotation @ shape.rotation[:, 2]
+        c = _closest_on_segment(
+            center - shape.half_length * axis, center + shape.half_length * axis, sphere.center
+        )
+        offset = c - sphere.center
+        norm = float(np.linalg.norm(offset))
+        if norm == 0.0:
+            return None
+        normal = offset / norm
+        return c - shape.radius * normal, normal, norm - shape.radius - sphere.radius
+    local = rotation.T @ (sphere.center - position)
+    closest, distance, outward = _point_to_hull(shape, local)
+    # Outside, `outward` points from the hull to the centre; inside, it is the nearest facet's
+    # normal, along which the sphere would leave: the link's way out is the opposite in both.
+    return position + rotation @ closest, -(rotation @ outward), distance - sphere.radius
 
 
 def _closest_on_segment(a: Array, b: Array, point: Array) -> Array:
