@@ -1,0 +1,158 @@
+"""The service against the numpy reference on a robot of convex hulls, corner dampers acting.
+
+The 6-DOF xarm6 of PyBullet's data (`xarm/xarm6_robot.urdf`, loaded as shipped: 21 convex
+pieces of its links' V-HACD meshes) is served by the real server (`--robot xarm6=FILE`). The
+reference reads the same file itself: its own OBJ reader, qhull's hulls (scipy) and exact
+distances from a sphere's centre to each hull's facets, where the core uses parry's hulls and
+its GJK/EPA queries. Spheres are put beside a random corner of a random hull, a few millimetres
+to centimetres clear of it (or into it), so that the corner dampers of docs/step.md section 8
+take part; the tasks cycle through velocity, goal, twist and pose.
+
+Tolerances, and why: between two polytopes (a hull and the sphere's centre) GJK ends on the
+exact closest feature, so parry's distances and the reference's agree to rounding (measured
+2.2e-16 m over these inputs; 1e-12 allowed), and the hard QP's answer is a linear solve of those
+numbers: qdot agrees to 1e-9 (measured 2.1e-13). The soft QP of an infeasible step weighs the
+shortfalls by 1e8 and amplifies rounding (measured 1.4e-7; 1e-6 allowed, as in
+`test_safety_layer.py`). Measured over the 48 inputs: corner rows in all 48; rules 1/2/3/4 of
+section 8 in 8/9/15/16; in 14 of the 15 QP answers the corners move qdot by more than 1e-3 rad/s.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pybullet_data
+import pytest
+from test_safety_layer import _layer_problems
+
+from linkavoid import Client, Params, Sphere, StepStatus
+from linkavoid.reference import HullShape, ReferenceModel
+from linkavoid.server import ServerProcess
+
+XARM6 = Path(pybullet_data.getDataPath()) / "xarm" / "xarm6_robot.urdf"
+CASES = 48
+
+
+@pytest.fixture(scope="module")
+def xarm6() -> ReferenceModel:
+    return ReferenceModel(XARM6)
+
+
+def _unit_quaternion(rng: np.random.Generator) -> np.ndarray:
+    quaternion = rng.normal(size=4)
+    return quaternion / np.linalg.norm(quaternion)
+
+
+def make_hull_cases(model: ReferenceModel, count: int, seed: int = 20261217) -> list[dict]:
+    """Seeded inputs: one or two spheres beside a corner of a moving link's hull."""
+    rng = np.random.default_rng(seed)
+    movable = [s for s in model.shapes if isinstance(s, HullShape) and s.link >= 1]
+    cases = []
+    for i in range(count):
+        q = rng.uniform(0.8 * np.maximum(model.lower, -3.0), 0.8 * np.minimum(model.upper, 3.0))
+        model.set_q(q)
+        frames = model.link_frames()
+        spheres = []
+        for _ in range(1 + i % 2):
+            shape = movable[int(rng.integers(len(movable)))]
+            position, rotation = frames[shape.link]
+            corner = shape.vertices[int(rng.integers(len(shape.vertices)))]
+            outwards = rotation @ (corner - shape.vertices.mean(axis=0))
+            outwards /= np.linalg.norm(outwards)
+            radius = float(rng.uniform(0.02, 0.08))
+            clearance = float(rng.uniform(-0.005, 0.03))
+            spheres.append(
+                Sphere(position + rotation @ corner + (radius + clearance) * outwards, radius)
+            )
+        kwargs: dict = {}
+        kind = ("velocity", "goal", "twist", "pose")[i % 4]
+        model.set_q(q)
+        x_e = model.end_effector_position()
+        if kind == "velocity":
+            kwargs["velocity"] = rng.uniform(-0.3, 0.3, 3)
+        elif kind == "goal":
+            kwargs["goal"] = x_e + rng.uniform(-0.3, 0.3, 3)
+        elif kind == "twist":
+            kwargs["twist"] = rng.uniform(-0.2, 0.2, 6)
+            kwargs["rows"] = ["full", "position", [True, False, True, False, True, True]][i % 3]
+        else:
+            position = x_e + rng.uniform(-0.2, 0.2, 3)
+            kwargs["pose"] = np.concatenate([position, _unit_quaternion(rng)])
+            kwargs["rows"] = ["full", "orientation"][i % 2]
+        if i % 3 == 0:
+            kwargs["params"] = Params(damper_gain=float(rng.uniform(0.5, 3.0)))
+        cases.append({"kind": kind, "q": q, "obstacles": spheres, **kwargs})
+    return cases
+
+
+@pytest.fixture(scope="module")
+def hull_outcomes(xarm6: ReferenceModel):
+    out = []
+    with (
+        ServerProcess(extra_args=["--robot", f"xarm6={XARM6}"]) as server,
+        Client(server.target, robot="xarm6") as client,
+    ):
+        for case in make_hull_cases(xarm6, CASES):
+            kwargs = {k: v for k, v in case.items() if k not in ("kind", "q", "obstacles")}
+            service = client.step(case["q"], case["obstacles"], **kwargs)
+            ref = xarm6.step(case["q"], case["obstacles"], **kwargs)
+            rule, corners = xarm6.last_safety_rule, xarm6.last_corner_count
+            # The same step without the corner rows: what they change.
+            xarm6.corner_dampers = False
+            try:
+                pairs_only = xarm6.step(case["q"], case["obstacles"], **kwargs)
+            finally:
+                xarm6.corner_dampers = True
+            out.append((case, service, ref, rule, corners, pairs_only))
+    return out
+
+
+def test_service_agrees_with_the_reference_on_hulls(hull_outcomes) -> None:
+    """qdot (1e-9; 1e-6 for the soft QP), status, violation, diagnostics, the closest pair and
+    the end effector's pose and twist."""
+    failures = []
+    for i, (case, service, ref, rule, _, _) in enumerate(hull_outcomes):
+        problems = _layer_problems(service, ref, rule)
+        if service.min_distance is None or ref.min_distance is None:
+            problems.append("no closest pair")
+        else:
+            if abs(service.min_distance.distance - ref.min_distance.distance) > 1e-12:
+                problems.append(
+                    f"min_distance {service.min_distance.distance} vs {ref.min_distance.distance}"
+                )
+            if service.min_distance.link_name != ref.min_distance.link_name:
+                problems.append("closest link differs")
+        tolerance = 1e-6 if rule == 4 else 1e-9
+        if not np.allclose(service.end_effector_twist, ref.end_effector_twist, atol=tolerance):
+            problems.append("end_effector_twist")
+        if not np.allclose(service.end_effector_pose[:3], ref.end_effector_pose[:3], atol=1e-12):
+            problems.append("end_effector_pose position")
+        # q and -q are one rotation.
+        if abs(abs(float(service.end_effector_pose[3:] @ ref.end_effector_pose[3:])) - 1) > 1e-12:
+            problems.append("end_effector_pose orientation")
+        if problems:
+            failures.append(f"input {i} ({case['kind']}, rule {rule}): " + "; ".join(problems))
+    assert not failures, f"{len(failures)} of {len(hull_outcomes)} disagree:\n" + "\n".join(
+        failures[:15]
+    )
+
+
+def test_the_corner_dampers_act(hull_outcomes) -> None:
+    """Corner rows are stacked in most inputs, and in many they decide the answer: without them
+    the reference is far from the service (which holds them), with them it agrees."""
+    stacked = sum(corners > 0 for _, _, _, _, corners, _ in hull_outcomes)
+    deciding = [
+        float(np.max(np.abs(service.qdot - pairs_only.qdot)))
+        for _, service, _, rule, _, pairs_only in hull_outcomes
+        if rule == 3
+    ]
+    infeasible = sum(service.status is StepStatus.INFEASIBLE for _, service, *_ in hull_outcomes)
+    counts = {
+        "with corner rows": stacked,
+        "QP whose answer the corners change by > 1e-3 rad/s": sum(d > 1e-3 for d in deciding),
+        "eq. 26 unchanged (rule 1)": sum(rule == 1 for _, _, _, rule, _, _ in hull_outcomes),
+        "infeasible": infeasible,
+    }
+    assert stacked >= 0.75 * len(hull_outcomes), counts
+    assert all(v >= 3 for v in counts.values()), counts
