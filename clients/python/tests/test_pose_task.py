@@ -148,3 +148,68 @@ def test_rows_need_a_pose_task(client: Client, controller: Controller) -> None:
             front.step(Q, velocity=[0.0, 0.0, 0.1], rows="position")
         with pytest.raises(ValueError, match="rows"):
             front.step(Q, twist=[0.0] * 6, rows="wrist")
+
+
+def _reference_cases(count: int) -> list[dict]:
+    """Twists and goal poses on every row mask, spheres near the arm, some per-request limits."""
+    rng = np.random.default_rng(12)
+    cases = []
+    for i in range(count):
+        q = Q + rng.uniform(-0.5, 0.5, 7)
+        centre = np.array([0.45, 0.1, 0.6]) + rng.uniform(-0.25, 0.25, 3)
+        obstacles = [Sphere(centre, float(rng.uniform(0.04, 0.12)))]
+        kwargs: dict = {"rows": MASKS[i % len(MASKS)]}
+        if i % 2:
+            kwargs["twist"] = rng.uniform(-0.3, 0.3, 6)
+        else:
+            kwargs["pose"] = np.concatenate(
+                [centre + rng.uniform(-0.3, 0.3, 3), _unit_quaternion(rng)]
+            )
+        if i % 3 == 0:
+            kwargs["joint_velocity_limits"] = 0.4 if i % 2 else rng.uniform(0.2, 1.0, 7)
+        cases.append({"q": q, "obstacles": obstacles, **kwargs})
+    return cases
+
+
+def test_service_agrees_with_the_numpy_reference_on_twists_and_poses(
+    client: Client, reference_model
+) -> None:
+    """The reference's own twist and pose tasks (docs/step.md 3.2-3.4) against the service.
+
+    The iiwa14's capsules have closed-form distances on both sides, so everything agrees to
+    rounding: 1e-9 allowed (1e-6 for an infeasible step's soft QP, see `test_safety_layer.py`).
+    Measured over these 60 inputs: qdot 9.6e-14 (1.6e-9 in the 6 infeasible ones), the task's
+    velocities 9.4e-16; statuses TRACKING 16, AVOIDING 27, TASK_SUSPENDED 11, INFEASIBLE 6.
+    """
+    failures, statuses = [], set()
+    for i, case in enumerate(_reference_cases(60)):
+        case = dict(case)
+        q, obstacles = case.pop("q"), case.pop("obstacles")
+        service = client.step(q, obstacles, **case)
+        ref = reference_model.step(q, obstacles, **case)
+        statuses.add(service.status)
+        tolerance = 1e-6 if reference_model.last_safety_rule == 4 else 1e-9
+        problems = [
+            name
+            for name in (
+                "qdot",
+                "end_effector_velocity",
+                "end_effector_angular_velocity",
+                "end_effector_twist",
+            )
+            if not np.allclose(getattr(service, name), getattr(ref, name), rtol=0, atol=tolerance)
+        ]
+        if abs(service.task_residual - ref.task_residual) > tolerance:
+            problems.append("task_residual")
+        if service.status != ref.status:
+            problems.append(f"status {service.status.name} vs {ref.status.name}")
+        if abs(service.velocity_scale - ref.velocity_scale) > 1e-9:
+            problems.append("velocity_scale")
+        if not np.allclose(service.end_effector_pose[:3], ref.end_effector_pose[:3], atol=1e-12):
+            problems.append("end_effector_pose position")
+        if abs(abs(float(service.end_effector_pose[3:] @ ref.end_effector_pose[3:])) - 1) > 1e-12:
+            problems.append("end_effector_pose orientation")
+        if problems:
+            failures.append(f"case {i}: {problems}")
+    assert not failures, "\n".join(failures)
+    assert len(statuses) == 4, statuses
