@@ -22,6 +22,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pybullet
 import pybullet_data
 import pytest
 from test_safety_layer import _layer_problems
@@ -37,6 +38,57 @@ CASES = 48
 @pytest.fixture(scope="module")
 def xarm6() -> ReferenceModel:
     return ReferenceModel(XARM6)
+
+
+# PyBullet's convex hulls carry a collision margin of 1 mm: its distances read that much less.
+PYBULLET_HULL_MARGIN = 1e-3
+
+
+def test_hull_distances_match_pybullets_collision_engine(xarm6: ReferenceModel) -> None:
+    """The reference's hulls are the shapes PyBullet loads from the same file.
+
+    PyBullet (Bullet's GJK on its own hulls of the same OBJ pieces, single precision) is the
+    oracle: every (link, sphere) distance is PyBullet's plus its 1 mm margin, to 5e-5 m
+    (measured: 0.9783 to 1.0000 mm over these 30 spheres).
+    """
+    rng = np.random.default_rng(2)
+    client = pybullet.connect(pybullet.DIRECT)
+    checked = 0
+    try:
+        robot = pybullet.loadURDF(str(XARM6), useFixedBase=True, physicsClientId=client)
+        names = [
+            pybullet.getJointInfo(robot, j, physicsClientId=client)[1].decode()
+            for j in range(pybullet.getNumJoints(robot, physicsClientId=client))
+        ]
+        moving = [names.index(n) for n in xarm6.joint_names]
+        # PyBullet's links of each body: from its joint's child up to the next moving joint.
+        starts = [-1, *moving, len(names)]
+        for _ in range(30):
+            q = rng.uniform(0.8 * np.maximum(xarm6.lower, -3), 0.8 * np.minimum(xarm6.upper, 3))
+            xarm6.set_q(q)
+            for j, value in zip(moving, q, strict=True):
+                pybullet.resetJointState(robot, j, float(value), physicsClientId=client)
+            centre = rng.uniform([-0.6, -0.6, 0.0], [0.6, 0.6, 0.9])
+            radius = float(rng.uniform(0.03, 0.1))
+            shape = pybullet.createCollisionShape(
+                pybullet.GEOM_SPHERE, radius=radius, physicsClientId=client
+            )
+            body = pybullet.createMultiBody(0, shape, -1, centre.tolist(), physicsClientId=client)
+            for proximity in xarm6.proximities([Sphere(centre, radius)], 0.3):
+                points = [
+                    point
+                    for link in range(starts[proximity.link], starts[proximity.link + 1])
+                    for point in pybullet.getClosestPoints(
+                        robot, body, 0.5, linkIndexA=link, physicsClientId=client
+                    )
+                ]
+                truth = min(point[8] for point in points) + PYBULLET_HULL_MARGIN
+                assert proximity.distance == pytest.approx(truth, abs=5e-5)
+                checked += 1
+            pybullet.removeBody(body, physicsClientId=client)
+    finally:
+        pybullet.disconnect(client)
+    assert checked > 30
 
 
 def _unit_quaternion(rng: np.random.Generator) -> np.ndarray:
