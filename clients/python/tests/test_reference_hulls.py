@@ -1,20 +1,23 @@
-"""The service against the numpy reference on a robot of convex hulls, corner dampers acting.
+"""The service against the numpy reference on robots of convex hulls, corner dampers acting.
 
-The 6-DOF xarm6 of PyBullet's data (`xarm/xarm6_robot.urdf`, loaded as shipped: 21 convex
-pieces of its links' V-HACD meshes) is served by the real server (`--robot xarm6=FILE`). The
-reference reads the same file itself: its own OBJ reader, qhull's hulls (scipy) and exact
-distances from a sphere's centre to each hull's facets, where the core uses parry's hulls and
-its GJK/EPA queries. Spheres are put beside a random corner of a random hull, a few millimetres
-to centimetres clear of it (or into it), so that the corner dampers of docs/step.md section 8
-take part; the tasks cycle through velocity, goal, twist and pose.
+Two arms of PyBullet's data, loaded as shipped, are served by the real server
+(`--robot NAME=FILE[,tip=LINK]`): the 6-DOF xarm6 (`xarm/xarm6_robot.urdf`, 21 convex pieces
+of its links' V-HACD meshes) and the panda (`franka_panda/panda.urdf` up to `panda_hand`, one
+hull per link mesh, its fingers held at rest on the last link). The reference reads the same
+files itself: its own OBJ reader, qhull's hulls (scipy) and exact distances from a sphere's
+centre to each hull's facets, where the core uses parry's hulls and its GJK/EPA queries.
+Spheres are put beside a random corner of a random hull, a few millimetres to centimetres
+clear of it (or into it), so that the corner dampers of docs/step.md section 8 take part; the
+tasks cycle through velocity, goal, twist and pose.
 
 Tolerances, and why: between two polytopes (a hull and the sphere's centre) GJK ends on the
 exact closest feature, so parry's distances and the reference's agree to rounding (measured
-2.2e-16 m over these inputs; 1e-12 allowed), and the hard QP's answer is a linear solve of those
-numbers: qdot agrees to 1e-9 (measured 2.1e-13). The soft QP of an infeasible step weighs the
-shortfalls by 1e8 and amplifies rounding (measured 1.4e-7; 1e-6 allowed, as in
-`test_safety_layer.py`). Measured over the 48 inputs: corner rows in all 48; rules 1/2/3/4 of
-section 8 in 8/9/15/16; in 14 of the 15 QP answers the corners move qdot by more than 1e-3 rad/s.
+2.2e-16 m on the xarm6, 3.5e-16 m on the panda; 1e-12 allowed), and the hard QP's answer is a
+linear solve of those numbers: qdot agrees to 1e-9 (measured 2.1e-13 and 2.0e-13). The soft QP
+of an infeasible step weighs the shortfalls by 1e8 and amplifies rounding (measured 1.4e-7 and
+1.8e-9; 1e-6 allowed, as in `test_safety_layer.py`). Measured over the 48 inputs per arm
+(xarm6 / panda): corner rows in 48 / 48; rules 1, 2, 3, 4 of section 8 in 8, 9, 15, 16 / 5, 16,
+19, 8; the corners move the QP's answer by more than 1e-3 rad/s in 14 of 15 / 13 of 19.
 """
 
 from __future__ import annotations
@@ -32,6 +35,9 @@ from linkavoid.reference import HullShape, ReferenceModel
 from linkavoid.server import ServerProcess
 
 XARM6 = Path(pybullet_data.getDataPath()) / "xarm" / "xarm6_robot.urdf"
+PANDA = Path(pybullet_data.getDataPath()) / "franka_panda" / "panda.urdf"
+# name: (description, tip); both as shipped.
+ROBOTS = {"xarm6": (XARM6, None), "panda": (PANDA, "panda_hand")}
 CASES = 48
 
 
@@ -138,24 +144,26 @@ def make_hull_cases(model: ReferenceModel, count: int, seed: int = 20261217) -> 
     return cases
 
 
-@pytest.fixture(scope="module")
-def hull_outcomes(xarm6: ReferenceModel):
+@pytest.fixture(scope="module", params=sorted(ROBOTS))
+def hull_outcomes(request: pytest.FixtureRequest):
+    name = request.param
+    urdf, tip = ROBOTS[name]
+    model = ReferenceModel(urdf, tip=tip)
+    option = f"{name}={urdf}" + (f",tip={tip}" if tip else "")
     out = []
     with (
-        ServerProcess(extra_args=["--robot", f"xarm6={XARM6}"]) as server,
-        Client(server.target, robot="xarm6") as client,
+        ServerProcess(extra_args=["--robot", option]) as server,
+        Client(server.target, robot=name) as client,
     ):
-        for case in make_hull_cases(xarm6, CASES):
+        for case in make_hull_cases(model, CASES):
             kwargs = {k: v for k, v in case.items() if k not in ("kind", "q", "obstacles")}
             service = client.step(case["q"], case["obstacles"], **kwargs)
-            ref = xarm6.step(case["q"], case["obstacles"], **kwargs)
-            rule, corners = xarm6.last_safety_rule, xarm6.last_corner_count
+            ref = model.step(case["q"], case["obstacles"], **kwargs)
+            rule, corners = model.last_safety_rule, model.last_corner_count
             # The same step without the corner rows: what they change.
-            xarm6.corner_dampers = False
-            try:
-                pairs_only = xarm6.step(case["q"], case["obstacles"], **kwargs)
-            finally:
-                xarm6.corner_dampers = True
+            model.corner_dampers = False
+            pairs_only = model.step(case["q"], case["obstacles"], **kwargs)
+            model.corner_dampers = True
             out.append((case, service, ref, rule, corners, pairs_only))
     return out
 

@@ -608,8 +608,42 @@ class ReferenceModel:
             for name in self.joint_names
         ]
         self.tip = links[-1][0]
+        # The links hanging off the chain move with the body they hang from: through fixed
+        # joints as they are, through moving ones (a gripper's fingers) held where the joint's
+        # value is 0, or its nearest limit; behind other joint types they are left out.
+        on_chain = {j.get("name") for j in chain}
+        hanging = []
+        stack = list(links)
+        while stack:
+            parent, body, body_m_parent = stack.pop(0)
+            for joint in root.findall("joint"):
+                if joint.find("parent").get("link") != parent or joint.get("name") in on_chain:  # type: ignore[union-attr]
+                    continue
+                frame = _compose(body_m_parent, _origin(joint))
+                kind = joint.get("type", "")
+                if kind in ("revolute", "continuous", "prismatic"):
+                    limit = joint.find("limit")
+                    lo, hi = (
+                        (float(limit.get("lower", "-inf")), float(limit.get("upper", "inf")))
+                        if limit is not None and kind != "continuous"
+                        else (-math.inf, math.inf)
+                    )
+                    rest = min(max(0.0, lo), hi)
+                    axis = np.array(_floats_attr(joint.find("axis"), "xyz", "1 0 0"))
+                    axis = axis / np.linalg.norm(axis)
+                    motion = (
+                        (rest * axis, np.eye(3))
+                        if kind == "prismatic"
+                        else (np.zeros(3), _axis_angle(axis, rest))
+                    )
+                    frame = _compose(frame, motion)
+                elif kind != "fixed":
+                    continue
+                child = (joint.find("child").get("link"), body, frame)  # type: ignore[union-attr]
+                hanging.append(child)
+                stack.append(child)
         self.shapes: list[CapsuleShape | HullShape] = []
-        for link_name, body, body_m_link in links:
+        for link_name, body, body_m_link in links + hanging:
             link = root.find(f"link[@name='{link_name}']")
             for collision in link.findall("collision") if link is not None else []:
                 self._add_collision(collision, body, _compose(body_m_link, _origin(collision)))
