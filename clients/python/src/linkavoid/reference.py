@@ -2,21 +2,28 @@
 
 Written from the report (`shared/reference/collision-avoidance-potential-field.md`, eq. 5-10 and
 20-26) and from the step's specification `docs/step.md` (the multi-point form, its damping,
-fade-in weights, priority swap and limits), not from the Rust code:
+fade-in weights, priority swap, limits, safety layer with its corner dampers, and the twist and
+pose tasks), not from the Rust code:
 
+- the robot is read here from its URDF: the serial chain from the root to the tip (the only
+  leaf, or the `tip=` link), fixed joints folded into the body before them, links hanging off
+  the chain joining the body they hang from (held at rest behind a moving joint);
 - kinematics and Jacobians are computed here from the URDF's joint origins and axes (the default,
   numpy alone), or taken from PyBullet (`getLinkState`, `calculateJacobian`) with
   `kinematics="pybullet"`, which needs the `sim` extra (`pip install linkavoid[sim]`);
-- distances between the robot's capsules and sphere obstacles are computed in closed form here
-  (segment-point), not by parry.
+- distances to sphere obstacles are computed here, not by parry: in closed form for capsules
+  (segment-point), exactly against the facets of convex hulls for meshes (one hull per object or
+  group of an OBJ file, by qhull through scipy) and boxes.
 
-Only sphere obstacles are supported (the closed form above); others raise `NotImplementedError`.
-Link indices follow the service: 0 is the base, link `k` is PyBullet's link `k - 1`, and the
-fixed end-effector frame `iiwa_link_ee` is merged into the last link.
+Only sphere obstacles are supported; others raise `NotImplementedError`. Link indices follow
+the service: 0 is the base, link `k` is the body moved by the k-th moving joint (PyBullet's link
+`k - 1` on the iiwa14), and a fixed end-effector frame such as `iiwa_link_ee` is merged into the
+last link.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
@@ -904,13 +911,57 @@ class ReferenceModel:
         twist: ArrayLike | None = None,
         pose: ArrayLike | None = None,
         rows: str | Sequence[bool] | None = None,
+        base_pose: ArrayLike | None = None,
         joint_velocity_limits: ArrayLike | None = None,
     ) -> StepResult:
         """One step, as the service computes it (docs/step.md sections 2-9; eq. 5-10, 20-26).
 
-        The arguments are those of `Client.step` (no `base_pose`); `params` overrides
-        [`DEFAULT_PARAMS`][].
+        The arguments are those of `Client.step`; `params` overrides [`DEFAULT_PARAMS`][].
+        With `base_pose` (the root's `worldMbase`, `[x, y, z, qx, qy, qz, qw]`), the obstacles
+        and the task are taken into the root's frame, the step runs there and the answer's
+        points, vectors and poses are taken back (docs/step.md section 2).
         """
+        task = {"velocity": velocity, "goal": goal, "twist": twist, "pose": pose}
+        if base_pose is None:
+            return self._step(q, obstacles, task, params, rows, joint_velocity_limits)
+        values = np.asarray(base_pose, dtype=np.float64).reshape(-1)
+        if values.shape != (7,) or not np.all(np.isfinite(values)):
+            raise ValueError("base_pose: 7 finite values [x, y, z, qx, qy, qz, qw]")
+        if abs(float(np.linalg.norm(values[3:])) - 1.0) > 1e-6:
+            raise ValueError("base_pose.orientation: must be a unit quaternion")
+        p_b, r_b = values[:3], _quaternion_matrix(values[3:] / np.linalg.norm(values[3:]))
+        local = []
+        for sphere in as_obstacle_list(obstacles):
+            if not isinstance(sphere, Sphere):
+                raise NotImplementedError("the reference handles sphere obstacles only")
+            moved = Sphere(r_b.T @ (sphere.center - p_b), sphere.radius)
+            moved.velocity = r_b.T @ sphere.velocity
+            local.append(moved)
+        if velocity is not None:
+            task["velocity"] = r_b.T @ vec3(velocity, "velocity")
+        if goal is not None:
+            task["goal"] = r_b.T @ (vec3(goal, "goal") - p_b)
+        if twist is not None:
+            t = np.asarray(twist, dtype=np.float64).reshape(-1)
+            task["twist"] = np.concatenate([r_b.T @ t[:3], r_b.T @ t[3:]])
+        if pose is not None:
+            g = np.asarray(pose, dtype=np.float64).reshape(-1)
+            rotation = r_b.T @ _quaternion_matrix(g[3:] / np.linalg.norm(g[3:]))
+            task["pose"] = np.concatenate([r_b.T @ (g[:3] - p_b), _quaternion(rotation)])
+        result = self._step(q, local, task, params, rows, joint_velocity_limits)
+        return _to_world(result, p_b, r_b)
+
+    def _step(
+        self,
+        q: ArrayLike,
+        obstacles: Obstacle | Sequence[Obstacle] | None,
+        task: dict[str, ArrayLike | None],
+        params: Params | None,
+        rows: str | Sequence[bool] | None,
+        joint_velocity_limits: ArrayLike | None,
+    ) -> StepResult:
+        """The step in the root's frame (`task`: the one given of velocity, goal, twist, pose)."""
+        velocity, goal, twist, pose = (task[k] for k in ("velocity", "goal", "twist", "pose"))
         prm = (params or Params()).merged(DEFAULT_PARAMS)
         q = np.asarray(q, dtype=np.float64).reshape(-1)
         if q.shape != (self.dof,):
@@ -1184,6 +1235,37 @@ class ReferenceModel:
         qdot_1 = e_pinv @ t + projector @ e_lim
         m_pinv, task_damping = dls(j_e @ projector, lam_max, eps)
         return qdot_1 + m_pinv @ (xdot_e - j_e @ qdot_1), task_damping, largest
+
+
+def _to_world(result: StepResult, p_b: Array, r_b: Array) -> StepResult:
+    """A step's answer in the root's frame taken into the world by `worldMbase = (p_b, r_b)`."""
+
+    def proximity(pr: Proximity) -> Proximity:
+        return dataclasses.replace(
+            pr,
+            point_on_link=p_b + r_b @ pr.point_on_link,
+            point_on_obstacle=p_b + r_b @ pr.point_on_obstacle,
+            normal=r_b @ pr.normal,
+        )
+
+    pose = result.end_effector_pose
+    rotation = r_b @ _quaternion_matrix(pose[3:])
+    return dataclasses.replace(
+        result,
+        min_distance=proximity(result.min_distance) if result.min_distance else None,
+        active_points=[
+            dataclasses.replace(
+                a, proximity=proximity(a.proximity), desired_velocity=r_b @ a.desired_velocity
+            )
+            for a in result.active_points
+        ],
+        end_effector_velocity=r_b @ result.end_effector_velocity,
+        end_effector_angular_velocity=r_b @ result.end_effector_angular_velocity,
+        end_effector_pose=np.concatenate([p_b + r_b @ pose[:3], _quaternion(rotation)]),
+        end_effector_twist=np.concatenate(
+            [r_b @ result.end_effector_twist[:3], r_b @ result.end_effector_twist[3:]]
+        ),
+    )
 
 
 def _common_scale(qdot: Array, limits: Array) -> float:
