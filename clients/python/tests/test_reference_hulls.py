@@ -4,20 +4,22 @@ Two arms of PyBullet's data, loaded as shipped, are served by the real server
 (`--robot NAME=FILE[,tip=LINK]`): the 6-DOF xarm6 (`xarm/xarm6_robot.urdf`, 21 convex pieces
 of its links' V-HACD meshes) and the panda (`franka_panda/panda.urdf` up to `panda_hand`, one
 hull per link mesh, its fingers held at rest on the last link). The reference reads the same
-files itself: its own OBJ reader, qhull's hulls (scipy) and exact distances from a sphere's
-centre to each hull's facets, where the core uses parry's hulls and its GJK/EPA queries.
-Spheres are put beside a random corner of a random hull, a few millimetres to centimetres
-clear of it (or into it), so that the corner dampers of docs/step.md section 8 take part; the
-tasks cycle through velocity, goal, twist and pose.
+files itself: its own OBJ reader, qhull's hulls (scipy), exact distances from a sphere's centre
+to each hull's facets, and for boxes the Minkowski difference of the two polytopes' corners
+(qhull again), where the core uses parry's hulls and its GJK/EPA queries. Spheres and turned
+boxes are put beside a random corner of a random hull, a few millimetres to centimetres clear
+of it (or into it), so that the corner dampers of docs/step.md section 8 take part; the tasks
+cycle through velocity, goal, twist and pose.
 
-Tolerances, and why: between two polytopes (a hull and the sphere's centre) GJK ends on the
-exact closest feature, so parry's distances and the reference's agree to rounding (measured
-2.2e-16 m on the xarm6, 3.5e-16 m on the panda; 1e-12 allowed), and the hard QP's answer is a
-linear solve of those numbers: qdot agrees to 1e-9 (measured 2.1e-13 and 2.0e-13). The soft QP
-of an infeasible step weighs the shortfalls by 1e8 and amplifies rounding (measured 1.4e-7 and
-1.8e-9; 1e-6 allowed, as in `test_safety_layer.py`). Measured over the 48 inputs per arm
-(xarm6 / panda): corner rows in 48 / 48; rules 1, 2, 3, 4 of section 8 in 8, 9, 15, 16 / 5, 16,
-19, 8; the corners move the QP's answer by more than 1e-3 rad/s in 14 of 15 / 13 of 19.
+Tolerances, and why: between two polytopes GJK ends on the exact closest feature (and EPA, in
+an overlap, on the exact facet of the Minkowski difference), so parry's distances and the
+reference's agree to rounding (measured 3.1e-16 m on the xarm6, 2.7e-16 m on the panda; 1e-12
+allowed), and the hard QP's answer is a linear solve of those numbers: qdot agrees to 1e-9
+(measured 2.4e-12 and 1.2e-12). The soft QP of an infeasible step weighs the shortfalls by 1e8
+and amplifies rounding (measured 9.3e-9 and 9.1e-9; 1e-6 allowed, as in
+`test_safety_layer.py`). Measured over the 48 inputs per arm (xarm6 / panda): corner rows in
+48 / 48; rules 1, 2, 3, 4 of section 8 in 14, 7, 11, 16 / 7, 18, 13, 10; the corners move the
+QP's answer by more than 1e-3 rad/s in 10 of 11 / 11 of 13.
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ import pybullet_data
 import pytest
 from test_safety_layer import _layer_problems
 
-from linkavoid import Client, Params, Sphere, StepStatus
+from linkavoid import Box, Client, Params, Sphere, StepStatus
 from linkavoid.reference import HullShape, ReferenceModel
 from linkavoid.server import ServerProcess
 
@@ -103,7 +105,7 @@ def _unit_quaternion(rng: np.random.Generator) -> np.ndarray:
 
 
 def make_hull_cases(model: ReferenceModel, count: int, seed: int = 20261217) -> list[dict]:
-    """Seeded inputs: one or two spheres beside a corner of a moving link's hull."""
+    """Seeded inputs: one or two obstacles (spheres, turned boxes) beside a hull's corner."""
     rng = np.random.default_rng(seed)
     movable = [s for s in model.shapes if isinstance(s, HullShape) and s.link >= 1]
     cases = []
@@ -111,18 +113,24 @@ def make_hull_cases(model: ReferenceModel, count: int, seed: int = 20261217) -> 
         q = rng.uniform(0.8 * np.maximum(model.lower, -3.0), 0.8 * np.minimum(model.upper, 3.0))
         model.set_q(q)
         frames = model.link_frames()
-        spheres = []
-        for _ in range(1 + i % 2):
+        obstacles: list[Sphere | Box] = []
+        for j in range(1 + i % 2):
             shape = movable[int(rng.integers(len(movable)))]
             position, rotation = frames[shape.link]
             corner = shape.vertices[int(rng.integers(len(shape.vertices)))]
             outwards = rotation @ (corner - shape.vertices.mean(axis=0))
             outwards /= np.linalg.norm(outwards)
-            radius = float(rng.uniform(0.02, 0.08))
             clearance = float(rng.uniform(-0.005, 0.03))
-            spheres.append(
-                Sphere(position + rotation @ corner + (radius + clearance) * outwards, radius)
-            )
+            anchor = position + rotation @ corner
+            if (i + j) % 2:
+                half = rng.uniform(0.02, 0.08, 3)
+                # The box's centre beyond the corner by its half-diagonal: the corner is
+                # `clearance` or more from it, depending on the box's (random) turn.
+                centre = anchor + (float(np.linalg.norm(half)) + clearance) * outwards
+                obstacles.append(Box(centre, half, orientation=_unit_quaternion(rng)))
+            else:
+                radius = float(rng.uniform(0.02, 0.08))
+                obstacles.append(Sphere(anchor + (radius + clearance) * outwards, radius))
         kwargs: dict = {}
         kind = ("velocity", "goal", "twist", "pose")[i % 4]
         model.set_q(q)
@@ -140,7 +148,7 @@ def make_hull_cases(model: ReferenceModel, count: int, seed: int = 20261217) -> 
             kwargs["rows"] = ["full", "orientation"][i % 2]
         if i % 3 == 0:
             kwargs["params"] = Params(damper_gain=float(rng.uniform(0.5, 3.0)))
-        cases.append({"kind": kind, "q": q, "obstacles": spheres, **kwargs})
+        cases.append({"kind": kind, "q": q, "obstacles": obstacles, **kwargs})
     return cases
 
 
@@ -216,3 +224,44 @@ def test_the_corner_dampers_act(hull_outcomes) -> None:
     }
     assert stacked >= 0.75 * len(hull_outcomes), counts
     assert all(v >= 3 for v in counts.values()), counts
+
+
+def test_capsules_and_boxes_agree(client: Client, reference_model: ReferenceModel) -> None:
+    """The iiwa14's capsules against turned boxes.
+
+    The Minkowski difference of a capsule's segment and a box is a polytope too. The service
+    and the reference agree as above, 1e-9 in qdot (1e-6 for the soft QP); measured 5.0e-13
+    (1.1e-9 in the 8 infeasible ones) over these 30 inputs.
+    """
+    rng = np.random.default_rng(8)
+    failures, rules = [], set()
+    for i in range(30):
+        q = rng.uniform(0.8 * reference_model.lower, 0.8 * reference_model.upper)
+        reference_model.set_q(q)
+        frames = reference_model.link_frames()
+        shape = reference_model.shapes[int(rng.integers(2, len(reference_model.shapes)))]
+        position, rotation = frames[shape.link]
+        outwards = rng.normal(size=3)
+        outwards /= np.linalg.norm(outwards)
+        half = rng.uniform(0.02, 0.1, 3)
+        gap = shape.radius + float(np.linalg.norm(half)) + float(rng.uniform(-0.01, 0.03))
+        box = Box(
+            position + rotation @ shape.position + gap * outwards,
+            half,
+            orientation=_unit_quaternion(rng),
+        )
+        x_e = reference_model.end_effector_position()
+        task = (
+            {"velocity": rng.uniform(-0.3, 0.3, 3)}
+            if i % 2
+            else {"goal": x_e + rng.uniform(-0.3, 0.3, 3)}
+        )
+        service = client.step(q, [box], **task)
+        ref = reference_model.step(q, [box], **task)
+        rule = reference_model.last_safety_rule
+        rules.add(rule)
+        problems = _layer_problems(service, ref, rule)
+        if problems:
+            failures.append(f"input {i} (rule {rule}): " + "; ".join(problems))
+    assert not failures, "\n".join(failures)
+    assert rules == {1, 2, 3, 4}, rules

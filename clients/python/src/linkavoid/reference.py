@@ -37,6 +37,7 @@ from linkavoid.types import (
     ActivePoint,
     ArrayLike,
     AvoidanceMode,
+    Box,
     Obstacle,
     Params,
     Proximity,
@@ -136,26 +137,36 @@ def _pybullet():  # noqa: ANN202 (the module)
 
 
 def end_effector_velocity(
-    x_e: Array, goal: Array, spheres: Sequence[Sphere], params: Params
+    x_e: Array, goal: Array, obstacles: Sequence[Sphere | Box], params: Params
 ) -> Array:
     """`xdot_e` from a goal: attraction (eq. 7) plus bounded repulsion (eq. 8-10), saturated.
 
     `F = K_att (g - x_e) + sum_i sigma m_e(d_i) u_i`, `xdot_e = F min(1, v_e / |F|)`, with
     `m_e(d) = min(K_obst (1/d - 1/p0) / d^2, v_e)` inside the influence distance and
     `sigma = min(1, |x_e - g| / p0)^n_g` (Ge & Cui's scaling near the goal; docs/step.md
-    section 3.1).
+    section 3.1). A sphere's `d` and `u` in closed form; a box's from the closest point `c` of
+    its surface (`u` from `c` to `x_e`, outwards when `x_e` is inside).
     """
     p0 = _f(params.influence_distance)
     v_e = _f(params.max_end_effector_speed)
     k_obst = _f(params.end_effector_repulsive_gain)
     force = _f(params.attractive_gain) * (goal - x_e)
     sigma = min(1.0, float(np.linalg.norm(goal - x_e)) / p0) ** _f(params.goal_repulsion_exponent)
-    for sphere in spheres:
-        offset = x_e - sphere.center
-        norm = float(np.linalg.norm(offset))
+    for obstacle in obstacles:
+        if isinstance(obstacle, Sphere):
+            offset = x_e - obstacle.center
+            norm = float(np.linalg.norm(offset))
+            d = norm - obstacle.radius
+        else:
+            projections, inside = _project(obstacle, x_e[None, :])
+            offset = x_e - projections[0]
+            norm = float(np.linalg.norm(offset))
+            if inside[0]:
+                offset, d = -offset, -norm
+            else:
+                d = norm
         if norm == 0.0:
-            continue  # at the centre: no direction
-        d = norm - sphere.radius
+            continue  # at a sphere's centre, or on a box's surface: no direction
         if d >= p0:
             magnitude = 0.0
         elif d > 0.0:
@@ -455,8 +466,10 @@ def _hull(link: int, points: Array) -> HullShape:
     )
 
 
-def _closest_on_triangles(triangles: Array, point: Array) -> tuple[Array, float]:
-    """The point of a union of triangles (f x 3 x 3) closest to `point`, and its distance.
+def _closest_on_triangles(triangles: Array, point: Array) -> tuple[Array, float, int]:
+    """The point of a union of triangles (f x 3 x 3) closest to `point`.
+
+    Returns the point, its distance and the index of its triangle.
 
     Every triangle's closest point by its Voronoi regions (vertex, edge, face: Ericson,
     "Real-Time Collision Detection", 5.1.5), vectorised; the nearest of them.
@@ -492,7 +505,7 @@ def _closest_on_triangles(triangles: Array, point: Array) -> tuple[Array, float]
         decided |= take
     distances = np.linalg.norm(closest - point, axis=1)
     best = int(np.argmin(distances))
-    return closest[best], float(distances[best])
+    return closest[best], float(distances[best]), best
 
 
 def _point_to_hull(shape: HullShape, point: Array) -> tuple[Array, float, Array]:
@@ -508,8 +521,51 @@ def _point_to_hull(shape: HullShape, point: Array) -> tuple[Array, float, Array]
         facet = int(np.argmax(heights))
         normal = shape.planes[facet, :3]
         return point - heights[facet] * normal, float(heights[facet]), normal
-    closest, distance = _closest_on_triangles(shape.triangles, point)
+    closest, distance, _ = _closest_on_triangles(shape.triangles, point)
     return closest, distance, (point - closest) / distance
+
+
+def _polytope_pair(
+    link_points: Array, link_radius: float, obstacle_points: Array
+) -> tuple[Array, Array, Array, float]:
+    """The closest pair of a link shape and a polyhedral obstacle, exactly.
+
+    The link shape is the hull of `link_points` swept by `link_radius`, the obstacle the hull
+    of `obstacle_points`.
+
+    Their distance is that of the origin to the Minkowski difference `D = A - B`, the hull of
+    every difference of their points (qhull): outside, the closest point `z` of `D`'s surface,
+    `p = |z| - r`, `n = z/|z|`; overlapping (the origin in `D`), the nearest facet of `D`
+    (the penetration depth), `n` against its outward normal. The witnesses are `z`'s
+    barycentric weights on its triangle of `D`, applied to the points of each side that made
+    its corners. Returns (point on the link, point on the obstacle, normal from the obstacle
+    towards the link, signed distance).
+    """
+    try:
+        from scipy.spatial import ConvexHull
+    except ImportError as error:
+        raise ImportError("the reference needs scipy for box obstacles") from error
+    count = len(obstacle_points)
+    differences = (link_points[:, None, :] - obstacle_points[None, :, :]).reshape(-1, 3)
+    hull = ConvexHull(differences)
+    offsets = hull.equations[:, 3]  # a . 0 + b: the origin's height over each facet
+    if float(np.max(offsets)) <= 0.0:
+        facet = int(np.argmax(offsets))
+        outward = hull.equations[facet, :3]
+        z = -offsets[facet] * outward
+        gap, normal, triangle = float(offsets[facet]), -outward, facet
+    else:
+        z, gap, triangle = _closest_on_triangles(differences[hull.simplices], np.zeros(3))
+        normal = z / gap
+    corners = hull.simplices[triangle]
+    v = differences[corners]
+    weights_12 = np.linalg.lstsq(np.column_stack([v[1] - v[0], v[2] - v[0]]), z - v[0], rcond=None)[
+        0
+    ]
+    weights = np.array([1.0 - weights_12.sum(), *weights_12])
+    on_link = weights @ link_points[corners // count]
+    on_obstacle = weights @ obstacle_points[corners % count]
+    return on_link - link_radius * normal, on_obstacle, normal, gap - link_radius
 
 
 class ReferenceModel:
@@ -816,28 +872,29 @@ class ReferenceModel:
         frames = self.link_frames()
         return [(shape, *frames[shape.link]) for shape in self.shapes]
 
-    def proximities(self, spheres: Sequence[Sphere], p0: float) -> list[Proximity]:
-        """Every (link, sphere) pair closer than `p0`, in (link, obstacle) order.
+    def proximities(self, obstacles: Sequence[Sphere | Box], p0: float) -> list[Proximity]:
+        """Every (link, obstacle) pair closer than `p0`, in (link, obstacle) order.
 
-        Capsule, closed form: the segment point `c` closest to the sphere centre `s`;
+        Capsule and sphere, closed form: the segment point `c` closest to the sphere centre `s`;
         `p = |c - s| - r_capsule - r_sphere`, `n = (c - s)/|c - s|`, `x0 = c - r_capsule n`.
-        Hull: the closest point `c` of its surface to `s`, exactly (`_point_to_hull`);
+        Hull and sphere: the closest point `c` of its surface to `s`, exactly (`_point_to_hull`);
         `p = |c - s| - r_sphere` (signed), `n` from `s` towards `c` (inside: the facet's inward
-        normal, the way the link must go). Both: `x_obs = s + r_sphere n`. A link's shapes
+        normal, the way the link must go); `x_obs = s + r_sphere n` for both. A box and a hull or
+        a capsule: the Minkowski difference of their corners (`_polytope_pair`). A link's shapes
         compete; its smallest distance (the first on ties) is kept.
         """
         shapes = self._shape_frames()
         out: list[Proximity] = []
         for k in range(self.dof + 1):
-            for i, sphere in enumerate(spheres):
+            for i, obstacle in enumerate(obstacles):
                 best: Proximity | None = None
                 for shape, position, rotation in shapes:
                     if shape.link != k:
                         continue
-                    found = _sphere_proximity(shape, position, rotation, sphere)
+                    found = _pair_proximity(shape, position, rotation, obstacle)
                     if found is None:
                         continue
-                    point, normal, distance = found
+                    on_link, on_obstacle, normal, distance = found
                     if distance >= p0 or (best is not None and best.distance <= distance):
                         continue
                     best = Proximity(
@@ -845,8 +902,8 @@ class ReferenceModel:
                         link_name=self.body_names[k],
                         obstacle=i,
                         distance=distance,
-                        point_on_link=point,
-                        point_on_obstacle=sphere.center + sphere.radius * normal,
+                        point_on_link=on_link,
+                        point_on_obstacle=on_obstacle,
                         normal=normal,
                     )
                 if best is not None:
@@ -854,28 +911,32 @@ class ReferenceModel:
         return out
 
     def corner_proximities(
-        self, spheres: Sequence[Sphere], pairs: Sequence[Proximity], band: float
+        self, obstacles: Sequence[Sphere | Box], pairs: Sequence[Proximity], band: float
     ) -> list[Proximity]:
         """The corners the safety layer holds back (docs/step.md section 8).
 
         For every pair closer than `band` (2 p_c) and every hull of its link: the
-        `CORNERS_PER_SHAPE` vertices nearest the pair's sphere that are themselves closer than
-        `band`, nearest first (the first on ties), the pair's own witness point left out. A
-        corner `c`: distance `|c - s| - r` (negative inside), normal `(c - s)/|c - s|`.
+        `CORNERS_PER_SHAPE` vertices nearest the pair's obstacle that are themselves closer
+        than `band`, nearest first (the first on ties), the pair's own witness point left out.
+        A corner `c` with projection `c'` on the obstacle's surface: distance `|c - c'|`
+        (negative inside), normal `(c - c')/|c - c'|` (outwards when inside; the pair's normal
+        where `c` lies on the surface).
         """
         shapes = self._shape_frames()
         out: list[Proximity] = []
         for pair in pairs:
             if pair.distance >= band:
                 continue
-            sphere = spheres[pair.obstacle]
+            obstacle = obstacles[pair.obstacle]
             for shape, position, rotation in shapes:
                 if shape.link != pair.link or not isinstance(shape, HullShape):
                     continue
                 corners = position + shape.vertices @ rotation.T
-                offsets = corners - sphere.center
+                projections, inside = _project(obstacle, corners)
+                offsets = corners - projections
                 gaps = np.linalg.norm(offsets, axis=1)
-                distances = gaps - sphere.radius
+                signs = np.where(inside, -1.0, 1.0)
+                distances = signs * gaps
                 witness = np.linalg.norm(corners - pair.point_on_link, axis=1) <= DEGENERATE
                 order = [
                     int(c)
@@ -883,8 +944,9 @@ class ReferenceModel:
                     if distances[c] < band and not witness[c]
                 ][:CORNERS_PER_SHAPE]
                 for c in order:
-                    gap = abs(float(distances[c]))
-                    normal = offsets[c] / gaps[c] if gap > DEGENERATE else pair.normal
+                    normal = (
+                        offsets[c] * (signs[c] / gaps[c]) if gaps[c] > DEGENERATE else pair.normal
+                    )
                     out.append(
                         Proximity(
                             link=pair.link,
@@ -892,7 +954,7 @@ class ReferenceModel:
                             obstacle=pair.obstacle,
                             distance=float(distances[c]),
                             point_on_link=corners[c],
-                            point_on_obstacle=sphere.center + sphere.radius * offsets[c] / gaps[c],
+                            point_on_obstacle=projections[c],
                             normal=normal,
                         )
                     )
@@ -930,13 +992,25 @@ class ReferenceModel:
         if abs(float(np.linalg.norm(values[3:])) - 1.0) > 1e-6:
             raise ValueError("base_pose.orientation: must be a unit quaternion")
         p_b, r_b = values[:3], _quaternion_matrix(values[3:] / np.linalg.norm(values[3:]))
-        local = []
-        for sphere in as_obstacle_list(obstacles):
-            if not isinstance(sphere, Sphere):
-                raise NotImplementedError("the reference handles sphere obstacles only")
-            moved = Sphere(r_b.T @ (sphere.center - p_b), sphere.radius)
-            moved.velocity = r_b.T @ sphere.velocity
-            local.append(moved)
+        local: list[Sphere | Box] = []
+        for obstacle in as_obstacle_list(obstacles):
+            velocity_b = r_b.T @ obstacle.velocity
+            if isinstance(obstacle, Sphere):
+                local.append(
+                    Sphere(r_b.T @ (obstacle.center - p_b), obstacle.radius, velocity=velocity_b)
+                )
+            elif isinstance(obstacle, Box):
+                rotation = r_b.T @ _box_frame(obstacle)[1]
+                local.append(
+                    Box(
+                        r_b.T @ (obstacle.center - p_b),
+                        obstacle.half_extents,
+                        orientation=_quaternion(rotation),
+                        velocity=velocity_b,
+                    )
+                )
+            else:
+                raise NotImplementedError("the reference handles sphere and box obstacles only")
         if velocity is not None:
             task["velocity"] = r_b.T @ vec3(velocity, "velocity")
         if goal is not None:
@@ -966,16 +1040,16 @@ class ReferenceModel:
         q = np.asarray(q, dtype=np.float64).reshape(-1)
         if q.shape != (self.dof,):
             raise ValueError(f"q: the robot has {self.dof} joints, got {q.size}")
-        spheres = as_obstacle_list(obstacles)
-        if not all(isinstance(o, Sphere) for o in spheres):
-            raise NotImplementedError("the reference handles sphere obstacles only")
+        listed = as_obstacle_list(obstacles)
+        if not all(isinstance(o, (Sphere, Box)) for o in listed):
+            raise NotImplementedError("the reference handles sphere and box obstacles only")
         tasks = [velocity, goal, twist, pose]
         if sum(t is not None for t in tasks) != 1:
             raise ValueError("task: give exactly one of velocity=, goal=, twist= or pose=")
         if rows is not None and twist is None and pose is None:
             raise ValueError("rows: only a twist or pose task selects rows")
         mask = task_rows(rows)
-        spheres_: list[Sphere] = spheres  # type: ignore[assignment]
+        obstacles_: list[Sphere | Box] = listed  # type: ignore[assignment]
         p0 = _f(prm.influence_distance)
         lam_max = _f(prm.damping)
         eps = _f(prm.singular_value_threshold)
@@ -984,13 +1058,13 @@ class ReferenceModel:
         self.set_q(q)
         x_e, r_e = self.end_effector_frame()
         jacobian = self.full_jacobian(self.ee_link, x_e, q)
-        pairs = self.proximities(spheres_, p0)
+        pairs = self.proximities(obstacles_, p0)
         min_distance = min(pairs, key=lambda pr: pr.distance) if pairs else None
 
         # Section 3: the fields, the task vector and its tracked rows (3.4).
         omega_e = np.zeros(3)
         if goal is not None:
-            xdot_e = end_effector_velocity(x_e, vec3(goal, "goal"), spheres_, prm)
+            xdot_e = end_effector_velocity(x_e, vec3(goal, "goal"), obstacles_, prm)
         elif velocity is not None:
             xdot_e = vec3(velocity, "velocity")
         elif twist is not None:
@@ -1002,7 +1076,7 @@ class ReferenceModel:
             values = np.asarray(pose, dtype=np.float64).reshape(-1)
             if values.shape != (7,):
                 raise ValueError(f"pose: 7 values [x, y, z, qx, qy, qz, qw], got {values.size}")
-            xdot_e = end_effector_velocity(x_e, values[:3], spheres_, prm)
+            xdot_e = end_effector_velocity(x_e, values[:3], obstacles_, prm)
             omega_e = orientation_velocity(r_e, values[3:], prm)
         if twist is None and pose is None:
             mask = np.array([True, True, True, False, False, False])
@@ -1017,7 +1091,7 @@ class ReferenceModel:
         rows: list[Array] = []
         targets: list[Array] = []
         for pr in candidates:
-            v_obs = spheres_[pr.obstacle].velocity
+            v_obs = obstacles_[pr.obstacle].velocity
             s = link_repulsion_speed(pr.distance, prm) + max(0.0, float(pr.normal @ v_obs))
             w = fade_weight(pr.distance, p0)
             active.append(ActivePoint(proximity=pr, desired_velocity=s * pr.normal, weight=w))
@@ -1048,7 +1122,7 @@ class ReferenceModel:
         ]
         speeds = [
             link_repulsion_speed(pr.distance, prm)
-            + max(0.0, float(pr.normal @ spheres_[pr.obstacle].velocity))
+            + max(0.0, float(pr.normal @ obstacles_[pr.obstacle].velocity))
             for pr in movable
         ]
         identity = np.eye(self.dof)
@@ -1103,7 +1177,7 @@ class ReferenceModel:
             # The dampers: every movable pair, then the corners of its link's hulls (section 8).
             corners = [
                 c
-                for c in self.corner_proximities(spheres_, pairs, 2.0 * p_c)
+                for c in self.corner_proximities(obstacles_, pairs, 2.0 * p_c)
                 if c.link >= 1 and self.corner_dampers
             ]
             self.last_corner_count = len(corners)
@@ -1118,7 +1192,7 @@ class ReferenceModel:
             )
             h = np.array(
                 [
-                    float(pr.normal @ spheres_[pr.obstacle].velocity)
+                    float(pr.normal @ obstacles_[pr.obstacle].velocity)
                     - xi * (pr.distance - p0_s) / (p0 - p0_s)
                     for pr in dampers
                 ]
@@ -1365,31 +1439,82 @@ def link_point_jacobian(
     return np.vstack([linear, rotational]) if angular else np.array(linear)
 
 
-def _sphere_proximity(
-    shape: CapsuleShape | HullShape, position: Array, rotation: Array, sphere: Sphere
-) -> tuple[Array, Array, float] | None:
-    """The closest pair of one shape at `worldMlink = (position, rotation)` and a sphere.
+def _box_frame(box: Box) -> tuple[Array, Array]:
+    """`worldMbox` (centre, rotation); the orientation normalised, as the service does."""
+    quaternion = np.asarray(box.orientation, dtype=np.float64)
+    return box.center, _quaternion_matrix(quaternion / np.linalg.norm(quaternion))
 
-    Returns (point on the link, normal from the sphere towards the link, signed distance), or
-    None without a direction (a centre on the capsule's axis, never in practice).
+
+def _box_corners(box: Box) -> Array:
+    """The 8 corners of a box, world frame."""
+    center, rotation = _box_frame(box)
+    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+    return center + (signs * box.half_extents) @ rotation.T
+
+
+def _project(obstacle: Sphere | Box, points: Array) -> tuple[Array, Array]:
+    """The closest points of an obstacle's surface to `points` (k x 3), and which are inside.
+
+    A point inside a box projects on the box's nearest face.
+    """
+    if isinstance(obstacle, Sphere):
+        offsets = points - obstacle.center
+        gaps = np.linalg.norm(offsets, axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            directions = offsets / gaps[:, None]
+        return obstacle.center + obstacle.radius * directions, gaps < obstacle.radius
+    center, rotation = _box_frame(obstacle)
+    half = obstacle.half_extents
+    local = (points - center) @ rotation
+    inside = np.all(np.abs(local) <= half, axis=1)
+    projected = np.clip(local, -half, half)
+    for k in np.flatnonzero(inside):
+        axis = int(np.argmin(half - np.abs(local[k])))
+        projected[k, axis] = half[axis] if local[k, axis] >= 0.0 else -half[axis]
+    return center + projected @ rotation.T, inside
+
+
+def _pair_proximity(
+    shape: CapsuleShape | HullShape, position: Array, rotation: Array, obstacle: Sphere | Box
+) -> tuple[Array, Array, Array, float] | None:
+    """The closest pair of one shape at `worldMlink = (position, rotation)` and an obstacle.
+
+    Returns (point on the link, point on the obstacle, normal from the obstacle towards the
+    link, signed distance), or None without a direction (a sphere's centre on a capsule's
+    axis, never in practice).
     """
     if isinstance(shape, CapsuleShape):
         center = position + rotation @ shape.position
         axis = rotation @ shape.rotation[:, 2]
-        c = _closest_on_segment(
-            center - shape.half_length * axis, center + shape.half_length * axis, sphere.center
-        )
-        offset = c - sphere.center
+        ends = np.array([center - shape.half_length * axis, center + shape.half_length * axis])
+        if isinstance(obstacle, Box):
+            return _polytope_pair(ends, shape.radius, _box_corners(obstacle))
+        c = _closest_on_segment(ends[0], ends[1], obstacle.center)
+        offset = c - obstacle.center
         norm = float(np.linalg.norm(offset))
         if norm == 0.0:
             return None
         normal = offset / norm
-        return c - shape.radius * normal, normal, norm - shape.radius - sphere.radius
-    local = rotation.T @ (sphere.center - position)
+        return (
+            c - shape.radius * normal,
+            obstacle.center + obstacle.radius * normal,
+            normal,
+            norm - shape.radius - obstacle.radius,
+        )
+    if isinstance(obstacle, Box):
+        vertices = position + shape.vertices @ rotation.T
+        return _polytope_pair(vertices, 0.0, _box_corners(obstacle))
+    local = rotation.T @ (obstacle.center - position)
     closest, distance, outward = _point_to_hull(shape, local)
     # Outside, `outward` points from the hull to the centre; inside, it is the nearest facet's
     # normal, along which the sphere would leave: the link's way out is the opposite in both.
-    return position + rotation @ closest, -(rotation @ outward), distance - sphere.radius
+    normal = -(rotation @ outward)
+    return (
+        position + rotation @ closest,
+        obstacle.center + obstacle.radius * normal,
+        normal,
+        distance - obstacle.radius,
+    )
 
 
 def _closest_on_segment(a: Array, b: Array, point: Array) -> Array:
