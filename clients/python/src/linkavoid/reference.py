@@ -849,15 +849,14 @@ class ReferenceModel:
             # Column j = (axis_j x (point - origin_j), axis_j) for a revolute joint, (axis_j, 0)
             # for a prismatic one, for the joints that move the link (up to its own joint).
             jacobian = np.zeros((6, self.dof))
-            for j, index in enumerate(self.joint_indices):
-                if index > pybullet_link:
-                    break
-                axis = self._joint_axes[j]
-                if self._kinds[j] == "prismatic":
-                    jacobian[:3, j] = axis
-                else:
-                    jacobian[:3, j] = np.cross(axis, point - self._joint_origins[j])
-                    jacobian[3:, j] = axis
+            moving = int(np.searchsorted(self.joint_indices, pybullet_link, side="right"))
+            axes = np.array(self._joint_axes[:moving]).reshape(-1, 3)
+            origins = np.array(self._joint_origins[:moving]).reshape(-1, 3)
+            jacobian[:3, :moving] = np.cross(axes, point - origins).T
+            jacobian[3:, :moving] = axes.T
+            prismatic = np.flatnonzero(np.array(self._kinds[:moving]) == "prismatic")
+            jacobian[:3, prismatic] = axes[prismatic].T
+            jacobian[3:, prismatic] = 0.0
             return jacobian
         return link_point_jacobian(self.client, self.body, pybullet_link, point, q, angular=True)
 
@@ -886,11 +885,10 @@ class ReferenceModel:
         shapes = self._shape_frames()
         out: list[Proximity] = []
         for k in range(self.dof + 1):
+            own = [entry for entry in shapes if entry[0].link == k]
             for i, obstacle in enumerate(obstacles):
                 best: Proximity | None = None
-                for shape, position, rotation in shapes:
-                    if shape.link != k:
-                        continue
+                for shape, position, rotation in own:
                     found = _pair_proximity(shape, position, rotation, obstacle)
                     if found is None:
                         continue
