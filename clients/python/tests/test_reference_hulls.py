@@ -265,3 +265,26 @@ def test_capsules_and_boxes_agree(client: Client, reference_model: ReferenceMode
             failures.append(f"input {i} (rule {rule}): " + "; ".join(problems))
     assert not failures, "\n".join(failures)
     assert rules == {1, 2, 3, 4}, rules
+
+
+def test_xarm6_kinematics_match_pybullets(xarm6: ReferenceModel) -> None:
+    """The reference's own kinematics of the xarm6 (the linear and angular rows of the 6 x n
+    Jacobian, the end-effector frame) against PyBullet's `calculateJacobian` and `getLinkState`
+    on the same file, to 1e-6 (PyBullet keeps the URDF's origins in single precision)."""
+    bullet = ReferenceModel(XARM6, kinematics="pybullet")
+    rng = np.random.default_rng(4)
+    try:
+        for _ in range(20):
+            q = rng.uniform(np.maximum(xarm6.lower, -3.0), np.minimum(xarm6.upper, 3.0))
+            xarm6.set_q(q)
+            bullet.set_q(q)
+            (x_e, r_e), (x_b, r_b) = xarm6.end_effector_frame(), bullet.end_effector_frame()
+            np.testing.assert_allclose(x_e, x_b, atol=1e-6)
+            np.testing.assert_allclose(r_e, r_b, atol=1e-6)
+            np.testing.assert_allclose(
+                xarm6.full_jacobian(xarm6.ee_link, x_e, q),
+                bullet.full_jacobian(bullet.ee_link, x_e, q),
+                atol=1e-6,
+            )
+    finally:
+        bullet.close()
