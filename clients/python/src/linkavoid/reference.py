@@ -11,14 +11,16 @@ pose tasks), not from the Rust code:
 - kinematics and Jacobians are computed here from the URDF's joint origins and axes (the default,
   numpy alone), or taken from PyBullet (`getLinkState`, `calculateJacobian`) with
   `kinematics="pybullet"`, which needs the `sim` extra (`pip install linkavoid[sim]`);
-- distances to sphere obstacles are computed here, not by parry: in closed form for capsules
-  (segment-point), exactly against the facets of convex hulls for meshes (one hull per object or
-  group of an OBJ file, by qhull through scipy) and boxes.
+- distances are computed here, not by parry: in closed form between capsules (the links' or an
+  obstacle's) and spheres or capsules (segment-point, segment-segment); exactly against the
+  facets of convex hulls (a link's mesh, one hull per object or group of an OBJ file, or box;
+  qhull through scipy) for spheres; and through the Minkowski difference of two polytopes'
+  corners (qhull again) for a box, or a capsule against a hull.
 
-Only sphere obstacles are supported; others raise `NotImplementedError`. Link indices follow
-the service: 0 is the base, link `k` is the body moved by the k-th moving joint (PyBullet's link
-`k - 1` on the iiwa14), and a fixed end-effector frame such as `iiwa_link_ee` is merged into the
-last link.
+Sphere, box and capsule obstacles are supported; cylinders and convex hulls raise
+`NotImplementedError`. Link indices follow the service: 0 is the base, link `k` is the body
+moved by the k-th moving joint (PyBullet's link `k - 1` on the iiwa14), and a fixed end-effector
+frame such as `iiwa_link_ee` is merged into the last link.
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ from linkavoid.types import (
     ArrayLike,
     AvoidanceMode,
     Box,
+    Capsule,
     Obstacle,
     Params,
     Proximity,
@@ -114,6 +117,7 @@ CORNERS_PER_SHAPE = 4
 DEGENERATE = 1e-12
 # A mesh of more convex pieces than this is one hull (urdf::MAX_MESH_PIECES).
 MAX_MESH_PIECES = 16
+SUPPORTED_OBSTACLES = "the reference handles sphere, box and capsule obstacles only"
 
 
 def default_urdf() -> Path:
@@ -137,7 +141,7 @@ def _pybullet():  # noqa: ANN202 (the module)
 
 
 def end_effector_velocity(
-    x_e: Array, goal: Array, obstacles: Sequence[Sphere | Box], params: Params
+    x_e: Array, goal: Array, obstacles: Sequence[Obstacle], params: Params
 ) -> Array:
     """`xdot_e` from a goal: attraction (eq. 7) plus bounded repulsion (eq. 8-10), saturated.
 
@@ -526,20 +530,20 @@ def _point_to_hull(shape: HullShape, point: Array) -> tuple[Array, float, Array]
 
 
 def _polytope_pair(
-    link_points: Array, link_radius: float, obstacle_points: Array
+    link_points: Array, link_radius: float, obstacle_points: Array, obstacle_radius: float = 0.0
 ) -> tuple[Array, Array, Array, float]:
-    """The closest pair of a link shape and a polyhedral obstacle, exactly.
+    """The closest pair of a link shape and a polyhedral obstacle (or a capsule's segment), exactly.
 
     The link shape is the hull of `link_points` swept by `link_radius`, the obstacle the hull
-    of `obstacle_points`.
+    of `obstacle_points` swept by `obstacle_radius`.
 
     Their distance is that of the origin to the Minkowski difference `D = A - B`, the hull of
     every difference of their points (qhull): outside, the closest point `z` of `D`'s surface,
-    `p = |z| - r`, `n = z/|z|`; overlapping (the origin in `D`), the nearest facet of `D`
-    (the penetration depth), `n` against its outward normal. The witnesses are `z`'s
-    barycentric weights on its triangle of `D`, applied to the points of each side that made
-    its corners. Returns (point on the link, point on the obstacle, normal from the obstacle
-    towards the link, signed distance).
+    `p = |z| - r_link - r_obstacle`, `n = z/|z|`; overlapping (the origin in `D`), the nearest
+    facet of `D` (the penetration depth), `n` against its outward normal. The witnesses are
+    `z`'s barycentric weights on its triangle of `D`, applied to the points of each side that
+    made its corners, then moved out by the radii along `n`. Returns (point on the link, point
+    on the obstacle, normal from the obstacle towards the link, signed distance).
     """
     try:
         from scipy.spatial import ConvexHull
@@ -565,7 +569,12 @@ def _polytope_pair(
     weights = np.array([1.0 - weights_12.sum(), *weights_12])
     on_link = weights @ link_points[corners // count]
     on_obstacle = weights @ obstacle_points[corners % count]
-    return on_link - link_radius * normal, on_obstacle, normal, gap - link_radius
+    return (
+        on_link - link_radius * normal,
+        on_obstacle + obstacle_radius * normal,
+        normal,
+        gap - link_radius - obstacle_radius,
+    )
 
 
 class ReferenceModel:
@@ -871,7 +880,7 @@ class ReferenceModel:
         frames = self.link_frames()
         return [(shape, *frames[shape.link]) for shape in self.shapes]
 
-    def proximities(self, obstacles: Sequence[Sphere | Box], p0: float) -> list[Proximity]:
+    def proximities(self, obstacles: Sequence[Obstacle], p0: float) -> list[Proximity]:
         """Every (link, obstacle) pair closer than `p0`, in (link, obstacle) order.
 
         Capsule and sphere, closed form: the segment point `c` closest to the sphere centre `s`;
@@ -909,7 +918,7 @@ class ReferenceModel:
         return out
 
     def corner_proximities(
-        self, obstacles: Sequence[Sphere | Box], pairs: Sequence[Proximity], band: float
+        self, obstacles: Sequence[Obstacle], pairs: Sequence[Proximity], band: float
     ) -> list[Proximity]:
         """The corners the safety layer holds back (docs/step.md section 8).
 
@@ -990,7 +999,7 @@ class ReferenceModel:
         if abs(float(np.linalg.norm(values[3:])) - 1.0) > 1e-6:
             raise ValueError("base_pose.orientation: must be a unit quaternion")
         p_b, r_b = values[:3], _quaternion_matrix(values[3:] / np.linalg.norm(values[3:]))
-        local: list[Sphere | Box] = []
+        local: list[Obstacle] = []
         for obstacle in as_obstacle_list(obstacles):
             velocity_b = r_b.T @ obstacle.velocity
             if isinstance(obstacle, Sphere):
@@ -1007,8 +1016,19 @@ class ReferenceModel:
                         velocity=velocity_b,
                     )
                 )
+            elif isinstance(obstacle, Capsule):
+                rotation = r_b.T @ _box_frame(obstacle)[1]
+                local.append(
+                    Capsule(
+                        r_b.T @ (obstacle.center - p_b),
+                        obstacle.half_length,
+                        obstacle.radius,
+                        orientation=_quaternion(rotation),
+                        velocity=velocity_b,
+                    )
+                )
             else:
-                raise NotImplementedError("the reference handles sphere and box obstacles only")
+                raise NotImplementedError(SUPPORTED_OBSTACLES)
         if velocity is not None:
             task["velocity"] = r_b.T @ vec3(velocity, "velocity")
         if goal is not None:
@@ -1039,15 +1059,15 @@ class ReferenceModel:
         if q.shape != (self.dof,):
             raise ValueError(f"q: the robot has {self.dof} joints, got {q.size}")
         listed = as_obstacle_list(obstacles)
-        if not all(isinstance(o, (Sphere, Box)) for o in listed):
-            raise NotImplementedError("the reference handles sphere and box obstacles only")
+        if not all(isinstance(o, (Sphere, Box, Capsule)) for o in listed):
+            raise NotImplementedError(SUPPORTED_OBSTACLES)
         tasks = [velocity, goal, twist, pose]
         if sum(t is not None for t in tasks) != 1:
             raise ValueError("task: give exactly one of velocity=, goal=, twist= or pose=")
         if rows is not None and twist is None and pose is None:
             raise ValueError("rows: only a twist or pose task selects rows")
         mask = task_rows(rows)
-        obstacles_: list[Sphere | Box] = listed  # type: ignore[assignment]
+        obstacles_: list[Obstacle] = listed  # type: ignore[assignment]
         p0 = _f(prm.influence_distance)
         lam_max = _f(prm.damping)
         eps = _f(prm.singular_value_threshold)
@@ -1437,10 +1457,44 @@ def link_point_jacobian(
     return np.vstack([linear, rotational]) if angular else np.array(linear)
 
 
-def _box_frame(box: Box) -> tuple[Array, Array]:
-    """`worldMbox` (centre, rotation); the orientation normalised, as the service does."""
+def _box_frame(box: Box | Capsule) -> tuple[Array, Array]:
+    """`worldMobstacle` (centre, rotation); the orientation normalised, as the service does."""
     quaternion = np.asarray(box.orientation, dtype=np.float64)
     return box.center, _quaternion_matrix(quaternion / np.linalg.norm(quaternion))
+
+
+def _capsule_ends(capsule: Capsule) -> Array:
+    """The two ends of a capsule obstacle's segment (along its frame's z axis), world frame."""
+    center, rotation = _box_frame(capsule)
+    axis = capsule.half_length * rotation[:, 2]
+    return np.array([center - axis, center + axis])
+
+
+def _closest_between_segments(p1: Array, q1: Array, p2: Array, q2: Array) -> tuple[Array, Array]:
+    """The closest points of segments [p1, q1] and [p2, q2].
+
+    Ericson, "Real-Time Collision Detection", 5.1.9; degenerate segments are points.
+    """
+    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
+    a, e, f = float(d1 @ d1), float(d2 @ d2), float(d2 @ r)
+    if a == 0.0 and e == 0.0:
+        return p1, p2
+    if a == 0.0:
+        s, t = 0.0, min(max(f / e, 0.0), 1.0)
+    else:
+        c = float(d1 @ r)
+        if e == 0.0:
+            s, t = min(max(-c / a, 0.0), 1.0), 0.0
+        else:
+            b = float(d1 @ d2)
+            denom = a * e - b * b
+            s = min(max((b * f - c * e) / denom, 0.0), 1.0) if denom != 0.0 else 0.0
+            t = (b * s + f) / e
+            if t < 0.0:
+                s, t = min(max(-c / a, 0.0), 1.0), 0.0
+            elif t > 1.0:
+                s, t = min(max((b - c) / a, 0.0), 1.0), 1.0
+    return p1 + s * d1, p2 + t * d2
 
 
 def _box_corners(box: Box) -> Array:
@@ -1450,7 +1504,7 @@ def _box_corners(box: Box) -> Array:
     return center + (signs * box.half_extents) @ rotation.T
 
 
-def _project(obstacle: Sphere | Box, points: Array) -> tuple[Array, Array]:
+def _project(obstacle: Obstacle, points: Array) -> tuple[Array, Array]:
     """The closest points of an obstacle's surface to `points` (k x 3), and which are inside.
 
     A point inside a box projects on the box's nearest face.
@@ -1461,6 +1515,14 @@ def _project(obstacle: Sphere | Box, points: Array) -> tuple[Array, Array]:
         with np.errstate(divide="ignore", invalid="ignore"):
             directions = offsets / gaps[:, None]
         return obstacle.center + obstacle.radius * directions, gaps < obstacle.radius
+    if isinstance(obstacle, Capsule):
+        a, b = _capsule_ends(obstacle)
+        axis = np.array([_closest_on_segment(a, b, p) for p in points])
+        offsets = points - axis
+        gaps = np.linalg.norm(offsets, axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            directions = offsets / gaps[:, None]
+        return axis + obstacle.radius * directions, gaps < obstacle.radius
     center, rotation = _box_frame(obstacle)
     half = obstacle.half_extents
     local = (points - center) @ rotation
@@ -1473,13 +1535,16 @@ def _project(obstacle: Sphere | Box, points: Array) -> tuple[Array, Array]:
 
 
 def _pair_proximity(
-    shape: CapsuleShape | HullShape, position: Array, rotation: Array, obstacle: Sphere | Box
+    shape: CapsuleShape | HullShape,
+    position: Array,
+    rotation: Array,
+    obstacle: Obstacle,
 ) -> tuple[Array, Array, Array, float] | None:
     """The closest pair of one shape at `worldMlink = (position, rotation)` and an obstacle.
 
     Returns (point on the link, point on the obstacle, normal from the obstacle towards the
     link, signed distance), or None without a direction (a sphere's centre on a capsule's
-    axis, never in practice).
+    axis, or two crossing axes, never in practice).
     """
     if isinstance(shape, CapsuleShape):
         center = position + rotation @ shape.position
@@ -1487,21 +1552,26 @@ def _pair_proximity(
         ends = np.array([center - shape.half_length * axis, center + shape.half_length * axis])
         if isinstance(obstacle, Box):
             return _polytope_pair(ends, shape.radius, _box_corners(obstacle))
-        c = _closest_on_segment(ends[0], ends[1], obstacle.center)
-        offset = c - obstacle.center
+        if isinstance(obstacle, Capsule):
+            c, on_axis = _closest_between_segments(ends[0], ends[1], *_capsule_ends(obstacle))
+        else:
+            c, on_axis = _closest_on_segment(ends[0], ends[1], obstacle.center), obstacle.center
+        offset = c - on_axis
         norm = float(np.linalg.norm(offset))
         if norm == 0.0:
             return None
         normal = offset / norm
         return (
             c - shape.radius * normal,
-            obstacle.center + obstacle.radius * normal,
+            on_axis + obstacle.radius * normal,
             normal,
             norm - shape.radius - obstacle.radius,
         )
+    vertices = position + shape.vertices @ rotation.T
     if isinstance(obstacle, Box):
-        vertices = position + shape.vertices @ rotation.T
         return _polytope_pair(vertices, 0.0, _box_corners(obstacle))
+    if isinstance(obstacle, Capsule):
+        return _polytope_pair(vertices, 0.0, _capsule_ends(obstacle), obstacle.radius)
     local = rotation.T @ (obstacle.center - position)
     closest, distance, outward = _point_to_hull(shape, local)
     # Outside, `outward` points from the hull to the centre; inside, it is the nearest facet's
