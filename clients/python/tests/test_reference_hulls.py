@@ -5,22 +5,22 @@ Two arms of PyBullet's data, loaded as shipped, are served by the real server
 of its links' V-HACD meshes) and the panda (`franka_panda/panda.urdf` up to `panda_hand`, one
 hull per link mesh, its fingers held at rest on the last link). The reference reads the same
 files itself: its own OBJ reader, qhull's hulls (scipy), exact distances from a sphere's centre
-to each hull's facets, and for boxes and capsules the Minkowski difference of the hull's corners
-and the box's corners or the capsule's segment (qhull again), where the core uses parry's hulls
-and its GJK/EPA queries. Spheres, turned boxes and turned capsules are put beside a random
-corner of a random hull, a few millimetres to centimetres clear of it (or into it), so that the
-corner dampers of docs/step.md section 8 take part; the tasks cycle through velocity, goal,
-twist and pose.
+to each hull's facets, and for the other obstacles the Minkowski difference of the hull's
+corners and the obstacle's corners, points or segment (qhull again), where the core uses
+parry's hulls and its GJK/EPA queries. Spheres, turned boxes, capsules and convex hulls are put
+beside a random corner of a random hull, a few millimetres to centimetres clear of it (or into
+it), so that the corner dampers of docs/step.md section 8 take part; the tasks cycle through
+velocity, goal, twist and pose.
 
 Tolerances, and why: between two polytopes GJK ends on the exact closest feature (and EPA, in
 an overlap, on the exact facet of the Minkowski difference), so parry's distances and the
-reference's agree to rounding (measured 2.3e-16 m on the xarm6, 5.1e-16 m on the panda; 1e-12
+reference's agree to rounding (measured 1.4e-16 m on the xarm6, 2.2e-16 m on the panda; 1e-12
 allowed), and the hard QP's answer is a linear solve of those numbers: qdot agrees to 1e-9
-(measured 9.8e-13 and 1.0e-12). The soft QP of an infeasible step weighs the shortfalls by 1e8
-and amplifies rounding (measured 1.3e-8 and 8.9e-8; 1e-6 allowed, as in
+(measured 2.2e-13 and 2.5e-13). The soft QP of an infeasible step weighs the shortfalls by 1e8
+and amplifies rounding (measured 1.4e-8 and 7.5e-9; 1e-6 allowed, as in
 `test_safety_layer.py`). Measured over the 48 inputs per arm (xarm6 / panda): corner rows in
-48 / 45; rules 1, 2, 3, 4 of section 8 in 6, 11, 12, 19 / 11, 12, 11, 14; the corners move the
-QP's answer by more than 1e-3 rad/s in 10 of 12 / 9 of 11.
+48 / 48; rules 1, 2, 3, 4 of section 8 in 7, 13, 7, 21 / 12, 18, 7, 11; the corners move the
+QP's answer by more than 1e-3 rad/s in 7 of 7 / 6 of 7.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ import pybullet_data
 import pytest
 from test_safety_layer import _layer_problems
 
-from linkavoid import Box, Capsule, Client, Params, Sphere, StepStatus
+from linkavoid import Box, Capsule, Client, ConvexHull, Params, Sphere, StepStatus
 from linkavoid.reference import HullShape, ReferenceModel
 from linkavoid.server import ServerProcess
 
@@ -106,8 +106,8 @@ def _unit_quaternion(rng: np.random.Generator) -> np.ndarray:
 
 
 def make_hull_cases(model: ReferenceModel, count: int, seed: int = 20261217) -> list[dict]:
-    """Seeded inputs: one or two obstacles (spheres, turned boxes and capsules) beside a
-    hull's corner."""
+    """Seeded inputs: one or two obstacles (spheres, turned boxes, capsules and convex hulls)
+    beside a hull's corner."""
     rng = np.random.default_rng(seed)
     movable = [s for s in model.shapes if isinstance(s, HullShape) and s.link >= 1]
     cases = []
@@ -124,13 +124,19 @@ def make_hull_cases(model: ReferenceModel, count: int, seed: int = 20261217) -> 
             outwards /= np.linalg.norm(outwards)
             clearance = float(rng.uniform(-0.005, 0.03))
             anchor = position + rotation @ corner
-            if (i + j) % 3 == 1:
+            if (i + j) % 4 == 3:
+                points = rng.normal(size=(12, 3)) * rng.uniform(0.02, 0.06, 3)
+                reach = float(np.max(np.linalg.norm(points, axis=1)))
+                centre = anchor + (reach + clearance) * outwards
+                turn = _unit_quaternion(rng)
+                obstacles.append(ConvexHull(points, center=centre, orientation=turn))
+            elif (i + j) % 4 == 1:
                 half = rng.uniform(0.02, 0.08, 3)
                 # The box's centre beyond the corner by its half-diagonal: the corner is
                 # `clearance` or more from it, depending on the box's (random) turn.
                 centre = anchor + (float(np.linalg.norm(half)) + clearance) * outwards
                 obstacles.append(Box(centre, half, orientation=_unit_quaternion(rng)))
-            elif (i + j) % 3 == 2:
+            elif (i + j) % 4 == 2:
                 radius, half_length = rng.uniform(0.02, 0.06), rng.uniform(0.02, 0.1)
                 centre = anchor + (radius + clearance) * outwards
                 turn = _unit_quaternion(rng)
@@ -236,12 +242,12 @@ def test_the_corner_dampers_act(hull_outcomes) -> None:
 def test_capsules_against_boxes_and_capsules_agree(
     client: Client, reference_model: ReferenceModel
 ) -> None:
-    """The iiwa14's capsules against turned boxes and capsules.
+    """The iiwa14's capsules against turned boxes, capsules and convex hulls.
 
-    The Minkowski difference of a capsule's segment and a box is a polytope too; two capsules'
-    segments have closest points in closed form. The service
-    and the reference agree as above, 1e-9 in qdot (1e-6 for the soft QP); measured 4.2e-13
-    (7.7e-10 in the 9 infeasible ones) over these 30 inputs.
+    The Minkowski difference of a capsule's segment and a box or a hull is a polytope too; two
+    capsules' segments have closest points in closed form. The service
+    and the reference agree as above, 1e-9 in qdot (1e-6 for the soft QP); measured 1.5e-12
+    (3.7e-9 in the 7 infeasible ones) over these 30 inputs.
     """
     rng = np.random.default_rng(8)
     failures, rules = [], set()
@@ -257,11 +263,13 @@ def test_capsules_against_boxes_and_capsules_agree(
         gap = shape.radius + float(np.linalg.norm(half)) + float(rng.uniform(-0.01, 0.03))
         centre = position + rotation @ shape.position + gap * outwards
         turn = _unit_quaternion(rng)
-        obstacle = (
-            Box(centre, half, orientation=turn)
-            if i % 3
-            else Capsule(centre - half[0] * outwards, half[1], half[0], orientation=turn)
-        )
+        if i % 3 == 0:
+            obstacle = Capsule(centre - half[0] * outwards, half[1], half[0], orientation=turn)
+        elif i % 3 == 1:
+            obstacle = Box(centre, half, orientation=turn)
+        else:
+            points = rng.normal(size=(12, 3)) * half
+            obstacle = ConvexHull(points, center=centre, orientation=turn)
         x_e = reference_model.end_effector_position()
         task = (
             {"velocity": rng.uniform(-0.3, 0.3, 3)}

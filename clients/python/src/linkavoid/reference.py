@@ -15,9 +15,9 @@ pose tasks), not from the Rust code:
   obstacle's) and spheres or capsules (segment-point, segment-segment); exactly against the
   facets of convex hulls (a link's mesh, one hull per object or group of an OBJ file, or box;
   qhull through scipy) for spheres; and through the Minkowski difference of two polytopes'
-  corners (qhull again) for a box, or a capsule against a hull.
+  corners (qhull again) for a box or a convex-hull obstacle, or a capsule against a hull.
 
-Sphere, box and capsule obstacles are supported; cylinders and convex hulls raise
+Sphere, box, capsule and convex-hull obstacles are supported; cylinders raise
 `NotImplementedError`. Link indices follow the service: 0 is the base, link `k` is the body
 moved by the k-th moving joint (PyBullet's link `k - 1` on the iiwa14), and a fixed end-effector
 frame such as `iiwa_link_ee` is merged into the last link.
@@ -41,6 +41,7 @@ from linkavoid.types import (
     AvoidanceMode,
     Box,
     Capsule,
+    ConvexHull,
     Obstacle,
     Params,
     Proximity,
@@ -117,7 +118,7 @@ CORNERS_PER_SHAPE = 4
 DEGENERATE = 1e-12
 # A mesh of more convex pieces than this is one hull (urdf::MAX_MESH_PIECES).
 MAX_MESH_PIECES = 16
-SUPPORTED_OBSTACLES = "the reference handles sphere, box and capsule obstacles only"
+SUPPORTED_OBSTACLES = "the reference handles sphere, box, capsule and convex-hull obstacles only"
 
 
 def default_urdf() -> Path:
@@ -458,10 +459,10 @@ def _obj_pieces(path: Path) -> list[Array]:
 def _hull(link: int, points: Array) -> HullShape:
     """The convex hull of `points` (link frame), by qhull (scipy), not by parry."""
     try:
-        from scipy.spatial import ConvexHull
+        from scipy.spatial import ConvexHull as Qhull
     except ImportError as error:
         raise ImportError("the reference needs scipy for mesh and box shapes") from error
-    hull = ConvexHull(np.unique(points, axis=0))
+    hull = Qhull(np.unique(points, axis=0))
     return HullShape(
         link=link,
         vertices=hull.points[hull.vertices],
@@ -546,12 +547,12 @@ def _polytope_pair(
     on the obstacle, normal from the obstacle towards the link, signed distance).
     """
     try:
-        from scipy.spatial import ConvexHull
+        from scipy.spatial import ConvexHull as Qhull
     except ImportError as error:
         raise ImportError("the reference needs scipy for box obstacles") from error
     count = len(obstacle_points)
     differences = (link_points[:, None, :] - obstacle_points[None, :, :]).reshape(-1, 3)
-    hull = ConvexHull(differences)
+    hull = Qhull(differences)
     offsets = hull.equations[:, 3]  # a . 0 + b: the origin's height over each facet
     if float(np.max(offsets)) <= 0.0:
         facet = int(np.argmax(offsets))
@@ -1016,6 +1017,16 @@ class ReferenceModel:
                         velocity=velocity_b,
                     )
                 )
+            elif isinstance(obstacle, ConvexHull):
+                rotation = r_b.T @ _box_frame(obstacle)[1]
+                local.append(
+                    ConvexHull(
+                        obstacle.points,
+                        center=r_b.T @ (obstacle.center - p_b),
+                        orientation=_quaternion(rotation),
+                        velocity=velocity_b,
+                    )
+                )
             elif isinstance(obstacle, Capsule):
                 rotation = r_b.T @ _box_frame(obstacle)[1]
                 local.append(
@@ -1059,7 +1070,7 @@ class ReferenceModel:
         if q.shape != (self.dof,):
             raise ValueError(f"q: the robot has {self.dof} joints, got {q.size}")
         listed = as_obstacle_list(obstacles)
-        if not all(isinstance(o, (Sphere, Box, Capsule)) for o in listed):
+        if not all(isinstance(o, (Sphere, Box, Capsule, ConvexHull)) for o in listed):
             raise NotImplementedError(SUPPORTED_OBSTACLES)
         tasks = [velocity, goal, twist, pose]
         if sum(t is not None for t in tasks) != 1:
@@ -1457,10 +1468,20 @@ def link_point_jacobian(
     return np.vstack([linear, rotational]) if angular else np.array(linear)
 
 
-def _box_frame(box: Box | Capsule) -> tuple[Array, Array]:
+def _box_frame(box: Box | Capsule | ConvexHull) -> tuple[Array, Array]:
     """`worldMobstacle` (centre, rotation); the orientation normalised, as the service does."""
     quaternion = np.asarray(box.orientation, dtype=np.float64)
     return box.center, _quaternion_matrix(quaternion / np.linalg.norm(quaternion))
+
+
+def _hull_points(hull: ConvexHull) -> Array:
+    """A convex-hull obstacle's points, world frame.
+
+    Its corners are among them; the others lie inside, and the Minkowski difference's hull
+    absorbs them.
+    """
+    center, rotation = _box_frame(hull)
+    return center + hull.points @ rotation.T
 
 
 def _capsule_ends(capsule: Capsule) -> Array:
@@ -1515,6 +1536,12 @@ def _project(obstacle: Obstacle, points: Array) -> tuple[Array, Array]:
         with np.errstate(divide="ignore", invalid="ignore"):
             directions = offsets / gaps[:, None]
         return obstacle.center + obstacle.radius * directions, gaps < obstacle.radius
+    if isinstance(obstacle, ConvexHull):
+        center, rotation = _box_frame(obstacle)
+        solid = _hull(-1, obstacle.points)
+        found = [_point_to_hull(solid, rotation.T @ (p - center)) for p in points]
+        projections = np.array([center + rotation @ closest for closest, _, _ in found])
+        return projections, np.array([distance < 0.0 for _, distance, _ in found])
     if isinstance(obstacle, Capsule):
         a, b = _capsule_ends(obstacle)
         axis = np.array([_closest_on_segment(a, b, p) for p in points])
@@ -1552,6 +1579,8 @@ def _pair_proximity(
         ends = np.array([center - shape.half_length * axis, center + shape.half_length * axis])
         if isinstance(obstacle, Box):
             return _polytope_pair(ends, shape.radius, _box_corners(obstacle))
+        if isinstance(obstacle, ConvexHull):
+            return _polytope_pair(ends, shape.radius, _hull_points(obstacle))
         if isinstance(obstacle, Capsule):
             c, on_axis = _closest_between_segments(ends[0], ends[1], *_capsule_ends(obstacle))
         else:
@@ -1570,6 +1599,8 @@ def _pair_proximity(
     vertices = position + shape.vertices @ rotation.T
     if isinstance(obstacle, Box):
         return _polytope_pair(vertices, 0.0, _box_corners(obstacle))
+    if isinstance(obstacle, ConvexHull):
+        return _polytope_pair(vertices, 0.0, _hull_points(obstacle))
     if isinstance(obstacle, Capsule):
         return _polytope_pair(vertices, 0.0, _capsule_ends(obstacle), obstacle.radius)
     local = rotation.T @ (obstacle.center - position)
