@@ -357,6 +357,9 @@ class HullShape:
     vertices: Array
     planes: Array
     triangles: Array
+    center: Array
+    """With `radius`, a sphere (link frame) that holds every vertex: for a bound on distances."""
+    radius: float
 
 
 def _rpy_matrix(rpy: Sequence[float]) -> Array:
@@ -463,11 +466,15 @@ def _hull(link: int, points: Array) -> HullShape:
     except ImportError as error:
         raise ImportError("the reference needs scipy for mesh and box shapes") from error
     hull = Qhull(np.unique(points, axis=0))
+    vertices = hull.points[hull.vertices]
+    center = vertices.mean(axis=0)
     return HullShape(
         link=link,
-        vertices=hull.points[hull.vertices],
+        vertices=vertices,
         planes=hull.equations,
         triangles=hull.points[hull.simplices],
+        center=center,
+        radius=float(np.max(np.linalg.norm(vertices - center, axis=1))),
     )
 
 
@@ -899,6 +906,8 @@ class ReferenceModel:
             for i, obstacle in enumerate(obstacles):
                 best: Proximity | None = None
                 for shape, position, rotation in own:
+                    if _distance_bound(shape, position, rotation, obstacle) >= p0:
+                        continue  # the pair is beyond p0: skip its exact query
                     found = _pair_proximity(shape, position, rotation, obstacle)
                     if found is None:
                         continue
@@ -1559,6 +1568,25 @@ def _project(obstacle: Obstacle, points: Array) -> tuple[Array, Array]:
         axis = int(np.argmin(half - np.abs(local[k])))
         projected[k, axis] = half[axis] if local[k, axis] >= 0.0 else -half[axis]
     return center + projected @ rotation.T, inside
+
+
+def _distance_bound(
+    shape: CapsuleShape | HullShape, position: Array, rotation: Array, obstacle: Obstacle
+) -> float:
+    """A lower bound on a shape's distance to an obstacle, from the sphere around the shape.
+
+    0 for a sphere obstacle, whose exact query is cheap.
+    """
+    if isinstance(obstacle, Sphere):
+        return 0.0
+    if isinstance(shape, CapsuleShape):
+        center, radius = shape.position, shape.half_length + shape.radius
+    else:
+        center, radius = shape.center, shape.radius
+    point = position + rotation @ center
+    projection, inside = _project(obstacle, point[None, :])
+    gap = float(np.linalg.norm(point - projection[0]))
+    return (-gap if inside[0] else gap) - radius
 
 
 def _pair_proximity(
