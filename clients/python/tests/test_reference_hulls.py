@@ -33,8 +33,8 @@ import pybullet_data
 import pytest
 from test_safety_layer import _layer_problems
 
-from linkavoid import Box, Capsule, Client, ConvexHull, Params, Sphere, StepStatus
-from linkavoid.reference import HullShape, ReferenceModel
+from linkavoid import Box, Capsule, Client, Controller, ConvexHull, Params, Sphere, StepStatus
+from linkavoid.reference import DEFAULT_PARAMS, HullShape, ReferenceModel
 from linkavoid.server import ServerProcess
 
 XARM6 = Path(pybullet_data.getDataPath()) / "xarm" / "xarm6_robot.urdf"
@@ -308,3 +308,54 @@ def test_xarm6_kinematics_match_pybullets(xarm6: ReferenceModel) -> None:
             )
     finally:
         bullet.close()
+
+
+CLUTTER_SCENES = Path(__file__).resolve().parents[3] / "tests" / "reference" / "clutter_scenes.json"
+
+
+def test_reference_follows_the_core_on_the_pandas_tunnel_problem() -> None:
+    """The clutter benchmark's panda problem of seed 1, in a tunnel of boxes.
+
+    It is the trace in which the hand, nearly parallel to a box, walked into it while only the
+    pairs' witnesses were held back (issue 10). 400 steps of 10 ms in closed loop on the core's
+    command (in process: bit for bit the service's, `test_pose_task.py`), with the benchmark's
+    velocity task `K (g - x_e)` saturated at `v_e`. At every 10th step the reference computes
+    the same command, 1e-9 as above (1e-6 in an infeasible step); the corner rows are stacked
+    there and decide the command in several. Measured: 4.7e-12 rad/s; corner rows in 37 of the
+    40 compared steps, moving the command by more than 1e-6 rad/s in 8 (over all 400 steps:
+    366 and 103).
+    """
+    import json
+
+    robot = json.loads(CLUTTER_SCENES.read_text())["robots"]["panda"]
+    problem = next(p for p in robot["problems"] if int(p["seed"]) == 1)
+    urdf = Path(pybullet_data.getDataPath()) / robot["urdf"]
+    model = ReferenceModel(urdf, tip=robot["tip"])
+    core = Controller.from_urdf(str(urdf), name="panda", tip=robot["tip"])
+    boxes = [
+        Box(b["center"], b["half_extents"], orientation=b["orientation"]) for b in problem["boxes"]
+    ]
+    q, goal = np.array(problem["start_q"]), np.array(problem["goal"])
+    params = DEFAULT_PARAMS
+    compared = stacked = deciding = 0
+    failures = []
+    for k in range(400):
+        model.set_q(q)
+        force = params.attractive_gain * (goal - model.end_effector_position())
+        velocity = force * min(1.0, params.max_end_effector_speed / np.linalg.norm(force))
+        result = core.step(q, boxes, velocity=velocity)
+        if k % 10 == 0:
+            ref = model.step(q, boxes, velocity=velocity)
+            tolerance = 1e-6 if model.last_safety_rule == 4 else 1e-9
+            if not np.allclose(result.qdot, ref.qdot, rtol=0, atol=tolerance):
+                failures.append(f"step {k}: {np.max(np.abs(result.qdot - ref.qdot)):.1e}")
+            compared += 1
+            if model.last_corner_count:
+                stacked += 1
+                model.corner_dampers = False
+                pairs_only = model.step(q, boxes, velocity=velocity)
+                model.corner_dampers = True
+                deciding += bool(np.max(np.abs(pairs_only.qdot - result.qdot)) > 1e-6)
+        q = q + 0.01 * result.qdot
+    assert not failures, failures
+    assert compared == 40 and stacked >= 30 and deciding >= 5, (compared, stacked, deciding)
