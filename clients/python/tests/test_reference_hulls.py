@@ -322,8 +322,8 @@ def test_reference_follows_the_core_on_the_pandas_tunnel_problem() -> None:
     velocity task `K (g - x_e)` saturated at `v_e`. At every 10th step the reference computes
     the same command, 1e-9 as above (1e-6 in an infeasible step); the corner rows are stacked
     there and decide the command in several. Measured: 4.7e-12 rad/s; corner rows in 37 of the
-    40 compared steps, moving the command by more than 1e-6 rad/s in 8 (over all 400 steps:
-    366 and 103).
+    40 compared steps, moving the command by more than 1e-6 rad/s in 8 (comparing all 400
+    steps of the same loop on the core's own `x_e`: 3.7e-12, 366 and 103).
     """
     import json
 
