@@ -58,6 +58,7 @@ __all__ = [
     "FADE_FRACTION",
     "FEASIBILITY_TOLERANCE",
     "LIMIT_PUSH_SPEED",
+    "QUATERNION_NORM_TOLERANCE",
     "RANK_TOLERANCE",
     "STUCK_FLOOR",
     "STUCK_RATIO",
@@ -111,6 +112,7 @@ RANK_TOLERANCE = 1e-12
 UNLIMITED_JOINT_SPEED = 1.0
 VIOLATION_WEIGHT = 1e8
 FEASIBILITY_TOLERANCE = 1e-12
+QUATERNION_NORM_TOLERANCE = 1e-6
 # proximity::CORNERS_PER_SHAPE: the corners of one hull held back against one obstacle.
 CORNERS_PER_SHAPE = 4
 # Below this, two points are one (a corner that is its pair's witness) and a gap has no
@@ -149,8 +151,8 @@ def end_effector_velocity(
     `F = K_att (g - x_e) + sum_i sigma m_e(d_i) u_i`, `xdot_e = F min(1, v_e / |F|)`, with
     `m_e(d) = min(K_obst (1/d - 1/p0) / d^2, v_e)` inside the influence distance and
     `sigma = min(1, |x_e - g| / p0)^n_g` (Ge & Cui's scaling near the goal; docs/step.md
-    section 3.1). A sphere's `d` and `u` in closed form; a box's from the closest point `c` of
-    its surface (`u` from `c` to `x_e`, outwards when `x_e` is inside).
+    section 3.1). A sphere's `d` and `u` in closed form; another obstacle's from the closest
+    point `c` of its surface (`u` from `c` to `x_e`, outwards when `x_e` is inside).
     """
     p0 = _f(params.influence_distance)
     v_e = _f(params.max_end_effector_speed)
@@ -171,7 +173,7 @@ def end_effector_velocity(
             else:
                 d = norm
         if norm == 0.0:
-            continue  # at a sphere's centre, or on a box's surface: no direction
+            continue  # at a sphere's centre, or on another obstacle's surface: no direction
         if d >= p0:
             magnitude = 0.0
         elif d > 0.0:
@@ -214,7 +216,7 @@ def orientation_velocity(r_e: Array, goal: Array, params: Params) -> Array:
     way round), and `K_ori e_o` saturated at `w_e`.
     """
     norm = float(np.linalg.norm(goal))
-    if not (math.isfinite(norm) and abs(norm - 1.0) <= 1e-6):
+    if not (math.isfinite(norm) and abs(norm - 1.0) <= QUATERNION_NORM_TOLERANCE):
         raise ValueError(f"pose: the orientation must be a unit quaternion, got norm {norm}")
     x, y, z, w = _quaternion(_quaternion_matrix(goal / norm) @ r_e.T)
     if w < 0.0:
@@ -435,7 +437,8 @@ def _obj_pieces(path: Path) -> list[Array]:
     """The vertices of each object or group of an OBJ file (the vertices its faces use).
 
     A new `o` or `g` line starts a piece once the current one has faces; an OBJ without faces
-    is one piece of every vertex (as docs/step.md's robots are read: one hull per piece).
+    is one piece of every vertex (the rule `RobotModel::from_urdf_file` documents: one hull per
+    piece).
     """
     vertices: list[list[float]] = []
     pieces: list[set[int]] = [set()]
@@ -556,7 +559,7 @@ def _polytope_pair(
     try:
         from scipy.spatial import ConvexHull as Qhull
     except ImportError as error:
-        raise ImportError("the reference needs scipy for box obstacles") from error
+        raise ImportError("the reference needs scipy for polytope distances") from error
     count = len(obstacle_points)
     differences = (link_points[:, None, :] - obstacle_points[None, :, :]).reshape(-1, 3)
     hull = Qhull(differences)
@@ -571,10 +574,9 @@ def _polytope_pair(
         normal = z / gap
     corners = hull.simplices[triangle]
     v = differences[corners]
-    weights_12 = np.linalg.lstsq(np.column_stack([v[1] - v[0], v[2] - v[0]]), z - v[0], rcond=None)[
-        0
-    ]
-    weights = np.array([1.0 - weights_12.sum(), *weights_12])
+    edges = np.column_stack([v[1] - v[0], v[2] - v[0]])
+    along = np.linalg.lstsq(edges, z - v[0], rcond=None)[0]
+    weights = np.array([1.0 - along.sum(), *along])
     on_link = weights @ link_points[corners // count]
     on_obstacle = weights @ obstacle_points[corners % count]
     return (
@@ -602,9 +604,9 @@ class ReferenceModel:
         package_paths: folders searched first for `package://NAME/...` meshes (then the URDF's
             folder and its parents).
 
-    Collision shapes: capsules (closed form), and meshes (OBJ) and boxes as convex hulls (one
-    per object or group of an OBJ, qhull's hull), whose distances to spheres are computed
-    exactly against their facets.
+    Collision shapes: capsules, and meshes (OBJ) and boxes as convex hulls (one per object or
+    group of an OBJ, qhull's hull). Their distances to obstacles are exact: see
+    [`ReferenceModel.proximities`][].
     """
 
     def __init__(
@@ -1006,7 +1008,7 @@ class ReferenceModel:
         values = np.asarray(base_pose, dtype=np.float64).reshape(-1)
         if values.shape != (7,) or not np.all(np.isfinite(values)):
             raise ValueError("base_pose: 7 finite values [x, y, z, qx, qy, qz, qw]")
-        if abs(float(np.linalg.norm(values[3:])) - 1.0) > 1e-6:
+        if abs(float(np.linalg.norm(values[3:])) - 1.0) > QUATERNION_NORM_TOLERANCE:
             raise ValueError("base_pose.orientation: must be a unit quaternion")
         p_b, r_b = values[:3], _quaternion_matrix(values[3:] / np.linalg.norm(values[3:]))
         local: list[Obstacle] = []
@@ -1017,7 +1019,7 @@ class ReferenceModel:
                     Sphere(r_b.T @ (obstacle.center - p_b), obstacle.radius, velocity=velocity_b)
                 )
             elif isinstance(obstacle, Box):
-                rotation = r_b.T @ _box_frame(obstacle)[1]
+                rotation = r_b.T @ _obstacle_frame(obstacle)[1]
                 local.append(
                     Box(
                         r_b.T @ (obstacle.center - p_b),
@@ -1027,7 +1029,7 @@ class ReferenceModel:
                     )
                 )
             elif isinstance(obstacle, ConvexHull):
-                rotation = r_b.T @ _box_frame(obstacle)[1]
+                rotation = r_b.T @ _obstacle_frame(obstacle)[1]
                 local.append(
                     ConvexHull(
                         obstacle.points,
@@ -1037,7 +1039,7 @@ class ReferenceModel:
                     )
                 )
             elif isinstance(obstacle, Capsule):
-                rotation = r_b.T @ _box_frame(obstacle)[1]
+                rotation = r_b.T @ _obstacle_frame(obstacle)[1]
                 local.append(
                     Capsule(
                         r_b.T @ (obstacle.center - p_b),
@@ -1477,10 +1479,10 @@ def link_point_jacobian(
     return np.vstack([linear, rotational]) if angular else np.array(linear)
 
 
-def _box_frame(box: Box | Capsule | ConvexHull) -> tuple[Array, Array]:
+def _obstacle_frame(obstacle: Box | Capsule | ConvexHull) -> tuple[Array, Array]:
     """`worldMobstacle` (centre, rotation); the orientation normalised, as the service does."""
-    quaternion = np.asarray(box.orientation, dtype=np.float64)
-    return box.center, _quaternion_matrix(quaternion / np.linalg.norm(quaternion))
+    quaternion = np.asarray(obstacle.orientation, dtype=np.float64)
+    return obstacle.center, _quaternion_matrix(quaternion / np.linalg.norm(quaternion))
 
 
 def _hull_points(hull: ConvexHull) -> Array:
@@ -1489,13 +1491,13 @@ def _hull_points(hull: ConvexHull) -> Array:
     Its corners are among them; the others lie inside, and the Minkowski difference's hull
     absorbs them.
     """
-    center, rotation = _box_frame(hull)
+    center, rotation = _obstacle_frame(hull)
     return center + hull.points @ rotation.T
 
 
 def _capsule_ends(capsule: Capsule) -> Array:
     """The two ends of a capsule obstacle's segment (along its frame's z axis), world frame."""
-    center, rotation = _box_frame(capsule)
+    center, rotation = _obstacle_frame(capsule)
     axis = capsule.half_length * rotation[:, 2]
     return np.array([center - axis, center + axis])
 
@@ -1529,7 +1531,7 @@ def _closest_between_segments(p1: Array, q1: Array, p2: Array, q2: Array) -> tup
 
 def _box_corners(box: Box) -> Array:
     """The 8 corners of a box, world frame."""
-    center, rotation = _box_frame(box)
+    center, rotation = _obstacle_frame(box)
     signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
     return center + (signs * box.half_extents) @ rotation.T
 
@@ -1546,7 +1548,7 @@ def _project(obstacle: Obstacle, points: Array) -> tuple[Array, Array]:
             directions = offsets / gaps[:, None]
         return obstacle.center + obstacle.radius * directions, gaps < obstacle.radius
     if isinstance(obstacle, ConvexHull):
-        center, rotation = _box_frame(obstacle)
+        center, rotation = _obstacle_frame(obstacle)
         solid = _hull(-1, obstacle.points)
         found = [_point_to_hull(solid, rotation.T @ (p - center)) for p in points]
         projections = np.array([center + rotation @ closest for closest, _, _ in found])
@@ -1559,7 +1561,7 @@ def _project(obstacle: Obstacle, points: Array) -> tuple[Array, Array]:
         with np.errstate(divide="ignore", invalid="ignore"):
             directions = offsets / gaps[:, None]
         return axis + obstacle.radius * directions, gaps < obstacle.radius
-    center, rotation = _box_frame(obstacle)
+    center, rotation = _obstacle_frame(obstacle)
     half = obstacle.half_extents
     local = (points - center) @ rotation
     inside = np.all(np.abs(local) <= half, axis=1)
