@@ -33,7 +33,17 @@ import pybullet_data
 import pytest
 from test_safety_layer import _layer_problems
 
-from linkavoid import Box, Capsule, Client, Controller, ConvexHull, Params, Sphere, StepStatus
+from linkavoid import (
+    AvoidanceMode,
+    Box,
+    Capsule,
+    Client,
+    Controller,
+    ConvexHull,
+    Params,
+    Sphere,
+    StepStatus,
+)
 from linkavoid.reference import DEFAULT_PARAMS, HullShape, ReferenceModel
 from linkavoid.server import ServerProcess
 
@@ -359,3 +369,29 @@ def test_reference_follows_the_core_on_the_pandas_tunnel_problem() -> None:
         q = q + 0.01 * result.qdot
     assert not failures, failures
     assert compared == 40 and stacked >= 30 and deciding >= 5, (compared, stacked, deciding)
+
+
+@pytest.mark.parametrize("name", sorted(ROBOTS))
+def test_the_other_modes_agree_on_hulls(name: str) -> None:
+    """The report's closest-point mode (three rows, eq. 19-26) and the layer switched off
+    (section 7's limits), on the same kind of inputs, against the core in process (bit for bit
+    the service's, `test_pose_task.py`): 1e-9 in qdot (1e-6 for the soft QP) and the same
+    status. Measured over these 24 inputs per arm (xarm6 / panda): 1.4e-13 / 5.5e-13 with the
+    layer off, 1.4e-13 / 4.6e-14 closest-point (1.0e-8 / 4.5e-8 in the infeasible steps)."""
+    urdf, tip = ROBOTS[name]
+    model = ReferenceModel(urdf, tip=tip)
+    core = Controller.from_urdf(str(urdf), name=name, tip=tip)
+    failures = []
+    for i, case in enumerate(make_hull_cases(model, 24, seed=5)):
+        kwargs = {k: v for k, v in case.items() if k not in ("kind", "q", "obstacles")}
+        kwargs["params"] = (
+            Params(mode=AvoidanceMode.CLOSEST_POINT) if i % 2 else Params(safety_layer=False)
+        )
+        expected = core.step(case["q"], case["obstacles"], **kwargs)
+        ref = model.step(case["q"], case["obstacles"], **kwargs)
+        tolerance = 1e-6 if model.last_safety_rule == 4 else 1e-9
+        if not np.allclose(expected.qdot, ref.qdot, rtol=0, atol=tolerance):
+            failures.append(f"input {i}: qdot {np.max(np.abs(expected.qdot - ref.qdot)):.1e}")
+        if expected.status != ref.status:
+            failures.append(f"input {i}: {expected.status.name} vs {ref.status.name}")
+    assert not failures, failures
