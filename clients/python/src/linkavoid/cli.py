@@ -14,7 +14,7 @@ __all__ = ["main"]
 
 # The keys of `linkavoid.clutter.ARMS` (that module needs PyBullet, the `sim` extra; the
 # command parses its arguments without it). tests/test_clutter.py checks that they agree.
-CLUTTER_ARMS = ["iiwa14", "panda", "xarm6"]
+CLUTTER_ARMS = ["iiwa14", "kuka_iiwa", "panda", "xarm6", "xarm6_gripper"]
 
 
 @contextlib.contextmanager

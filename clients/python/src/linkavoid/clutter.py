@@ -1,16 +1,17 @@
-"""The clutter benchmark: shelves, a tunnel and boxes on a table, for three arms (issue 10).
+"""The clutter benchmark: shelves, a tunnel and boxes on a table, for five arms (issue 10).
 
 Each problem is a seeded scene of PyBullet boxes and a start/goal pair for the end effector: the
 goal lies near the boxes (a shelf compartment, inside the tunnel, beside or above a box on the
 table) but clear of them, and the arm is solved collision-free at the start and at the goal. The
 end effector follows a saturated velocity task towards the goal, `xdot_e = K (g - x_e)` bounded by
 `v_e` (the service's `attractive_gain` and `max_end_effector_speed` defaults); the service turns
-it into joint velocities on its own model of the arm (the iiwa14's capsules, the panda's and the
-xarm6's convex hulls of their URDF meshes), and the joints are integrated exactly,
+it into joint velocities on its own model of the arm (the iiwa14's capsules, the other arms' convex
+hulls of their URDF meshes), and the joints are integrated exactly,
 `q <- q + qdot dt`: the benchmark measures the commanded motion, not a motor model.
 
 The collision truth is PyBullet's own description of each arm with its real meshes
-(`kuka_iiwa/model.urdf`, `franka_panda/panda.urdf`, `xarm/xarm6_robot.urdf` from pybullet_data):
+(`kuka_iiwa/model.urdf`, `franka_panda/panda.urdf`, `xarm/xarm6_robot.urdf`,
+`xarm/xarm6_with_gripper.urdf` from pybullet_data):
 `getClosestPoints` between every link and every box, every step.
 
 Each row of the table is one way of asking the service: its parameters, and whether it is told
@@ -143,6 +144,36 @@ ARMS = {
         center=(0.45, 0.0, 0.35),
         server_urdf="xarm/xarm6_robot.urdf",
     ),
+    # PyBullet's own iiwa served from its description (the "iiwa14" row serves the project's
+    # urdf/iiwa14.urdf capsules): its meshes are the service's model as well as the truth, and
+    # its velocity limits are the description's 10 rad/s. lbr_iiwa_link_7 (the flange) is its
+    # only leaf and has no tool frame beyond it.
+    "kuka_iiwa": Arm(
+        name="kuka_iiwa",
+        urdf="kuka_iiwa/model.urdf",
+        tip_link="lbr_iiwa_link_7",
+        tip_offset=(0.0, 0.0, 0.0),
+        postures=((0.0, 0.6, 0.0, -1.5, 0.0, 0.9, 0.0), (0.0, 0.5, 0.0, -1.8, 0.0, -0.6, 0.0)),
+        scale=1.0,
+        center=(0.6, 0.0, 0.45),
+        server_urdf="kuka_iiwa/model.urdf",
+        server_options=",tip=lbr_iiwa_link_7",
+    ),
+    # The xarm6 with its gripper, as shipped: the description has no frame between the fingers,
+    # so the tip is the gripper's base (on the flange, where a user mounting a tool sets the
+    # TCP from); the fingers (revolute joints past it) stay open at 0 and the service avoids
+    # them where they stand.
+    "xarm6_gripper": Arm(
+        name="xarm6_gripper",
+        urdf="xarm/xarm6_with_gripper.urdf",
+        tip_link="xarm_gripper_base_link",
+        tip_offset=(0.0, 0.0, 0.0),
+        postures=((0.0, 0.0, -1.0, 0.0, 1.0, 0.0), (0.0, 0.0, -1.0, 0.0, -0.5, 0.0)),
+        scale=0.75,
+        center=(0.45, 0.0, 0.35),
+        server_urdf="xarm/xarm6_with_gripper.urdf",
+        server_options=",tip=xarm_gripper_base_link",
+    ),
 }
 
 
@@ -160,13 +191,19 @@ class ArmWorld:
         ]
         self.link_names = [info[12].decode() for info in infos]
         movable = [j for j, info in enumerate(infos) if info[2] != pybullet.JOINT_FIXED]
-        # The arm's joints are its revolute ones (the panda's prismatic fingers stay closed).
-        self.joints = [j for j in movable if infos[j][2] == pybullet.JOINT_REVOLUTE]
+        self.tip = self.link_names.index(arm.tip_link)
+        # The arm's joints are the moving ones between the base and the tip, as the service's
+        # chain has them; the fingers past the tip (the panda's prismatic ones, the xarm
+        # gripper's revolute knuckles) stay at 0, where the service holds them too.
+        path, link = set(), self.tip
+        while link >= 0:
+            path.add(link)
+            link = infos[link][16]
+        self.joints = [j for j in movable if j in path]
         self._columns = [movable.index(j) for j in self.joints]
         self._movable = len(movable)
         self.lower = np.array([infos[j][8] for j in self.joints])
         self.upper = np.array([infos[j][9] for j in self.joints])
-        self.tip = self.link_names.index(arm.tip_link)
         self.tip_offset = np.array(arm.tip_offset)
         self.postures = [np.array(p) for p in arm.postures]
         if any(len(p) != self.dof for p in self.postures):
