@@ -772,10 +772,14 @@ def run_benchmark(
     from tqdm import tqdm
 
     rows = list(rows or ROWS)
-    problems = [make_problem(world, seed + i) for i in range(n)]
+    problems = []
     records = []
     bar = tqdm(total=n * len(rows), desc=world.arm.name, unit="run", disable=not progress)
-    for problem in problems:
+    for i in range(n):
+        # Made one at a time: the stream then never idles for the server's idle timeout (making
+        # a hundred problems up front takes minutes).
+        problem = make_problem(world, seed + i)
+        problems.append(problem)
         for row in rows:
             records.append(run_problem(world, session, problem, row, dt=dt, duration=duration))
             bar.update()
