@@ -1,5 +1,5 @@
-"""The clutter benchmark, small: two problems on the iiwa14, and each arm's end effector agreeing
-between PyBullet and the service."""
+"""The clutter benchmark, small: two problems on the iiwa14, each arm's end effector agreeing
+between PyBullet and the service, and one problem on each arm served as PyBullet ships it."""
 
 from __future__ import annotations
 
@@ -24,6 +24,7 @@ from linkavoid.clutter import (
     point_box_distance,
     run_benchmark,
     run_pose_problem,
+    run_problem,
 )
 
 
@@ -90,3 +91,46 @@ def test_end_effector_is_the_services(name: str, server: ServerProcess) -> None:
         np.testing.assert_allclose(
             world.jacobian(problem.start_q) @ result.qdot, velocity, atol=1e-9
         )
+
+
+@pytest.mark.parametrize(
+    ("name", "seed", "closest_at_start"),
+    [
+        # Seed 18 (shelves) for PyBullet's iiwa, seed 2 (table) for the xarm6 with its gripper:
+        # the task alone drives a link into a box, and at the start a finger is the xarm's
+        # closest link (both found with `linkavoid experiment clutter --robot NAME`).
+        ("kuka_iiwa", 18, None),
+        ("xarm6_gripper", 2, "left_finger"),
+    ],
+)
+def test_an_arm_as_shipped_runs_a_clutter_problem_clear(
+    name: str, seed: int, closest_at_start: str | None
+) -> None:
+    """Served from PyBullet's description (the gripper's fingers as it ships them), the arm sees
+    the boxes where PyBullet's meshes are, and eq. 26 with the safety layer reaches the goal
+    with no link in a box, where the plain pseudo-inverse runs into one."""
+    arm = ARMS[name]
+    with (
+        ArmWorld(arm) as world,
+        ServerProcess(extra_args=arm.server_args()) as server,
+        server.client(robot=name) as client,
+        client.session() as session,
+    ):
+        # Only the arm's joints move (the gripper's six knuckle joints stay at rest).
+        assert world.dof == len(client.robot_info().joints)
+        problem = make_problem(world, seed)
+        world.set_boxes(problem.boxes)
+        world.set_q(problem.start_q)
+        truth, link = world.clearance()
+        result = client.step(problem.start_q, problem.boxes, velocity=[0.05, -0.03, 0.02])
+        np.testing.assert_allclose(
+            world.jacobian(problem.start_q) @ result.qdot, [0.05, -0.03, 0.02], atol=1e-9
+        )
+        assert result.min_distance is not None
+        assert result.min_distance.distance == pytest.approx(truth, abs=2e-3)
+        if closest_at_start is not None:
+            assert link == closest_at_start
+        plain, layer = (run_problem(world, session, problem, row) for row in (ROWS[0], ROWS[2]))
+    assert plain.collided
+    assert not layer.collided and layer.min_clearance > 0.01, layer
+    assert layer.reached and not layer.over_limits
