@@ -6,7 +6,8 @@
 `linkavoid experiment clutter` draws its seeded problems (shelves, a tunnel, boxes on a table;
 start and goal solved by PyBullet's inverse kinematics on the real meshes) with
 `linkavoid.clutter.make_problem`. This writes the same problems, seeds 0 .. n-1 per robot, with
-everything a replay needs: the start configuration, the goal point and each box's centre, half
+everything a replay needs: the start configuration, the goal point, the configuration solved
+there (clear of the meshes by `GOAL_CLEARANCE`) and each box's centre, half
 extents and orientation (quaternion x, y, z, w), world frame (the robot's base at the origin).
 `core/tests/closed_loop_clutter.rs` runs the step on them with the model's own distances as the
 truth; the Python benchmark keeps PyBullet's meshes as its truth.
@@ -43,6 +44,7 @@ def scenes(n: int) -> dict:
                         "scene": problem.scene,
                         "start_q": _floats(problem.start_q),
                         "goal": _floats(problem.goal),
+                        "goal_q": _floats(problem.goal_q),
                         "boxes": [
                             {
                                 "center": _floats(box.center),

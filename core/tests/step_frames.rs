@@ -201,13 +201,16 @@ fn a_base_pose_equals_transforming_by_hand() {
         "{cases} cases: |qdot difference| <= {worst_qdot:.1e} ({infeasible} infeasible ones: \
          {worst_infeasible:.1e}), poses, points and J qdot <= {worst_pose:.1e}"
     );
-    assert!(worst_qdot <= 1e-12, "qdot differs by {worst_qdot}");
+    // Rounding of the obstacles' poses (about 1e-16 m) reaches qdot through the steepest
+    // slopes of the step: the hand-over's escape speed `omega^2 s` changes by up to ~110 m/s
+    // per m of distance at the default p_c, and the pseudo-inverses amplify it again.
+    assert!(worst_qdot <= 1e-11, "qdot differs by {worst_qdot}");
     assert!(
         worst_infeasible <= 1e-6,
         "infeasible qdot differs by {worst_infeasible}"
     );
     assert!(infeasible < cases / 4, "{infeasible} infeasible of {cases}");
-    assert!(worst_pose <= 1e-12, "poses differ by {worst_pose}");
+    assert!(worst_pose <= 1e-11, "poses differ by {worst_pose}");
 }
 
 #[test]

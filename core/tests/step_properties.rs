@@ -336,7 +336,10 @@ fn where_the_null_space_has_room_the_task_is_kept_and_points_escape() {
                 let pr = &p.proximity;
                 let v = jacobian_at(&model, data, pr.link, &pr.point_on_link) * &qdot;
                 let along = v.dot(&DVector::from_column_slice(pr.normal.as_slice()));
-                let asked = p.desired_velocity.dot(&pr.normal);
+                let p_c = world.params.critical_distance;
+                let t = ((2.0 * p_c - pr.distance) / p_c).clamp(0.0, 1.0);
+                let omega = t * t * (3.0 - 2.0 * t);
+                let asked = omega * omega * p.desired_velocity.dot(&pr.normal);
                 check(
                     along >= asked - 1e-9,
                     format!("link {} moves out at {along}, asked {asked}", pr.link),
@@ -469,7 +472,8 @@ fn below_the_critical_distance_the_escape_outranks_the_task() {
             checked.set(checked.get() + 1);
             let qdot = DVector::from_column_slice(&out.qdot);
             // Each link's closest pair within the band escapes at the speed asked, whatever
-            // the task wants.
+            // the task wants: the field's `s` at or below p_c, `omega^2 s` in the band
+            // (docs/step.md, section 6).
             for p in &out.active_points {
                 let pr = &p.proximity;
                 let closest_of_link = out
@@ -482,7 +486,10 @@ fn below_the_critical_distance_the_escape_outranks_the_task() {
                 }
                 let v = jacobian_at(&model, data, pr.link, &pr.point_on_link) * &qdot;
                 let along = v.dot(&DVector::from_column_slice(pr.normal.as_slice()));
-                let asked = p.desired_velocity.dot(&pr.normal);
+                let p_c = world.params.critical_distance;
+                let t = ((2.0 * p_c - pr.distance) / p_c).clamp(0.0, 1.0);
+                let omega = t * t * (3.0 - 2.0 * t);
+                let asked = omega * omega * p.desired_velocity.dot(&pr.normal);
                 check(
                     along >= asked - 1e-9,
                     format!("link {} moves out at {along}, asked {asked}", pr.link),

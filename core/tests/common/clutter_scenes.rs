@@ -1,6 +1,6 @@
 //! The clutter benchmark's problems (`tests/reference/clutter_scenes.json`, written by
 //! `tools/export_clutter_scenes.py`) read back: the robots as the benchmark loads them, and each
-//! problem's start, goal and boxes. Shared by the closed-loop test and the clutter bench.
+//! problem's start, goal (point and a configuration there) and boxes. Shared by the closed-loop test and the clutter bench.
 #![allow(dead_code)]
 
 use linkavoid::{Obstacle, ObstacleShape, RobotModel, UrdfOptions};
@@ -14,6 +14,9 @@ pub struct Problem {
     pub seed: u64,
     pub start_q: Vec<f64>,
     pub goal: Point3<f64>,
+    /// A configuration with the end effector at the goal, clear of the boxes by PyBullet's
+    /// meshes (`GOAL_CLEARANCE` of the benchmark): the goal is reachable.
+    pub goal_q: Vec<f64>,
     pub boxes: Vec<Obstacle>,
 }
 
@@ -93,6 +96,7 @@ fn problem(problem: &Value) -> Problem {
     Problem {
         seed: problem["seed"].as_u64().expect("seed"),
         start_q: floats(&problem["start_q"]),
+        goal_q: floats(&problem["goal_q"]),
         goal: Point3::new(goal[0], goal[1], goal[2]),
         boxes,
     }

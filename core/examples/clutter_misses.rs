@@ -1,0 +1,161 @@
+//! Why goals are missed on the clutter benchmark's problems: replays them as
+//! `tests/closed_loop_clutter.rs` does (the model's distance as the truth, 10 ms steps, the
+//! velocity task `K (g - x_e)` at most `v_e`), with the safety layer off and on, and sorts every
+//! miss by what its last second did.
+//!
+//! ```text
+//! cargo run --release -p linkavoid --example clutter_misses [ROBOT]
+//! ```
+//!
+//! One line per miss (the clearance of the configuration solved at the goal, the error left,
+//! the end effector's net and travelled distance over the last second, how many of its 100
+//! steps were `TaskSuspended`, changed by the layer, cut by a position limit) and a summary per
+//! robot and row. The classes, first that applies: *timeout* (still closing in by more than
+//! 1 cm over the last second), *oscillating* (travelled more than three times its net motion),
+//! *joint limit* (a joint within its margin and cut in most steps), *held by the layer* (the
+//! layer changed most steps), *suspended* (the escape first in most steps), else *eq. 26 rest
+//! point*.
+
+#[path = "../tests/common/clutter_scenes.rs"]
+mod clutter_scenes;
+
+use std::collections::BTreeMap;
+
+use linkavoid::{
+    link_obstacle_proximity, step, Obstacle, Params, RobotModel, StepData, StepInput, StepStatus,
+    Task,
+};
+use nalgebra::Point3;
+
+const DT: f64 = 0.01;
+const DURATION: f64 = 6.0;
+const TOLERANCE: f64 = 0.01;
+/// Steps in the last second.
+const TAIL: usize = 100;
+
+/// What the last second of a run did.
+#[derive(Default)]
+struct Tail {
+    suspended: usize,
+    changed_by_layer: usize,
+    limited: usize,
+}
+
+/// The smallest distance between a link that can move and a box (0.2 m when none is nearer).
+fn clearance(model: &RobotModel, data: &mut StepData, q: &[f64], boxes: &[Obstacle]) -> f64 {
+    model.forward_kinematics(q, &mut data.kinematics).unwrap();
+    let mut found = Vec::new();
+    link_obstacle_proximity(model, &data.kinematics, boxes, 0.2, &mut found);
+    found
+        .iter()
+        .filter(|p| p.link >= 1)
+        .map(|p| p.distance)
+        .fold(0.2, f64::min)
+}
+
+fn main() {
+    let only = std::env::args().nth(1);
+    for (name, model, problems) in clutter_scenes::robots() {
+        if only.as_deref().is_some_and(|robot| robot != name) {
+            continue;
+        }
+        for layer in [false, true] {
+            let params = Params {
+                safety_layer: layer,
+                ..Params::default()
+            };
+            let mut data = StepData::new(&model);
+            let (mut reached, mut collided) = (0, 0);
+            let mut classes = BTreeMap::<&str, usize>::new();
+            for problem in &problems {
+                let goal_clearance = clearance(&model, &mut data, &problem.goal_q, &problem.boxes);
+                let mut q = problem.start_q.clone();
+                let mut path: Vec<Point3<f64>> = Vec::new();
+                let mut tail = Tail::default();
+                let (mut at_goal, mut inside) = (false, false);
+                let steps = (DURATION / DT).round() as usize;
+                for k in 0..=steps {
+                    inside |= clearance(&model, &mut data, &q, &problem.boxes) <= 0.0;
+                    let x = data.kinematics.end_effector_position();
+                    path.push(x);
+                    let error = problem.goal - x;
+                    if error.norm() < TOLERANCE {
+                        at_goal = true;
+                        break;
+                    }
+                    let force = error * params.attractive_gain;
+                    let velocity = force * 1f64.min(params.max_end_effector_speed / force.norm());
+                    let out = step(
+                        &model,
+                        &mut data,
+                        &StepInput {
+                            q: &q,
+                            obstacles: &problem.boxes,
+                            task: Task::Velocity(velocity),
+                            params: &params,
+                            base_pose: None,
+                            joint_velocity_limits: &[],
+                        },
+                    )
+                    .unwrap();
+                    if k + TAIL > steps {
+                        tail.suspended += usize::from(out.status == StepStatus::TaskSuspended);
+                        tail.changed_by_layer += usize::from(out.safety_active);
+                        tail.limited += usize::from(out.position_limited);
+                    }
+                    for (qj, v) in q.iter_mut().zip(&out.qdot) {
+                        *qj += v * DT;
+                    }
+                }
+                collided += usize::from(inside);
+                if at_goal {
+                    reached += 1;
+                    continue;
+                }
+                let n = path.len();
+                let net = (path[n - 1] - path[n - 1 - TAIL]).norm();
+                let travelled: f64 = (n - TAIL..n).map(|i| (path[i] - path[i - 1]).norm()).sum();
+                let closing = (problem.goal - path[n - 1 - TAIL]).norm()
+                    - (problem.goal - path[n - 1]).norm();
+                let near_limit = model.joints.iter().zip(&q).any(|(joint, &qj)| {
+                    let (lower, upper) = (joint.limits.lower, joint.limits.upper);
+                    lower.is_finite() && (qj - lower).min(upper - qj) < params.position_limit_margin
+                });
+                let most = |count: usize| count > TAIL / 2;
+                let class = if closing > 0.01 {
+                    "timeout"
+                } else if travelled > 3.0 * net + 0.01 {
+                    "oscillating"
+                } else if near_limit && most(tail.limited) {
+                    "joint limit"
+                } else if most(tail.changed_by_layer) {
+                    "held by the layer"
+                } else if most(tail.suspended) {
+                    "suspended"
+                } else {
+                    "eq. 26 rest point"
+                };
+                *classes.entry(class).or_default() += 1;
+                println!(
+                    "{name} layer {layer} seed {:3}: goal clearance {:5.1} mm, error {:5.1} cm, \
+                     last second: net {:5.1} mm, travelled {:5.1} mm, suspended {:3}, \
+                     layer {:3}, limited {:3} -> {class}",
+                    problem.seed,
+                    goal_clearance * 1e3,
+                    (problem.goal - path[n - 1]).norm() * 1e2,
+                    net * 1e3,
+                    travelled * 1e3,
+                    tail.suspended,
+                    tail.changed_by_layer,
+                    tail.limited,
+                );
+            }
+            println!(
+                "== {name}, layer {}: reached {reached} of {}, a link inside a box in {collided}; \
+                 misses {classes:?}",
+                if layer { "on" } else { "off" },
+                problems.len()
+            );
+        }
+    }
+}
