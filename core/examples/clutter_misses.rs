@@ -4,8 +4,11 @@
 //! miss by what its last second did.
 //!
 //! ```text
-//! cargo run --release -p linkavoid --example clutter_misses [ROBOT]
+//! cargo run --release -p linkavoid --example clutter_misses -- [ROBOT] [FIELD=VALUE]...
 //! ```
+//!
+//! `FIELD=VALUE` overrides a default (`critical_distance`, `damper_gain`, `stopping_distance`),
+//! for the sweeps of `docs/step.md`, section 0.
 //!
 //! One line per miss (the clearance of the configuration solved at the goal, the error left,
 //! the end effector's net and travelled distance over the last second, how many of its 100
@@ -53,8 +56,35 @@ fn clearance(model: &RobotModel, data: &mut StepData, q: &[f64], boxes: &[Obstac
         .fold(0.2, f64::min)
 }
 
+/// The defaults with the `FIELD=VALUE` overrides of the command line; the other argument, if
+/// any, names the one robot to run.
+fn arguments() -> (Option<String>, Params) {
+    let mut params = Params::default();
+    let mut only = None;
+    for argument in std::env::args().skip(1) {
+        let Some((field, value)) = argument.split_once('=') else {
+            only = Some(argument);
+            continue;
+        };
+        let value: f64 = value
+            .parse()
+            .unwrap_or_else(|e| panic!("{field}: {value:?} is not a number: {e}"));
+        *match field {
+            "critical_distance" => &mut params.critical_distance,
+            "damper_gain" => &mut params.damper_gain,
+            "stopping_distance" => &mut params.stopping_distance,
+            _ => panic!(
+                "unknown field {field:?}; fields are: critical_distance, damper_gain, \
+                 stopping_distance"
+            ),
+        } = value;
+    }
+    params.validate().unwrap_or_else(|e| panic!("{e}"));
+    (only, params)
+}
+
 fn main() {
-    let only = std::env::args().nth(1);
+    let (only, defaults) = arguments();
     for (name, model, problems) in clutter_scenes::robots() {
         if only.as_deref().is_some_and(|robot| robot != name) {
             continue;
@@ -62,7 +92,7 @@ fn main() {
         for layer in [false, true] {
             let params = Params {
                 safety_layer: layer,
-                ..Params::default()
+                ..defaults
             };
             let mut data = StepData::new(&model);
             let (mut reached, mut collided) = (0, 0);

@@ -735,10 +735,14 @@ def run_benchmark(
     from tqdm import tqdm
 
     rows = list(rows or ROWS)
-    problems = [make_problem(world, seed + i) for i in range(n)]
+    problems = []
     records = []
     bar = tqdm(total=n * len(rows), desc=world.arm.name, unit="run", disable=not progress)
-    for problem in problems:
+    for i in range(n):
+        # Made one at a time: the stream then never idles for the server's idle timeout (making
+        # all 100 first took longer than its 30 s on a busy machine).
+        problem = make_problem(world, seed + i)
+        problems.append(problem)
         for row in rows:
             records.append(run_problem(world, session, problem, row, dt=dt, duration=duration))
             bar.update()
