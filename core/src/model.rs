@@ -54,6 +54,25 @@ pub struct CollisionShape {
     /// The description's link the shape came from (differs from the link's own name where a
     /// fixed joint was folded in).
     pub source_link: String,
+    /// A sphere enclosing the shape, in the shape's own frame (before `pose`): parry's
+    /// local bounding sphere, computed once here because a hull's is a scan of its points.
+    pub bounding_sphere: BoundingSphere,
+}
+
+impl CollisionShape {
+    /// A shape at `pose` in its link's frame, with its bounding sphere computed.
+    pub fn new(shape: SharedShape, pose: Isometry3<f64>, source_link: impl Into<String>) -> Self {
+        let sphere = shape.compute_local_bounding_sphere();
+        Self {
+            bounding_sphere: BoundingSphere {
+                center: *sphere.center(),
+                radius: sphere.radius(),
+            },
+            shape,
+            pose,
+            source_link: source_link.into(),
+        }
+    }
 }
 
 impl std::fmt::Debug for CollisionShape {
@@ -62,6 +81,7 @@ impl std::fmt::Debug for CollisionShape {
             .field("shape", &self.shape.shape_type())
             .field("pose", &self.pose)
             .field("source_link", &self.source_link)
+            .field("bounding_sphere", &self.bounding_sphere)
             .finish()
     }
 }

@@ -93,7 +93,10 @@ pub fn link_obstacle_proximity(
     out: &mut Vec<Proximity>,
 ) {
     out.clear();
-    let mut hoisted = [Hoisted::default(); HOISTED_SHAPES];
+    // The world pose, rounded core and bounding sphere of the link's first shapes, once per
+    // link rather than once per obstacle, when the first obstacle gets past the bounding
+    // spheres (a link of more shapes makes the rest per obstacle).
+    let mut hoisted: [Option<Hoisted>; HOISTED_SHAPES] = [None; HOISTED_SHAPES];
     for (link_index, link) in model.links.iter().enumerate() {
         let (Some(bound), Some(link_pose)) =
             (link.bounding_sphere, data.link_poses.get(link_index))
@@ -101,9 +104,6 @@ pub fn link_obstacle_proximity(
             continue;
         };
         let link_center = link_pose * bound.center;
-        // The world pose, rounded core and bounding sphere of the link's first shapes, once
-        // per link rather than once per obstacle, when the first obstacle gets past the
-        // bounding spheres (a link of more shapes makes the rest per obstacle).
         let mut hoisted_ready = false;
         for (obstacle_index, obstacle) in obstacles.iter().enumerate() {
             let (obstacle_center, obstacle_radius) = bounding_sphere(obstacle);
@@ -111,21 +111,21 @@ pub fn link_obstacle_proximity(
             if gap >= influence_distance {
                 continue;
             }
-            let obstacle_pose = obstacle.shape_pose();
             // A long box's bounding sphere is a poor bound: the exact distance of the link's
-            // centre is cheap for the primitives.
-            if cheap_point_distance(&obstacle.shape)
-                && distance_to_point(obstacle, &obstacle_pose, &link_center) - bound.radius
-                    >= influence_distance
+            // centre is cheap for the primitives (and for a sphere the test above is it).
+            if !matches!(obstacle.shape, ObstacleShape::Sphere { .. })
+                && point_distance(obstacle, &link_center)
+                    .is_some_and(|d| d - bound.radius >= influence_distance)
             {
                 continue;
             }
             if !hoisted_ready {
                 for (slot, shape) in hoisted.iter_mut().zip(&link.shapes) {
-                    *slot = Hoisted::new(shape, link_pose);
+                    *slot = Some(Hoisted::new(shape, link_pose));
                 }
                 hoisted_ready = true;
             }
+            let obstacle_pose = obstacle.shape_pose();
             let mut best: Option<Pair> = None;
             for (s, shape) in link.shapes.iter().enumerate() {
                 let Hoisted {
@@ -134,19 +134,20 @@ pub fn link_obstacle_proximity(
                     center,
                     radius,
                 } = match hoisted.get(s) {
-                    Some(&slot) => slot,
-                    None => Hoisted::new(shape, link_pose),
+                    Some(&Some(slot)) => slot,
+                    _ => Hoisted::new(shape, link_pose),
                 };
                 // A shape whose bounding sphere is clear of the obstacle by more than the
                 // influence distance or the best pair so far cannot be nearer (skipped only
                 // when clear: a penetration's depth is not bounded this way).
-                if link.shapes.len() > 1 && cheap_point_distance(&obstacle.shape) {
-                    let clear = distance_to_point(obstacle, &obstacle_pose, &center) - radius;
-                    if clear > 0.0
-                        && (clear >= influence_distance
-                            || best.is_some_and(|b| clear >= b.distance))
-                    {
-                        continue;
+                if link.shapes.len() > 1 {
+                    if let Some(clear) = point_distance(obstacle, &center).map(|d| d - radius) {
+                        if clear > 0.0
+                            && (clear >= influence_distance
+                                || best.is_some_and(|b| clear >= b.distance))
+                        {
+                            continue;
+                        }
                     }
                 }
                 let pair = narrow_phase_with_core(
@@ -257,11 +258,9 @@ pub fn corner_proximities(
         let obstacle_pose = obstacle.shape_pose();
         for shape in &link.shapes {
             let shape_pose = link_pose * shape.pose;
-            let sphere = shape.shape.compute_local_bounding_sphere();
-            if cheap_point_distance(&obstacle.shape)
-                && distance_to_point(obstacle, &obstacle_pose, &(shape_pose * sphere.center))
-                    - sphere.radius
-                    >= band
+            let sphere = shape.bounding_sphere;
+            if point_distance(obstacle, &(shape_pose * sphere.center))
+                .is_some_and(|d| d - sphere.radius >= band)
             {
                 continue; // no corner of it can be within the band
             }
@@ -330,40 +329,54 @@ struct Hoisted {
     radius: f64,
 }
 
-impl Default for Hoisted {
-    fn default() -> Self {
-        Self {
-            pose: Isometry3::identity(),
-            core: None,
-            center: Point3::origin(),
-            radius: 0.0,
-        }
-    }
-}
-
 impl Hoisted {
     fn new(shape: &crate::model::CollisionShape, link_pose: &Isometry3<f64>) -> Self {
         let pose = link_pose * shape.pose;
-        let sphere = shape.shape.compute_local_bounding_sphere();
         Self {
             pose,
             core: link_core(shape.shape.as_ref(), &pose),
-            center: pose * sphere.center,
-            radius: sphere.radius,
+            center: pose * shape.bounding_sphere.center,
+            radius: shape.bounding_sphere.radius,
         }
     }
 }
 
-/// The obstacle kinds whose distance to a point is a closed form (a hull's is a GJK run).
-fn cheap_point_distance(shape: &ObstacleShape) -> bool {
-    !matches!(shape, ObstacleShape::ConvexHull(_))
-}
-
-/// The distance from `point` to the obstacle (0 inside).
-fn distance_to_point(obstacle: &Obstacle, pose: &Isometry3<f64>, point: &Point3<f64>) -> f64 {
-    obstacle
-        .shape
-        .with_shape(|s| s.distance_to_point(pose, point, true))
+/// The distance from `point` (world frame) to the obstacle, 0 inside, in closed form for the
+/// primitives; `None` for a hull (its distance is a GJK run, too dear for a culling test).
+fn point_distance(obstacle: &Obstacle, point: &Point3<f64>) -> Option<f64> {
+    let local = || obstacle.pose.inverse_transform_point(point);
+    let distance = match obstacle.shape {
+        ObstacleShape::Sphere { radius } => {
+            (point - Point3::from(obstacle.pose.translation.vector)).norm() - radius
+        }
+        ObstacleShape::Box { half_extents } => {
+            let p = local();
+            return Some(
+                (p.coords.abs() - half_extents)
+                    .sup(&Vector3::zeros())
+                    .norm(),
+            );
+        }
+        ObstacleShape::Capsule {
+            half_length,
+            radius,
+        } => {
+            let p = local();
+            Vector3::new(p.x, p.y, p.z - p.z.clamp(-half_length, half_length)).norm() - radius
+        }
+        ObstacleShape::Cylinder {
+            half_length,
+            radius,
+        } => {
+            // Along the obstacle frame's z (the parry shape's pose offset is not needed).
+            let p = local();
+            let radial = (p.x.hypot(p.y) - radius).max(0.0);
+            let axial = (p.z.abs() - half_length).max(0.0);
+            return Some(radial.hypot(axial));
+        }
+        ObstacleShape::ConvexHull(_) => return None,
+    };
+    Some(distance.max(0.0))
 }
 
 /// Shapes per link whose world pose and core are computed once per link.
@@ -705,6 +718,68 @@ mod tests {
             penetrating > 20,
             "too few penetrating samples: {penetrating}"
         );
+    }
+
+    /// The closed-form point distance of the culling tests against parry's, for every
+    /// primitive, from points inside, on the caps' and edges' sides and far away.
+    #[test]
+    fn point_distance_matches_parry() {
+        let pose = Isometry3::new(Vector3::new(0.2, -0.1, 0.4), Vector3::new(0.7, -0.3, 1.1));
+        let shapes = [
+            ObstacleShape::Sphere { radius: 0.1 },
+            ObstacleShape::Box {
+                half_extents: Vector3::new(0.05, 0.2, 0.1),
+            },
+            ObstacleShape::Capsule {
+                half_length: 0.15,
+                radius: 0.04,
+            },
+            ObstacleShape::Cylinder {
+                half_length: 0.12,
+                radius: 0.06,
+            },
+        ];
+        let mut inside = 0;
+        for shape in shapes {
+            let obstacle = Obstacle {
+                shape,
+                pose,
+                velocity: Vector3::zeros(),
+            };
+            let shape_pose = obstacle.shape_pose();
+            for i in 0..500 {
+                let f = i as f64;
+                let scale = 0.05 + 0.4 * (0.29 * f).sin().abs();
+                let point = pose
+                    * Point3::new(
+                        scale * (0.37 * f).sin(),
+                        scale * (0.53 * f).cos(),
+                        scale * (0.71 * f).sin(),
+                    );
+                let ours = point_distance(&obstacle, &point).unwrap();
+                let parry = obstacle
+                    .shape
+                    .with_shape(|s| s.distance_to_point(&shape_pose, &point, true));
+                assert!((ours - parry).abs() < 1e-12, "{i}: {ours} vs {parry}");
+                inside += usize::from(parry == 0.0);
+            }
+        }
+        assert!(inside > 50, "too few points inside: {inside}");
+        let hull = Obstacle {
+            shape: ObstacleShape::convex_hull(
+                "points",
+                &[
+                    Point3::origin(),
+                    Point3::new(0.1, 0.0, 0.0),
+                    Point3::new(0.0, 0.1, 0.0),
+                    Point3::new(0.0, 0.0, 0.1),
+                ],
+            )
+            .unwrap(),
+            pose,
+            velocity: Vector3::zeros(),
+        };
+        assert_eq!(point_distance(&hull, &Point3::origin()), None);
     }
 
     /// Segment–segment closest points against a brute-force search over both parameters.

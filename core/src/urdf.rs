@@ -801,11 +801,11 @@ impl Builder<'_> {
             )?;
             let (shapes, shape_m_parry) = self.shapes(&collision.geometry, &what)?;
             for shape in shapes {
-                body.shapes.push(CollisionShape {
+                body.shapes.push(CollisionShape::new(
                     shape,
-                    pose: body_m_link * origin * shape_m_parry,
-                    source_link: link.name.clone(),
-                });
+                    body_m_link * origin * shape_m_parry,
+                    link.name.clone(),
+                ));
             }
         }
         let off_chain = self

@@ -34,11 +34,7 @@ fn model_with(shapes: Vec<(SharedShape, Isometry3<f64>)>) -> RobotModel {
     });
     arm.shapes = shapes
         .into_iter()
-        .map(|(shape, pose)| CollisionShape {
-            shape,
-            pose,
-            source_link: "arm".into(),
-        })
+        .map(|(shape, pose)| CollisionShape::new(shape, pose, "arm"))
         .collect();
     RobotModel {
         name: "probe".into(),
