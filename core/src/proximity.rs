@@ -106,9 +106,11 @@ pub fn link_obstacle_proximity(
         let link_center = link_pose * bound.center;
         let mut hoisted_ready = false;
         for (obstacle_index, obstacle) in obstacles.iter().enumerate() {
+            // The bounding spheres' gap `|c2 - c1| - r1 - r2` against the influence distance,
+            // squared: no root for the far pairs, which are most of them.
             let (obstacle_center, obstacle_radius) = bounding_sphere(obstacle);
-            let gap = (obstacle_center - link_center).norm() - obstacle_radius - bound.radius;
-            if gap >= influence_distance {
+            let reach = influence_distance + obstacle_radius + bound.radius;
+            if (obstacle_center - link_center).norm_squared() >= reach * reach {
                 continue;
             }
             // A long box's bounding sphere is a poor bound: the exact distance of the link's
