@@ -130,14 +130,19 @@ pub fn link_obstacle_proximity(
             let obstacle_pose = obstacle.shape_pose();
             let mut best: Option<Pair> = None;
             for (s, shape) in link.shapes.iter().enumerate() {
-                let Hoisted {
-                    pose: shape_pose,
+                // By reference: the copy of a hoisted shape costs as much as its use.
+                let unhoisted;
+                let &Hoisted {
+                    pose: ref shape_pose,
                     core,
                     center,
                     radius,
                 } = match hoisted.get(s) {
-                    Some(&Some(slot)) => slot,
-                    _ => Hoisted::new(shape, link_pose),
+                    Some(Some(slot)) => slot,
+                    _ => {
+                        unhoisted = Hoisted::new(shape, link_pose);
+                        &unhoisted
+                    }
                 };
                 // A shape whose bounding sphere is clear of the obstacle by more than the
                 // influence distance or the best pair so far cannot be nearer (skipped only
@@ -154,7 +159,7 @@ pub fn link_obstacle_proximity(
                 }
                 let pair = narrow_phase_with_core(
                     shape.shape.as_ref(),
-                    &shape_pose,
+                    shape_pose,
                     core,
                     obstacle,
                     &obstacle_pose,
