@@ -13,8 +13,11 @@
 //! violated constraint that no step can reach proves the hard problem infeasible.
 //!
 //! For the few variables of an arm (n joints, at most n hard constraints tight at once) the
-//! active-set system is solved afresh by Cholesky at every iteration: no factor updates to
-//! keep consistent.
+//! hard active rows are orthogonalised in their order in the active set, and the factor of a
+//! leading run of them is kept from one iteration to the next (a constraint is added at the
+//! end, a dropped one replaced by the last): the same arithmetic as a fresh factorisation,
+//! done once per row. Soft rows (only after the hard problem proved infeasible) solve their
+//! Gram system afresh by Cholesky.
 
 /// How a solve ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -58,6 +61,18 @@ pub struct LeastDistanceQp {
     gram: Vec<f64>,
     coupling: Vec<f64>,
     direction: Vec<f64>,
+    qr: ActiveQr,
+}
+
+/// `C_A^T = Q R` for a leading run of the active rows, kept across iterations of a solve.
+#[derive(Debug, Clone, Default)]
+struct ActiveQr {
+    /// The constraints factored, in order.
+    rows: Vec<usize>,
+    /// `Q`: one orthonormal row of n per constraint.
+    q: Vec<f64>,
+    /// `R`, upper triangular, packed by columns: `(b, a)` for `b <= a` at `a (a + 1) / 2 + b`.
+    r: Vec<f64>,
 }
 
 impl LeastDistanceQp {
@@ -118,6 +133,7 @@ impl LeastDistanceQp {
         self.multipliers.clear();
         self.multipliers.resize(m, 0.0);
         self.active.clear();
+        self.qr.rows.clear();
         // Each outer iteration adds one constraint for good; each inner one drops one. Neither
         // can repeat a working set, so these caps are never reached by exact arithmetic.
         let max_steps = 4 * (m + n) + 16;
@@ -215,20 +231,29 @@ impl LeastDistanceQp {
     fn direction_from_qr(&mut self, p: usize) -> bool {
         let n = self.n;
         let k = self.active.len();
-        // gram holds Q (k rows of n), then R (k×k, row-major) after it.
-        self.gram.clear();
-        self.gram.resize(k * n + k * k, 0.0);
-        let (q, r) = self.gram.split_at_mut(k * n);
-        for (a, &i) in self.active.iter().enumerate() {
-            let (done, rest) = q.split_at_mut(a * n);
-            let v = &mut rest[..n];
-            v.copy_from_slice(&self.rows[i * n..(i + 1) * n]);
+        let qr = &mut self.qr;
+        // The factor of the longest run of active rows it already holds, then the others.
+        let kept = qr
+            .rows
+            .iter()
+            .zip(&self.active)
+            .take_while(|(a, b)| a == b)
+            .count();
+        qr.rows.truncate(kept);
+        qr.q.truncate(kept * n);
+        qr.r.truncate(kept * (kept + 1) / 2);
+        for a in kept..k {
+            let i = self.active[a];
+            let start = qr.r.len();
+            qr.r.resize(start + a, 0.0);
+            qr.q.extend_from_slice(&self.rows[i * n..(i + 1) * n]);
+            let (done, v) = qr.q.split_at_mut(a * n);
             let norm = dot(v, v).sqrt();
             for _ in 0..2 {
                 for b in 0..a {
                     let basis = &done[b * n..(b + 1) * n];
                     let h = dot(basis, v);
-                    r[b * k + a] += h;
+                    qr.r[start + b] += h;
                     for (x, &e) in v.iter_mut().zip(basis) {
                         *x -= h * e;
                     }
@@ -236,10 +261,13 @@ impl LeastDistanceQp {
             }
             let rest_norm = dot(v, v).sqrt();
             if rest_norm.is_nan() || rest_norm <= 1e-9 * norm {
+                qr.q.truncate(a * n);
+                qr.r.truncate(start);
                 return false;
             }
-            r[a * k + a] = rest_norm;
+            qr.r.push(rest_norm);
             v.iter_mut().for_each(|x| *x /= rest_norm);
+            qr.rows.push(i);
         }
         // w = Q^T c_p, z = c_p - Q w (twice), then R r = w, u = -r.
         self.direction.clear();
@@ -249,7 +277,7 @@ impl LeastDistanceQp {
         self.coupling.resize(k, 0.0);
         for _ in 0..2 {
             for a in 0..k {
-                let basis = &q[a * n..(a + 1) * n];
+                let basis = &qr.q[a * n..(a + 1) * n];
                 let h = dot(basis, &self.direction);
                 self.coupling[a] += h;
                 for (x, &e) in self.direction.iter_mut().zip(basis) {
@@ -260,9 +288,9 @@ impl LeastDistanceQp {
         for a in (0..k).rev() {
             let mut sum = self.coupling[a];
             for b in (a + 1)..k {
-                sum -= r[a * k + b] * self.coupling[b];
+                sum -= qr.r[b * (b + 1) / 2 + a] * self.coupling[b];
             }
-            self.coupling[a] = sum / r[a * k + a];
+            self.coupling[a] = sum / qr.r[a * (a + 1) / 2 + a];
         }
         self.coupling.iter_mut().for_each(|u| *u = -*u);
         true

@@ -28,6 +28,8 @@ pub(crate) struct SolveScratch {
     projected: Mat,
     rhs: Vec<f64>,
     tmp_r: Vec<f64>,
+    /// `v_i` of the escape stack's SVD, one at a time.
+    singular_vector: Vec<f64>,
 }
 
 /// The damping used by each pseudo-inverse.
@@ -143,15 +145,17 @@ pub(crate) fn escape_first(
         lambda_escape = lambda_escape.max(lambda2.sqrt());
         let f = sigma / (sigma * sigma + lambda2);
         let g = sigma * sigma / (sigma * sigma + lambda2);
-        let v: Vec<f64> = v_t.row(i).iter().copied().collect();
+        let v = &mut s.singular_vector;
+        v.clear();
+        v.extend(v_t.row(i).iter().copied());
         let ut: f64 = (0..k).map(|r| u[(r, i)] * s.escape_target[r]).sum();
-        let ve = dot(&v, &s.e_lim);
-        for (q, &vj) in s.qdot_escape.iter_mut().zip(&v) {
+        let ve = dot(v, &s.e_lim);
+        for (q, &vj) in s.qdot_escape.iter_mut().zip(v.iter()) {
             *q += (f * ut - g * ve) * vj;
         }
         for r in 0..s.projected.rows {
-            let jv = dot(s.je.row(r), &v);
-            for (m, &vj) in s.projected.row_mut(r).iter_mut().zip(&v) {
+            let jv = dot(s.je.row(r), v);
+            for (m, &vj) in s.projected.row_mut(r).iter_mut().zip(v.iter()) {
                 *m -= g * jv * vj;
             }
         }
