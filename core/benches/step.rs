@@ -1,8 +1,9 @@
 //! The whole control step (kinematics, proximity, fields, solve, limits) for the iiwa14 with 1,
 //! 4 and 16 sphere obstacles around the arm, seeded, with the safety layer on (the default) and
 //! off in the same run (the difference is the layer's share); the same in a crowded scene where
-//! the layer's QP runs; and that QP by the step's own solver beside Clarabel on the same
-//! problems. Run with
+//! the layer's QP runs; that QP by the step's own solver beside Clarabel on the same
+//! problems; and the parts (kinematics, proximity, and the layer's QP of `obstacles/16`, its
+//! own share of that step). Run with
 //! `cargo bench -p linkavoid --bench step -- --warm-up-time 1 --measurement-time 3`.
 
 #[path = "../tests/common/constraints.rs"]
@@ -102,7 +103,8 @@ fn bench_step(c: &mut Criterion) {
     group.finish();
 
     // The layer's QP on the crowded scene's constraints: the step's solver beside Clarabel.
-    let (rows, lower, x0) = crowded_qp(&model, &q, &crowd);
+    let crowded_task = Task::Velocity(Vector3::new(0.1, 0.1, 0.0));
+    let (rows, lower, x0) = layer_qp(&model, &q, &crowd, crowded_task);
     let mut qp_group = c.benchmark_group("safety_qp_iiwa14");
     let mut qp = LeastDistanceQp::default();
     let mut x = Vec::new();
@@ -120,8 +122,20 @@ fn bench_step(c: &mut Criterion) {
     });
     qp_group.finish();
 
-    // The parts, to see where the time goes.
+    // The parts, to see where the time goes; the layer's QP beside them (its own share of
+    // `obstacles/16`, where it runs).
     let mut parts = c.benchmark_group("step_parts_iiwa14");
+    let goal = Task::Goal(Point3::new(0.5, 0.2, 0.5));
+    let (rows, lower, x0) = layer_qp(&model, &HOME, &obstacles(16), goal);
+    parts.bench_function("safety_layer_qp/16", |b| {
+        b.iter(|| {
+            qp.reset(x0.len());
+            for (row, &d) in rows.iter().zip(&lower) {
+                qp.push(row, d);
+            }
+            qp.solve(std::hint::black_box(&x0), &mut x)
+        })
+    });
     parts.bench_function("forward_kinematics", |b| {
         b.iter(|| model.forward_kinematics(std::hint::black_box(&HOME), &mut data.kinematics))
     });
@@ -213,12 +227,13 @@ fn crowded_scene(model: &RobotModel) -> (Vec<f64>, Vec<Obstacle>) {
 }
 
 /// The layer's constraints at `q` among `obstacles` (the default parameters; rebuilt from the
-/// public API by the step_safety test's helper) and the report's eq. 26 command as the point to
-/// project.
-fn crowded_qp(
+/// public API by the step_safety test's helper) and the step's command with the layer off as
+/// the point to project.
+fn layer_qp(
     model: &RobotModel,
     q: &[f64],
     obstacles: &[Obstacle],
+    task: Task,
 ) -> (Vec<Vec<f64>>, Vec<f64>, Vec<f64>) {
     let params = Params::default();
     let c = constraints::constraints(model, q, obstacles, &params);
@@ -229,7 +244,7 @@ fn crowded_qp(
         &StepInput {
             q,
             obstacles,
-            task: Task::Velocity(Vector3::new(0.1, 0.1, 0.0)),
+            task,
             params: &Params {
                 safety_layer: false,
                 ..params
@@ -241,7 +256,7 @@ fn crowded_qp(
     .unwrap()
     .qdot;
     eprintln!(
-        "crowded QP: {} rows ({} dampers), {} variables",
+        "layer QP: {} rows ({} dampers), {} variables",
         c.rows.len(),
         c.dampers,
         x0.len()
