@@ -777,7 +777,7 @@ def run_benchmark(
     bar = tqdm(total=n * len(rows), desc=world.arm.name, unit="run", disable=not progress)
     for i in range(n):
         # Made one at a time: the stream then never idles for the server's idle timeout (making
-        # a hundred problems up front takes minutes).
+        # all 100 first took longer than its 30 s on a busy machine).
         problem = make_problem(world, seed + i)
         problems.append(problem)
         for row in rows:
