@@ -323,6 +323,19 @@ pub fn corner_proximities(
     }
 }
 
+/// The band of [`corner_proximities`] for a critical distance `p_c`: `max(2 p_c,
+/// CORNER_BAND_FLOOR)` (`docs/step.md`, section 8).
+pub fn corner_band(critical_distance: f64) -> f64 {
+    (2.0 * critical_distance).max(CORNER_BAND_FLOOR)
+}
+
+/// The least band within which corners are held back, in m, whatever the critical distance: a
+/// corner outside the band has no row, so the band must exceed what a corner travels in a step.
+/// A hand corner 0.1 m from a wrist turning at its 2.61 rad/s limit covers 2.6 mm in a 10 ms
+/// step; with the band at `2 p_c` alone, `p_c = 1 mm` let the panda's hand into a box in 36
+/// of the 100 clutter problems, and 3 cm let it in none (every `p_c` from 1 to 8 mm).
+pub const CORNER_BAND_FLOOR: f64 = 0.03;
+
 /// How many corners of one shape are held back against one obstacle: the nearest ones, which
 /// are those that can become the closest within a step (a flat face has four).
 pub const CORNERS_PER_SHAPE: usize = 4;

@@ -35,6 +35,68 @@ fn clearance(model: &RobotModel, data: &mut StepData, q: &[f64], obstacles: &[Ob
         .fold(0.2, f64::min)
 }
 
+/// What one closed-loop run did.
+struct Run {
+    reached: bool,
+    infeasible: bool,
+    /// The smallest clearance of the run.
+    worst: f64,
+}
+
+/// Replays `problem` with `params`, asserting that no link is inside a box unless an
+/// `Infeasible` step came before.
+fn replay(
+    name: &str,
+    model: &RobotModel,
+    data: &mut StepData,
+    problem: &clutter_scenes::Problem,
+    params: &Params,
+) -> Run {
+    let (mut q, goal, obstacles) = (problem.start_q.clone(), problem.goal, &problem.boxes);
+    let seed = problem.seed;
+    let mut run = Run {
+        reached: false,
+        infeasible: false,
+        worst: f64::INFINITY,
+    };
+    for k in 0..=(DURATION / DT).round() as usize {
+        let distance = clearance(model, data, &q, obstacles);
+        run.worst = run.worst.min(distance);
+        assert!(
+            distance > 0.0 || run.infeasible,
+            "{name} seed {seed} step {k} (p_c {} m): a link {:.2} mm inside a box with no \
+             Infeasible step before",
+            params.critical_distance,
+            -distance * 1e3
+        );
+        let error = goal - data.kinematics.end_effector_position();
+        if error.norm() < TOLERANCE {
+            run.reached = true;
+            break;
+        }
+        let force = error * params.attractive_gain;
+        let velocity = force * 1f64.min(params.max_end_effector_speed / force.norm());
+        let out = step(
+            model,
+            data,
+            &StepInput {
+                q: &q,
+                obstacles,
+                task: Task::Velocity(velocity),
+                params,
+                base_pose: None,
+                joint_velocity_limits: &[],
+            },
+        )
+        .unwrap();
+        run.infeasible |= out.status == StepStatus::Infeasible;
+        for (qj, v) in q.iter_mut().zip(&out.qdot) {
+            *qj += v * DT;
+        }
+    }
+    run
+}
+
 #[test]
 fn no_link_enters_a_box_on_the_clutter_benchmark_problems() {
     let params = Params::default();
@@ -43,45 +105,11 @@ fn no_link_enters_a_box_on_the_clutter_benchmark_problems() {
         let (mut runs, mut infeasible_runs, mut reached) = (0, 0, 0);
         let mut worst = f64::INFINITY;
         for problem in &problems {
-            let (mut q, goal, obstacles) = (problem.start_q.clone(), problem.goal, &problem.boxes);
-            let seed = problem.seed;
+            let run = replay(&name, &model, &mut data, problem, &params);
             runs += 1;
-            let mut infeasible = false;
-            for k in 0..=(DURATION / DT).round() as usize {
-                let distance = clearance(&model, &mut data, &q, obstacles);
-                worst = worst.min(distance);
-                assert!(
-                    distance > 0.0 || infeasible,
-                    "{name} seed {seed} step {k}: a link {:.2} mm inside a box with no Infeasible \
-                     step before",
-                    -distance * 1e3
-                );
-                let error = goal - data.kinematics.end_effector_position();
-                if error.norm() < TOLERANCE {
-                    reached += 1;
-                    break;
-                }
-                let force = error * params.attractive_gain;
-                let velocity = force * 1f64.min(params.max_end_effector_speed / force.norm());
-                let out = step(
-                    &model,
-                    &mut data,
-                    &StepInput {
-                        q: &q,
-                        obstacles,
-                        task: Task::Velocity(velocity),
-                        params: &params,
-                        base_pose: None,
-                        joint_velocity_limits: &[],
-                    },
-                )
-                .unwrap();
-                infeasible |= out.status == StepStatus::Infeasible;
-                for (qj, v) in q.iter_mut().zip(&out.qdot) {
-                    *qj += v * DT;
-                }
-            }
-            infeasible_runs += usize::from(infeasible);
+            reached += usize::from(run.reached);
+            infeasible_runs += usize::from(run.infeasible);
+            worst = worst.min(run.worst);
         }
         println!(
             "{name}: {runs} problems, reached {reached}, with an Infeasible step {infeasible_runs}, \
@@ -101,5 +129,39 @@ fn no_link_enters_a_box_on_the_clutter_benchmark_problems() {
             reached >= floor,
             "{name}: {reached} goals reached, expected {floor} or more"
         );
+    }
+}
+
+/// A small critical distance must not shrink the corner band below a corner's travel per step
+/// (`docs/step.md`, section 8): with the band at `2 p_c` alone the panda's hand entered a box
+/// while its wrist turned at joint 7's limit, in these problems (36 of 100 with `p_c` = 1 mm,
+/// seed 83 with 7.5 mm).
+#[test]
+fn a_small_critical_distance_keeps_the_panda_out_of_the_boxes() {
+    let failed_at_1_mm = [0, 1, 2, 6, 7, 9, 11, 21, 22, 42, 45, 55, 60, 83, 89, 96];
+    for (name, model, problems) in clutter_scenes::robots() {
+        if name != "panda" {
+            continue;
+        }
+        let mut data = StepData::new(&model);
+        for (critical_distance, seeds) in [(0.001, &failed_at_1_mm[..]), (0.0075, &[83][..])] {
+            let params = Params {
+                critical_distance,
+                ..Params::default()
+            };
+            params.validate().unwrap();
+            let chosen: Vec<_> = problems
+                .iter()
+                .filter(|p| seeds.contains(&p.seed))
+                .collect();
+            assert_eq!(
+                chosen.len(),
+                seeds.len(),
+                "the seeds are among the problems"
+            );
+            for problem in chosen {
+                replay(&name, &model, &mut data, problem, &params);
+            }
+        }
     }
 }

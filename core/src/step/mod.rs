@@ -18,7 +18,7 @@ use crate::error::{Error, Result};
 use crate::kinematics::KinematicsData;
 use crate::model::RobotModel;
 use crate::obstacle::Obstacle;
-use crate::proximity::{corner_proximities, link_obstacle_proximity, Proximity};
+use crate::proximity::{corner_band, corner_proximities, link_obstacle_proximity, Proximity};
 
 pub use fields::FADE_FRACTION;
 pub use limits::LIMIT_PUSH_SPEED;
@@ -329,7 +329,7 @@ fn step_in_root_frame(
             &data.kinematics,
             input.obstacles,
             &data.proximities,
-            2.0 * params.critical_distance,
+            corner_band(params.critical_distance),
             &mut data.corners,
         );
         rows::dampers(

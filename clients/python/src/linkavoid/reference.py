@@ -54,6 +54,7 @@ from linkavoid.types import (
 
 __all__ = [
     "CORNERS_PER_SHAPE",
+    "CORNER_BAND_FLOOR",
     "DEFAULT_PARAMS",
     "FADE_FRACTION",
     "FEASIBILITY_TOLERANCE",
@@ -115,6 +116,9 @@ FEASIBILITY_TOLERANCE = 1e-12
 QUATERNION_NORM_TOLERANCE = 1e-6
 # proximity::CORNERS_PER_SHAPE: the corners of one hull held back against one obstacle.
 CORNERS_PER_SHAPE = 4
+# proximity::CORNER_BAND_FLOOR: corners are held back within max(2 p_c, this) m, so that a
+# small critical distance does not shrink the band below a fast hand corner's travel per step.
+CORNER_BAND_FLOOR = 0.03
 # Below this, two points are one (a corner that is its pair's witness) and a gap has no
 # direction (the corner's normal is the pair's).
 DEGENERATE = 1e-12
@@ -934,9 +938,10 @@ class ReferenceModel:
     ) -> list[Proximity]:
         """The corners the safety layer holds back (docs/step.md section 8).
 
-        For every pair closer than `band` (2 p_c) and every hull of its link: the
-        `CORNERS_PER_SHAPE` vertices nearest the pair's obstacle that are themselves closer
-        than `band`, nearest first (the first on ties), the pair's own witness point left out.
+        For every pair closer than `band` (max(2 p_c, CORNER_BAND_FLOOR)) and every hull of
+        its link: the `CORNERS_PER_SHAPE` vertices nearest the pair's obstacle that are
+        themselves closer than `band`, nearest first (the first on ties), the pair's own
+        witness point left out.
         A corner `c` with projection `c'` on the obstacle's surface: distance `|c - c'|`
         (negative inside), normal `(c - c')/|c - c'|` (outwards when inside; the pair's normal
         where `c` lies on the surface).
@@ -1218,7 +1223,9 @@ class ReferenceModel:
             # The dampers: every movable pair, then the corners of its link's hulls (section 8).
             corners = [
                 c
-                for c in self.corner_proximities(obstacles_, pairs, 2.0 * p_c)
+                for c in self.corner_proximities(
+                    obstacles_, pairs, max(2.0 * p_c, CORNER_BAND_FLOOR)
+                )
                 if c.link >= 1 and self.corner_dampers
             ]
             self.last_corner_count = len(corners)
