@@ -32,15 +32,15 @@ pub fn constraints(
         params.influence_distance,
         &mut pairs,
     );
-    // The corners of polyhedral links near an obstacle are held back too (their own test:
-    // tests/proximity.rs).
+    // The corners of polyhedral links near an obstacle are held back too, within the band
+    // max(2 p_c, CORNER_BAND_FLOOR) (their own test: tests/proximity.rs).
     let mut corners = Vec::new();
     corner_proximities(
         model,
         &kinematics,
         obstacles,
         &pairs,
-        2.0 * params.critical_distance,
+        (2.0 * params.critical_distance).max(linkavoid::proximity::CORNER_BAND_FLOOR),
         &mut corners,
     );
     let mut jacobian = Matrix3xX::zeros(n);
