@@ -3,10 +3,11 @@
 #   docker build -f deploy/Dockerfile -t linkavoid-server .
 #   docker run --rm -p 50051:50051 linkavoid-server
 #
-# Stage 1 builds the release binaries; stage 2 carries only them (about 10 MB on top of the
+# Stage 1 builds the release binaries (with the workspace's rust-version, which a test of
+# server/tests/cli.rs keeps in step); stage 2 carries only them (about 10 MB on top of the
 # distroless base, which has glibc and CA certificates but no shell or package manager).
 
-FROM rust:1.88-bookworm AS build
+FROM rust:1.95-bookworm AS build
 WORKDIR /src
 COPY . .
 RUN cargo build --release --locked -p linkavoid-server --bins \

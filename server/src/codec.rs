@@ -19,7 +19,7 @@ use tonic::codegen::{http, BoxFuture, Service};
 use tonic::server::NamedService;
 use tonic::Status;
 
-use crate::service::LinkAvoidanceService;
+use crate::service::{LinkAvoidanceService, Outbound};
 
 /// The method this module serves itself.
 pub(crate) const STREAM_PATH: &str = "/linkavoid.v1.LinkAvoidance/StreamJointVelocities";
@@ -31,6 +31,9 @@ pub(crate) const STREAM_PATH: &str = "/linkavoid.v1.LinkAvoidance/StreamJointVel
     reason = "nearly every message decodes; boxing it would allocate once per message"
 )]
 pub(crate) enum Inbound {
+    /// A payload as it came: the handler decodes it (`crate::wire`, else prost) into buffers
+    /// it keeps from one message to the next.
+    Bytes(bytes::Bytes),
     /// A message that decoded.
     Message(pb::StreamJointVelocitiesRequest),
     /// A message that did not; `sequence` is its sequence number if one could be read before
@@ -38,16 +41,31 @@ pub(crate) enum Inbound {
     Undecodable { sequence: u64, reason: String },
 }
 
-/// Decodes a `StreamJointVelocitiesRequest` payload; what does not decode is an
+/// Decodes a `StreamJointVelocitiesRequest` payload with prost; what does not decode is an
 /// [`Inbound::Undecodable`] carrying prost's reason.
-pub(crate) fn decode_stream_message(mut payload: impl Buf) -> Inbound {
-    let bytes = payload.copy_to_bytes(payload.remaining());
-    match pb::StreamJointVelocitiesRequest::decode(bytes.clone()) {
+pub(crate) fn decode_with_prost(bytes: &[u8]) -> Inbound {
+    match pb::StreamJointVelocitiesRequest::decode(bytes) {
         Ok(message) => Inbound::Message(message),
         Err(e) => Inbound::Undecodable {
-            sequence: salvage_sequence(&bytes),
+            sequence: salvage_sequence(bytes),
             reason: format!("failed to decode Protobuf message: {e}"),
         },
+    }
+}
+
+/// Encodes one answer: a message with prost, a step's output by hand (`crate::wire`), which
+/// writes the same bytes without building the message.
+pub(crate) fn encode_outbound(item: Outbound, dst: &mut impl bytes::BufMut) {
+    match item {
+        Outbound::Message(message) => {
+            // Writing into a growable buffer cannot run out of room.
+            let _ = message.encode(dst);
+        }
+        Outbound::Step {
+            sequence,
+            output,
+            robot,
+        } => crate::wire::encode_stream_response(sequence, &output, &robot.model, dst),
     }
 }
 
@@ -88,13 +106,13 @@ fn salvage_sequence(mut bytes: &[u8]) -> u64 {
     sequence
 }
 
-/// Encodes responses with prost, decodes requests into [`Inbound`] (never an error for the
-/// payload itself; framing errors still end the stream, there being no next message).
+/// Encodes [`Outbound`] answers, hands requests on as [`Inbound::Bytes`] (never an error for
+/// the payload itself; framing errors still end the stream, there being no next message).
 #[derive(Debug, Default, Clone, Copy)]
 struct LenientCodec;
 
 impl Codec for LenientCodec {
-    type Encode = pb::StreamJointVelocitiesResponse;
+    type Encode = Outbound;
     type Decode = Inbound;
     type Encoder = LenientCodec;
     type Decoder = LenientCodec;
@@ -109,13 +127,12 @@ impl Codec for LenientCodec {
 }
 
 impl Encoder for LenientCodec {
-    type Item = pb::StreamJointVelocitiesResponse;
+    type Item = Outbound;
     type Error = Status;
 
     fn encode(&mut self, item: Self::Item, dst: &mut EncodeBuf<'_>) -> Result<(), Status> {
-        dst.reserve(item.encoded_len());
-        item.encode(dst)
-            .map_err(|e| Status::internal(format!("encoding a response: {e}")))
+        encode_outbound(item, dst);
+        Ok(())
     }
 }
 
@@ -124,7 +141,7 @@ impl Decoder for LenientCodec {
     type Error = Status;
 
     fn decode(&mut self, src: &mut DecodeBuf<'_>) -> Result<Option<Inbound>, Status> {
-        Ok(Some(decode_stream_message(src)))
+        Ok(Some(Inbound::Bytes(src.copy_to_bytes(src.remaining()))))
     }
 }
 
@@ -132,8 +149,8 @@ impl Decoder for LenientCodec {
 struct StreamHandler(LinkAvoidanceService);
 
 impl tonic::server::StreamingService<Inbound> for StreamHandler {
-    type Response = pb::StreamJointVelocitiesResponse;
-    type ResponseStream = crate::service::ResponseStream;
+    type Response = Outbound;
+    type ResponseStream = crate::service::OutboundStream;
     type Future = BoxFuture<tonic::Response<Self::ResponseStream>, Status>;
 
     fn call(&mut self, request: tonic::Request<tonic::Streaming<Inbound>>) -> Self::Future {

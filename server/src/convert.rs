@@ -91,18 +91,47 @@ fn optional_vector3(field: impl FieldPath, values: &[f64]) -> Result<Vector3<f64
     }
 }
 
+/// A pose as it travels: `position` [x, y, z] (empty: origin) and `orientation` [x, y, z, w]
+/// (empty: identity), borrowed from a message or from the hand decoder's buffers.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct PoseView<'a> {
+    /// The position's values.
+    pub position: &'a [f64],
+    /// The orientation's values.
+    pub orientation: &'a [f64],
+}
+
+impl<'a> From<&'a pb::Pose> for PoseView<'a> {
+    fn from(msg: &'a pb::Pose) -> Self {
+        Self {
+            position: &msg.position,
+            orientation: &msg.orientation,
+        }
+    }
+}
+
 /// The pose `owner.pose` from `position` [x, y, z] (empty: origin) and `orientation`
 /// [x, y, z, w] (empty: identity), the quaternion normalised.
 pub fn pose_from_proto(owner: impl FieldPath, msg: Option<&pb::Pose>) -> Result<Isometry3<f64>> {
-    let Some(msg) = msg else {
+    pose_from_view(owner, msg.map(PoseView::from))
+}
+
+/// [`pose_from_proto`] over a [`PoseView`].
+pub fn pose_from_view(owner: impl FieldPath, view: Option<PoseView<'_>>) -> Result<Isometry3<f64>> {
+    let Some(view) = view else {
         return Ok(Isometry3::identity());
     };
-    pose_fields_from_proto((owner, "pose.position"), (owner, "pose.orientation"), msg)
+    pose_fields_from_proto((owner, "pose.position"), (owner, "pose.orientation"), view)
 }
 
 /// The request's `base_pose` (`worldMbase`), if given.
 pub fn base_pose_from_proto(msg: Option<&pb::Pose>) -> Result<Option<Isometry3<f64>>> {
-    msg.map(|m| pose_fields_from_proto("base_pose.position", "base_pose.orientation", m))
+    base_pose_from_view(msg.map(PoseView::from))
+}
+
+/// [`base_pose_from_proto`] over a [`PoseView`].
+pub fn base_pose_from_view(view: Option<PoseView<'_>>) -> Result<Option<Isometry3<f64>>> {
+    view.map(|v| pose_fields_from_proto("base_pose.position", "base_pose.orientation", v))
         .transpose()
 }
 
@@ -110,10 +139,10 @@ pub fn base_pose_from_proto(msg: Option<&pb::Pose>) -> Result<Option<Isometry3<f
 fn pose_fields_from_proto(
     position_field: impl FieldPath,
     orientation_field: impl FieldPath,
-    msg: &pb::Pose,
+    msg: PoseView<'_>,
 ) -> Result<Isometry3<f64>> {
-    let position = optional_vector3(position_field, &msg.position)?;
-    let rotation = match msg.orientation.as_slice() {
+    let position = optional_vector3(position_field, msg.position)?;
+    let rotation = match msg.orientation {
         [] => UnitQuaternion::identity(),
         values @ [x, y, z, w] => {
             all_finite(orientation_field, values)?;
@@ -144,46 +173,129 @@ fn pose_fields_from_proto(
     ))
 }
 
+/// An obstacle's shape as it travels, borrowed from a message or from the hand decoder's
+/// buffers.
+#[derive(Debug, Clone, Copy)]
+pub enum ShapeView<'a> {
+    /// No shape was given.
+    Missing,
+    /// `sphere`.
+    Sphere {
+        /// `sphere.radius`.
+        radius: f64,
+    },
+    /// `box`.
+    Box {
+        /// `box.half_extents`.
+        half_extents: &'a [f64],
+    },
+    /// `capsule`.
+    Capsule {
+        /// `capsule.half_length`.
+        half_length: f64,
+        /// `capsule.radius`.
+        radius: f64,
+    },
+    /// `cylinder`.
+    Cylinder {
+        /// `cylinder.half_length`.
+        half_length: f64,
+        /// `cylinder.radius`.
+        radius: f64,
+    },
+    /// `convex`.
+    Convex {
+        /// `convex.points`, flattened.
+        points: &'a [f64],
+    },
+}
+
+/// An obstacle as it travels.
+#[derive(Debug, Clone, Copy)]
+pub struct ObstacleView<'a> {
+    /// Its shape.
+    pub shape: ShapeView<'a>,
+    /// Its pose, if given.
+    pub pose: Option<PoseView<'a>>,
+    /// Its velocity's values.
+    pub velocity: &'a [f64],
+}
+
+impl<'a> From<&'a pb::Obstacle> for ObstacleView<'a> {
+    fn from(msg: &'a pb::Obstacle) -> Self {
+        use pb::obstacle::Shape;
+        Self {
+            shape: match &msg.shape {
+                None => ShapeView::Missing,
+                Some(Shape::Sphere(s)) => ShapeView::Sphere { radius: s.radius },
+                Some(Shape::Box(b)) => ShapeView::Box {
+                    half_extents: &b.half_extents,
+                },
+                Some(Shape::Capsule(c)) => ShapeView::Capsule {
+                    half_length: c.half_length,
+                    radius: c.radius,
+                },
+                Some(Shape::Cylinder(c)) => ShapeView::Cylinder {
+                    half_length: c.half_length,
+                    radius: c.radius,
+                },
+                Some(Shape::Convex(c)) => ShapeView::Convex { points: &c.points },
+            },
+            pose: msg.pose.as_ref().map(PoseView::from),
+            velocity: &msg.velocity,
+        }
+    }
+}
+
 /// One obstacle, `index` being its place in `obstacles` (for the field path).
 pub fn obstacle_from_proto(index: usize, msg: &pb::Obstacle) -> Result<Obstacle> {
-    use pb::obstacle::Shape;
+    obstacle_from_view(index, ObstacleView::from(msg))
+}
+
+/// [`obstacle_from_proto`] over an [`ObstacleView`].
+pub fn obstacle_from_view(index: usize, msg: ObstacleView<'_>) -> Result<Obstacle> {
     // Spelt out only for an error: a valid obstacle is converted without allocating a name.
     let p = Indexed("obstacles", index);
-    let shape = match &msg.shape {
-        None => {
+    let shape = match msg.shape {
+        ShapeView::Missing => {
             return Err(Error::invalid(
                 (p, "shape").path(),
                 "is required: one of sphere, box, capsule, cylinder, convex",
             ))
         }
-        Some(Shape::Sphere(s)) => ObstacleShape::Sphere {
-            radius: finite((p, "sphere.radius"), s.radius)?,
+        ShapeView::Sphere { radius } => ObstacleShape::Sphere {
+            radius: finite((p, "sphere.radius"), radius)?,
         },
-        Some(Shape::Box(b)) => ObstacleShape::Box {
-            half_extents: vector3((p, "box.half_extents"), &b.half_extents)?,
+        ShapeView::Box { half_extents } => ObstacleShape::Box {
+            half_extents: vector3((p, "box.half_extents"), half_extents)?,
         },
-        Some(Shape::Capsule(c)) => ObstacleShape::Capsule {
-            half_length: finite((p, "capsule.half_length"), c.half_length)?,
-            radius: finite((p, "capsule.radius"), c.radius)?,
+        ShapeView::Capsule {
+            half_length,
+            radius,
+        } => ObstacleShape::Capsule {
+            half_length: finite((p, "capsule.half_length"), half_length)?,
+            radius: finite((p, "capsule.radius"), radius)?,
         },
-        Some(Shape::Cylinder(c)) => ObstacleShape::Cylinder {
-            half_length: finite((p, "cylinder.half_length"), c.half_length)?,
-            radius: finite((p, "cylinder.radius"), c.radius)?,
+        ShapeView::Cylinder {
+            half_length,
+            radius,
+        } => ObstacleShape::Cylinder {
+            half_length: finite((p, "cylinder.half_length"), half_length)?,
+            radius: finite((p, "cylinder.radius"), radius)?,
         },
-        Some(Shape::Convex(c)) => {
+        ShapeView::Convex { points } => {
             let field = (p, "convex.points").path();
-            if !c.points.len().is_multiple_of(3) {
+            if !points.len().is_multiple_of(3) {
                 return Err(Error::invalid(
                     field,
                     format!(
                         "must hold [x, y, z] triples, got {} values (not a multiple of 3)",
-                        c.points.len()
+                        points.len()
                     ),
                 ));
             }
-            all_finite(field.as_str(), &c.points)?;
-            let points: Vec<Point3<f64>> = c
-                .points
+            all_finite(field.as_str(), points)?;
+            let points: Vec<Point3<f64>> = points
                 .chunks_exact(3)
                 .map(|p| Point3::new(p[0], p[1], p[2]))
                 .collect();
@@ -203,8 +315,8 @@ pub fn obstacle_from_proto(index: usize, msg: &pb::Obstacle) -> Result<Obstacle>
     }
     let obstacle = Obstacle {
         shape,
-        pose: pose_from_proto(p, msg.pose.as_ref())?,
-        velocity: optional_vector3((p, "velocity"), &msg.velocity)?,
+        pose: pose_from_view(p, msg.pose)?,
+        velocity: optional_vector3((p, "velocity"), msg.velocity)?,
     };
     // Sizes and the rest are checked by the core's step (`Obstacle::validate`), which names the
     // same paths; a caller that does not step calls `validate` itself.
@@ -214,37 +326,132 @@ pub fn obstacle_from_proto(index: usize, msg: &pb::Obstacle) -> Result<Obstacle>
 /// Every obstacle of a request, into `obstacles` (cleared first, so that a caller that keeps the
 /// vector from one request to the next converts without allocating).
 pub fn obstacles_from_proto(msgs: &[pb::Obstacle], obstacles: &mut Vec<Obstacle>) -> Result<()> {
+    obstacles_from_views(msgs.iter().map(ObstacleView::from), obstacles)
+}
+
+/// [`obstacles_from_proto`] over [`ObstacleView`]s.
+pub fn obstacles_from_views<'a>(
+    views: impl ExactSizeIterator<Item = ObstacleView<'a>>,
+    obstacles: &mut Vec<Obstacle>,
+) -> Result<()> {
     obstacles.clear();
-    obstacles.reserve(msgs.len());
-    for (index, msg) in msgs.iter().enumerate() {
-        obstacles.push(obstacle_from_proto(index, msg)?);
+    obstacles.reserve(views.len());
+    for (index, view) in views.enumerate() {
+        obstacles.push(obstacle_from_view(index, view)?);
     }
     Ok(())
 }
 
+/// The rows of a twist or pose task as they travel: `set`'s number and `mask`.
+#[derive(Debug, Clone, Copy)]
+pub struct RowsView<'a> {
+    /// `rows.set`, an enum's number (unknown ones are refused).
+    pub set: i32,
+    /// `rows.mask`.
+    pub mask: &'a [bool],
+}
+
+/// The task as it travels, borrowed from a message or from the hand decoder's buffers.
+#[derive(Debug, Clone, Copy)]
+pub enum TaskView<'a> {
+    /// No task (or a task with no kind) was given.
+    Missing,
+    /// `velocity`.
+    Velocity {
+        /// `velocity.linear`.
+        linear: &'a [f64],
+    },
+    /// `goal`.
+    Goal {
+        /// `goal.position`.
+        position: &'a [f64],
+    },
+    /// `twist`.
+    Twist {
+        /// `twist.linear`.
+        linear: &'a [f64],
+        /// `twist.angular`.
+        angular: &'a [f64],
+        /// `twist.rows`, if given.
+        rows: Option<RowsView<'a>>,
+    },
+    /// `pose`.
+    Pose {
+        /// `pose.position`.
+        position: &'a [f64],
+        /// `pose.orientation`.
+        orientation: &'a [f64],
+        /// `pose.rows`, if given.
+        rows: Option<RowsView<'a>>,
+    },
+}
+
+impl<'a> From<Option<&'a pb::Task>> for TaskView<'a> {
+    fn from(msg: Option<&'a pb::Task>) -> Self {
+        use pb::task::Kind;
+        let rows = |r: &'a Option<pb::TaskRows>| {
+            r.as_ref().map(|r| RowsView {
+                set: r.set,
+                mask: &r.mask,
+            })
+        };
+        match msg.and_then(|t| t.kind.as_ref()) {
+            None => TaskView::Missing,
+            Some(Kind::Velocity(v)) => TaskView::Velocity { linear: &v.linear },
+            Some(Kind::Goal(g)) => TaskView::Goal {
+                position: &g.position,
+            },
+            Some(Kind::Twist(t)) => TaskView::Twist {
+                linear: &t.linear,
+                angular: &t.angular,
+                rows: rows(&t.rows),
+            },
+            Some(Kind::Pose(p)) => TaskView::Pose {
+                position: &p.position,
+                orientation: &p.orientation,
+                rows: rows(&p.rows),
+            },
+        }
+    }
+}
+
 /// The task; it is required.
 pub fn task_from_proto(msg: Option<&pb::Task>) -> Result<Task> {
-    use pb::task::Kind;
-    match msg.and_then(|t| t.kind.as_ref()) {
-        None => Err(Error::invalid(
+    task_from_view(TaskView::from(msg))
+}
+
+/// [`task_from_proto`] over a [`TaskView`].
+pub fn task_from_view(view: TaskView<'_>) -> Result<Task> {
+    match view {
+        TaskView::Missing => Err(Error::invalid(
             "task",
             "is required: one of velocity (m/s), goal (m), twist or pose",
         )),
-        Some(Kind::Velocity(v)) => Ok(Task::Velocity(vector3("task.velocity.linear", &v.linear)?)),
-        Some(Kind::Goal(g)) => Ok(Task::Goal(Point3::from(vector3(
+        TaskView::Velocity { linear } => {
+            Ok(Task::Velocity(vector3("task.velocity.linear", linear)?))
+        }
+        TaskView::Goal { position } => Ok(Task::Goal(Point3::from(vector3(
             "task.goal.position",
-            &g.position,
+            position,
         )?))),
-        Some(Kind::Twist(t)) => Ok(Task::Twist {
+        TaskView::Twist {
+            linear,
+            angular,
+            rows,
+        } => Ok(Task::Twist {
             twist: Twist {
-                linear: vector3("task.twist.linear", &t.linear)?,
-                angular: vector3("task.twist.angular", &t.angular)?,
+                linear: vector3("task.twist.linear", linear)?,
+                angular: vector3("task.twist.angular", angular)?,
             },
-            rows: task_rows_from_proto("task.twist.rows", t.rows.as_ref())?,
+            rows: task_rows_from_view("task.twist.rows", rows)?,
         }),
-        Some(Kind::Pose(p)) => Ok(Task::Pose {
-            position: Point3::from(vector3("task.pose.position", &p.position)?),
-            orientation: match p.orientation.as_slice() {
+        TaskView::Pose {
+            position,
+            orientation,
+            rows,
+        } => Ok(Task::Pose {
+            position: Point3::from(vector3("task.pose.position", position)?),
+            orientation: match orientation {
                 [x, y, z, w] => UnitQuaternion::new_unchecked(Quaternion::new(*w, *x, *y, *z)),
                 values => {
                     return Err(Error::invalid(
@@ -253,14 +460,14 @@ pub fn task_from_proto(msg: Option<&pb::Task>) -> Result<Task> {
                     ))
                 }
             },
-            rows: task_rows_from_proto("task.pose.rows", p.rows.as_ref())?,
+            rows: task_rows_from_view("task.pose.rows", rows)?,
         }),
     }
 }
 
 /// The rows of a twist or pose task (unset: all six). The core checks that one is selected
 /// (`task.rows`) and that a goal orientation is a unit quaternion.
-fn task_rows_from_proto(field: &str, msg: Option<&pb::TaskRows>) -> Result<TaskRows> {
+fn task_rows_from_view(field: &str, msg: Option<RowsView<'_>>) -> Result<TaskRows> {
     let Some(msg) = msg else {
         return Ok(TaskRows::FULL);
     };
@@ -273,7 +480,7 @@ fn task_rows_from_proto(field: &str, msg: Option<&pb::TaskRows>) -> Result<TaskR
             ),
         )
     })?;
-    match (set, msg.mask.as_slice()) {
+    match (set, msg.mask) {
         (pb::TaskRowSet::Unspecified, []) | (pb::TaskRowSet::Full, []) => Ok(TaskRows::FULL),
         (pb::TaskRowSet::Position, []) => Ok(TaskRows::POSITION),
         (pb::TaskRowSet::Orientation, []) => Ok(TaskRows::ORIENTATION),

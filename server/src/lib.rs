@@ -16,6 +16,7 @@ pub mod convert;
 mod deadline;
 mod service;
 pub mod status;
+pub mod wire;
 
 use std::collections::BTreeMap;
 use std::future::Future;

@@ -25,6 +25,9 @@ use crate::{shortened, Limits, RobotEntry};
 pub(crate) type ResponseStream =
     Pin<Box<dyn Stream<Item = Result<pb::StreamJointVelocitiesResponse, Status>> + Send>>;
 
+/// The stream's answers as `crate::codec` encodes them.
+pub(crate) type OutboundStream = Pin<Box<dyn Stream<Item = Result<Outbound, Status>> + Send>>;
+
 /// `linkavoid.v1.LinkAvoidance`: shares the robot models, holds no session state.
 #[derive(Debug, Clone)]
 pub struct LinkAvoidanceService {
@@ -162,13 +165,13 @@ impl http_body::Body for Holding {
 /// A response stream that ends with `UNAVAILABLE` once shutdown begins (between two answers,
 /// never inside one), or when its inbound side ends.
 struct UntilStopped {
-    inner: ResponseStream,
+    inner: OutboundStream,
     stopped: Pin<Box<dyn std::future::Future<Output = ()> + Send>>,
     done: bool,
 }
 
 impl Stream for UntilStopped {
-    type Item = Result<pb::StreamJointVelocitiesResponse, Status>;
+    type Item = Result<Outbound, Status>;
 
     fn poll_next(
         mut self: Pin<&mut Self>,
@@ -366,7 +369,7 @@ impl LinkAvoidanceService {
     pub(crate) fn stream(
         &self,
         request: Request<Streaming<Inbound>>,
-    ) -> Result<Response<ResponseStream>, Status> {
+    ) -> Result<Response<OutboundStream>, Status> {
         let connection = request.remote_addr();
         Ok(Response::new(
             self.respond(connection, request.into_inner()),
@@ -379,7 +382,7 @@ impl LinkAvoidanceService {
         &self,
         connection: Option<SocketAddr>,
         inbound: impl Stream<Item = Result<Inbound, Status>> + Send + 'static,
-    ) -> ResponseStream {
+    ) -> OutboundStream {
         let service = self.clone();
         let mut scratch: Option<Scratch> = None;
         let idle = self.inner.limits.stream_idle_timeout;
@@ -393,45 +396,18 @@ impl LinkAvoidanceService {
                 std::future::pending::<()>().await;
             }
         });
+        let mut fields = crate::wire::StepFields::default();
         let outbound = inbound.timeout(idle).map(move |message| {
             let message = message.map_err(|_| {
                 Status::deadline_exceeded(format!(
                     "stream idle: no message for {idle:?} (the server's stream idle timeout)"
                 ))
             })?;
-            let (sequence, result) = match message.map_err(map_transport_status)? {
-                Inbound::Undecodable { sequence, reason } => (
-                    sequence,
-                    Err(ServiceError::Undecodable {
-                        reason: shortened(&reason).into_owned(),
-                    }),
-                ),
-                Inbound::Message(message) => (
-                    message.sequence,
-                    match &message.request {
-                        None => Err(ServiceError::from(linkavoid::Error::invalid(
-                            "request",
-                            "is required",
-                        ))),
-                        Some(request) => service
-                            .slot(connection)
-                            .and_then(|_slot| service.compute(request, &mut scratch)),
-                    },
-                ),
-            };
-            let result = match result {
-                Ok(response) => pb::stream_joint_velocities_response::Result::Response(response),
-                Err(err) => {
-                    log_refusal("StreamJointVelocities", &err);
-                    pb::stream_joint_velocities_response::Result::Error(pb::StreamError {
-                        code: err.code() as i32,
-                        message: err.to_string(),
-                    })
+            Ok(match message.map_err(map_transport_status)? {
+                Inbound::Bytes(bytes) => {
+                    service.answer_bytes(&bytes, &mut fields, &mut scratch, connection)
                 }
-            };
-            Ok(pb::StreamJointVelocitiesResponse {
-                sequence,
-                result: Some(result),
+                other => Outbound::Message(service.answer_message(other, &mut scratch, connection)),
             })
         });
         Box::pin(UntilStopped {
@@ -441,24 +417,36 @@ impl LinkAvoidanceService {
         })
     }
 
-    /// One step: the whole of `ComputeJointVelocities`, shared by the unary call and the stream.
+    /// One step: the whole of `ComputeJointVelocities`, shared by the unary call, the batch and
+    /// the stream.
     pub(crate) fn compute(
         &self,
         request: &pb::ComputeJointVelocitiesRequest,
         scratch: &mut Option<Scratch>,
     ) -> Result<pb::ComputeJointVelocitiesResponse, ServiceError> {
-        let robot = self.robot("robot", &request.robot)?;
+        let (output, robot) = self.compute_step(&StepRequest::from(request), scratch)?;
+        Ok(convert::step_output_to_proto(output, &robot.model))
+    }
+
+    /// The step of a request decoded by prost or by `crate::wire`: every check in one order,
+    /// whichever decoded it, so that both give the same answer and the same first error.
+    pub(crate) fn compute_step(
+        &self,
+        request: &StepRequest<'_>,
+        scratch: &mut Option<Scratch>,
+    ) -> Result<(linkavoid::StepOutput, Arc<RobotEntry>), ServiceError> {
+        let robot = self.robot("robot", request.robot)?;
         let limit = self.inner.limits.max_obstacles;
-        if request.obstacles.len() > limit {
-            return Err(ServiceError::TooManyObstacles {
-                got: request.obstacles.len(),
-                limit,
-            });
+        let count = request.obstacles.len();
+        if count > limit {
+            return Err(ServiceError::TooManyObstacles { got: count, limit });
         }
-        self.check_convex_points(&request.obstacles)?;
-        convert::joint_positions(&robot.name, &robot.model, &request.q)?;
-        let task = convert::task_from_proto(request.task.as_ref())?;
-        let params = convert::params_from_proto(request.params.as_ref(), &robot.defaults)?;
+        if let Obstacles::Messages(obstacles) = request.obstacles {
+            self.check_convex_points(obstacles)?;
+        }
+        convert::joint_positions(&robot.name, &robot.model, request.q)?;
+        let task = convert::task_from_view(request.task)?;
+        let params = convert::params_from_proto(request.params, &robot.defaults)?;
         let scratch = match scratch {
             Some(s) if Arc::ptr_eq(&s.robot, robot) => s,
             _ => scratch.insert(Scratch {
@@ -467,17 +455,229 @@ impl LinkAvoidanceService {
                 obstacles: Vec::new(),
             }),
         };
-        convert::obstacles_from_proto(&request.obstacles, &mut scratch.obstacles)?;
+        match request.obstacles {
+            Obstacles::Messages(obstacles) => {
+                convert::obstacles_from_proto(obstacles, &mut scratch.obstacles)?
+            }
+            Obstacles::Fields(obstacles) => convert::obstacles_from_views(
+                obstacles.iter().map(crate::wire::ObstacleFields::view),
+                &mut scratch.obstacles,
+            )?,
+        }
         let input = StepInput {
-            q: &request.q,
+            q: request.q,
             obstacles: &scratch.obstacles,
             task,
             params: &params,
-            base_pose: convert::base_pose_from_proto(request.base_pose.as_ref())?,
-            joint_velocity_limits: &request.joint_velocity_limits,
+            base_pose: convert::base_pose_from_view(request.base_pose)?,
+            joint_velocity_limits: request.joint_velocity_limits,
         };
         let output = linkavoid::step(&robot.model, &mut scratch.data, &input)?;
-        Ok(convert::step_output_to_proto(output, &robot.model))
+        Ok((output, robot.clone()))
+    }
+}
+
+/// A step request as [`LinkAvoidanceService::compute_step`] takes it: borrowed from prost's
+/// message or from the buffers of `crate::wire`.
+pub(crate) struct StepRequest<'a> {
+    pub(crate) robot: &'a str,
+    pub(crate) q: &'a [f64],
+    pub(crate) obstacles: Obstacles<'a>,
+    pub(crate) task: convert::TaskView<'a>,
+    pub(crate) params: Option<&'a pb::Params>,
+    pub(crate) base_pose: Option<convert::PoseView<'a>>,
+    pub(crate) joint_velocity_limits: &'a [f64],
+}
+
+/// The obstacles of a [`StepRequest`].
+#[derive(Clone, Copy)]
+pub(crate) enum Obstacles<'a> {
+    /// prost's messages.
+    Messages(&'a [pb::Obstacle]),
+    /// The hand decoder's (never convex: it declines those).
+    Fields(&'a [crate::wire::ObstacleFields]),
+}
+
+impl Obstacles<'_> {
+    fn len(&self) -> usize {
+        match self {
+            Obstacles::Messages(o) => o.len(),
+            Obstacles::Fields(o) => o.len(),
+        }
+    }
+}
+
+impl<'a> From<&'a pb::ComputeJointVelocitiesRequest> for StepRequest<'a> {
+    fn from(request: &'a pb::ComputeJointVelocitiesRequest) -> Self {
+        Self {
+            robot: &request.robot,
+            q: &request.q,
+            obstacles: Obstacles::Messages(&request.obstacles),
+            task: convert::TaskView::from(request.task.as_ref()),
+            params: request.params.as_ref(),
+            base_pose: request.base_pose.as_ref().map(convert::PoseView::from),
+            joint_velocity_limits: &request.joint_velocity_limits,
+        }
+    }
+}
+
+/// One answer of the stream: a message, or a step's output that `crate::codec` encodes
+/// straight into the frame (`crate::wire`).
+pub(crate) enum Outbound {
+    Message(pb::StreamJointVelocitiesResponse),
+    Step {
+        sequence: u64,
+        output: linkavoid::StepOutput,
+        robot: Arc<RobotEntry>,
+    },
+}
+
+impl Outbound {
+    /// As a message (for callers of the typed entry point).
+    pub(crate) fn into_message(self) -> pb::StreamJointVelocitiesResponse {
+        match self {
+            Outbound::Message(m) => m,
+            Outbound::Step {
+                sequence,
+                output,
+                robot,
+            } => pb::StreamJointVelocitiesResponse {
+                sequence,
+                result: Some(pb::stream_joint_velocities_response::Result::Response(
+                    convert::step_output_to_proto(output, &robot.model),
+                )),
+            },
+        }
+    }
+}
+
+impl LinkAvoidanceService {
+    /// The answer to one stream message's bytes: decoded by hand (`crate::wire`) when it
+    /// takes them, else by prost, then as [`Self::answer_message`].
+    pub(crate) fn answer_bytes(
+        &self,
+        bytes: &[u8],
+        fields: &mut crate::wire::StepFields,
+        scratch: &mut Option<Scratch>,
+        connection: Option<SocketAddr>,
+    ) -> Outbound {
+        if fields
+            .decode_stream_message(bytes, self.inner.limits.max_obstacles)
+            .is_err()
+        {
+            return Outbound::Message(self.answer_message(
+                crate::codec::decode_with_prost(bytes),
+                scratch,
+                connection,
+            ));
+        }
+        let sequence = fields.sequence;
+        let result = if fields.has_request {
+            self.slot(connection)
+                .and_then(|_slot| self.compute_step(&fields.view(), scratch))
+        } else {
+            Err(request_required())
+        };
+        match result {
+            Ok((output, robot)) => Outbound::Step {
+                sequence,
+                output,
+                robot,
+            },
+            Err(err) => Outbound::Message(stream_error(sequence, &err)),
+        }
+    }
+
+    /// The answer to one stream message decoded by prost (or found undecodable).
+    pub(crate) fn answer_message(
+        &self,
+        message: Inbound,
+        scratch: &mut Option<Scratch>,
+        connection: Option<SocketAddr>,
+    ) -> pb::StreamJointVelocitiesResponse {
+        let (sequence, result) = match message {
+            Inbound::Bytes(bytes) => {
+                return self
+                    .answer_bytes(
+                        &bytes,
+                        &mut crate::wire::StepFields::default(),
+                        scratch,
+                        connection,
+                    )
+                    .into_message()
+            }
+            Inbound::Undecodable { sequence, reason } => (
+                sequence,
+                Err(ServiceError::Undecodable {
+                    reason: shortened(&reason).into_owned(),
+                }),
+            ),
+            Inbound::Message(message) => (
+                message.sequence,
+                match &message.request {
+                    None => Err(request_required()),
+                    Some(request) => self
+                        .slot(connection)
+                        .and_then(|_slot| self.compute(request, scratch)),
+                },
+            ),
+        };
+        match result {
+            Ok(response) => pb::StreamJointVelocitiesResponse {
+                sequence,
+                result: Some(pb::stream_joint_velocities_response::Result::Response(
+                    response,
+                )),
+            },
+            Err(err) => stream_error(sequence, &err),
+        }
+    }
+
+    /// Test and benchmark access to the stream's answering without a transport: the encoded
+    /// `StreamJointVelocitiesResponse` to the encoded message `payload`, decoded by hand where
+    /// the hand decoder takes it (`hand`) or by prost, with a fresh scratch; and whether the
+    /// hand decoder took it.
+    #[doc(hidden)]
+    pub fn answer_stream_payload(&self, payload: &[u8], hand: bool) -> (Vec<u8>, bool) {
+        use prost::Message;
+        let mut scratch = None;
+        if hand {
+            let mut fields = crate::wire::StepFields::default();
+            let taken = fields
+                .decode_stream_message(payload, self.inner.limits.max_obstacles)
+                .is_ok();
+            let mut bytes = Vec::new();
+            crate::codec::encode_outbound(
+                self.answer_bytes(payload, &mut fields, &mut scratch, None),
+                &mut bytes,
+            );
+            (bytes, taken)
+        } else {
+            let message = crate::codec::decode_with_prost(payload);
+            (
+                self.answer_message(message, &mut scratch, None)
+                    .encode_to_vec(),
+                false,
+            )
+        }
+    }
+}
+
+fn request_required() -> ServiceError {
+    ServiceError::from(linkavoid::Error::invalid("request", "is required"))
+}
+
+/// A refused stream message's answer.
+fn stream_error(sequence: u64, err: &ServiceError) -> pb::StreamJointVelocitiesResponse {
+    log_refusal("StreamJointVelocities", err);
+    pb::StreamJointVelocitiesResponse {
+        sequence,
+        result: Some(pb::stream_joint_velocities_response::Result::Error(
+            pb::StreamError {
+                code: err.code() as i32,
+                message: err.to_string(),
+            },
+        )),
     }
 }
 
@@ -591,7 +791,10 @@ impl LinkAvoidance for LinkAvoidanceService {
         let inbound = request
             .into_inner()
             .map(|message| message.map(Inbound::Message));
-        Ok(Response::new(self.respond(connection, inbound)))
+        let outbound = self
+            .respond(connection, inbound)
+            .map(|answer| answer.map(Outbound::into_message));
+        Ok(Response::new(Box::pin(outbound)))
     }
 
     async fn list_robots(

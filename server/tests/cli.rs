@@ -255,3 +255,95 @@ fn the_health_probe_says_whether_the_server_is_serving() {
     assert_eq!(child.wait().unwrap().code(), Some(0));
     assert_eq!(probe(""), Some(1), "nothing listens any more");
 }
+
+/// What `deploy/` ships must agree with the server it runs, though no container is built here:
+/// the image's toolchain is the workspace's `rust-version`, one port throughout (the listen
+/// address, `EXPOSE`, the health check, the pod's port and both probes, the Service), every
+/// flag given to the server is one `--help` lists, the readiness probe asks the health service
+/// for the service's own name, and the pod is given longer to stop than the server's grace.
+#[test]
+fn the_deployment_files_agree_with_the_server() {
+    let root = format!("{}/..", env!("CARGO_MANIFEST_DIR"));
+    let read = |path: &str| std::fs::read_to_string(format!("{root}/{path}")).unwrap();
+    let (dockerfile, manifest, workspace) = (
+        read("deploy/Dockerfile"),
+        read("deploy/kubernetes/linkavoid.yaml"),
+        read("Cargo.toml"),
+    );
+    let rust_version = workspace
+        .lines()
+        .find_map(|l| l.strip_prefix("rust-version = "))
+        .unwrap()
+        .trim_matches('"');
+    assert!(
+        dockerfile.contains(&format!("FROM rust:{rust_version}-")),
+        "deploy/Dockerfile must build with rust {rust_version} (the workspace's rust-version)"
+    );
+
+    const PORT: &str = "50051";
+    assert!(
+        linkavoid_server::DEFAULT_ADDRESS.ends_with(&format!(":{PORT}")),
+        "the default address's port is the deployment's"
+    );
+    for needle in [
+        format!("\"--listen\", \"0.0.0.0:{PORT}\""),
+        format!("EXPOSE {PORT}\n"),
+        format!("\"127.0.0.1:{PORT}\"]"),
+    ] {
+        assert!(dockerfile.contains(&needle), "Dockerfile lacks {needle}");
+    }
+    for needle in [
+        format!("containerPort: {PORT}}}"),
+        format!("grpc: {{port: {PORT}, service: {}}}", health_name()),
+        format!("grpc: {{port: {PORT}}}"),
+        format!("port: {PORT}, targetPort: grpc"),
+        "clusterIP: None".to_string(),
+    ] {
+        assert!(manifest.contains(&needle), "linkavoid.yaml lacks {needle}");
+    }
+
+    let help =
+        String::from_utf8(Command::new(BINARY).arg("--help").output().unwrap().stdout).unwrap();
+    let flags = |text: &str| -> Vec<String> {
+        text.split(|c: char| c == '"' || c.is_whitespace())
+            .filter(|w| w.starts_with("--") && w.len() > 2)
+            .map(str::to_string)
+            .collect()
+    };
+    let entrypoint = dockerfile
+        .lines()
+        .find(|l| l.starts_with("ENTRYPOINT"))
+        .unwrap();
+    let args = manifest
+        .lines()
+        .find(|l| l.trim_start().starts_with("args:"))
+        .unwrap();
+    for flag in flags(entrypoint).into_iter().chain(flags(args)) {
+        assert!(
+            help.contains(&format!("{flag} ")) || help.contains(&format!("{flag}\n")),
+            "{flag} (deploy/) is not a flag of linkavoid-server"
+        );
+    }
+
+    let number_after = |text: &str, key: &str| -> f64 {
+        let rest = &text[text.find(key).unwrap_or_else(|| panic!("no {key}")) + key.len()..];
+        rest.trim_start_matches([' ', '"', ',', ':'])
+            .split(|c: char| !(c.is_ascii_digit() || c == '.'))
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap()
+    };
+    let grace = number_after(args, "--shutdown-grace");
+    let termination = number_after(&manifest, "terminationGracePeriodSeconds");
+    assert!(
+        termination > grace,
+        "the pod's {termination} s to stop must exceed the server's {grace} s grace"
+    );
+}
+
+/// The name the readiness probe must ask for: the service's own, which turns NOT_SERVING when
+/// shutdown begins.
+fn health_name() -> &'static str {
+    linkavoid_proto::v1::link_avoidance_server::SERVICE_NAME
+}

@@ -189,3 +189,274 @@ async fn long_fuzz_run() {
     let decoded = run(cases, seed).await;
     eprintln!("{cases} cases per message, {decoded} decoded, seed {seed}");
 }
+
+/// Stream messages the hand decoder (`linkavoid_server::wire`) must answer as prost does: every
+/// task kind, rows as a set and as a mask, parameters, a base pose, velocity limits, obstacles
+/// of the four shapes it decodes (4 obstacles, so that the 5th, convex, is in one seed only).
+fn stream_seeds() -> Vec<Vec<u8>> {
+    let twist = pb::Task {
+        kind: Some(pb::task::Kind::Twist(pb::EndEffectorTwist {
+            linear: vec![0.05, 0.0, -0.02],
+            angular: vec![0.0, 0.1, 0.0],
+            rows: Some(pb::TaskRows {
+                set: 0,
+                mask: vec![true, true, true, false, false, true],
+            }),
+        })),
+    };
+    let pose = pb::Task {
+        kind: Some(pb::task::Kind::Pose(pb::GoalPose {
+            position: vec![0.5, 0.1, 0.6],
+            orientation: vec![0.0, 1.0, 0.0, 0.0],
+            rows: Some(pb::TaskRows {
+                set: pb::TaskRowSet::Position as i32,
+                mask: vec![],
+            }),
+        })),
+    };
+    let goal = pb::Task {
+        kind: Some(pb::task::Kind::Goal(pb::GoalPosition {
+            position: vec![0.5, 0.1, 0.6],
+        })),
+    };
+    let base = |mut r: pb::ComputeJointVelocitiesRequest| {
+        r.obstacles = common::obstacles(4);
+        r
+    };
+    let requests = [
+        base(common::request()),
+        pb::ComputeJointVelocitiesRequest {
+            task: Some(twist),
+            params: Some(pb::Params {
+                influence_distance: Some(0.3),
+                mode: pb::AvoidanceMode::ClosestPoint as i32,
+                safety_layer: Some(false),
+                damper_gain: Some(1.5),
+                ..Default::default()
+            }),
+            base_pose: Some(pb::Pose {
+                position: vec![0.1, 0.0, 0.05],
+                orientation: vec![0.0, 0.0, 0.0998, 0.995],
+            }),
+            ..base(common::request())
+        },
+        pb::ComputeJointVelocitiesRequest {
+            task: Some(pose),
+            joint_velocity_limits: vec![1.0],
+            ..base(common::request())
+        },
+        pb::ComputeJointVelocitiesRequest {
+            task: Some(goal),
+            joint_velocity_limits: vec![1.0, 1.0, 1.2, 1.0, 2.0, 2.0, 2.0],
+            obstacles: common::obstacles(5),
+            ..common::request()
+        },
+    ];
+    requests
+        .into_iter()
+        .enumerate()
+        .map(|(i, request)| {
+            pb::StreamJointVelocitiesRequest {
+                sequence: 7 + i as u64,
+                request: Some(request),
+            }
+            .encode_to_vec()
+        })
+        .collect()
+}
+
+/// Encodings prost takes that no client library writes, and near misses it refuses: each must
+/// be answered by the hand decoder exactly as prost's decoding answers it.
+fn unusual_stream_messages() -> Vec<Vec<u8>> {
+    let request = common::request().encode_to_vec();
+    let message = |request: &[u8]| {
+        let mut m = vec![0x08, 0x05, 0x12];
+        prost::encoding::encode_varint(request.len() as u64, &mut m);
+        m.extend_from_slice(request);
+        m
+    };
+    let with = |extra: &[u8]| {
+        let mut r = request.clone();
+        r.extend_from_slice(extra);
+        message(&r)
+    };
+    let sphere_at = |fields: &[u8]| {
+        // obstacles (3) { sphere (1) { fields } }
+        let mut obstacle = vec![0x0a, fields.len() as u8];
+        obstacle.extend_from_slice(fields);
+        let mut r = vec![0x1a, obstacle.len() as u8];
+        r.extend_from_slice(&obstacle);
+        r
+    };
+    let f64s = |v: f64| v.to_le_bytes().to_vec();
+    let mut cases = vec![
+        // The request twice: prost merges the second into the first (q has 14 values then).
+        {
+            let mut m = message(&request);
+            let second = message(&request);
+            m.extend_from_slice(&second[2..]);
+            m
+        },
+        // q unpacked, one value per field, 7 times.
+        {
+            let mut r: Vec<u8> = Vec::new();
+            pb::ComputeJointVelocitiesRequest {
+                q: vec![],
+                ..common::request()
+            }
+            .encode(&mut r)
+            .unwrap();
+            for q in common::Q {
+                r.push(0x11);
+                r.extend_from_slice(&q.to_le_bytes());
+            }
+            message(&r)
+        },
+        // The task again, as a goal: the oneof member is replaced.
+        with(&[0x22, 0x1d, 0x12, 0x1b, 0x0a, 0x19, 24]),
+        // An unknown field of every wire type, and an unknown field 2 in a sphere.
+        with(&[
+            0xf8, 0x01, 0x05, 0x81, 0x02, 0, 0, 0, 0, 0, 0, 0, 0, 0x8a, 0x02, 0x01, 0x00,
+        ]),
+        with(&sphere_at(&[
+            0x09, 0, 0, 0, 0, 0, 0, 0xb8, 0x3f, 0x10, 0x01,
+        ])),
+        with(&sphere_at(&[0x15, 0, 0, 0, 0])),
+        // A group (prost skips it; the hand decoder leaves it to prost).
+        with(&[0xfb, 0x01, 0x08, 0x01, 0xfc, 0x01]),
+        // An end group with no start.
+        with(&[0xfc, 0x01]),
+        // Wire types that do not match the field: q as a varint, the robot as fixed64.
+        with(&[0x10, 0x01]),
+        with(&[0x09, 0, 0, 0, 0, 0, 0, 0, 0]),
+        // A sphere's radius as a varint; a radius then a NaN radius (the last wins).
+        with(&sphere_at(&[0x08, 0x01])),
+        with(&sphere_at(&{
+            let mut f = vec![0x09];
+            f.extend(f64s(0.1));
+            f.push(0x09);
+            f.extend(f64s(f64::NAN));
+            f
+        })),
+        // A box of 4 half extents, a twist of 4 angular values, a pose of 5 orientation values.
+        with(&[
+            0x1a, 0x24, 0x12, 0x22, 0x0a, 0x20, 0, 0, 0, 0, 0, 0, 0xf0, 0x3f, 0, 0, 0, 0, 0, 0,
+            0xf0, 0x3f, 0, 0, 0, 0, 0, 0, 0xf0, 0x3f, 0, 0, 0, 0, 0, 0, 0xf0, 0x3f,
+        ]),
+        {
+            let mut r = common::request();
+            r.task = Some(pb::Task {
+                kind: Some(pb::task::Kind::Twist(pb::EndEffectorTwist {
+                    linear: vec![0.0; 3],
+                    angular: vec![0.0; 4],
+                    rows: None,
+                })),
+            });
+            message(&r.encode_to_vec())
+        },
+        {
+            let mut r = common::request();
+            r.obstacles[0].pose.as_mut().unwrap().orientation = vec![0.0, 0.0, 0.0, 1.0, 0.0];
+            message(&r.encode_to_vec())
+        },
+        // A packed field whose length is not a multiple of 8.
+        with(&[0x12, 0x03, 0, 0, 0]),
+        // More obstacles than the server takes.
+        {
+            let mut r = common::request();
+            r.obstacles = vec![common::sphere([0.6, 0.0, 0.2], 0.01); 300];
+            message(&r.encode_to_vec())
+        },
+        // No request; a request with no task; an empty message.
+        vec![0x08, 0x09],
+        message(
+            &pb::ComputeJointVelocitiesRequest {
+                task: None,
+                ..common::request()
+            }
+            .encode_to_vec(),
+        ),
+        vec![],
+        // The sequence as fixed64; a sequence of 10 bytes; a varint of 11 bytes.
+        {
+            let mut m = vec![0x09, 1, 0, 0, 0, 0, 0, 0, 0];
+            m.extend(message(&request));
+            m
+        },
+        {
+            let mut m = vec![
+                0x08, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0x01,
+            ];
+            m.extend(&message(&request)[2..]);
+            m
+        },
+        vec![
+            0x08, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0x01,
+        ],
+        // Field number 0; a key past u32.
+        vec![0x00, 0x01],
+        vec![0x80, 0x80, 0x80, 0x80, 0x80, 0x01, 0x00],
+    ];
+    // An unknown robot, and a name that is not UTF-8.
+    let mut r = common::request();
+    r.robot = "no-such-arm".into();
+    cases.push(message(&r.encode_to_vec()));
+    cases.push(with(&[0x0a, 0x02, 0xff, 0xfe]));
+    cases
+}
+
+/// The hand decoder and encoder against prost on the same bytes: identical answers, byte for
+/// byte, on the seeds, on unusual encodings, and on seeded mutations of the seeds (valid,
+/// invalid and undecodable). Returns how many the hand decoder took, and how many prost
+/// decoded.
+fn hand_and_prost_agree(cases: usize, seed: u64) -> (usize, usize) {
+    let config = common::iiwa14_config();
+    let service = LinkAvoidanceService::new(config.robots.clone(), config.limits);
+    let seeds = stream_seeds();
+    let mut rng = Rng(seed);
+    let fixed: Vec<Vec<u8>> = seeds
+        .iter()
+        .cloned()
+        .chain(unusual_stream_messages())
+        .collect();
+    let (mut taken, mut decoded) = (0, 0);
+    for (i, bytes) in (0..fixed.len() + cases).map(|i| {
+        if i < fixed.len() {
+            (i, fixed[i].clone())
+        } else {
+            (i, mutate(&mut rng, &seeds[i % seeds.len()]))
+        }
+    }) {
+        let (hand, took) = service.answer_stream_payload(&bytes, true);
+        let (reference, _) = service.answer_stream_payload(&bytes, false);
+        assert!(
+            hand == reference,
+            "case {i} {bytes:02x?}:\nhand  {:?}\nprost {:?}",
+            pb::StreamJointVelocitiesResponse::decode(hand.as_slice()),
+            pb::StreamJointVelocitiesResponse::decode(reference.as_slice()),
+        );
+        taken += usize::from(took);
+        decoded += usize::from(pb::StreamJointVelocitiesRequest::decode(bytes.as_slice()).is_ok());
+    }
+    (taken, decoded)
+}
+
+#[test]
+fn the_hand_decoder_answers_as_prost_does() {
+    let (taken, decoded) = hand_and_prost_agree(6000, 0x5eed_1234_abcd_0003);
+    eprintln!("of the messages prost decoded, the hand decoder took {taken} of {decoded}");
+    // It declines the convex obstacles of one seed in four, and vectors longer than any valid
+    // one; it must take the rest.
+    assert!(taken > decoded / 2, "{taken} of {decoded}");
+}
+
+#[test]
+#[ignore = "long run: LINKAVOID_FUZZ_CASES (default 200 000) stream messages"]
+fn the_hand_decoder_answers_as_prost_does_long() {
+    let cases = std::env::var("LINKAVOID_FUZZ_CASES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(200_000);
+    let (taken, decoded) = hand_and_prost_agree(cases, 0x5eed_0000_0000_0004);
+    eprintln!("of the messages prost decoded, the hand decoder took {taken} of {decoded}");
+}

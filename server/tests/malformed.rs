@@ -125,3 +125,36 @@ async fn a_long_unknown_robot_name_is_not_found_and_cut_in_the_message() {
     assert!(answer.message.contains("17000 bytes"), "{}", answer.message);
     assert!(answer.message.contains("iiwa14"), "{}", answer.message);
 }
+
+/// Every malformed message above, and the unary ones as a stream's request, answered by the
+/// hand decoder of the stream (`linkavoid_server::wire`) exactly as by prost's decoding.
+#[test]
+fn malformed_messages_are_answered_as_prost_answers_them() {
+    let config = common::iiwa14_config();
+    let service = linkavoid_server::LinkAvoidanceService::new(config.robots.clone(), config.limits);
+    let as_request = |payload: &[u8]| {
+        let mut m = vec![0x08, 0x04, 0x12, payload.len() as u8];
+        m.extend_from_slice(payload);
+        m
+    };
+    let mut long_name = common::request();
+    long_name.robot = "r".repeat(17_000);
+    let cases = [
+        vec![0x08, 0x02, 0x0f, 0x00],
+        vec![0x0f, 0x00],
+        as_request(&[0x0a, 0xff, 0xff, 0xff, 0xff, 0x0f, 0x61]),
+        as_request(&[0x0a, 0x02, 0xff, 0xfe]),
+        as_request(&[0x0f, 0x00]),
+        pb::StreamJointVelocitiesRequest {
+            sequence: 9,
+            request: Some(long_name),
+        }
+        .encode_to_vec(),
+        stream_message(3),
+    ];
+    for payload in cases {
+        let (hand, _) = service.answer_stream_payload(&payload, true);
+        let (prost, _) = service.answer_stream_payload(&payload, false);
+        assert_eq!(hand, prost, "{payload:02x?}");
+    }
+}

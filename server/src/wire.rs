@@ -1,0 +1,767 @@
+//! The protobuf wire format by hand for the control loop's messages: a step request decoded
+//! straight into buffers that a stream (or a worker thread) keeps from one message to the next,
+//! and a step's answer encoded straight from the core's [`StepOutput`]. prost gives every
+//! repeated field, every 3-vector of every obstacle included, its own `Vec`, and builds the
+//! answer as some fifty of them; here a valid message allocates nothing.
+//!
+//! The decoder takes what prost takes, with prost's meaning (repeated fields packed or not and
+//! concatenated, the last value of a scalar, repeated occurrences of a message merged, a oneof
+//! replaced by a new member, unknown fields skipped), for the encodings clients send. It gives
+//! up ([`Declined`]) on anything else: malformed bytes, groups, a convex obstacle, a vector
+//! longer than any valid one, more obstacles than the server takes. The caller then decodes
+//! with prost and converts as before, so that every refusal is prost's or the conversion's,
+//! with the same message; the conversion ([`crate::convert`]) is shared, through its views.
+//! `server/tests/fuzz.rs` checks both ways answer byte for byte the same on mutated messages.
+//!
+//! The encoder writes what prost writes for the message `convert::step_output_to_proto`
+//! makes, byte for byte (fields in number order, zeros and empty fields left out).
+
+use bytes::BufMut;
+use linkavoid::{ActivePoint, Proximity, RobotModel, StepOutput, StepStatus};
+use linkavoid_proto::v1 as pb;
+use nalgebra::Isometry3;
+use prost::encoding::{decode_varint, encode_varint, encoded_len_varint};
+
+use crate::convert::{ObstacleView, PoseView, RowsView, ShapeView, TaskView};
+
+/// The hand decoder does not take this message; prost decodes it instead.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Declined;
+
+type Taken = Result<(), Declined>;
+
+const VARINT: u64 = 0;
+const FIXED64: u64 = 1;
+const DELIMITED: u64 = 2;
+const FIXED32: u64 = 5;
+
+/// The next field's number and wire type; prost's rules for a key (a varint within u32, a
+/// field number from 1, a wire type it knows; groups are declined).
+fn key(buf: &mut &[u8]) -> Result<(u64, u64), Declined> {
+    let key = decode_varint(buf).map_err(|_| Declined)?;
+    let (tag, wire) = (key >> 3, key & 7);
+    if key > u64::from(u32::MAX)
+        || tag == 0
+        || !matches!(wire, VARINT | FIXED64 | DELIMITED | FIXED32)
+    {
+        return Err(Declined);
+    }
+    Ok((tag, wire))
+}
+
+fn varint(buf: &mut &[u8]) -> Result<u64, Declined> {
+    decode_varint(buf).map_err(|_| Declined)
+}
+
+fn fixed64(buf: &mut &[u8]) -> Result<f64, Declined> {
+    let (value, rest) = buf.split_first_chunk::<8>().ok_or(Declined)?;
+    *buf = rest;
+    Ok(f64::from_le_bytes(*value))
+}
+
+fn delimited<'a>(buf: &mut &'a [u8]) -> Result<&'a [u8], Declined> {
+    let len = usize::try_from(varint(buf)?).map_err(|_| Declined)?;
+    if len > buf.len() {
+        return Err(Declined);
+    }
+    let (field, rest) = buf.split_at(len);
+    *buf = rest;
+    Ok(field)
+}
+
+/// A field of type `wire` this decoder does not read (prost skips them too).
+fn skip(wire: u64, buf: &mut &[u8]) -> Taken {
+    let len = match wire {
+        VARINT => return varint(buf).map(drop),
+        FIXED64 => 8,
+        FIXED32 => 4,
+        _ => return delimited(buf).map(drop),
+    };
+    *buf = buf.get(len..).ok_or(Declined)?;
+    Ok(())
+}
+
+/// A message field: wire type 2.
+fn message<'a>(wire: u64, buf: &mut &'a [u8]) -> Result<&'a [u8], Declined> {
+    if wire != DELIMITED {
+        return Err(Declined);
+    }
+    delimited(buf)
+}
+
+/// A `double` field.
+fn double(wire: u64, buf: &mut &[u8]) -> Result<f64, Declined> {
+    if wire != FIXED64 {
+        return Err(Declined);
+    }
+    fixed64(buf)
+}
+
+/// A `repeated double` field, packed or not, each value given to `push`.
+fn doubles(wire: u64, buf: &mut &[u8], mut push: impl FnMut(f64) -> Taken) -> Taken {
+    match wire {
+        FIXED64 => push(fixed64(buf)?),
+        DELIMITED => {
+            let mut packed = delimited(buf)?;
+            while !packed.is_empty() {
+                push(fixed64(&mut packed)?)?;
+            }
+            Ok(())
+        }
+        _ => Err(Declined),
+    }
+}
+
+/// A `repeated bool` field, packed or not.
+fn bools(wire: u64, buf: &mut &[u8], mut push: impl FnMut(bool) -> Taken) -> Taken {
+    match wire {
+        VARINT => push(varint(buf)? != 0),
+        DELIMITED => {
+            let mut packed = delimited(buf)?;
+            while !packed.is_empty() {
+                push(varint(&mut packed)? != 0)?;
+            }
+            Ok(())
+        }
+        _ => Err(Declined),
+    }
+}
+
+/// An `int32` (or enum) field: the varint's low 32 bits, as prost reads it.
+fn int32(wire: u64, buf: &mut &[u8]) -> Result<i32, Declined> {
+    if wire != VARINT {
+        return Err(Declined);
+    }
+    Ok(varint(buf)? as i32)
+}
+
+/// The values of a repeated field no valid message has more than `N` of (a 3-vector, a
+/// quaternion, a row mask): more is declined, and prost's decoding then names the field.
+#[derive(Debug, Clone, Copy)]
+pub struct Few<T, const N: usize> {
+    values: [T; N],
+    len: usize,
+}
+
+impl<T: Copy + Default, const N: usize> Default for Few<T, N> {
+    fn default() -> Self {
+        Self {
+            values: [T::default(); N],
+            len: 0,
+        }
+    }
+}
+
+impl<T: Copy, const N: usize> Few<T, N> {
+    fn push(&mut self, value: T) -> Taken {
+        *self.values.get_mut(self.len).ok_or(Declined)? = value;
+        self.len += 1;
+        Ok(())
+    }
+
+    fn as_slice(&self) -> &[T] {
+        &self.values[..self.len]
+    }
+}
+
+type Vec3 = Few<f64, 3>;
+
+/// `Pose`.
+#[derive(Debug, Clone, Copy, Default)]
+struct PoseFields {
+    position: Vec3,
+    orientation: Few<f64, 4>,
+}
+
+impl PoseFields {
+    fn merge(&mut self, mut buf: &[u8]) -> Taken {
+        while !buf.is_empty() {
+            match key(&mut buf)? {
+                (1, wire) => doubles(wire, &mut buf, |v| self.position.push(v))?,
+                (2, wire) => doubles(wire, &mut buf, |v| self.orientation.push(v))?,
+                (_, wire) => skip(wire, &mut buf)?,
+            }
+        }
+        Ok(())
+    }
+
+    fn view(&self) -> PoseView<'_> {
+        PoseView {
+            position: self.position.as_slice(),
+            orientation: self.orientation.as_slice(),
+        }
+    }
+}
+
+/// `Obstacle.shape`; a convex obstacle is declined.
+#[derive(Debug, Clone, Copy, Default)]
+enum ShapeFields {
+    #[default]
+    Missing,
+    Sphere {
+        radius: f64,
+    },
+    Box {
+        half_extents: Vec3,
+    },
+    Capsule {
+        half_length: f64,
+        radius: f64,
+    },
+    Cylinder {
+        half_length: f64,
+        radius: f64,
+    },
+}
+
+/// `Obstacle`.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ObstacleFields {
+    shape: ShapeFields,
+    pose: Option<PoseFields>,
+    velocity: Vec3,
+}
+
+/// The two `double` fields (1 and 2) of a capsule or cylinder, merged into `a` and `b`.
+fn merge_two_doubles(a: &mut f64, b: &mut f64, mut buf: &[u8]) -> Taken {
+    while !buf.is_empty() {
+        match key(&mut buf)? {
+            (1, wire) => *a = double(wire, &mut buf)?,
+            (2, wire) => *b = double(wire, &mut buf)?,
+            (_, wire) => skip(wire, &mut buf)?,
+        }
+    }
+    Ok(())
+}
+
+impl ObstacleFields {
+    fn merge(&mut self, mut buf: &[u8]) -> Taken {
+        while !buf.is_empty() {
+            let (tag, wire) = key(&mut buf)?;
+            // A oneof member merges into the same member, or replaces another with a new one.
+            match tag {
+                1 => {
+                    let mut field = message(wire, &mut buf)?;
+                    if !matches!(self.shape, ShapeFields::Sphere { .. }) {
+                        self.shape = ShapeFields::Sphere { radius: 0.0 };
+                    }
+                    if let ShapeFields::Sphere { radius } = &mut self.shape {
+                        while !field.is_empty() {
+                            match key(&mut field)? {
+                                (1, wire) => *radius = double(wire, &mut field)?,
+                                (_, wire) => skip(wire, &mut field)?,
+                            }
+                        }
+                    }
+                }
+                2 => {
+                    let mut field = message(wire, &mut buf)?;
+                    if !matches!(self.shape, ShapeFields::Box { .. }) {
+                        self.shape = ShapeFields::Box {
+                            half_extents: Vec3::default(),
+                        };
+                    }
+                    if let ShapeFields::Box { half_extents } = &mut self.shape {
+                        while !field.is_empty() {
+                            match key(&mut field)? {
+                                (1, wire) => doubles(wire, &mut field, |v| half_extents.push(v))?,
+                                (_, wire) => skip(wire, &mut field)?,
+                            }
+                        }
+                    }
+                }
+                3 => {
+                    let field = message(wire, &mut buf)?;
+                    if !matches!(self.shape, ShapeFields::Capsule { .. }) {
+                        self.shape = ShapeFields::Capsule {
+                            half_length: 0.0,
+                            radius: 0.0,
+                        };
+                    }
+                    if let ShapeFields::Capsule {
+                        half_length,
+                        radius,
+                    } = &mut self.shape
+                    {
+                        merge_two_doubles(half_length, radius, field)?;
+                    }
+                }
+                4 => {
+                    let field = message(wire, &mut buf)?;
+                    if !matches!(self.shape, ShapeFields::Cylinder { .. }) {
+                        self.shape = ShapeFields::Cylinder {
+                            half_length: 0.0,
+                            radius: 0.0,
+                        };
+                    }
+                    if let ShapeFields::Cylinder {
+                        half_length,
+                        radius,
+                    } = &mut self.shape
+                    {
+                        merge_two_doubles(half_length, radius, field)?;
+                    }
+                }
+                // Convex points are unbounded and their hull is the step's cost anyway.
+                5 => return Err(Declined),
+                6 => self
+                    .pose
+                    .get_or_insert_with(PoseFields::default)
+                    .merge(message(wire, &mut buf)?)?,
+                7 => doubles(wire, &mut buf, |v| self.velocity.push(v))?,
+                _ => skip(wire, &mut buf)?,
+            }
+        }
+        Ok(())
+    }
+
+    /// The view the conversion takes.
+    pub fn view(&self) -> ObstacleView<'_> {
+        ObstacleView {
+            shape: match &self.shape {
+                ShapeFields::Missing => ShapeView::Missing,
+                ShapeFields::Sphere { radius } => ShapeView::Sphere { radius: *radius },
+                ShapeFields::Box { half_extents } => ShapeView::Box {
+                    half_extents: half_extents.as_slice(),
+                },
+                ShapeFields::Capsule {
+                    half_length,
+                    radius,
+                } => ShapeView::Capsule {
+                    half_length: *half_length,
+                    radius: *radius,
+                },
+                ShapeFields::Cylinder {
+                    half_length,
+                    radius,
+                } => ShapeView::Cylinder {
+                    half_length: *half_length,
+                    radius: *radius,
+                },
+            },
+            pose: self.pose.as_ref().map(PoseFields::view),
+            velocity: self.velocity.as_slice(),
+        }
+    }
+}
+
+/// `TaskRows`.
+#[derive(Debug, Clone, Copy, Default)]
+struct RowsFields {
+    set: i32,
+    mask: Few<bool, 6>,
+}
+
+impl RowsFields {
+    fn merge(&mut self, mut buf: &[u8]) -> Taken {
+        while !buf.is_empty() {
+            match key(&mut buf)? {
+                (1, wire) => self.set = int32(wire, &mut buf)?,
+                (2, wire) => bools(wire, &mut buf, |v| self.mask.push(v))?,
+                (_, wire) => skip(wire, &mut buf)?,
+            }
+        }
+        Ok(())
+    }
+
+    fn view(&self) -> RowsView<'_> {
+        RowsView {
+            set: self.set,
+            mask: self.mask.as_slice(),
+        }
+    }
+}
+
+/// `Task.kind`: the four members, each its vectors and (twist, pose) its rows.
+#[derive(Debug, Clone, Copy, Default)]
+struct TaskFields {
+    /// 0: none, else the member's field number.
+    kind: u64,
+    first: Vec3,
+    second: Few<f64, 4>,
+    rows: Option<RowsFields>,
+}
+
+impl TaskFields {
+    fn merge(&mut self, mut buf: &[u8]) -> Taken {
+        while !buf.is_empty() {
+            let (tag, wire) = key(&mut buf)?;
+            if !(1..=4).contains(&tag) {
+                skip(wire, &mut buf)?;
+                continue;
+            }
+            let mut field = message(wire, &mut buf)?;
+            if self.kind != tag {
+                *self = TaskFields {
+                    kind: tag,
+                    ..Default::default()
+                };
+            }
+            // velocity {linear = 1}, goal {position = 1}, twist {linear = 1, angular = 2,
+            // rows = 3}, pose {position = 1, orientation = 2, rows = 3}.
+            while !field.is_empty() {
+                match (tag, key(&mut field)?) {
+                    (_, (1, wire)) => doubles(wire, &mut field, |v| self.first.push(v))?,
+                    (3 | 4, (2, wire)) => doubles(wire, &mut field, |v| self.second.push(v))?,
+                    (3 | 4, (3, wire)) => self
+                        .rows
+                        .get_or_insert_with(RowsFields::default)
+                        .merge(message(wire, &mut field)?)?,
+                    (_, (_, wire)) => skip(wire, &mut field)?,
+                }
+            }
+        }
+        // A twist's angular part has 3 values; a fourth is refused with prost's message.
+        if self.kind == 3 && self.second.len > 3 {
+            return Err(Declined);
+        }
+        Ok(())
+    }
+
+    fn view(&self) -> TaskView<'_> {
+        let rows = self.rows.as_ref().map(RowsFields::view);
+        match self.kind {
+            1 => TaskView::Velocity {
+                linear: self.first.as_slice(),
+            },
+            2 => TaskView::Goal {
+                position: self.first.as_slice(),
+            },
+            3 => TaskView::Twist {
+                linear: self.first.as_slice(),
+                angular: self.second.as_slice(),
+                rows,
+            },
+            4 => TaskView::Pose {
+                position: self.first.as_slice(),
+                orientation: self.second.as_slice(),
+                rows,
+            },
+            _ => TaskView::Missing,
+        }
+    }
+}
+
+/// `Params`: every field a scalar, so prost's own message holds it without allocating.
+fn merge_params(params: &mut pb::Params, mut buf: &[u8]) -> Taken {
+    while !buf.is_empty() {
+        let (tag, wire) = key(&mut buf)?;
+        let slot = match tag {
+            1 => &mut params.influence_distance,
+            2 => &mut params.link_gain,
+            3 => &mut params.link_rate,
+            4 => &mut params.max_repulsion_speed,
+            5 => &mut params.critical_distance,
+            6 => &mut params.attractive_gain,
+            7 => &mut params.end_effector_repulsive_gain,
+            8 => &mut params.max_end_effector_speed,
+            9 => &mut params.damping,
+            10 => &mut params.singular_value_threshold,
+            11 => {
+                params.mode = int32(wire, &mut buf)?;
+                continue;
+            }
+            12 => &mut params.velocity_limit_fraction,
+            13 => &mut params.position_limit_margin,
+            14 => {
+                if wire != VARINT {
+                    return Err(Declined);
+                }
+                params.safety_layer = Some(varint(&mut buf)? != 0);
+                continue;
+            }
+            15 => &mut params.damper_gain,
+            16 => &mut params.stopping_distance,
+            17 => &mut params.goal_repulsion_exponent,
+            18 => &mut params.orientation_gain,
+            19 => &mut params.max_end_effector_angular_speed,
+            _ => {
+                skip(wire, &mut buf)?;
+                continue;
+            }
+        };
+        *slot = Some(double(wire, &mut buf)?);
+    }
+    Ok(())
+}
+
+/// A `ComputeJointVelocitiesRequest` (and a stream message around it) decoded into buffers
+/// kept from one message to the next.
+#[derive(Debug, Default)]
+pub struct StepFields {
+    /// `StreamJointVelocitiesRequest.sequence`.
+    pub sequence: u64,
+    /// Whether `StreamJointVelocitiesRequest.request` was present.
+    pub has_request: bool,
+    robot: String,
+    q: Vec<f64>,
+    obstacles: Vec<ObstacleFields>,
+    task: Option<TaskFields>,
+    params: Option<pb::Params>,
+    base_pose: Option<PoseFields>,
+    joint_velocity_limits: Vec<f64>,
+}
+
+impl StepFields {
+    fn clear(&mut self) {
+        self.sequence = 0;
+        self.has_request = false;
+        self.robot.clear();
+        self.q.clear();
+        self.obstacles.clear();
+        self.task = None;
+        self.params = None;
+        self.base_pose = None;
+        self.joint_velocity_limits.clear();
+    }
+
+    /// Decodes a `ComputeJointVelocitiesRequest`, declining one of more than `max_obstacles`
+    /// obstacles (prost's decoding then leads to the refusal).
+    pub fn decode_request(&mut self, buf: &[u8], max_obstacles: usize) -> Taken {
+        self.clear();
+        self.merge_request(buf, max_obstacles)
+    }
+
+    /// Decodes a `StreamJointVelocitiesRequest`.
+    pub fn decode_stream_message(&mut self, mut buf: &[u8], max_obstacles: usize) -> Taken {
+        self.clear();
+        while !buf.is_empty() {
+            match key(&mut buf)? {
+                (1, VARINT) => self.sequence = varint(&mut buf)?,
+                (1, _) => return Err(Declined),
+                (2, wire) => {
+                    self.has_request = true;
+                    self.merge_request(message(wire, &mut buf)?, max_obstacles)?;
+                }
+                (_, wire) => skip(wire, &mut buf)?,
+            }
+        }
+        Ok(())
+    }
+
+    fn merge_request(&mut self, mut buf: &[u8], max_obstacles: usize) -> Taken {
+        while !buf.is_empty() {
+            match key(&mut buf)? {
+                (1, wire) => {
+                    let name =
+                        std::str::from_utf8(message(wire, &mut buf)?).map_err(|_| Declined)?;
+                    self.robot.clear();
+                    self.robot.push_str(name);
+                }
+                (2, wire) => doubles(wire, &mut buf, |v| {
+                    self.q.push(v);
+                    Ok(())
+                })?,
+                (3, wire) => {
+                    if self.obstacles.len() >= max_obstacles {
+                        return Err(Declined);
+                    }
+                    let mut obstacle = ObstacleFields::default();
+                    obstacle.merge(message(wire, &mut buf)?)?;
+                    self.obstacles.push(obstacle);
+                }
+                (4, wire) => self
+                    .task
+                    .get_or_insert_with(TaskFields::default)
+                    .merge(message(wire, &mut buf)?)?,
+                (5, wire) => merge_params(
+                    self.params.get_or_insert_with(pb::Params::default),
+                    message(wire, &mut buf)?,
+                )?,
+                (6, wire) => self
+                    .base_pose
+                    .get_or_insert_with(PoseFields::default)
+                    .merge(message(wire, &mut buf)?)?,
+                (7, wire) => doubles(wire, &mut buf, |v| {
+                    self.joint_velocity_limits.push(v);
+                    Ok(())
+                })?,
+                (_, wire) => skip(wire, &mut buf)?,
+            }
+        }
+        Ok(())
+    }
+
+    /// The request as the service's step takes it.
+    pub(crate) fn view(&self) -> crate::service::StepRequest<'_> {
+        crate::service::StepRequest {
+            robot: &self.robot,
+            q: &self.q,
+            obstacles: crate::service::Obstacles::Fields(&self.obstacles),
+            task: self
+                .task
+                .as_ref()
+                .map_or(TaskView::Missing, TaskFields::view),
+            params: self.params.as_ref(),
+            base_pose: self.base_pose.as_ref().map(PoseFields::view),
+            joint_velocity_limits: &self.joint_velocity_limits,
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Encoding
+
+/// Where an encoding goes: counted (for a length prefix) or written.
+trait Sink {
+    fn put(&mut self, bytes: &[u8]);
+    fn varint(&mut self, value: u64);
+}
+
+struct Count(usize);
+
+impl Sink for Count {
+    fn put(&mut self, bytes: &[u8]) {
+        self.0 += bytes.len();
+    }
+
+    fn varint(&mut self, value: u64) {
+        self.0 += encoded_len_varint(value);
+    }
+}
+
+struct Write<'a, B: BufMut>(&'a mut B);
+
+impl<B: BufMut> Sink for Write<'_, B> {
+    fn put(&mut self, bytes: &[u8]) {
+        self.0.put_slice(bytes);
+    }
+
+    fn varint(&mut self, value: u64) {
+        encode_varint(value, self.0);
+    }
+}
+
+fn put_key(sink: &mut dyn Sink, tag: u64, wire: u64) {
+    sink.varint((tag << 3) | wire);
+}
+
+/// A packed `repeated double`, left out when empty.
+fn put_doubles(sink: &mut dyn Sink, tag: u64, values: &[f64]) {
+    if values.is_empty() {
+        return;
+    }
+    put_key(sink, tag, DELIMITED);
+    sink.varint(8 * values.len() as u64);
+    for v in values {
+        sink.put(&v.to_le_bytes());
+    }
+}
+
+/// A `double`, left out when zero (as prost does: `!= 0.0`, so -0.0 too).
+fn put_double(sink: &mut dyn Sink, tag: u64, value: f64) {
+    if value != 0.0 {
+        put_key(sink, tag, FIXED64);
+        sink.put(&value.to_le_bytes());
+    }
+}
+
+/// An unsigned varint field, left out when zero.
+fn put_varint(sink: &mut dyn Sink, tag: u64, value: u64) {
+    if value != 0 {
+        put_key(sink, tag, VARINT);
+        sink.varint(value);
+    }
+}
+
+/// A message field: its length (counted first), then its fields.
+fn put_message(sink: &mut dyn Sink, tag: u64, fields: impl Fn(&mut dyn Sink)) {
+    let mut count = Count(0);
+    fields(&mut count);
+    put_key(sink, tag, DELIMITED);
+    sink.varint(count.0 as u64);
+    fields(sink);
+}
+
+fn put_pose(sink: &mut dyn Sink, pose: &Isometry3<f64>) {
+    let q = pose.rotation.quaternion();
+    put_doubles(sink, 1, pose.translation.vector.as_slice());
+    put_doubles(sink, 2, &[q.i, q.j, q.k, q.w]);
+}
+
+fn put_proximity(sink: &mut dyn Sink, p: &Proximity, model: &RobotModel) {
+    put_varint(sink, 1, u64::from(p.link as u32));
+    if let Some(link) = model.links.get(p.link) {
+        if !link.name.is_empty() {
+            put_key(sink, 2, DELIMITED);
+            sink.varint(link.name.len() as u64);
+            sink.put(link.name.as_bytes());
+        }
+    }
+    put_varint(sink, 3, u64::from(p.obstacle as u32));
+    put_double(sink, 4, p.distance);
+    put_doubles(sink, 5, p.point_on_link.coords.as_slice());
+    put_doubles(sink, 6, p.point_on_obstacle.coords.as_slice());
+    put_doubles(sink, 7, p.normal.as_slice());
+}
+
+fn put_active_point(sink: &mut dyn Sink, a: &ActivePoint, model: &RobotModel) {
+    put_message(sink, 1, |s| put_proximity(s, &a.proximity, model));
+    put_doubles(sink, 2, a.desired_velocity.as_slice());
+    put_double(sink, 3, a.weight);
+}
+
+fn status_number(status: StepStatus) -> u64 {
+    let status = match status {
+        StepStatus::Tracking => pb::StepStatus::Tracking,
+        StepStatus::Avoiding => pb::StepStatus::Avoiding,
+        StepStatus::TaskSuspended => pb::StepStatus::TaskSuspended,
+        StepStatus::Stuck => pb::StepStatus::Stuck,
+        StepStatus::Infeasible => pb::StepStatus::Infeasible,
+    };
+    status as i32 as u64
+}
+
+/// The fields of `ComputeJointVelocitiesResponse` for `out`, in number order.
+fn put_step_response(sink: &mut dyn Sink, out: &StepOutput, model: &RobotModel) {
+    put_doubles(sink, 1, &out.qdot);
+    put_varint(sink, 2, status_number(out.status));
+    if let Some(p) = &out.min_distance {
+        put_message(sink, 3, |s| put_proximity(s, p, model));
+    }
+    for a in &out.active_points {
+        put_message(sink, 4, |s| put_active_point(s, a, model));
+    }
+    put_doubles(sink, 5, out.end_effector_velocity.as_slice());
+    put_double(sink, 6, out.task_residual);
+    put_double(sink, 7, out.velocity_scale);
+    put_varint(sink, 8, u64::from(out.position_limited));
+    put_double(sink, 9, out.task_damping);
+    put_double(sink, 10, out.avoidance_damping);
+    put_double(sink, 11, out.escape_weight);
+    put_varint(sink, 12, u64::from(out.safety_active));
+    put_double(sink, 13, out.constraint_violation);
+    put_doubles(sink, 14, out.end_effector_angular_velocity.as_slice());
+    put_message(sink, 15, |s| put_pose(s, &out.end_effector_pose));
+    let twist = &out.end_effector_twist;
+    put_doubles(
+        sink,
+        16,
+        &[
+            twist.linear.x,
+            twist.linear.y,
+            twist.linear.z,
+            twist.angular.x,
+            twist.angular.y,
+            twist.angular.z,
+        ],
+    );
+}
+
+/// Encodes the `ComputeJointVelocitiesResponse` of `out` into `buf`: the bytes prost writes for
+/// `convert::step_output_to_proto(out, model)`.
+pub fn encode_step_response(out: &StepOutput, model: &RobotModel, buf: &mut impl BufMut) {
+    put_step_response(&mut Write(buf), out, model);
+}
+
+/// Encodes the `StreamJointVelocitiesResponse` answering message `sequence` with `out`.
+pub fn encode_stream_response(
+    sequence: u64,
+    out: &StepOutput,
+    model: &RobotModel,
+    buf: &mut impl BufMut,
+) {
+    let mut sink = Write(buf);
+    put_varint(&mut sink, 1, sequence);
+    put_message(&mut sink, 2, |s| put_step_response(s, out, model));
+}
