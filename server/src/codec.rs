@@ -131,6 +131,14 @@ impl Encoder for LenientCodec {
     type Error = Status;
 
     fn encode(&mut self, item: Self::Item, dst: &mut EncodeBuf<'_>) -> Result<(), Status> {
+        dst.reserve(match &item {
+            Outbound::Message(message) => message.encoded_len(),
+            Outbound::Step {
+                sequence,
+                output,
+                robot,
+            } => crate::wire::stream_response_len(*sequence, output, &robot.model),
+        });
         encode_outbound(item, dst);
         Ok(())
     }

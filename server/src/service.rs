@@ -459,10 +459,9 @@ impl LinkAvoidanceService {
             Obstacles::Messages(obstacles) => {
                 convert::obstacles_from_proto(obstacles, &mut scratch.obstacles)?
             }
-            Obstacles::Fields(obstacles) => convert::obstacles_from_views(
-                obstacles.iter().map(crate::wire::ObstacleFields::view),
-                &mut scratch.obstacles,
-            )?,
+            Obstacles::Fields(fields) => {
+                convert::obstacles_from_views(fields.obstacles(), &mut scratch.obstacles)?
+            }
         }
         let input = StepInput {
             q: request.q,
@@ -495,14 +494,14 @@ pub(crate) enum Obstacles<'a> {
     /// prost's messages.
     Messages(&'a [pb::Obstacle]),
     /// The hand decoder's (never convex: it declines those).
-    Fields(&'a [crate::wire::ObstacleFields]),
+    Fields(&'a crate::wire::StepFields),
 }
 
 impl Obstacles<'_> {
     fn len(&self) -> usize {
         match self {
             Obstacles::Messages(o) => o.len(),
-            Obstacles::Fields(o) => o.len(),
+            Obstacles::Fields(f) => f.obstacles().len(),
         }
     }
 }

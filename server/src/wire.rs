@@ -37,8 +37,9 @@ const FIXED32: u64 = 5;
 
 /// The next field's number and wire type; prost's rules for a key (a varint within u32, a
 /// field number from 1, a wire type it knows; groups are declined).
+#[inline(always)]
 fn key(buf: &mut &[u8]) -> Result<(u64, u64), Declined> {
-    let key = decode_varint(buf).map_err(|_| Declined)?;
+    let key = varint(buf)?;
     let (tag, wire) = (key >> 3, key & 7);
     if key > u64::from(u32::MAX)
         || tag == 0
@@ -49,16 +50,26 @@ fn key(buf: &mut &[u8]) -> Result<(u64, u64), Declined> {
     Ok((tag, wire))
 }
 
+/// A varint; one byte (every key and most lengths here) read without prost's general loop.
+#[inline(always)]
 fn varint(buf: &mut &[u8]) -> Result<u64, Declined> {
-    decode_varint(buf).map_err(|_| Declined)
+    match buf.split_first() {
+        Some((&byte, rest)) if byte < 0x80 => {
+            *buf = rest;
+            Ok(u64::from(byte))
+        }
+        _ => decode_varint(buf).map_err(|_| Declined),
+    }
 }
 
+#[inline(always)]
 fn fixed64(buf: &mut &[u8]) -> Result<f64, Declined> {
     let (value, rest) = buf.split_first_chunk::<8>().ok_or(Declined)?;
     *buf = rest;
     Ok(f64::from_le_bytes(*value))
 }
 
+#[inline(always)]
 fn delimited<'a>(buf: &mut &'a [u8]) -> Result<&'a [u8], Declined> {
     let len = usize::try_from(varint(buf)?).map_err(|_| Declined)?;
     if len > buf.len() {
@@ -70,6 +81,7 @@ fn delimited<'a>(buf: &mut &'a [u8]) -> Result<&'a [u8], Declined> {
 }
 
 /// A field of type `wire` this decoder does not read (prost skips them too).
+#[inline]
 fn skip(wire: u64, buf: &mut &[u8]) -> Taken {
     let len = match wire {
         VARINT => return varint(buf).map(drop),
@@ -82,6 +94,7 @@ fn skip(wire: u64, buf: &mut &[u8]) -> Taken {
 }
 
 /// A message field: wire type 2.
+#[inline(always)]
 fn message<'a>(wire: u64, buf: &mut &'a [u8]) -> Result<&'a [u8], Declined> {
     if wire != DELIMITED {
         return Err(Declined);
@@ -90,6 +103,7 @@ fn message<'a>(wire: u64, buf: &mut &'a [u8]) -> Result<&'a [u8], Declined> {
 }
 
 /// A `double` field.
+#[inline(always)]
 fn double(wire: u64, buf: &mut &[u8]) -> Result<f64, Declined> {
     if wire != FIXED64 {
         return Err(Declined);
@@ -98,6 +112,7 @@ fn double(wire: u64, buf: &mut &[u8]) -> Result<f64, Declined> {
 }
 
 /// A `repeated double` field, packed or not, each value given to `push`.
+#[inline]
 fn doubles(wire: u64, buf: &mut &[u8], mut push: impl FnMut(f64) -> Taken) -> Taken {
     match wire {
         FIXED64 => push(fixed64(buf)?),
@@ -113,6 +128,7 @@ fn doubles(wire: u64, buf: &mut &[u8], mut push: impl FnMut(f64) -> Taken) -> Ta
 }
 
 /// A `repeated bool` field, packed or not.
+#[inline]
 fn bools(wire: u64, buf: &mut &[u8], mut push: impl FnMut(bool) -> Taken) -> Taken {
     match wire {
         VARINT => push(varint(buf)? != 0),
@@ -128,6 +144,7 @@ fn bools(wire: u64, buf: &mut &[u8], mut push: impl FnMut(bool) -> Taken) -> Tak
 }
 
 /// An `int32` (or enum) field: the varint's low 32 bits, as prost reads it.
+#[inline]
 fn int32(wire: u64, buf: &mut &[u8]) -> Result<i32, Declined> {
     if wire != VARINT {
         return Err(Declined);
@@ -153,6 +170,7 @@ impl<T: Copy + Default, const N: usize> Default for Few<T, N> {
 }
 
 impl<T: Copy, const N: usize> Few<T, N> {
+    #[inline]
     fn push(&mut self, value: T) -> Taken {
         *self.values.get_mut(self.len).ok_or(Declined)? = value;
         self.len += 1;
@@ -582,16 +600,40 @@ impl StepFields {
         Ok(())
     }
 
+    /// `robot`.
+    pub fn robot(&self) -> &str {
+        &self.robot
+    }
+
+    /// `q`.
+    pub fn q(&self) -> &[f64] {
+        &self.q
+    }
+
+    /// `obstacles`, as the conversion takes them.
+    pub fn obstacles(&self) -> impl ExactSizeIterator<Item = ObstacleView<'_>> {
+        self.obstacles.iter().map(ObstacleFields::view)
+    }
+
+    /// `task`, as the conversion takes it.
+    pub fn task(&self) -> TaskView<'_> {
+        self.task
+            .as_ref()
+            .map_or(TaskView::Missing, TaskFields::view)
+    }
+
+    /// `params`.
+    pub fn params(&self) -> Option<&pb::Params> {
+        self.params.as_ref()
+    }
+
     /// The request as the service's step takes it.
     pub(crate) fn view(&self) -> crate::service::StepRequest<'_> {
         crate::service::StepRequest {
             robot: &self.robot,
             q: &self.q,
-            obstacles: crate::service::Obstacles::Fields(&self.obstacles),
-            task: self
-                .task
-                .as_ref()
-                .map_or(TaskView::Missing, TaskFields::view),
+            obstacles: crate::service::Obstacles::Fields(self),
+            task: self.task(),
             params: self.params.as_ref(),
             base_pose: self.base_pose.as_ref().map(PoseFields::view),
             joint_velocity_limits: &self.joint_velocity_limits,
@@ -602,103 +644,123 @@ impl StepFields {
 // ---------------------------------------------------------------------------------------------
 // Encoding
 
-/// Where an encoding goes: counted (for a length prefix) or written.
-trait Sink {
-    fn put(&mut self, bytes: &[u8]);
-    fn varint(&mut self, value: u64);
+// The lengths of the nested messages are counted before they are written (a length prefixes
+// each); `tests/fuzz.rs` checks the bytes against prost's, which would catch a wrong count.
+
+fn key_len(tag: u64) -> usize {
+    encoded_len_varint(tag << 3)
 }
 
-struct Count(usize);
-
-impl Sink for Count {
-    fn put(&mut self, bytes: &[u8]) {
-        self.0 += bytes.len();
-    }
-
-    fn varint(&mut self, value: u64) {
-        self.0 += encoded_len_varint(value);
+fn doubles_len(tag: u64, count: usize) -> usize {
+    if count == 0 {
+        0
+    } else {
+        key_len(tag) + encoded_len_varint(8 * count as u64) + 8 * count
     }
 }
 
-struct Write<'a, B: BufMut>(&'a mut B);
-
-impl<B: BufMut> Sink for Write<'_, B> {
-    fn put(&mut self, bytes: &[u8]) {
-        self.0.put_slice(bytes);
-    }
-
-    fn varint(&mut self, value: u64) {
-        encode_varint(value, self.0);
+fn double_len(tag: u64, value: f64) -> usize {
+    if value != 0.0 {
+        key_len(tag) + 8
+    } else {
+        0
     }
 }
 
-fn put_key(sink: &mut dyn Sink, tag: u64, wire: u64) {
-    sink.varint((tag << 3) | wire);
+fn varint_len(tag: u64, value: u64) -> usize {
+    if value != 0 {
+        key_len(tag) + encoded_len_varint(value)
+    } else {
+        0
+    }
+}
+
+fn message_len(tag: u64, len: usize) -> usize {
+    key_len(tag) + encoded_len_varint(len as u64) + len
+}
+
+fn put_key(buf: &mut impl BufMut, tag: u64, wire: u64) {
+    encode_varint((tag << 3) | wire, buf);
 }
 
 /// A packed `repeated double`, left out when empty.
-fn put_doubles(sink: &mut dyn Sink, tag: u64, values: &[f64]) {
+fn put_doubles(buf: &mut impl BufMut, tag: u64, values: &[f64]) {
     if values.is_empty() {
         return;
     }
-    put_key(sink, tag, DELIMITED);
-    sink.varint(8 * values.len() as u64);
+    put_key(buf, tag, DELIMITED);
+    encode_varint(8 * values.len() as u64, buf);
     for v in values {
-        sink.put(&v.to_le_bytes());
+        buf.put_f64_le(*v);
     }
 }
 
 /// A `double`, left out when zero (as prost does: `!= 0.0`, so -0.0 too).
-fn put_double(sink: &mut dyn Sink, tag: u64, value: f64) {
+fn put_double(buf: &mut impl BufMut, tag: u64, value: f64) {
     if value != 0.0 {
-        put_key(sink, tag, FIXED64);
-        sink.put(&value.to_le_bytes());
+        put_key(buf, tag, FIXED64);
+        buf.put_f64_le(value);
     }
 }
 
 /// An unsigned varint field, left out when zero.
-fn put_varint(sink: &mut dyn Sink, tag: u64, value: u64) {
+fn put_varint(buf: &mut impl BufMut, tag: u64, value: u64) {
     if value != 0 {
-        put_key(sink, tag, VARINT);
-        sink.varint(value);
+        put_key(buf, tag, VARINT);
+        encode_varint(value, buf);
     }
 }
 
-/// A message field: its length (counted first), then its fields.
-fn put_message(sink: &mut dyn Sink, tag: u64, fields: impl Fn(&mut dyn Sink)) {
-    let mut count = Count(0);
-    fields(&mut count);
-    put_key(sink, tag, DELIMITED);
-    sink.varint(count.0 as u64);
-    fields(sink);
+fn put_message_key(buf: &mut impl BufMut, tag: u64, len: usize) {
+    put_key(buf, tag, DELIMITED);
+    encode_varint(len as u64, buf);
 }
 
-fn put_pose(sink: &mut dyn Sink, pose: &Isometry3<f64>) {
+/// `Pose`: a 3-vector and a quaternion, always both.
+const POSE_LEN: usize = 2 + 24 + 2 + 32;
+
+fn put_pose(buf: &mut impl BufMut, pose: &Isometry3<f64>) {
     let q = pose.rotation.quaternion();
-    put_doubles(sink, 1, pose.translation.vector.as_slice());
-    put_doubles(sink, 2, &[q.i, q.j, q.k, q.w]);
+    put_doubles(buf, 1, pose.translation.vector.as_slice());
+    put_doubles(buf, 2, &[q.i, q.j, q.k, q.w]);
 }
 
-fn put_proximity(sink: &mut dyn Sink, p: &Proximity, model: &RobotModel) {
-    put_varint(sink, 1, u64::from(p.link as u32));
-    if let Some(link) = model.links.get(p.link) {
-        if !link.name.is_empty() {
-            put_key(sink, 2, DELIMITED);
-            sink.varint(link.name.len() as u64);
-            sink.put(link.name.as_bytes());
-        }
+fn link_name<'m>(p: &Proximity, model: &'m RobotModel) -> &'m str {
+    model.links.get(p.link).map_or("", |l| l.name.as_str())
+}
+
+fn proximity_len(p: &Proximity, model: &RobotModel) -> usize {
+    let name = link_name(p, model).len();
+    varint_len(1, u64::from(p.link as u32))
+        + if name == 0 { 0 } else { message_len(2, name) }
+        + varint_len(3, u64::from(p.obstacle as u32))
+        + double_len(4, p.distance)
+        + 3 * doubles_len(5, 3)
+}
+
+fn put_proximity(buf: &mut impl BufMut, p: &Proximity, model: &RobotModel) {
+    put_varint(buf, 1, u64::from(p.link as u32));
+    let name = link_name(p, model);
+    if !name.is_empty() {
+        put_message_key(buf, 2, name.len());
+        buf.put_slice(name.as_bytes());
     }
-    put_varint(sink, 3, u64::from(p.obstacle as u32));
-    put_double(sink, 4, p.distance);
-    put_doubles(sink, 5, p.point_on_link.coords.as_slice());
-    put_doubles(sink, 6, p.point_on_obstacle.coords.as_slice());
-    put_doubles(sink, 7, p.normal.as_slice());
+    put_varint(buf, 3, u64::from(p.obstacle as u32));
+    put_double(buf, 4, p.distance);
+    put_doubles(buf, 5, p.point_on_link.coords.as_slice());
+    put_doubles(buf, 6, p.point_on_obstacle.coords.as_slice());
+    put_doubles(buf, 7, p.normal.as_slice());
 }
 
-fn put_active_point(sink: &mut dyn Sink, a: &ActivePoint, model: &RobotModel) {
-    put_message(sink, 1, |s| put_proximity(s, &a.proximity, model));
-    put_doubles(sink, 2, a.desired_velocity.as_slice());
-    put_double(sink, 3, a.weight);
+fn active_point_len(a: &ActivePoint, model: &RobotModel) -> usize {
+    message_len(1, proximity_len(&a.proximity, model)) + doubles_len(2, 3) + double_len(3, a.weight)
+}
+
+fn put_active_point(buf: &mut impl BufMut, a: &ActivePoint, model: &RobotModel) {
+    put_message_key(buf, 1, proximity_len(&a.proximity, model));
+    put_proximity(buf, &a.proximity, model);
+    put_doubles(buf, 2, a.desired_velocity.as_slice());
+    put_double(buf, 3, a.weight);
 }
 
 fn status_number(status: StepStatus) -> u64 {
@@ -712,46 +774,81 @@ fn status_number(status: StepStatus) -> u64 {
     status as i32 as u64
 }
 
+fn twist_values(out: &StepOutput) -> [f64; 6] {
+    let t = &out.end_effector_twist;
+    [
+        t.linear.x,
+        t.linear.y,
+        t.linear.z,
+        t.angular.x,
+        t.angular.y,
+        t.angular.z,
+    ]
+}
+
+/// The encoded length of [`put_step_response`]'s fields.
+fn step_response_len(out: &StepOutput, model: &RobotModel) -> usize {
+    doubles_len(1, out.qdot.len())
+        + varint_len(2, status_number(out.status))
+        + out
+            .min_distance
+            .as_ref()
+            .map_or(0, |p| message_len(3, proximity_len(p, model)))
+        + out
+            .active_points
+            .iter()
+            .map(|a| message_len(4, active_point_len(a, model)))
+            .sum::<usize>()
+        + doubles_len(5, 3)
+        + double_len(6, out.task_residual)
+        + double_len(7, out.velocity_scale)
+        + varint_len(8, u64::from(out.position_limited))
+        + double_len(9, out.task_damping)
+        + double_len(10, out.avoidance_damping)
+        + double_len(11, out.escape_weight)
+        + varint_len(12, u64::from(out.safety_active))
+        + double_len(13, out.constraint_violation)
+        + doubles_len(14, 3)
+        + message_len(15, POSE_LEN)
+        + doubles_len(16, 6)
+}
+
 /// The fields of `ComputeJointVelocitiesResponse` for `out`, in number order.
-fn put_step_response(sink: &mut dyn Sink, out: &StepOutput, model: &RobotModel) {
-    put_doubles(sink, 1, &out.qdot);
-    put_varint(sink, 2, status_number(out.status));
+fn put_step_response(buf: &mut impl BufMut, out: &StepOutput, model: &RobotModel) {
+    put_doubles(buf, 1, &out.qdot);
+    put_varint(buf, 2, status_number(out.status));
     if let Some(p) = &out.min_distance {
-        put_message(sink, 3, |s| put_proximity(s, p, model));
+        put_message_key(buf, 3, proximity_len(p, model));
+        put_proximity(buf, p, model);
     }
     for a in &out.active_points {
-        put_message(sink, 4, |s| put_active_point(s, a, model));
+        put_message_key(buf, 4, active_point_len(a, model));
+        put_active_point(buf, a, model);
     }
-    put_doubles(sink, 5, out.end_effector_velocity.as_slice());
-    put_double(sink, 6, out.task_residual);
-    put_double(sink, 7, out.velocity_scale);
-    put_varint(sink, 8, u64::from(out.position_limited));
-    put_double(sink, 9, out.task_damping);
-    put_double(sink, 10, out.avoidance_damping);
-    put_double(sink, 11, out.escape_weight);
-    put_varint(sink, 12, u64::from(out.safety_active));
-    put_double(sink, 13, out.constraint_violation);
-    put_doubles(sink, 14, out.end_effector_angular_velocity.as_slice());
-    put_message(sink, 15, |s| put_pose(s, &out.end_effector_pose));
-    let twist = &out.end_effector_twist;
-    put_doubles(
-        sink,
-        16,
-        &[
-            twist.linear.x,
-            twist.linear.y,
-            twist.linear.z,
-            twist.angular.x,
-            twist.angular.y,
-            twist.angular.z,
-        ],
-    );
+    put_doubles(buf, 5, out.end_effector_velocity.as_slice());
+    put_double(buf, 6, out.task_residual);
+    put_double(buf, 7, out.velocity_scale);
+    put_varint(buf, 8, u64::from(out.position_limited));
+    put_double(buf, 9, out.task_damping);
+    put_double(buf, 10, out.avoidance_damping);
+    put_double(buf, 11, out.escape_weight);
+    put_varint(buf, 12, u64::from(out.safety_active));
+    put_double(buf, 13, out.constraint_violation);
+    put_doubles(buf, 14, out.end_effector_angular_velocity.as_slice());
+    put_message_key(buf, 15, POSE_LEN);
+    put_pose(buf, &out.end_effector_pose);
+    put_doubles(buf, 16, &twist_values(out));
 }
 
 /// Encodes the `ComputeJointVelocitiesResponse` of `out` into `buf`: the bytes prost writes for
 /// `convert::step_output_to_proto(out, model)`.
 pub fn encode_step_response(out: &StepOutput, model: &RobotModel, buf: &mut impl BufMut) {
-    put_step_response(&mut Write(buf), out, model);
+    put_step_response(buf, out, model);
+}
+
+/// The encoded length of [`encode_stream_response`]'s bytes.
+pub fn stream_response_len(sequence: u64, out: &StepOutput, model: &RobotModel) -> usize {
+    varint_len(1, sequence) + message_len(2, step_response_len(out, model))
 }
 
 /// Encodes the `StreamJointVelocitiesResponse` answering message `sequence` with `out`.
@@ -761,7 +858,8 @@ pub fn encode_stream_response(
     model: &RobotModel,
     buf: &mut impl BufMut,
 ) {
-    let mut sink = Write(buf);
-    put_varint(&mut sink, 1, sequence);
-    put_message(&mut sink, 2, |s| put_step_response(s, out, model));
+    let len = step_response_len(out, model);
+    put_varint(buf, 1, sequence);
+    put_message_key(buf, 2, len);
+    put_step_response(buf, out, model);
 }

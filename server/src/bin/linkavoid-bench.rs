@@ -358,16 +358,17 @@ fn one_khz(
     );
 }
 
-/// Median costs (µs), in this process, of the service's handling of `request` without the
-/// transport: the conversion in (the request's fields to core types), the core's step, the
-/// conversion back (the step's output to the response message, and its drop after sending),
-/// and the three in a row, each on the scratch and obstacle vector kept from the call before
-/// (as a stream and each worker thread keep them).
+/// Median costs (µs), in this process, of the service's handling of `request` as a stream
+/// message without the transport, each on the buffers kept from the message before (as a stream
+/// keeps them): the request in (its bytes decoded and converted to the core's types) and the
+/// answer out (the step's output into the response's bytes), each by prost and by hand
+/// (`linkavoid_server::wire`, which the stream uses), and the core's step beside them.
 struct InProcess {
-    convert_in: f64,
+    prost_in: f64,
+    hand_in: f64,
+    prost_out: f64,
+    hand_out: f64,
     step: f64,
-    convert_out: f64,
-    whole: f64,
 }
 
 fn in_process(
@@ -375,7 +376,8 @@ fn in_process(
     request: &pb::ComputeJointVelocitiesRequest,
 ) -> InProcess {
     use linkavoid::{Obstacle, Params, StepData, StepInput, Task};
-    use linkavoid_server::convert;
+    use linkavoid_server::{convert, wire};
+    use prost::Message;
     const ROUNDS: usize = 5000;
     // The median of `ROUNDS` timings of `measured`, each given what `setup` made untimed.
     fn median<S>(mut setup: impl FnMut() -> S, mut measured: impl FnMut(S)) -> f64 {
@@ -390,12 +392,29 @@ fn in_process(
         times.sort_by(f64::total_cmp);
         times[times.len() / 2]
     }
-    let convert_in = |r: &pb::ComputeJointVelocitiesRequest, obstacles: &mut Vec<Obstacle>| {
+    let payload = pb::StreamJointVelocitiesRequest {
+        sequence: 1,
+        request: Some(request.clone()),
+    }
+    .encode_to_vec();
+    let defaults = Params::default();
+    let prost_in = |bytes: &[u8], obstacles: &mut Vec<Obstacle>| {
+        let message = pb::StreamJointVelocitiesRequest::decode(bytes).expect("decode");
+        let r = message.request.expect("request");
         convert::joint_positions(IIWA14_NAME, model, &r.q).expect("q");
         let task = convert::task_from_proto(r.task.as_ref()).expect("task");
-        let params =
-            convert::params_from_proto(r.params.as_ref(), &Params::default()).expect("params");
+        let params = convert::params_from_proto(r.params.as_ref(), &defaults).expect("params");
         convert::obstacles_from_proto(&r.obstacles, obstacles).expect("obstacles");
+        (task, params)
+    };
+    let hand_in = |bytes: &[u8], fields: &mut wire::StepFields, obstacles: &mut Vec<Obstacle>| {
+        fields
+            .decode_stream_message(bytes, usize::MAX)
+            .expect("the hand decoder takes it");
+        convert::joint_positions(IIWA14_NAME, model, fields.q()).expect("q");
+        let task = convert::task_from_view(fields.task()).expect("task");
+        let params = convert::params_from_proto(fields.params(), &defaults).expect("params");
+        convert::obstacles_from_views(fields.obstacles(), obstacles).expect("obstacles");
         (task, params)
     };
     let mut obstacles = Vec::new();
@@ -411,13 +430,24 @@ fn in_process(
         };
         linkavoid::step(model, &mut data, &input).expect("step")
     };
-    let (task, params) = convert_in(request, &mut obstacles);
+    let (task, params) = prost_in(&payload, &mut obstacles);
     let output = step_once(task, &params, &obstacles);
     let mut kept = Vec::new();
-    let convert_in_time = median(
+    let mut fields = wire::StepFields::default();
+    let prost_in_time = median(
         || (),
         |()| {
-            std::hint::black_box(convert_in(std::hint::black_box(request), &mut kept));
+            std::hint::black_box(prost_in(std::hint::black_box(&payload), &mut kept));
+        },
+    );
+    let hand_in_time = median(
+        || (),
+        |()| {
+            std::hint::black_box(hand_in(
+                std::hint::black_box(&payload),
+                &mut fields,
+                &mut kept,
+            ));
         },
     );
     let step = median(
@@ -426,25 +456,38 @@ fn in_process(
             std::hint::black_box(step_once(task, &params, &obstacles));
         },
     );
-    let convert_out = median(
+    // The transport's buffer, kept (tonic keeps one per stream); the message is dropped after.
+    let mut buffer = Vec::with_capacity(1 << 14);
+    let prost_out = median(
         || output.clone(),
         |output| {
-            std::hint::black_box(convert::step_output_to_proto(output, model));
+            buffer.clear();
+            let response = pb::StreamJointVelocitiesResponse {
+                sequence: 1,
+                result: Some(pb::stream_joint_velocities_response::Result::Response(
+                    convert::step_output_to_proto(output, model),
+                )),
+            };
+            response.encode(&mut buffer).expect("encode");
+            std::hint::black_box(&buffer);
         },
     );
-    let whole = median(
-        || (),
-        |()| {
-            let (task, params) = convert_in(std::hint::black_box(request), &mut kept);
-            let output = step_once(task, &params, &kept);
-            std::hint::black_box(convert::step_output_to_proto(output, model));
+    let mut hand_buffer = Vec::with_capacity(1 << 14);
+    let hand_out = median(
+        || output.clone(),
+        |output| {
+            hand_buffer.clear();
+            wire::encode_stream_response(1, &output, model, &mut hand_buffer);
+            std::hint::black_box(&hand_buffer);
         },
     );
+    assert_eq!(buffer, hand_buffer, "the hand encoder writes prost's bytes");
     InProcess {
-        convert_in: convert_in_time,
+        prost_in: prost_in_time,
+        hand_in: hand_in_time,
+        prost_out,
+        hand_out,
         step,
-        convert_out,
-        whole,
     }
 }
 
@@ -455,8 +498,15 @@ fn print_in_process(
 ) {
     let t = in_process(model, request);
     println!(
-        "in process, {obstacles} obstacles: conversion in {:.2} µs, core step {:.1} µs, conversion back {:.2} µs; the three in a row {:.1} µs",
-        t.convert_in, t.step, t.convert_out, t.whole
+        "in process, {obstacles} obstacles: request in (decode + conversion) prost {:.2} µs, by hand {:.2} µs; answer out (conversion + encode) prost {:.2} µs, by hand {:.2} µs; in + out prost {:.2} µs, by hand {:.2} µs ({:.1}x); core step {:.1} µs",
+        t.prost_in,
+        t.hand_in,
+        t.prost_out,
+        t.hand_out,
+        t.prost_in + t.prost_out,
+        t.hand_in + t.hand_out,
+        (t.prost_in + t.prost_out) / (t.hand_in + t.hand_out),
+        t.step
     );
 }
 
