@@ -1,7 +1,8 @@
 //! `ComputeJointVelocitiesBatch`: many steps in one call, each answered exactly as
 //! `ComputeJointVelocities` answers it (the same [`LinkAvoidanceService::compute`]), a refused
 //! request getting its error in its own slot. Batches of [`PARALLEL_FROM`] or more are computed
-//! off the async workers, split over the machine's cores.
+//! off the async workers, split over the machine's cores. The answer counts against the
+//! unsent-answer budget until it is sent.
 
 use std::num::NonZeroUsize;
 
@@ -25,7 +26,8 @@ impl LinkAvoidanceService {
         &self,
         request: Request<pb::ComputeJointVelocitiesBatchRequest>,
     ) -> Result<Response<pb::ComputeJointVelocitiesBatchResponse>, Status> {
-        let _slot = self.slot(request.remote_addr())?;
+        let connection = request.remote_addr();
+        let _slot = self.slot(connection)?;
         let requests = request.into_inner().requests;
         if requests.len() > MAX_BATCH {
             return Err(ServiceError::TooLarge {
@@ -46,9 +48,16 @@ impl LinkAvoidanceService {
                     Status::internal("ComputeJointVelocitiesBatch: the computation failed")
                 })?
         };
-        Ok(Response::new(pb::ComputeJointVelocitiesBatchResponse {
-            results,
-        }))
+        let answer = pb::ComputeJointVelocitiesBatchResponse { results };
+        // A large batch's answer (up to the message limit) counts against the unsent-answer
+        // budget as a rollout's does, held until the transport has taken it; its size is known
+        // only once computed (each step's answer has as many active points as it found).
+        let claim = self
+            .claim_unsent(connection, prost::Message::encoded_len(&answer))
+            .inspect_err(|e| tracing::debug!(%e, "batch answer refused"))?;
+        let mut response = Response::new(answer);
+        response.extensions_mut().insert(claim);
+        Ok(response)
     }
 
     /// Every request in turn, on one scratch (as a stream keeps one).

@@ -297,7 +297,7 @@ impl LinkAvoidanceService {
 
     /// Claims `bytes` of the unsent-answer budget for an answer to `connection`, refused with
     /// `RESOURCE_EXHAUSTED` when the connection's share or the whole budget would be passed.
-    fn claim_unsent(
+    pub(crate) fn claim_unsent(
         &self,
         connection: Option<SocketAddr>,
         bytes: usize,

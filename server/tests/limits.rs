@@ -171,3 +171,42 @@ async fn a_huge_convex_obstacle_is_refused_before_its_hull_is_built() {
         "obstacles[].convex.points: 170000 exceeds the limit of 1024"
     );
 }
+
+/// A batch's answer counts against the unsent-answer budget as a rollout's does: one larger
+/// than the connection's share is `RESOURCE_EXHAUSTED` naming the budget, a smaller one is
+/// answered, and the budget comes back once it is sent (the same batch again is answered).
+#[tokio::test]
+async fn a_batch_answer_counts_against_the_unsent_answer_budget() {
+    let mut config = common::iiwa14_config();
+    config.limits.max_unsent_answer_bytes_per_connection = 64 * 1024;
+    let server = TestServer::start(config).await;
+    let mut client = server.client().await;
+    let batch = |count: usize| pb::ComputeJointVelocitiesBatchRequest {
+        requests: vec![common::request(); count],
+    };
+    let small = client
+        .compute_joint_velocities_batch(batch(8))
+        .await
+        .unwrap();
+    let one = prost::Message::encoded_len(&small.get_ref().results[0]);
+    // Enough requests for twice the budget.
+    let count = 2 * 64 * 1024 / one + 1;
+    let status = client
+        .compute_joint_velocities_batch(batch(count))
+        .await
+        .unwrap_err();
+    assert_eq!(status.code(), tonic::Code::ResourceExhausted, "{status:?}");
+    assert!(
+        status
+            .message()
+            .ends_with("bytes of answers not yet read by this connection; the limit is 65536"),
+        "{status:?}"
+    );
+    for _ in 0..3 {
+        let answer = client
+            .compute_joint_velocities_batch(batch(8))
+            .await
+            .unwrap();
+        assert_eq!(answer.get_ref().results.len(), 8);
+    }
+}
