@@ -8,7 +8,11 @@ use std::time::Duration;
 use linkavoid_proto::v1 as pb;
 use linkavoid_proto::v1::link_avoidance_client::LinkAvoidanceClient;
 
-const BINARY: &str = env!("CARGO_BIN_EXE_linkavoid-server");
+mod common;
+
+use common::ServerProcess;
+
+const BINARY: &str = common::SERVER_BINARY;
 
 fn iiwa14_path() -> String {
     format!("{}/../urdf/iiwa14.urdf", env!("CARGO_MANIFEST_DIR"))
@@ -72,22 +76,9 @@ fn no_robot_at_all_is_refused() {
 
 #[test]
 fn robots_from_the_command_line_join_the_built_in_one() {
-    let mut child = Command::new(BINARY)
-        .args(["--listen", "127.0.0.1:0", "--robot"])
-        .arg(format!("iiwa14_from_file={}", iiwa14_path()))
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let address = line
-        .trim()
-        .strip_prefix("listening on ")
-        .unwrap()
-        .to_string();
+    let server =
+        ServerProcess::spawn(&["--robot", &format!("iiwa14_from_file={}", iiwa14_path())]).unwrap();
+    let address = server.address.clone();
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -109,8 +100,7 @@ fn robots_from_the_command_line_join_the_built_in_one() {
             .map(|r| (r.name, r.joints.len()))
             .collect::<Vec<_>>()
     });
-    let _ = child.kill();
-    let _ = child.wait();
+    drop(server);
     assert_eq!(
         names,
         vec![
@@ -192,31 +182,10 @@ fn a_bad_tls_file_is_named_before_anything_listens() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
-/// Sends `signal` (e.g. "TERM") to a child with the system's `kill`.
-fn send_signal(child: &std::process::Child, signal: &str) {
-    let status = Command::new("kill")
-        .args([format!("-{signal}"), child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(status.success());
-}
-
 #[test]
 fn sigterm_right_after_listening_stops_cleanly() {
     for _ in 0..5 {
-        let mut child = Command::new(BINARY)
-            .args(["--listen", "127.0.0.1:0"])
-            .env("RUST_LOG", "warn")
-            .stdout(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let mut line = String::new();
-        BufReader::new(child.stdout.take().unwrap())
-            .read_line(&mut line)
-            .unwrap();
-        assert!(line.starts_with("listening on "), "{line}");
-        send_signal(&child, "TERM");
-        let status = child.wait().unwrap();
+        let status = ServerProcess::spawn(&[]).unwrap().terminate();
         // Exit code 0: the handler ran (killed by the default action there is no code).
         assert_eq!(status.code(), Some(0), "{status:?}");
     }
@@ -225,21 +194,8 @@ fn sigterm_right_after_listening_stops_cleanly() {
 #[test]
 fn the_health_probe_says_whether_the_server_is_serving() {
     const PROBE: &str = env!("CARGO_BIN_EXE_linkavoid-health");
-    let mut child = Command::new(BINARY)
-        .args(["--listen", "127.0.0.1:0"])
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let address = line
-        .trim()
-        .strip_prefix("listening on ")
-        .unwrap()
-        .to_string();
+    let server = ServerProcess::spawn(&[]).unwrap();
+    let address = server.address.clone();
     let probe = |service: &str| {
         Command::new(PROBE)
             .args([address.as_str(), service])
@@ -251,8 +207,7 @@ fn the_health_probe_says_whether_the_server_is_serving() {
     assert_eq!(probe(""), Some(0));
     assert_eq!(probe("linkavoid.v1.LinkAvoidance"), Some(0));
     assert_eq!(probe("no.such.Service"), Some(1));
-    send_signal(&child, "TERM");
-    assert_eq!(child.wait().unwrap().code(), Some(0));
+    assert_eq!(server.terminate().code(), Some(0));
     assert_eq!(probe(""), Some(1), "nothing listens any more");
 }
 

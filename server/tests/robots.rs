@@ -7,15 +7,16 @@
 //! Expected offsets are read off the URDF files (the fixed joints' `<origin>` between the last
 //! moving link and the tip), cited at each test.
 
-use std::io::{BufRead, BufReader, Read};
+mod common;
+
 use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::time::Duration;
+
+use common::ServerProcess;
 
 use linkavoid_proto::v1 as pb;
 use linkavoid_proto::v1::link_avoidance_client::LinkAvoidanceClient;
-
-const BINARY: &str = env!("CARGO_BIN_EXE_linkavoid-server");
 
 /// PyBullet's data folder, or `None` (with the reason printed) when pybullet is absent.
 fn pybullet_data() -> Option<PathBuf> {
@@ -45,59 +46,16 @@ fn pybullet_data() -> Option<PathBuf> {
     }
 }
 
-/// A server process started with `args`; killed when dropped.
-struct Server {
-    child: Child,
-    address: String,
+/// Starts the server with `robot` as its only `--robot`; `Err(stderr)` if it stops instead
+/// (with the exit code of a refused start, 2).
+fn serve(robot: &str) -> Result<ServerProcess, String> {
+    ServerProcess::spawn(&["--no-default-robot", "--robot", robot]).map_err(|(stderr, code)| {
+        assert_eq!(code, Some(2), "{stderr}");
+        stderr
+    })
 }
 
-impl Drop for Server {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-/// Starts the server with `robot` as its only `--robot`; `Err(stderr)` if it stops instead.
-fn serve(robot: &str) -> Result<Server, String> {
-    let mut child = Command::new(BINARY)
-        .args([
-            "--listen",
-            "127.0.0.1:0",
-            "--no-default-robot",
-            "--robot",
-            robot,
-        ])
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    match line.trim().strip_prefix("listening on ") {
-        Some(address) => Ok(Server {
-            address: address.to_string(),
-            child,
-        }),
-        None => {
-            let mut stderr = String::new();
-            child
-                .stderr
-                .take()
-                .unwrap()
-                .read_to_string(&mut stderr)
-                .unwrap();
-            let status = child.wait().unwrap();
-            assert_eq!(status.code(), Some(2), "{stderr}");
-            Err(stderr)
-        }
-    }
-}
-
-fn get_robot(server: &Server, name: &str) -> pb::Robot {
+fn get_robot(server: &ServerProcess, name: &str) -> pb::Robot {
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
