@@ -19,6 +19,11 @@ COPY --from=build /out/ /usr/local/bin/
 # Extra URDFs (and their meshes) can be mounted here and served with --robot NAME=/robots/...
 WORKDIR /robots
 USER nonroot:nonroot
+# mimalloc returns freed pages to the system at once rather than after 10 ms of further
+# allocation on the same thread (an idle server never got there): after clients that left
+# 64 unread 3.5 MB answers, 110 MiB stayed resident by default, 36-39 MiB with this
+# (server/tests/resources.rs); the step's figures did not move (linkavoid-bench).
+ENV MIMALLOC_PURGE_DELAY=0
 EXPOSE 50051
 # The standard gRPC health service, through the bundled probe (no shell needed).
 HEALTHCHECK --interval=10s --timeout=3s --start-period=5s --retries=3 \

@@ -27,6 +27,9 @@ spec:
         - name: linkavoid-server
           image: linkavoid-server:latest
           args: ["--shutdown-grace", "5"]
+          # As the image sets it (deploy/Dockerfile): freed memory goes back to the system.
+          env:
+            - {name: MIMALLOC_PURGE_DELAY, value: "0"}
           ports:
             - {name: grpc, containerPort: 50051}
           # Kubernetes' built-in gRPC probes speak the standard health service directly.

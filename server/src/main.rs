@@ -11,6 +11,12 @@ use linkavoid_server::{Config, Limits, RobotSpec, TlsPart, TlsPem, DEFAULT_ADDRE
 /// mimalloc rather than the system's: a step's answer is some fifty small vectors (prost gives
 /// each 3-vector its own), which it allocates and frees in a third of the time (conversion back
 /// of a 16-obstacle answer 1.6 -> 0.66 us, `linkavoid-bench --only-in-process`).
+///
+/// mimalloc keeps freed pages until the thread that freed them allocates again 10 ms later, so
+/// an idle server holds what its last clients left: run it with `MIMALLOC_PURGE_DELAY=0` (the
+/// container image and the Kubernetes manifest do) to give them back at once (after 64 unread
+/// 3.5 MB answers: 110 MiB resident by default, 36-39 MiB with it; `tests/resources.rs`).
+/// mimalloc reads it when the process starts, before `main`, so it is the environment's to set.
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 

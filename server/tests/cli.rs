@@ -244,6 +244,7 @@ fn the_deployment_files_agree_with_the_server() {
         format!("\"--listen\", \"0.0.0.0:{PORT}\""),
         format!("EXPOSE {PORT}\n"),
         format!("\"127.0.0.1:{PORT}\"]"),
+        "ENV MIMALLOC_PURGE_DELAY=0\n".to_string(),
     ] {
         assert!(dockerfile.contains(&needle), "Dockerfile lacks {needle}");
     }
@@ -253,6 +254,7 @@ fn the_deployment_files_agree_with_the_server() {
         format!("grpc: {{port: {PORT}}}"),
         format!("port: {PORT}, targetPort: grpc"),
         "clusterIP: None".to_string(),
+        "{name: MIMALLOC_PURGE_DELAY, value: \"0\"}".to_string(),
     ] {
         assert!(manifest.contains(&needle), "linkavoid.yaml lacks {needle}");
     }

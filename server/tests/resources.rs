@@ -236,8 +236,9 @@ async fn unread_answers_take_bounded_memory() {
     // 2.0 GB, and 1.17 GB stayed after the clients left.
     // 64 unread answers of 3.5 MB took 20 -> 164 MiB; the unsent-answer budget (16 MiB a
     // connection) holds it near 100. What stays after the clients left is the allocator's
-    // cache (mimalloc's purge delay: 98 MiB stayed, 13 with MIMALLOC_PURGE_DELAY=0
-    // MIMALLOC_PURGE_DECOMMITS=1), not held by the server, so it is printed, not bounded.
+    // cache, not held by the server, so it is printed, not bounded: 22 -> 104-110 -> 49-110
+    // MiB by default, 18 -> 75-78 -> 36-39 MiB with MIMALLOC_PURGE_DELAY=0 in the server's
+    // environment (as the container image sets it): run this test with it set to see.
     let (before, highest, after) = memory_under_unread_answers(2, 32, Duration::from_secs(3)).await;
     eprintln!("VmRSS MiB: before {before:.0}, highest {highest:.0}, after {after:.0}");
     assert!(highest - before < 112.0, "{before:.0} -> {highest:.0} MiB");
