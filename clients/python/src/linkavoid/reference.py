@@ -2,21 +2,30 @@
 
 Written from the report (`shared/reference/collision-avoidance-potential-field.md`, eq. 5-10 and
 20-26) and from the step's specification `docs/step.md` (the multi-point form, its damping,
-fade-in weights, priority swap and limits), not from the Rust code:
+fade-in weights, priority swap, limits, safety layer with its corner dampers, and the twist and
+pose tasks), not from the Rust code:
 
+- the robot is read here from its URDF: the serial chain from the root to the tip (the only
+  leaf, or the `tip=` link), fixed joints folded into the body before them, links hanging off
+  the chain joining the body they hang from (held at rest behind a moving joint);
 - kinematics and Jacobians are computed here from the URDF's joint origins and axes (the default,
   numpy alone), or taken from PyBullet (`getLinkState`, `calculateJacobian`) with
   `kinematics="pybullet"`, which needs the `sim` extra (`pip install linkavoid[sim]`);
-- distances between the robot's capsules and sphere obstacles are computed in closed form here
-  (segment-point), not by parry.
+- distances are computed here, not by parry: in closed form between capsules (the links' or an
+  obstacle's) and spheres or capsules (segment-point, segment-segment); exactly against the
+  facets of convex hulls (a link's mesh, one hull per object or group of an OBJ file, or box;
+  qhull through scipy) for spheres; and through the Minkowski difference of two polytopes'
+  corners (qhull again) for a box or a convex-hull obstacle, or a capsule against a hull.
 
-Only sphere obstacles are supported (the closed form above); others raise `NotImplementedError`.
-Link indices follow the service: 0 is the base, link `k` is PyBullet's link `k - 1`, and the
-fixed end-effector frame `iiwa_link_ee` is merged into the last link.
+Sphere, box, capsule and convex-hull obstacles are supported; cylinders raise
+`NotImplementedError`. Link indices follow the service: 0 is the base, link `k` is the body
+moved by the k-th moving joint (PyBullet's link `k - 1` on the iiwa14), and a fixed end-effector
+frame such as `iiwa_link_ee` is merged into the last link.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
@@ -30,6 +39,9 @@ from linkavoid.types import (
     ActivePoint,
     ArrayLike,
     AvoidanceMode,
+    Box,
+    Capsule,
+    ConvexHull,
     Obstacle,
     Params,
     Proximity,
@@ -41,16 +53,19 @@ from linkavoid.types import (
 )
 
 __all__ = [
+    "CORNERS_PER_SHAPE",
     "DEFAULT_PARAMS",
     "FADE_FRACTION",
     "FEASIBILITY_TOLERANCE",
     "LIMIT_PUSH_SPEED",
+    "QUATERNION_NORM_TOLERANCE",
     "RANK_TOLERANCE",
     "STUCK_FLOOR",
     "STUCK_RATIO",
     "UNLIMITED_JOINT_SPEED",
     "VIOLATION_WEIGHT",
     "CapsuleShape",
+    "HullShape",
     "InfeasibleQpError",
     "ReferenceModel",
     "default_urdf",
@@ -59,8 +74,10 @@ __all__ = [
     "fade_weight",
     "link_point_jacobian",
     "link_repulsion_speed",
+    "orientation_velocity",
     "safety_qp",
     "solve_qp",
+    "task_rows",
 ]
 
 Array = npt.NDArray[np.float64]
@@ -95,6 +112,15 @@ RANK_TOLERANCE = 1e-12
 UNLIMITED_JOINT_SPEED = 1.0
 VIOLATION_WEIGHT = 1e8
 FEASIBILITY_TOLERANCE = 1e-12
+QUATERNION_NORM_TOLERANCE = 1e-6
+# proximity::CORNERS_PER_SHAPE: the corners of one hull held back against one obstacle.
+CORNERS_PER_SHAPE = 4
+# Below this, two points are one (a corner that is its pair's witness) and a gap has no
+# direction (the corner's normal is the pair's).
+DEGENERATE = 1e-12
+# A mesh of more convex pieces than this is one hull (urdf::MAX_MESH_PIECES).
+MAX_MESH_PIECES = 16
+SUPPORTED_OBSTACLES = "the reference handles sphere, box, capsule and convex-hull obstacles only"
 
 
 def default_urdf() -> Path:
@@ -118,26 +144,36 @@ def _pybullet():  # noqa: ANN202 (the module)
 
 
 def end_effector_velocity(
-    x_e: Array, goal: Array, spheres: Sequence[Sphere], params: Params
+    x_e: Array, goal: Array, obstacles: Sequence[Obstacle], params: Params
 ) -> Array:
     """`xdot_e` from a goal: attraction (eq. 7) plus bounded repulsion (eq. 8-10), saturated.
 
     `F = K_att (g - x_e) + sum_i sigma m_e(d_i) u_i`, `xdot_e = F min(1, v_e / |F|)`, with
     `m_e(d) = min(K_obst (1/d - 1/p0) / d^2, v_e)` inside the influence distance and
     `sigma = min(1, |x_e - g| / p0)^n_g` (Ge & Cui's scaling near the goal; docs/step.md
-    section 3.1).
+    section 3.1). A sphere's `d` and `u` in closed form; another obstacle's from the closest
+    point `c` of its surface (`u` from `c` to `x_e`, outwards when `x_e` is inside).
     """
     p0 = _f(params.influence_distance)
     v_e = _f(params.max_end_effector_speed)
     k_obst = _f(params.end_effector_repulsive_gain)
     force = _f(params.attractive_gain) * (goal - x_e)
     sigma = min(1.0, float(np.linalg.norm(goal - x_e)) / p0) ** _f(params.goal_repulsion_exponent)
-    for sphere in spheres:
-        offset = x_e - sphere.center
-        norm = float(np.linalg.norm(offset))
+    for obstacle in obstacles:
+        if isinstance(obstacle, Sphere):
+            offset = x_e - obstacle.center
+            norm = float(np.linalg.norm(offset))
+            d = norm - obstacle.radius
+        else:
+            projections, inside = _project(obstacle, x_e[None, :])
+            offset = x_e - projections[0]
+            norm = float(np.linalg.norm(offset))
+            if inside[0]:
+                offset, d = -offset, -norm
+            else:
+                d = norm
         if norm == 0.0:
-            continue  # at the centre: no direction
-        d = norm - sphere.radius
+            continue  # at a sphere's centre, or on another obstacle's surface: no direction
         if d >= p0:
             magnitude = 0.0
         elif d > 0.0:
@@ -149,6 +185,108 @@ def end_effector_velocity(
     if size == 0.0:
         return np.zeros(3)
     return force * min(1.0, v_e / size)
+
+
+def task_rows(rows: str | Sequence[bool] | None) -> npt.NDArray[np.bool_]:
+    """The six-row mask of a twist or pose task (docs/step.md 3.4).
+
+    "full" (the default), "position", "orientation", or six booleans [linear x, y, z,
+    angular x, y, z].
+    """
+    named = {
+        None: [True] * 6,
+        "full": [True] * 6,
+        "position": [True, True, True, False, False, False],
+        "orientation": [False, False, False, True, True, True],
+    }
+    if rows is None or isinstance(rows, str):
+        if rows not in named:
+            raise ValueError(f"rows: {rows!r} is not 'full', 'position' or 'orientation'")
+        return np.array(named[rows])
+    mask = np.array([bool(r) for r in rows])
+    if mask.shape != (6,) or not mask.any():
+        raise ValueError(f"rows: six booleans with at least one true, got {list(rows)}")
+    return mask
+
+
+def orientation_velocity(r_e: Array, goal: Array, params: Params) -> Array:
+    """`omega_e` towards a goal orientation `[x, y, z, w]` (docs/step.md 3.2).
+
+    The rotation vector `e_o` of `R_g R_e^T` (its quaternion taken with `w >= 0`, the shorter
+    way round), and `K_ori e_o` saturated at `w_e`.
+    """
+    norm = float(np.linalg.norm(goal))
+    if not (math.isfinite(norm) and abs(norm - 1.0) <= QUATERNION_NORM_TOLERANCE):
+        raise ValueError(f"pose: the orientation must be a unit quaternion, got norm {norm}")
+    x, y, z, w = _quaternion(_quaternion_matrix(goal / norm) @ r_e.T)
+    if w < 0.0:
+        x, y, z, w = -x, -y, -z, -w
+    v = np.array([x, y, z])
+    size = float(np.linalg.norm(v))
+    if size == 0.0:
+        return np.zeros(3)
+    command = _f(params.orientation_gain) * 2.0 * math.atan2(size, w) * v / size
+    speed = float(np.linalg.norm(command))
+    if speed == 0.0:
+        return np.zeros(3)
+    return command * min(1.0, _f(params.max_end_effector_angular_speed) / speed)
+
+
+def _quaternion_matrix(quaternion: Array) -> Array:
+    """The rotation of a unit quaternion `[x, y, z, w]`."""
+    x, y, z, w = quaternion
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def _quaternion(rotation: Array) -> Array:
+    """The unit quaternion `[x, y, z, w]` of a rotation matrix, with `w >= 0`.
+
+    Shepperd's method: from the largest of the four diagonal combinations, for accuracy.
+    """
+    m = rotation
+    trace = float(np.trace(m))
+    candidates = [trace, m[0, 0], m[1, 1], m[2, 2]]
+    k = int(np.argmax(candidates))
+    if k == 0:
+        w = math.sqrt(1.0 + trace) / 2.0
+        q = [
+            (m[2, 1] - m[1, 2]) / (4 * w),
+            (m[0, 2] - m[2, 0]) / (4 * w),
+            (m[1, 0] - m[0, 1]) / (4 * w),
+            w,
+        ]
+    elif k == 1:
+        x = math.sqrt(1.0 + 2 * m[0, 0] - trace) / 2.0
+        q = [
+            x,
+            (m[0, 1] + m[1, 0]) / (4 * x),
+            (m[0, 2] + m[2, 0]) / (4 * x),
+            (m[2, 1] - m[1, 2]) / (4 * x),
+        ]
+    elif k == 2:
+        y = math.sqrt(1.0 + 2 * m[1, 1] - trace) / 2.0
+        q = [
+            (m[0, 1] + m[1, 0]) / (4 * y),
+            y,
+            (m[1, 2] + m[2, 1]) / (4 * y),
+            (m[0, 2] - m[2, 0]) / (4 * y),
+        ]
+    else:
+        z = math.sqrt(1.0 + 2 * m[2, 2] - trace) / 2.0
+        q = [
+            (m[0, 2] + m[2, 0]) / (4 * z),
+            (m[1, 2] + m[2, 1]) / (4 * z),
+            z,
+            (m[1, 0] - m[0, 1]) / (4 * z),
+        ]
+    quaternion = np.array(q)
+    return -quaternion if quaternion[3] < 0.0 else quaternion
 
 
 def link_repulsion_speed(p: float, params: Params) -> float:
@@ -194,7 +332,7 @@ def _f(value: float | None) -> float:
 
 
 # ----------------------------------------------------------------------------------------------
-# The robot in PyBullet, with our capsules read from the URDF
+# The robot: its serial chain and collision shapes, read from the URDF here
 
 
 @dataclass(frozen=True)
@@ -205,6 +343,24 @@ class CapsuleShape:
     position: Array
     rotation: Array
     half_length: float
+    radius: float
+
+
+@dataclass(frozen=True)
+class HullShape:
+    """A convex polyhedron fixed to a link (one convex piece of a mesh, or a box).
+
+    Everything in the link's frame: `vertices` (k x 3) are its corners, `planes` (f x 4) its
+    facets `a . x + b = 0` with outward unit normals `a`, `triangles` (f x 3 x 3) the same
+    facets as triangles (qhull's triangulation of the hull's surface).
+    """
+
+    link: int
+    vertices: Array
+    planes: Array
+    triangles: Array
+    center: Array
+    """With `radius`, a sphere (link frame) that holds every vertex: for a bound on distances."""
     radius: float
 
 
@@ -231,25 +387,31 @@ def _axis_angle(axis: Array, angle: float) -> Array:
     return np.eye(3) + math.sin(angle) * k + (1.0 - math.cos(angle)) * (k @ k)
 
 
-def _chain(root: ET.Element) -> list[tuple[str, str, str]]:
-    """(name, type, child link) of every joint from the root link to the tip, in order."""
+def _chain(root: ET.Element, tip: str | None) -> tuple[str, list[ET.Element]]:
+    """The root link and every joint from it to the tip, in order (fixed ones too).
+
+    Without `tip` the tree must have one leaf, which is the tip (PyBullet then numbers its
+    joints, and their child links, in this order).
+    """
     joints = root.findall("joint")
-    children = {j.find("child").get("link") for j in joints}  # type: ignore[union-attr]
-    link = next(
-        name
-        for element in root.findall("link")
-        if (name := element.get("name", "")) not in children
-    )
-    chain = []
-    while True:
-        below = [j for j in joints if j.find("parent").get("link") == link]  # type: ignore[union-attr]
-        if not below:
-            return chain
-        if len(below) > 1:
-            raise NotImplementedError(f"link {link}: the reference takes a serial chain only")
-        joint = below[0]
-        link = joint.find("child").get("link")  # type: ignore[union-attr]
-        chain.append((joint.get("name", ""), joint.get("type", ""), link))
+    parent_joint = {j.find("child").get("link"): j for j in joints}  # type: ignore[union-attr]
+    names = [name for element in root.findall("link") if (name := element.get("name", ""))]
+    base = next(name for name in names if name not in parent_joint)
+    if tip is None:
+        parents = {j.find("parent").get("link") for j in joints}  # type: ignore[union-attr]
+        leaves = [name for name in names if name not in parents]
+        if len(leaves) != 1:
+            raise ValueError(f"the tree has {len(leaves)} leaves {leaves}: choose the tip")
+        tip = leaves[0]
+    if tip not in names:
+        raise ValueError(f"tip: no link {tip!r}")
+    chain: list[ET.Element] = []
+    link = tip
+    while link != base:
+        joint = parent_joint[link]
+        chain.append(joint)
+        link = joint.find("parent").get("link")  # type: ignore[union-attr]
+    return base, chain[::-1]
 
 
 def _floats_attr(element: ET.Element | None, name: str, default: str) -> list[float]:
@@ -257,35 +419,220 @@ def _floats_attr(element: ET.Element | None, name: str, default: str) -> list[fl
     return [float(v) for v in text.split()]
 
 
+def _origin(element: ET.Element | None) -> tuple[Array, Array]:
+    """An `<origin>` as (position, rotation); the identity when absent."""
+    origin = element.find("origin") if element is not None else None
+    return (
+        np.array(_floats_attr(origin, "xyz", "0 0 0")),
+        _rpy_matrix(_floats_attr(origin, "rpy", "0 0 0")),
+    )
+
+
+def _compose(a: tuple[Array, Array], b: tuple[Array, Array]) -> tuple[Array, Array]:
+    """`aMb`-style composition of (position, rotation) transforms: a * b."""
+    return a[0] + a[1] @ b[0], a[1] @ b[1]
+
+
+def _obj_pieces(path: Path) -> list[Array]:
+    """The vertices of each object or group of an OBJ file (the vertices its faces use).
+
+    A new `o` or `g` line starts a piece once the current one has faces; an OBJ without faces
+    is one piece of every vertex (the rule `RobotModel::from_urdf_file` documents: one hull per
+    piece).
+    """
+    vertices: list[list[float]] = []
+    pieces: list[set[int]] = [set()]
+    for line in path.read_text().splitlines():
+        words = line.split()
+        if not words:
+            continue
+        if words[0] == "v":
+            vertices.append([float(w) for w in words[1:4]])
+        elif words[0] in ("o", "g"):
+            if pieces[-1]:
+                pieces.append(set())
+        elif words[0] == "f":
+            for word in words[1:]:
+                index = int(word.split("/")[0])
+                pieces[-1].add(index - 1 if index > 0 else len(vertices) + index)
+    points = np.array(vertices)
+    kept = [sorted(piece) for piece in pieces if piece]
+    if not kept:
+        return [points]
+    return [points[piece] for piece in kept]
+
+
+def _hull(link: int, points: Array) -> HullShape:
+    """The convex hull of `points` (link frame), by qhull (scipy), not by parry."""
+    try:
+        from scipy.spatial import ConvexHull as Qhull
+    except ImportError as error:
+        raise ImportError("the reference needs scipy for mesh and box shapes") from error
+    hull = Qhull(np.unique(points, axis=0))
+    vertices = hull.points[hull.vertices]
+    center = vertices.mean(axis=0)
+    return HullShape(
+        link=link,
+        vertices=vertices,
+        planes=hull.equations,
+        triangles=hull.points[hull.simplices],
+        center=center,
+        radius=float(np.max(np.linalg.norm(vertices - center, axis=1))),
+    )
+
+
+def _closest_on_triangles(triangles: Array, point: Array) -> tuple[Array, float, int]:
+    """The point of a union of triangles (f x 3 x 3) closest to `point`.
+
+    Returns the point, its distance and the index of its triangle.
+
+    Every triangle's closest point by its Voronoi regions (vertex, edge, face: Ericson,
+    "Real-Time Collision Detection", 5.1.5), vectorised; the nearest of them.
+    """
+    a, b, c = triangles[:, 0], triangles[:, 1], triangles[:, 2]
+    ab, ac, ap = b - a, c - a, point - a
+    d1, d2 = np.einsum("ij,ij->i", ab, ap), np.einsum("ij,ij->i", ac, ap)
+    bp = point - b
+    d3, d4 = np.einsum("ij,ij->i", ab, bp), np.einsum("ij,ij->i", ac, bp)
+    cp = point - c
+    d5, d6 = np.einsum("ij,ij->i", ab, cp), np.einsum("ij,ij->i", ac, cp)
+    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        denom = 1.0 / (va + vb + vc)
+        face = a + ab * (vb * denom)[:, None] + ac * (vc * denom)[:, None]
+        on_ab = a + ab * (d1 / (d1 - d3))[:, None]
+        on_ac = a + ac * (d2 / (d2 - d6))[:, None]
+        on_bc = b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)))[:, None]
+    # The regions, tested in Ericson's order (the first that holds wins).
+    choices = [
+        ((d1 <= 0) & (d2 <= 0), a),
+        ((d3 >= 0) & (d4 <= d3), b),
+        ((vc <= 0) & (d1 >= 0) & (d3 <= 0), on_ab),
+        ((d6 >= 0) & (d5 <= d6), c),
+        ((vb <= 0) & (d2 >= 0) & (d6 <= 0), on_ac),
+        ((va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0), on_bc),
+    ]
+    closest = face
+    decided = np.zeros(len(triangles), dtype=bool)
+    for condition, candidate in choices:
+        take = condition & ~decided
+        closest = np.where(take[:, None], candidate, closest)
+        decided |= take
+    distances = np.linalg.norm(closest - point, axis=1)
+    best = int(np.argmin(distances))
+    return closest[best], float(distances[best]), best
+
+
+def _point_to_hull(shape: HullShape, point: Array) -> tuple[Array, float, Array]:
+    """Signed distance from a point (link frame) to the hull's solid, exactly.
+
+    Returns the closest point of the hull's surface, the signed distance (negative inside)
+    and the outward unit normal there (from the surface towards an outside point; the facet's
+    outward normal for an inside point).
+    """
+    heights = shape.planes[:, :3] @ point + shape.planes[:, 3]
+    if float(np.max(heights)) <= 0.0:
+        # Inside: the nearest facet plane is the nearest boundary (the solid is convex).
+        facet = int(np.argmax(heights))
+        normal = shape.planes[facet, :3]
+        return point - heights[facet] * normal, float(heights[facet]), normal
+    closest, distance, _ = _closest_on_triangles(shape.triangles, point)
+    return closest, distance, (point - closest) / distance
+
+
+def _polytope_pair(
+    link_points: Array, link_radius: float, obstacle_points: Array, obstacle_radius: float = 0.0
+) -> tuple[Array, Array, Array, float]:
+    """The closest pair of a link shape and a polyhedral obstacle (or a capsule's segment), exactly.
+
+    The link shape is the hull of `link_points` swept by `link_radius`, the obstacle the hull
+    of `obstacle_points` swept by `obstacle_radius`.
+
+    Their distance is that of the origin to the Minkowski difference `D = A - B`, the hull of
+    every difference of their points (qhull): outside, the closest point `z` of `D`'s surface,
+    `p = |z| - r_link - r_obstacle`, `n = z/|z|`; overlapping (the origin in `D`), the nearest
+    facet of `D` (the penetration depth), `n` against its outward normal. The witnesses are
+    `z`'s barycentric weights on its triangle of `D`, applied to the points of each side that
+    made its corners, then moved out by the radii along `n`. Returns (point on the link, point
+    on the obstacle, normal from the obstacle towards the link, signed distance).
+    """
+    try:
+        from scipy.spatial import ConvexHull as Qhull
+    except ImportError as error:
+        raise ImportError("the reference needs scipy for polytope distances") from error
+    count = len(obstacle_points)
+    differences = (link_points[:, None, :] - obstacle_points[None, :, :]).reshape(-1, 3)
+    hull = Qhull(differences)
+    offsets = hull.equations[:, 3]  # a . 0 + b: the origin's height over each facet
+    if float(np.max(offsets)) <= 0.0:
+        facet = int(np.argmax(offsets))
+        outward = hull.equations[facet, :3]
+        z = -offsets[facet] * outward
+        gap, normal, triangle = float(offsets[facet]), -outward, facet
+    else:
+        z, gap, triangle = _closest_on_triangles(differences[hull.simplices], np.zeros(3))
+        normal = z / gap
+    corners = hull.simplices[triangle]
+    v = differences[corners]
+    edges = np.column_stack([v[1] - v[0], v[2] - v[0]])
+    along = np.linalg.lstsq(edges, z - v[0], rcond=None)[0]
+    weights = np.array([1.0 - along.sum(), *along])
+    on_link = weights @ link_points[corners // count]
+    on_obstacle = weights @ obstacle_points[corners % count]
+    return (
+        on_link - link_radius * normal,
+        on_obstacle + obstacle_radius * normal,
+        normal,
+        gap - link_radius - obstacle_radius,
+    )
+
+
 class ReferenceModel:
-    """The iiwa14 of `urdf/iiwa14.urdf` in its own PyBullet DIRECT client.
+    """A serial arm read from its URDF, with an optional PyBullet DIRECT client.
 
     Args:
-        urdf: the robot description (default [`default_urdf`][]).
+        urdf: the robot description (default [`default_urdf`][], the iiwa14).
+        tip: the end-effector link (default: the tree's only leaf). Fixed joints on the way
+            join their child to the body before them; the chain from the tip to the last moving
+            joint is the end-effector offset.
         kinematics: `"numpy"` (default): link frames and Jacobians computed here in double
             precision from the URDF's joint origins and axes; `"pybullet"`: from PyBullet's
-            `getLinkState` and `calculateJacobian`. PyBullet keeps the URDF's origins in single
-            precision (0.1575 m becomes 0.15749999881 m), which alone moves `qdot` by up to
-            ~1e-5 rad/s; the two are checked against each other in `tests/test_reference.py`.
+            `getLinkState` and `calculateJacobian` (serial descriptions only). PyBullet keeps
+            the URDF's origins in single precision (0.1575 m becomes 0.15749999881 m), which
+            alone moves `qdot` by up to ~1e-5 rad/s; the two are checked against each other in
+            `tests/test_reference.py`.
+        package_paths: folders searched first for `package://NAME/...` meshes (then the URDF's
+            folder and its parents).
+
+    Collision shapes: capsules, and meshes (OBJ) and boxes as convex hulls (one per object or
+    group of an OBJ, qhull's hull). Their distances to obstacles are exact: see
+    [`ReferenceModel.proximities`][].
     """
 
-    def __init__(self, urdf: Path | None = None, *, kinematics: str = "numpy") -> None:
+    def __init__(
+        self,
+        urdf: Path | None = None,
+        *,
+        tip: str | None = None,
+        kinematics: str = "numpy",
+        package_paths: Sequence[Path] = (),
+    ) -> None:
         if kinematics not in ("numpy", "pybullet"):
             raise ValueError(f"kinematics: 'numpy' or 'pybullet', got {kinematics!r}")
         self.kinematics = kinematics
         self._q = np.zeros(0)
         self.last_safety_rule = 0
+        self.last_corner_count = 0
+        self.corner_dampers = True
         self.urdf = Path(urdf or default_urdf())
+        self.package_paths = [Path(p) for p in package_paths]
         root = ET.parse(self.urdf).getroot()
-        # The serial chain from the root link, every joint in order (fixed ones too): PyBullet
-        # numbers its joints (and their child links) the same way.
-        chain = _chain(root)
-        self.joint_indices = [k for k, (_, kind, _) in enumerate(chain) if kind != "fixed"]
-        self.joint_names = [chain[k][0] for k in self.joint_indices]
-        self.link_names = ["base"] + [child for _, _, child in chain]
+        base, chain = _chain(root, tip)
+        # PyBullet numbers the joints of a serial description in chain order.
+        self.joint_indices = [k for k, j in enumerate(chain) if j.get("type") != "fixed"]
         self.dof = len(self.joint_indices)
-        # PyBullet link of the end effector: the fixed child of the last joint.
-        self.ee_link = next(k for k, (_, _, child) in enumerate(chain) if child == "iiwa_link_ee")
+        # The PyBullet link of the end effector: the tip's joint (-1: the base).
+        self.ee_link = len(chain) - 1
         self.client: int | None = None
         if kinematics == "pybullet":
             pb = _pybullet()
@@ -295,65 +642,136 @@ class ReferenceModel:
                 pb.getJointInfo(self.body, j, physicsClientId=self.client)[1].decode()
                 for j in range(pb.getNumJoints(self.body, physicsClientId=self.client))
             ]
-            if names != [name for name, _, _ in chain]:
+            if names != [j.get("name") for j in chain]:
                 raise ValueError(f"{self.urdf}: PyBullet orders the joints as {names}")
-        self._parse_urdf(root)
+        self._parse_urdf(root, base, chain)
 
-    def _parse_urdf(self, root: ET.Element) -> None:
+    def _parse_urdf(self, root: ET.Element, base: str, chain: list[ET.Element]) -> None:
         lower, upper, velocity = [], [], []
-        for name in self.joint_names:
-            joint = root.find(f"joint[@name='{name}']")
-            limit = joint.find("limit") if joint is not None else None
-            if limit is None:
-                raise ValueError(f"{self.urdf}: joint {name} has no <limit>")
-            lower.append(float(limit.get("lower", "-inf")))
-            upper.append(float(limit.get("upper", "inf")))
-            velocity.append(float(limit.get("velocity", "inf")))
+        self.joint_names: list[str] = []
+        self._kinds: list[str] = []
+        self._axes: list[Array] = []
+        # Body k's frame to joint k's frame (fixed joints on the way, then its origin).
+        self._origins: list[tuple[Array, Array]] = []
+        identity = (np.zeros(3), np.eye(3))
+        pending = identity
+        # (URDF link, its body, bodyMlink) of every link on the chain.
+        links = [(base, 0, identity)]
+        for joint in chain:
+            pending = _compose(pending, _origin(joint))
+            child = joint.find("child").get("link")  # type: ignore[union-attr]
+            kind = joint.get("type", "")
+            if kind != "fixed":
+                if kind not in ("revolute", "continuous", "prismatic"):
+                    raise NotImplementedError(f"joint {joint.get('name')}: type {kind}")
+                limit = joint.find("limit")
+                if limit is None and kind != "continuous":
+                    raise ValueError(f"{self.urdf}: joint {joint.get('name')} has no <limit>")
+                continuous = kind == "continuous"
+                lower.append(-math.inf if continuous else float(limit.get("lower", "-inf")))  # type: ignore[union-attr]
+                upper.append(math.inf if continuous else float(limit.get("upper", "inf")))  # type: ignore[union-attr]
+                velocity.append(
+                    float(limit.get("velocity", "inf")) if limit is not None else math.inf
+                )
+                self.joint_names.append(joint.get("name", ""))
+                self._kinds.append(kind)
+                direction = np.array(_floats_attr(joint.find("axis"), "xyz", "1 0 0"))
+                self._axes.append(direction / np.linalg.norm(direction))
+                self._origins.append(pending)
+                pending = identity
+            links.append((child, len(self.joint_names), pending))
+        self._ee_offset = pending
         self.lower = np.array(lower)
         self.upper = np.array(upper)
         self.velocity_limits = np.array(velocity)
-        self._origins: list[tuple[Array, Array]] = []
-        self._axes: list[Array] = []
-        for name in self.joint_names:
-            joint = root.find(f"joint[@name='{name}']")
-            origin = joint.find("origin") if joint is not None else None
-            axis = joint.find("axis") if joint is not None else None
-            self._origins.append(
-                (
-                    np.array(_floats_attr(origin, "xyz", "0 0 0")),
-                    _rpy_matrix(_floats_attr(origin, "rpy", "0 0 0")),
-                )
-            )
-            direction = np.array(_floats_attr(axis, "xyz", "1 0 0"))
-            self._axes.append(direction / np.linalg.norm(direction))
-        ee_joint = next(
-            j
-            for j in root.findall("joint")
-            if j.find("child").get("link") == "iiwa_link_ee"  # type: ignore[union-attr]
-        )
-        ee_origin = ee_joint.find("origin")
-        self._ee_offset = np.array(_floats_attr(ee_origin, "xyz", "0 0 0"))
-        # Service link k <- URDF link of PyBullet link k - 1 (base: k = 0).
-        urdf_link_names = [root.find("link").get("name")] + [  # type: ignore[union-attr]
-            self.link_names[j + 1] for j in self.joint_indices
+        # Service link k: the body moved by joint k - 1, named by its first URDF link.
+        self.body_names = [base] + [
+            next(j.find("child").get("link") for j in chain if j.get("name") == name)  # type: ignore[union-attr]
+            for name in self.joint_names
         ]
-        self.shapes: list[CapsuleShape] = []
-        for k, link_name in enumerate(urdf_link_names):
+        self.tip = links[-1][0]
+        # The links hanging off the chain move with the body they hang from: through fixed
+        # joints as they are, through moving ones (a gripper's fingers) held where the joint's
+        # value is 0, or its nearest limit; behind other joint types they are left out.
+        on_chain = {j.get("name") for j in chain}
+        hanging = []
+        stack = list(links)
+        while stack:
+            parent, body, body_m_parent = stack.pop(0)
+            for joint in root.findall("joint"):
+                if joint.find("parent").get("link") != parent or joint.get("name") in on_chain:  # type: ignore[union-attr]
+                    continue
+                frame = _compose(body_m_parent, _origin(joint))
+                kind = joint.get("type", "")
+                if kind in ("revolute", "continuous", "prismatic"):
+                    limit = joint.find("limit")
+                    lo, hi = (
+                        (float(limit.get("lower", "-inf")), float(limit.get("upper", "inf")))
+                        if limit is not None and kind != "continuous"
+                        else (-math.inf, math.inf)
+                    )
+                    rest = min(max(0.0, lo), hi)
+                    axis = np.array(_floats_attr(joint.find("axis"), "xyz", "1 0 0"))
+                    axis = axis / np.linalg.norm(axis)
+                    motion = (
+                        (rest * axis, np.eye(3))
+                        if kind == "prismatic"
+                        else (np.zeros(3), _axis_angle(axis, rest))
+                    )
+                    frame = _compose(frame, motion)
+                elif kind != "fixed":
+                    continue
+                child = (joint.find("child").get("link"), body, frame)  # type: ignore[union-attr]
+                hanging.append(child)
+                stack.append(child)
+        self.shapes: list[CapsuleShape | HullShape] = []
+        for link_name, body, body_m_link in links + hanging:
             link = root.find(f"link[@name='{link_name}']")
             for collision in link.findall("collision") if link is not None else []:
-                capsule = collision.find("geometry/capsule")
-                if capsule is None:
-                    raise NotImplementedError(f"{link_name}: only capsule collision shapes")
-                origin = collision.find("origin")
-                self.shapes.append(
-                    CapsuleShape(
-                        link=k,
-                        position=np.array(_floats_attr(origin, "xyz", "0 0 0")),
-                        rotation=_rpy_matrix(_floats_attr(origin, "rpy", "0 0 0")),
-                        half_length=float(capsule.get("length", "0")) / 2.0,
-                        radius=float(capsule.get("radius", "0")),
-                    )
+                self._add_collision(collision, body, _compose(body_m_link, _origin(collision)))
+
+    def _add_collision(
+        self, collision: ET.Element, body: int, body_m_shape: tuple[Array, Array]
+    ) -> None:
+        position, rotation = body_m_shape
+        if (capsule := collision.find("geometry/capsule")) is not None:
+            self.shapes.append(
+                CapsuleShape(
+                    link=body,
+                    position=position,
+                    rotation=rotation,
+                    half_length=float(capsule.get("length", "0")) / 2.0,
+                    radius=float(capsule.get("radius", "0")),
                 )
+            )
+        elif (box := collision.find("geometry/box")) is not None:
+            half = np.array(_floats_attr(box, "size", "0 0 0")) / 2.0
+            signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+            self.shapes.append(_hull(body, position + (signs * half) @ rotation.T))
+        elif (mesh := collision.find("geometry/mesh")) is not None:
+            scale = np.array(_floats_attr(mesh, "scale", "1 1 1"))
+            pieces = _obj_pieces(self._mesh_path(mesh.get("filename", "")))
+            if len(pieces) > MAX_MESH_PIECES:
+                pieces = [np.vstack(pieces)]
+            for piece in pieces:
+                self.shapes.append(_hull(body, position + (piece * scale) @ rotation.T))
+        else:
+            raise NotImplementedError("collision shapes: capsules, boxes and OBJ meshes only")
+
+    def _mesh_path(self, filename: str) -> Path:
+        """A mesh's file.
+
+        `package://NAME/rest` under a package path, the URDF's folder or a parent of it; other
+        names relative to the URDF's folder.
+        """
+        if not filename.startswith("package://"):
+            return (self.urdf.parent / filename).resolve()
+        rest = filename.removeprefix("package://")
+        folders = [*self.package_paths, self.urdf.parent, *self.urdf.parent.parents]
+        for folder in folders:
+            if (folder / rest).is_file():
+                return folder / rest
+        raise FileNotFoundError(f"{filename}: not found under {[str(f) for f in folders]}")
 
     def close(self) -> None:
         """Disconnects the PyBullet client (if any)."""
@@ -380,20 +798,25 @@ class ReferenceModel:
     def _numpy_frames(self) -> None:
         """Forward kinematics in double precision.
 
-        `worldMlink_k = worldMlink_(k-1) origin_k Rot(axis_k, q_k)`; joint `k`'s world origin
-        and axis are kept for the Jacobians.
+        `worldMbody_k = worldMbody_(k-1) origin_k Rot(axis_k, q_k)` (or a translation along the
+        axis for a prismatic joint); joint `k`'s world origin and axis are kept for the
+        Jacobians.
         """
-        position, rotation = np.zeros(3), np.eye(3)
-        self._frames = [(position, rotation)]
+        frame = (np.zeros(3), np.eye(3))
+        self._frames = [frame]
         self._joint_origins: list[Array] = []
         self._joint_axes: list[Array] = []
-        for (xyz, rpy), axis, value in zip(self._origins, self._axes, self._q, strict=True):
-            position = position + rotation @ xyz
-            rotation = rotation @ rpy
+        for origin, axis, kind, value in zip(
+            self._origins, self._axes, self._kinds, self._q, strict=True
+        ):
+            position, rotation = _compose(frame, origin)
             self._joint_origins.append(position)
             self._joint_axes.append(rotation @ axis)
-            rotation = rotation @ _axis_angle(axis, float(value))
-            self._frames.append((position, rotation))
+            if kind == "prismatic":
+                frame = (position + rotation @ (float(value) * axis), rotation)
+            else:
+                frame = (position, rotation @ _axis_angle(axis, float(value)))
+            self._frames.append(frame)
 
     def link_frames(self) -> list[tuple[Array, Array]]:
         """`worldMlink` (position, rotation) of every service link at the current q."""
@@ -408,16 +831,19 @@ class ReferenceModel:
             frames.append((np.array(state[4]), self._rotation(state[5])))
         return frames
 
-    def end_effector_position(self) -> Array:
-        """World position of `iiwa_link_ee` at the current q."""
+    def end_effector_frame(self) -> tuple[Array, Array]:
+        """`worldMee` (position, rotation) of the tip at the current q."""
         if self.kinematics == "numpy":
-            position, rotation = self._frames[-1]
-            return position + rotation @ self._ee_offset
+            return _compose(self._frames[-1], self._ee_offset)
         pb = _pybullet()
         state = pb.getLinkState(
             self.body, self.ee_link, computeForwardKinematics=1, physicsClientId=self.client
         )
-        return np.array(state[4])
+        return np.array(state[4]), self._rotation(state[5])
+
+    def end_effector_position(self) -> Array:
+        """World position of the tip at the current q."""
+        return self.end_effector_frame()[0]
 
     def _rotation(self, quaternion: Sequence[float]) -> Array:
         return np.array(_pybullet().getMatrixFromQuaternion(quaternion)).reshape(3, 3)
@@ -430,58 +856,127 @@ class ReferenceModel:
         the centre-of-mass frame), so the world point is expressed in that frame first. The body
         must be at `q` (see `set_q`).
         """
+        return self.full_jacobian(pybullet_link, point, q)[:3]
+
+    def full_jacobian(self, pybullet_link: int, point: Array, q: Array) -> Array:
+        """The geometric Jacobian (6 x n) of world `point` fixed to a PyBullet link.
+
+        Linear rows, then angular, world axes (PyBullet's `calculateJacobian`, docs/step.md
+        section 2).
+        """
         if self.kinematics == "numpy":
-            # The geometric Jacobian: column j = axis_j x (point - origin_j) for the joints
-            # that move the link (PyBullet link i is moved by joints 0..i).
-            jacobian = np.zeros((3, self.dof))
-            for j in range(min(pybullet_link + 1, self.dof)):
-                jacobian[:, j] = np.cross(self._joint_axes[j], point - self._joint_origins[j])
+            # Column j = (axis_j x (point - origin_j), axis_j) for a revolute joint, (axis_j, 0)
+            # for a prismatic one, for the joints that move the link (up to its own joint).
+            jacobian = np.zeros((6, self.dof))
+            moving = int(np.searchsorted(self.joint_indices, pybullet_link, side="right"))
+            axes = np.array(self._joint_axes[:moving]).reshape(-1, 3)
+            origins = np.array(self._joint_origins[:moving]).reshape(-1, 3)
+            jacobian[:3, :moving] = np.cross(axes, point - origins).T
+            jacobian[3:, :moving] = axes.T
+            prismatic = np.flatnonzero(np.array(self._kinds[:moving]) == "prismatic")
+            jacobian[:3, prismatic] = axes[prismatic].T
+            jacobian[3:, prismatic] = 0.0
             return jacobian
-        return link_point_jacobian(self.client, self.body, pybullet_link, point, q)
+        return link_point_jacobian(self.client, self.body, pybullet_link, point, q, angular=True)
+
+    def body_jacobian(self, link: int, point: Array, q: Array) -> Array:
+        """Linear Jacobian of world `point` fixed to service link `link` (0: the base)."""
+        pybullet_link = self.joint_indices[link - 1] if link >= 1 else -1
+        return self.jacobian(pybullet_link, point, q)
 
     # -- proximity ---------------------------------------------------------------------------
 
-    def proximities(self, spheres: Sequence[Sphere], p0: float) -> list[Proximity]:
-        """Every (link, sphere) pair closer than `p0`, in (link, obstacle) order.
-
-        Closed form: the capsule's segment point `c` closest to the sphere centre `s`;
-        `p = |c - s| - r_capsule - r_sphere`, `n = (c - s)/|c - s|`, `x0 = c - r_capsule n`,
-        `x_obs = s + r_sphere n`. A link's shapes compete; its smallest distance is kept.
-        """
+    def _shape_frames(self) -> list[tuple[CapsuleShape | HullShape, Array, Array]]:
         frames = self.link_frames()
+        return [(shape, *frames[shape.link]) for shape in self.shapes]
+
+    def proximities(self, obstacles: Sequence[Obstacle], p0: float) -> list[Proximity]:
+        """Every (link, obstacle) pair closer than `p0`, in (link, obstacle) order.
+
+        Capsule and sphere, closed form: the segment point `c` closest to the sphere centre `s`;
+        `p = |c - s| - r_capsule - r_sphere`, `n = (c - s)/|c - s|`, `x0 = c - r_capsule n`.
+        Hull and sphere: the closest point `c` of its surface to `s`, exactly (`_point_to_hull`);
+        `p = |c - s| - r_sphere` (signed), `n` from `s` towards `c` (inside: the facet's inward
+        normal, the way the link must go); `x_obs = s + r_sphere n` for both. A box and a hull or
+        a capsule: the Minkowski difference of their corners (`_polytope_pair`). A link's shapes
+        compete; its smallest distance (the first on ties) is kept.
+        """
+        shapes = self._shape_frames()
         out: list[Proximity] = []
-        for k in range(len(frames)):
-            shapes = [s for s in self.shapes if s.link == k]
-            if not shapes:
-                continue
-            position, rotation = frames[k]
-            for i, sphere in enumerate(spheres):
+        for k in range(self.dof + 1):
+            own = [entry for entry in shapes if entry[0].link == k]
+            for i, obstacle in enumerate(obstacles):
                 best: Proximity | None = None
-                for shape in shapes:
-                    center = position + rotation @ shape.position
-                    axis = rotation @ shape.rotation[:, 2]
-                    a = center - shape.half_length * axis
-                    b = center + shape.half_length * axis
-                    c = _closest_on_segment(a, b, sphere.center)
-                    offset = c - sphere.center
-                    norm = float(np.linalg.norm(offset))
-                    if norm == 0.0:
-                        continue  # centre on the axis: no direction (never in practice)
-                    normal = offset / norm
-                    distance = norm - shape.radius - sphere.radius
+                for shape, position, rotation in own:
+                    if _distance_bound(shape, position, rotation, obstacle) >= p0:
+                        continue  # the pair is beyond p0: skip its exact query
+                    found = _pair_proximity(shape, position, rotation, obstacle)
+                    if found is None:
+                        continue
+                    on_link, on_obstacle, normal, distance = found
                     if distance >= p0 or (best is not None and best.distance <= distance):
                         continue
                     best = Proximity(
                         link=k,
-                        link_name=self.link_names[k] if k else "iiwa_link_0",
+                        link_name=self.body_names[k],
                         obstacle=i,
                         distance=distance,
-                        point_on_link=c - shape.radius * normal,
-                        point_on_obstacle=sphere.center + sphere.radius * normal,
+                        point_on_link=on_link,
+                        point_on_obstacle=on_obstacle,
                         normal=normal,
                     )
                 if best is not None:
                     out.append(best)
+        return out
+
+    def corner_proximities(
+        self, obstacles: Sequence[Obstacle], pairs: Sequence[Proximity], band: float
+    ) -> list[Proximity]:
+        """The corners the safety layer holds back (docs/step.md section 8).
+
+        For every pair closer than `band` (2 p_c) and every hull of its link: the
+        `CORNERS_PER_SHAPE` vertices nearest the pair's obstacle that are themselves closer
+        than `band`, nearest first (the first on ties), the pair's own witness point left out.
+        A corner `c` with projection `c'` on the obstacle's surface: distance `|c - c'|`
+        (negative inside), normal `(c - c')/|c - c'|` (outwards when inside; the pair's normal
+        where `c` lies on the surface).
+        """
+        shapes = self._shape_frames()
+        out: list[Proximity] = []
+        for pair in pairs:
+            if pair.distance >= band:
+                continue
+            obstacle = obstacles[pair.obstacle]
+            for shape, position, rotation in shapes:
+                if shape.link != pair.link or not isinstance(shape, HullShape):
+                    continue
+                corners = position + shape.vertices @ rotation.T
+                projections, inside = _project(obstacle, corners)
+                offsets = corners - projections
+                gaps = np.linalg.norm(offsets, axis=1)
+                signs = np.where(inside, -1.0, 1.0)
+                distances = signs * gaps
+                witness = np.linalg.norm(corners - pair.point_on_link, axis=1) <= DEGENERATE
+                order = [
+                    int(c)
+                    for c in np.argsort(distances, kind="stable")
+                    if distances[c] < band and not witness[c]
+                ][:CORNERS_PER_SHAPE]
+                for c in order:
+                    normal = (
+                        offsets[c] * (signs[c] / gaps[c]) if gaps[c] > DEGENERATE else pair.normal
+                    )
+                    out.append(
+                        Proximity(
+                            link=pair.link,
+                            link_name=pair.link_name,
+                            obstacle=pair.obstacle,
+                            distance=float(distances[c]),
+                            point_on_link=corners[c],
+                            point_on_obstacle=projections[c],
+                            normal=normal,
+                        )
+                    )
         return out
 
     # -- the step ----------------------------------------------------------------------------
@@ -494,37 +989,139 @@ class ReferenceModel:
         velocity: ArrayLike | None = None,
         goal: ArrayLike | None = None,
         params: Params | None = None,
+        twist: ArrayLike | None = None,
+        pose: ArrayLike | None = None,
+        rows: str | Sequence[bool] | None = None,
+        base_pose: ArrayLike | None = None,
+        joint_velocity_limits: ArrayLike | None = None,
     ) -> StepResult:
         """One step, as the service computes it (docs/step.md sections 2-9; eq. 5-10, 20-26).
 
         The arguments are those of `Client.step`; `params` overrides [`DEFAULT_PARAMS`][].
+        With `base_pose` (the root's `worldMbase`, `[x, y, z, qx, qy, qz, qw]`), the obstacles
+        and the task are taken into the root's frame, the step runs there and the answer's
+        points, vectors and poses are taken back (docs/step.md section 2).
         """
+        task = {"velocity": velocity, "goal": goal, "twist": twist, "pose": pose}
+        if base_pose is None:
+            return self._step(q, obstacles, task, params, rows, joint_velocity_limits)
+        values = np.asarray(base_pose, dtype=np.float64).reshape(-1)
+        if values.shape != (7,) or not np.all(np.isfinite(values)):
+            raise ValueError("base_pose: 7 finite values [x, y, z, qx, qy, qz, qw]")
+        if abs(float(np.linalg.norm(values[3:])) - 1.0) > QUATERNION_NORM_TOLERANCE:
+            raise ValueError("base_pose.orientation: must be a unit quaternion")
+        p_b, r_b = values[:3], _quaternion_matrix(values[3:] / np.linalg.norm(values[3:]))
+        local: list[Obstacle] = []
+        for obstacle in as_obstacle_list(obstacles):
+            velocity_b = r_b.T @ obstacle.velocity
+            if isinstance(obstacle, Sphere):
+                local.append(
+                    Sphere(r_b.T @ (obstacle.center - p_b), obstacle.radius, velocity=velocity_b)
+                )
+            elif isinstance(obstacle, Box):
+                rotation = r_b.T @ _obstacle_frame(obstacle)[1]
+                local.append(
+                    Box(
+                        r_b.T @ (obstacle.center - p_b),
+                        obstacle.half_extents,
+                        orientation=_quaternion(rotation),
+                        velocity=velocity_b,
+                    )
+                )
+            elif isinstance(obstacle, ConvexHull):
+                rotation = r_b.T @ _obstacle_frame(obstacle)[1]
+                local.append(
+                    ConvexHull(
+                        obstacle.points,
+                        center=r_b.T @ (obstacle.center - p_b),
+                        orientation=_quaternion(rotation),
+                        velocity=velocity_b,
+                    )
+                )
+            elif isinstance(obstacle, Capsule):
+                rotation = r_b.T @ _obstacle_frame(obstacle)[1]
+                local.append(
+                    Capsule(
+                        r_b.T @ (obstacle.center - p_b),
+                        obstacle.half_length,
+                        obstacle.radius,
+                        orientation=_quaternion(rotation),
+                        velocity=velocity_b,
+                    )
+                )
+            else:
+                raise NotImplementedError(SUPPORTED_OBSTACLES)
+        if velocity is not None:
+            task["velocity"] = r_b.T @ vec3(velocity, "velocity")
+        if goal is not None:
+            task["goal"] = r_b.T @ (vec3(goal, "goal") - p_b)
+        if twist is not None:
+            t = np.asarray(twist, dtype=np.float64).reshape(-1)
+            task["twist"] = np.concatenate([r_b.T @ t[:3], r_b.T @ t[3:]])
+        if pose is not None:
+            g = np.asarray(pose, dtype=np.float64).reshape(-1)
+            rotation = r_b.T @ _quaternion_matrix(g[3:] / np.linalg.norm(g[3:]))
+            task["pose"] = np.concatenate([r_b.T @ (g[:3] - p_b), _quaternion(rotation)])
+        result = self._step(q, local, task, params, rows, joint_velocity_limits)
+        return _to_world(result, p_b, r_b)
+
+    def _step(
+        self,
+        q: ArrayLike,
+        obstacles: Obstacle | Sequence[Obstacle] | None,
+        task: dict[str, ArrayLike | None],
+        params: Params | None,
+        rows: str | Sequence[bool] | None,
+        joint_velocity_limits: ArrayLike | None,
+    ) -> StepResult:
+        """The step in the root's frame (`task`: the one given of velocity, goal, twist, pose)."""
+        velocity, goal, twist, pose = (task[k] for k in ("velocity", "goal", "twist", "pose"))
         prm = (params or Params()).merged(DEFAULT_PARAMS)
         q = np.asarray(q, dtype=np.float64).reshape(-1)
         if q.shape != (self.dof,):
-            raise ValueError(f"q: robot iiwa14 has {self.dof} joints, got {q.size}")
-        spheres = as_obstacle_list(obstacles)
-        if not all(isinstance(o, Sphere) for o in spheres):
-            raise NotImplementedError("the reference handles sphere obstacles only")
-        if (velocity is None) == (goal is None):
-            raise ValueError("task: give exactly one of velocity= or goal=")
-        spheres_: list[Sphere] = spheres  # type: ignore[assignment]
+            raise ValueError(f"q: the robot has {self.dof} joints, got {q.size}")
+        listed = as_obstacle_list(obstacles)
+        if not all(isinstance(o, (Sphere, Box, Capsule, ConvexHull)) for o in listed):
+            raise NotImplementedError(SUPPORTED_OBSTACLES)
+        tasks = [velocity, goal, twist, pose]
+        if sum(t is not None for t in tasks) != 1:
+            raise ValueError("task: give exactly one of velocity=, goal=, twist= or pose=")
+        if rows is not None and twist is None and pose is None:
+            raise ValueError("rows: only a twist or pose task selects rows")
+        mask = task_rows(rows)
+        obstacles_: list[Obstacle] = listed  # type: ignore[assignment]
         p0 = _f(prm.influence_distance)
         lam_max = _f(prm.damping)
         eps = _f(prm.singular_value_threshold)
 
         # Section 2: kinematics and proximity.
         self.set_q(q)
-        x_e = self.end_effector_position()
-        j_e = self.jacobian(self.ee_link, x_e, q)
-        pairs = self.proximities(spheres_, p0)
+        x_e, r_e = self.end_effector_frame()
+        jacobian = self.full_jacobian(self.ee_link, x_e, q)
+        pairs = self.proximities(obstacles_, p0)
         min_distance = min(pairs, key=lambda pr: pr.distance) if pairs else None
 
-        # Section 3: the fields.
+        # Section 3: the fields, the task vector and its tracked rows (3.4).
+        omega_e = np.zeros(3)
         if goal is not None:
-            xdot_e = end_effector_velocity(x_e, vec3(goal, "goal"), spheres_, prm)
-        else:
+            xdot_e = end_effector_velocity(x_e, vec3(goal, "goal"), obstacles_, prm)
+        elif velocity is not None:
             xdot_e = vec3(velocity, "velocity")
+        elif twist is not None:
+            values = np.asarray(twist, dtype=np.float64).reshape(-1)
+            if values.shape != (6,):
+                raise ValueError(f"twist: 6 values [vx, vy, vz, wx, wy, wz], got {values.size}")
+            xdot_e, omega_e = values[:3].copy(), values[3:].copy()
+        else:
+            values = np.asarray(pose, dtype=np.float64).reshape(-1)
+            if values.shape != (7,):
+                raise ValueError(f"pose: 7 values [x, y, z, qx, qy, qz, qw], got {values.size}")
+            xdot_e = end_effector_velocity(x_e, values[:3], obstacles_, prm)
+            omega_e = orientation_velocity(r_e, values[3:], prm)
+        if twist is None and pose is None:
+            mask = np.array([True, True, True, False, False, False])
+        j_e = jacobian[mask]
+        xdot_t = np.concatenate([xdot_e, omega_e])[mask]
 
         # Section 4: active points, weights and the stacked rows.
         candidates = [pr for pr in pairs if pr.link >= 1]
@@ -534,11 +1131,11 @@ class ReferenceModel:
         rows: list[Array] = []
         targets: list[Array] = []
         for pr in candidates:
-            v_obs = spheres_[pr.obstacle].velocity
+            v_obs = obstacles_[pr.obstacle].velocity
             s = link_repulsion_speed(pr.distance, prm) + max(0.0, float(pr.normal @ v_obs))
             w = fade_weight(pr.distance, p0)
             active.append(ActivePoint(proximity=pr, desired_velocity=s * pr.normal, weight=w))
-            j_0 = self.jacobian(pr.link - 1, pr.point_on_link, q)
+            j_0 = self.body_jacobian(pr.link, pr.point_on_link, q)
             if prm.mode == AvoidanceMode.CLOSEST_POINT:
                 rows.append(w * j_0)
                 targets.append(w * s * pr.normal)
@@ -561,17 +1158,17 @@ class ReferenceModel:
         p_c = _f(prm.critical_distance)
         movable = [pr for pr in pairs if pr.link >= 1]
         normal_rows = [
-            pr.normal @ self.jacobian(pr.link - 1, pr.point_on_link, q) for pr in movable
+            pr.normal @ self.body_jacobian(pr.link, pr.point_on_link, q) for pr in movable
         ]
         speeds = [
             link_repulsion_speed(pr.distance, prm)
-            + max(0.0, float(pr.normal @ spheres_[pr.obstacle].velocity))
+            + max(0.0, float(pr.normal @ obstacles_[pr.obstacle].velocity))
             for pr in movable
         ]
         identity = np.eye(self.dof)
         je_pinv, task_damping = dls(j_e, lam_max, eps)
         null = identity - je_pinv @ j_e
-        qdot_1 = je_pinv @ xdot_e + null @ e_lim
+        qdot_1 = je_pinv @ xdot_t + null @ e_lim
         m_pinv, avoidance_damping = dls(a @ null, lam_max, eps)
         qdot_raw = qdot_1 + m_pinv @ (b - a @ qdot_1)
         escape_rows, escape_targets, omegas = [], [], []
@@ -589,12 +1186,12 @@ class ReferenceModel:
         beta = max(omegas, default=0.0)
         if beta > 0.0:
             qdot_swap, task_damping, avoidance_damping = self._swap(
-                np.vstack(escape_rows), np.array(escape_targets), j_e, xdot_e, e_lim, prm
+                np.vstack(escape_rows), np.array(escape_targets), j_e, xdot_t, e_lim, prm
             )
             qdot_raw = (1.0 - beta) * qdot_raw + beta * qdot_swap
         suspended = beta > 0.0
 
-        limits = _f(prm.velocity_limit_fraction) * self.velocity_limits
+        limits = _f(prm.velocity_limit_fraction) * self._speed_limits(joint_velocity_limits)
         # Which rule of section 8 gave the command (1-4; 0 with the layer off), for tests.
         self.last_safety_rule = 0
         infeasible = False
@@ -617,12 +1214,27 @@ class ReferenceModel:
             lo, hi = _joint_bounds(q, self.lower, self.upper, limits, delta)
             p0_s = _f(prm.stopping_distance)
             xi = _f(prm.damper_gain)
-            g = np.vstack(normal_rows) if normal_rows else np.zeros((0, self.dof))
+            # The dampers: every movable pair, then the corners of its link's hulls (section 8).
+            corners = [
+                c
+                for c in self.corner_proximities(obstacles_, pairs, 2.0 * p_c)
+                if c.link >= 1 and self.corner_dampers
+            ]
+            self.last_corner_count = len(corners)
+            dampers = movable + corners
+            g = (
+                np.vstack(
+                    normal_rows
+                    + [c.normal @ self.body_jacobian(c.link, c.point_on_link, q) for c in corners]
+                )
+                if dampers
+                else np.zeros((0, self.dof))
+            )
             h = np.array(
                 [
-                    float(pr.normal @ spheres_[pr.obstacle].velocity)
+                    float(pr.normal @ obstacles_[pr.obstacle].velocity)
                     - xi * (pr.distance - p0_s) / (p0 - p0_s)
-                    for pr in movable
+                    for pr in dampers
                 ]
             )
             lowered = (hi < limits) & (qdot_raw > hi) | (-lo < limits) & (qdot_raw < lo)
@@ -646,16 +1258,21 @@ class ReferenceModel:
             qdot_raw,
             qdot,
             xdot_e,
+            omega_e,
             np.array([task_damping, avoidance_damping, violation]),
         ]
+        ee_pose = np.concatenate([x_e, _quaternion(r_e)])
         if not all(np.all(np.isfinite(v)) for v in computed):
-            residual = float(np.linalg.norm(xdot_e)) if np.all(np.isfinite(xdot_e)) else 0.0
+            residual = float(np.linalg.norm(xdot_t)) if np.all(np.isfinite(xdot_t)) else 0.0
             return StepResult(
                 qdot=np.zeros(self.dof),
                 status=StepStatus.STUCK,
                 min_distance=min_distance,
                 active_points=active,
-                end_effector_velocity=xdot_e,
+                end_effector_velocity=np.where(np.isfinite(xdot_e), xdot_e, 0.0),
+                end_effector_angular_velocity=np.where(np.isfinite(omega_e), omega_e, 0.0),
+                end_effector_pose=ee_pose,
+                end_effector_twist=np.zeros(6),
                 task_residual=residual,
                 velocity_scale=1.0,
                 position_limited=position_limited,
@@ -681,7 +1298,10 @@ class ReferenceModel:
             min_distance=min_distance,
             active_points=active,
             end_effector_velocity=xdot_e,
-            task_residual=float(np.linalg.norm(j_e @ qdot - xdot_e)),
+            end_effector_angular_velocity=omega_e,
+            end_effector_pose=ee_pose,
+            end_effector_twist=jacobian @ qdot,
+            task_residual=float(np.linalg.norm(j_e @ qdot - xdot_t)),
             velocity_scale=scale,
             position_limited=position_limited,
             task_damping=task_damping,
@@ -690,6 +1310,20 @@ class ReferenceModel:
             safety_active=safety_active,
             constraint_violation=violation,
         )
+
+    def _speed_limits(self, request: ArrayLike | None) -> Array:
+        """The description's joint speed limits, tightened by the request's.
+
+        docs/step.md 7.1: one value for every joint, or one per joint.
+        """
+        if request is None:
+            return self.velocity_limits
+        values = np.asarray(request, dtype=np.float64).reshape(-1)
+        if values.size not in (0, 1, self.dof):
+            raise ValueError(f"joint_velocity_limits: 1 or {self.dof} values, got {values.size}")
+        if not np.all(np.isfinite(values) & (values > 0.0)):
+            raise ValueError("joint_velocity_limits: every value must be finite and positive")
+        return np.minimum(self.velocity_limits, values) if values.size else self.velocity_limits
 
     def _swap(
         self, e: Array, t: Array, j_e: Array, xdot_e: Array, e_lim: Array, prm: Params
@@ -715,6 +1349,37 @@ class ReferenceModel:
         qdot_1 = e_pinv @ t + projector @ e_lim
         m_pinv, task_damping = dls(j_e @ projector, lam_max, eps)
         return qdot_1 + m_pinv @ (xdot_e - j_e @ qdot_1), task_damping, largest
+
+
+def _to_world(result: StepResult, p_b: Array, r_b: Array) -> StepResult:
+    """A step's answer in the root's frame taken into the world by `worldMbase = (p_b, r_b)`."""
+
+    def proximity(pr: Proximity) -> Proximity:
+        return dataclasses.replace(
+            pr,
+            point_on_link=p_b + r_b @ pr.point_on_link,
+            point_on_obstacle=p_b + r_b @ pr.point_on_obstacle,
+            normal=r_b @ pr.normal,
+        )
+
+    pose = result.end_effector_pose
+    rotation = r_b @ _quaternion_matrix(pose[3:])
+    return dataclasses.replace(
+        result,
+        min_distance=proximity(result.min_distance) if result.min_distance else None,
+        active_points=[
+            dataclasses.replace(
+                a, proximity=proximity(a.proximity), desired_velocity=r_b @ a.desired_velocity
+            )
+            for a in result.active_points
+        ],
+        end_effector_velocity=r_b @ result.end_effector_velocity,
+        end_effector_angular_velocity=r_b @ result.end_effector_angular_velocity,
+        end_effector_pose=np.concatenate([p_b + r_b @ pose[:3], _quaternion(rotation)]),
+        end_effector_twist=np.concatenate(
+            [r_b @ result.end_effector_twist[:3], r_b @ result.end_effector_twist[3:]]
+        ),
+    )
 
 
 def _common_scale(qdot: Array, limits: Array) -> float:
@@ -791,15 +1456,18 @@ def safety_qp(qdot_s: Array, lo: Array, hi: Array, g: Array, h: Array) -> tuple[
 
 
 def link_point_jacobian(
-    client: int, body: int, pybullet_link: int, point: Array, q: Array
+    client: int, body: int, pybullet_link: int, point: Array, q: Array, *, angular: bool = False
 ) -> Array:
-    """Linear Jacobian (3 x n, world) of world `point` fixed to a link of a PyBullet body at `q`."""
+    """Linear Jacobian (3 x n, world) of world `point` fixed to a link of a PyBullet body at `q`.
+
+    With `angular`, the 6 x n Jacobian (the angular rows below the linear ones).
+    """
     pb = _pybullet()
     state = pb.getLinkState(body, pybullet_link, computeForwardKinematics=1, physicsClientId=client)
     rotation = np.array(pb.getMatrixFromQuaternion(state[5])).reshape(3, 3)
     local = rotation.T @ (point - np.array(state[4]))
     zeros = [0.0] * len(q)
-    linear, _ = pb.calculateJacobian(
+    linear, rotational = pb.calculateJacobian(
         body,
         pybullet_link,
         local.tolist(),
@@ -808,7 +1476,174 @@ def link_point_jacobian(
         zeros,
         physicsClientId=client,
     )
-    return np.array(linear)
+    return np.vstack([linear, rotational]) if angular else np.array(linear)
+
+
+def _obstacle_frame(obstacle: Box | Capsule | ConvexHull) -> tuple[Array, Array]:
+    """`worldMobstacle` (centre, rotation); the orientation normalised, as the service does."""
+    quaternion = np.asarray(obstacle.orientation, dtype=np.float64)
+    return obstacle.center, _quaternion_matrix(quaternion / np.linalg.norm(quaternion))
+
+
+def _hull_points(hull: ConvexHull) -> Array:
+    """A convex-hull obstacle's points, world frame.
+
+    Its corners are among them; the others lie inside, and the Minkowski difference's hull
+    absorbs them.
+    """
+    center, rotation = _obstacle_frame(hull)
+    return center + hull.points @ rotation.T
+
+
+def _capsule_ends(capsule: Capsule) -> Array:
+    """The two ends of a capsule obstacle's segment (along its frame's z axis), world frame."""
+    center, rotation = _obstacle_frame(capsule)
+    axis = capsule.half_length * rotation[:, 2]
+    return np.array([center - axis, center + axis])
+
+
+def _closest_between_segments(p1: Array, q1: Array, p2: Array, q2: Array) -> tuple[Array, Array]:
+    """The closest points of segments [p1, q1] and [p2, q2].
+
+    Ericson, "Real-Time Collision Detection", 5.1.9; degenerate segments are points.
+    """
+    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
+    a, e, f = float(d1 @ d1), float(d2 @ d2), float(d2 @ r)
+    if a == 0.0 and e == 0.0:
+        return p1, p2
+    if a == 0.0:
+        s, t = 0.0, min(max(f / e, 0.0), 1.0)
+    else:
+        c = float(d1 @ r)
+        if e == 0.0:
+            s, t = min(max(-c / a, 0.0), 1.0), 0.0
+        else:
+            b = float(d1 @ d2)
+            denom = a * e - b * b
+            s = min(max((b * f - c * e) / denom, 0.0), 1.0) if denom != 0.0 else 0.0
+            t = (b * s + f) / e
+            if t < 0.0:
+                s, t = min(max(-c / a, 0.0), 1.0), 0.0
+            elif t > 1.0:
+                s, t = min(max((b - c) / a, 0.0), 1.0), 1.0
+    return p1 + s * d1, p2 + t * d2
+
+
+def _box_corners(box: Box) -> Array:
+    """The 8 corners of a box, world frame."""
+    center, rotation = _obstacle_frame(box)
+    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+    return center + (signs * box.half_extents) @ rotation.T
+
+
+def _project(obstacle: Obstacle, points: Array) -> tuple[Array, Array]:
+    """The closest points of an obstacle's surface to `points` (k x 3), and which are inside.
+
+    A point inside a box projects on the box's nearest face.
+    """
+    if isinstance(obstacle, Sphere):
+        offsets = points - obstacle.center
+        gaps = np.linalg.norm(offsets, axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            directions = offsets / gaps[:, None]
+        return obstacle.center + obstacle.radius * directions, gaps < obstacle.radius
+    if isinstance(obstacle, ConvexHull):
+        center, rotation = _obstacle_frame(obstacle)
+        solid = _hull(-1, obstacle.points)
+        found = [_point_to_hull(solid, rotation.T @ (p - center)) for p in points]
+        projections = np.array([center + rotation @ closest for closest, _, _ in found])
+        return projections, np.array([distance < 0.0 for _, distance, _ in found])
+    if isinstance(obstacle, Capsule):
+        a, b = _capsule_ends(obstacle)
+        axis = np.array([_closest_on_segment(a, b, p) for p in points])
+        offsets = points - axis
+        gaps = np.linalg.norm(offsets, axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            directions = offsets / gaps[:, None]
+        return axis + obstacle.radius * directions, gaps < obstacle.radius
+    center, rotation = _obstacle_frame(obstacle)
+    half = obstacle.half_extents
+    local = (points - center) @ rotation
+    inside = np.all(np.abs(local) <= half, axis=1)
+    projected = np.clip(local, -half, half)
+    for k in np.flatnonzero(inside):
+        axis = int(np.argmin(half - np.abs(local[k])))
+        projected[k, axis] = half[axis] if local[k, axis] >= 0.0 else -half[axis]
+    return center + projected @ rotation.T, inside
+
+
+def _distance_bound(
+    shape: CapsuleShape | HullShape, position: Array, rotation: Array, obstacle: Obstacle
+) -> float:
+    """A lower bound on a shape's distance to an obstacle, from the sphere around the shape.
+
+    0 for a sphere obstacle, whose exact query is cheap.
+    """
+    if isinstance(obstacle, Sphere):
+        return 0.0
+    if isinstance(shape, CapsuleShape):
+        center, radius = shape.position, shape.half_length + shape.radius
+    else:
+        center, radius = shape.center, shape.radius
+    point = position + rotation @ center
+    projection, inside = _project(obstacle, point[None, :])
+    gap = float(np.linalg.norm(point - projection[0]))
+    return (-gap if inside[0] else gap) - radius
+
+
+def _pair_proximity(
+    shape: CapsuleShape | HullShape,
+    position: Array,
+    rotation: Array,
+    obstacle: Obstacle,
+) -> tuple[Array, Array, Array, float] | None:
+    """The closest pair of one shape at `worldMlink = (position, rotation)` and an obstacle.
+
+    Returns (point on the link, point on the obstacle, normal from the obstacle towards the
+    link, signed distance), or None without a direction (a sphere's centre on a capsule's
+    axis, or two crossing axes, never in practice).
+    """
+    if isinstance(shape, CapsuleShape):
+        center = position + rotation @ shape.position
+        axis = rotation @ shape.rotation[:, 2]
+        ends = np.array([center - shape.half_length * axis, center + shape.half_length * axis])
+        if isinstance(obstacle, Box):
+            return _polytope_pair(ends, shape.radius, _box_corners(obstacle))
+        if isinstance(obstacle, ConvexHull):
+            return _polytope_pair(ends, shape.radius, _hull_points(obstacle))
+        if isinstance(obstacle, Capsule):
+            c, on_axis = _closest_between_segments(ends[0], ends[1], *_capsule_ends(obstacle))
+        else:
+            c, on_axis = _closest_on_segment(ends[0], ends[1], obstacle.center), obstacle.center
+        offset = c - on_axis
+        norm = float(np.linalg.norm(offset))
+        if norm == 0.0:
+            return None
+        normal = offset / norm
+        return (
+            c - shape.radius * normal,
+            on_axis + obstacle.radius * normal,
+            normal,
+            norm - shape.radius - obstacle.radius,
+        )
+    vertices = position + shape.vertices @ rotation.T
+    if isinstance(obstacle, Box):
+        return _polytope_pair(vertices, 0.0, _box_corners(obstacle))
+    if isinstance(obstacle, ConvexHull):
+        return _polytope_pair(vertices, 0.0, _hull_points(obstacle))
+    if isinstance(obstacle, Capsule):
+        return _polytope_pair(vertices, 0.0, _capsule_ends(obstacle), obstacle.radius)
+    local = rotation.T @ (obstacle.center - position)
+    closest, distance, outward = _point_to_hull(shape, local)
+    # Outside, `outward` points from the hull to the centre; inside, it is the nearest facet's
+    # normal, along which the sphere would leave: the link's way out is the opposite in both.
+    normal = -(rotation @ outward)
+    return (
+        position + rotation @ closest,
+        obstacle.center + obstacle.radius * normal,
+        normal,
+        distance - obstacle.radius,
+    )
 
 
 def _closest_on_segment(a: Array, b: Array, point: Array) -> Array:
