@@ -21,8 +21,9 @@ use tonic::Status;
 
 use crate::service::{LinkAvoidanceService, Outbound};
 
-/// The method this module serves itself.
+/// The methods this module serves itself.
 pub(crate) const STREAM_PATH: &str = "/linkavoid.v1.LinkAvoidance/StreamJointVelocities";
+const STEP_PATH: &str = "/linkavoid.v1.LinkAvoidance/ComputeJointVelocities";
 
 /// One message of the inbound stream.
 #[derive(Debug)]
@@ -167,7 +168,81 @@ impl tonic::server::StreamingService<Inbound> for StreamHandler {
     }
 }
 
-/// `linkavoid.v1.LinkAvoidance`: the stream through [`LenientCodec`], the rest generated.
+/// The answer of `ComputeJointVelocities`: a message, or a step's output encoded by hand.
+pub(crate) enum StepAnswer {
+    Message(pb::ComputeJointVelocitiesResponse),
+    Step {
+        output: linkavoid::StepOutput,
+        robot: std::sync::Arc<crate::RobotEntry>,
+    },
+}
+
+/// Encodes a [`StepAnswer`]: a message with prost, a step's output by hand, the same bytes.
+pub(crate) fn encode_step_answer(item: StepAnswer, dst: &mut impl bytes::BufMut) {
+    match item {
+        StepAnswer::Message(message) => {
+            // Writing into a growable buffer cannot run out of room.
+            let _ = message.encode(dst);
+        }
+        StepAnswer::Step { output, robot } => {
+            crate::wire::encode_step_response(&output, &robot.model, dst);
+        }
+    }
+}
+
+/// `ComputeJointVelocities`' codec: the request handed on as bytes (decoded by the handler into
+/// buffers its thread keeps, `crate::wire`), the answer encoded as [`StepAnswer`] says.
+#[derive(Debug, Default, Clone, Copy)]
+struct StepCodec;
+
+impl Codec for StepCodec {
+    type Encode = StepAnswer;
+    type Decode = bytes::Bytes;
+    type Encoder = StepCodec;
+    type Decoder = StepCodec;
+
+    fn encoder(&mut self) -> Self::Encoder {
+        *self
+    }
+
+    fn decoder(&mut self) -> Self::Decoder {
+        *self
+    }
+}
+
+impl Encoder for StepCodec {
+    type Item = StepAnswer;
+    type Error = Status;
+
+    fn encode(&mut self, item: Self::Item, dst: &mut EncodeBuf<'_>) -> Result<(), Status> {
+        encode_step_answer(item, dst);
+        Ok(())
+    }
+}
+
+impl Decoder for StepCodec {
+    type Item = bytes::Bytes;
+    type Error = Status;
+
+    fn decode(&mut self, src: &mut DecodeBuf<'_>) -> Result<Option<bytes::Bytes>, Status> {
+        Ok(Some(src.copy_to_bytes(src.remaining())))
+    }
+}
+
+struct StepHandler(LinkAvoidanceService);
+
+impl tonic::server::UnaryService<bytes::Bytes> for StepHandler {
+    type Response = StepAnswer;
+    type Future = BoxFuture<tonic::Response<StepAnswer>, Status>;
+
+    fn call(&mut self, request: tonic::Request<bytes::Bytes>) -> Self::Future {
+        let service = self.0.clone();
+        Box::pin(async move { service.compute_payload(request) })
+    }
+}
+
+/// `linkavoid.v1.LinkAvoidance`: the step and the stream through their own codecs, the rest
+/// generated.
 #[derive(Debug, Clone)]
 pub(crate) struct AvoidanceRoutes {
     pub(crate) generated: LinkAvoidanceServer<LinkAvoidanceService>,
@@ -189,11 +264,19 @@ impl Service<http::Request<Body>> for AvoidanceRoutes {
     }
 
     fn call(&mut self, request: http::Request<Body>) -> Self::Future {
+        let limit = self.max_message_bytes;
+        if request.uri().path() == STEP_PATH {
+            let handler = StepHandler(self.service.clone());
+            return Box::pin(async move {
+                let mut grpc = tonic::server::Grpc::new(StepCodec)
+                    .apply_max_message_size_config(Some(limit), Some(limit));
+                Ok(grpc.unary(handler, request).await)
+            });
+        }
         if request.uri().path() != STREAM_PATH {
             return Box::pin(self.generated.call(request));
         }
         let handler = StreamHandler(self.service.clone());
-        let limit = self.max_message_bytes;
         Box::pin(async move {
             let mut grpc = tonic::server::Grpc::new(LenientCodec)
                 .apply_max_message_size_config(Some(limit), Some(limit));

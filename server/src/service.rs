@@ -209,6 +209,9 @@ thread_local! {
     /// The scratch of the unary calls this thread answers (one at a time: a step does not
     /// yield).
     static UNARY_SCRATCH: std::cell::RefCell<Option<Scratch>> = const { std::cell::RefCell::new(None) };
+    /// The decoded request of the unary call this thread answers, its buffers kept.
+    static UNARY_FIELDS: std::cell::RefCell<crate::wire::StepFields> =
+        std::cell::RefCell::new(crate::wire::StepFields::default());
 }
 
 impl LinkAvoidanceService {
@@ -551,6 +554,43 @@ impl Outbound {
 }
 
 impl LinkAvoidanceService {
+    /// `ComputeJointVelocities` from the request's bytes: decoded by hand (`crate::wire`) when
+    /// it takes them, else by prost (whose refusal is `INVALID_ARGUMENT` with its reason, as the
+    /// generated server's would be), then the same step as [`Self::compute`].
+    pub(crate) fn compute_payload(
+        &self,
+        request: Request<bytes::Bytes>,
+    ) -> Result<Response<crate::codec::StepAnswer>, Status> {
+        use crate::codec::StepAnswer;
+        use prost::Message;
+        let connection = request.remote_addr();
+        let bytes = request.get_ref();
+        UNARY_FIELDS
+            .with_borrow_mut(|fields| {
+                UNARY_SCRATCH.with_borrow_mut(|scratch| {
+                    if fields
+                        .decode_request(bytes, self.inner.limits.max_obstacles)
+                        .is_ok()
+                    {
+                        let _slot = self.slot(connection)?;
+                        let (output, robot) = self.compute_step(&fields.view(), scratch)?;
+                        return Ok(StepAnswer::Step { output, robot });
+                    }
+                    let message = pb::ComputeJointVelocitiesRequest::decode(bytes.as_ref())
+                        .map_err(|e| ServiceError::Undecodable {
+                            reason: e.to_string(),
+                        })?;
+                    let _slot = self.slot(connection)?;
+                    self.compute(&message, scratch).map(StepAnswer::Message)
+                })
+            })
+            .map(Response::new)
+            .map_err(|e| {
+                log_refusal("ComputeJointVelocities", &e);
+                e.into()
+            })
+    }
+
     /// The answer to one stream message's bytes: decoded by hand (`crate::wire`) when it
     /// takes them, else by prost, then as [`Self::answer_message`].
     pub(crate) fn answer_bytes(
@@ -659,6 +699,35 @@ impl LinkAvoidanceService {
                 false,
             )
         }
+    }
+}
+
+impl LinkAvoidanceService {
+    /// Test access to `ComputeJointVelocities` without a transport: the encoded answer (or the
+    /// status's code and message) to the encoded request `payload`, decoded by hand where the
+    /// hand decoder takes it (`hand`) or by prost.
+    #[doc(hidden)]
+    pub fn answer_step_payload(
+        &self,
+        payload: &[u8],
+        hand: bool,
+    ) -> Result<Vec<u8>, (tonic::Code, String)> {
+        use prost::Message;
+        let mut bytes = Vec::new();
+        if hand {
+            let answer = self
+                .compute_payload(Request::new(bytes::Bytes::copy_from_slice(payload)))
+                .map_err(|s| (s.code(), s.message().to_string()))?;
+            crate::codec::encode_step_answer(answer.into_inner(), &mut bytes);
+        } else {
+            let request = pb::ComputeJointVelocitiesRequest::decode(payload)
+                .map_err(|e| (tonic::Code::InvalidArgument, e.to_string()))?;
+            let answer = self
+                .compute(&request, &mut None)
+                .map_err(|e| (e.code(), e.to_string()))?;
+            answer.encode(&mut bytes).expect("a growable buffer");
+        }
+        Ok(bytes)
     }
 }
 

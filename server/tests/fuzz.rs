@@ -194,6 +194,21 @@ async fn long_fuzz_run() {
 /// task kind, rows as a set and as a mask, parameters, a base pose, velocity limits, obstacles
 /// of the four shapes it decodes (4 obstacles, so that the 5th, convex, is in one seed only).
 fn stream_seeds() -> Vec<Vec<u8>> {
+    request_seeds()
+        .into_iter()
+        .enumerate()
+        .map(|(i, request)| {
+            pb::StreamJointVelocitiesRequest {
+                sequence: 7 + i as u64,
+                request: Some(request),
+            }
+            .encode_to_vec()
+        })
+        .collect()
+}
+
+/// The requests of [`stream_seeds`].
+fn request_seeds() -> Vec<pb::ComputeJointVelocitiesRequest> {
     let twist = pb::Task {
         kind: Some(pb::task::Kind::Twist(pb::EndEffectorTwist {
             linear: vec![0.05, 0.0, -0.02],
@@ -252,17 +267,7 @@ fn stream_seeds() -> Vec<Vec<u8>> {
             ..common::request()
         },
     ];
-    requests
-        .into_iter()
-        .enumerate()
-        .map(|(i, request)| {
-            pb::StreamJointVelocitiesRequest {
-                sequence: 7 + i as u64,
-                request: Some(request),
-            }
-            .encode_to_vec()
-        })
-        .collect()
+    requests.to_vec()
 }
 
 /// Encodings prost takes that no client library writes, and near misses it refuses: each must
@@ -405,14 +410,15 @@ fn unusual_stream_messages() -> Vec<Vec<u8>> {
     cases
 }
 
-/// The hand decoder and encoder against prost on the same bytes: identical answers, byte for
-/// byte, on the seeds, on unusual encodings, and on seeded mutations of the seeds (valid,
+/// The hand decoder and encoder against prost on the same bytes, for the stream and the unary
+/// call: identical answers, byte for byte, on the seeds, on unusual encodings, and on seeded mutations of the seeds (valid,
 /// invalid and undecodable). Returns how many the hand decoder took, and how many prost
 /// decoded.
 fn hand_and_prost_agree(cases: usize, seed: u64) -> (usize, usize) {
     let config = common::iiwa14_config();
     let service = LinkAvoidanceService::new(config.robots.clone(), config.limits);
     let seeds = stream_seeds();
+    let requests: Vec<Vec<u8>> = request_seeds().iter().map(Message::encode_to_vec).collect();
     let mut rng = Rng(seed);
     let fixed: Vec<Vec<u8>> = seeds
         .iter()
@@ -420,13 +426,12 @@ fn hand_and_prost_agree(cases: usize, seed: u64) -> (usize, usize) {
         .chain(unusual_stream_messages())
         .collect();
     let (mut taken, mut decoded) = (0, 0);
-    for (i, bytes) in (0..fixed.len() + cases).map(|i| {
-        if i < fixed.len() {
-            (i, fixed[i].clone())
+    for i in 0..fixed.len() + cases {
+        let bytes = if i < fixed.len() {
+            fixed[i].clone()
         } else {
-            (i, mutate(&mut rng, &seeds[i % seeds.len()]))
-        }
-    }) {
+            mutate(&mut rng, &seeds[i % seeds.len()])
+        };
         let (hand, took) = service.answer_stream_payload(&bytes, true);
         let (reference, _) = service.answer_stream_payload(&bytes, false);
         assert!(
@@ -436,6 +441,15 @@ fn hand_and_prost_agree(cases: usize, seed: u64) -> (usize, usize) {
             pb::StreamJointVelocitiesResponse::decode(reference.as_slice()),
         );
         taken += usize::from(took);
+        // The same mutation of the request alone, through the unary call.
+        if i >= fixed.len() {
+            let request = mutate(&mut rng, &requests[i % requests.len()]);
+            assert_eq!(
+                service.answer_step_payload(&request, true),
+                service.answer_step_payload(&request, false),
+                "unary case {i} {request:02x?}"
+            );
+        }
         decoded += usize::from(pb::StreamJointVelocitiesRequest::decode(bytes.as_slice()).is_ok());
     }
     (taken, decoded)
