@@ -19,10 +19,11 @@ use tonic::codegen::{http, BoxFuture, Service};
 use tonic::server::NamedService;
 use tonic::Status;
 
-use crate::service::LinkAvoidanceService;
+use crate::service::{LinkAvoidanceService, Outbound};
 
-/// The method this module serves itself.
+/// The methods this module serves itself.
 pub(crate) const STREAM_PATH: &str = "/linkavoid.v1.LinkAvoidance/StreamJointVelocities";
+const STEP_PATH: &str = "/linkavoid.v1.LinkAvoidance/ComputeJointVelocities";
 
 /// One message of the inbound stream.
 #[derive(Debug)]
@@ -31,6 +32,9 @@ pub(crate) const STREAM_PATH: &str = "/linkavoid.v1.LinkAvoidance/StreamJointVel
     reason = "nearly every message decodes; boxing it would allocate once per message"
 )]
 pub(crate) enum Inbound {
+    /// A payload as it came: the handler decodes it (`crate::wire`, else prost) into buffers
+    /// it keeps from one message to the next.
+    Bytes(bytes::Bytes),
     /// A message that decoded.
     Message(pb::StreamJointVelocitiesRequest),
     /// A message that did not; `sequence` is its sequence number if one could be read before
@@ -38,16 +42,31 @@ pub(crate) enum Inbound {
     Undecodable { sequence: u64, reason: String },
 }
 
-/// Decodes a `StreamJointVelocitiesRequest` payload; what does not decode is an
+/// Decodes a `StreamJointVelocitiesRequest` payload with prost; what does not decode is an
 /// [`Inbound::Undecodable`] carrying prost's reason.
-pub(crate) fn decode_stream_message(mut payload: impl Buf) -> Inbound {
-    let bytes = payload.copy_to_bytes(payload.remaining());
-    match pb::StreamJointVelocitiesRequest::decode(bytes.clone()) {
+pub(crate) fn decode_with_prost(bytes: &[u8]) -> Inbound {
+    match pb::StreamJointVelocitiesRequest::decode(bytes) {
         Ok(message) => Inbound::Message(message),
         Err(e) => Inbound::Undecodable {
-            sequence: salvage_sequence(&bytes),
+            sequence: salvage_sequence(bytes),
             reason: format!("failed to decode Protobuf message: {e}"),
         },
+    }
+}
+
+/// Encodes one answer: a message with prost, a step's output by hand (`crate::wire`), which
+/// writes the same bytes without building the message.
+pub(crate) fn encode_outbound(item: Outbound, dst: &mut impl bytes::BufMut) {
+    match item {
+        Outbound::Message(message) => {
+            // Writing into a growable buffer cannot run out of room.
+            let _ = message.encode(dst);
+        }
+        Outbound::Step {
+            sequence,
+            output,
+            robot,
+        } => crate::wire::encode_stream_response(sequence, &output, &robot.model, dst),
     }
 }
 
@@ -88,13 +107,13 @@ fn salvage_sequence(mut bytes: &[u8]) -> u64 {
     sequence
 }
 
-/// Encodes responses with prost, decodes requests into [`Inbound`] (never an error for the
-/// payload itself; framing errors still end the stream, there being no next message).
+/// Encodes [`Outbound`] answers, hands requests on as [`Inbound::Bytes`] (never an error for
+/// the payload itself; framing errors still end the stream, there being no next message).
 #[derive(Debug, Default, Clone, Copy)]
 struct LenientCodec;
 
 impl Codec for LenientCodec {
-    type Encode = pb::StreamJointVelocitiesResponse;
+    type Encode = Outbound;
     type Decode = Inbound;
     type Encoder = LenientCodec;
     type Decoder = LenientCodec;
@@ -109,13 +128,20 @@ impl Codec for LenientCodec {
 }
 
 impl Encoder for LenientCodec {
-    type Item = pb::StreamJointVelocitiesResponse;
+    type Item = Outbound;
     type Error = Status;
 
     fn encode(&mut self, item: Self::Item, dst: &mut EncodeBuf<'_>) -> Result<(), Status> {
-        dst.reserve(item.encoded_len());
-        item.encode(dst)
-            .map_err(|e| Status::internal(format!("encoding a response: {e}")))
+        dst.reserve(match &item {
+            Outbound::Message(message) => message.encoded_len(),
+            Outbound::Step {
+                sequence,
+                output,
+                robot,
+            } => crate::wire::stream_response_len(*sequence, output, &robot.model),
+        });
+        encode_outbound(item, dst);
+        Ok(())
     }
 }
 
@@ -124,7 +150,7 @@ impl Decoder for LenientCodec {
     type Error = Status;
 
     fn decode(&mut self, src: &mut DecodeBuf<'_>) -> Result<Option<Inbound>, Status> {
-        Ok(Some(decode_stream_message(src)))
+        Ok(Some(Inbound::Bytes(src.copy_to_bytes(src.remaining()))))
     }
 }
 
@@ -132,8 +158,8 @@ impl Decoder for LenientCodec {
 struct StreamHandler(LinkAvoidanceService);
 
 impl tonic::server::StreamingService<Inbound> for StreamHandler {
-    type Response = pb::StreamJointVelocitiesResponse;
-    type ResponseStream = crate::service::ResponseStream;
+    type Response = Outbound;
+    type ResponseStream = crate::service::OutboundStream;
     type Future = BoxFuture<tonic::Response<Self::ResponseStream>, Status>;
 
     fn call(&mut self, request: tonic::Request<tonic::Streaming<Inbound>>) -> Self::Future {
@@ -142,7 +168,81 @@ impl tonic::server::StreamingService<Inbound> for StreamHandler {
     }
 }
 
-/// `linkavoid.v1.LinkAvoidance`: the stream through [`LenientCodec`], the rest generated.
+/// The answer of `ComputeJointVelocities`: a message, or a step's output encoded by hand.
+pub(crate) enum StepAnswer {
+    Message(pb::ComputeJointVelocitiesResponse),
+    Step {
+        output: linkavoid::StepOutput,
+        robot: std::sync::Arc<crate::RobotEntry>,
+    },
+}
+
+/// Encodes a [`StepAnswer`]: a message with prost, a step's output by hand, the same bytes.
+pub(crate) fn encode_step_answer(item: StepAnswer, dst: &mut impl bytes::BufMut) {
+    match item {
+        StepAnswer::Message(message) => {
+            // Writing into a growable buffer cannot run out of room.
+            let _ = message.encode(dst);
+        }
+        StepAnswer::Step { output, robot } => {
+            crate::wire::encode_step_response(&output, &robot.model, dst);
+        }
+    }
+}
+
+/// `ComputeJointVelocities`' codec: the request handed on as bytes (decoded by the handler into
+/// buffers its thread keeps, `crate::wire`), the answer encoded as [`StepAnswer`] says.
+#[derive(Debug, Default, Clone, Copy)]
+struct StepCodec;
+
+impl Codec for StepCodec {
+    type Encode = StepAnswer;
+    type Decode = bytes::Bytes;
+    type Encoder = StepCodec;
+    type Decoder = StepCodec;
+
+    fn encoder(&mut self) -> Self::Encoder {
+        *self
+    }
+
+    fn decoder(&mut self) -> Self::Decoder {
+        *self
+    }
+}
+
+impl Encoder for StepCodec {
+    type Item = StepAnswer;
+    type Error = Status;
+
+    fn encode(&mut self, item: Self::Item, dst: &mut EncodeBuf<'_>) -> Result<(), Status> {
+        encode_step_answer(item, dst);
+        Ok(())
+    }
+}
+
+impl Decoder for StepCodec {
+    type Item = bytes::Bytes;
+    type Error = Status;
+
+    fn decode(&mut self, src: &mut DecodeBuf<'_>) -> Result<Option<bytes::Bytes>, Status> {
+        Ok(Some(src.copy_to_bytes(src.remaining())))
+    }
+}
+
+struct StepHandler(LinkAvoidanceService);
+
+impl tonic::server::UnaryService<bytes::Bytes> for StepHandler {
+    type Response = StepAnswer;
+    type Future = BoxFuture<tonic::Response<StepAnswer>, Status>;
+
+    fn call(&mut self, request: tonic::Request<bytes::Bytes>) -> Self::Future {
+        let service = self.0.clone();
+        Box::pin(async move { service.compute_payload(request) })
+    }
+}
+
+/// `linkavoid.v1.LinkAvoidance`: the step and the stream through their own codecs, the rest
+/// generated.
 #[derive(Debug, Clone)]
 pub(crate) struct AvoidanceRoutes {
     pub(crate) generated: LinkAvoidanceServer<LinkAvoidanceService>,
@@ -164,11 +264,19 @@ impl Service<http::Request<Body>> for AvoidanceRoutes {
     }
 
     fn call(&mut self, request: http::Request<Body>) -> Self::Future {
+        let limit = self.max_message_bytes;
+        if request.uri().path() == STEP_PATH {
+            let handler = StepHandler(self.service.clone());
+            return Box::pin(async move {
+                let mut grpc = tonic::server::Grpc::new(StepCodec)
+                    .apply_max_message_size_config(Some(limit), Some(limit));
+                Ok(grpc.unary(handler, request).await)
+            });
+        }
         if request.uri().path() != STREAM_PATH {
             return Box::pin(self.generated.call(request));
         }
         let handler = StreamHandler(self.service.clone());
-        let limit = self.max_message_bytes;
         Box::pin(async move {
             let mut grpc = tonic::server::Grpc::new(LenientCodec)
                 .apply_max_message_size_config(Some(limit), Some(limit));

@@ -8,7 +8,11 @@ use std::time::Duration;
 use linkavoid_proto::v1 as pb;
 use linkavoid_proto::v1::link_avoidance_client::LinkAvoidanceClient;
 
-const BINARY: &str = env!("CARGO_BIN_EXE_linkavoid-server");
+mod common;
+
+use common::ServerProcess;
+
+const BINARY: &str = common::SERVER_BINARY;
 
 fn iiwa14_path() -> String {
     format!("{}/../urdf/iiwa14.urdf", env!("CARGO_MANIFEST_DIR"))
@@ -72,22 +76,9 @@ fn no_robot_at_all_is_refused() {
 
 #[test]
 fn robots_from_the_command_line_join_the_built_in_one() {
-    let mut child = Command::new(BINARY)
-        .args(["--listen", "127.0.0.1:0", "--robot"])
-        .arg(format!("iiwa14_from_file={}", iiwa14_path()))
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let address = line
-        .trim()
-        .strip_prefix("listening on ")
-        .unwrap()
-        .to_string();
+    let server =
+        ServerProcess::spawn(&["--robot", &format!("iiwa14_from_file={}", iiwa14_path())]).unwrap();
+    let address = server.address.clone();
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -109,8 +100,7 @@ fn robots_from_the_command_line_join_the_built_in_one() {
             .map(|r| (r.name, r.joints.len()))
             .collect::<Vec<_>>()
     });
-    let _ = child.kill();
-    let _ = child.wait();
+    drop(server);
     assert_eq!(
         names,
         vec![
@@ -192,31 +182,10 @@ fn a_bad_tls_file_is_named_before_anything_listens() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
-/// Sends `signal` (e.g. "TERM") to a child with the system's `kill`.
-fn send_signal(child: &std::process::Child, signal: &str) {
-    let status = Command::new("kill")
-        .args([format!("-{signal}"), child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(status.success());
-}
-
 #[test]
 fn sigterm_right_after_listening_stops_cleanly() {
     for _ in 0..5 {
-        let mut child = Command::new(BINARY)
-            .args(["--listen", "127.0.0.1:0"])
-            .env("RUST_LOG", "warn")
-            .stdout(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let mut line = String::new();
-        BufReader::new(child.stdout.take().unwrap())
-            .read_line(&mut line)
-            .unwrap();
-        assert!(line.starts_with("listening on "), "{line}");
-        send_signal(&child, "TERM");
-        let status = child.wait().unwrap();
+        let status = ServerProcess::spawn(&[]).unwrap().terminate();
         // Exit code 0: the handler ran (killed by the default action there is no code).
         assert_eq!(status.code(), Some(0), "{status:?}");
     }
@@ -225,21 +194,8 @@ fn sigterm_right_after_listening_stops_cleanly() {
 #[test]
 fn the_health_probe_says_whether_the_server_is_serving() {
     const PROBE: &str = env!("CARGO_BIN_EXE_linkavoid-health");
-    let mut child = Command::new(BINARY)
-        .args(["--listen", "127.0.0.1:0"])
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let address = line
-        .trim()
-        .strip_prefix("listening on ")
-        .unwrap()
-        .to_string();
+    let server = ServerProcess::spawn(&[]).unwrap();
+    let address = server.address.clone();
     let probe = |service: &str| {
         Command::new(PROBE)
             .args([address.as_str(), service])
@@ -251,7 +207,100 @@ fn the_health_probe_says_whether_the_server_is_serving() {
     assert_eq!(probe(""), Some(0));
     assert_eq!(probe("linkavoid.v1.LinkAvoidance"), Some(0));
     assert_eq!(probe("no.such.Service"), Some(1));
-    send_signal(&child, "TERM");
-    assert_eq!(child.wait().unwrap().code(), Some(0));
+    assert_eq!(server.terminate().code(), Some(0));
     assert_eq!(probe(""), Some(1), "nothing listens any more");
+}
+
+/// What `deploy/` ships must agree with the server it runs, though no container is built here:
+/// the image's toolchain is the workspace's `rust-version`, one port throughout (the listen
+/// address, `EXPOSE`, the health check, the pod's port and both probes, the Service), every
+/// flag given to the server is one `--help` lists, the readiness probe asks the health service
+/// for the service's own name, and the pod is given longer to stop than the server's grace.
+#[test]
+fn the_deployment_files_agree_with_the_server() {
+    let root = format!("{}/..", env!("CARGO_MANIFEST_DIR"));
+    let read = |path: &str| std::fs::read_to_string(format!("{root}/{path}")).unwrap();
+    let (dockerfile, manifest, workspace) = (
+        read("deploy/Dockerfile"),
+        read("deploy/kubernetes/linkavoid.yaml"),
+        read("Cargo.toml"),
+    );
+    let rust_version = workspace
+        .lines()
+        .find_map(|l| l.strip_prefix("rust-version = "))
+        .unwrap()
+        .trim_matches('"');
+    assert!(
+        dockerfile.contains(&format!("FROM rust:{rust_version}-")),
+        "deploy/Dockerfile must build with rust {rust_version} (the workspace's rust-version)"
+    );
+
+    const PORT: &str = "50051";
+    assert!(
+        linkavoid_server::DEFAULT_ADDRESS.ends_with(&format!(":{PORT}")),
+        "the default address's port is the deployment's"
+    );
+    for needle in [
+        format!("\"--listen\", \"0.0.0.0:{PORT}\""),
+        format!("EXPOSE {PORT}\n"),
+        format!("\"127.0.0.1:{PORT}\"]"),
+        "ENV MIMALLOC_PURGE_DELAY=0\n".to_string(),
+    ] {
+        assert!(dockerfile.contains(&needle), "Dockerfile lacks {needle}");
+    }
+    for needle in [
+        format!("containerPort: {PORT}}}"),
+        format!("grpc: {{port: {PORT}, service: {}}}", health_name()),
+        format!("grpc: {{port: {PORT}}}"),
+        format!("port: {PORT}, targetPort: grpc"),
+        "clusterIP: None".to_string(),
+        "{name: MIMALLOC_PURGE_DELAY, value: \"0\"}".to_string(),
+    ] {
+        assert!(manifest.contains(&needle), "linkavoid.yaml lacks {needle}");
+    }
+
+    let help =
+        String::from_utf8(Command::new(BINARY).arg("--help").output().unwrap().stdout).unwrap();
+    let flags = |text: &str| -> Vec<String> {
+        text.split(|c: char| c == '"' || c.is_whitespace())
+            .filter(|w| w.starts_with("--") && w.len() > 2)
+            .map(str::to_string)
+            .collect()
+    };
+    let entrypoint = dockerfile
+        .lines()
+        .find(|l| l.starts_with("ENTRYPOINT"))
+        .unwrap();
+    let args = manifest
+        .lines()
+        .find(|l| l.trim_start().starts_with("args:"))
+        .unwrap();
+    for flag in flags(entrypoint).into_iter().chain(flags(args)) {
+        assert!(
+            help.contains(&format!("{flag} ")) || help.contains(&format!("{flag}\n")),
+            "{flag} (deploy/) is not a flag of linkavoid-server"
+        );
+    }
+
+    let number_after = |text: &str, key: &str| -> f64 {
+        let rest = &text[text.find(key).unwrap_or_else(|| panic!("no {key}")) + key.len()..];
+        rest.trim_start_matches([' ', '"', ',', ':'])
+            .split(|c: char| !(c.is_ascii_digit() || c == '.'))
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap()
+    };
+    let grace = number_after(args, "--shutdown-grace");
+    let termination = number_after(&manifest, "terminationGracePeriodSeconds");
+    assert!(
+        termination > grace,
+        "the pod's {termination} s to stop must exceed the server's {grace} s grace"
+    );
+}
+
+/// The name the readiness probe must ask for: the service's own, which turns NOT_SERVING when
+/// shutdown begins.
+fn health_name() -> &'static str {
+    linkavoid_proto::v1::link_avoidance_server::SERVICE_NAME
 }
