@@ -273,8 +273,8 @@ fn measure(
 /// One stream at 1 kHz: each message sent on a 1 ms tick, its answer awaited.
 /// The 1 kHz check: one stream, one message at the start of each 1 ms period, each answer
 /// measured against the end of its own period. Periods are absolute (t0 + k ms), each reached
-/// by a sleep to just before it and a spin to it, so the tick itself is not late (tokio's
-/// timer alone wakes up to a millisecond late, which is what an interval would measure). With
+/// by a sleep of the thread to just before it and a spin to it, so the tick itself is not late
+/// (tokio's timer wakes up to a millisecond late, which is what an interval would measure). With
 /// `idle_streams`, another client first opens that many streams that never send.
 fn one_khz(
     clients_runtime: &tokio::runtime::Runtime,
@@ -317,9 +317,16 @@ fn one_khz(
         let mut sequence = 0;
         while period < periods {
             let due = start + PERIOD * period;
-            // Sleep to 200 µs before the period, then spin to it.
-            if let Some(early) = due.checked_sub(Duration::from_micros(200)) {
-                tokio::time::sleep_until(early.into()).await;
+            // Sleep to 200 µs before the period, then spin to it. The sleep is the thread's
+            // own (the kernel's high-resolution timer wakes within tens of µs): tokio's timer
+            // has a 1 ms grain and woke up to a whole period late, which made the tick late.
+            // It blocks one of the client runtime's two workers; the other drives the
+            // connections meanwhile.
+            if let Some(wait) = due
+                .checked_sub(Duration::from_micros(200))
+                .and_then(|early| early.checked_duration_since(Instant::now()))
+            {
+                tokio::task::block_in_place(|| std::thread::sleep(wait));
             }
             while Instant::now() < due {
                 std::hint::spin_loop();
