@@ -299,7 +299,6 @@ fn step_in_root_frame(
     s.e_lim.clear();
     s.e_lim.resize(model.dof(), 0.0);
     limits::position_limit_push(model, input.q, params.position_limit_margin, &mut s.e_lim);
-    let mut damping = solve::solve(s, xdot, params.max_damping, params.singular_value_threshold);
     let escape_weight = rows::escape_rows(
         &data.proximities,
         &data.pairs,
@@ -307,6 +306,17 @@ fn step_in_root_frame(
         &mut s.escape,
         &mut s.escape_target,
     );
+    // At beta = 1 the blend keeps nothing of eq. 26: it is not computed.
+    let mut damping = if escape_weight < 1.0 {
+        solve::solve(s, xdot, params.max_damping, params.singular_value_threshold)
+    } else {
+        s.qdot.clear();
+        s.qdot.resize(model.dof(), 0.0);
+        solve::Damping {
+            task: 0.0,
+            avoidance: 0.0,
+        }
+    };
     let mut qdot = s.qdot.clone();
     if escape_weight > 0.0 {
         damping = solve::escape_first(s, xdot, params.max_damping, params.singular_value_threshold);
