@@ -117,12 +117,13 @@ fn no_link_enters_a_box_on_the_clutter_benchmark_problems() {
             worst * 1e3
         );
         assert!(runs >= 100, "{name}: {runs} problems");
-        // Goals reached with the defaults when the hand-over band began to ask for
-        // `omega^2 s` (docs/step.md, section 6: 75 / 88 / 86), less a margin for rounding that
-        // tips a run near its tolerance either way; with the full `s` they were 69 / 80 / 80.
+        // Goals reached with the defaults since the safety layer's QP took the task-weighted
+        // metric (docs/step.md, section 8: 78 / 89 / 86; 75 / 88 / 86 in the plain metric), less
+        // a margin for rounding that tips a run near its tolerance either way; with the full `s`
+        // of section 6 they were 69 / 80 / 80.
         let floor = match name.as_str() {
-            "iiwa14" => 72,
-            "panda" => 85,
+            "iiwa14" => 75,
+            "panda" => 86,
             _ => 83,
         };
         assert!(

@@ -15,11 +15,12 @@ mod constraints;
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus};
 use constraints::{constraints, Constraints};
+use linkavoid::step::TASK_METRIC_LENGTH;
 use linkavoid::{
     step, Obstacle, ObstacleShape, Params, RobotModel, StepData, StepInput, StepOutput, StepStatus,
     Task, UrdfOptions,
 };
-use nalgebra::{Isometry3, UnitQuaternion, Vector3};
+use nalgebra::{DMatrix, DVector, Isometry3, Matrix3xX, UnitQuaternion, Vector3};
 
 /// A damper or bound may be short by this much (m/s, rad/s) and still count as held.
 const TOLERANCE: f64 = 1e-9;
@@ -103,7 +104,21 @@ fn shortfall(c: &Constraints, i: usize, qdot: &[f64]) -> f64 {
 
 /// Clarabel's verdict on whether `c qdot >= d` has a solution.
 fn clarabel_feasible(c: &Constraints, n: usize) -> bool {
-    let p = CscMatrix::identity(n);
+    clarabel_nearest(c, &DMatrix::identity(n, n), &vec![0.0; n]).is_some()
+}
+
+/// Clarabel's `argmin (x - x0)^T W (x - x0)` under `c x >= d`, None if infeasible.
+fn clarabel_nearest(c: &Constraints, weight: &DMatrix<f64>, x0: &[f64]) -> Option<Vec<f64>> {
+    let n = x0.len();
+    let upper: Vec<Vec<f64>> = (0..n)
+        .map(|i| {
+            (0..n)
+                .map(|j| if j >= i { weight[(i, j)] } else { 0.0 })
+                .collect()
+        })
+        .collect();
+    let p = CscMatrix::from(&upper);
+    let linear = -(weight * DVector::from_column_slice(x0));
     let a: Vec<Vec<f64>> = c
         .rows
         .iter()
@@ -117,13 +132,68 @@ fn clarabel_feasible(c: &Constraints, n: usize) -> bool {
         ..DefaultSettings::default()
     };
     let mut solver =
-        DefaultSolver::new(&p, &vec![0.0; n], &a, &b, &cones, settings).expect("a valid QP");
+        DefaultSolver::new(&p, linear.as_slice(), &a, &b, &cones, settings).expect("a valid QP");
     solver.solve();
     match solver.solution.status {
-        SolverStatus::Solved | SolverStatus::AlmostSolved => true,
-        SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => false,
+        SolverStatus::Solved | SolverStatus::AlmostSolved => Some(solver.solution.x.clone()),
+        SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => None,
         other => panic!("clarabel: {other:?}"),
     }
+}
+
+/// The layer's metric for a position task, `W = I + J_e^T J_e / l^2` (`docs/step.md`,
+/// section 8), and `J_e / l`.
+fn task_metric(model: &RobotModel, q: &[f64]) -> (DMatrix<f64>, DMatrix<f64>) {
+    let mut kinematics = linkavoid::KinematicsData::new(model);
+    model.forward_kinematics(q, &mut kinematics).unwrap();
+    let mut je = Matrix3xX::zeros(model.dof());
+    model
+        .end_effector_linear_jacobian(&kinematics, &mut je)
+        .unwrap();
+    let scaled = DMatrix::from_column_slice(3, model.dof(), je.as_slice()) / TASK_METRIC_LENGTH;
+    let n = model.dof();
+    (
+        DMatrix::identity(n, n) + scaled.transpose() * &scaled,
+        scaled,
+    )
+}
+
+/// Checks a corrected, feasible answer against Clarabel: it is the nearest safe command to
+/// `qdot_s` in the metric `W`, and it changes the end effector's motion no more than the
+/// nearest one in plain joint space does (which follows from the two optimalities:
+/// `|d_W|^2 + |J d_W|^2 / l^2 <= |d_I|^2 + |J d_I|^2 / l^2` and `|d_I| <= |d_W|`). Returns
+/// `|J d_W| / |J d_I|` (task change kept over task change of the plain metric), when defined.
+fn check_metric(
+    context: &str,
+    model: &RobotModel,
+    q: &[f64],
+    c: &Constraints,
+    qdot_s: &[f64],
+    qdot: &[f64],
+) -> Option<f64> {
+    let (weight, scaled_je) = task_metric(model, q);
+    let n = qdot.len();
+    let nearest = clarabel_nearest(c, &weight, qdot_s)?;
+    let plain = clarabel_nearest(c, &DMatrix::identity(n, n), qdot_s)?;
+    let change = |x: &[f64]| DVector::from_iterator(n, x.iter().zip(qdot_s).map(|(a, b)| a - b));
+    let cost = |x: &[f64]| {
+        let d = change(x);
+        (d.transpose() * &weight * &d)[(0, 0)]
+    };
+    // Clarabel stops at a relative accuracy of about 1e-8.
+    assert!(
+        cost(qdot) <= cost(&nearest) * (1.0 + 1e-6) + 1e-10,
+        "{context}: the layer's answer costs {} in W, Clarabel's {}",
+        cost(qdot),
+        cost(&nearest)
+    );
+    let task_change = |x: &[f64]| (&scaled_je * change(x)).norm();
+    let (kept, plain_change) = (task_change(qdot), task_change(&plain));
+    assert!(
+        kept <= plain_change * (1.0 + 1e-4) + 1e-6,
+        "{context}: the task changes by {kept} (scaled), the plain metric's answer by {plain_change}"
+    );
+    (plain_change > 1e-6).then(|| kept / plain_change)
 }
 
 #[derive(Default, Debug)]
@@ -134,6 +204,9 @@ struct Tally {
     infeasible: usize,
     inside_stopping_distance: usize,
     clarabel_checked: usize,
+    metric_checked: usize,
+    /// `|J d_W| / |J d_I|` of [`check_metric`].
+    task_change_ratios: Vec<f64>,
 }
 
 fn check_case(
@@ -248,6 +321,23 @@ fn check_case(
     assert_eq!(out.constraint_violation, 0.0, "{}", context());
     if out.safety_active {
         tally.corrected += 1;
+        // Every few corrected cases, the metric of the layer's QP (its target `qdot_s` is the
+        // report path's answer where no position limit cut it).
+        if tally.corrected % 4 == 2 {
+            let off = run(
+                &Params {
+                    safety_layer: false,
+                    ..params
+                },
+                data,
+            );
+            if !off.position_limited {
+                tally.metric_checked += 1;
+                if let Some(ratio) = check_metric(&context(), model, &q, &c, &off.qdot, &out.qdot) {
+                    tally.task_change_ratios.push(ratio);
+                }
+            }
+        }
         // Every few corrected cases, Clarabel confirms the constraints were feasible.
         if tally.corrected % 4 == 1 {
             tally.clarabel_checked += 1;
@@ -294,11 +384,22 @@ fn dampers_and_bounds_hold_wherever_feasible_on_three_robots() {
         for _ in 0..CASES_PER_ROBOT {
             check_case(name, &model, &mut data, &mut rng, &mut tally);
         }
-        println!("{name}: {tally:?}");
+        let mut ratios = std::mem::take(&mut tally.task_change_ratios);
+        ratios.sort_by(f64::total_cmp);
+        let median_ratio = ratios.get(ratios.len() / 2).copied().unwrap_or(f64::NAN);
+        println!(
+            "{name}: {tally:?}; task change in the layer's metric / in plain joint space: \
+             median {median_ratio:.3} of {}",
+            ratios.len()
+        );
         // The properties were exercised, not only vacuously true.
         assert!(tally.corrected > 500, "{name}: {tally:?}");
         assert!(tally.infeasible > 20, "{name}: {tally:?}");
         assert!(tally.untouched_equal_to_eq26 > 500, "{name}: {tally:?}");
         assert!(tally.inside_stopping_distance > 20, "{name}: {tally:?}");
+        assert!(tally.metric_checked > 100, "{name}: {tally:?}");
+        // The metric keeps the task: typically well under the plain metric's change of it
+        // (at most equal, case by case, in `check_metric`).
+        assert!(median_ratio < 0.9, "{name}: median ratio {median_ratio}");
     }
 }

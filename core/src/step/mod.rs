@@ -24,7 +24,7 @@ pub use fields::FADE_FRACTION;
 pub use limits::LIMIT_PUSH_SPEED;
 pub use params::{AvoidanceMode, Params};
 pub use qp::{LeastDistanceQp, QpOutcome, FEASIBILITY_TOLERANCE};
-pub use safety::{UNLIMITED_JOINT_SPEED, VIOLATION_WEIGHT};
+pub use safety::{TASK_METRIC_ANGLE, TASK_METRIC_LENGTH, UNLIMITED_JOINT_SPEED, VIOLATION_WEIGHT};
 pub use task::{Task, TaskRows, Twist, QUATERNION_NORM_TOLERANCE};
 
 /// Less than this fraction of the solve's motion surviving the limits makes the step `Stuck`.
@@ -356,6 +356,8 @@ fn step_in_root_frame(
             &data.velocity_limits,
             input.obstacles,
             &data.dampers,
+            &s.je,
+            &task_rows,
             params,
             &mut data.safety,
             &mut qdot,

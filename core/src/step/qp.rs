@@ -12,6 +12,9 @@
 //! negative. Every iterate is dual feasible, so the first primal-feasible one is optimal, and a
 //! violated constraint that no step can reach proves the hard problem infeasible.
 //!
+//! The layer's task-weighted metric becomes this identity one by a change of variables
+//! (`safety.rs`).
+//!
 //! For the few variables of an arm (n joints, at most n hard constraints tight at once) the
 //! hard active rows are orthogonalised in their order in the active set, and the factor of a
 //! leading run of them is kept from one iteration to the next (a constraint is added at the

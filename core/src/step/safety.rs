@@ -2,15 +2,25 @@
 //! command that keeps every pair within its velocity damper and every joint within its
 //! velocity and position bounds.
 
+use super::pinv::{dot, Mat};
 use super::qp::{LeastDistanceQp, QpOutcome, FEASIBILITY_TOLERANCE};
 use super::rows::Dampers;
-use super::{limits, Params};
+use super::{limits, Params, TaskRows};
 use crate::model::RobotModel;
 use crate::obstacle::Obstacle;
 
 /// Speed (rad/s, m/s) that stands in for the velocity limit of a joint that has none, in the
 /// bound that slows it near a position limit.
 pub const UNLIMITED_JOINT_SPEED: f64 = 1.0;
+
+/// `l`, m: the length that makes the task's linear rows comparable with joint speeds in the
+/// layer's metric. A change of the end effector's velocity by `l` m/s costs as much as a
+/// change of one joint's velocity by 1 rad/s (`docs/step.md`, section 8, with the sweep).
+pub const TASK_METRIC_LENGTH: f64 = 0.3;
+
+/// `theta`, rad: the same for the task's angular rows. A change of the end effector's angular
+/// velocity by `theta` rad/s costs as much as one joint's change by 1 rad/s.
+pub const TASK_METRIC_ANGLE: f64 = 0.3;
 
 /// Weight of a damper's squared violation against the squared change of the command when the
 /// dampers cannot all hold (`1 / r` of the QP's soft rows): the least-violating command wins
@@ -40,6 +50,88 @@ pub(crate) struct SafetyScratch {
     damper_bound: Vec<f64>,
     qp: LeastDistanceQp,
     solution: Vec<f64>,
+    metric: TaskMetric,
+    row: Vec<f64>,
+    unit: Vec<f64>,
+    origin: Vec<f64>,
+}
+
+/// The Cholesky factor `L` (lower, row-major n×n) of the layer's metric
+/// `W = I + J_e^T S J_e = L L^T` (`docs/step.md`, section 8).
+#[derive(Debug, Clone, Default)]
+struct TaskMetric {
+    n: usize,
+    factor: Vec<f64>,
+}
+
+impl TaskMetric {
+    /// `W = I + sum_r s_r J_r^T J_r` over the task's rows `J_r`, with `s_r = 1 / l^2` for a
+    /// linear row and `1 / theta^2` for an angular one, factored.
+    fn build(&mut self, je: &Mat, rows: &TaskRows) {
+        let n = je.cols;
+        self.n = n;
+        let w = &mut self.factor;
+        w.clear();
+        w.resize(n * n, 0.0);
+        for i in 0..n {
+            w[i * n + i] = 1.0;
+        }
+        for (r, component) in rows.indices().enumerate() {
+            let scale = if component < 3 {
+                TASK_METRIC_LENGTH
+            } else {
+                TASK_METRIC_ANGLE
+            };
+            let weight = 1.0 / (scale * scale);
+            let row = je.row(r);
+            for i in 0..n {
+                let wi = weight * row[i];
+                for j in 0..=i {
+                    w[i * n + j] += wi * row[j];
+                }
+            }
+        }
+        // Cholesky in place (lower triangle): W is I plus a positive semi-definite matrix, so
+        // every pivot is at least 1.
+        for i in 0..n {
+            for j in 0..=i {
+                let mut sum = w[i * n + j];
+                for k in 0..j {
+                    sum -= w[i * n + k] * w[j * n + k];
+                }
+                w[i * n + j] = if i == j {
+                    sum.sqrt()
+                } else {
+                    sum / w[j * n + j]
+                };
+            }
+        }
+    }
+
+    /// `c L^-T` (that is `L^-1 c`) into `out`: the row of `c . x >= d` in `y = L^T (x - x0)`.
+    fn row_in_metric(&self, c: &[f64], out: &mut Vec<f64>) {
+        let (n, l) = (self.n, &self.factor);
+        out.clear();
+        for i in 0..n {
+            let sum = c[i] - dot(&l[i * n..i * n + i], &out[..i]);
+            out.push(sum / l[i * n + i]);
+        }
+    }
+
+    /// `x = x0 + L^-T y`, in place of `y`.
+    fn back_from_metric(&self, x0: &[f64], y: &mut [f64]) {
+        let (n, l) = (self.n, &self.factor);
+        for i in (0..n).rev() {
+            let mut sum = y[i];
+            for k in (i + 1)..n {
+                sum -= l[k * n + i] * y[k];
+            }
+            y[i] = sum / l[i * n + i];
+        }
+        for (y, &x) in y.iter_mut().zip(x0) {
+            *y += x;
+        }
+    }
 }
 
 /// Replaces `qdot` (the nominal command) by the safe one and says how.
@@ -50,8 +142,11 @@ pub(crate) struct SafetyScratch {
 /// In order: the nominal command if it satisfies everything (unchanged, bit for bit); else the
 /// nominal command scaled by one common factor into the velocity limits (section 8 of the
 /// report-only path), if that meets the position bounds and the dampers (the direction
-/// kept); else the QP `min |qdot - scaled|^2` under both; and if that is infeasible, the
-/// same QP with the dampers soft ([`VIOLATION_WEIGHT`]).
+/// kept); else the QP `min (qdot - scaled)^T W (qdot - scaled)` under both, in the
+/// task-weighted metric `W = I + J_e^T S J_e` of the tracked rows `task_jacobian` (S from
+/// [`TASK_METRIC_LENGTH`], [`TASK_METRIC_ANGLE`]: the hand keeps its motion where the null
+/// space can pay for safety); and if that is infeasible, the same QP with the dampers soft
+/// ([`VIOLATION_WEIGHT`]).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn enforce(
     model: &RobotModel,
@@ -59,6 +154,8 @@ pub(crate) fn enforce(
     velocity_limits: &[f64],
     obstacles: &[Obstacle],
     dampers: &Dampers,
+    task_jacobian: &Mat,
+    task_rows: &TaskRows,
     params: &Params,
     scratch: &mut SafetyScratch,
     qdot: &mut [f64],
@@ -90,8 +187,7 @@ pub(crate) fn enforce(
             .all(|(j, &x)| s.lower[j] <= x && x <= s.upper[j])
     };
     let dampers_hold = |v: &[f64], s: &SafetyScratch| {
-        (0..s.damper_bound.len())
-            .all(|k| super::pinv::dot(dampers.rows.row(k), v) >= s.damper_bound[k])
+        (0..s.damper_bound.len()).all(|k| dot(dampers.rows.row(k), v) >= s.damper_bound[k])
     };
     if within_bounds(qdot, s) && dampers_hold(qdot, s) {
         return report;
@@ -103,33 +199,45 @@ pub(crate) fn enforce(
     if within_bounds(qdot, s) && dampers_hold(qdot, s) {
         return report;
     }
+    // The QP in `y = L^T (qdot - qdot_s)`: `|y|^2` is the metric's distance from `qdot_s`,
+    // and a row `c . qdot >= d` becomes `(L^-1 c) . y >= d - c . qdot_s`.
     let n = qdot.len();
+    s.metric.build(task_jacobian, task_rows);
     s.qp.reset(n);
-    for j in 0..n {
-        if s.upper[j].is_finite() {
-            s.qp.push_bound(j, -1.0, -s.upper[j]);
+    s.unit.clear();
+    s.unit.resize(n, 0.0);
+    for (j, &target) in qdot.iter().enumerate() {
+        for (sign, bound) in [(-1.0, -s.upper[j]), (1.0, s.lower[j])] {
+            if bound.is_finite() {
+                s.unit[j] = sign;
+                s.metric.row_in_metric(&s.unit, &mut s.row);
+                s.qp.push(&s.row, bound - sign * target);
+            }
         }
-        if s.lower[j].is_finite() {
-            s.qp.push_bound(j, 1.0, s.lower[j]);
-        }
+        s.unit[j] = 0.0;
     }
     let first_damper = s.qp.len();
     for k in 0..s.damper_bound.len() {
-        s.qp.push(dampers.rows.row(k), s.damper_bound[k]);
+        let c = dampers.rows.row(k);
+        s.metric.row_in_metric(c, &mut s.row);
+        s.qp.push(&s.row, s.damper_bound[k] - dot(c, qdot));
     }
-    if s.qp.solve(qdot, &mut s.solution) == QpOutcome::Infeasible {
+    s.origin.clear();
+    s.origin.resize(n, 0.0);
+    if s.qp.solve(&s.origin, &mut s.solution) == QpOutcome::Infeasible {
         report.infeasible = true;
         for i in first_damper..s.qp.len() {
             s.qp.soften(i, 1.0 / VIOLATION_WEIGHT);
         }
-        s.qp.solve(qdot, &mut s.solution);
+        s.qp.solve(&s.origin, &mut s.solution);
     }
+    s.metric.back_from_metric(qdot, &mut s.solution);
     // The bounds are hard in both solves; clamp away the last rounding so they hold exactly.
     for (j, (out, &x)) in qdot.iter_mut().zip(&s.solution).enumerate() {
         *out = x.clamp(s.lower[j], s.upper[j]);
     }
-    report.violation = (first_damper..s.qp.len())
-        .map(|i| s.qp.shortfall(i, qdot))
+    report.violation = (0..s.damper_bound.len())
+        .map(|k| s.damper_bound[k] - dot(dampers.rows.row(k), qdot))
         .fold(0.0, f64::max);
     if !report.infeasible && report.violation <= FEASIBILITY_TOLERANCE {
         report.violation = 0.0;

@@ -63,6 +63,8 @@ __all__ = [
     "RANK_TOLERANCE",
     "STUCK_FLOOR",
     "STUCK_RATIO",
+    "TASK_METRIC_ANGLE",
+    "TASK_METRIC_LENGTH",
     "UNLIMITED_JOINT_SPEED",
     "VIOLATION_WEIGHT",
     "CapsuleShape",
@@ -112,6 +114,11 @@ STUCK_FLOOR = 1e-9
 RANK_TOLERANCE = 1e-12
 UNLIMITED_JOINT_SPEED = 1.0
 VIOLATION_WEIGHT = 1e8
+# The safety layer's metric W = I + J_e^T S J_e (section 8): a task row's change of velocity
+# by this much (m/s for a linear row, rad/s for an angular one) costs as much as one joint's
+# change by 1 rad/s.
+TASK_METRIC_LENGTH = 0.3
+TASK_METRIC_ANGLE = 0.3
 FEASIBILITY_TOLERANCE = 1e-12
 QUATERNION_NORM_TOLERANCE = 1e-6
 # proximity::CORNERS_PER_SHAPE: the corners of one hull held back against one obstacle.
@@ -1256,7 +1263,11 @@ class ReferenceModel:
                 qdot = scale * qdot_raw
                 self.last_safety_rule = 2
                 if not _meets(qdot, lo, hi, g, h):
-                    qdot, infeasible = safety_qp(qdot, lo, hi, g, h)
+                    # The task-weighted metric: linear rows in m/s, angular ones in rad/s.
+                    linear_row = np.arange(6)[mask] < 3
+                    task_scale = np.where(linear_row, TASK_METRIC_LENGTH, TASK_METRIC_ANGLE)
+                    metric = np.eye(self.dof) + j_e.T @ (j_e / task_scale[:, None] ** 2)
+                    qdot, infeasible = safety_qp(qdot, lo, hi, g, h, metric)
                     self.last_safety_rule = 4 if infeasible else 3
                     if infeasible:
                         violation = max(0.0, float(np.max(h - g @ qdot)))
@@ -1421,40 +1432,46 @@ def _meets(qdot: Array, lo: Array, hi: Array, g: Array, h: Array) -> bool:
     return bool(np.all(lo <= qdot) and np.all(qdot <= hi) and np.all(g @ qdot >= h))
 
 
-def safety_qp(qdot_s: Array, lo: Array, hi: Array, g: Array, h: Array) -> tuple[Array, bool]:
+def safety_qp(
+    qdot_s: Array, lo: Array, hi: Array, g: Array, h: Array, metric: Array | None = None
+) -> tuple[Array, bool]:
     """docs/step.md section 8, steps 3-4: the command nearest `qdot_s` under the constraints.
 
-    `min |qdot - qdot_s|^2` under `lo <= qdot <= hi` and the dampers `g qdot >= h`; when they
-    cannot all hold, the dampers become soft with weight `VIOLATION_WEIGHT` on their squared
-    shortfall (a slack `s_k >= h_k - g_k qdot` per damper, `min |qdot - qdot_s|^2 + W |s|^2`;
-    a negative slack is never optimal, so `s >= 0` needs no row). Either result is clamped to
-    the bounds (rounding only).
+    `min (qdot - qdot_s)^T W (qdot - qdot_s)` (`W = metric`, the identity if None) under
+    `lo <= qdot <= hi` and the dampers `g qdot >= h`; when they cannot all hold, the dampers
+    become soft with weight `VIOLATION_WEIGHT` on their squared shortfall (a slack
+    `s_k >= h_k - g_k qdot` per damper, `... + VIOLATION_WEIGHT |s|^2`; a negative slack is
+    never optimal, so `s >= 0` needs no row). Either result is clamped to the bounds (rounding
+    only).
 
     Returns:
         The command, and True when the dampers had to be softened (status `Infeasible`).
     """
     n, m = len(qdot_s), len(h)
+    weight = np.eye(n) if metric is None else metric
     eye = np.eye(n)
     finite_hi, finite_lo = np.isfinite(hi), np.isfinite(lo)
     bound_rows = np.vstack([eye[finite_lo], -eye[finite_hi]])
     bound_values = np.concatenate([lo[finite_lo], -hi[finite_hi]])
     try:
         qdot, _, _ = solve_qp(
-            eye,
-            -qdot_s,
+            weight,
+            -weight @ qdot_s,
             np.vstack([g, bound_rows]),
             np.concatenate([h, bound_values]),
             tol=FEASIBILITY_TOLERANCE,
         )
         infeasible = False
     except InfeasibleQpError:
-        hessian = np.diag(np.concatenate([np.ones(n), np.full(m, VIOLATION_WEIGHT)]))
+        hessian = np.block(
+            [[weight, np.zeros((n, m))], [np.zeros((m, n)), VIOLATION_WEIGHT * np.eye(m)]]
+        )
         rows = np.vstack(
             [np.hstack([g, np.eye(m)]), np.hstack([bound_rows, np.zeros((len(bound_values), m))])]
         )
         solution, _, _ = solve_qp(
             hessian,
-            np.concatenate([-qdot_s, np.zeros(m)]),
+            np.concatenate([-weight @ qdot_s, np.zeros(m)]),
             rows,
             np.concatenate([h, bound_values]),
             tol=FEASIBILITY_TOLERANCE,
