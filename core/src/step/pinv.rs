@@ -382,49 +382,60 @@ fn smallest_eigenvalue_3x3(a: &Mat) -> f64 {
     mean + 2.0 * p * (phi + 2.0 * std::f64::consts::FRAC_PI_3).cos()
 }
 
-/// Lower Cholesky factor in place (the upper triangle is left as it was); false if `a` is not
-/// positive definite.
+/// Lower Cholesky factor `L` in place, its transpose mirrored into the upper triangle (so
+/// both substitutions of [`cholesky_solve`] read rows); false if `a` is not positive definite.
 fn cholesky_in_place(a: &mut Mat) -> bool {
     let k = a.rows;
+    let data = &mut a.data[..k * k];
     for j in 0..k {
-        let mut d = a.at(j, j);
-        for l in 0..j {
-            d -= a.at(j, l) * a.at(j, l);
+        // Rows before j are final; row j's first j entries are L's.
+        let rest = &mut data[j * k..];
+        let row_j = &mut rest[..k];
+        let mut d = row_j[j];
+        for &l in &row_j[..j] {
+            d -= l * l;
         }
         if d.is_nan() || d <= 0.0 || d.is_infinite() {
             return false;
         }
         let d = d.sqrt();
-        a.set(j, j, d);
+        row_j[j] = d;
+        // Column j below the diagonal: rows i > j, each against row j's first j entries.
         for i in (j + 1)..k {
-            let mut v = a.at(i, j);
-            for l in 0..j {
-                v -= a.at(i, l) * a.at(j, l);
+            let row_i = &rest[(i - j) * k..(i - j + 1) * k];
+            let mut v = row_i[j];
+            for (&x, &y) in row_i[..j].iter().zip(&rest[..j]) {
+                v -= x * y;
             }
-            a.set(i, j, v / d);
+            let l = v / d;
+            rest[(i - j) * k + j] = l;
+            rest[i] = l;
         }
     }
     true
 }
 
 /// Solves `L L^T x = b` in place with the factor of [`cholesky_in_place`].
-// Index loops mirror the textbook forward and back substitution.
-#[allow(clippy::needless_range_loop)]
 fn cholesky_solve(l: &Mat, x: &mut [f64]) {
     let k = l.rows;
+    let data = &l.data[..k * k];
+    let x = &mut x[..k];
     for i in 0..k {
+        let row = &data[i * k..(i + 1) * k];
         let mut v = x[i];
-        for j in 0..i {
-            v -= l.at(i, j) * x[j];
+        for (&lij, &xj) in row[..i].iter().zip(&x[..i]) {
+            v -= lij * xj;
         }
-        x[i] = v / l.at(i, i);
+        x[i] = v / row[i];
     }
     for i in (0..k).rev() {
+        // Row i's upper part is column i of L below the diagonal.
+        let row = &data[i * k..(i + 1) * k];
         let mut v = x[i];
-        for j in (i + 1)..k {
-            v -= l.at(j, i) * x[j];
+        for (&lji, &xj) in row[i + 1..].iter().zip(&x[i + 1..]) {
+            v -= lji * xj;
         }
-        x[i] = v / l.at(i, i);
+        x[i] = v / row[i];
     }
 }
 
