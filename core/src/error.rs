@@ -212,6 +212,7 @@ impl Error {
 pub type Result<T> = std::result::Result<T, Error>;
 
 /// Checks that `value` is finite, naming `field` otherwise.
+#[inline]
 pub(crate) fn ensure_finite(field: impl Names, value: f64) -> Result<()> {
     if value.is_finite() {
         Ok(())
@@ -224,6 +225,7 @@ pub(crate) fn ensure_finite(field: impl Names, value: f64) -> Result<()> {
 }
 
 /// Checks that `value` is finite and strictly positive.
+#[inline]
 pub(crate) fn ensure_positive(field: impl Names + Copy, value: f64) -> Result<()> {
     ensure_finite(field, value)?;
     if value > 0.0 {
@@ -237,6 +239,7 @@ pub(crate) fn ensure_positive(field: impl Names + Copy, value: f64) -> Result<()
 }
 
 /// Checks that `value` is finite and not negative.
+#[inline]
 pub(crate) fn ensure_non_negative(field: impl Names + Copy, value: f64) -> Result<()> {
     ensure_finite(field, value)?;
     if value >= 0.0 {
@@ -250,6 +253,7 @@ pub(crate) fn ensure_non_negative(field: impl Names + Copy, value: f64) -> Resul
 }
 
 /// Checks that every element of `values` is finite, naming the first that is not (`field[i]`).
+#[inline]
 pub(crate) fn ensure_all_finite(field: impl Names, values: &[f64]) -> Result<()> {
     match values.iter().position(|v| !v.is_finite()) {
         None => Ok(()),
@@ -283,6 +287,7 @@ pub(crate) enum SizeRule {
 }
 
 /// Checks that `value` follows `rule` and is at most `max`.
+#[inline]
 pub(crate) fn check_size(field: impl Names, value: f64, rule: SizeRule, max: f64) -> Result<()> {
     let reason = if !value.is_finite() {
         format!("must be finite, got {value}")
@@ -300,6 +305,7 @@ pub(crate) fn check_size(field: impl Names, value: f64, rule: SizeRule, max: f64
 
 /// Checks that every element of `values` is finite and within `±max`, naming the first that
 /// is not (`field[i]`).
+#[inline]
 pub(crate) fn check_all_within(field: impl Names, values: &[f64], max: f64) -> Result<()> {
     match values.iter().position(|v| !v.is_finite() || v.abs() > max) {
         None => Ok(()),

@@ -66,6 +66,7 @@ impl Mat {
     }
 
     /// `self -= left * right`.
+    #[cfg(test)]
     pub fn sub_mul(&mut self, left: &Mat, right: &Mat) {
         for i in 0..self.rows {
             for k in 0..left.cols {
@@ -106,6 +107,8 @@ pub(crate) struct Dls {
     lambda2: f64,
     /// A tall matrix's columns, each contiguous (column-major copy).
     columns: Vec<f64>,
+    /// `Q = L^-1 M` of a wide matrix ([`Dls::null_space_left`]).
+    whitened: Mat,
     /// `dls(M)`, `cols × rows` of the matrix given to [`Dls::compute`] (the step applies the
     /// factor instead; the explicit form is for the tests).
     #[cfg(test)]
@@ -239,10 +242,17 @@ impl Dls {
         }
     }
 
-    /// `out = left * dls(m)` (`left.rows × m.rows`) with the factor of the last
-    /// [`Dls::factor`] of `m`: one solve per row of `left` instead of the whole pseudo-inverse.
-    pub fn left_mul(&mut self, left: &Mat, m: &Mat, out: &mut Mat) {
-        out.reset(left.rows, m.rows);
+    /// `out = left (I - dls(m) m)`: `left` projected into the null space of `m`, with the
+    /// factor of the last [`Dls::factor`] of `m`; NaN if that failed.
+    ///
+    /// Both forms avoid forming `I - dls(M) M` (and its cancellation):
+    /// - tall `m`, `G = M^T M + lambda^2 I`: `dls(M) M = G^-1 (G - lambda^2 I) = I - lambda^2 G^-1`,
+    ///   so `left N = lambda^2 left G^-1` (G symmetric): one solve per row of `left`;
+    /// - wide `m`, `G = M M^T + lambda^2 I = L L^T`: `dls(M) M = M^T G^-1 M = Q^T Q` with
+    ///   `Q = L^-1 M` (made once, by forward substitution on the rows of `M`), so
+    ///   `left N = left - (left Q^T) Q`: `2 r n` products per row of `left`, no solve.
+    pub fn null_space_left(&mut self, left: &Mat, m: &Mat, out: &mut Mat) {
+        out.copy_from(left);
         if m.rows == 0 || m.cols == 0 {
             return;
         }
@@ -250,34 +260,7 @@ impl Dls {
             out.data.fill(f64::NAN);
             return;
         }
-        let y = &mut self.work.data;
-        for i in 0..left.rows {
-            y.clear();
-            if self.wide {
-                // (M L_i^T) then G^-1
-                y.extend((0..m.rows).map(|l| dot(m.row(l), left.row(i))));
-                cholesky_solve(&self.gram, y);
-                out.row_mut(i).copy_from_slice(y);
-            } else {
-                // G^-1 L_i^T then M
-                y.extend_from_slice(left.row(i));
-                cholesky_solve(&self.gram, y);
-                for (l, o) in out.row_mut(i).iter_mut().enumerate() {
-                    *o = dot(m.row(l), y);
-                }
-            }
-        }
-    }
-
-    /// `out = left (I - dls(m) m)`: `left` projected into the null space of `m`, with the
-    /// factor of the last [`Dls::factor`] of `m` (`product` is scratch).
-    ///
-    /// For a tall `m` the projector has a closed form: with `G = M^T M + lambda^2 I`,
-    /// `dls(M) M = G^-1 (G - lambda^2 I) = I - lambda^2 G^-1`, so `left N = lambda^2 left G^-1`
-    /// (G symmetric): one solve per row of `left`, and no cancellation of `I - dls(M) M`.
-    pub fn null_space_left(&mut self, left: &Mat, m: &Mat, out: &mut Mat, product: &mut Mat) {
-        if self.factored && !self.wide && m.rows > 0 && m.cols > 0 {
-            out.copy_from(left);
+        if !self.wide {
             for i in 0..out.rows {
                 let row = out.row_mut(i);
                 cholesky_solve(&self.gram, row);
@@ -287,9 +270,34 @@ impl Dls {
             }
             return;
         }
-        self.left_mul(left, m, product);
-        out.copy_from(left);
-        out.sub_mul(product, m);
+        let (r, n) = (m.rows, m.cols);
+        let q = &mut self.whitened;
+        q.copy_from(m);
+        for i in 0..r {
+            let (done, rest) = q.data.split_at_mut(i * n);
+            let row = &mut rest[..n];
+            let l_row = &self.gram.data[i * r..(i + 1) * r];
+            for (j, q_j) in done.chunks_exact(n).enumerate() {
+                let l_ij = l_row[j];
+                for (v, &x) in row.iter_mut().zip(q_j) {
+                    *v -= l_ij * x;
+                }
+            }
+            let d = l_row[i];
+            for v in row.iter_mut() {
+                *v /= d;
+            }
+        }
+        let coefficients = &mut self.work.data;
+        for row in out.data.chunks_exact_mut(n) {
+            coefficients.clear();
+            coefficients.extend(q.data.chunks_exact(n).map(|q_k| dot(row, q_k)));
+            for (q_k, &c) in q.data.chunks_exact(n).zip(coefficients.iter()) {
+                for (v, &x) in row.iter_mut().zip(q_k) {
+                    *v -= c * x;
+                }
+            }
+        }
     }
 
     /// Writes `dls(m)` (`cols × rows`) into `pinv` with the factor of the last
@@ -506,9 +514,10 @@ mod tests {
     }
 
     #[test]
-    fn closed_form_null_space_of_a_tall_matrix_matches_the_explicit_one() {
-        // 9×4 tall matrices, damped (rank 2) and undamped (full rank): lambda^2 L G^-1 against
-        // L - (L M+) M with the explicit pseudo-inverse.
+    fn closed_form_null_spaces_match_the_explicit_one() {
+        // 9×4 tall and 3×4 wide matrices, damped (rank 2) and undamped (full rank):
+        // lambda^2 L G^-1 (tall) and L - (L Q^T) Q (wide) against L - (L M+) M with the
+        // explicit pseudo-inverse.
         let left = nalgebra::DMatrix::from_fn(3, 4, |i, j| ((i * 4 + j) as f64 * 0.9).sin());
         let full = nalgebra::DMatrix::from_fn(9, 4, |i, j| {
             f64::from(u8::from(i % 4 == j)) + 0.2 * ((i * 4 + j) as f64 * 0.37).cos()
@@ -518,7 +527,13 @@ mod tests {
         let to_mat =
             |d: &nalgebra::DMatrix<f64>| mat(d.nrows(), d.ncols(), d.transpose().as_slice());
         let l = to_mat(&left);
-        for (m, damped) in [(to_mat(&full), false), (to_mat(&(b * c)), true)] {
+        let rank_two = b * c;
+        for (m, damped) in [
+            (to_mat(&full), false),
+            (to_mat(&rank_two), true),
+            (to_mat(&full.rows(0, 3).into_owned()), false),
+            (to_mat(&rank_two.rows(2, 3).into_owned()), true),
+        ] {
             let mut dls = Dls::default();
             let lambda = dls.compute(&m, 0.05, 0.05);
             assert_eq!(lambda > 0.0, damped, "{lambda}");
@@ -527,8 +542,8 @@ mod tests {
             l.mul_to(&dls.pinv, &mut tmp);
             expected.copy_from(&l);
             expected.sub_mul(&tmp, &m);
-            let (mut got, mut scratch) = (Mat::default(), Mat::default());
-            dls.null_space_left(&l, &m, &mut got, &mut scratch);
+            let mut got = Mat::default();
+            dls.null_space_left(&l, &m, &mut got);
             for (x, y) in got.data.iter().zip(&expected.data) {
                 assert!((x - y).abs() < 1e-12, "{x} vs {y}");
             }

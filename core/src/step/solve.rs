@@ -24,7 +24,6 @@ pub(crate) struct SolveScratch {
     pub qdot_escape: Vec<f64>,
     task: Dls,
     avoidance: Dls,
-    product: Mat,
     projected: Mat,
     rhs: Vec<f64>,
     tmp_r: Vec<f64>,
@@ -62,8 +61,7 @@ pub(crate) fn solve(s: &mut SolveScratch, xdot_e: &[f64], lambda_max: f64, eps: 
             };
         }
         // M = A N = A - (A Je+) J_e
-        s.task
-            .null_space_left(&s.a, &s.je, &mut s.projected, &mut s.product);
+        s.task.null_space_left(&s.a, &s.je, &mut s.projected);
         // c = b - A qdot_1
         s.rhs.clear();
         s.rhs.resize(m, 0.0);

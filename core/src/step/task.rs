@@ -4,7 +4,7 @@
 use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
 
 use super::{fields, Params};
-use crate::error::{Error, FieldPath, Result};
+use crate::error::{Error, FieldPath, Names, Result};
 use crate::obstacle::Obstacle;
 
 /// A quaternion whose norm is further than this from 1 is refused (rather than silently
@@ -68,9 +68,14 @@ impl TaskRows {
     /// # Errors
     /// [`crate::Error::InvalidInput`].
     pub fn validate(&self, field: impl Into<FieldPath>) -> Result<()> {
+        self.check(|| field.into())
+    }
+
+    /// [`TaskRows::validate`] with the path made only on failure.
+    pub(crate) fn check(&self, field: impl Names) -> Result<()> {
         if self.count() == 0 {
             Err(Error::invalid(
-                field,
+                field.path(),
                 "must select at least one of the six rows",
             ))
         } else {
@@ -157,21 +162,21 @@ impl Task {
     /// [`crate::Error::InvalidInput`].
     pub fn validate(&self) -> Result<()> {
         match self {
-            Task::Velocity(v) => ensure_finite_xyz(task_field(&["velocity"]), v),
-            Task::Goal(g) => ensure_finite_xyz(task_field(&["goal"]), &g.coords),
+            Task::Velocity(v) => ensure_finite_xyz(|| task_field(&["velocity"]), v),
+            Task::Goal(g) => ensure_finite_xyz(|| task_field(&["goal"]), &g.coords),
             Task::Twist { twist, rows } => {
-                ensure_finite_xyz(task_field(&["twist", "linear"]), &twist.linear)?;
-                ensure_finite_xyz(task_field(&["twist", "angular"]), &twist.angular)?;
-                rows.validate(task_field(&["rows"]))
+                ensure_finite_xyz(|| task_field(&["twist", "linear"]), &twist.linear)?;
+                ensure_finite_xyz(|| task_field(&["twist", "angular"]), &twist.angular)?;
+                rows.check(|| task_field(&["rows"]))
             }
             Task::Pose {
                 position,
                 orientation,
                 rows,
             } => {
-                ensure_finite_xyz(task_field(&["pose", "position"]), &position.coords)?;
-                validate_unit_quaternion(task_field(&["pose", "orientation"]), orientation)?;
-                rows.validate(task_field(&["rows"]))
+                ensure_finite_xyz(|| task_field(&["pose", "position"]), &position.coords)?;
+                validate_unit_quaternion(|| task_field(&["pose", "orientation"]), orientation)?;
+                rows.check(|| task_field(&["rows"]))
             }
         }
     }
@@ -180,9 +185,9 @@ impl Task {
 /// Checks that `pose` is finite and its rotation a unit quaternion, naming `field.position`
 /// or `field.orientation`.
 pub(crate) fn validate_pose(field: &str, pose: &Isometry3<f64>) -> Result<()> {
-    let field = FieldPath::new(field.to_owned());
-    ensure_finite_xyz(field.clone().field("position"), &pose.translation.vector)?;
-    validate_unit_quaternion(field.field("orientation"), &pose.rotation)
+    let path = || FieldPath::new(field.to_owned());
+    ensure_finite_xyz(|| path().field("position"), &pose.translation.vector)?;
+    validate_unit_quaternion(|| path().field("orientation"), &pose.rotation)
 }
 
 /// `task.<names...>`.
@@ -192,12 +197,12 @@ fn task_field(names: &[&'static str]) -> FieldPath {
         .fold(FieldPath::new("task"), |path, &name| path.field(name))
 }
 
-fn validate_unit_quaternion(field: FieldPath, orientation: &UnitQuaternion<f64>) -> Result<()> {
+fn validate_unit_quaternion(field: impl Names, orientation: &UnitQuaternion<f64>) -> Result<()> {
     let q = orientation.quaternion();
     for (name, value) in ["x", "y", "z", "w"].iter().zip(q.coords.iter()) {
         if !value.is_finite() {
             return Err(Error::invalid(
-                field,
+                field.path(),
                 format!("{name} must be finite, got {value}"),
             ));
         }
@@ -205,7 +210,7 @@ fn validate_unit_quaternion(field: FieldPath, orientation: &UnitQuaternion<f64>)
     let norm = q.norm();
     if (norm - 1.0).abs() > QUATERNION_NORM_TOLERANCE {
         return Err(Error::invalid(
-            field,
+            field.path(),
             format!(
                 "must be a unit quaternion (norm within {QUATERNION_NORM_TOLERANCE} of 1), \
                  got norm {norm}"
@@ -215,11 +220,11 @@ fn validate_unit_quaternion(field: FieldPath, orientation: &UnitQuaternion<f64>)
     Ok(())
 }
 
-fn ensure_finite_xyz(field: FieldPath, v: &Vector3<f64>) -> Result<()> {
+fn ensure_finite_xyz(field: impl Names, v: &Vector3<f64>) -> Result<()> {
     for (axis, value) in ["x", "y", "z"].iter().zip(v.iter()) {
         if !value.is_finite() {
             return Err(Error::invalid(
-                field,
+                field.path(),
                 format!("{axis} must be finite, got {value}"),
             ));
         }
