@@ -121,13 +121,27 @@ impl RobotModel {
         j: usize,
         point: &Point3<f64>,
     ) -> (Vector3<f64>, Vector3<f64>) {
-        let axis = data.joint_axes[j];
-        match self.joints[j].kind {
-            JointKind::Revolute | JointKind::Continuous => {
-                (axis.cross(&(point - data.joint_origins[j])), axis)
-            }
-            JointKind::Prismatic => (axis, Vector3::zeros()),
-        }
+        jacobian_column(
+            self.joints[j].kind,
+            &data.joint_axes[j],
+            &data.joint_origins[j],
+            point,
+        )
+    }
+
+    /// The linear parts of every [`RobotModel::jacobian_column`] of `point`, joint by joint
+    /// (take the joints below the link): one pass over the joints without an index per column.
+    #[inline]
+    pub(crate) fn linear_jacobian_columns<'a>(
+        &'a self,
+        data: &'a KinematicsData,
+        point: &'a Point3<f64>,
+    ) -> impl Iterator<Item = Vector3<f64>> + 'a {
+        self.joints
+            .iter()
+            .zip(&data.joint_axes)
+            .zip(&data.joint_origins)
+            .map(move |((joint, axis), origin)| jacobian_column(joint.kind, axis, origin, point).0)
     }
 
     /// The linear part of [`RobotModel::jacobian_column`].
@@ -264,3 +278,19 @@ impl RobotModel {
         }
     }
 }
+
+/// The column of a joint of `kind`, world axis `axis` through `origin`, for `point`: the one
+/// formula of [`RobotModel::jacobian_column`].
+#[inline]
+fn jacobian_column(
+    kind: JointKind,
+    axis: &Vector3<f64>,
+    origin: &Point3<f64>,
+    point: &Point3<f64>,
+) -> (Vector3<f64>, Vector3<f64>) {
+    match kind {
+        JointKind::Revolute | JointKind::Continuous => (axis.cross(&(point - origin)), *axis),
+        JointKind::Prismatic => (*axis, Vector3::zeros()),
+    }
+}
+

@@ -363,7 +363,7 @@ impl Hoisted {
 
 /// The distance from `point` (world frame) to the obstacle, 0 inside, in closed form for the
 /// primitives; `None` for a hull (its distance is a GJK run, too dear for a culling test).
-fn point_distance(obstacle: &Obstacle, point: &Point3<f64>) -> Option<f64> {
+pub(crate) fn point_distance(obstacle: &Obstacle, point: &Point3<f64>) -> Option<f64> {
     let local = || obstacle.pose.inverse_transform_point(point);
     let distance = match obstacle.shape {
         ObstacleShape::Sphere { radius } => {

@@ -6,6 +6,7 @@ use nalgebra::{Point3, UnitQuaternion, Vector3};
 
 use super::Params;
 use crate::obstacle::Obstacle;
+use crate::proximity::point_distance;
 
 /// The outer fraction of the influence distance over which a point fades in.
 pub const FADE_FRACTION: f64 = 0.5;
@@ -89,6 +90,12 @@ pub(crate) fn goal_velocity(
     let mut force = params.attractive_gain * (goal - end_effector);
     let sigma = goal_repulsion_scale((goal - end_effector).norm(), params);
     for obstacle in obstacles {
+        // The repulsion is 0 from p0 on: a primitive's closed-form distance settles the far
+        // ones without the projection.
+        if point_distance(obstacle, end_effector).is_some_and(|d| d >= params.influence_distance)
+        {
+            continue;
+        }
         if let Some((d, direction)) = point_obstacle_distance(obstacle, end_effector) {
             let magnitude = bounded_repulsion(
                 d,

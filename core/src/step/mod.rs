@@ -146,7 +146,6 @@ pub struct StepData {
     dampers: rows::Dampers,
     solve: solve::SolveScratch,
     safety: safety::SafetyScratch,
-    active: Vec<ActivePoint>,
 }
 
 impl StepData {
@@ -163,7 +162,6 @@ impl StepData {
             dampers: rows::Dampers::default(),
             solve: solve::SolveScratch::default(),
             safety: safety::SafetyScratch::default(),
-            active: Vec::new(),
         }
     }
 }
@@ -286,13 +284,15 @@ fn step_in_root_frame(
         input,
         &mut data.pairs,
     );
+    // Built straight into the output (one allocation, no copy).
+    let mut active_points = Vec::with_capacity(data.pairs.proximity.len());
     rows::avoidance_rows(
         model,
         &data.kinematics,
         &data.proximities,
         &data.pairs,
         params,
-        &mut data.active,
+        &mut active_points,
         s,
     );
     // Sections 6-7: the limit push, eq. 26, and the priority swap blended in.
@@ -385,7 +385,7 @@ fn step_in_root_frame(
         qdot,
         status: StepStatus::Tracking,
         min_distance: closest(&data.proximities),
-        active_points: data.active.clone(),
+        active_points,
         end_effector_velocity: desired.linear,
         end_effector_angular_velocity: desired.angular,
         velocity_scale: limited.scale,

@@ -79,8 +79,8 @@ fn normal_row(
     row.fill(0.0);
     let normal = proximity.normal.into_inner();
     // Joints past the link do not move it: their entries stay zero.
-    for (j, out) in row.iter_mut().enumerate().take(proximity.link) {
-        let column = model.linear_jacobian_column(kinematics, j, &proximity.point_on_link);
+    let columns = model.linear_jacobian_columns(kinematics, &proximity.point_on_link);
+    for (out, column) in row.iter_mut().zip(columns).take(proximity.link) {
         *out = normal.dot(&column);
     }
 }
