@@ -211,16 +211,21 @@ impl Error {
 /// `Result` with the core's [`Error`](enum@Error).
 pub type Result<T> = std::result::Result<T, Error>;
 
+/// The error of a failed check, built out of line: the checks stay small enough to inline,
+/// so a valid value costs its comparisons only.
+#[cold]
+#[inline(never)]
+pub(crate) fn rejected(field: impl Names, reason: impl FnOnce() -> String) -> Error {
+    Error::invalid(field.path(), reason())
+}
+
 /// Checks that `value` is finite, naming `field` otherwise.
 #[inline]
 pub(crate) fn ensure_finite(field: impl Names, value: f64) -> Result<()> {
     if value.is_finite() {
         Ok(())
     } else {
-        Err(Error::invalid(
-            field.path(),
-            format!("must be finite, got {value}"),
-        ))
+        Err(rejected(field, || format!("must be finite, got {value}")))
     }
 }
 
@@ -231,10 +236,9 @@ pub(crate) fn ensure_positive(field: impl Names + Copy, value: f64) -> Result<()
     if value > 0.0 {
         Ok(())
     } else {
-        Err(Error::invalid(
-            field.path(),
-            format!("must be positive, got {}", short(value)),
-        ))
+        Err(rejected(field, || {
+            format!("must be positive, got {}", short(value))
+        }))
     }
 }
 
@@ -245,10 +249,9 @@ pub(crate) fn ensure_non_negative(field: impl Names + Copy, value: f64) -> Resul
     if value >= 0.0 {
         Ok(())
     } else {
-        Err(Error::invalid(
-            field.path(),
-            format!("must not be negative, got {}", short(value)),
-        ))
+        Err(rejected(field, || {
+            format!("must not be negative, got {}", short(value))
+        }))
     }
 }
 
@@ -257,9 +260,9 @@ pub(crate) fn ensure_non_negative(field: impl Names + Copy, value: f64) -> Resul
 pub(crate) fn ensure_all_finite(field: impl Names, values: &[f64]) -> Result<()> {
     match values.iter().position(|v| !v.is_finite()) {
         None => Ok(()),
-        Some(i) => Err(Error::invalid(
-            field.path().index(i),
-            format!("must be finite, got {}", values[i]),
+        Some(i) => Err(rejected(
+            || field.path().index(i),
+            || format!("must be finite, got {}", values[i]),
         )),
     }
 }
@@ -289,18 +292,18 @@ pub(crate) enum SizeRule {
 /// Checks that `value` follows `rule` and is at most `max`.
 #[inline]
 pub(crate) fn check_size(field: impl Names, value: f64, rule: SizeRule, max: f64) -> Result<()> {
-    let reason = if !value.is_finite() {
-        format!("must be finite, got {value}")
+    let reason: fn(f64, f64) -> String = if !value.is_finite() {
+        |value, _| format!("must be finite, got {value}")
     } else if rule == SizeRule::Positive && value <= 0.0 {
-        format!("must be positive, got {}", short(value))
+        |value, _| format!("must be positive, got {}", short(value))
     } else if value < 0.0 {
-        format!("must not be negative, got {}", short(value))
+        |value, _| format!("must not be negative, got {}", short(value))
     } else if value > max {
-        format!("must be at most {}, got {}", short(max), short(value))
+        |value, max| format!("must be at most {}, got {}", short(max), short(value))
     } else {
         return Ok(());
     };
-    Err(Error::invalid(field.path(), reason))
+    Err(rejected(field, || reason(value, max)))
 }
 
 /// Checks that every element of `values` is finite and within `±max`, naming the first that
@@ -311,12 +314,16 @@ pub(crate) fn check_all_within(field: impl Names, values: &[f64], max: f64) -> R
         None => Ok(()),
         Some(i) => {
             let v = values[i];
-            let reason = if v.is_finite() {
-                format!("must be within ±{}, got {}", short(max), short(v))
-            } else {
-                format!("must be finite, got {v}")
-            };
-            Err(Error::invalid(field.path().index(i), reason))
+            Err(rejected(
+                || field.path().index(i),
+                || {
+                    if v.is_finite() {
+                        format!("must be within ±{}, got {}", short(max), short(v))
+                    } else {
+                        format!("must be finite, got {v}")
+                    }
+                },
+            ))
         }
     }
 }

@@ -129,19 +129,19 @@ impl RobotModel {
         )
     }
 
-    /// The linear parts of every [`RobotModel::jacobian_column`] of `point`, joint by joint
-    /// (take the joints below the link): one pass over the joints without an index per column.
+    /// Every [`RobotModel::jacobian_column`] of `point`, joint by joint (take the joints below
+    /// the link): one pass over the joints without an index per column.
     #[inline]
-    pub(crate) fn linear_jacobian_columns<'a>(
+    pub(crate) fn jacobian_columns<'a>(
         &'a self,
         data: &'a KinematicsData,
         point: &'a Point3<f64>,
-    ) -> impl Iterator<Item = Vector3<f64>> + 'a {
+    ) -> impl Iterator<Item = (Vector3<f64>, Vector3<f64>)> + 'a {
         self.joints
             .iter()
             .zip(&data.joint_axes)
             .zip(&data.joint_origins)
-            .map(move |((joint, axis), origin)| jacobian_column(joint.kind, axis, origin, point).0)
+            .map(move |((joint, axis), origin)| jacobian_column(joint.kind, axis, origin, point))
     }
 
     /// The linear part of [`RobotModel::jacobian_column`].
@@ -293,4 +293,3 @@ fn jacobian_column(
         JointKind::Prismatic => (*axis, Vector3::zeros()),
     }
 }
-

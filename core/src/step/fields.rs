@@ -92,8 +92,7 @@ pub(crate) fn goal_velocity(
     for obstacle in obstacles {
         // The repulsion is 0 from p0 on: a primitive's closed-form distance settles the far
         // ones without the projection.
-        if point_distance(obstacle, end_effector).is_some_and(|d| d >= params.influence_distance)
-        {
+        if point_distance(obstacle, end_effector).is_some_and(|d| d >= params.influence_distance) {
             continue;
         }
         if let Some((d, direction)) = point_obstacle_distance(obstacle, end_effector) {

@@ -461,12 +461,12 @@ fn task_residual(je: &pinv::Mat, qdot: &[f64], xdot_e: &[f64]) -> f64 {
 fn end_effector_twist(model: &RobotModel, kinematics: &KinematicsData, qdot: &[f64]) -> Twist {
     let point = kinematics.end_effector_position();
     let mut twist = Twist::default();
-    for (j, &v) in qdot
+    let columns = model.jacobian_columns(kinematics, &point);
+    for (&v, (linear, angular)) in qdot
         .iter()
-        .enumerate()
+        .zip(columns)
         .take(model.end_effector.link.min(model.dof()))
     {
-        let (linear, angular) = model.jacobian_column(kinematics, j, &point);
         twist.linear += linear * v;
         twist.angular += angular * v;
     }

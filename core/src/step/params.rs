@@ -1,6 +1,6 @@
 //! The tuning of one step (`docs/step.md`, section 0): every field, its default and its rule.
 
-use crate::error::{ensure_non_negative, ensure_positive, Error, Names, Result};
+use crate::error::{ensure_non_negative, ensure_positive, rejected, Error, Names, Result};
 
 /// Which points of the arm are pushed away from obstacles.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -172,16 +172,16 @@ impl Params {
 }
 
 /// `value < limit`, naming both fields otherwise.
+#[inline]
 fn ensure_below(field: impl Names, value: f64, limit_field: impl Names, limit: f64) -> Result<()> {
     if value < limit {
         Ok(())
     } else {
-        Err(Error::invalid(
-            field.path(),
+        Err(rejected(field, || {
             format!(
                 "must be below {} ({limit}), got {value}",
                 limit_field.path()
-            ),
-        ))
+            )
+        }))
     }
 }

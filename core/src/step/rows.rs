@@ -68,20 +68,19 @@ pub(crate) fn movable_pairs(
     }
 }
 
-/// `n^T J_0` at the proximity's point on its link into `row` (zeroed first): the distance rate
-/// per joint velocity.
+/// `n^T J_0` at the proximity's point on its link into `row` (a row of a matrix just
+/// [`Mat::reset`], so all zeros): the distance rate per joint velocity.
 fn normal_row(
     model: &RobotModel,
     kinematics: &KinematicsData,
     proximity: &Proximity,
     row: &mut [f64],
 ) {
-    row.fill(0.0);
     let normal = proximity.normal.into_inner();
     // Joints past the link do not move it: their entries stay zero.
-    let columns = model.linear_jacobian_columns(kinematics, &proximity.point_on_link);
-    for (out, column) in row.iter_mut().zip(columns).take(proximity.link) {
-        *out = normal.dot(&column);
+    let columns = model.jacobian_columns(kinematics, &proximity.point_on_link);
+    for (out, (linear, _)) in row.iter_mut().zip(columns).take(proximity.link) {
+        *out = normal.dot(&linear);
     }
 }
 
