@@ -29,6 +29,8 @@ pub(crate) struct SolveScratch {
     tmp_r: Vec<f64>,
     /// `v_i` of the escape stack's SVD, one at a time.
     singular_vector: Vec<f64>,
+    /// `E^T t`, n.
+    escape_pulled: Vec<f64>,
 }
 
 /// The damping used by each pseudo-inverse.
@@ -115,8 +117,16 @@ pub(crate) fn escape_first(
     let n = s.je.cols;
     let k = s.escape.rows;
     let e = DMatrix::from_row_slice(k, n, &s.escape.data);
-    let svd = e.svd(true, true);
-    let (Some(u), Some(v_t)) = (svd.u, svd.v_t) else {
+    // `u_i^T t = v_i^T (E^T t) / sigma_i`: the left singular vectors are not needed.
+    s.escape_pulled.clear();
+    s.escape_pulled.resize(n, 0.0);
+    for (row, &t) in s.escape.data.chunks_exact(n).zip(&s.escape_target) {
+        for (w, &x) in s.escape_pulled.iter_mut().zip(row) {
+            *w += x * t;
+        }
+    }
+    let svd = e.svd(false, true);
+    let Some(v_t) = svd.v_t else {
         // Only non-finite input makes the decomposition fail: the step turns NaN into Stuck.
         s.qdot_escape.clear();
         s.qdot_escape.resize(n, f64::NAN);
@@ -141,15 +151,15 @@ pub(crate) fn escape_first(
             0.0
         };
         lambda_escape = lambda_escape.max(lambda2.sqrt());
-        let f = sigma / (sigma * sigma + lambda2);
         let g = sigma * sigma / (sigma * sigma + lambda2);
         let v = &mut s.singular_vector;
         v.clear();
         v.extend(v_t.row(i).iter().copied());
-        let ut: f64 = (0..k).map(|r| u[(r, i)] * s.escape_target[r]).sum();
+        // f_i u_i^T t = v_i^T E^T t / (sigma_i^2 + lambda_i^2): no division by sigma_i.
+        let f_ut = dot(v, &s.escape_pulled) / (sigma * sigma + lambda2);
         let ve = dot(v, &s.e_lim);
         for (q, &vj) in s.qdot_escape.iter_mut().zip(v.iter()) {
-            *q += (f * ut - g * ve) * vj;
+            *q += (f_ut - g * ve) * vj;
         }
         for r in 0..s.projected.rows {
             let jv = dot(s.je.row(r), v);
