@@ -146,7 +146,6 @@ pub struct StepData {
     dampers: rows::Dampers,
     solve: solve::SolveScratch,
     safety: safety::SafetyScratch,
-    active: Vec<ActivePoint>,
 }
 
 impl StepData {
@@ -163,7 +162,6 @@ impl StepData {
             dampers: rows::Dampers::default(),
             solve: solve::SolveScratch::default(),
             safety: safety::SafetyScratch::default(),
-            active: Vec::new(),
         }
     }
 }
@@ -286,13 +284,15 @@ fn step_in_root_frame(
         input,
         &mut data.pairs,
     );
+    // Built straight into the output (one allocation, no copy).
+    let mut active_points = Vec::with_capacity(data.pairs.proximity.len());
     rows::avoidance_rows(
         model,
         &data.kinematics,
         &data.proximities,
         &data.pairs,
         params,
-        &mut data.active,
+        &mut active_points,
         s,
     );
     // Sections 6-7: the limit push, eq. 26, and the priority swap blended in.
@@ -387,7 +387,7 @@ fn step_in_root_frame(
         qdot,
         status: StepStatus::Tracking,
         min_distance: closest(&data.proximities),
-        active_points: data.active.clone(),
+        active_points,
         end_effector_velocity: desired.linear,
         end_effector_angular_velocity: desired.angular,
         velocity_scale: limited.scale,
@@ -463,12 +463,12 @@ fn task_residual(je: &pinv::Mat, qdot: &[f64], xdot_e: &[f64]) -> f64 {
 fn end_effector_twist(model: &RobotModel, kinematics: &KinematicsData, qdot: &[f64]) -> Twist {
     let point = kinematics.end_effector_position();
     let mut twist = Twist::default();
-    for (j, &v) in qdot
+    let columns = model.jacobian_columns(kinematics, &point);
+    for (&v, (linear, angular)) in qdot
         .iter()
-        .enumerate()
+        .zip(columns)
         .take(model.end_effector.link.min(model.dof()))
     {
-        let (linear, angular) = model.jacobian_column(kinematics, j, &point);
         twist.linear += linear * v;
         twist.angular += angular * v;
     }
