@@ -129,6 +129,32 @@ impl RobotModel {
         )
     }
 
+    /// Each joint's axis as a line in Plücker coordinates `(d_j, m_j)` into `out` (cleared
+    /// first): `(a_j, o_j × a_j)` for a revolute or continuous joint, `(0, a_j)` for a prismatic
+    /// one. The distance rate of a unit normal `n` at `point` per velocity of joint `j` is then
+    /// `n · J_j = d_j · (point × n) + m_j · n`: [`RobotModel::jacobian_column`]'s linear part
+    /// dotted with `n`, rearranged (`n · (a × (p - o)) = a · (p × n) + n · (o × a)`) so that a
+    /// row of many joints costs one cross product and two dot products per joint.
+    pub(crate) fn joint_lines(
+        &self,
+        data: &KinematicsData,
+        out: &mut Vec<(Vector3<f64>, Vector3<f64>)>,
+    ) {
+        out.clear();
+        out.extend(
+            self.joints
+                .iter()
+                .zip(&data.joint_axes)
+                .zip(&data.joint_origins)
+                .map(|((joint, axis), origin)| match joint.kind {
+                    JointKind::Revolute | JointKind::Continuous => {
+                        (*axis, origin.coords.cross(axis))
+                    }
+                    JointKind::Prismatic => (Vector3::zeros(), *axis),
+                }),
+        );
+    }
+
     /// Every [`RobotModel::jacobian_column`] of `point`, joint by joint (take the joints below
     /// the link): one pass over the joints without an index per column.
     #[inline]

@@ -344,7 +344,6 @@ fn step_in_root_frame(
         );
         rows::dampers(
             model,
-            &data.kinematics,
             &data.proximities,
             &data.pairs,
             &data.corners,

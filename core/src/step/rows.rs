@@ -2,6 +2,8 @@
 //! pair that can move, the avoidance stack `A, b` of eq. 26 and the escape stack of the
 //! priority swap.
 
+use nalgebra::Vector3;
+
 use super::fields;
 use super::pinv::Mat;
 use super::solve::SolveScratch;
@@ -21,6 +23,8 @@ pub(crate) struct Pairs {
     pub normal_rows: Mat,
     /// `s_k` of section 3.5: the speed along `n_k` the link field asks for.
     pub speed: Vec<f64>,
+    /// The joints' lines of this step ([`RobotModel::joint_lines`]).
+    pub lines: Vec<(Vector3<f64>, Vector3<f64>)>,
 }
 
 /// `J_e` (r × n): the tracked rows of the end effector's 6 × n Jacobian (linear x, y, z,
@@ -56,9 +60,10 @@ pub(crate) fn movable_pairs(
         .proximity
         .extend((0..proximities.len()).filter(|&k| proximities[k].link >= 1));
     pairs.normal_rows.reset(pairs.proximity.len(), model.dof());
+    model.joint_lines(kinematics, &mut pairs.lines);
     for (row, &k) in pairs.proximity.iter().enumerate() {
         let proximity = &proximities[k];
-        normal_row(model, kinematics, proximity, pairs.normal_rows.row_mut(row));
+        normal_row(&pairs.lines, proximity, pairs.normal_rows.row_mut(row));
         pairs.speed.push(fields::link_repulsion_speed(
             proximity.distance,
             &proximity.normal,
@@ -69,18 +74,14 @@ pub(crate) fn movable_pairs(
 }
 
 /// `n^T J_0` at the proximity's point on its link into `row` (a row of a matrix just
-/// [`Mat::reset`], so all zeros): the distance rate per joint velocity.
-fn normal_row(
-    model: &RobotModel,
-    kinematics: &KinematicsData,
-    proximity: &Proximity,
-    row: &mut [f64],
-) {
+/// [`Mat::reset`], so all zeros): the distance rate per joint velocity, from the joints' lines
+/// ([`RobotModel::joint_lines`]).
+fn normal_row(lines: &[(Vector3<f64>, Vector3<f64>)], proximity: &Proximity, row: &mut [f64]) {
     let normal = proximity.normal.into_inner();
+    let moment = proximity.point_on_link.coords.cross(&normal);
     // Joints past the link do not move it: their entries stay zero.
-    let columns = model.jacobian_columns(kinematics, &proximity.point_on_link);
-    for (out, (linear, _)) in row.iter_mut().zip(columns).take(proximity.link) {
-        *out = normal.dot(&linear);
+    for (out, (direction, line_moment)) in row.iter_mut().zip(lines).take(proximity.link) {
+        *out = direction.dot(&moment) + line_moment.dot(&normal);
     }
 }
 
@@ -99,7 +100,6 @@ pub(crate) struct Dampers {
 /// links that can move.
 pub(crate) fn dampers(
     model: &RobotModel,
-    kinematics: &KinematicsData,
     proximities: &[Proximity],
     pairs: &Pairs,
     corners: &[Proximity],
@@ -117,7 +117,7 @@ pub(crate) fn dampers(
     dampers.rows.data[..pairs.normal_rows.data.len()].copy_from_slice(&pairs.normal_rows.data);
     for row in pairs.proximity.len()..dampers.proximity.len() {
         let proximity = dampers.proximity[row];
-        normal_row(model, kinematics, &proximity, dampers.rows.row_mut(row));
+        normal_row(&pairs.lines, &proximity, dampers.rows.row_mut(row));
     }
 }
 
