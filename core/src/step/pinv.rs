@@ -289,9 +289,12 @@ impl Dls {
             }
         }
         let coefficients = &mut self.work.data;
+        coefficients.clear();
+        coefficients.resize(r, 0.0);
         for row in out.data.chunks_exact_mut(n) {
-            coefficients.clear();
-            coefficients.extend(q.data.chunks_exact(n).map(|q_k| dot(row, q_k)));
+            for (c, q_k) in coefficients.iter_mut().zip(q.data.chunks_exact(n)) {
+                *c = dot(row, q_k);
+            }
             for (q_k, &c) in q.data.chunks_exact(n).zip(coefficients.iter()) {
                 for (v, &x) in row.iter_mut().zip(q_k) {
                     *v -= c * x;
