@@ -7,8 +7,13 @@ import contextlib
 import sys
 from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from linkavoid.client import Client
+
+if TYPE_CHECKING:
+    from linkavoid.client import StepSession
+    from linkavoid.clutter import Arm, ArmWorld
 
 __all__ = ["main"]
 
@@ -81,7 +86,12 @@ def _experiment(args: argparse.Namespace) -> int:
     return 0
 
 
-def _clutter(args: argparse.Namespace) -> int:
+@contextlib.contextmanager
+def _arm_session(args: argparse.Namespace) -> Iterator[tuple[Arm, ArmWorld, StepSession]]:
+    """`--robot`'s arm, its PyBullet world and a session serving it.
+
+    The session is of `--server`, or of a server started (and stopped) for the command.
+    """
     from linkavoid import clutter
     from linkavoid.server import ServerProcess
 
@@ -96,6 +106,13 @@ def _clutter(args: argparse.Namespace) -> int:
         client = stack.enter_context(Client(target, robot=arm.name))
         session = stack.enter_context(client.session())
         world = stack.enter_context(clutter.ArmWorld(arm))
+        yield arm, world, session
+
+
+def _clutter(args: argparse.Namespace) -> int:
+    from linkavoid import clutter
+
+    with _arm_session(args) as (arm, world, session):
         rows = clutter.ROWS
         table, records, _ = clutter.run_benchmark(
             world, session, args.n, seed=args.seed, rows=rows, progress=not args.no_progress
@@ -112,19 +129,8 @@ def _clutter(args: argparse.Namespace) -> int:
 
 def _pose(args: argparse.Namespace) -> int:
     from linkavoid import clutter
-    from linkavoid.server import ServerProcess
 
-    arm = clutter.ARMS[args.robot]
-    with contextlib.ExitStack() as stack:
-        if args.server:
-            target = args.server
-        else:
-            server = stack.enter_context(ServerProcess(extra_args=arm.server_args()))
-            print(f"started {' '.join(server.command())}", file=sys.stderr)
-            target = server.target
-        client = stack.enter_context(Client(target, robot=arm.name))
-        session = stack.enter_context(client.session())
-        world = stack.enter_context(clutter.ArmWorld(arm))
+    with _arm_session(args) as (arm, world, session):
         records = clutter.run_pose_benchmark(
             world, session, args.n, seed=args.seed, progress=not args.no_progress
         )

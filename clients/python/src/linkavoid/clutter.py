@@ -20,6 +20,7 @@ about the obstacles at all ([`ROWS`][]).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import statistics
 import time
@@ -108,17 +109,28 @@ class Arm:
         return ["--robot", f"{self.name}={data / self.server_urdf}{self.server_options}"]
 
 
-ARMS = {
+_IIWA14 = Arm(
     # urdf/iiwa14.urdf: iiwa_link_ee is 0.045 m beyond link 7's frame along z (linkavoid.sim).
-    "iiwa14": Arm(
-        name="iiwa14",
-        urdf="kuka_iiwa/model.urdf",
-        tip_link="lbr_iiwa_link_7",
-        tip_offset=(0.0, 0.0, 0.045),
-        postures=((0.0, 0.6, 0.0, -1.5, 0.0, 0.9, 0.0), (0.0, 0.5, 0.0, -1.8, 0.0, -0.6, 0.0)),
-        scale=1.0,
-        center=(0.6, 0.0, 0.45),
-    ),
+    name="iiwa14",
+    urdf="kuka_iiwa/model.urdf",
+    tip_link="lbr_iiwa_link_7",
+    tip_offset=(0.0, 0.0, 0.045),
+    postures=((0.0, 0.6, 0.0, -1.5, 0.0, 0.9, 0.0), (0.0, 0.5, 0.0, -1.8, 0.0, -0.6, 0.0)),
+    scale=1.0,
+    center=(0.6, 0.0, 0.45),
+)
+_XARM6 = Arm(
+    name="xarm6",
+    urdf="xarm/xarm6_robot.urdf",
+    tip_link="link6",
+    tip_offset=(0.0, 0.0, 0.0),
+    postures=((0.0, 0.0, -1.0, 0.0, 1.0, 0.0), (0.0, 0.0, -1.0, 0.0, -0.5, 0.0)),
+    scale=0.75,
+    center=(0.45, 0.0, 0.35),
+    server_urdf="xarm/xarm6_robot.urdf",
+)
+ARMS = {
+    "iiwa14": _IIWA14,
     # The panda's "ready" posture (franka_ros); fingers closed, as PyBullet loads them.
     "panda": Arm(
         name="panda",
@@ -134,43 +146,28 @@ ARMS = {
         server_urdf="franka_panda/panda.urdf",
         server_options=",tip=panda_hand",
     ),
-    "xarm6": Arm(
-        name="xarm6",
-        urdf="xarm/xarm6_robot.urdf",
-        tip_link="link6",
-        tip_offset=(0.0, 0.0, 0.0),
-        postures=((0.0, 0.0, -1.0, 0.0, 1.0, 0.0), (0.0, 0.0, -1.0, 0.0, -0.5, 0.0)),
-        scale=0.75,
-        center=(0.45, 0.0, 0.35),
-        server_urdf="xarm/xarm6_robot.urdf",
-    ),
+    "xarm6": _XARM6,
     # PyBullet's own iiwa served from its description (the "iiwa14" row serves the project's
     # urdf/iiwa14.urdf capsules): its meshes are the service's model as well as the truth, and
     # its velocity limits are the description's 10 rad/s. lbr_iiwa_link_7 (the flange) is its
-    # only leaf and has no tool frame beyond it.
-    "kuka_iiwa": Arm(
+    # only leaf and has no tool frame beyond it. The same arm as "iiwa14": its postures and
+    # scenes.
+    "kuka_iiwa": dataclasses.replace(
+        _IIWA14,
         name="kuka_iiwa",
-        urdf="kuka_iiwa/model.urdf",
-        tip_link="lbr_iiwa_link_7",
         tip_offset=(0.0, 0.0, 0.0),
-        postures=((0.0, 0.6, 0.0, -1.5, 0.0, 0.9, 0.0), (0.0, 0.5, 0.0, -1.8, 0.0, -0.6, 0.0)),
-        scale=1.0,
-        center=(0.6, 0.0, 0.45),
         server_urdf="kuka_iiwa/model.urdf",
         server_options=",tip=lbr_iiwa_link_7",
     ),
     # The xarm6 with its gripper, as shipped: the description has no frame between the fingers,
     # so the tip is the gripper's base (on the flange, where a user mounting a tool sets the
     # TCP from); the fingers (revolute joints past it) stay open at 0 and the service avoids
-    # them where they stand.
-    "xarm6_gripper": Arm(
+    # them where they stand. The same arm as "xarm6": its postures and scenes.
+    "xarm6_gripper": dataclasses.replace(
+        _XARM6,
         name="xarm6_gripper",
         urdf="xarm/xarm6_with_gripper.urdf",
         tip_link="xarm_gripper_base_link",
-        tip_offset=(0.0, 0.0, 0.0),
-        postures=((0.0, 0.0, -1.0, 0.0, 1.0, 0.0), (0.0, 0.0, -1.0, 0.0, -0.5, 0.0)),
-        scale=0.75,
-        center=(0.45, 0.0, 0.35),
         server_urdf="xarm/xarm6_with_gripper.urdf",
         server_options=",tip=xarm_gripper_base_link",
     ),
