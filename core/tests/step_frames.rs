@@ -4,13 +4,16 @@
 //! per-request joint velocity limits bound the command.
 
 mod common;
+#[path = "common/step_scenes.rs"]
+mod step_scenes;
 mod step_support;
 
 use linkavoid::{
-    step, Obstacle, ObstacleShape, Params, StepData, StepInput, StepOutput, StepStatus, Task,
-    TaskRows, Twist,
+    step, Obstacle, Params, StepData, StepInput, StepOutput, StepStatus, Task, TaskRows, Twist,
 };
-use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{
+    Isometry3, Matrix3, Matrix4, Point3, Rotation3, Translation3, UnitQuaternion, Vector3,
+};
 
 use common::Rng;
 
@@ -27,49 +30,142 @@ fn random_unit(rng: &mut Rng) -> Vector3<f64> {
     }
 }
 
-/// A sphere, a box and a capsule around the arm, in the root frame. (Not a cylinder: parry's
-/// cylinder queries iterate to a tolerance, and the same scene in two frames then differs by
-/// up to 1e-5 in `qdot` whatever the step does with the frames.)
-fn obstacles(rng: &mut Rng) -> Vec<Obstacle> {
-    (0..3)
-        .map(|i| {
-            let shape = match i {
-                0 => ObstacleShape::Sphere { radius: 0.05 },
-                1 => ObstacleShape::Box {
-                    half_extents: Vector3::new(0.04, 0.06, 0.03),
-                },
-                _ => ObstacleShape::Capsule {
-                    half_length: 0.05,
-                    radius: 0.03,
-                },
-            };
+/// A rigid transform as a 4x4 homogeneous matrix `[R t; 0 1]`, built from Rodrigues' formula
+/// and composed by hand: the oracle for the frame changes that the step makes with
+/// nalgebra's isometries and quaternions.
+#[derive(Debug, Clone, Copy)]
+struct Homogeneous([[f64; 4]; 4]);
+
+impl Homogeneous {
+    /// The rotation by the rotation vector `axis_angle` (Rodrigues:
+    /// `R = cos(a) I + sin(a) [k]x + (1 - cos(a)) k k^T`, `a = |axis_angle|`,
+    /// `k = axis_angle / a`), then the translation `t`.
+    fn new(axis_angle: Vector3<f64>, t: Vector3<f64>) -> Self {
+        let angle = axis_angle.norm();
+        let k = if angle == 0.0 {
+            [0.0; 3]
+        } else {
+            [
+                axis_angle.x / angle,
+                axis_angle.y / angle,
+                axis_angle.z / angle,
+            ]
+        };
+        let (s, c) = angle.sin_cos();
+        let cross = [[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]];
+        let mut m = [[0.0; 4]; 4];
+        for i in 0..3 {
+            for j in 0..3 {
+                let identity = if i == j { 1.0 } else { 0.0 };
+                m[i][j] = c * identity + s * cross[i][j] + (1.0 - c) * k[i] * k[j];
+            }
+            m[i][3] = t[i];
+        }
+        m[3][3] = 1.0;
+        Self(m)
+    }
+
+    /// The matrix of a pose the step returns (a conversion, no composition).
+    fn of(pose: &Isometry3<f64>) -> Self {
+        let h = pose.to_homogeneous();
+        Self(std::array::from_fn(|i| std::array::from_fn(|j| h[(i, j)])))
+    }
+
+    /// `self * other`.
+    fn compose(&self, other: &Self) -> Self {
+        let (a, b) = (&self.0, &other.0);
+        Self(std::array::from_fn(|i| {
+            std::array::from_fn(|j| (0..4).map(|k| a[i][k] * b[k][j]).sum())
+        }))
+    }
+
+    /// `R p + t`.
+    fn point(&self, p: &Point3<f64>) -> Point3<f64> {
+        let m = &self.0;
+        Point3::from(std::array::from_fn(|i| {
+            m[i][0] * p.x + m[i][1] * p.y + m[i][2] * p.z + m[i][3]
+        }))
+    }
+
+    /// `R v`.
+    fn vector(&self, v: &Vector3<f64>) -> Vector3<f64> {
+        let m = &self.0;
+        Vector3::from(std::array::from_fn(|i| {
+            m[i][0] * v.x + m[i][1] * v.y + m[i][2] * v.z
+        }))
+    }
+
+    /// `R q`, a rotation composed by hand and returned as a quaternion.
+    fn rotation(&self, q: &UnitQuaternion<f64>) -> UnitQuaternion<f64> {
+        self.compose(&Self::of(&Isometry3::from_parts(
+            Translation3::identity(),
+            *q,
+        )))
+        .isometry()
+        .rotation
+    }
+
+    /// The same transform as an isometry (a conversion, no composition).
+    fn isometry(&self) -> Isometry3<f64> {
+        let h = Matrix4::from_fn(|i, j| self.0[i][j]);
+        let r = Matrix3::from_fn(|i, j| h[(i, j)]);
+        Isometry3::from_parts(
+            Translation3::new(h[(0, 3)], h[(1, 3)], h[(2, 3)]),
+            UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r)),
+        )
+    }
+}
+
+/// A sphere, a box or a capsule around the arm, in the root frame: the shape, the centre, the
+/// rotation vector and the velocity. (Not a cylinder: parry's cylinder queries iterate to a
+/// tolerance, and the same scene in two frames then differs by up to 1e-5 in `qdot` whatever
+/// the step does with the frames.)
+struct Drawn {
+    obstacle: Obstacle,
+    center: Point3<f64>,
+    axis_angle: Vector3<f64>,
+}
+
+fn obstacles(rng: &mut Rng) -> Vec<Drawn> {
+    const SIZES: [[f64; 3]; 3] = [[0.05, 0.0, 0.0], [0.04, 0.06, 0.03], [0.03, 0.05, 0.0]];
+    (0..3u8)
+        .map(|kind| {
             let center = Point3::new(
                 rng.uniform(0.2, 0.6),
                 rng.uniform(-0.4, 0.4),
                 rng.uniform(0.2, 1.0),
             );
-            Obstacle {
-                shape,
-                pose: Isometry3::from_parts(
-                    Translation3::from(center.coords),
-                    UnitQuaternion::from_scaled_axis(random_unit(rng) * rng.uniform(0.0, 3.0)),
-                ),
-                velocity: random_unit(rng) * rng.uniform(0.0, 0.1),
+            let axis_angle = random_unit(rng) * rng.uniform(0.0, 3.0);
+            let velocity = random_unit(rng) * rng.uniform(0.0, 0.1);
+            let shape = step_scenes::obstacle_shape(kind, SIZES[kind as usize]);
+            Drawn {
+                obstacle: step_scenes::obstacle(shape, center, axis_angle, velocity),
+                center,
+                axis_angle,
             }
         })
         .collect()
 }
 
+/// `drawn` (root frame) in the world frame where the root is at `base`.
+fn obstacle_in_world(drawn: &Drawn, base: &Homogeneous) -> Obstacle {
+    let local = Homogeneous::new(drawn.axis_angle, drawn.center.coords);
+    Obstacle {
+        shape: drawn.obstacle.shape.clone(),
+        pose: base.compose(&local).isometry(),
+        velocity: base.vector(&drawn.obstacle.velocity),
+    }
+}
+
 /// `task` (root frame) in the world frame where the root is at `base`.
-fn task_in_world(task: Task, base: &Isometry3<f64>) -> Task {
-    let r = base.rotation;
+fn task_in_world(task: Task, base: &Homogeneous) -> Task {
     match task {
-        Task::Velocity(v) => Task::Velocity(r * v),
-        Task::Goal(g) => Task::Goal(base * g),
+        Task::Velocity(v) => Task::Velocity(base.vector(&v)),
+        Task::Goal(g) => Task::Goal(base.point(&g)),
         Task::Twist { twist, rows } => Task::Twist {
             twist: Twist {
-                linear: r * twist.linear,
-                angular: r * twist.angular,
+                linear: base.vector(&twist.linear),
+                angular: base.vector(&twist.angular),
             },
             rows,
         },
@@ -78,8 +174,8 @@ fn task_in_world(task: Task, base: &Isometry3<f64>) -> Task {
             orientation,
             rows,
         } => Task::Pose {
-            position: base * position,
-            orientation: r * orientation,
+            position: base.point(&position),
+            orientation: base.rotation(&orientation),
             rows,
         },
     }
@@ -99,22 +195,22 @@ fn a_base_pose_equals_transforming_by_hand() {
             .map(|&h| h + rng.uniform(-0.5, 0.5))
             .collect();
         // Rotated by up to 176 degrees and offset, as the PR2's base is.
-        let base = Isometry3::from_parts(
-            Translation3::new(
-                rng.uniform(-2.0, 2.0),
-                rng.uniform(-2.0, 2.0),
-                rng.uniform(-0.5, 0.5),
-            ),
-            UnitQuaternion::from_scaled_axis(random_unit(&mut rng) * rng.uniform(0.0, 3.07)),
+        let offset = Vector3::new(
+            rng.uniform(-2.0, 2.0),
+            rng.uniform(-2.0, 2.0),
+            rng.uniform(-0.5, 0.5),
         );
-        let local = obstacles(&mut rng);
-        let world: Vec<Obstacle> = local
+        let turn = random_unit(&mut rng) * rng.uniform(0.0, 3.07);
+        let base = Isometry3::from_parts(
+            Translation3::from(offset),
+            UnitQuaternion::from_scaled_axis(turn),
+        );
+        let base_matrix = Homogeneous::new(turn, offset);
+        let drawn = obstacles(&mut rng);
+        let local: Vec<Obstacle> = drawn.iter().map(|d| d.obstacle.clone()).collect();
+        let world: Vec<Obstacle> = drawn
             .iter()
-            .map(|o| Obstacle {
-                shape: o.shape.clone(),
-                pose: base * o.pose,
-                velocity: base.rotation * o.velocity,
-            })
+            .map(|d| obstacle_in_world(d, &base_matrix))
             .collect();
         let goal = Point3::new(
             rng.uniform(0.3, 0.6),
@@ -142,14 +238,7 @@ fn a_base_pose_equals_transforming_by_hand() {
         let by_hand = step(
             &model,
             &mut a,
-            &StepInput {
-                q: &q,
-                obstacles: &local,
-                task,
-                params: &params,
-                base_pose: None,
-                joint_velocity_limits: &[],
-            },
+            &step_scenes::request(&q, &local, task, &params),
         )
         .unwrap();
         let placed = step(
@@ -158,7 +247,7 @@ fn a_base_pose_equals_transforming_by_hand() {
             &StepInput {
                 q: &q,
                 obstacles: &world,
-                task: task_in_world(task, &base),
+                task: task_in_world(task, &base_matrix),
                 params: &params,
                 base_pose: Some(base),
                 joint_velocity_limits: &[],
@@ -180,7 +269,9 @@ fn a_base_pose_equals_transforming_by_hand() {
         } else {
             worst_qdot = worst_qdot.max(difference);
         }
-        let expected = base * by_hand.end_effector_pose;
+        let expected = base_matrix
+            .compose(&Homogeneous::of(&by_hand.end_effector_pose))
+            .isometry();
         worst_pose = worst_pose
             .max((expected.translation.vector - placed.end_effector_pose.translation.vector).norm())
             .max(
@@ -189,11 +280,12 @@ fn a_base_pose_equals_transforming_by_hand() {
                     .angle_to(&placed.end_effector_pose.rotation),
             );
         if by_hand.status != StepStatus::Infeasible {
-            let twist = base.rotation * by_hand.end_effector_twist.angular;
+            let twist = base_matrix.vector(&by_hand.end_effector_twist.angular);
             worst_pose = worst_pose.max((twist - placed.end_effector_twist.angular).norm());
         }
         if let (Some(p), Some(w)) = (by_hand.min_distance, placed.min_distance) {
-            worst_pose = worst_pose.max((base * p.point_on_link - w.point_on_link).norm());
+            worst_pose =
+                worst_pose.max((base_matrix.point(&p.point_on_link) - w.point_on_link).norm());
         }
         cases += 1;
     }

@@ -5,13 +5,14 @@
 //! speed the field asked; eq. 25 and eq. 26, built here independently with SVD pseudo-inverses,
 //! agree with each other and with `step` where the damped pseudo-inverses are exact.
 
+#[path = "common/step_scenes.rs"]
+mod step_scenes;
 mod step_support;
 
 use linkavoid::{
-    step, AvoidanceMode, Obstacle, ObstacleShape, Params, RobotModel, StepData, StepInput,
-    StepOutput, StepStatus, Task,
+    step, AvoidanceMode, Obstacle, Params, RobotModel, StepData, StepOutput, StepStatus, Task,
 };
-use nalgebra::{DMatrix, DVector, Isometry3, Matrix3xX, Point3, UnitQuaternion, Vector3};
+use nalgebra::{DMatrix, DVector, Matrix3xX, Point3, Vector3};
 use std::cell::{Cell, RefCell};
 
 use proptest::prelude::*;
@@ -122,29 +123,12 @@ fn build(model: &RobotModel, case: &Case) -> World {
         .iter()
         .map(|o| {
             let around = kin.link_poses[o.link].translation.vector;
-            let center = around + Vector3::from(o.offset);
-            let shape = match o.kind {
-                0 => ObstacleShape::Sphere { radius: o.size[0] },
-                1 => ObstacleShape::Box {
-                    half_extents: Vector3::from(o.size),
-                },
-                2 => ObstacleShape::Capsule {
-                    half_length: o.size[1],
-                    radius: o.size[0],
-                },
-                _ => ObstacleShape::Cylinder {
-                    half_length: o.size[1],
-                    radius: o.size[0],
-                },
-            };
-            Obstacle {
-                shape,
-                pose: Isometry3::from_parts(
-                    center.into(),
-                    UnitQuaternion::from_scaled_axis(Vector3::from(o.axis_angle)),
-                ),
-                velocity: Vector3::from(o.velocity),
-            }
+            step_scenes::obstacle(
+                step_scenes::obstacle_shape(o.kind, o.size),
+                Point3::from(around + Vector3::from(o.offset)),
+                Vector3::from(o.axis_angle),
+                Vector3::from(o.velocity),
+            )
         })
         .collect();
     let task = if case.goal {
@@ -170,14 +154,7 @@ fn build(model: &RobotModel, case: &Case) -> World {
 }
 
 fn run(model: &RobotModel, data: &mut StepData, world: &World) -> StepOutput {
-    let input = StepInput {
-        q: &world.q,
-        obstacles: &world.obstacles,
-        task: world.task,
-        params: &world.params,
-        base_pose: None,
-        joint_velocity_limits: &[],
-    };
+    let input = step_scenes::request(&world.q, &world.obstacles, world.task, &world.params);
     step(model, data, &input).expect("valid input is accepted")
 }
 
@@ -525,14 +502,8 @@ fn the_command_is_continuous_as_a_point_enters_the_influence_distance() {
         let height = 0.45 - 1e-4 * k as f64;
         let center = Point3::from(forearm + Vector3::new(0.0, 0.0, height));
         let obstacles = [Obstacle::sphere(center, 0.05)];
-        let input = StepInput {
-            q: &q,
-            obstacles: &obstacles,
-            task: Task::Velocity(Vector3::new(0.0, 0.1, 0.0)),
-            params: &params,
-            base_pose: None,
-            joint_velocity_limits: &[],
-        };
+        let task = Task::Velocity(Vector3::new(0.0, 0.1, 0.0));
+        let input = step_scenes::request(&q, &obstacles, task, &params);
         let out = step(&model, &mut data, &input).unwrap();
         entered |= !out.active_points.is_empty();
         if let Some(p) = &previous {
@@ -571,14 +542,7 @@ fn a_step_that_cannot_move_says_so_and_nothing_is_latched() {
     let stuck = step(
         &model,
         &mut data,
-        &StepInput {
-            q: &q,
-            obstacles: &[],
-            task,
-            params: &blocked,
-            base_pose: None,
-            joint_velocity_limits: &[],
-        },
+        &step_scenes::request(&q, &[], task, &blocked),
     )
     .unwrap();
     assert_eq!(stuck.status, StepStatus::Stuck);
@@ -588,14 +552,7 @@ fn a_step_that_cannot_move_says_so_and_nothing_is_latched() {
     let next = step(
         &model,
         &mut data,
-        &StepInput {
-            q: &q,
-            obstacles: &[],
-            task,
-            params: &free,
-            base_pose: None,
-            joint_velocity_limits: &[],
-        },
+        &step_scenes::request(&q, &[], task, &free),
     )
     .unwrap();
     assert_eq!(next.status, StepStatus::Tracking);
@@ -614,14 +571,7 @@ fn a_joint_at_its_limit_is_not_driven_further() {
         let out = step(
             &model,
             &mut data,
-            &StepInput {
-                q: &q,
-                obstacles: &[],
-                task,
-                params: &params,
-                base_pose: None,
-                joint_velocity_limits: &[],
-            },
+            &step_scenes::request(&q, &[], task, &params),
         )
         .unwrap();
         assert!(
@@ -651,14 +601,7 @@ fn extreme_but_finite_input_gives_finite_output() {
     ];
     for task in tasks {
         for obstacles in [vec![], vec![fast.clone()]] {
-            let input = StepInput {
-                q: &q,
-                obstacles: &obstacles,
-                task,
-                params: &params,
-                base_pose: None,
-                joint_velocity_limits: &[],
-            };
+            let input = step_scenes::request(&q, &obstacles, task, &params);
             let out = step(&model, &mut data, &input).unwrap();
             assert!(out.qdot.iter().all(|v| v.is_finite()), "{out:?}");
             assert!(
