@@ -84,58 +84,6 @@ pub enum Start {
     Str(String),
 }
 
-/// Which variable an entry is: the instance code addresses variables by this, the table by
-/// its index (`Var as usize`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(usize)]
-pub enum Var {
-    Time,
-    Q,
-    UseGoal,
-    EndEffectorVelocity,
-    Goal,
-    NObstacles,
-    ObstacleCenter,
-    ObstacleRadius,
-    ObstacleVelocity,
-    InfluenceDistance,
-    LinkGain,
-    LinkRate,
-    MaxRepulsionSpeed,
-    CriticalDistance,
-    AttractiveGain,
-    EndEffectorRepulsiveGain,
-    MaxEndEffectorSpeed,
-    Damping,
-    SingularValueThreshold,
-    VelocityLimitFraction,
-    PositionLimitMargin,
-    AvoidClosestPointOnly,
-    RobotFile,
-    Qdot,
-    MinDistance,
-    Status,
-    NActivePoints,
-    TaskResidual,
-    VelocityScale,
-    SafetyLayer,
-    DamperGain,
-    StoppingDistance,
-    ConstraintViolation,
-    EscapeWeight,
-    GoalRepulsionExponent,
-    OrientationGain,
-    MaxEndEffectorAngularSpeed,
-    ObstacleShape,
-    ObstacleHalfExtents,
-    ObstacleHalfLength,
-    ObstacleRotation,
-    TaskMode,
-    AngularVelocity,
-    GoalRotation,
-    TaskRows,
-}
-
 /// Where a parameter variable lives in the core's [`Params`]: the start value is read from
 /// `Params::default()`, the step's `Params` written from the variable. A new core parameter is
 /// one row of `param` or `bool_param` in the table.
@@ -318,6 +266,63 @@ impl Table {
     }
 }
 
+/// Declares [`Var`] and the rows of the table at once, in one order: each variable is written
+/// once, as `Name: constructor(arguments)` followed by its bounds and record; the macro passes
+/// `Var::Name` as the constructor's first argument. `|layout|` names the [`Layout`] the rows
+/// may read.
+macro_rules! variables {
+    (
+        |$layout:ident|
+        $($var:ident: $constructor:ident($($argument:expr),* $(,)?)
+            $(.$method:ident($($value:expr),*))*;)*
+    ) => {
+        /// Which variable an entry is: the instance code addresses variables by this, the
+        /// table by its index (`Var as usize`).
+        #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+        #[repr(usize)]
+        pub enum Var {
+            $($var,)*
+        }
+
+        /// The rows of `layout`'s table, in [`Var`] order.
+        fn rows($layout: &Layout) -> Vec<Variable> {
+            vec![$($constructor(Var::$var, $($argument),*)$(.$method($($value),*))*,)*]
+        }
+    };
+}
+
+impl Variable {
+    /// The smallest value a set accepts.
+    fn at_least(self, min: f64) -> Self {
+        Self {
+            min: Some(min),
+            ..self
+        }
+    }
+
+    /// The largest value a set accepts.
+    fn at_most(self, max: f64) -> Self {
+        Self {
+            max: Some(max),
+            ..self
+        }
+    }
+
+    /// One row per obstacle slot (`dims[0]`): `obstacle_<field>` is, in FMI 2, the record
+    /// element `obstacle[k].<field>`.
+    fn obstacle_field(self) -> Self {
+        let field = self
+            .name
+            .strip_prefix("obstacle_")
+            .expect("an obstacle slot's variable is named obstacle_<field>");
+        Self {
+            record: Some(("obstacle", field)),
+            ..self
+        }
+    }
+}
+
+/// A row with no bounds, no record and no parameter field.
 #[allow(clippy::too_many_arguments)]
 fn row(
     var: Var,
@@ -348,6 +353,49 @@ fn row(
     }
 }
 
+/// An input: continuous when it is a float, discrete otherwise.
+fn input(
+    var: Var,
+    name: &'static str,
+    description: &'static str,
+    kind: Kind,
+    unit: Option<&'static str>,
+    dims: &[usize],
+    start: Start,
+) -> Variable {
+    let variability = if kind == Kind::Float {
+        Variability::Continuous
+    } else {
+        Variability::Discrete
+    };
+    row(
+        var,
+        name,
+        description,
+        kind,
+        Causality::Input,
+        variability,
+        unit,
+        dims,
+        start,
+    )
+}
+
+/// An output: calculated (no start value), of the variability an input of its kind has.
+fn output(
+    var: Var,
+    name: &'static str,
+    description: &'static str,
+    kind: Kind,
+    unit: Option<&'static str>,
+    dims: &[usize],
+) -> Variable {
+    Variable {
+        causality: Causality::Output,
+        ..input(var, name, description, kind, unit, dims, Start::None)
+    }
+}
+
 /// A tunable float parameter of the core, at least 0.
 fn param(
     var: Var,
@@ -358,7 +406,6 @@ fn param(
 ) -> Variable {
     let start = *field(&mut Params::default());
     Variable {
-        min: Some(0.0),
         param: Some(ParamField::Float(field)),
         ..row(
             var,
@@ -372,6 +419,7 @@ fn param(
             Start::Float(start),
         )
     }
+    .at_least(0.0)
 }
 
 /// A tunable boolean parameter of the core.
@@ -398,474 +446,144 @@ fn bool_param(
     }
 }
 
+// The table. A row's arguments are those of its constructor after `var`; `.at_least` and
+// `.at_most` are the bounds a set checks, `.obstacle_field()` marks a row per obstacle slot.
+variables! {
+    |layout|
+    Time: row("time", "Simulation time", Kind::Float, Causality::Independent,
+        Variability::Continuous, Some("s"), &[], Start::None);
+    Q: input("q", "Joint positions, base to tip", Kind::Float, Some("rad"), &[layout.joints],
+        Start::Float(0.0));
+    UseGoal: input("use_goal", "Task switch: false tracks xdot_e, true goes to goal (eq. 5-10)",
+        Kind::Bool, None, &[], Start::Bool(false));
+    EndEffectorVelocity: input("xdot_e", "Desired end-effector linear velocity, world frame",
+        Kind::Float, Some("m/s"), &[3], Start::Float(0.0));
+    Goal: input("goal", "End-effector goal position, world frame (used when use_goal)",
+        Kind::Float, Some("m"), &[3], Start::Float(0.0));
+    NObstacles: input("n_obstacles", "Rows of the obstacle table in use", Kind::Int, None, &[],
+        Start::Int(0)).at_least(0.0).at_most(layout.obstacles as f64);
+    ObstacleCenter: input("obstacle_center",
+        "Sphere obstacle centres, world frame, one row per obstacle", Kind::Float, Some("m"),
+        &[layout.obstacles, 3], Start::Float(0.0)).obstacle_field();
+    ObstacleRadius: input("obstacle_radius",
+        "Sphere obstacle radii (rows in use must be positive)", Kind::Float, Some("m"),
+        &[layout.obstacles], Start::Float(0.05)).obstacle_field().at_least(0.0);
+    ObstacleVelocity: input("obstacle_velocity",
+        "Sphere obstacle linear velocities, world frame", Kind::Float, Some("m/s"),
+        &[layout.obstacles, 3], Start::Float(0.0)).obstacle_field();
+    InfluenceDistance: param("influence_distance",
+        "p0: obstacles farther than this from a link do not act on it", Some("m"),
+        |p| &mut p.influence_distance);
+    LinkGain: param("link_gain", "eta of eq. 20: strength of the link repulsive potential", None,
+        |p| &mut p.link_gain);
+    LinkRate: param("link_rate", "gamma_L of eq. 21: potential gradient to velocity", None,
+        |p| &mut p.link_rate);
+    MaxRepulsionSpeed: param("max_repulsion_speed",
+        "Largest repulsion speed of a link point (bounds eq. 22)", Some("m/s"),
+        |p| &mut p.max_repulsion_speed);
+    CriticalDistance: param("critical_distance",
+        "Below this distance a point's escape outranks the task (below influence_distance)",
+        Some("m"), |p| &mut p.critical_distance);
+    AttractiveGain: param("attractive_gain", "K_att of eq. 5-7: attraction towards the goal",
+        Some("1/s"), |p| &mut p.attractive_gain);
+    EndEffectorRepulsiveGain: param("end_effector_repulsive_gain",
+        "K_obst of eq. 9: end-effector repulsion from obstacles", None,
+        |p| &mut p.end_effector_repulsive_gain);
+    MaxEndEffectorSpeed: param("max_end_effector_speed",
+        "Saturation of the end-effector speed produced from a goal", Some("m/s"),
+        |p| &mut p.max_end_effector_speed);
+    Damping: param("damping", "Largest damping of the damped least-squares pseudo-inverses",
+        None, |p| &mut p.max_damping);
+    SingularValueThreshold: param("singular_value_threshold",
+        "Smallest singular value below which damping sets in", None,
+        |p| &mut p.singular_value_threshold);
+    VelocityLimitFraction: param("velocity_limit_fraction",
+        "Fraction of each joint's velocity limit that may be used, in (0, 1]", None,
+        |p| &mut p.velocity_limit_fraction).at_most(1.0);
+    PositionLimitMargin: param("position_limit_margin",
+        "Distance to a joint position limit over which the joint is slowed down", Some("rad"),
+        |p| &mut p.position_limit_margin);
+    AvoidClosestPointOnly: bool_param("avoid_closest_point_only",
+        "Avoid only the single closest point of the arm (the report's mode) instead of all links",
+        |p| p.mode == AvoidanceMode::ClosestPoint,
+        |p, on| p.mode = if on { AvoidanceMode::ClosestPoint } else { AvoidanceMode::AllLinks });
+    RobotFile: row("robot_file",
+        "URDF of the robot: relative to the FMU's resources folder, or absolute", Kind::Str,
+        Causality::Parameter, Variability::Fixed, None, &[],
+        Start::Str(layout.robot_file.clone()));
+    Qdot: output("qdot",
+        "Joint velocity command (eq. 26), computed from the inputs of the previous communication point",
+        Kind::Float, Some("rad/s"), &[layout.joints]);
+    MinDistance: output("min_distance",
+        "Smallest link-obstacle distance (influence_distance when no obstacle is within it)",
+        Kind::Float, Some("m"), &[]);
+    Status: output("status",
+        "0 tracking, 1 avoiding, 2 task suspended (within twice the critical distance), 3 stuck, 4 infeasible (constraint_violation says by how much)",
+        Kind::Int, None, &[]).at_least(0.0).at_most(4.0);
+    NActivePoints: output("n_active_points",
+        "Points of the arm pushed away from obstacles this step", Kind::Int, None, &[])
+        .at_least(0.0);
+    TaskResidual: output("task_residual", "|J_e qdot - xdot_e|: end-effector tracking given up",
+        Kind::Float, Some("m/s"), &[]);
+    VelocityScale: output("velocity_scale",
+        "Common factor in (0, 1] that brought qdot within the velocity limits", Kind::Float,
+        None, &[]);
+    SafetyLayer: bool_param("safety_layer",
+        "The safety layer after eq. 26: velocity dampers and joint bounds as a QP (off: the report's eq. 26, limits as a scale)",
+        |p| p.safety_layer, |p, on| p.safety_layer = on);
+    DamperGain: param("damper_gain",
+        "xi: a pair at distance p may approach at most at xi (p - p_s) / (p0 - p_s)",
+        Some("m/s"), |p| &mut p.damper_gain);
+    StoppingDistance: param("stopping_distance",
+        "p_s: closer than this a pair must move apart (below influence_distance)", Some("m"),
+        |p| &mut p.stopping_distance);
+    ConstraintViolation: output("constraint_violation",
+        "Largest velocity-damper violation left (0 unless status is 4, infeasible)", Kind::Float,
+        Some("m/s"), &[]);
+    EscapeWeight: output("escape_weight",
+        "Share of the priority swap (escape first) in the command, in [0, 1]", Kind::Float,
+        None, &[]);
+    GoalRepulsionExponent: param("goal_repulsion_exponent",
+        "n_g: near the goal the end-effector repulsion is scaled by min(1, |x_e - goal| / influence_distance)^n_g (0: the report's field)",
+        None, |p| &mut p.goal_repulsion_exponent);
+    OrientationGain: param("orientation_gain",
+        "K_ori: angular attraction towards a goal orientation", Some("1/s"),
+        |p| &mut p.orientation_gain);
+    MaxEndEffectorAngularSpeed: param("max_end_effector_angular_speed",
+        "Saturation of the angular speed produced from a goal orientation", Some("rad/s"),
+        |p| &mut p.max_end_effector_angular_speed);
+    ObstacleShape: input("obstacle_shape",
+        "0 sphere (obstacle_radius), 1 box (obstacle_half_extents), 2 capsule and 3 cylinder (obstacle_radius, obstacle_half_length, along the obstacle's z axis)",
+        Kind::Int, None, &[layout.obstacles], Start::Int(0))
+        .obstacle_field().at_least(0.0).at_most(3.0);
+    ObstacleHalfExtents: input("obstacle_half_extents",
+        "Box obstacle half extents along the obstacle's x, y, z axes", Kind::Float, Some("m"),
+        &[layout.obstacles, 3], Start::Float(0.05)).obstacle_field().at_least(0.0);
+    ObstacleHalfLength: input("obstacle_half_length",
+        "Capsule and cylinder obstacle half lengths along the obstacle's z axis", Kind::Float,
+        Some("m"), &[layout.obstacles], Start::Float(0.05)).obstacle_field().at_least(0.0);
+    ObstacleRotation: input("obstacle_rotation",
+        "Obstacle orientations as rotation vectors (axis times angle), world frame",
+        Kind::Float, Some("rad"), &[layout.obstacles, 3], Start::Float(0.0)).obstacle_field();
+    TaskMode: input("task_mode",
+        "0 the linear task (use_goal chooses xdot_e or goal), 1 twist (xdot_e, omega_e), 2 goal pose (goal, goal_rotation); modes 1 and 2 track task_rows",
+        Kind::Int, None, &[], Start::Int(0)).at_least(0.0).at_most(2.0);
+    AngularVelocity: input("omega_e",
+        "Desired end-effector angular velocity, world frame (task_mode 1)", Kind::Float,
+        Some("rad/s"), &[3], Start::Float(0.0));
+    GoalRotation: input("goal_rotation",
+        "Goal orientation of the end effector as a rotation vector (axis times angle), world frame (task_mode 2)",
+        Kind::Float, Some("rad"), &[3], Start::Float(0.0));
+    TaskRows: input("task_rows",
+        "Rows tracked by task modes 1 and 2: linear x, y, z, angular x, y, z", Kind::Bool,
+        None, &[6], Start::Bool(true));
+}
+
 fn build(layout: &Layout) -> Table {
-    let (n_joints, n_obstacles) = (layout.joints, layout.obstacles);
-    use Causality::*;
-    use Kind::*;
-    use Variability::*;
-    let output = |var, name, description, kind, unit, dims: &[usize]| {
-        let variability = if kind == Float { Continuous } else { Discrete };
-        row(
-            var,
-            name,
-            description,
-            kind,
-            Output,
-            variability,
-            unit,
-            dims,
-            Start::None,
-        )
-    };
-    let mut variables = vec![
-        row(
-            Var::Time,
-            "time",
-            "Simulation time",
-            Float,
-            Independent,
-            Continuous,
-            Some("s"),
-            &[],
-            Start::None,
-        ),
-        row(
-            Var::Q,
-            "q",
-            "Joint positions, base to tip",
-            Float,
-            Input,
-            Continuous,
-            Some("rad"),
-            &[n_joints],
-            Start::Float(0.0),
-        ),
-        row(
-            Var::UseGoal,
-            "use_goal",
-            "Task switch: false tracks xdot_e, true goes to goal (eq. 5-10)",
-            Bool,
-            Input,
-            Discrete,
-            None,
-            &[],
-            Start::Bool(false),
-        ),
-        row(
-            Var::EndEffectorVelocity,
-            "xdot_e",
-            "Desired end-effector linear velocity, world frame",
-            Float,
-            Input,
-            Continuous,
-            Some("m/s"),
-            &[3],
-            Start::Float(0.0),
-        ),
-        row(
-            Var::Goal,
-            "goal",
-            "End-effector goal position, world frame (used when use_goal)",
-            Float,
-            Input,
-            Continuous,
-            Some("m"),
-            &[3],
-            Start::Float(0.0),
-        ),
-        Variable {
-            min: Some(0.0),
-            max: Some(n_obstacles as f64),
-            ..row(
-                Var::NObstacles,
-                "n_obstacles",
-                "Rows of the obstacle table in use",
-                Int,
-                Input,
-                Discrete,
-                None,
-                &[],
-                Start::Int(0),
-            )
-        },
-        Variable {
-            record: Some(("obstacle", "center")),
-            ..row(
-            Var::ObstacleCenter,
-            "obstacle_center",
-            "Sphere obstacle centres, world frame, one row per obstacle",
-            Float,
-            Input,
-            Continuous,
-            Some("m"),
-            &[n_obstacles, 3],
-            Start::Float(0.0),
-        )},
-        Variable {
-            min: Some(0.0),
-            record: Some(("obstacle", "radius")),
-            ..row(
-                Var::ObstacleRadius,
-                "obstacle_radius",
-                "Sphere obstacle radii (rows in use must be positive)",
-                Float,
-                Input,
-                Continuous,
-                Some("m"),
-                &[n_obstacles],
-                Start::Float(0.05),
-            )
-        },
-        Variable {
-            record: Some(("obstacle", "velocity")),
-            ..row(
-            Var::ObstacleVelocity,
-            "obstacle_velocity",
-            "Sphere obstacle linear velocities, world frame",
-            Float,
-            Input,
-            Continuous,
-            Some("m/s"),
-            &[n_obstacles, 3],
-            Start::Float(0.0),
-        )},
-        param(
-            Var::InfluenceDistance,
-            "influence_distance",
-            "p0: obstacles farther than this from a link do not act on it",
-            Some("m"),
-            |p| &mut p.influence_distance,
-        ),
-        param(
-            Var::LinkGain,
-            "link_gain",
-            "eta of eq. 20: strength of the link repulsive potential",
-            None,
-            |p| &mut p.link_gain,
-        ),
-        param(
-            Var::LinkRate,
-            "link_rate",
-            "gamma_L of eq. 21: potential gradient to velocity",
-            None,
-            |p| &mut p.link_rate,
-        ),
-        param(
-            Var::MaxRepulsionSpeed,
-            "max_repulsion_speed",
-            "Largest repulsion speed of a link point (bounds eq. 22)",
-            Some("m/s"),
-            |p| &mut p.max_repulsion_speed,
-        ),
-        param(
-            Var::CriticalDistance,
-            "critical_distance",
-            "Below this distance a point's escape outranks the task (below influence_distance)",
-            Some("m"),
-            |p| &mut p.critical_distance,
-        ),
-        param(
-            Var::AttractiveGain,
-            "attractive_gain",
-            "K_att of eq. 5-7: attraction towards the goal",
-            Some("1/s"),
-            |p| &mut p.attractive_gain,
-        ),
-        param(
-            Var::EndEffectorRepulsiveGain,
-            "end_effector_repulsive_gain",
-            "K_obst of eq. 9: end-effector repulsion from obstacles",
-            None,
-            |p| &mut p.end_effector_repulsive_gain,
-        ),
-        param(
-            Var::MaxEndEffectorSpeed,
-            "max_end_effector_speed",
-            "Saturation of the end-effector speed produced from a goal",
-            Some("m/s"),
-            |p| &mut p.max_end_effector_speed,
-        ),
-        param(
-            Var::Damping,
-            "damping",
-            "Largest damping of the damped least-squares pseudo-inverses",
-            None,
-            |p| &mut p.max_damping,
-        ),
-        param(
-            Var::SingularValueThreshold,
-            "singular_value_threshold",
-            "Smallest singular value below which damping sets in",
-            None,
-            |p| &mut p.singular_value_threshold,
-        ),
-        Variable {
-            max: Some(1.0),
-            ..param(
-                Var::VelocityLimitFraction,
-                "velocity_limit_fraction",
-                "Fraction of each joint's velocity limit that may be used, in (0, 1]",
-                None,
-                |p| &mut p.velocity_limit_fraction,
-            )
-        },
-        param(
-            Var::PositionLimitMargin,
-            "position_limit_margin",
-            "Distance to a joint position limit over which the joint is slowed down",
-            Some("rad"),
-            |p| &mut p.position_limit_margin,
-        ),
-        bool_param(
-            Var::AvoidClosestPointOnly,
-            "avoid_closest_point_only",
-            "Avoid only the single closest point of the arm (the report's mode) instead of all links",
-            |p| p.mode == AvoidanceMode::ClosestPoint,
-            |p, on| {
-                p.mode = if on {
-                    AvoidanceMode::ClosestPoint
-                } else {
-                    AvoidanceMode::AllLinks
-                }
-            },
-        ),
-        row(
-            Var::RobotFile,
-            "robot_file",
-            "URDF of the robot: relative to the FMU's resources folder, or absolute",
-            Str,
-            Parameter,
-            Fixed,
-            None,
-            &[],
-            Start::Str(layout.robot_file.clone()),
-        ),
-        output(
-            Var::Qdot,
-            "qdot",
-            "Joint velocity command (eq. 26), computed from the inputs of the previous communication point",
-            Float,
-            Some("rad/s"),
-            &[n_joints],
-        ),
-        output(
-            Var::MinDistance,
-            "min_distance",
-            "Smallest link-obstacle distance (influence_distance when no obstacle is within it)",
-            Float,
-            Some("m"),
-            &[],
-        ),
-        Variable {
-            min: Some(0.0),
-            max: Some(4.0),
-            ..output(
-                Var::Status,
-                "status",
-                "0 tracking, 1 avoiding, 2 task suspended (within twice the critical distance), 3 stuck, 4 infeasible (constraint_violation says by how much)",
-                Int,
-                None,
-                &[],
-            )
-        },
-        Variable {
-            min: Some(0.0),
-            ..output(
-                Var::NActivePoints,
-                "n_active_points",
-                "Points of the arm pushed away from obstacles this step",
-                Int,
-                None,
-                &[],
-            )
-        },
-        output(
-            Var::TaskResidual,
-            "task_residual",
-            "|J_e qdot - xdot_e|: end-effector tracking given up",
-            Float,
-            Some("m/s"),
-            &[],
-        ),
-        output(
-            Var::VelocityScale,
-            "velocity_scale",
-            "Common factor in (0, 1] that brought qdot within the velocity limits",
-            Float,
-            None,
-            &[],
-        ),
-        bool_param(
-            Var::SafetyLayer,
-            "safety_layer",
-            "The safety layer after eq. 26: velocity dampers and joint bounds as a QP (off: the report's eq. 26, limits as a scale)",
-            |p| p.safety_layer,
-            |p, on| p.safety_layer = on,
-        ),
-        param(
-            Var::DamperGain,
-            "damper_gain",
-            "xi: a pair at distance p may approach at most at xi (p - p_s) / (p0 - p_s)",
-            Some("m/s"),
-            |p| &mut p.damper_gain,
-        ),
-        param(
-            Var::StoppingDistance,
-            "stopping_distance",
-            "p_s: closer than this a pair must move apart (below influence_distance)",
-            Some("m"),
-            |p| &mut p.stopping_distance,
-        ),
-        output(
-            Var::ConstraintViolation,
-            "constraint_violation",
-            "Largest velocity-damper violation left (0 unless status is 4, infeasible)",
-            Float,
-            Some("m/s"),
-            &[],
-        ),
-        output(
-            Var::EscapeWeight,
-            "escape_weight",
-            "Share of the priority swap (escape first) in the command, in [0, 1]",
-            Float,
-            None,
-            &[],
-        ),
-        param(
-            Var::GoalRepulsionExponent,
-            "goal_repulsion_exponent",
-            "n_g: near the goal the end-effector repulsion is scaled by min(1, |x_e - goal| / influence_distance)^n_g (0: the report's field)",
-            None,
-            |p| &mut p.goal_repulsion_exponent,
-        ),
-        param(
-            Var::OrientationGain,
-            "orientation_gain",
-            "K_ori: angular attraction towards a goal orientation",
-            Some("1/s"),
-            |p| &mut p.orientation_gain,
-        ),
-        param(
-            Var::MaxEndEffectorAngularSpeed,
-            "max_end_effector_angular_speed",
-            "Saturation of the angular speed produced from a goal orientation",
-            Some("rad/s"),
-            |p| &mut p.max_end_effector_angular_speed,
-        ),
-        Variable {
-            min: Some(0.0),
-            max: Some(3.0),
-            record: Some(("obstacle", "shape")),
-            ..row(
-                Var::ObstacleShape,
-                "obstacle_shape",
-                "0 sphere (obstacle_radius), 1 box (obstacle_half_extents), 2 capsule and 3 cylinder (obstacle_radius, obstacle_half_length, along the obstacle's z axis)",
-                Int,
-                Input,
-                Discrete,
-                None,
-                &[n_obstacles],
-                Start::Int(0),
-            )
-        },
-        Variable {
-            min: Some(0.0),
-            record: Some(("obstacle", "half_extents")),
-            ..row(
-                Var::ObstacleHalfExtents,
-                "obstacle_half_extents",
-                "Box obstacle half extents along the obstacle's x, y, z axes",
-                Float,
-                Input,
-                Continuous,
-                Some("m"),
-                &[n_obstacles, 3],
-                Start::Float(0.05),
-            )
-        },
-        Variable {
-            min: Some(0.0),
-            record: Some(("obstacle", "half_length")),
-            ..row(
-                Var::ObstacleHalfLength,
-                "obstacle_half_length",
-                "Capsule and cylinder obstacle half lengths along the obstacle's z axis",
-                Float,
-                Input,
-                Continuous,
-                Some("m"),
-                &[n_obstacles],
-                Start::Float(0.05),
-            )
-        },
-        Variable {
-            record: Some(("obstacle", "rotation")),
-            ..row(
-                Var::ObstacleRotation,
-                "obstacle_rotation",
-                "Obstacle orientations as rotation vectors (axis times angle), world frame",
-                Float,
-                Input,
-                Continuous,
-                Some("rad"),
-                &[n_obstacles, 3],
-                Start::Float(0.0),
-            )
-        },
-        Variable {
-            min: Some(0.0),
-            max: Some(2.0),
-            ..row(
-                Var::TaskMode,
-                "task_mode",
-                "0 the linear task (use_goal chooses xdot_e or goal), 1 twist (xdot_e, omega_e), 2 goal pose (goal, goal_rotation); modes 1 and 2 track task_rows",
-                Int,
-                Input,
-                Discrete,
-                None,
-                &[],
-                Start::Int(0),
-            )
-        },
-        row(
-            Var::AngularVelocity,
-            "omega_e",
-            "Desired end-effector angular velocity, world frame (task_mode 1)",
-            Float,
-            Input,
-            Continuous,
-            Some("rad/s"),
-            &[3],
-            Start::Float(0.0),
-        ),
-        row(
-            Var::GoalRotation,
-            "goal_rotation",
-            "Goal orientation of the end effector as a rotation vector (axis times angle), world frame (task_mode 2)",
-            Float,
-            Input,
-            Continuous,
-            Some("rad"),
-            &[3],
-            Start::Float(0.0),
-        ),
-        row(
-            Var::TaskRows,
-            "task_rows",
-            "Rows tracked by task modes 1 and 2: linear x, y, z, angular x, y, z",
-            Bool,
-            Input,
-            Discrete,
-            None,
-            &[6],
-            Start::Bool(true),
-        ),
-    ];
+    let mut variables = rows(layout);
     let mut sizes = [0usize; 4];
     let mut owners: [Vec<(usize, usize)>; 4] = Default::default();
     for (i, v) in variables.iter_mut().enumerate() {
-        assert_eq!(v.var as usize, i, "table rows must follow the Var order");
         let k = kind_index(v.kind);
         v.offset = sizes[k];
         sizes[k] += v.len();
