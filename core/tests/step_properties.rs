@@ -10,7 +10,8 @@ mod step_scenes;
 mod step_support;
 
 use linkavoid::{
-    step, AvoidanceMode, Obstacle, Params, RobotModel, StepData, StepOutput, StepStatus, Task,
+    step, ActivePoint, AvoidanceMode, Obstacle, Params, RobotModel, StepData, StepOutput,
+    StepStatus, Task,
 };
 use nalgebra::{DMatrix, DVector, Matrix3xX, Point3, Vector3};
 use std::cell::{Cell, RefCell};
@@ -188,6 +189,31 @@ fn exact(out: &StepOutput) -> bool {
         && out.status != StepStatus::Stuck
 }
 
+/// Checks that the active point `p` moves out along its normal at least at the speed the
+/// field asked, `omega^2 s` with the hand-over's smoothstep `omega` of the distance
+/// (`docs/step.md`, section 6; 1 at or below p_c, 0 from 2 p_c), and returns its velocity
+/// `J_0 qdot`.
+fn escapes_as_asked(
+    model: &RobotModel,
+    data: &StepData,
+    params: &Params,
+    p: &ActivePoint,
+    qdot: &DVector<f64>,
+) -> Result<DVector<f64>, TestCaseError> {
+    let pr = &p.proximity;
+    let v = jacobian_at(model, data, pr.link, &pr.point_on_link) * qdot;
+    let along = v.dot(&DVector::from_column_slice(pr.normal.as_slice()));
+    let p_c = params.critical_distance;
+    let t = ((2.0 * p_c - pr.distance) / p_c).clamp(0.0, 1.0);
+    let omega = t * t * (3.0 - 2.0 * t);
+    let asked = omega * omega * p.desired_velocity.dot(&pr.normal);
+    check(
+        along >= asked - 1e-9,
+        format!("link {} moves out at {along}, asked {asked}", pr.link),
+    )?;
+    Ok(v)
+}
+
 fn check(condition: bool, message: String) -> Result<(), TestCaseError> {
     if condition {
         Ok(())
@@ -310,17 +336,7 @@ fn where_the_null_space_has_room_the_task_is_kept_and_points_escape() {
                 format!("task lost: {}", out.task_residual),
             )?;
             for p in &out.active_points {
-                let pr = &p.proximity;
-                let v = jacobian_at(&model, data, pr.link, &pr.point_on_link) * &qdot;
-                let along = v.dot(&DVector::from_column_slice(pr.normal.as_slice()));
-                let p_c = world.params.critical_distance;
-                let t = ((2.0 * p_c - pr.distance) / p_c).clamp(0.0, 1.0);
-                let omega = t * t * (3.0 - 2.0 * t);
-                let asked = omega * omega * p.desired_velocity.dot(&pr.normal);
-                check(
-                    along >= asked - 1e-9,
-                    format!("link {} moves out at {along}, asked {asked}", pr.link),
-                )?;
+                let v = escapes_as_asked(&model, data, &world.params, p, &qdot)?;
                 if world.params.mode == AvoidanceMode::ClosestPoint {
                     three_rows.set(three_rows.get() + 1);
                     let miss =
@@ -461,16 +477,7 @@ fn below_the_critical_distance_the_escape_outranks_the_task() {
                 if pr.distance >= band || !closest_of_link {
                     continue;
                 }
-                let v = jacobian_at(&model, data, pr.link, &pr.point_on_link) * &qdot;
-                let along = v.dot(&DVector::from_column_slice(pr.normal.as_slice()));
-                let p_c = world.params.critical_distance;
-                let t = ((2.0 * p_c - pr.distance) / p_c).clamp(0.0, 1.0);
-                let omega = t * t * (3.0 - 2.0 * t);
-                let asked = omega * omega * p.desired_velocity.dot(&pr.normal);
-                check(
-                    along >= asked - 1e-9,
-                    format!("link {} moves out at {along}, asked {asked}", pr.link),
-                )?;
+                escapes_as_asked(&model, data, &world.params, p, &qdot)?;
             }
             let xdot = DVector::from_column_slice(out.end_effector_velocity.as_slice());
             let residual = (je(&model, data) * &qdot - xdot).norm();
