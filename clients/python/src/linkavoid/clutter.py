@@ -25,9 +25,10 @@ import math
 import statistics
 import time
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -56,6 +57,7 @@ __all__ = [
 ]
 
 Array = npt.NDArray[np.float64]
+_RowT = TypeVar("_RowT")
 
 SCENES = ("shelves", "tunnel", "table")
 BOARD = 0.03
@@ -766,22 +768,31 @@ def run_benchmark(
     Returns:
         The table's rows, every run's record and the problems.
     """
+    rows = list(rows or ROWS)
+    problems: dict[int, Problem] = {}
+    records = []
+    for problem, row in _problems_and_rows(world, n, seed, rows, progress):
+        problems.setdefault(problem.seed, problem)
+        records.append(run_problem(world, session, problem, row, dt=dt, duration=duration))
+    return summarize(records, rows), records, list(problems.values())
+
+
+def _problems_and_rows(
+    world: ArmWorld, n: int, seed: int, rows: Sequence[_RowT], progress: bool
+) -> Iterator[tuple[Problem, _RowT]]:
+    """Problems `seed .. seed + n - 1`, each with every row in turn, under a progress bar.
+
+    The problems are made one at a time: the stream then never idles for the server's idle
+    timeout (making all 100 first took longer than its 30 s on a busy machine).
+    """
     from tqdm import tqdm
 
-    rows = list(rows or ROWS)
-    problems = []
-    records = []
-    bar = tqdm(total=n * len(rows), desc=world.arm.name, unit="run", disable=not progress)
-    for i in range(n):
-        # Made one at a time: the stream then never idles for the server's idle timeout (making
-        # all 100 first took longer than its 30 s on a busy machine).
-        problem = make_problem(world, seed + i)
-        problems.append(problem)
-        for row in rows:
-            records.append(run_problem(world, session, problem, row, dt=dt, duration=duration))
-            bar.update()
-    bar.close()
-    return summarize(records, rows), records, problems
+    with tqdm(total=n * len(rows), desc=world.arm.name, unit="run", disable=not progress) as bar:
+        for i in range(n):
+            problem = make_problem(world, seed + i)
+            for row in rows:
+                yield problem, row
+                bar.update()
 
 
 # ----------------------------------------------------------------------------------------------
@@ -895,18 +906,10 @@ def run_pose_benchmark(
     world: ArmWorld, session: object, n: int, *, seed: int = 0, progress: bool = False
 ) -> list[PoseRecord]:
     """Problems `seed .. seed + n - 1`, each run with every row of [`POSE_ROWS`][]."""
-    from tqdm import tqdm
-
-    records = []
-    bar = tqdm(total=n * len(POSE_ROWS), desc=world.arm.name, unit="run", disable=not progress)
-    for i in range(n):
-        # Made one at a time: the stream then never idles for the server's idle timeout.
-        problem = make_problem(world, seed + i)
-        for row in POSE_ROWS:
-            records.append(run_pose_problem(world, session, problem, row))
-            bar.update()
-    bar.close()
-    return records
+    return [
+        run_pose_problem(world, session, problem, row)
+        for problem, row in _problems_and_rows(world, n, seed, POSE_ROWS, progress)
+    ]
 
 
 def format_pose_table(records: Sequence[PoseRecord]) -> str:
