@@ -245,12 +245,8 @@ fn a_base_pose_equals_transforming_by_hand() {
             &model,
             &mut b,
             &StepInput {
-                q: &q,
-                obstacles: &world,
-                task: task_in_world(task, &base_matrix),
-                params: &params,
                 base_pose: Some(base),
-                joint_velocity_limits: &[],
+                ..step_scenes::request(&q, &world, task_in_world(task, &base_matrix), &params)
             },
         )
         .unwrap();
@@ -324,12 +320,8 @@ fn request_velocity_limits_bound_the_command() {
             &model,
             &mut data,
             &StepInput {
-                q: &q,
-                obstacles: &[],
-                task,
-                params: &params,
-                base_pose: None,
                 joint_velocity_limits: limits,
+                ..step_scenes::request(&q, &[], task, &params)
             },
         )
     };
@@ -376,12 +368,8 @@ fn a_bad_base_pose_names_its_field() {
             &model,
             &mut data,
             &StepInput {
-                q: &q,
-                obstacles: &[],
-                task: Task::Velocity(Vector3::zeros()),
-                params: &params,
                 base_pose: Some(base),
-                joint_velocity_limits: &[],
+                ..step_scenes::request(&q, &[], Task::Velocity(Vector3::zeros()), &params)
             },
         )
         .unwrap_err()
