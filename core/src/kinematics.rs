@@ -121,13 +121,53 @@ impl RobotModel {
         j: usize,
         point: &Point3<f64>,
     ) -> (Vector3<f64>, Vector3<f64>) {
-        let axis = data.joint_axes[j];
-        match self.joints[j].kind {
-            JointKind::Revolute | JointKind::Continuous => {
-                (axis.cross(&(point - data.joint_origins[j])), axis)
-            }
-            JointKind::Prismatic => (axis, Vector3::zeros()),
-        }
+        jacobian_column(
+            self.joints[j].kind,
+            &data.joint_axes[j],
+            &data.joint_origins[j],
+            point,
+        )
+    }
+
+    /// Each joint's axis as a line in Plücker coordinates `(d_j, m_j)` into `out` (cleared
+    /// first): `(a_j, o_j × a_j)` for a revolute or continuous joint, `(0, a_j)` for a prismatic
+    /// one. The distance rate of a unit normal `n` at `point` per velocity of joint `j` is then
+    /// `n · J_j = d_j · (point × n) + m_j · n`: [`RobotModel::jacobian_column`]'s linear part
+    /// dotted with `n`, rearranged (`n · (a × (p - o)) = a · (p × n) + n · (o × a)`) so that a
+    /// row of many joints costs one cross product and two dot products per joint.
+    pub(crate) fn joint_lines(
+        &self,
+        data: &KinematicsData,
+        out: &mut Vec<(Vector3<f64>, Vector3<f64>)>,
+    ) {
+        out.clear();
+        out.extend(
+            self.joints
+                .iter()
+                .zip(&data.joint_axes)
+                .zip(&data.joint_origins)
+                .map(|((joint, axis), origin)| match joint.kind {
+                    JointKind::Revolute | JointKind::Continuous => {
+                        (*axis, origin.coords.cross(axis))
+                    }
+                    JointKind::Prismatic => (Vector3::zeros(), *axis),
+                }),
+        );
+    }
+
+    /// Every [`RobotModel::jacobian_column`] of `point`, joint by joint (take the joints below
+    /// the link): one pass over the joints without an index per column.
+    #[inline]
+    pub(crate) fn jacobian_columns<'a>(
+        &'a self,
+        data: &'a KinematicsData,
+        point: &'a Point3<f64>,
+    ) -> impl Iterator<Item = (Vector3<f64>, Vector3<f64>)> + 'a {
+        self.joints
+            .iter()
+            .zip(&data.joint_axes)
+            .zip(&data.joint_origins)
+            .map(move |((joint, axis), origin)| jacobian_column(joint.kind, axis, origin, point))
     }
 
     /// The linear part of [`RobotModel::jacobian_column`].
@@ -262,5 +302,20 @@ impl RobotModel {
                 ),
             ))
         }
+    }
+}
+
+/// The column of a joint of `kind`, world axis `axis` through `origin`, for `point`: the one
+/// formula of [`RobotModel::jacobian_column`].
+#[inline]
+fn jacobian_column(
+    kind: JointKind,
+    axis: &Vector3<f64>,
+    origin: &Point3<f64>,
+    point: &Point3<f64>,
+) -> (Vector3<f64>, Vector3<f64>) {
+    match kind {
+        JointKind::Revolute | JointKind::Continuous => (axis.cross(&(point - origin)), *axis),
+        JointKind::Prismatic => (*axis, Vector3::zeros()),
     }
 }
