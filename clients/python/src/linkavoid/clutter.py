@@ -20,13 +20,15 @@ about the obstacles at all ([`ROWS`][]).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import statistics
 import time
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -55,6 +57,7 @@ __all__ = [
 ]
 
 Array = npt.NDArray[np.float64]
+_RowT = TypeVar("_RowT")
 
 SCENES = ("shelves", "tunnel", "table")
 BOARD = 0.03
@@ -108,17 +111,28 @@ class Arm:
         return ["--robot", f"{self.name}={data / self.server_urdf}{self.server_options}"]
 
 
-ARMS = {
+_IIWA14 = Arm(
     # urdf/iiwa14.urdf: iiwa_link_ee is 0.045 m beyond link 7's frame along z (linkavoid.sim).
-    "iiwa14": Arm(
-        name="iiwa14",
-        urdf="kuka_iiwa/model.urdf",
-        tip_link="lbr_iiwa_link_7",
-        tip_offset=(0.0, 0.0, 0.045),
-        postures=((0.0, 0.6, 0.0, -1.5, 0.0, 0.9, 0.0), (0.0, 0.5, 0.0, -1.8, 0.0, -0.6, 0.0)),
-        scale=1.0,
-        center=(0.6, 0.0, 0.45),
-    ),
+    name="iiwa14",
+    urdf="kuka_iiwa/model.urdf",
+    tip_link="lbr_iiwa_link_7",
+    tip_offset=(0.0, 0.0, 0.045),
+    postures=((0.0, 0.6, 0.0, -1.5, 0.0, 0.9, 0.0), (0.0, 0.5, 0.0, -1.8, 0.0, -0.6, 0.0)),
+    scale=1.0,
+    center=(0.6, 0.0, 0.45),
+)
+_XARM6 = Arm(
+    name="xarm6",
+    urdf="xarm/xarm6_robot.urdf",
+    tip_link="link6",
+    tip_offset=(0.0, 0.0, 0.0),
+    postures=((0.0, 0.0, -1.0, 0.0, 1.0, 0.0), (0.0, 0.0, -1.0, 0.0, -0.5, 0.0)),
+    scale=0.75,
+    center=(0.45, 0.0, 0.35),
+    server_urdf="xarm/xarm6_robot.urdf",
+)
+ARMS = {
+    "iiwa14": _IIWA14,
     # The panda's "ready" posture (franka_ros); fingers closed, as PyBullet loads them.
     "panda": Arm(
         name="panda",
@@ -134,43 +148,28 @@ ARMS = {
         server_urdf="franka_panda/panda.urdf",
         server_options=",tip=panda_hand",
     ),
-    "xarm6": Arm(
-        name="xarm6",
-        urdf="xarm/xarm6_robot.urdf",
-        tip_link="link6",
-        tip_offset=(0.0, 0.0, 0.0),
-        postures=((0.0, 0.0, -1.0, 0.0, 1.0, 0.0), (0.0, 0.0, -1.0, 0.0, -0.5, 0.0)),
-        scale=0.75,
-        center=(0.45, 0.0, 0.35),
-        server_urdf="xarm/xarm6_robot.urdf",
-    ),
+    "xarm6": _XARM6,
     # PyBullet's own iiwa served from its description (the "iiwa14" row serves the project's
     # urdf/iiwa14.urdf capsules): its meshes are the service's model as well as the truth, and
     # its velocity limits are the description's 10 rad/s. lbr_iiwa_link_7 (the flange) is its
-    # only leaf and has no tool frame beyond it.
-    "kuka_iiwa": Arm(
+    # only leaf and has no tool frame beyond it. The same arm as "iiwa14": its postures and
+    # scenes.
+    "kuka_iiwa": dataclasses.replace(
+        _IIWA14,
         name="kuka_iiwa",
-        urdf="kuka_iiwa/model.urdf",
-        tip_link="lbr_iiwa_link_7",
         tip_offset=(0.0, 0.0, 0.0),
-        postures=((0.0, 0.6, 0.0, -1.5, 0.0, 0.9, 0.0), (0.0, 0.5, 0.0, -1.8, 0.0, -0.6, 0.0)),
-        scale=1.0,
-        center=(0.6, 0.0, 0.45),
         server_urdf="kuka_iiwa/model.urdf",
         server_options=",tip=lbr_iiwa_link_7",
     ),
     # The xarm6 with its gripper, as shipped: the description has no frame between the fingers,
     # so the tip is the gripper's base (on the flange, where a user mounting a tool sets the
     # TCP from); the fingers (revolute joints past it) stay open at 0 and the service avoids
-    # them where they stand.
-    "xarm6_gripper": Arm(
+    # them where they stand. The same arm as "xarm6": its postures and scenes.
+    "xarm6_gripper": dataclasses.replace(
+        _XARM6,
         name="xarm6_gripper",
         urdf="xarm/xarm6_with_gripper.urdf",
         tip_link="xarm_gripper_base_link",
-        tip_offset=(0.0, 0.0, 0.0),
-        postures=((0.0, 0.0, -1.0, 0.0, 1.0, 0.0), (0.0, 0.0, -1.0, 0.0, -0.5, 0.0)),
-        scale=0.75,
-        center=(0.45, 0.0, 0.35),
         server_urdf="xarm/xarm6_with_gripper.urdf",
         server_options=",tip=xarm_gripper_base_link",
     ),
@@ -769,22 +768,31 @@ def run_benchmark(
     Returns:
         The table's rows, every run's record and the problems.
     """
+    rows = list(rows or ROWS)
+    problems: dict[int, Problem] = {}
+    records = []
+    for problem, row in _problems_and_rows(world, n, seed, rows, progress):
+        problems.setdefault(problem.seed, problem)
+        records.append(run_problem(world, session, problem, row, dt=dt, duration=duration))
+    return summarize(records, rows), records, list(problems.values())
+
+
+def _problems_and_rows(
+    world: ArmWorld, n: int, seed: int, rows: Sequence[_RowT], progress: bool
+) -> Iterator[tuple[Problem, _RowT]]:
+    """Problems `seed .. seed + n - 1`, each with every row in turn, under a progress bar.
+
+    The problems are made one at a time: the stream then never idles for the server's idle
+    timeout (making all 100 first took longer than its 30 s on a busy machine).
+    """
     from tqdm import tqdm
 
-    rows = list(rows or ROWS)
-    problems = []
-    records = []
-    bar = tqdm(total=n * len(rows), desc=world.arm.name, unit="run", disable=not progress)
-    for i in range(n):
-        # Made one at a time: the stream then never idles for the server's idle timeout (making
-        # all 100 first took longer than its 30 s on a busy machine).
-        problem = make_problem(world, seed + i)
-        problems.append(problem)
-        for row in rows:
-            records.append(run_problem(world, session, problem, row, dt=dt, duration=duration))
-            bar.update()
-    bar.close()
-    return summarize(records, rows), records, problems
+    with tqdm(total=n * len(rows), desc=world.arm.name, unit="run", disable=not progress) as bar:
+        for i in range(n):
+            problem = make_problem(world, seed + i)
+            for row in rows:
+                yield problem, row
+                bar.update()
 
 
 # ----------------------------------------------------------------------------------------------
@@ -898,18 +906,10 @@ def run_pose_benchmark(
     world: ArmWorld, session: object, n: int, *, seed: int = 0, progress: bool = False
 ) -> list[PoseRecord]:
     """Problems `seed .. seed + n - 1`, each run with every row of [`POSE_ROWS`][]."""
-    from tqdm import tqdm
-
-    records = []
-    bar = tqdm(total=n * len(POSE_ROWS), desc=world.arm.name, unit="run", disable=not progress)
-    for i in range(n):
-        # Made one at a time: the stream then never idles for the server's idle timeout.
-        problem = make_problem(world, seed + i)
-        for row in POSE_ROWS:
-            records.append(run_pose_problem(world, session, problem, row))
-            bar.update()
-    bar.close()
-    return records
+    return [
+        run_pose_problem(world, session, problem, row)
+        for problem, row in _problems_and_rows(world, n, seed, POSE_ROWS, progress)
+    ]
 
 
 def format_pose_table(records: Sequence[PoseRecord]) -> str:
