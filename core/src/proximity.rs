@@ -104,6 +104,7 @@ pub fn link_obstacle_proximity(
             continue;
         };
         let link_center = link_pose * bound.center;
+        let several_shapes = link.shapes.len() > 1;
         let mut hoisted_ready = false;
         for (obstacle_index, obstacle) in obstacles.iter().enumerate() {
             // The bounding spheres' gap `|c2 - c1| - r1 - r2` against the influence distance,
@@ -123,7 +124,7 @@ pub fn link_obstacle_proximity(
             }
             if !hoisted_ready {
                 for (slot, shape) in hoisted.iter_mut().zip(&link.shapes) {
-                    *slot = Some(Hoisted::new(shape, link_pose));
+                    *slot = Some(Hoisted::new(shape, link_pose, several_shapes));
                 }
                 hoisted_ready = true;
             }
@@ -140,14 +141,14 @@ pub fn link_obstacle_proximity(
                 } = match hoisted.get(s) {
                     Some(Some(slot)) => slot,
                     _ => {
-                        unhoisted = Hoisted::new(shape, link_pose);
+                        unhoisted = Hoisted::new(shape, link_pose, several_shapes);
                         &unhoisted
                     }
                 };
                 // A shape whose bounding sphere is clear of the obstacle by more than the
                 // influence distance or the best pair so far cannot be nearer (skipped only
                 // when clear: a penetration's depth is not bounded this way).
-                if link.shapes.len() > 1 {
+                if several_shapes {
                     if let Some(clear) = point_distance(obstacle, &center).map(|d| d - radius) {
                         if clear > 0.0
                             && (clear >= influence_distance
@@ -350,12 +351,22 @@ struct Hoisted {
 }
 
 impl Hoisted {
-    fn new(shape: &crate::model::CollisionShape, link_pose: &Isometry3<f64>) -> Self {
+    /// `with_center`: whether the bounding sphere's centre is wanted (only a link of several
+    /// shapes tests it; the origin stands in otherwise).
+    fn new(
+        shape: &crate::model::CollisionShape,
+        link_pose: &Isometry3<f64>,
+        with_center: bool,
+    ) -> Self {
         let pose = link_pose * shape.pose;
         Self {
             pose,
             core: link_core(shape.shape.as_ref(), &pose),
-            center: pose * shape.bounding_sphere.center,
+            center: if with_center {
+                pose * shape.bounding_sphere.center
+            } else {
+                Point3::origin()
+            },
             radius: shape.bounding_sphere.radius,
         }
     }
