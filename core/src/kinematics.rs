@@ -101,8 +101,9 @@ impl RobotModel {
         // Column-major storage: column j is `columns[3 j .. 3 j + 3]`.
         let columns = out.as_mut_slice();
         columns.fill(0.0);
-        for (j, column) in columns.chunks_exact_mut(3).enumerate().take(link) {
-            column.copy_from_slice(self.linear_jacobian_column(data, j, point).as_slice());
+        let joint_columns = self.jacobian_columns(data, point);
+        for (column, (linear, _)) in columns.chunks_exact_mut(3).zip(joint_columns).take(link) {
+            column.copy_from_slice(linear.as_slice());
         }
         Ok(())
     }
@@ -208,7 +209,12 @@ impl RobotModel {
         let columns = out.as_mut_slice();
         columns.fill(0.0);
         for (j, column) in columns.chunks_exact_mut(6).enumerate().take(link) {
-            let (linear, angular) = self.jacobian_column(data, j, point);
+            let (linear, angular) = jacobian_column(
+                self.joints[j].kind,
+                &data.joint_axes[j],
+                &data.joint_origins[j],
+                point,
+            );
             column[..3].copy_from_slice(linear.as_slice());
             column[3..].copy_from_slice(angular.as_slice());
         }
@@ -260,6 +266,7 @@ impl RobotModel {
 
     /// The checks shared by every Jacobian: `link` in range, `data` sized for the model, a
     /// finite `point`.
+    #[inline]
     fn check_jacobian_inputs(
         &self,
         data: &KinematicsData,
