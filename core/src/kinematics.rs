@@ -101,8 +101,9 @@ impl RobotModel {
         // Column-major storage: column j is `columns[3 j .. 3 j + 3]`.
         let columns = out.as_mut_slice();
         columns.fill(0.0);
-        for (j, column) in columns.chunks_exact_mut(3).enumerate().take(link) {
-            column.copy_from_slice(self.linear_jacobian_column(data, j, point).as_slice());
+        let joint_columns = self.jacobian_columns(data, point);
+        for (column, (linear, _)) in columns.chunks_exact_mut(3).zip(joint_columns).take(link) {
+            column.copy_from_slice(linear.as_slice());
         }
         Ok(())
     }
@@ -127,6 +128,32 @@ impl RobotModel {
             &data.joint_origins[j],
             point,
         )
+    }
+
+    /// Each joint's axis as a line in Plücker coordinates `(d_j, m_j)` into `out` (cleared
+    /// first): `(a_j, o_j × a_j)` for a revolute or continuous joint, `(0, a_j)` for a prismatic
+    /// one. The distance rate of a unit normal `n` at `point` per velocity of joint `j` is then
+    /// `n · J_j = d_j · (point × n) + m_j · n`: [`RobotModel::jacobian_column`]'s linear part
+    /// dotted with `n`, rearranged (`n · (a × (p - o)) = a · (p × n) + n · (o × a)`) so that a
+    /// row of many joints costs one cross product and two dot products per joint.
+    pub(crate) fn joint_lines(
+        &self,
+        data: &KinematicsData,
+        out: &mut Vec<(Vector3<f64>, Vector3<f64>)>,
+    ) {
+        out.clear();
+        out.extend(
+            self.joints
+                .iter()
+                .zip(&data.joint_axes)
+                .zip(&data.joint_origins)
+                .map(|((joint, axis), origin)| match joint.kind {
+                    JointKind::Revolute | JointKind::Continuous => {
+                        (*axis, origin.coords.cross(axis))
+                    }
+                    JointKind::Prismatic => (Vector3::zeros(), *axis),
+                }),
+        );
     }
 
     /// Every [`RobotModel::jacobian_column`] of `point`, joint by joint (take the joints below
@@ -182,7 +209,12 @@ impl RobotModel {
         let columns = out.as_mut_slice();
         columns.fill(0.0);
         for (j, column) in columns.chunks_exact_mut(6).enumerate().take(link) {
-            let (linear, angular) = self.jacobian_column(data, j, point);
+            let (linear, angular) = jacobian_column(
+                self.joints[j].kind,
+                &data.joint_axes[j],
+                &data.joint_origins[j],
+                point,
+            );
             column[..3].copy_from_slice(linear.as_slice());
             column[3..].copy_from_slice(angular.as_slice());
         }
@@ -234,6 +266,7 @@ impl RobotModel {
 
     /// The checks shared by every Jacobian: `link` in range, `data` sized for the model, a
     /// finite `point`.
+    #[inline]
     fn check_jacobian_inputs(
         &self,
         data: &KinematicsData,
