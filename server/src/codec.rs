@@ -54,11 +54,29 @@ pub(crate) fn decode_with_prost(bytes: &[u8]) -> Inbound {
     }
 }
 
-/// Encodes one answer: a message with prost, a step's output by hand (`crate::wire`), which
-/// writes the same bytes without building the message.
-pub(crate) fn encode_outbound(item: Outbound, dst: &mut impl bytes::BufMut) {
+/// A buffer that can make room ahead of a write: tonic's, or a `Vec` in tests.
+pub(crate) trait Reserve: bytes::BufMut {
+    fn reserve(&mut self, additional: usize);
+}
+
+impl Reserve for EncodeBuf<'_> {
+    fn reserve(&mut self, additional: usize) {
+        EncodeBuf::reserve(self, additional);
+    }
+}
+
+impl Reserve for Vec<u8> {
+    fn reserve(&mut self, additional: usize) {
+        Vec::reserve(self, additional);
+    }
+}
+
+/// Encodes one answer, its room reserved first: a message with prost, a step's output by hand
+/// (`crate::wire`), which writes the same bytes without building the message.
+pub(crate) fn encode_outbound(item: Outbound, dst: &mut impl Reserve) {
     match item {
         Outbound::Message(message) => {
+            dst.reserve(message.encoded_len());
             // Writing into a growable buffer cannot run out of room.
             let _ = message.encode(dst);
         }
@@ -66,7 +84,11 @@ pub(crate) fn encode_outbound(item: Outbound, dst: &mut impl bytes::BufMut) {
             sequence,
             output,
             robot,
-        } => crate::wire::encode_stream_response(sequence, &output, &robot.model, dst),
+        } => {
+            let response = crate::wire::StreamResponse::new(sequence, &output, &robot.model);
+            dst.reserve(response.encoded_len());
+            response.encode(dst);
+        }
     }
 }
 
@@ -132,14 +154,6 @@ impl Encoder for LenientCodec {
     type Error = Status;
 
     fn encode(&mut self, item: Self::Item, dst: &mut EncodeBuf<'_>) -> Result<(), Status> {
-        dst.reserve(match &item {
-            Outbound::Message(message) => message.encoded_len(),
-            Outbound::Step {
-                sequence,
-                output,
-                robot,
-            } => crate::wire::stream_response_len(*sequence, output, &robot.model),
-        });
         encode_outbound(item, dst);
         Ok(())
     }

@@ -37,6 +37,14 @@ impl<P: FieldPath> FieldPath for (P, &str) {
     }
 }
 
+/// A path by reference: handing `&path` on moves a pointer, not the path's parts (which the
+/// hot path of a valid request would otherwise copy from one stack slot to the next).
+impl<P: FieldPath> FieldPath for &P {
+    fn path(self) -> String {
+        (*self).path()
+    }
+}
+
 /// `Indexed(list, i)`: the path `list[i]`, e.g. `obstacles[3]`.
 #[derive(Debug, Clone, Copy)]
 pub struct Indexed(pub &'static str, pub usize);
@@ -47,42 +55,71 @@ impl FieldPath for Indexed {
     }
 }
 
+// The checks below are inlined into their callers and test the values only; the field path is
+// built in the error branch alone, so that a valid request neither formats nor even assembles
+// one (assembling the path structs on the stack cost more than the checks themselves).
+
 /// Checks that `values` are finite, naming `field[i]` of the first that is not.
+#[inline(always)]
 fn all_finite(field: impl FieldPath, values: &[f64]) -> Result<()> {
-    match values.iter().position(|v| !v.is_finite()) {
-        None => Ok(()),
-        Some(i) => Err(Error::invalid(
-            format!("{}[{i}]", field.path()),
-            format!("must be finite, got {}", values[i]),
-        )),
+    if values.iter().all(|v| v.is_finite()) {
+        Ok(())
+    } else {
+        Err(not_all_finite(&field, values))
     }
 }
 
+#[cold]
+#[inline(never)]
+fn not_all_finite(field: &impl FieldPath, values: &[f64]) -> Error {
+    let i = values.iter().position(|v| !v.is_finite()).unwrap_or(0);
+    Error::invalid(
+        format!("{}[{i}]", field.path()),
+        format!("must be finite, got {}", values[i]),
+    )
+}
+
 /// A finite scalar.
+#[inline(always)]
 fn finite(field: impl FieldPath, value: f64) -> Result<f64> {
     if value.is_finite() {
         Ok(value)
     } else {
-        Err(Error::invalid(
-            field.path(),
-            format!("must be finite, got {value}"),
-        ))
+        Err(not_finite(&field, value))
     }
+}
+
+#[cold]
+#[inline(never)]
+fn not_finite(field: &impl FieldPath, value: f64) -> Error {
+    Error::invalid(field.path(), format!("must be finite, got {value}"))
 }
 
 /// A 3-vector from exactly three finite values.
+#[inline(always)]
 pub fn vector3(field: impl FieldPath, values: &[f64]) -> Result<Vector3<f64>> {
+    match values {
+        [x, y, z] if x.is_finite() && y.is_finite() && z.is_finite() => {
+            Ok(Vector3::new(*x, *y, *z))
+        }
+        _ => Err(not_vector3(&field, values)),
+    }
+}
+
+#[cold]
+#[inline(never)]
+fn not_vector3(field: &impl FieldPath, values: &[f64]) -> Error {
     if values.len() != 3 {
-        return Err(Error::invalid(
+        return Error::invalid(
             field.path(),
             format!("must have 3 values [x, y, z], got {}", values.len()),
-        ));
+        );
     }
-    all_finite(field, values)?;
-    Ok(Vector3::new(values[0], values[1], values[2]))
+    not_all_finite(field, values)
 }
 
 /// A 3-vector that may be left empty (then zero).
+#[inline(always)]
 fn optional_vector3(field: impl FieldPath, values: &[f64]) -> Result<Vector3<f64>> {
     if values.is_empty() {
         Ok(Vector3::zeros())
@@ -117,11 +154,16 @@ pub fn pose_from_proto(owner: impl FieldPath, msg: Option<&pb::Pose>) -> Result<
 }
 
 /// [`pose_from_proto`] over a [`PoseView`].
+#[inline(always)]
 pub fn pose_from_view(owner: impl FieldPath, view: Option<PoseView<'_>>) -> Result<Isometry3<f64>> {
     let Some(view) = view else {
         return Ok(Isometry3::identity());
     };
-    pose_fields_from_proto((owner, "pose.position"), (owner, "pose.orientation"), view)
+    pose_fields_from_proto(
+        &(owner, "pose.position"),
+        &(owner, "pose.orientation"),
+        view,
+    )
 }
 
 /// The request's `base_pose` (`worldMbase`), if given.
@@ -131,14 +173,15 @@ pub fn base_pose_from_proto(msg: Option<&pb::Pose>) -> Result<Option<Isometry3<f
 
 /// [`base_pose_from_proto`] over a [`PoseView`].
 pub fn base_pose_from_view(view: Option<PoseView<'_>>) -> Result<Option<Isometry3<f64>>> {
-    view.map(|v| pose_fields_from_proto("base_pose.position", "base_pose.orientation", v))
+    view.map(|v| pose_fields_from_proto(&"base_pose.position", &"base_pose.orientation", v))
         .transpose()
 }
 
-/// A pose whose two fields have the given paths.
+/// A pose whose two fields have the given paths (by reference: see `impl FieldPath for &P`).
+#[inline(always)]
 fn pose_fields_from_proto(
-    position_field: impl FieldPath,
-    orientation_field: impl FieldPath,
+    position_field: &impl FieldPath,
+    orientation_field: &impl FieldPath,
     msg: PoseView<'_>,
 ) -> Result<Isometry3<f64>> {
     let position = optional_vector3(position_field, msg.position)?;
@@ -147,15 +190,22 @@ fn pose_fields_from_proto(
         values @ [x, y, z, w] => {
             all_finite(orientation_field, values)?;
             let q = Quaternion::new(*w, *x, *y, *z);
-            let norm = q.norm();
-            if !norm.is_finite() || norm <= 1e-9 {
-                return Err(Error::invalid(
-                    orientation_field.path(),
-                    format!("must be a non-zero quaternion [x, y, z, w], got norm {norm:?}"),
-                ));
+            let norm_squared = q.norm_squared();
+            // Already unit to the last bit (as clients' quaternions mostly are): its norm is
+            // exactly 1 and dividing by it would give the same bits, so neither is computed.
+            if norm_squared == 1.0 {
+                UnitQuaternion::new_unchecked(q)
+            } else {
+                let norm = norm_squared.sqrt();
+                if !norm.is_finite() || norm <= 1e-9 {
+                    return Err(Error::invalid(
+                        orientation_field.path(),
+                        format!("must be a non-zero quaternion [x, y, z, w], got norm {norm:?}"),
+                    ));
+                }
+                // The norm is known finite and non-zero: dividing by it is the normalisation.
+                UnitQuaternion::new_unchecked(q / norm)
             }
-            // The norm is known finite and non-zero: dividing by it is the normalisation.
-            UnitQuaternion::new_unchecked(q / norm)
         }
         values => {
             return Err(Error::invalid(
@@ -253,6 +303,7 @@ pub fn obstacle_from_proto(index: usize, msg: &pb::Obstacle) -> Result<Obstacle>
 }
 
 /// [`obstacle_from_proto`] over an [`ObstacleView`].
+#[inline(always)]
 pub fn obstacle_from_view(index: usize, msg: ObstacleView<'_>) -> Result<Obstacle> {
     // Spelt out only for an error: a valid obstacle is converted without allocating a name.
     let p = Indexed("obstacles", index);
@@ -1012,6 +1063,40 @@ mod tests {
         let x = pose.rotation * Vector3::x();
         assert!((x - Vector3::new(-1.0, 0.0, 0.0)).norm() < 1e-12);
         assert_eq!(pose.translation.vector, Vector3::new(1.0, 2.0, 3.0));
+    }
+
+    /// A quaternion whose squared norm is exactly 1 is kept as it came: dividing it by its norm
+    /// (exactly 1) would give the same bits, which this checks on many such quaternions.
+    #[test]
+    fn a_unit_quaternion_is_kept_bit_for_bit() {
+        let mut kept = 0;
+        for i in 0..2000 {
+            let (a, b) = (f64::from(i) * 0.37, f64::from(i) * 0.11);
+            let values = [
+                (a / 2.0).sin() * b.cos(),
+                (a / 2.0).sin() * b.sin(),
+                0.0,
+                (a / 2.0).cos(),
+            ];
+            let q = Quaternion::new(values[3], values[0], values[1], values[2]);
+            if q.norm_squared() != 1.0 {
+                continue;
+            }
+            kept += 1;
+            let divided = q / q.norm();
+            let pose = pose_from_proto(
+                "obstacles[0]",
+                Some(&pb::Pose {
+                    position: vec![],
+                    orientation: values.to_vec(),
+                }),
+            )
+            .unwrap();
+            let coords = pose.rotation.coords;
+            assert_eq!(coords.map(f64::to_bits), divided.coords.map(f64::to_bits));
+            assert_eq!(coords.map(f64::to_bits), q.coords.map(f64::to_bits));
+        }
+        assert!(kept > 500, "{kept} of 2000 had a squared norm of exactly 1");
     }
 
     #[test]

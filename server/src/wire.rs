@@ -182,6 +182,28 @@ impl<T: Copy, const N: usize> Few<T, N> {
     }
 }
 
+impl<const N: usize> Few<f64, N> {
+    /// A `repeated double` field, packed or not: the packed values are counted against the room
+    /// left once, then copied without a check each.
+    #[inline(always)]
+    fn merge(&mut self, wire: u64, buf: &mut &[u8]) -> Taken {
+        if wire != DELIMITED {
+            return doubles(wire, buf, |v| self.push(v));
+        }
+        let packed = delimited(buf)?;
+        let (values, rest) = packed.as_chunks::<8>();
+        let room = &mut self.values[self.len..];
+        if !rest.is_empty() || values.len() > room.len() {
+            return Err(Declined);
+        }
+        for (slot, bytes) in room.iter_mut().zip(values) {
+            *slot = f64::from_le_bytes(*bytes);
+        }
+        self.len += values.len();
+        Ok(())
+    }
+}
+
 type Vec3 = Few<f64, 3>;
 
 /// `Pose`.
@@ -192,17 +214,19 @@ struct PoseFields {
 }
 
 impl PoseFields {
+    #[inline(always)]
     fn merge(&mut self, mut buf: &[u8]) -> Taken {
         while !buf.is_empty() {
             match key(&mut buf)? {
-                (1, wire) => doubles(wire, &mut buf, |v| self.position.push(v))?,
-                (2, wire) => doubles(wire, &mut buf, |v| self.orientation.push(v))?,
+                (1, wire) => self.position.merge(wire, &mut buf)?,
+                (2, wire) => self.orientation.merge(wire, &mut buf)?,
                 (_, wire) => skip(wire, &mut buf)?,
             }
         }
         Ok(())
     }
 
+    #[inline(always)]
     fn view(&self) -> PoseView<'_> {
         PoseView {
             position: self.position.as_slice(),
@@ -241,6 +265,7 @@ pub struct ObstacleFields {
 }
 
 /// The two `double` fields (1 and 2) of a capsule or cylinder, merged into `a` and `b`.
+#[inline(always)]
 fn merge_two_doubles(a: &mut f64, b: &mut f64, mut buf: &[u8]) -> Taken {
     while !buf.is_empty() {
         match key(&mut buf)? {
@@ -282,7 +307,7 @@ impl ObstacleFields {
                     if let ShapeFields::Box { half_extents } = &mut self.shape {
                         while !field.is_empty() {
                             match key(&mut field)? {
-                                (1, wire) => doubles(wire, &mut field, |v| half_extents.push(v))?,
+                                (1, wire) => half_extents.merge(wire, &mut field)?,
                                 (_, wire) => skip(wire, &mut field)?,
                             }
                         }
@@ -326,7 +351,7 @@ impl ObstacleFields {
                     .pose
                     .get_or_insert_with(PoseFields::default)
                     .merge(message(wire, &mut buf)?)?,
-                7 => doubles(wire, &mut buf, |v| self.velocity.push(v))?,
+                7 => self.velocity.merge(wire, &mut buf)?,
                 _ => skip(wire, &mut buf)?,
             }
         }
@@ -334,6 +359,7 @@ impl ObstacleFields {
     }
 
     /// The view the conversion takes.
+    #[inline(always)]
     pub fn view(&self) -> ObstacleView<'_> {
         ObstacleView {
             shape: match &self.shape {
@@ -419,8 +445,8 @@ impl TaskFields {
             // rows = 3}, pose {position = 1, orientation = 2, rows = 3}.
             while !field.is_empty() {
                 match (tag, key(&mut field)?) {
-                    (_, (1, wire)) => doubles(wire, &mut field, |v| self.first.push(v))?,
-                    (3 | 4, (2, wire)) => doubles(wire, &mut field, |v| self.second.push(v))?,
+                    (_, (1, wire)) => self.first.merge(wire, &mut field)?,
+                    (3 | 4, (2, wire)) => self.second.merge(wire, &mut field)?,
                     (3 | 4, (3, wire)) => self
                         .rows
                         .get_or_insert_with(RowsFields::default)
@@ -574,9 +600,11 @@ impl StepFields {
                     if self.obstacles.len() >= max_obstacles {
                         return Err(Declined);
                     }
-                    let mut obstacle = ObstacleFields::default();
-                    obstacle.merge(message(wire, &mut buf)?)?;
-                    self.obstacles.push(obstacle);
+                    // Merged in place: a declined message is dropped whole anyway.
+                    self.obstacles.push(ObstacleFields::default());
+                    if let Some(obstacle) = self.obstacles.last_mut() {
+                        obstacle.merge(message(wire, &mut buf)?)?;
+                    }
                 }
                 (4, wire) => self
                     .task
@@ -646,98 +674,150 @@ impl StepFields {
 
 // The lengths of the nested messages are counted before they are written (a length prefixes
 // each); `tests/fuzz.rs` checks the bytes against prost's, which would catch a wrong count.
+// Every field number of the answer but the last (`end_effector_twist`, 16) is below 16, so its
+// key is one byte; a packed vector of fixed size goes out as one slice (key, length, values)
+// built on the stack.
 
-fn key_len(tag: u64) -> usize {
-    encoded_len_varint(tag << 3)
+/// A key of field `tag` (below 16: one byte) and wire type `wire`.
+#[inline(always)]
+const fn key_byte(tag: u8, wire: u64) -> u8 {
+    debug_assert!(tag < 16);
+    (tag << 3) | wire as u8
 }
 
-fn doubles_len(tag: u64, count: usize) -> usize {
+/// A varint: one byte below 128 (every key and most lengths here), else prost's loop.
+#[inline(always)]
+fn put_varint_raw(buf: &mut impl BufMut, value: u64) {
+    if value < 0x80 {
+        buf.put_u8(value as u8);
+    } else {
+        encode_varint(value, buf);
+    }
+}
+
+#[inline(always)]
+fn doubles_len(count: usize) -> usize {
     if count == 0 {
         0
     } else {
-        key_len(tag) + encoded_len_varint(8 * count as u64) + 8 * count
+        1 + encoded_len_varint(8 * count as u64) + 8 * count
     }
 }
 
-fn double_len(tag: u64, value: f64) -> usize {
+#[inline(always)]
+fn double_len(value: f64) -> usize {
     if value != 0.0 {
-        key_len(tag) + 8
+        9
     } else {
         0
     }
 }
 
-fn varint_len(tag: u64, value: u64) -> usize {
+#[inline(always)]
+fn varint_len(value: u64) -> usize {
     if value != 0 {
-        key_len(tag) + encoded_len_varint(value)
+        1 + encoded_len_varint(value)
     } else {
         0
     }
 }
 
-fn message_len(tag: u64, len: usize) -> usize {
-    key_len(tag) + encoded_len_varint(len as u64) + len
+#[inline(always)]
+fn message_len(len: usize) -> usize {
+    1 + encoded_len_varint(len as u64) + len
 }
 
-fn put_key(buf: &mut impl BufMut, tag: u64, wire: u64) {
-    encode_varint((tag << 3) | wire, buf);
-}
-
-/// A packed `repeated double`, left out when empty.
-fn put_doubles(buf: &mut impl BufMut, tag: u64, values: &[f64]) {
+/// A packed `repeated double` of any length, left out when empty.
+#[inline(always)]
+fn put_doubles(buf: &mut impl BufMut, tag: u8, values: &[f64]) {
     if values.is_empty() {
         return;
     }
-    put_key(buf, tag, DELIMITED);
-    encode_varint(8 * values.len() as u64, buf);
+    buf.put_u8(key_byte(tag, DELIMITED));
+    put_varint_raw(buf, 8 * values.len() as u64);
     for v in values {
         buf.put_f64_le(*v);
     }
 }
 
+/// A packed `repeated double` of `N` values (`N` below 16), written as one slice of `BYTES`
+/// (= 2 + 8 N) bytes.
+#[inline(always)]
+fn put_packed<const N: usize, const BYTES: usize>(
+    buf: &mut impl BufMut,
+    tag: u8,
+    values: [f64; N],
+) {
+    debug_assert!(BYTES == 2 + 8 * N && N < 16);
+    let mut bytes = [0u8; BYTES];
+    bytes[0] = key_byte(tag, DELIMITED);
+    bytes[1] = 8 * N as u8;
+    for (chunk, v) in bytes[2..].chunks_exact_mut(8).zip(values) {
+        chunk.copy_from_slice(&v.to_le_bytes());
+    }
+    buf.put_slice(&bytes);
+}
+
+/// A packed 3-vector (26 bytes).
+#[inline(always)]
+fn put_vector3(buf: &mut impl BufMut, tag: u8, v: &nalgebra::Vector3<f64>) {
+    put_packed::<3, 26>(buf, tag, [v.x, v.y, v.z]);
+}
+
 /// A `double`, left out when zero (as prost does: `!= 0.0`, so -0.0 too).
-fn put_double(buf: &mut impl BufMut, tag: u64, value: f64) {
+#[inline(always)]
+fn put_double(buf: &mut impl BufMut, tag: u8, value: f64) {
     if value != 0.0 {
-        put_key(buf, tag, FIXED64);
-        buf.put_f64_le(value);
+        let mut bytes = [key_byte(tag, FIXED64); 9];
+        bytes[1..].copy_from_slice(&value.to_le_bytes());
+        buf.put_slice(&bytes);
     }
 }
 
 /// An unsigned varint field, left out when zero.
-fn put_varint(buf: &mut impl BufMut, tag: u64, value: u64) {
+#[inline(always)]
+fn put_varint(buf: &mut impl BufMut, tag: u8, value: u64) {
     if value != 0 {
-        put_key(buf, tag, VARINT);
-        encode_varint(value, buf);
+        buf.put_u8(key_byte(tag, VARINT));
+        put_varint_raw(buf, value);
     }
 }
 
-fn put_message_key(buf: &mut impl BufMut, tag: u64, len: usize) {
-    put_key(buf, tag, DELIMITED);
-    encode_varint(len as u64, buf);
+#[inline(always)]
+fn put_message_key(buf: &mut impl BufMut, tag: u8, len: usize) {
+    buf.put_u8(key_byte(tag, DELIMITED));
+    put_varint_raw(buf, len as u64);
 }
 
 /// `Pose`: a 3-vector and a quaternion, always both.
-const POSE_LEN: usize = 2 + 24 + 2 + 32;
+const POSE_LEN: usize = 26 + 34;
 
+#[inline(always)]
 fn put_pose(buf: &mut impl BufMut, pose: &Isometry3<f64>) {
     let q = pose.rotation.quaternion();
-    put_doubles(buf, 1, pose.translation.vector.as_slice());
-    put_doubles(buf, 2, &[q.i, q.j, q.k, q.w]);
+    put_vector3(buf, 1, &pose.translation.vector);
+    put_packed::<4, 34>(buf, 2, [q.i, q.j, q.k, q.w]);
 }
 
+#[inline(always)]
 fn link_name<'m>(p: &Proximity, model: &'m RobotModel) -> &'m str {
     model.links.get(p.link).map_or("", |l| l.name.as_str())
 }
 
+/// Three packed 3-vectors: the proximity's points and normal, or nothing else of it.
+const PROXIMITY_VECTORS_LEN: usize = 3 * 26;
+
+#[inline(always)]
 fn proximity_len(p: &Proximity, model: &RobotModel) -> usize {
     let name = link_name(p, model).len();
-    varint_len(1, u64::from(p.link as u32))
-        + if name == 0 { 0 } else { message_len(2, name) }
-        + varint_len(3, u64::from(p.obstacle as u32))
-        + double_len(4, p.distance)
-        + 3 * doubles_len(5, 3)
+    varint_len(u64::from(p.link as u32))
+        + if name == 0 { 0 } else { message_len(name) }
+        + varint_len(u64::from(p.obstacle as u32))
+        + double_len(p.distance)
+        + PROXIMITY_VECTORS_LEN
 }
 
+#[inline(always)]
 fn put_proximity(buf: &mut impl BufMut, p: &Proximity, model: &RobotModel) {
     put_varint(buf, 1, u64::from(p.link as u32));
     let name = link_name(p, model);
@@ -747,19 +827,27 @@ fn put_proximity(buf: &mut impl BufMut, p: &Proximity, model: &RobotModel) {
     }
     put_varint(buf, 3, u64::from(p.obstacle as u32));
     put_double(buf, 4, p.distance);
-    put_doubles(buf, 5, p.point_on_link.coords.as_slice());
-    put_doubles(buf, 6, p.point_on_obstacle.coords.as_slice());
-    put_doubles(buf, 7, p.normal.as_slice());
+    put_vector3(buf, 5, &p.point_on_link.coords);
+    put_vector3(buf, 6, &p.point_on_obstacle.coords);
+    put_vector3(buf, 7, &p.normal);
 }
 
-fn active_point_len(a: &ActivePoint, model: &RobotModel) -> usize {
-    message_len(1, proximity_len(&a.proximity, model)) + doubles_len(2, 3) + double_len(3, a.weight)
+/// An active point's length from its proximity's.
+#[inline(always)]
+fn active_point_len(a: &ActivePoint, proximity_len: usize) -> usize {
+    message_len(proximity_len) + 26 + double_len(a.weight)
 }
 
-fn put_active_point(buf: &mut impl BufMut, a: &ActivePoint, model: &RobotModel) {
-    put_message_key(buf, 1, proximity_len(&a.proximity, model));
+#[inline(always)]
+fn put_active_point(
+    buf: &mut impl BufMut,
+    a: &ActivePoint,
+    proximity_len: usize,
+    model: &RobotModel,
+) {
+    put_message_key(buf, 1, proximity_len);
     put_proximity(buf, &a.proximity, model);
-    put_doubles(buf, 2, a.desired_velocity.as_slice());
+    put_vector3(buf, 2, &a.desired_velocity);
     put_double(buf, 3, a.weight);
 }
 
@@ -787,30 +875,30 @@ fn twist_values(out: &StepOutput) -> [f64; 6] {
 }
 
 /// The encoded length of [`put_step_response`]'s fields.
-fn step_response_len(out: &StepOutput, model: &RobotModel) -> usize {
-    doubles_len(1, out.qdot.len())
-        + varint_len(2, status_number(out.status))
+pub fn step_response_len(out: &StepOutput, model: &RobotModel) -> usize {
+    doubles_len(out.qdot.len())
+        + varint_len(status_number(out.status))
         + out
             .min_distance
             .as_ref()
-            .map_or(0, |p| message_len(3, proximity_len(p, model)))
+            .map_or(0, |p| message_len(proximity_len(p, model)))
         + out
             .active_points
             .iter()
-            .map(|a| message_len(4, active_point_len(a, model)))
+            .map(|a| message_len(active_point_len(a, proximity_len(&a.proximity, model))))
             .sum::<usize>()
-        + doubles_len(5, 3)
-        + double_len(6, out.task_residual)
-        + double_len(7, out.velocity_scale)
-        + varint_len(8, u64::from(out.position_limited))
-        + double_len(9, out.task_damping)
-        + double_len(10, out.avoidance_damping)
-        + double_len(11, out.escape_weight)
-        + varint_len(12, u64::from(out.safety_active))
-        + double_len(13, out.constraint_violation)
-        + doubles_len(14, 3)
-        + message_len(15, POSE_LEN)
-        + doubles_len(16, 6)
+        + 26
+        + double_len(out.task_residual)
+        + double_len(out.velocity_scale)
+        + varint_len(u64::from(out.position_limited))
+        + double_len(out.task_damping)
+        + double_len(out.avoidance_damping)
+        + double_len(out.escape_weight)
+        + varint_len(u64::from(out.safety_active))
+        + double_len(out.constraint_violation)
+        + 26
+        + message_len(POSE_LEN)
+        + TWIST_LEN
 }
 
 /// The fields of `ComputeJointVelocitiesResponse` for `out`, in number order.
@@ -822,10 +910,11 @@ fn put_step_response(buf: &mut impl BufMut, out: &StepOutput, model: &RobotModel
         put_proximity(buf, p, model);
     }
     for a in &out.active_points {
-        put_message_key(buf, 4, active_point_len(a, model));
-        put_active_point(buf, a, model);
+        let proximity_len = proximity_len(&a.proximity, model);
+        put_message_key(buf, 4, active_point_len(a, proximity_len));
+        put_active_point(buf, a, proximity_len, model);
     }
-    put_doubles(buf, 5, out.end_effector_velocity.as_slice());
+    put_vector3(buf, 5, &out.end_effector_velocity);
     put_double(buf, 6, out.task_residual);
     put_double(buf, 7, out.velocity_scale);
     put_varint(buf, 8, u64::from(out.position_limited));
@@ -834,10 +923,23 @@ fn put_step_response(buf: &mut impl BufMut, out: &StepOutput, model: &RobotModel
     put_double(buf, 11, out.escape_weight);
     put_varint(buf, 12, u64::from(out.safety_active));
     put_double(buf, 13, out.constraint_violation);
-    put_doubles(buf, 14, out.end_effector_angular_velocity.as_slice());
+    put_vector3(buf, 14, &out.end_effector_angular_velocity);
     put_message_key(buf, 15, POSE_LEN);
     put_pose(buf, &out.end_effector_pose);
-    put_doubles(buf, 16, &twist_values(out));
+    put_twist(buf, out);
+}
+
+/// `end_effector_twist` (field 16, a two-byte key): six packed values.
+const TWIST_LEN: usize = 2 + 1 + 48;
+
+#[inline(always)]
+fn put_twist(buf: &mut impl BufMut, out: &StepOutput) {
+    let mut bytes = [0u8; TWIST_LEN];
+    bytes[..3].copy_from_slice(&[0x82, 0x01, 48]);
+    for (chunk, v) in bytes[3..].chunks_exact_mut(8).zip(twist_values(out)) {
+        chunk.copy_from_slice(&v.to_le_bytes());
+    }
+    buf.put_slice(&bytes);
 }
 
 /// Encodes the `ComputeJointVelocitiesResponse` of `out` into `buf`: the bytes prost writes for
@@ -846,9 +948,38 @@ pub fn encode_step_response(out: &StepOutput, model: &RobotModel, buf: &mut impl
     put_step_response(buf, out, model);
 }
 
-/// The encoded length of [`encode_stream_response`]'s bytes.
-pub fn stream_response_len(sequence: u64, out: &StepOutput, model: &RobotModel) -> usize {
-    varint_len(1, sequence) + message_len(2, step_response_len(out, model))
+/// The `StreamJointVelocitiesResponse` answering message `sequence` with a step's output, its
+/// length counted once (for the transport's buffer and for the length prefix both).
+pub struct StreamResponse<'a> {
+    sequence: u64,
+    output: &'a StepOutput,
+    model: &'a RobotModel,
+    response_len: usize,
+}
+
+impl<'a> StreamResponse<'a> {
+    /// The answer to message `sequence` with `output` of a robot `model`.
+    pub fn new(sequence: u64, output: &'a StepOutput, model: &'a RobotModel) -> Self {
+        Self {
+            sequence,
+            output,
+            model,
+            response_len: step_response_len(output, model),
+        }
+    }
+
+    /// Its encoded length, bytes.
+    pub fn encoded_len(&self) -> usize {
+        varint_len(self.sequence) + message_len(self.response_len)
+    }
+
+    /// Writes its bytes: what prost writes for the message with
+    /// `convert::step_output_to_proto(output, model)` as its `response`.
+    pub fn encode(&self, buf: &mut impl BufMut) {
+        put_varint(buf, 1, self.sequence);
+        put_message_key(buf, 2, self.response_len);
+        put_step_response(buf, self.output, self.model);
+    }
 }
 
 /// Encodes the `StreamJointVelocitiesResponse` answering message `sequence` with `out`.
@@ -858,8 +989,87 @@ pub fn encode_stream_response(
     model: &RobotModel,
     buf: &mut impl BufMut,
 ) {
-    let len = step_response_len(out, model);
-    put_varint(buf, 1, sequence);
-    put_message_key(buf, 2, len);
-    put_step_response(buf, out, model);
+    StreamResponse::new(sequence, out, model).encode(buf);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use linkavoid::Twist;
+    use nalgebra::{Point3, Unit, Vector3};
+    use prost::Message;
+
+    fn proximity(link: usize, obstacle: usize, distance: f64) -> Proximity {
+        Proximity {
+            link,
+            obstacle,
+            distance,
+            point_on_link: Point3::new(0.1, -0.0, 3.0),
+            point_on_obstacle: Point3::origin(),
+            normal: Unit::new_normalize(Vector3::new(0.0, 1.0, 1.0)),
+        }
+    }
+
+    /// The edges the fuzz test's steps rarely reach: varints of two bytes and more (a sequence
+    /// near `u64::MAX`, indices past 127, a `qdot` of more than 127 bytes), a link index past
+    /// the model's links (no name), values of zero and -0.0 (left out), an empty `qdot`.
+    #[test]
+    fn the_answer_is_prost_s_bytes_at_the_edges() {
+        let model = crate::iiwa14().expect("iiwa14");
+        let mut out = StepOutput {
+            qdot: (0..20).map(|i| f64::from(i) - 3.5).collect(),
+            status: StepStatus::Infeasible,
+            min_distance: Some(proximity(300, 200, -0.0)),
+            active_points: vec![
+                ActivePoint {
+                    proximity: proximity(2, 0, 0.25),
+                    desired_velocity: Vector3::new(1.0, 0.0, -2.0),
+                    weight: 0.0,
+                },
+                ActivePoint {
+                    proximity: proximity(0, 129, -1e-3),
+                    desired_velocity: Vector3::zeros(),
+                    weight: 0.5,
+                },
+            ],
+            end_effector_velocity: Vector3::new(0.0, -0.0, 1.0),
+            end_effector_angular_velocity: Vector3::zeros(),
+            task_residual: -0.0,
+            end_effector_pose: Isometry3::translation(0.5, 0.0, 1.0),
+            end_effector_twist: Twist {
+                linear: Vector3::zeros(),
+                angular: Vector3::new(0.0, 0.0, 7.0),
+            },
+            velocity_scale: 1.0,
+            position_limited: true,
+            task_damping: 0.0,
+            avoidance_damping: 1e-300,
+            escape_weight: f64::MIN_POSITIVE,
+            safety_active: true,
+            constraint_violation: 2.0,
+        };
+        for sequence in [0, 1, 127, 128, 300, u64::MAX] {
+            for qdot_len in [0, 7, 20] {
+                out.qdot.truncate(qdot_len);
+                let reference = pb::StreamJointVelocitiesResponse {
+                    sequence,
+                    result: Some(pb::stream_joint_velocities_response::Result::Response(
+                        crate::convert::step_output_to_proto(out.clone(), &model),
+                    )),
+                }
+                .encode_to_vec();
+                let response = StreamResponse::new(sequence, &out, &model);
+                let mut bytes = Vec::new();
+                response.encode(&mut bytes);
+                assert_eq!(bytes, reference, "sequence {sequence}, {qdot_len} joints");
+                assert_eq!(response.encoded_len(), reference.len());
+                let mut unary = Vec::new();
+                encode_step_response(&out, &model, &mut unary);
+                assert_eq!(
+                    unary,
+                    crate::convert::step_output_to_proto(out.clone(), &model).encode_to_vec()
+                );
+            }
+        }
+    }
 }
