@@ -43,13 +43,14 @@ pub(crate) enum Inbound {
 }
 
 /// Decodes a `StreamJointVelocitiesRequest` payload with prost; what does not decode is an
-/// [`Inbound::Undecodable`] carrying prost's reason.
+/// [`Inbound::Undecodable`] carrying prost's reason as the unary call gives it (prost's text
+/// starts with "failed to decode Protobuf message: " itself).
 pub(crate) fn decode_with_prost(bytes: &[u8]) -> Inbound {
     match pb::StreamJointVelocitiesRequest::decode(bytes) {
         Ok(message) => Inbound::Message(message),
         Err(e) => Inbound::Undecodable {
             sequence: salvage_sequence(bytes),
-            reason: format!("failed to decode Protobuf message: {e}"),
+            reason: e.to_string(),
         },
     }
 }

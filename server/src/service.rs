@@ -647,9 +647,9 @@ impl LinkAvoidanceService {
             }
             Inbound::Undecodable { sequence, reason } => (
                 sequence,
-                Err(ServiceError::Undecodable {
-                    reason: shortened(&reason).into_owned(),
-                }),
+                // prost's text is bounded (the field names of the schema's nesting and a
+                // fixed description), and the unary call gives it whole too.
+                Err(ServiceError::Undecodable { reason }),
             ),
             Inbound::Message(message) => (
                 message.sequence,

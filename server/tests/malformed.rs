@@ -104,6 +104,45 @@ async fn a_stream_answers_an_undecodable_message_and_goes_on() {
     assert!(error.message.contains("decode"), "{error:?}");
 }
 
+/// The stream's error for a message that does not decode said "failed to decode Protobuf
+/// message: " twice (prost's text already starts with it) and was cut at 64 characters, so that
+/// little of the reason was left; it now reads as the unary call's, once.
+#[tokio::test]
+async fn an_undecodable_message_reads_the_same_in_a_stream_and_a_unary_call() {
+    const PREFIX: &str = "failed to decode Protobuf message: ";
+    let server = TestServer::iiwa14().await;
+    // Wire type 7, then a request whose robot name is not UTF-8: the second's reason names the
+    // field within its message.
+    for (unary_payload, stream_payload) in [
+        (vec![0x0f, 0x00], vec![0x0f, 0x00]),
+        (
+            vec![0x0a, 0x02, 0xff, 0xfe],
+            vec![0x12, 0x04, 0x0a, 0x02, 0xff, 0xfe],
+        ),
+    ] {
+        let unary = raw_call(server.address, STEP, Some(frame(&unary_payload))).await;
+        assert_eq!(unary.status, INVALID_ARGUMENT, "{unary:?}");
+        let stream = raw_call(server.address, STREAM, Some(frame(&stream_payload))).await;
+        assert_eq!(stream.status, 0, "{stream:?}");
+        let response =
+            pb::StreamJointVelocitiesResponse::decode(stream.messages[0].clone()).unwrap();
+        let Some(pb::stream_joint_velocities_response::Result::Error(error)) = response.result
+        else {
+            panic!("{response:?}")
+        };
+        assert_eq!(error.code, INVALID_ARGUMENT, "{error:?}");
+        for text in [&unary.message, &error.message] {
+            assert!(text.starts_with(PREFIX), "{text}");
+            assert_eq!(text.matches(PREFIX).count(), 1, "{text}");
+        }
+        // The stream's reason ends as the unary one does; its field path may start one message
+        // further out (the stream message around the request).
+        let reason = |text: &str| text.rsplit(": ").next().unwrap().to_string();
+        assert_eq!(reason(&error.message), reason(&unary.message));
+        assert!(error.message.len() > PREFIX.len() + 10, "{}", error.message);
+    }
+}
+
 #[tokio::test]
 async fn a_truncated_frame_ends_a_stream_with_invalid_argument() {
     let server = TestServer::iiwa14().await;
