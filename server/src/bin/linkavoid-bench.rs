@@ -270,20 +270,21 @@ fn measure(
     stats(latencies, seconds)
 }
 
-/// One stream at 1 kHz: each message sent on a 1 ms tick, its answer awaited.
-/// The 1 kHz check: one stream, one message at the start of each 1 ms period, each answer
-/// measured against the end of its own period. Periods are absolute (t0 + k ms), each reached
-/// by a sleep of the thread to just before it and a spin to it, so the tick itself is not late
-/// (tokio's timer wakes up to a millisecond late, which is what an interval would measure). With
-/// `idle_streams`, another client first opens that many streams that never send.
+/// The 1 kHz check: one stream of requests with `obstacles` obstacles, one message at the start
+/// of each 1 ms period, each answer measured from the start of its own period (late when that
+/// is over 1 ms). Periods are absolute (t0 + k ms), each reached by a sleep of the thread to
+/// just before it and a spin to it, so the tick itself is not late (tokio's timer wakes up to a
+/// millisecond late, which is what an interval would measure). With `idle_streams`, another
+/// client first opens that many streams that never send.
 fn one_khz(
     clients_runtime: &tokio::runtime::Runtime,
     address: SocketAddr,
+    obstacles: usize,
     seconds: f64,
     idle_streams: usize,
 ) {
     const PERIOD: Duration = Duration::from_millis(1);
-    let request = request(16);
+    let request = request(obstacles);
     let (latencies, late, missed, tick_late_max) = clients_runtime.block_on(async {
         let mut idle = Vec::new();
         let mut idle_client = LinkAvoidanceClient::new(channel(address).await);
@@ -360,7 +361,7 @@ fn one_khz(
     let count = latencies.len();
     let s = stats(latencies, seconds);
     println!(
-        "\n1 kHz stream, iiwa14, 16 obstacles, {seconds} s, {idle_streams} idle streams from another client: {count} answers; from the start of its period p50 {:.1} µs, p99 {:.1} µs, p99.9 {:.1} µs, max {:.1} µs; answers after their own 1 ms period: {late}; periods skipped: {missed}; latest tick {:.1} µs",
+        "\n1 kHz stream, iiwa14, {obstacles} obstacles, {seconds} s, {idle_streams} idle streams from another client: {count} answers; from the start of its period p50 {:.1} µs, p99 {:.1} µs, p99.9 {:.1} µs, max {:.1} µs; answers after their own 1 ms period: {late}; periods skipped: {missed}; latest tick {:.1} µs",
         s.p50, s.p99, s.p999, s.max, tick_late_max.as_secs_f64() * 1e6
     );
 }
@@ -608,7 +609,7 @@ fn main() {
             60.0
         };
         // The 16-obstacle server where measured, else the largest.
-        let Some((_, _, server)) = servers
+        let Some((obstacles, _, server)) = servers
             .iter()
             .find(|(n, _, _)| *n == 16)
             .or_else(|| servers.iter().max_by_key(|(n, _, _)| *n))
@@ -617,6 +618,12 @@ fn main() {
             return;
         };
         let address = server.address;
-        one_khz(&clients_runtime, address, seconds, cli.idle_streams);
+        one_khz(
+            &clients_runtime,
+            address,
+            *obstacles,
+            seconds,
+            cli.idle_streams,
+        );
     }
 }
