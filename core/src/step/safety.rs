@@ -52,21 +52,23 @@ pub(crate) struct SafetyScratch {
     solution: Vec<f64>,
     metric: TaskMetric,
     row: Vec<f64>,
-    unit: Vec<f64>,
     origin: Vec<f64>,
 }
 
-/// The Cholesky factor `L` (lower, row-major n×n) of the layer's metric
-/// `W = I + J_e^T S J_e = L L^T` (`docs/step.md`, section 8).
+/// `L^-1` (lower triangular, row-major n×n, zeros above the diagonal) of the layer's metric
+/// `W = I + J_e^T S J_e = L L^T` (`docs/step.md`, section 8): a row `c` maps to `L^-1 c`,
+/// one full-length dot product per entry (fixed-length loops, cheaper than a substitution's
+/// short ones), and a joint bound's row `L^-1 e_j` is its column `j`.
 #[derive(Debug, Clone, Default)]
 struct TaskMetric {
     n: usize,
     factor: Vec<f64>,
+    inverse: Vec<f64>,
 }
 
 impl TaskMetric {
     /// `W = I + sum_r s_r J_r^T J_r` over the task's rows `J_r`, with `s_r = 1 / l^2` for a
-    /// linear row and `1 / theta^2` for an angular one, factored.
+    /// linear row and `1 / theta^2` for an angular one, factored, and `L^-T`.
     fn build(&mut self, je: &Mat, rows: &TaskRows) {
         let n = je.cols;
         self.n = n;
@@ -106,31 +108,45 @@ impl TaskMetric {
                 };
             }
         }
-    }
-
-    /// `c L^-T` (that is `L^-1 c`) into `out`: the row of `c . x >= d` in `y = L^T (x - x0)`.
-    fn row_in_metric(&self, c: &[f64], out: &mut Vec<f64>) {
-        let (n, l) = (self.n, &self.factor);
-        out.clear();
-        for i in 0..n {
-            let sum = c[i] - dot(&l[i * n..i * n + i], &out[..i]);
-            out.push(sum / l[i * n + i]);
-        }
-    }
-
-    /// `x = x0 + L^-T y`, in place of `y`.
-    fn back_from_metric(&self, x0: &[f64], y: &mut [f64]) {
-        let (n, l) = (self.n, &self.factor);
-        for i in (0..n).rev() {
-            let mut sum = y[i];
-            for k in (i + 1)..n {
-                sum -= l[k * n + i] * y[k];
+        // Column j of L^-1 = L^-1 e_j, by forward substitution from entry j on.
+        let inverse = &mut self.inverse;
+        inverse.clear();
+        inverse.resize(n * n, 0.0);
+        for j in 0..n {
+            inverse[j * n + j] = 1.0 / w[j * n + j];
+            for i in (j + 1)..n {
+                let mut sum = 0.0;
+                for k in j..i {
+                    sum += w[i * n + k] * inverse[k * n + j];
+                }
+                inverse[i * n + j] = -sum / w[i * n + i];
             }
-            y[i] = sum / l[i * n + i];
         }
-        for (y, &x) in y.iter_mut().zip(x0) {
-            *y += x;
+    }
+
+    /// `L^-1 e_j` scaled by `sign` into `out`: the row of a bound on joint `j` in
+    /// `y = L^T (x - x0)`.
+    fn unit_row(&self, j: usize, sign: f64, out: &mut Vec<f64>) {
+        out.clear();
+        out.extend(self.inverse.chunks_exact(self.n).map(|row| sign * row[j]));
+    }
+
+    /// `L^-1 c` into `out`: the row of `c . x >= d` in `y = L^T (x - x0)`.
+    fn row_in_metric(&self, c: &[f64], out: &mut Vec<f64>) {
+        out.clear();
+        out.extend(self.inverse.chunks_exact(self.n).map(|row| dot(row, c)));
+    }
+
+    /// `x = x0 + L^-T y` into `y` (`work` is scratch).
+    fn back_from_metric(&self, x0: &[f64], y: &mut [f64], work: &mut Vec<f64>) {
+        work.clear();
+        work.extend_from_slice(x0);
+        for (row, &yi) in self.inverse.chunks_exact(self.n).zip(y.iter()) {
+            for (x, &l) in work.iter_mut().zip(row) {
+                *x += l * yi;
+            }
         }
+        y.copy_from_slice(work);
     }
 }
 
@@ -204,17 +220,13 @@ pub(crate) fn enforce(
     let n = qdot.len();
     s.metric.build(task_jacobian, task_rows);
     s.qp.reset(n);
-    s.unit.clear();
-    s.unit.resize(n, 0.0);
     for (j, &target) in qdot.iter().enumerate() {
         for (sign, bound) in [(-1.0, -s.upper[j]), (1.0, s.lower[j])] {
             if bound.is_finite() {
-                s.unit[j] = sign;
-                s.metric.row_in_metric(&s.unit, &mut s.row);
+                s.metric.unit_row(j, sign, &mut s.row);
                 s.qp.push(&s.row, bound - sign * target);
             }
         }
-        s.unit[j] = 0.0;
     }
     let first_damper = s.qp.len();
     for k in 0..s.damper_bound.len() {
@@ -231,7 +243,7 @@ pub(crate) fn enforce(
         }
         s.qp.solve(&s.origin, &mut s.solution);
     }
-    s.metric.back_from_metric(qdot, &mut s.solution);
+    s.metric.back_from_metric(qdot, &mut s.solution, &mut s.row);
     // The bounds are hard in both solves; clamp away the last rounding so they hold exactly.
     for (j, (out, &x)) in qdot.iter_mut().zip(&s.solution).enumerate() {
         *out = x.clamp(s.lower[j], s.upper[j]);
