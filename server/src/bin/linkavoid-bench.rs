@@ -51,6 +51,11 @@ struct Cli {
     /// Run only the in-process figures (conversions and step, no transport).
     #[arg(long)]
     only_in_process: bool,
+    /// Run only the hand conversions of the first `--obstacles` request, in and out, this many
+    /// times each and untimed: for counting their instructions, which a noisy machine does not
+    /// change (`valgrind --tool=callgrind`; see `count_in` and `count_out` inclusive).
+    #[arg(long)]
+    count_rounds: Option<usize>,
 }
 
 #[derive(Clone, Copy, PartialEq)]
@@ -481,9 +486,10 @@ fn in_process(
         },
     );
     let mut hand_buffer = Vec::with_capacity(1 << 14);
+    // The hand encoder borrows the step's output, as the service's does: nothing to clone.
     let hand_out = median(
-        || output.clone(),
-        |output| {
+        || (),
+        |()| {
             hand_buffer.clear();
             wire::encode_stream_response(1, &output, model, &mut hand_buffer);
             std::hint::black_box(&hand_buffer);
@@ -497,6 +503,72 @@ fn in_process(
         hand_out,
         step,
     }
+}
+
+/// `rounds` hand decodings and conversions of `request` as a stream message.
+#[inline(never)]
+fn count_in(model: &linkavoid::RobotModel, payload: &[u8], rounds: usize) {
+    use linkavoid_server::{convert, wire};
+    let defaults = linkavoid::Params::default();
+    let mut fields = wire::StepFields::default();
+    let mut obstacles = Vec::new();
+    for _ in 0..rounds {
+        fields
+            .decode_stream_message(std::hint::black_box(payload), usize::MAX)
+            .expect("the hand decoder takes it");
+        convert::joint_positions(IIWA14_NAME, model, fields.q()).expect("q");
+        let task = convert::task_from_view(fields.task()).expect("task");
+        let params = convert::params_from_proto(fields.params(), &defaults).expect("params");
+        convert::obstacles_from_views(fields.obstacles(), &mut obstacles).expect("obstacles");
+        std::hint::black_box((task, params, &obstacles));
+    }
+}
+
+/// `rounds` hand encodings of `output` as a stream answer into a kept buffer.
+#[inline(never)]
+fn count_out(model: &linkavoid::RobotModel, output: &linkavoid::StepOutput, rounds: usize) {
+    let mut buffer = Vec::with_capacity(1 << 14);
+    for _ in 0..rounds {
+        buffer.clear();
+        linkavoid_server::wire::encode_stream_response(1, output, model, &mut buffer);
+        std::hint::black_box(&buffer);
+    }
+}
+
+/// The hand conversions of `request` in and out, `rounds` times each (`--count-rounds`).
+fn count_conversions(
+    model: &linkavoid::RobotModel,
+    request: &pb::ComputeJointVelocitiesRequest,
+    rounds: usize,
+) {
+    use prost::Message;
+    let payload = pb::StreamJointVelocitiesRequest {
+        sequence: 1,
+        request: Some(request.clone()),
+    }
+    .encode_to_vec();
+    let mut obstacles = Vec::new();
+    linkavoid_server::convert::obstacles_from_proto(&request.obstacles, &mut obstacles)
+        .expect("obstacles");
+    let task = linkavoid_server::convert::task_from_proto(request.task.as_ref()).expect("task");
+    let params = linkavoid::Params::default();
+    let input = linkavoid::StepInput {
+        q: &request.q,
+        obstacles: &obstacles,
+        task,
+        params: &params,
+        base_pose: None,
+        joint_velocity_limits: &[],
+    };
+    let mut data = linkavoid::StepData::new(model);
+    let output = linkavoid::step(model, &mut data, &input).expect("step");
+    count_in(model, &payload, rounds);
+    count_out(model, &output, rounds);
+    println!(
+        "{rounds} rounds of the hand conversions in and out, {} obstacles, {} active points",
+        request.obstacles.len(),
+        output.active_points.len()
+    );
 }
 
 fn print_in_process(
@@ -527,6 +599,11 @@ fn main() {
         .build()
         .expect("client runtime");
     let model = linkavoid_server::iiwa14().expect("iiwa14");
+    if let Some(rounds) = cli.count_rounds {
+        let n = cli.obstacles.first().copied().unwrap_or(16);
+        count_conversions(&model, &request(n), rounds);
+        return;
+    }
     if cli.only_in_process {
         for &n in &cli.obstacles {
             print_in_process(&model, n, &request(n));
