@@ -37,11 +37,23 @@ pub(crate) fn end_effector_jacobian(
     out: &mut Mat,
 ) {
     let point = kinematics.end_effector_position();
-    out.reset(rows.count(), model.dof());
-    for j in 0..model.end_effector.link.min(model.dof()) {
+    let n = model.dof();
+    // The tracked components once, not a pass over the row mask per column.
+    let mut tracked = [0usize; 6];
+    let mut count = 0;
+    for i in rows.indices() {
+        tracked[count] = i;
+        count += 1;
+    }
+    let tracked = &tracked[..count];
+    out.reset(count, n);
+    for j in 0..model.end_effector.link.min(n) {
         let (linear, angular) = model.jacobian_column(kinematics, j, &point);
-        for (r, i) in rows.indices().enumerate() {
-            out.set(r, j, if i < 3 { linear[i] } else { angular[i - 3] });
+        let column = [
+            linear.x, linear.y, linear.z, angular.x, angular.y, angular.z,
+        ];
+        for (r, &i) in tracked.iter().enumerate() {
+            out.data[r * n + j] = column[i];
         }
     }
 }
