@@ -874,7 +874,7 @@ fn twist_values(out: &StepOutput) -> [f64; 6] {
     ]
 }
 
-/// The encoded length of [`put_step_response`]'s fields.
+/// The encoded length of `put_step_response`'s fields.
 pub fn step_response_len(out: &StepOutput, model: &RobotModel) -> usize {
     doubles_len(out.qdot.len())
         + varint_len(status_number(out.status))
