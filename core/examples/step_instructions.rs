@@ -6,33 +6,13 @@
 //! `cargo run --release -p linkavoid --example step_instructions -- OBSTACLES STEPS [off]`
 //! (`off`: the safety layer off, the report's eq. 26 alone).
 
-use linkavoid::{step, Obstacle, Params, RobotModel, StepData, StepInput, Task, UrdfOptions};
+#[path = "../tests/common/step_bench_scenes.rs"]
+mod step_bench_scenes;
+
+use linkavoid::{step, Params, RobotModel, StepData, StepInput, Task, UrdfOptions};
 use nalgebra::Point3;
 use std::hint::black_box;
-
-/// The bench's home posture.
-const HOME: [f64; 7] = [0.0, 0.5, 0.0, -1.2, 0.0, 0.9, 0.0];
-
-/// The bench's obstacles: the same seeded generator as `benches/step.rs`.
-fn obstacles(count: usize) -> Vec<Obstacle> {
-    let mut state: u64 = 0x5EED_0F57_E9E9;
-    let mut uniform = move || {
-        state = state
-            .wrapping_mul(6_364_136_223_846_793_005)
-            .wrapping_add(1_442_695_040_888_963_407);
-        (state >> 11) as f64 / (1u64 << 53) as f64
-    };
-    let mut out = vec![Obstacle::sphere(Point3::new(0.45, 0.0, 0.5), 0.05)];
-    while out.len() < count {
-        let center = Point3::new(
-            -0.2 + 1.0 * uniform(),
-            -0.6 + 1.2 * uniform(),
-            0.1 + 1.0 * uniform(),
-        );
-        out.push(Obstacle::sphere(center, 0.03 + 0.07 * uniform()));
-    }
-    out
-}
+use step_bench_scenes::{obstacles, HOME};
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
