@@ -1,6 +1,7 @@
 //! Damped least-squares pseudo-inverses (`docs/step.md`, section 5) on small dense row-major
-//! matrices. The buffers live in [`super::StepData`], so a warm step allocates nothing here
-//! but the rare eigenvalue problem above 3×3 ([`smallest_eigenvalue`]).
+//! matrices, and the escape stack's SVD ([`RightSvd`]). The buffers live in
+//! [`super::StepData`], so a warm step allocates nothing here but the rare eigenvalue problem
+//! above 3×3 ([`smallest_eigenvalue`]) and an SVD of an unusual shape.
 
 /// A small dense matrix, row-major, whose buffer keeps its capacity across resizes.
 #[derive(Debug, Clone, Default)]
@@ -345,6 +346,76 @@ impl Dls {
     }
 }
 
+/// The singular values and right singular vectors of a small matrix (nalgebra's SVD), kept
+/// across steps: the escape stack of the priority swap (section 6). Row counts up to the
+/// column count with 6 or 7 columns (the arms' joint counts) take a fixed-size path, which
+/// allocates nothing; other shapes take the dynamic one. Both run nalgebra's one algorithm
+/// (the special 2×2 and 3×3 paths are only for square matrices), so they agree bit for bit.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct RightSvd {
+    /// `sigma_i`, `min(rows, cols)` of them, descending.
+    pub singular_values: Vec<f64>,
+    /// `v_i^T`, one row per singular value.
+    pub v_t: Mat,
+}
+
+impl RightSvd {
+    /// Decomposes `m`; false (and nothing kept) if nalgebra gives no right singular vectors.
+    pub fn compute(&mut self, m: &Mat) -> bool {
+        macro_rules! fixed {
+            ($rows:literal, $cols:literal) => {{
+                let svd = nalgebra::SMatrix::<f64, $rows, $cols>::from_row_slice(&m.data)
+                    .svd(false, true);
+                self.keep(&svd.singular_values, svd.v_t.as_ref())
+            }};
+        }
+        match (m.rows, m.cols) {
+            (1, 6) => fixed!(1, 6),
+            (2, 6) => fixed!(2, 6),
+            (3, 6) => fixed!(3, 6),
+            (4, 6) => fixed!(4, 6),
+            (5, 6) => fixed!(5, 6),
+            (6, 6) => fixed!(6, 6),
+            (1, 7) => fixed!(1, 7),
+            (2, 7) => fixed!(2, 7),
+            (3, 7) => fixed!(3, 7),
+            (4, 7) => fixed!(4, 7),
+            (5, 7) => fixed!(5, 7),
+            (6, 7) => fixed!(6, 7),
+            (7, 7) => fixed!(7, 7),
+            (rows, cols) => {
+                let svd = nalgebra::DMatrix::from_row_slice(rows, cols, &m.data).svd(false, true);
+                self.keep(&svd.singular_values, svd.v_t.as_ref())
+            }
+        }
+    }
+
+    fn keep<D, C, S, T>(
+        &mut self,
+        singular_values: &nalgebra::Matrix<f64, D, nalgebra::U1, S>,
+        v_t: Option<&nalgebra::Matrix<f64, D, C, T>>,
+    ) -> bool
+    where
+        D: nalgebra::Dim,
+        C: nalgebra::Dim,
+        S: nalgebra::RawStorage<f64, D>,
+        T: nalgebra::RawStorage<f64, D, C>,
+    {
+        let Some(v_t) = v_t else {
+            return false;
+        };
+        self.singular_values.clear();
+        self.singular_values.extend(singular_values.iter().copied());
+        self.v_t.reset(v_t.nrows(), v_t.ncols());
+        for i in 0..v_t.nrows() {
+            for (out, &x) in self.v_t.row_mut(i).iter_mut().zip(v_t.row(i).iter()) {
+                *out = x;
+            }
+        }
+        true
+    }
+}
+
 /// The smallest eigenvalue of the symmetric matrix `a`, NaN for non-finite input: closed
 /// forms up to 3×3 (`J_e`'s Gram matrix, the common case), nalgebra's symmetric QR above (an
 /// avoidance stack near rank loss; the one allocation of a warm step outside the priority swap).
@@ -477,6 +548,57 @@ mod tests {
                 .min();
             let got = smallest_eigenvalue(&mat(3, 3, &data));
             assert!((got - expected).abs() < 1e-13, "{got} vs {expected}");
+        }
+    }
+
+    #[test]
+    fn the_fixed_size_svd_is_nalgebras_dynamic_one_bit_for_bit() {
+        // Every fixed shape, and one beyond them (the dynamic path itself), with two nearly
+        // parallel rows where the shape allows (a small singular value, as in the escape stack).
+        for (rows, cols) in [
+            (1, 6),
+            (2, 6),
+            (4, 6),
+            (6, 6),
+            (1, 7),
+            (3, 7),
+            (5, 7),
+            (7, 7),
+            (3, 8),
+        ] {
+            let mut m = mat(
+                rows,
+                cols,
+                &(0..rows * cols)
+                    .map(|i| ((i * 7 + rows) as f64 * 0.61).sin())
+                    .collect::<Vec<_>>(),
+            );
+            if rows > 1 {
+                for j in 0..cols {
+                    let v = m.at(0, j) + 1e-3 * (j as f64).cos();
+                    m.set(1, j, v);
+                }
+            }
+            let expected = nalgebra::DMatrix::from_row_slice(rows, cols, &m.data).svd(false, true);
+            let expected_v_t = expected.v_t.unwrap();
+            let mut svd = RightSvd::default();
+            assert!(svd.compute(&m));
+            let bits = |values: &mut dyn Iterator<Item = f64>| -> Vec<u64> {
+                values.map(f64::to_bits).collect()
+            };
+            assert_eq!(
+                bits(&mut svd.singular_values.iter().copied()),
+                bits(&mut expected.singular_values.iter().copied()),
+                "{rows}×{cols}"
+            );
+            assert_eq!(svd.v_t.rows, expected_v_t.nrows());
+            for i in 0..svd.v_t.rows {
+                assert_eq!(
+                    bits(&mut svd.v_t.row(i).iter().copied()),
+                    bits(&mut expected_v_t.row(i).iter().copied()),
+                    "{rows}×{cols}, v_{i}"
+                );
+            }
         }
     }
 

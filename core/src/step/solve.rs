@@ -1,8 +1,6 @@
 //! The solve of eq. 26 and its priority swap (`docs/step.md`, section 6).
 
-use nalgebra::DMatrix;
-
-use super::pinv::{dot, Dls, Mat};
+use super::pinv::{dot, Dls, Mat, RightSvd};
 
 /// Scratch of the solve, reused across steps.
 #[derive(Debug, Clone, Default)]
@@ -27,8 +25,8 @@ pub(crate) struct SolveScratch {
     projected: Mat,
     rhs: Vec<f64>,
     tmp_r: Vec<f64>,
-    /// `v_i` of the escape stack's SVD, one at a time.
-    singular_vector: Vec<f64>,
+    /// The escape stack's SVD.
+    escape_svd: RightSvd,
     /// `E^T t`, n.
     escape_pulled: Vec<f64>,
 }
@@ -115,8 +113,6 @@ pub(crate) fn escape_first(
     eps: f64,
 ) -> Damping {
     let n = s.je.cols;
-    let k = s.escape.rows;
-    let e = DMatrix::from_row_slice(k, n, &s.escape.data);
     // `u_i^T t = v_i^T (E^T t) / sigma_i`: the left singular vectors are not needed.
     s.escape_pulled.clear();
     s.escape_pulled.resize(n, 0.0);
@@ -125,8 +121,7 @@ pub(crate) fn escape_first(
             *w += x * t;
         }
     }
-    let svd = e.svd(false, true);
-    let Some(v_t) = svd.v_t else {
+    if !s.escape_svd.compute(&s.escape) {
         // Only non-finite input makes the decomposition fail: the step turns NaN into Stuck.
         s.qdot_escape.clear();
         s.qdot_escape.resize(n, f64::NAN);
@@ -134,7 +129,8 @@ pub(crate) fn escape_first(
             task: f64::NAN,
             avoidance: f64::NAN,
         };
-    };
+    }
+    let svd = &s.escape_svd;
     let sigma_max = svd.singular_values.iter().fold(0.0_f64, |a, &b| a.max(b));
     s.qdot_escape.clear();
     s.qdot_escape.extend_from_slice(&s.e_lim);
@@ -152,9 +148,7 @@ pub(crate) fn escape_first(
         };
         lambda_escape = lambda_escape.max(lambda2.sqrt());
         let g = sigma * sigma / (sigma * sigma + lambda2);
-        let v = &mut s.singular_vector;
-        v.clear();
-        v.extend(v_t.row(i).iter().copied());
+        let v = svd.v_t.row(i);
         // f_i u_i^T t = v_i^T E^T t / (sigma_i^2 + lambda_i^2): no division by sigma_i.
         let f_ut = dot(v, &s.escape_pulled) / (sigma * sigma + lambda2);
         let ve = dot(v, &s.e_lim);
