@@ -117,14 +117,14 @@ fn no_link_enters_a_box_on_the_clutter_benchmark_problems() {
             worst * 1e3
         );
         assert!(runs >= 100, "{name}: {runs} problems");
-        // Goals reached with the defaults since the safety layer's QP took the task-weighted
-        // metric (docs/step.md, section 8: 78 / 89 / 86; 75 / 88 / 86 in the plain metric), less
-        // a margin for rounding that tips a run near its tolerance either way; with the full `s`
-        // of section 6 they were 69 / 80 / 80.
+        // Goals reached with the defaults since the escape asks for `omega^5 s` in the
+        // hand-over band (docs/step.md, section 6: 80 / 89 / 89; 78 / 89 / 86 with
+        // `omega^2 s`), less a margin for rounding that tips a run near its tolerance either
+        // way; with the full `s` of section 6 they were 69 / 80 / 80.
         let floor = match name.as_str() {
-            "iiwa14" => 75,
-            "panda" => 86,
-            _ => 83,
+            "iiwa14" => 78,
+            "panda" => 87,
+            _ => 87,
         };
         assert!(
             reached >= floor,

@@ -290,7 +290,7 @@ fn a_base_pose_equals_transforming_by_hand() {
          {worst_infeasible:.1e}), poses, points and J qdot <= {worst_pose:.1e}"
     );
     // Rounding of the obstacles' poses (about 1e-16 m) reaches qdot through the steepest
-    // slopes of the step: the hand-over's escape speed `omega^2 s` changes by up to ~110 m/s
+    // slopes of the step: the hand-over's escape speed `omega^5 s` changes by up to ~80 m/s
     // per m of distance at the default p_c, and the pseudo-inverses amplify it again.
     assert!(worst_qdot <= 1e-11, "qdot differs by {worst_qdot}");
     assert!(

@@ -190,7 +190,7 @@ fn exact(out: &StepOutput) -> bool {
 }
 
 /// Checks that the active point `p` moves out along its normal at least at the speed the
-/// field asked, `omega^2 s` with the hand-over's smoothstep `omega` of the distance
+/// field asked, `omega^5 s` with the hand-over's smoothstep `omega` of the distance
 /// (`docs/step.md`, section 6; 1 at or below p_c, 0 from 2 p_c), and returns its velocity
 /// `J_0 qdot`.
 fn escapes_as_asked(
@@ -206,7 +206,7 @@ fn escapes_as_asked(
     let p_c = params.critical_distance;
     let t = ((2.0 * p_c - pr.distance) / p_c).clamp(0.0, 1.0);
     let omega = t * t * (3.0 - 2.0 * t);
-    let asked = omega * omega * p.desired_velocity.dot(&pr.normal);
+    let asked = omega.powi(5) * p.desired_velocity.dot(&pr.normal);
     check(
         along >= asked - 1e-9,
         format!("link {} moves out at {along}, asked {asked}", pr.link),
@@ -465,7 +465,7 @@ fn below_the_critical_distance_the_escape_outranks_the_task() {
             checked.set(checked.get() + 1);
             let qdot = DVector::from_column_slice(&out.qdot);
             // Each link's closest pair within the band escapes at the speed asked, whatever
-            // the task wants: the field's `s` at or below p_c, `omega^2 s` in the band
+            // the task wants: the field's `s` at or below p_c, `omega^5 s` in the band
             // (docs/step.md, section 6).
             for p in &out.active_points {
                 let pr = &p.proximity;

@@ -335,7 +335,7 @@ def test_reference_follows_the_core_on_the_pandas_tunnel_problem() -> None:
     40 compared steps, moving the command by more than 1e-6 rad/s in 8 (comparing all 400
     steps of the same loop on the core's own `x_e`: 3.7e-12, 366 and 103). Since the hand-over
     band asks for `omega^2 s` (docs/step.md, section 6) the loop takes another path: corner
-    rows in 37 of the 40, deciding in 3.
+    rows in 37 of the 40, deciding in 3; since it asks for `omega^5 s`, 37 and 2.
     """
     import json
 
@@ -370,7 +370,7 @@ def test_reference_follows_the_core_on_the_pandas_tunnel_problem() -> None:
                 deciding += bool(np.max(np.abs(pairs_only.qdot - result.qdot)) > 1e-6)
         q = q + 0.01 * result.qdot
     assert not failures, failures
-    assert compared == 40 and stacked >= 30 and deciding >= 3, (compared, stacked, deciding)
+    assert compared == 40 and stacked >= 30 and deciding >= 2, (compared, stacked, deciding)
 
 
 @pytest.mark.parametrize("name", sorted(ROBOTS))

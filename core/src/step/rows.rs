@@ -197,8 +197,8 @@ pub(crate) fn avoidance_rows(
 }
 
 /// Section 6: the escape stack of the priority swap, one row per link whose closest pair is
-/// within the hand-over band `p < 2 p_c`: `omega_k g_k` with target `omega_k^3 s_k` (the
-/// link asked to move away at `omega_k^2 s_k`), where
+/// within the hand-over band `p < 2 p_c`: `omega_k g_k` with target `omega_k^6 s_k` (the
+/// link asked to move away at `omega_k^5 s_k`), where
 /// `omega_k` rises smoothly from 0 at `2 p_c` to 1 at `p_c`. Returns the hand-over weight
 /// `beta = max_k omega_k` (0: eq. 26 alone; 1: the escape first alone).
 pub(crate) fn escape_rows(
@@ -239,10 +239,11 @@ pub(crate) fn escape_rows(
             for (out, &g) in e.row_mut(k).iter_mut().zip(pairs.normal_rows.row(closest)) {
                 *out = omega * g;
             }
-            // The escape's speed is handed over after its priority: the row asks for
-            // `omega^2 s_k`, so a link entering the band against a slow task (near its goal)
-            // is held near p_c rather than pushed back from 2 p_c (section 6).
-            target.push(omega * omega * omega * pairs.speed[closest]);
+            // The escape's speed is handed over well after its priority: the row asks for
+            // `omega^5 s_k`, so a link entering the band against a slow task (near its goal)
+            // may come on towards p_c rather than rest far out in the band (section 6).
+            let omega3 = omega * omega * omega;
+            target.push(omega3 * omega3 * pairs.speed[closest]);
         }
     }
     beta

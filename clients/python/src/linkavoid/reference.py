@@ -1193,8 +1193,8 @@ class ReferenceModel:
                 t = min(max((2.0 * p_c - movable[k].distance) / p_c, 0.0), 1.0)
                 omega = t * t * (3.0 - 2.0 * t)
                 escape_rows.append(omega * normal_rows[k])
-                # The link asked to move away at omega^2 s (docs/step.md, section 6).
-                escape_targets.append(omega**3 * speeds[k])
+                # The link asked to move away at omega^5 s (docs/step.md, section 6).
+                escape_targets.append(omega**6 * speeds[k])
                 omegas.append(omega)
         beta = max(omegas, default=0.0)
         if beta > 0.0:
