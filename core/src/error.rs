@@ -222,37 +222,19 @@ pub(crate) fn rejected(field: impl Names, reason: impl FnOnce() -> String) -> Er
 /// Checks that `value` is finite, naming `field` otherwise.
 #[inline]
 pub(crate) fn ensure_finite(field: impl Names, value: f64) -> Result<()> {
-    if value.is_finite() {
-        Ok(())
-    } else {
-        Err(rejected(field, || format!("must be finite, got {value}")))
-    }
+    check_size(field, value, SizeRule::Any, f64::INFINITY)
 }
 
 /// Checks that `value` is finite and strictly positive.
 #[inline]
-pub(crate) fn ensure_positive(field: impl Names + Copy, value: f64) -> Result<()> {
-    ensure_finite(field, value)?;
-    if value > 0.0 {
-        Ok(())
-    } else {
-        Err(rejected(field, || {
-            format!("must be positive, got {}", short(value))
-        }))
-    }
+pub(crate) fn ensure_positive(field: impl Names, value: f64) -> Result<()> {
+    check_size(field, value, SizeRule::Positive, f64::INFINITY)
 }
 
 /// Checks that `value` is finite and not negative.
 #[inline]
-pub(crate) fn ensure_non_negative(field: impl Names + Copy, value: f64) -> Result<()> {
-    ensure_finite(field, value)?;
-    if value >= 0.0 {
-        Ok(())
-    } else {
-        Err(rejected(field, || {
-            format!("must not be negative, got {}", short(value))
-        }))
-    }
+pub(crate) fn ensure_non_negative(field: impl Names, value: f64) -> Result<()> {
+    check_size(field, value, SizeRule::NonNegative, f64::INFINITY)
 }
 
 /// Checks that every element of `values` is finite, naming the first that is not (`field[i]`).
@@ -287,23 +269,45 @@ pub(crate) enum SizeRule {
     Positive,
     /// Finite and not negative.
     NonNegative,
+    /// Finite.
+    Any,
 }
 
-/// Checks that `value` follows `rule` and is at most `max`.
+/// Checks that `value` follows `rule` and is at most `max`: the one copy of the finite,
+/// positive, non-negative and at-most rules and of their messages.
+///
+/// The test is one expression and the error is built out of line from the values themselves
+/// (no closure over them), so that a valid value costs its comparisons only: a closure capturing
+/// `value` by reference made every check store its field's name and value on the stack first.
 #[inline]
 pub(crate) fn check_size(field: impl Names, value: f64, rule: SizeRule, max: f64) -> Result<()> {
-    let reason: fn(f64, f64) -> String = if !value.is_finite() {
-        |value, _| format!("must be finite, got {value}")
-    } else if rule == SizeRule::Positive && value <= 0.0 {
-        |value, _| format!("must be positive, got {}", short(value))
-    } else if value < 0.0 {
-        |value, _| format!("must not be negative, got {}", short(value))
-    } else if value > max {
-        |value, max| format!("must be at most {}, got {}", short(max), short(value))
-    } else {
-        return Ok(());
+    // Comparisons only (NaN fails each): `is_finite` beside them compiled to integer work.
+    let above_floor = match rule {
+        SizeRule::Positive => value > 0.0,
+        SizeRule::NonNegative => value >= 0.0,
+        SizeRule::Any => value >= -f64::MAX,
     };
-    Err(rejected(field, || reason(value, max)))
+    if above_floor && value <= max.min(f64::MAX) {
+        Ok(())
+    } else {
+        Err(size_rejected(field, value, rule, max))
+    }
+}
+
+/// The error of a failed [`check_size`].
+#[cold]
+#[inline(never)]
+fn size_rejected(field: impl Names, value: f64, rule: SizeRule, max: f64) -> Error {
+    let reason = if !value.is_finite() {
+        format!("must be finite, got {value}")
+    } else if rule == SizeRule::Positive && value <= 0.0 {
+        format!("must be positive, got {}", short(value))
+    } else if value < 0.0 && rule != SizeRule::Any {
+        format!("must not be negative, got {}", short(value))
+    } else {
+        format!("must be at most {}, got {}", short(max), short(value))
+    };
+    Error::invalid(field.path(), reason)
 }
 
 /// Checks that every element of `values` is finite and within `±max`, naming the first that

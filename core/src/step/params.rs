@@ -1,6 +1,8 @@
 //! The tuning of one step (`docs/step.md`, section 0): every field, its default and its rule.
 
-use crate::error::{ensure_non_negative, ensure_positive, rejected, Error, Names, Result};
+use crate::error::{
+    check_size, ensure_non_negative, ensure_positive, Error, FieldPath, Names, Result, SizeRule,
+};
 
 /// Which points of the arm are pushed away from obstacles.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -112,62 +114,63 @@ impl Params {
     /// # Errors
     /// [`crate::Error::InvalidInput`].
     pub fn validate(&self) -> Result<()> {
-        ensure_positive(("params", "influence_distance"), self.influence_distance)?;
-        ensure_non_negative(("params", "link_gain"), self.link_gain)?;
-        ensure_non_negative(("params", "link_rate"), self.link_rate)?;
-        ensure_positive(("params", "max_repulsion_speed"), self.max_repulsion_speed)?;
-        ensure_non_negative(("params", "critical_distance"), self.critical_distance)?;
+        ensure_positive(Param("influence_distance"), self.influence_distance)?;
+        ensure_non_negative(Param("link_gain"), self.link_gain)?;
+        ensure_non_negative(Param("link_rate"), self.link_rate)?;
+        ensure_positive(Param("max_repulsion_speed"), self.max_repulsion_speed)?;
+        ensure_non_negative(Param("critical_distance"), self.critical_distance)?;
         ensure_below(
-            ("params", "critical_distance"),
+            Param("critical_distance"),
             self.critical_distance,
-            ("params", "influence_distance"),
+            Param("influence_distance"),
             self.influence_distance,
         )?;
-        ensure_non_negative(("params", "attractive_gain"), self.attractive_gain)?;
+        ensure_non_negative(Param("attractive_gain"), self.attractive_gain)?;
         ensure_non_negative(
-            ("params", "end_effector_repulsive_gain"),
+            Param("end_effector_repulsive_gain"),
             self.end_effector_repulsive_gain,
         )?;
-        ensure_positive(
-            ("params", "max_end_effector_speed"),
-            self.max_end_effector_speed,
-        )?;
+        ensure_positive(Param("max_end_effector_speed"), self.max_end_effector_speed)?;
         ensure_non_negative(
-            ("params", "goal_repulsion_exponent"),
+            Param("goal_repulsion_exponent"),
             self.goal_repulsion_exponent,
         )?;
-        ensure_non_negative(("params", "orientation_gain"), self.orientation_gain)?;
+        ensure_non_negative(Param("orientation_gain"), self.orientation_gain)?;
         ensure_positive(
-            ("params", "max_end_effector_angular_speed"),
+            Param("max_end_effector_angular_speed"),
             self.max_end_effector_angular_speed,
         )?;
-        ensure_positive(("params", "damping"), self.max_damping)?;
+        ensure_positive(Param("damping"), self.max_damping)?;
         ensure_positive(
-            ("params", "singular_value_threshold"),
+            Param("singular_value_threshold"),
             self.singular_value_threshold,
         )?;
-        ensure_positive(
-            ("params", "velocity_limit_fraction"),
+        check_size(
+            Param("velocity_limit_fraction"),
             self.velocity_limit_fraction,
+            SizeRule::Positive,
+            1.0,
         )?;
-        if self.velocity_limit_fraction > 1.0 {
-            return Err(Error::invalid(
-                ("params", "velocity_limit_fraction"),
-                format!("must be at most 1, got {}", self.velocity_limit_fraction),
-            ));
-        }
-        ensure_positive(
-            ("params", "position_limit_margin"),
-            self.position_limit_margin,
-        )?;
-        ensure_positive(("params", "damper_gain"), self.damper_gain)?;
-        ensure_non_negative(("params", "stopping_distance"), self.stopping_distance)?;
+        ensure_positive(Param("position_limit_margin"), self.position_limit_margin)?;
+        ensure_positive(Param("damper_gain"), self.damper_gain)?;
+        ensure_non_negative(Param("stopping_distance"), self.stopping_distance)?;
         ensure_below(
-            ("params", "stopping_distance"),
+            Param("stopping_distance"),
             self.stopping_distance,
-            ("params", "influence_distance"),
+            Param("influence_distance"),
             self.influence_distance,
         )
+    }
+}
+
+/// `params.<name>`, as a check names it: one string, which travels in registers to the error
+/// built out of line (a pair of names is stored on the stack before every check).
+#[derive(Clone, Copy)]
+struct Param(&'static str);
+
+impl Names for Param {
+    fn path(self) -> FieldPath {
+        FieldPath::new("params").field(self.0)
     }
 }
 
@@ -177,11 +180,20 @@ fn ensure_below(field: impl Names, value: f64, limit_field: impl Names, limit: f
     if value < limit {
         Ok(())
     } else {
-        Err(rejected(field, || {
-            format!(
-                "must be below {} ({limit}), got {value}",
-                limit_field.path()
-            )
-        }))
+        Err(not_below(field, value, limit_field, limit))
     }
+}
+
+/// The error of a failed [`ensure_below`], built out of line from the values themselves (a
+/// closure over them would make every valid check store them first).
+#[cold]
+#[inline(never)]
+fn not_below(field: impl Names, value: f64, limit_field: impl Names, limit: f64) -> Error {
+    Error::invalid(
+        field.path(),
+        format!(
+            "must be below {} ({limit}), got {value}",
+            limit_field.path()
+        ),
+    )
 }
