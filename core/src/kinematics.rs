@@ -98,20 +98,24 @@ impl RobotModel {
         if out.ncols() != self.dof() {
             *out = Matrix3xX::zeros(self.dof());
         }
-        // Column-major storage: column j is `columns[3 j .. 3 j + 3]`.
-        let columns = out.as_mut_slice();
-        columns.fill(0.0);
-        let joint_columns = self.jacobian_columns(data, point);
-        for (column, (linear, _)) in columns.chunks_exact_mut(3).zip(joint_columns).take(link) {
-            column.copy_from_slice(linear.as_slice());
+        // Column-major storage: column j is `columns[3 j .. 3 j + 3]`. The joints past the link
+        // do not move it: only their columns are zeroed.
+        let (moved, unmoved) = out.as_mut_slice().split_at_mut(3 * link.min(self.dof()));
+        unmoved.fill(0.0);
+        for (column, joint_column) in moved
+            .chunks_exact_mut(3)
+            .zip(self.jacobian_columns(data, point))
+        {
+            column.copy_from_slice(&joint_column[..3]);
         }
         Ok(())
     }
 
     /// Column `j` of the Jacobian of `point` (world coordinates) fixed to a link that joint `j`
-    /// moves (`j` below the link's index), linear part then angular part, world frame's axes:
-    /// `(a_j × (point - o_j), a_j)` for a revolute or continuous joint of world axis `a_j`
-    /// through `o_j`, `(a_j, 0)` for a prismatic one.
+    /// moves (`j` below the link's index), world frame's axes, in the order of a column of
+    /// [`RobotModel::jacobian`] (linear x, y, z, then angular x, y, z, as
+    /// [`crate::Twist::component`] counts them): `(a_j × (point - o_j), a_j)` for a revolute
+    /// or continuous joint of world axis `a_j` through `o_j`, `(a_j, 0)` for a prismatic one.
     ///
     /// The one place the Jacobian's columns are written; unchecked, for callers that got the
     /// link and a finite point from this model and `data`.
@@ -121,7 +125,7 @@ impl RobotModel {
         data: &KinematicsData,
         j: usize,
         point: &Point3<f64>,
-    ) -> (Vector3<f64>, Vector3<f64>) {
+    ) -> [f64; 6] {
         jacobian_column(
             self.joints[j].kind,
             &data.joint_axes[j],
@@ -163,7 +167,7 @@ impl RobotModel {
         &'a self,
         data: &'a KinematicsData,
         point: &'a Point3<f64>,
-    ) -> impl Iterator<Item = (Vector3<f64>, Vector3<f64>)> + 'a {
+    ) -> impl Iterator<Item = [f64; 6]> + 'a {
         self.joints
             .iter()
             .zip(&data.joint_axes)
@@ -179,7 +183,8 @@ impl RobotModel {
         j: usize,
         point: &Point3<f64>,
     ) -> Vector3<f64> {
-        self.jacobian_column(data, j, point).0
+        let column = self.jacobian_column(data, j, point);
+        Vector3::new(column[0], column[1], column[2])
     }
 
     /// Writes into `out` (6 × n) the full geometric Jacobian of `point` (world coordinates)
@@ -205,18 +210,15 @@ impl RobotModel {
         if out.ncols() != self.dof() {
             *out = Matrix6xX::zeros(self.dof());
         }
-        // Column-major storage: column j is `columns[6 j .. 6 j + 6]`, linear rows first.
-        let columns = out.as_mut_slice();
-        columns.fill(0.0);
-        for (j, column) in columns.chunks_exact_mut(6).enumerate().take(link) {
-            let (linear, angular) = jacobian_column(
-                self.joints[j].kind,
-                &data.joint_axes[j],
-                &data.joint_origins[j],
-                point,
-            );
-            column[..3].copy_from_slice(linear.as_slice());
-            column[3..].copy_from_slice(angular.as_slice());
+        // Column-major storage: column j is `columns[6 j .. 6 j + 6]`, linear rows first. The
+        // joints past the link do not move it: only their columns are zeroed.
+        let (moved, unmoved) = out.as_mut_slice().split_at_mut(6 * link.min(self.dof()));
+        unmoved.fill(0.0);
+        for (column, joint_column) in moved
+            .chunks_exact_mut(6)
+            .zip(self.jacobian_columns(data, point))
+        {
+            column.copy_from_slice(&joint_column);
         }
         Ok(())
     }
@@ -314,15 +316,23 @@ impl RobotModel {
 
 /// The column of a joint of `kind`, world axis `axis` through `origin`, for `point`: the one
 /// formula of [`RobotModel::jacobian_column`].
+///
+/// Written as one array of six numbers: returned as two vectors, the prismatic branch's
+/// zeros and copied axis made every column pass through the stack (FK + every link Jacobian of
+/// the iiwa14: 5,120 instructions against 4,728).
 #[inline]
 fn jacobian_column(
     kind: JointKind,
     axis: &Vector3<f64>,
     origin: &Point3<f64>,
     point: &Point3<f64>,
-) -> (Vector3<f64>, Vector3<f64>) {
+) -> [f64; 6] {
+    let [x, y, z] = [axis.x, axis.y, axis.z];
     match kind {
-        JointKind::Revolute | JointKind::Continuous => (axis.cross(&(point - origin)), *axis),
-        JointKind::Prismatic => (*axis, Vector3::zeros()),
+        JointKind::Revolute | JointKind::Continuous => {
+            let linear = axis.cross(&(point - origin));
+            [linear.x, linear.y, linear.z, x, y, z]
+        }
+        JointKind::Prismatic => [x, y, z, 0.0, 0.0, 0.0],
     }
 }

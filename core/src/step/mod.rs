@@ -463,13 +463,13 @@ fn end_effector_twist(model: &RobotModel, kinematics: &KinematicsData, qdot: &[f
     let point = kinematics.end_effector_position();
     let mut twist = Twist::default();
     let columns = model.jacobian_columns(kinematics, &point);
-    for (&v, (linear, angular)) in qdot
+    for (&v, column) in qdot
         .iter()
         .zip(columns)
         .take(model.end_effector.link.min(model.dof()))
     {
-        twist.linear += linear * v;
-        twist.angular += angular * v;
+        twist.linear += Vector3::new(column[0], column[1], column[2]) * v;
+        twist.angular += Vector3::new(column[3], column[4], column[5]) * v;
     }
     twist
 }

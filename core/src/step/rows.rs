@@ -48,10 +48,7 @@ pub(crate) fn end_effector_jacobian(
     let tracked = &tracked[..count];
     out.reset(count, n);
     for j in 0..model.end_effector.link.min(n) {
-        let (linear, angular) = model.jacobian_column(kinematics, j, &point);
-        let column = [
-            linear.x, linear.y, linear.z, angular.x, angular.y, angular.z,
-        ];
+        let column = model.jacobian_column(kinematics, j, &point);
         for (r, &i) in tracked.iter().enumerate() {
             out.data[r * n + j] = column[i];
         }
