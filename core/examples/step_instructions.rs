@@ -1,34 +1,52 @@
 //! Runs the step of the criterion bench's scenes (`benches/step.rs`: iiwa14 at its home
-//! posture, 1 / 4 / 16 seeded spheres, goal task) a given number of times, for counting
-//! instructions per step under callgrind, which a busy or shared machine does not distort
-//! (wall-clock figures there move by ±30% from run to run). `scripts/count-instructions`
-//! runs it; by hand:
+//! posture, 1 / 4 / 16 seeded spheres, goal task), or the kinematics bench's calls
+//! (`benches/kinematics.rs`: forward kinematics, alone or with the Jacobian of every link at
+//! its origin), a given number of times, for counting instructions per call under callgrind,
+//! which a busy or shared machine does not distort (wall-clock figures there move by ±30% from
+//! run to run). `scripts/count-instructions` runs it; by hand:
 //! `cargo run --release -p linkavoid --example step_instructions -- OBSTACLES STEPS [off]`
-//! (`off`: the safety layer off, the report's eq. 26 alone).
+//! (`off`: the safety layer off, the report's eq. 26 alone), or
+//! `... -- kinematics CALLS [jacobians]`.
 
 #[path = "../tests/common/step_bench_scenes.rs"]
 mod step_bench_scenes;
 
-use linkavoid::{step, Params, RobotModel, StepData, StepInput, Task, UrdfOptions};
-use nalgebra::Point3;
+use linkavoid::{step, KinematicsData, Params, RobotModel, StepData, StepInput, Task, UrdfOptions};
+use nalgebra::{Matrix6xX, Point3};
 use std::hint::black_box;
 use step_bench_scenes::{obstacles, HOME};
 
+/// The configuration of the kinematics counts, fixed so that counts compare across commits (the
+/// bench draws its own): inside the iiwa14's limits, every joint away from zero, where the
+/// forward kinematics' sines and cosines would take a shortcut.
+const KINEMATICS_Q: [f64; 7] = [0.3, -0.4, 0.5, -1.1, 0.2, 0.8, -0.3];
+
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let (Some(count), Some(steps)) = (
-        args.first().and_then(|a| a.parse::<usize>().ok()),
-        args.get(1).and_then(|a| a.parse::<usize>().ok()),
-    ) else {
-        eprintln!("usage: step_instructions OBSTACLES STEPS [off]");
-        std::process::exit(2);
-    };
+    let arg = |i: usize| args.get(i).map(String::as_str);
+    let calls = arg(1).and_then(|a| a.parse::<usize>().ok());
+    match (arg(0), calls) {
+        (Some("kinematics"), Some(calls)) => kinematics(calls, arg(2) == Some("jacobians")),
+        (Some(count), Some(steps)) => match count.parse() {
+            Ok(count) => steps_of_scene(count, steps, arg(2) != Some("off")),
+            Err(_) => usage(),
+        },
+        _ => usage(),
+    }
+}
+
+fn usage() -> ! {
+    eprintln!("usage: step_instructions OBSTACLES STEPS [off] | kinematics CALLS [jacobians]");
+    std::process::exit(2);
+}
+
+/// `steps` steps of the bench's scene with `count` obstacles.
+fn steps_of_scene(count: usize, steps: usize, safety_layer: bool) {
     let params = Params {
-        safety_layer: args.get(2).map(String::as_str) != Some("off"),
+        safety_layer,
         ..Params::default()
     };
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../urdf/iiwa14.urdf");
-    let model = RobotModel::from_urdf_file(path, &UrdfOptions::default()).expect("iiwa14.urdf");
+    let model = iiwa14();
     let mut data = StepData::new(&model);
     let scene = obstacles(count);
     let input = StepInput {
@@ -42,4 +60,31 @@ fn main() {
     for _ in 0..steps {
         black_box(step(&model, &mut data, black_box(&input)).expect("valid input"));
     }
+}
+
+/// The kinematics bench's calls: forward kinematics, then (with `jacobians`) the Jacobian of
+/// every link at its origin.
+fn kinematics(calls: usize, jacobians: bool) {
+    let model = iiwa14();
+    let mut data = KinematicsData::new(&model);
+    let mut link_jacobians = vec![Matrix6xX::zeros(model.dof()); model.links.len()];
+    for _ in 0..calls {
+        model
+            .forward_kinematics(black_box(&KINEMATICS_Q), &mut data)
+            .expect("valid q");
+        if jacobians {
+            for (link, jacobian) in link_jacobians.iter_mut().enumerate() {
+                let origin = Point3::from(data.link_poses[link].translation.vector);
+                model
+                    .jacobian(&data, link, &origin, jacobian)
+                    .expect("valid link");
+            }
+        }
+        black_box(&link_jacobians);
+    }
+}
+
+fn iiwa14() -> RobotModel {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../urdf/iiwa14.urdf");
+    RobotModel::from_urdf_file(path, &UrdfOptions::default()).expect("iiwa14.urdf")
 }
