@@ -44,21 +44,32 @@ impl KinematicsData {
 impl RobotModel {
     /// Computes the world pose of every link, joint origin and axis, and the end effector at `q`.
     ///
+    /// # Behavior
+    /// `data` not sized for this model (by [`KinematicsData::new`]) is sized first.
+    ///
     /// # Errors
     /// [`Error::WrongLength`] or [`Error::InvalidInput`] naming `q` when `q` does not have one
     /// finite value per joint; `data` is then left as it was.
     pub fn forward_kinematics(&self, q: &[f64], data: &mut KinematicsData) -> Result<()> {
         self.check_joint_positions(q)?;
-        if data.link_poses.len() != self.links.len() {
+        if !self.sized_for(data) {
             *data = KinematicsData::new(self);
         }
         let mut pose = Isometry3::identity();
-        data.link_poses[0] = pose;
-        for (i, (joint, &qi)) in self.joints.iter().zip(q).enumerate() {
+        let (base_pose, link_poses) = data.link_poses.split_at_mut(1);
+        base_pose[0] = pose;
+        // One pass over the joints and their outputs together: no index to check per joint.
+        let outputs = link_poses
+            .iter_mut()
+            .zip(&mut data.joint_origins)
+            .zip(&mut data.joint_axes);
+        for ((joint, &qi), ((link_pose, joint_origin), joint_axis)) in
+            self.joints.iter().zip(q).zip(outputs)
+        {
             let joint_frame = pose * joint.origin;
             let axis = joint_frame.rotation * joint.axis.into_inner();
-            data.joint_origins[i] = Point3::from(joint_frame.translation.vector);
-            data.joint_axes[i] = axis;
+            *joint_origin = Point3::from(joint_frame.translation.vector);
+            *joint_axis = axis;
             // The joint's motion acts on one part of the pose only: no full composition.
             pose = match joint.kind {
                 JointKind::Revolute | JointKind::Continuous => Isometry3::from_parts(
@@ -70,7 +81,7 @@ impl RobotModel {
                     joint_frame.rotation,
                 ),
             };
-            data.link_poses[i + 1] = pose;
+            *link_pose = pose;
         }
         data.end_effector_pose = data.link_poses[self.end_effector.link] * self.end_effector.offset;
         Ok(())
@@ -280,12 +291,16 @@ impl RobotModel {
         crate::error::ensure_all_finite("point", point.coords.as_slice())
     }
 
-    /// Checks that `data` was sized for this model (by [`KinematicsData::new`]).
-    fn check_data(&self, data: &KinematicsData) -> Result<()> {
-        if data.joint_axes.len() == self.dof()
+    /// Whether `data` was sized for this model (by [`KinematicsData::new`]).
+    fn sized_for(&self, data: &KinematicsData) -> bool {
+        data.joint_axes.len() == self.dof()
             && data.joint_origins.len() == self.dof()
             && data.link_poses.len() == self.links.len()
-        {
+    }
+
+    /// Checks that `data` was sized for this model (by [`KinematicsData::new`]).
+    fn check_data(&self, data: &KinematicsData) -> Result<()> {
+        if self.sized_for(data) {
             Ok(())
         } else {
             Err(Error::invalid(
