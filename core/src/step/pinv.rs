@@ -406,7 +406,9 @@ fn cholesky_in_place(a: &mut Mat) -> bool {
         for &l in &row_j[..j] {
             d -= l * l;
         }
-        if d.is_nan() || d <= 0.0 || d.is_infinite() {
+        // Positive and finite, as two comparisons (NaN fails both): `is_nan` and `is_infinite`
+        // compiled to integer work on the bits.
+        if !(d > 0.0 && d <= f64::MAX) {
             return false;
         }
         let d = d.sqrt();
