@@ -21,6 +21,13 @@
 //! end, a dropped one replaced by the last): the same arithmetic as a fresh factorisation,
 //! done once per row. Soft rows (only after the hard problem proved infeasible) solve their
 //! Gram system afresh by Cholesky.
+//!
+//! A row may be deferred ([`LeastDistanceQp::push_deferred`]): given by its bound alone, with
+//! [`DeferredRows`] to build it and to bound its shortfall cheaply. The search for the most
+//! violated constraint skips a deferred row whose bound shows it cannot beat the worst one
+//! found so far, and builds it only when it cannot be ruled out: the answer is the same to
+//! the last bit (a skipped row would not have been chosen), and of many constraints that
+//! hold with a margin, as the dampers of far pairs do, none is built or evaluated exactly.
 
 /// How a solve ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -38,6 +45,50 @@ const DEPENDENCE_TOLERANCE: f64 = 1e-12;
 
 /// A violation at or below this (in the constraint's own unit) counts as satisfied.
 pub const FEASIBILITY_TOLERANCE: f64 = 1e-12;
+
+/// Relative allowance for rounding in the tests that skip a deferred row: far above what two
+/// evaluations of a shortfall of an arm's size can differ by, far below the margins that make
+/// the skip worth having.
+pub(crate) const SKIP_ROUNDING: f64 = 1e-9;
+
+/// States of a row in [`LeastDistanceQp::deferred`].
+const GIVEN: u8 = 0;
+const NOT_BUILT: u8 = 1;
+const BUILT: u8 = 2;
+
+/// The rows of [`LeastDistanceQp::push_deferred`]: built on demand, and with a cheap bound on
+/// their shortfall for the search for the most violated constraint.
+pub(crate) trait DeferredRows {
+    /// Called before each search at its point `x`: a reach `R` such that every deferred
+    /// row's shortfall `lower_i - row_i . x`, as [`LeastDistanceQp`] computes it, is at most
+    /// `lower_i + SKIP_ROUNDING |lower_i| + size_i R` (`size_i` given with the row).
+    fn moved_to(&mut self, x: &[f64]) -> f64;
+
+    /// A closer upper bound on row `i`'s shortfall at the point of the last
+    /// [`moved_to`](Self::moved_to), rounding included, for a row the reach did not rule
+    /// out and that is not built yet.
+    fn shortfall_bound(&self, i: usize, lower: f64) -> f64;
+
+    /// Writes row `i` into `out` (zeros).
+    fn build(&mut self, i: usize, out: &mut [f64]);
+}
+
+/// No deferred rows ([`LeastDistanceQp::solve`]).
+struct NoDeferredRows;
+
+impl DeferredRows for NoDeferredRows {
+    fn moved_to(&mut self, _: &[f64]) -> f64 {
+        f64::INFINITY
+    }
+
+    fn shortfall_bound(&self, _: usize, _: f64) -> f64 {
+        f64::INFINITY
+    }
+
+    fn build(&mut self, _: usize, _: &mut [f64]) {
+        panic!("a deferred row needs LeastDistanceQp::solve_with_rows");
+    }
+}
 
 /// The constraint rows, their bounds and the solver's scratch, reused across steps. Public
 /// for benchmarks and for callers with a least-distance problem of their own.
@@ -59,6 +110,10 @@ pub struct LeastDistanceQp {
     rows: Vec<f64>,
     lower: Vec<f64>,
     regularisation: Vec<f64>,
+    /// Per row: 0 given, 1 deferred and not built yet, 2 deferred and built.
+    deferred: Vec<u8>,
+    /// Per deferred row, `lower + SKIP_ROUNDING |lower|` and its size (`DeferredRows`).
+    screen: Vec<(f64, f64)>,
     multipliers: Vec<f64>,
     active: Vec<usize>,
     gram: Vec<f64>,
@@ -85,6 +140,8 @@ impl LeastDistanceQp {
         self.rows.clear();
         self.lower.clear();
         self.regularisation.clear();
+        self.deferred.clear();
+        self.screen.clear();
     }
 
     /// Adds the hard constraint `row . x >= lower`.
@@ -96,6 +153,8 @@ impl LeastDistanceQp {
         self.rows.extend_from_slice(row);
         self.lower.push(lower);
         self.regularisation.push(0.0);
+        self.deferred.push(GIVEN);
+        self.screen.push((f64::INFINITY, 0.0));
     }
 
     /// Adds the hard bound `sign x_j >= lower` (`sign` is 1 or -1).
@@ -105,6 +164,21 @@ impl LeastDistanceQp {
         self.rows[start + j] = sign;
         self.lower.push(lower);
         self.regularisation.push(0.0);
+        self.deferred.push(GIVEN);
+        self.screen.push((f64::INFINITY, 0.0));
+    }
+
+    /// Adds the hard constraint `row . x >= lower` whose row the [`DeferredRows`] of
+    /// [`solve_with_rows`](Self::solve_with_rows) builds when it is first needed (its index
+    /// is this constraint's, [`len`](Self::len) before the call), with the `size` of
+    /// [`DeferredRows::moved_to`].
+    pub(crate) fn push_deferred(&mut self, lower: f64, size: f64) {
+        self.rows.resize(self.rows.len() + self.n, 0.0);
+        self.lower.push(lower);
+        self.regularisation.push(0.0);
+        self.deferred.push(NOT_BUILT);
+        self.screen
+            .push((lower + SKIP_ROUNDING * lower.abs(), size));
     }
 
     /// Number of constraints.
@@ -113,7 +187,7 @@ impl LeastDistanceQp {
         self.lower.len()
     }
 
-    /// Row `i`.
+    /// Row `i` (zeros for a deferred row not built yet).
     pub fn row(&self, i: usize) -> &[f64] {
         &self.rows[i * self.n..(i + 1) * self.n]
     }
@@ -129,7 +203,21 @@ impl LeastDistanceQp {
     }
 
     /// Solves from `x0` into `x`.
+    ///
+    /// # Panics
+    /// If a row was deferred: that needs [`solve_with_rows`](Self::solve_with_rows).
     pub fn solve(&mut self, x0: &[f64], x: &mut Vec<f64>) -> QpOutcome {
+        self.solve_with_rows(x0, x, &mut NoDeferredRows)
+    }
+
+    /// Solves from `x0` into `x`, with `rows` building and bounding the deferred rows (built
+    /// rows are kept for later solves until [`reset`](Self::reset)).
+    pub(crate) fn solve_with_rows(
+        &mut self,
+        x0: &[f64],
+        x: &mut Vec<f64>,
+        rows: &mut impl DeferredRows,
+    ) -> QpOutcome {
         let (n, m) = (self.n, self.len());
         x.clear();
         x.extend_from_slice(x0);
@@ -144,9 +232,18 @@ impl LeastDistanceQp {
         loop {
             let mut entering = None;
             let mut worst = FEASIBILITY_TOLERANCE;
+            let reach = rows.moved_to(x);
             for i in 0..m {
-                if self.active.contains(&i) {
+                let (screen, size) = self.screen[i];
+                if screen + size * reach <= worst || self.active.contains(&i) {
                     continue;
+                }
+                if self.deferred[i] == NOT_BUILT {
+                    if rows.shortfall_bound(i, self.lower[i]) <= worst {
+                        continue;
+                    }
+                    rows.build(i, &mut self.rows[i * n..(i + 1) * n]);
+                    self.deferred[i] = BUILT;
                 }
                 let shortfall = self.shortfall(i, x);
                 if shortfall > worst {
@@ -423,6 +520,68 @@ mod tests {
         qp.soften(1, 1e-6);
         assert_eq!(qp.solve(&[0.3], &mut x), QpOutcome::Solved);
         assert!(x[0].abs() < 1e-6, "{x:?}");
+    }
+
+    /// Rows kept aside and built on demand, with the Cauchy-Schwarz bound and no closer one.
+    struct Stored {
+        rows: Vec<Vec<f64>>,
+        built: usize,
+    }
+
+    impl DeferredRows for Stored {
+        fn moved_to(&mut self, x: &[f64]) -> f64 {
+            dot(x, x).sqrt() * (1.0 + SKIP_ROUNDING)
+        }
+
+        fn shortfall_bound(&self, _: usize, _: f64) -> f64 {
+            f64::INFINITY
+        }
+
+        fn build(&mut self, i: usize, out: &mut [f64]) {
+            out.copy_from_slice(&self.rows[i]);
+            self.built += 1;
+        }
+    }
+
+    #[test]
+    fn deferred_rows_give_the_same_bits_and_far_ones_are_never_built() {
+        // Five rows that bind or nearly do around (1, 2, -1), and forty that hold by a margin
+        // of at least 10 within reach of the answer.
+        let mut rows: Vec<(Vec<f64>, f64)> = vec![
+            (vec![1.0, 0.5, 0.0], 2.0),
+            (vec![0.0, 1.0, -0.3], 2.5),
+            (vec![-0.2, 0.0, -1.0], 1.0),
+            (vec![1.0, 1.0, 1.0], 1.9),
+            (vec![0.7, -0.1, 0.2], 0.2),
+        ];
+        for k in 0..40 {
+            let angle = 0.7 * k as f64;
+            rows.push((vec![angle.cos(), angle.sin(), 0.3], -13.0 - k as f64));
+        }
+        let size = |row: &[f64]| dot(row, row).sqrt() * (1.0 + SKIP_ROUNDING);
+        let x0 = [0.0; 3];
+        let mut given = LeastDistanceQp::default();
+        given.reset(3);
+        let mut deferred = LeastDistanceQp::default();
+        deferred.reset(3);
+        for (row, lower) in &rows {
+            given.push(row, *lower);
+            deferred.push_deferred(*lower, size(row));
+        }
+        let mut stored = Stored {
+            rows: rows.iter().map(|(row, _)| row.clone()).collect(),
+            built: 0,
+        };
+        let (mut x, mut y) = (Vec::new(), Vec::new());
+        assert_eq!(given.solve(&x0, &mut x), QpOutcome::Solved);
+        assert_eq!(
+            deferred.solve_with_rows(&x0, &mut y, &mut stored),
+            QpOutcome::Solved
+        );
+        let bits = |v: &[f64]| v.iter().map(|a| a.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&x), bits(&y), "{x:?} {y:?}");
+        assert!(given.shortfall(0, &x) <= FEASIBILITY_TOLERANCE);
+        assert!(stored.built <= 5, "{} rows built", stored.built);
     }
 
     #[test]

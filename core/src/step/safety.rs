@@ -3,7 +3,7 @@
 //! velocity and position bounds.
 
 use super::pinv::{dot, Mat};
-use super::qp::{LeastDistanceQp, QpOutcome, FEASIBILITY_TOLERANCE};
+use super::qp::{DeferredRows, LeastDistanceQp, QpOutcome, FEASIBILITY_TOLERANCE, SKIP_ROUNDING};
 use super::rows::Dampers;
 use super::{limits, Params, TaskRows};
 use crate::model::RobotModel;
@@ -48,6 +48,14 @@ pub(crate) struct SafetyScratch {
     lower: Vec<f64>,
     upper: Vec<f64>,
     damper_bound: Vec<f64>,
+    /// `g_k . qdot` of each damper at the command the QP starts from.
+    damper_rate: Vec<f64>,
+    /// `|g_k|_1` of each damper, for the rounding allowance of the QP's skip test.
+    damper_size: Vec<f64>,
+    /// The QP's leading rows, the joint bounds: (joint, sign) of each.
+    bound_rows: Vec<(usize, f64)>,
+    /// `L^-T y` at the QP's current point.
+    change: Vec<f64>,
     qp: LeastDistanceQp,
     solution: Vec<f64>,
     metric: TaskMetric,
@@ -126,15 +134,28 @@ impl TaskMetric {
 
     /// `L^-1 e_j` scaled by `sign` into `out`: the row of a bound on joint `j` in
     /// `y = L^T (x - x0)`.
-    fn unit_row(&self, j: usize, sign: f64, out: &mut Vec<f64>) {
-        out.clear();
-        out.extend(self.inverse.chunks_exact(self.n).map(|row| sign * row[j]));
+    fn unit_row(&self, j: usize, sign: f64, out: &mut [f64]) {
+        for (out, row) in out.iter_mut().zip(self.inverse.chunks_exact(self.n)) {
+            *out = sign * row[j];
+        }
     }
 
     /// `L^-1 c` into `out`: the row of `c . x >= d` in `y = L^T (x - x0)`.
-    fn row_in_metric(&self, c: &[f64], out: &mut Vec<f64>) {
+    fn row_in_metric(&self, c: &[f64], out: &mut [f64]) {
+        for (out, row) in out.iter_mut().zip(self.inverse.chunks_exact(self.n)) {
+            *out = dot(row, c);
+        }
+    }
+
+    /// `L^-T y` into `out` (the change of the command at `y`), by the lower triangle.
+    fn change_at(&self, y: &[f64], out: &mut Vec<f64>) {
         out.clear();
-        out.extend(self.inverse.chunks_exact(self.n).map(|row| dot(row, c)));
+        out.resize(self.n, 0.0);
+        for (i, (row, &yi)) in self.inverse.chunks_exact(self.n).zip(y).enumerate() {
+            for (x, &l) in out.iter_mut().zip(&row[..=i]) {
+                *x += l * yi;
+            }
+        }
     }
 
     /// `x = x0 + L^-T y` into `y` (`work` is scratch).
@@ -212,36 +233,57 @@ pub(crate) fn enforce(
     // The velocity limits by one common factor (the direction kept); if that meets the
     // position bounds and the dampers too, it is the answer, else the QP's target.
     report.scale = limits::scale_to_velocity_limits(velocity_limits, qdot);
-    if within_bounds(qdot, s) && dampers_hold(qdot, s) {
+    // Every damper's rate at the scaled command, kept for the QP's rows.
+    s.damper_rate.clear();
+    s.damper_rate
+        .extend((0..s.damper_bound.len()).map(|k| dot(dampers.rows.row(k), qdot)));
+    if within_bounds(qdot, s)
+        && s.damper_rate
+            .iter()
+            .zip(&s.damper_bound)
+            .all(|(r, b)| r >= b)
+    {
         return report;
     }
     // The QP in `y = L^T (qdot - qdot_s)`: `|y|^2` is the metric's distance from `qdot_s`,
-    // and a row `c . qdot >= d` becomes `(L^-1 c) . y >= d - c . qdot_s`.
+    // and a row `c . qdot >= d` becomes `(L^-1 c) . y >= d - c . qdot_s`. The rows are
+    // mapped only when the QP needs them ([`MetricRows`]).
     let n = qdot.len();
     s.metric.build(task_jacobian, task_rows);
     s.qp.reset(n);
+    s.bound_rows.clear();
     for (j, &target) in qdot.iter().enumerate() {
         for (sign, bound) in [(-1.0, -s.upper[j]), (1.0, s.lower[j])] {
             if bound.is_finite() {
-                s.metric.unit_row(j, sign, &mut s.row);
-                s.qp.push(&s.row, bound - sign * target);
+                s.bound_rows.push((j, sign));
+                s.qp.push_deferred(bound - sign * target, 1.0);
             }
         }
     }
-    let first_damper = s.qp.len();
+    s.damper_size.clear();
     for k in 0..s.damper_bound.len() {
-        let c = dampers.rows.row(k);
-        s.metric.row_in_metric(c, &mut s.row);
-        s.qp.push(&s.row, s.damper_bound[k] - dot(c, qdot));
+        let c = &dampers.rows.row(k)[..dampers.proximity[k].link.min(n)];
+        let size = c.iter().map(|g| g.abs()).sum();
+        s.damper_size.push(size);
+        s.qp.push_deferred(s.damper_bound[k] - s.damper_rate[k], size);
     }
+    let first_damper = s.bound_rows.len();
     s.origin.clear();
     s.origin.resize(n, 0.0);
-    if s.qp.solve(&s.origin, &mut s.solution) == QpOutcome::Infeasible {
+    let mut rows = MetricRows {
+        metric: &s.metric,
+        bound_rows: &s.bound_rows,
+        dampers,
+        damper_size: &s.damper_size,
+        change: &mut s.change,
+        norms: 0.0,
+    };
+    if s.qp.solve_with_rows(&s.origin, &mut s.solution, &mut rows) == QpOutcome::Infeasible {
         report.infeasible = true;
         for i in first_damper..s.qp.len() {
             s.qp.soften(i, 1.0 / VIOLATION_WEIGHT);
         }
-        s.qp.solve(&s.origin, &mut s.solution);
+        s.qp.solve_with_rows(&s.origin, &mut s.solution, &mut rows);
     }
     s.metric.back_from_metric(qdot, &mut s.solution, &mut s.row);
     // The bounds are hard in both solves; clamp away the last rounding so they hold exactly.
@@ -255,6 +297,57 @@ pub(crate) fn enforce(
         report.violation = 0.0;
     }
     report
+}
+
+/// The QP's rows in the metric (`L^-1 c` for `c . qdot >= d`: the joint bounds, then the
+/// dampers), built only when the QP cannot rule them out: most dampers of a crowded scene
+/// hold with a margin that no iterate uses up. The bound on a row's shortfall at `y` is the
+/// same quantity in the joints' space, `lower - c . (L^-T y)`, where `c` is a unit vector
+/// or a damper's row, nonzero only up to its link: a few products instead of a mapped row's
+/// n^2. The two differ by rounding alone, a few units of `1e-16 (|lower| + |c| (|y| +
+/// |L^-T y|))` for `|L^-1| <= 1` (`W >= I`), which [`SKIP_ROUNDING`] covers many times.
+struct MetricRows<'a> {
+    metric: &'a TaskMetric,
+    bound_rows: &'a [(usize, f64)],
+    dampers: &'a Dampers,
+    /// `|c|_1` of each damper's row (at least its norm).
+    damper_size: &'a [f64],
+    /// `L^-T y` at the last point.
+    change: &'a mut Vec<f64>,
+    /// `|y| + |L^-T y|` there.
+    norms: f64,
+}
+
+impl DeferredRows for MetricRows<'_> {
+    fn moved_to(&mut self, y: &[f64]) -> f64 {
+        self.metric.change_at(y, self.change);
+        let change = dot(self.change, self.change).sqrt();
+        self.norms = dot(y, y).sqrt() + change;
+        change + SKIP_ROUNDING * self.norms
+    }
+
+    fn shortfall_bound(&self, i: usize, lower: f64) -> f64 {
+        let (rate, size) = match self.bound_rows.get(i) {
+            Some(&(j, sign)) => (sign * self.change[j], 1.0),
+            None => {
+                let k = i - self.bound_rows.len();
+                let row = self.dampers.rows.row(k);
+                let link = self.dampers.proximity[k].link.min(row.len());
+                (dot(&row[..link], &self.change[..link]), self.damper_size[k])
+            }
+        };
+        lower - rate + SKIP_ROUNDING * (lower.abs() + size * self.norms)
+    }
+
+    fn build(&mut self, i: usize, out: &mut [f64]) {
+        match self.bound_rows.get(i) {
+            Some(&(j, sign)) => self.metric.unit_row(j, sign, out),
+            None => {
+                let k = i - self.bound_rows.len();
+                self.metric.row_in_metric(self.dampers.rows.row(k), out);
+            }
+        }
+    }
 }
 
 /// `xi (p - p_s) / (p0 - p_s)`: how fast a pair at distance `p` may approach (negative: it
