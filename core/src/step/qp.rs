@@ -51,10 +51,15 @@ pub const FEASIBILITY_TOLERANCE: f64 = 1e-12;
 /// the skip worth having.
 pub(crate) const SKIP_ROUNDING: f64 = 1e-9;
 
-/// States of a row in [`LeastDistanceQp::deferred`].
-const GIVEN: u8 = 0;
-const NOT_BUILT: u8 = 1;
-const BUILT: u8 = 2;
+/// The skip test of a row: `base + size R <= worst` rules it out (`base = lower +
+/// SKIP_ROUNDING |lower|` for a deferred row, infinite for a given one).
+#[derive(Debug, Clone, Copy)]
+struct Screen {
+    base: f64,
+    size: f64,
+    /// A deferred row not built yet.
+    pending: bool,
+}
 
 /// The rows of [`LeastDistanceQp::push_deferred`]: built on demand, and with a cheap bound on
 /// their shortfall for the search for the most violated constraint.
@@ -69,7 +74,7 @@ pub(crate) trait DeferredRows {
     /// out and that is not built yet.
     fn shortfall_bound(&self, i: usize, lower: f64) -> f64;
 
-    /// Writes row `i` into `out` (zeros).
+    /// Writes row `i` into `out`, every entry (`out` holds what was there before).
     fn build(&mut self, i: usize, out: &mut [f64]);
 }
 
@@ -106,14 +111,12 @@ impl DeferredRows for NoDeferredRows {
 #[derive(Debug, Clone, Default)]
 pub struct LeastDistanceQp {
     n: usize,
-    /// Row `i` is `rows[i n .. (i + 1) n]`.
+    /// Row `i` is `rows[i n .. (i + 1) n]`. Never shrunk, so the rows of a step are written
+    /// over those of the last one, not zeroed first.
     rows: Vec<f64>,
     lower: Vec<f64>,
     regularisation: Vec<f64>,
-    /// Per row: 0 given, 1 deferred and not built yet, 2 deferred and built.
-    deferred: Vec<u8>,
-    /// Per deferred row, `lower + SKIP_ROUNDING |lower|` and its size (`DeferredRows`).
-    screen: Vec<(f64, f64)>,
+    screen: Vec<Screen>,
     multipliers: Vec<f64>,
     active: Vec<usize>,
     gram: Vec<f64>,
@@ -137,10 +140,8 @@ impl LeastDistanceQp {
     /// Clears the rows for a problem in `n` variables.
     pub fn reset(&mut self, n: usize) {
         self.n = n;
-        self.rows.clear();
         self.lower.clear();
         self.regularisation.clear();
-        self.deferred.clear();
         self.screen.clear();
     }
 
@@ -150,22 +151,35 @@ impl LeastDistanceQp {
     /// If `row` does not have one entry per variable.
     pub fn push(&mut self, row: &[f64], lower: f64) {
         assert_eq!(row.len(), self.n, "a row has one entry per variable");
-        self.rows.extend_from_slice(row);
-        self.lower.push(lower);
-        self.regularisation.push(0.0);
-        self.deferred.push(GIVEN);
-        self.screen.push((f64::INFINITY, 0.0));
+        self.row_room(self.len()).copy_from_slice(row);
+        self.push_given(lower);
     }
 
     /// Adds the hard bound `sign x_j >= lower` (`sign` is 1 or -1).
     pub fn push_bound(&mut self, j: usize, sign: f64, lower: f64) {
-        let start = self.rows.len();
-        self.rows.resize(start + self.n, 0.0);
-        self.rows[start + j] = sign;
+        let row = self.row_room(self.len());
+        row.fill(0.0);
+        row[j] = sign;
+        self.push_given(lower);
+    }
+
+    /// The storage of row `i`, grown if need be (its entries left as they were).
+    fn row_room(&mut self, i: usize) -> &mut [f64] {
+        let end = (i + 1) * self.n;
+        if self.rows.len() < end {
+            self.rows.resize(end, 0.0);
+        }
+        &mut self.rows[i * self.n..end]
+    }
+
+    fn push_given(&mut self, lower: f64) {
         self.lower.push(lower);
         self.regularisation.push(0.0);
-        self.deferred.push(GIVEN);
-        self.screen.push((f64::INFINITY, 0.0));
+        self.screen.push(Screen {
+            base: f64::INFINITY,
+            size: 0.0,
+            pending: false,
+        });
     }
 
     /// Adds the hard constraint `row . x >= lower` whose row the [`DeferredRows`] of
@@ -173,12 +187,14 @@ impl LeastDistanceQp {
     /// is this constraint's, [`len`](Self::len) before the call), with the `size` of
     /// [`DeferredRows::moved_to`].
     pub(crate) fn push_deferred(&mut self, lower: f64, size: f64) {
-        self.rows.resize(self.rows.len() + self.n, 0.0);
+        // Its room in `rows` is made by the solve, for all rows at once.
         self.lower.push(lower);
         self.regularisation.push(0.0);
-        self.deferred.push(NOT_BUILT);
-        self.screen
-            .push((lower + SKIP_ROUNDING * lower.abs(), size));
+        self.screen.push(Screen {
+            base: lower + SKIP_ROUNDING * lower.abs(),
+            size,
+            pending: true,
+        });
     }
 
     /// Number of constraints.
@@ -187,7 +203,7 @@ impl LeastDistanceQp {
         self.lower.len()
     }
 
-    /// Row `i` (zeros for a deferred row not built yet).
+    /// Row `i` (unspecified for a deferred row not built yet).
     pub fn row(&self, i: usize) -> &[f64] {
         &self.rows[i * self.n..(i + 1) * self.n]
     }
@@ -219,10 +235,16 @@ impl LeastDistanceQp {
         rows: &mut impl DeferredRows,
     ) -> QpOutcome {
         let (n, m) = (self.n, self.len());
+        if self.rows.len() < m * n {
+            self.rows.resize(m * n, 0.0);
+        }
         x.clear();
         x.extend_from_slice(x0);
-        self.multipliers.clear();
-        self.multipliers.resize(m, 0.0);
+        // A constraint's multiplier is zeroed when it is chosen to enter (the others are not
+        // read), so the vector is only grown.
+        if self.multipliers.len() < m {
+            self.multipliers.resize(m, 0.0);
+        }
         self.active.clear();
         self.qr.rows.clear();
         // Each outer iteration adds one constraint for good; each inner one drops one. Neither
@@ -233,19 +255,19 @@ impl LeastDistanceQp {
             let mut entering = None;
             let mut worst = FEASIBILITY_TOLERANCE;
             let reach = rows.moved_to(x);
-            for i in 0..m {
-                let (screen, size) = self.screen[i];
-                if screen + size * reach <= worst || self.active.contains(&i) {
+            for (i, screen) in self.screen.iter_mut().enumerate() {
+                if screen.base + screen.size * reach <= worst || self.active.contains(&i) {
                     continue;
                 }
-                if self.deferred[i] == NOT_BUILT {
+                if screen.pending {
                     if rows.shortfall_bound(i, self.lower[i]) <= worst {
                         continue;
                     }
                     rows.build(i, &mut self.rows[i * n..(i + 1) * n]);
-                    self.deferred[i] = BUILT;
+                    screen.pending = false;
                 }
-                let shortfall = self.shortfall(i, x);
+                // `shortfall(i, x)`, by fields (the screen is borrowed).
+                let shortfall = self.lower[i] - dot(&self.rows[i * n..(i + 1) * n], x);
                 if shortfall > worst {
                     worst = shortfall;
                     entering = Some(i);
@@ -254,6 +276,7 @@ impl LeastDistanceQp {
             let Some(p) = entering else {
                 return QpOutcome::Solved;
             };
+            self.multipliers[p] = 0.0;
             loop {
                 steps += 1;
                 if steps > max_steps {
