@@ -253,7 +253,7 @@ impl Dls {
     ///   `Q = L^-1 M` (made once, by forward substitution on the rows of `M`), so
     ///   `left N = left - (left Q^T) Q`: `2 r n` products per row of `left`, no solve.
     ///
-    /// Kept out of line: inlined into [`super::solve::solve`] (as the compiler chose once the
+    /// Kept out of line: inlined into `solve::solve` (as the compiler chose once the
     /// escape's SVD moved here) it cost the 1-obstacle step about 160 more instructions.
     #[inline(never)]
     pub fn null_space_left(&mut self, left: &Mat, m: &Mat, out: &mut Mat) {
