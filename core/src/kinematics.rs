@@ -52,6 +52,13 @@ impl RobotModel {
     /// finite value per joint; `data` is then left as it was.
     pub fn forward_kinematics(&self, q: &[f64], data: &mut KinematicsData) -> Result<()> {
         self.check_joint_positions(q)?;
+        self.forward_kinematics_of_valid_q(q, data);
+        Ok(())
+    }
+
+    /// [`RobotModel::forward_kinematics`] of a `q` that has passed
+    /// [`RobotModel::check_joint_positions`] (the step checks its whole input first).
+    pub(crate) fn forward_kinematics_of_valid_q(&self, q: &[f64], data: &mut KinematicsData) {
         if !self.sized_for(data) {
             *data = KinematicsData::new(self);
         }
@@ -84,7 +91,6 @@ impl RobotModel {
             *link_pose = pose;
         }
         data.end_effector_pose = data.link_poses[self.end_effector.link] * self.end_effector.offset;
-        Ok(())
     }
 
     /// Writes into `out` (3 × n) the linear geometric Jacobian of the point `point` (world

@@ -253,8 +253,8 @@ fn step_in_root_frame(
 ) -> Result<StepOutput> {
     let params = input.params;
 
-    // Section 2: kinematics and proximity.
-    model.forward_kinematics(input.q, &mut data.kinematics)?;
+    // Section 2: kinematics and proximity (`q` was checked with the whole input).
+    model.forward_kinematics_of_valid_q(input.q, &mut data.kinematics);
     link_obstacle_proximity(
         model,
         &data.kinematics,
