@@ -444,10 +444,11 @@ impl StepOutput {
 
 /// Section 2: the pair of smallest distance, the first one on ties.
 fn closest(proximities: &[Proximity]) -> Option<Proximity> {
+    // By reference, one copy at the end: a pair is 15 numbers.
     proximities
         .iter()
-        .copied()
         .reduce(|best, p| if p.distance < best.distance { p } else { best })
+        .copied()
 }
 
 /// `|J_e qdot - xdot_e|` over the tracked rows.
