@@ -78,13 +78,15 @@ impl TaskMetric {
     /// `W = I + sum_r s_r J_r^T J_r` over the task's rows `J_r`, with `s_r = 1 / l^2` for a
     /// linear row and `1 / theta^2` for an angular one, factored, and `L^-T`.
     fn build(&mut self, je: &Mat, rows: &TaskRows) {
+        // Row by row through slices (each entry's sums in the order of the formulas), which
+        // spares the bounds checks of indexing.
         let n = je.cols;
         self.n = n;
         let w = &mut self.factor;
         w.clear();
         w.resize(n * n, 0.0);
-        for i in 0..n {
-            w[i * n + i] = 1.0;
+        for (i, w_row) in w.chunks_exact_mut(n).enumerate() {
+            w_row[i] = 1.0;
         }
         for (r, component) in rows.indices().enumerate() {
             let scale = if component < 3 {
@@ -94,41 +96,46 @@ impl TaskMetric {
             };
             let weight = 1.0 / (scale * scale);
             let row = je.row(r);
-            for i in 0..n {
+            for (i, w_row) in w.chunks_exact_mut(n).enumerate() {
                 let wi = weight * row[i];
-                for j in 0..=i {
-                    w[i * n + j] += wi * row[j];
+                for (w, &rj) in w_row[..=i].iter_mut().zip(&row[..=i]) {
+                    *w += wi * rj;
                 }
             }
         }
         // Cholesky in place (lower triangle): W is I plus a positive semi-definite matrix, so
         // every pivot is at least 1.
         for i in 0..n {
-            for j in 0..=i {
-                let mut sum = w[i * n + j];
-                for k in 0..j {
-                    sum -= w[i * n + k] * w[j * n + k];
+            let (done, rest) = w.split_at_mut(i * n);
+            let row_i = &mut rest[..n];
+            for (j, row_j) in done.chunks_exact(n).enumerate() {
+                let mut sum = row_i[j];
+                for (&a, &b) in row_i[..j].iter().zip(&row_j[..j]) {
+                    sum -= a * b;
                 }
-                w[i * n + j] = if i == j {
-                    sum.sqrt()
-                } else {
-                    sum / w[j * n + j]
-                };
+                row_i[j] = sum / row_j[j];
             }
+            let mut sum = row_i[i];
+            for &a in &row_i[..i] {
+                sum -= a * a;
+            }
+            row_i[i] = sum.sqrt();
         }
-        // Column j of L^-1 = L^-1 e_j, by forward substitution from entry j on.
+        // L^-1 by forward substitution, row by row: entry (i, j) from the rows k < i.
         let inverse = &mut self.inverse;
         inverse.clear();
         inverse.resize(n * n, 0.0);
-        for j in 0..n {
-            inverse[j * n + j] = 1.0 / w[j * n + j];
-            for i in (j + 1)..n {
+        for (i, l_row) in w.chunks_exact(n).enumerate() {
+            let (done, rest) = inverse.split_at_mut(i * n);
+            let inverse_row = &mut rest[..n];
+            for (j, out) in inverse_row[..i].iter_mut().enumerate() {
                 let mut sum = 0.0;
-                for k in j..i {
-                    sum += w[i * n + k] * inverse[k * n + j];
+                for (&l, inverse_k) in l_row[j..i].iter().zip(done[j * n..].chunks_exact(n)) {
+                    sum += l * inverse_k[j];
                 }
-                inverse[i * n + j] = -sum / w[i * n + i];
+                *out = -sum / l_row[i];
             }
+            inverse_row[i] = 1.0 / l_row[i];
         }
     }
 
