@@ -92,7 +92,8 @@ fn normal_row(lines: &[(Vector3<f64>, Vector3<f64>)], proximity: &Proximity, row
     let normal = proximity.normal.into_inner();
     let moment = proximity.point_on_link.coords.cross(&normal);
     // Joints past the link do not move it: their entries stay zero.
-    for (out, (direction, line_moment)) in row.iter_mut().zip(lines).take(proximity.link) {
+    let moving = proximity.link.min(row.len()).min(lines.len());
+    for (out, (direction, line_moment)) in row[..moving].iter_mut().zip(&lines[..moving]) {
         *out = direction.dot(&moment) + line_moment.dot(&normal);
     }
 }
