@@ -451,8 +451,25 @@ impl LeastDistanceQp {
     }
 }
 
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
+/// `a . b` over their common length, summed in order from `-0.0` (the arithmetic of
+/// `Iterator::sum`, bit for bit), four products a round: the rounds' loop costs a quarter of
+/// the element-wise one, and the sum's order, hence its rounding, is kept.
+pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let len = a.len().min(b.len());
+    let (a, b) = (&a[..len], &b[..len]);
+    let mut sum = -0.0;
+    let (a4, b4) = (a.chunks_exact(4), b.chunks_exact(4));
+    let (a_rest, b_rest) = (a4.remainder(), b4.remainder());
+    for (x, y) in a4.zip(b4) {
+        sum += x[0] * y[0];
+        sum += x[1] * y[1];
+        sum += x[2] * y[2];
+        sum += x[3] * y[3];
+    }
+    for (x, y) in a_rest.iter().zip(b_rest) {
+        sum += x * y;
+    }
+    sum
 }
 
 /// Index of `(i, j)`, `j <= i`, in a packed lower triangle.

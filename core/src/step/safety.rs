@@ -2,8 +2,10 @@
 //! command that keeps every pair within its velocity damper and every joint within its
 //! velocity and position bounds.
 
-use super::pinv::{dot, Mat};
-use super::qp::{DeferredRows, LeastDistanceQp, QpOutcome, FEASIBILITY_TOLERANCE, SKIP_ROUNDING};
+use super::pinv::Mat;
+use super::qp::{
+    dot, DeferredRows, LeastDistanceQp, QpOutcome, FEASIBILITY_TOLERANCE, SKIP_ROUNDING,
+};
 use super::rows::Dampers;
 use super::{limits, Params, TaskRows};
 use crate::model::RobotModel;
