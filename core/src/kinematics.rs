@@ -44,21 +44,32 @@ impl KinematicsData {
 impl RobotModel {
     /// Computes the world pose of every link, joint origin and axis, and the end effector at `q`.
     ///
+    /// # Behavior
+    /// `data` not sized for this model (by [`KinematicsData::new`]) is sized first.
+    ///
     /// # Errors
     /// [`Error::WrongLength`] or [`Error::InvalidInput`] naming `q` when `q` does not have one
     /// finite value per joint; `data` is then left as it was.
     pub fn forward_kinematics(&self, q: &[f64], data: &mut KinematicsData) -> Result<()> {
         self.check_joint_positions(q)?;
-        if data.link_poses.len() != self.links.len() {
+        if !self.sized_for(data) {
             *data = KinematicsData::new(self);
         }
         let mut pose = Isometry3::identity();
-        data.link_poses[0] = pose;
-        for (i, (joint, &qi)) in self.joints.iter().zip(q).enumerate() {
+        let (base_pose, link_poses) = data.link_poses.split_at_mut(1);
+        base_pose[0] = pose;
+        // One pass over the joints and their outputs together: no index to check per joint.
+        let outputs = link_poses
+            .iter_mut()
+            .zip(&mut data.joint_origins)
+            .zip(&mut data.joint_axes);
+        for ((joint, &qi), ((link_pose, joint_origin), joint_axis)) in
+            self.joints.iter().zip(q).zip(outputs)
+        {
             let joint_frame = pose * joint.origin;
             let axis = joint_frame.rotation * joint.axis.into_inner();
-            data.joint_origins[i] = Point3::from(joint_frame.translation.vector);
-            data.joint_axes[i] = axis;
+            *joint_origin = Point3::from(joint_frame.translation.vector);
+            *joint_axis = axis;
             // The joint's motion acts on one part of the pose only: no full composition.
             pose = match joint.kind {
                 JointKind::Revolute | JointKind::Continuous => Isometry3::from_parts(
@@ -70,7 +81,7 @@ impl RobotModel {
                     joint_frame.rotation,
                 ),
             };
-            data.link_poses[i + 1] = pose;
+            *link_pose = pose;
         }
         data.end_effector_pose = data.link_poses[self.end_effector.link] * self.end_effector.offset;
         Ok(())
@@ -98,20 +109,24 @@ impl RobotModel {
         if out.ncols() != self.dof() {
             *out = Matrix3xX::zeros(self.dof());
         }
-        // Column-major storage: column j is `columns[3 j .. 3 j + 3]`.
-        let columns = out.as_mut_slice();
-        columns.fill(0.0);
-        let joint_columns = self.jacobian_columns(data, point);
-        for (column, (linear, _)) in columns.chunks_exact_mut(3).zip(joint_columns).take(link) {
-            column.copy_from_slice(linear.as_slice());
+        // Column-major storage: column j is `columns[3 j .. 3 j + 3]`. The joints past the link
+        // do not move it: only their columns are zeroed.
+        let (moved, unmoved) = out.as_mut_slice().split_at_mut(3 * link.min(self.dof()));
+        unmoved.fill(0.0);
+        for (column, joint_column) in moved
+            .chunks_exact_mut(3)
+            .zip(self.jacobian_columns(data, point))
+        {
+            column.copy_from_slice(&joint_column[..3]);
         }
         Ok(())
     }
 
     /// Column `j` of the Jacobian of `point` (world coordinates) fixed to a link that joint `j`
-    /// moves (`j` below the link's index), linear part then angular part, world frame's axes:
-    /// `(a_j × (point - o_j), a_j)` for a revolute or continuous joint of world axis `a_j`
-    /// through `o_j`, `(a_j, 0)` for a prismatic one.
+    /// moves (`j` below the link's index), world frame's axes, in the order of a column of
+    /// [`RobotModel::jacobian`] (linear x, y, z, then angular x, y, z, as
+    /// [`crate::Twist::component`] counts them): `(a_j × (point - o_j), a_j)` for a revolute
+    /// or continuous joint of world axis `a_j` through `o_j`, `(a_j, 0)` for a prismatic one.
     ///
     /// The one place the Jacobian's columns are written; unchecked, for callers that got the
     /// link and a finite point from this model and `data`.
@@ -121,7 +136,7 @@ impl RobotModel {
         data: &KinematicsData,
         j: usize,
         point: &Point3<f64>,
-    ) -> (Vector3<f64>, Vector3<f64>) {
+    ) -> [f64; 6] {
         jacobian_column(
             self.joints[j].kind,
             &data.joint_axes[j],
@@ -163,7 +178,7 @@ impl RobotModel {
         &'a self,
         data: &'a KinematicsData,
         point: &'a Point3<f64>,
-    ) -> impl Iterator<Item = (Vector3<f64>, Vector3<f64>)> + 'a {
+    ) -> impl Iterator<Item = [f64; 6]> + 'a {
         self.joints
             .iter()
             .zip(&data.joint_axes)
@@ -179,7 +194,8 @@ impl RobotModel {
         j: usize,
         point: &Point3<f64>,
     ) -> Vector3<f64> {
-        self.jacobian_column(data, j, point).0
+        let column = self.jacobian_column(data, j, point);
+        Vector3::new(column[0], column[1], column[2])
     }
 
     /// Writes into `out` (6 × n) the full geometric Jacobian of `point` (world coordinates)
@@ -205,18 +221,15 @@ impl RobotModel {
         if out.ncols() != self.dof() {
             *out = Matrix6xX::zeros(self.dof());
         }
-        // Column-major storage: column j is `columns[6 j .. 6 j + 6]`, linear rows first.
-        let columns = out.as_mut_slice();
-        columns.fill(0.0);
-        for (j, column) in columns.chunks_exact_mut(6).enumerate().take(link) {
-            let (linear, angular) = jacobian_column(
-                self.joints[j].kind,
-                &data.joint_axes[j],
-                &data.joint_origins[j],
-                point,
-            );
-            column[..3].copy_from_slice(linear.as_slice());
-            column[3..].copy_from_slice(angular.as_slice());
+        // Column-major storage: column j is `columns[6 j .. 6 j + 6]`, linear rows first. The
+        // joints past the link do not move it: only their columns are zeroed.
+        let (moved, unmoved) = out.as_mut_slice().split_at_mut(6 * link.min(self.dof()));
+        unmoved.fill(0.0);
+        for (column, joint_column) in moved
+            .chunks_exact_mut(6)
+            .zip(self.jacobian_columns(data, point))
+        {
+            column.copy_from_slice(&joint_column);
         }
         Ok(())
     }
@@ -278,12 +291,16 @@ impl RobotModel {
         crate::error::ensure_all_finite("point", point.coords.as_slice())
     }
 
-    /// Checks that `data` was sized for this model (by [`KinematicsData::new`]).
-    fn check_data(&self, data: &KinematicsData) -> Result<()> {
-        if data.joint_axes.len() == self.dof()
+    /// Whether `data` was sized for this model (by [`KinematicsData::new`]).
+    fn sized_for(&self, data: &KinematicsData) -> bool {
+        data.joint_axes.len() == self.dof()
             && data.joint_origins.len() == self.dof()
             && data.link_poses.len() == self.links.len()
-        {
+    }
+
+    /// Checks that `data` was sized for this model (by [`KinematicsData::new`]).
+    fn check_data(&self, data: &KinematicsData) -> Result<()> {
+        if self.sized_for(data) {
             Ok(())
         } else {
             Err(Error::invalid(
@@ -314,15 +331,23 @@ impl RobotModel {
 
 /// The column of a joint of `kind`, world axis `axis` through `origin`, for `point`: the one
 /// formula of [`RobotModel::jacobian_column`].
+///
+/// Written as one array of six numbers: returned as two vectors, the prismatic branch's
+/// zeros and copied axis made every column pass through the stack (FK + every link Jacobian of
+/// the iiwa14: 5,120 instructions against 4,728).
 #[inline]
 fn jacobian_column(
     kind: JointKind,
     axis: &Vector3<f64>,
     origin: &Point3<f64>,
     point: &Point3<f64>,
-) -> (Vector3<f64>, Vector3<f64>) {
+) -> [f64; 6] {
+    let [x, y, z] = [axis.x, axis.y, axis.z];
     match kind {
-        JointKind::Revolute | JointKind::Continuous => (axis.cross(&(point - origin)), *axis),
-        JointKind::Prismatic => (*axis, Vector3::zeros()),
+        JointKind::Revolute | JointKind::Continuous => {
+            let linear = axis.cross(&(point - origin));
+            [linear.x, linear.y, linear.z, x, y, z]
+        }
+        JointKind::Prismatic => [x, y, z, 0.0, 0.0, 0.0],
     }
 }
