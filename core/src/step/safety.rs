@@ -329,6 +329,13 @@ struct MetricRows<'a> {
 
 impl DeferredRows for MetricRows<'_> {
     fn moved_to(&mut self, y: &[f64]) -> f64 {
+        if y.iter().all(|&v| v == 0.0) {
+            // The search's start: no change, no product to form.
+            self.change.clear();
+            self.change.resize(y.len(), 0.0);
+            self.norms = 0.0;
+            return 0.0;
+        }
         self.metric.change_at(y, self.change);
         let change = dot(self.change, self.change).sqrt();
         self.norms = dot(y, y).sqrt() + change;
