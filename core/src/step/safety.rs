@@ -52,7 +52,7 @@ pub(crate) struct SafetyScratch {
     damper_bound: Vec<f64>,
     /// `g_k . qdot` of each damper at the command the QP starts from.
     damper_rate: Vec<f64>,
-    /// `|g_k|_1` of each damper, for the rounding allowance of the QP's skip test.
+    /// `|g_k|` of each damper, for the QP's skip tests.
     damper_size: Vec<f64>,
     /// The QP's leading rows, the joint bounds: (joint, sign) of each.
     bound_rows: Vec<(usize, f64)>,
@@ -271,8 +271,8 @@ pub(crate) fn enforce(
     }
     s.damper_size.clear();
     for k in 0..s.damper_bound.len() {
-        let c = &dampers.rows.row(k)[..dampers.proximity[k].link.min(n)];
-        let size = c.iter().map(|g| g.abs()).sum();
+        let c = dampers.rows.row(k);
+        let size = dot(c, c).sqrt();
         s.damper_size.push(size);
         s.qp.push_deferred(s.damper_bound[k] - s.damper_rate[k], size);
     }
@@ -319,7 +319,7 @@ struct MetricRows<'a> {
     metric: &'a TaskMetric,
     bound_rows: &'a [(usize, f64)],
     dampers: &'a Dampers,
-    /// `|c|_1` of each damper's row (at least its norm).
+    /// `|c|` of each damper's row (as computed: the allowance covers its rounding).
     damper_size: &'a [f64],
     /// `L^-T y` at the last point.
     change: &'a mut Vec<f64>,
