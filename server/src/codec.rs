@@ -72,24 +72,66 @@ impl Reserve for Vec<u8> {
     }
 }
 
-/// Encodes one answer, its room reserved first: a message with prost, a step's output by hand
-/// (`crate::wire`), which writes the same bytes without building the message.
+/// An answer whose length is known before it is written.
+trait KnownLength {
+    fn encoded_len(&self) -> usize;
+    fn encode(&self, dst: &mut impl bytes::BufMut);
+}
+
+/// The one rule for every answer of the step's codecs (unary and stream, by prost or by hand):
+/// its room is reserved first, so the transport's buffer grows once, not field by field.
+fn put_answer(answer: &impl KnownLength, dst: &mut impl Reserve) {
+    dst.reserve(answer.encoded_len());
+    answer.encode(dst);
+}
+
+/// A prost message.
+struct ProstAnswer<'a, M>(&'a M);
+
+impl<M: Message> KnownLength for ProstAnswer<'_, M> {
+    fn encoded_len(&self) -> usize {
+        self.0.encoded_len()
+    }
+
+    fn encode(&self, dst: &mut impl bytes::BufMut) {
+        // Writing into a growable buffer cannot run out of room.
+        let _ = self.0.encode(dst);
+    }
+}
+
+impl KnownLength for crate::wire::StepResponse<'_> {
+    fn encoded_len(&self) -> usize {
+        self.encoded_len()
+    }
+
+    fn encode(&self, dst: &mut impl bytes::BufMut) {
+        self.encode(dst);
+    }
+}
+
+impl KnownLength for crate::wire::StreamResponse<'_> {
+    fn encoded_len(&self) -> usize {
+        self.encoded_len()
+    }
+
+    fn encode(&self, dst: &mut impl bytes::BufMut) {
+        self.encode(dst);
+    }
+}
+
+/// Encodes one stream answer: a message with prost, a step's output by hand (`crate::wire`),
+/// which writes the same bytes without building the message.
 pub(crate) fn encode_outbound(item: Outbound, dst: &mut impl Reserve) {
     match item {
-        Outbound::Message(message) => {
-            dst.reserve(message.encoded_len());
-            // Writing into a growable buffer cannot run out of room.
-            let _ = message.encode(dst);
-        }
+        Outbound::Message(message) => put_answer(&ProstAnswer(&message), dst),
         Outbound::Step {
             sequence,
             output,
             robot,
-        } => {
-            let response = crate::wire::StreamResponse::new(sequence, &output, &robot.model);
-            dst.reserve(response.encoded_len());
-            response.encode(dst);
-        }
+        } => put_answer(
+            &crate::wire::StreamResponse::new(sequence, &output, &robot.model),
+            dst,
+        ),
     }
 }
 
@@ -193,14 +235,11 @@ pub(crate) enum StepAnswer {
 }
 
 /// Encodes a [`StepAnswer`]: a message with prost, a step's output by hand, the same bytes.
-pub(crate) fn encode_step_answer(item: StepAnswer, dst: &mut impl bytes::BufMut) {
+pub(crate) fn encode_step_answer(item: StepAnswer, dst: &mut impl Reserve) {
     match item {
-        StepAnswer::Message(message) => {
-            // Writing into a growable buffer cannot run out of room.
-            let _ = message.encode(dst);
-        }
+        StepAnswer::Message(message) => put_answer(&ProstAnswer(&message), dst),
         StepAnswer::Step { output, robot } => {
-            crate::wire::encode_step_response(&output, &robot.model, dst);
+            put_answer(&crate::wire::StepResponse::new(&output, &robot.model), dst)
         }
     }
 }

@@ -458,17 +458,17 @@ impl LinkAvoidanceService {
                 obstacles: Vec::new(),
             }),
         };
-        match request.obstacles {
+        let obstacles = match request.obstacles {
             Obstacles::Messages(obstacles) => {
-                convert::obstacles_from_proto(obstacles, &mut scratch.obstacles)?
+                convert::obstacles_from_proto(obstacles, &mut scratch.obstacles)?;
+                &scratch.obstacles
             }
-            Obstacles::Fields(fields) => {
-                convert::obstacles_from_views(fields.obstacles(), &mut scratch.obstacles)?
-            }
-        }
+            // Converted as they were decoded, their first refusal held back until here.
+            Obstacles::Fields(fields) => fields.obstacles()?,
+        };
         let input = StepInput {
             q: request.q,
-            obstacles: &scratch.obstacles,
+            obstacles,
             task,
             params: &params,
             base_pose: convert::base_pose_from_view(request.base_pose)?,
@@ -504,7 +504,7 @@ impl Obstacles<'_> {
     fn len(&self) -> usize {
         match self {
             Obstacles::Messages(o) => o.len(),
-            Obstacles::Fields(f) => f.obstacles().len(),
+            Obstacles::Fields(f) => f.obstacle_count(),
         }
     }
 }

@@ -17,7 +17,7 @@
 //! makes, byte for byte (fields in number order, zeros and empty fields left out).
 
 use bytes::BufMut;
-use linkavoid::{ActivePoint, Proximity, RobotModel, StepOutput, StepStatus};
+use linkavoid::{ActivePoint, Error, Obstacle, Proximity, RobotModel, StepOutput, StepStatus};
 use linkavoid_proto::v1 as pb;
 use nalgebra::Isometry3;
 use prost::encoding::{decode_varint, encode_varint, encoded_len_varint};
@@ -191,6 +191,14 @@ impl<const N: usize> Few<f64, N> {
             return doubles(wire, buf, |v| self.push(v));
         }
         let packed = delimited(buf)?;
+        // The common case: all `N` values in one packed field, copied whole.
+        if self.len == 0 && packed.len() == 8 * N {
+            for (slot, bytes) in self.values.iter_mut().zip(packed.as_chunks::<8>().0) {
+                *slot = f64::from_le_bytes(*bytes);
+            }
+            self.len = N;
+            return Ok(());
+        }
         let (values, rest) = packed.as_chunks::<8>();
         let room = &mut self.values[self.len..];
         if !rest.is_empty() || values.len() > room.len() {
@@ -256,9 +264,9 @@ enum ShapeFields {
     },
 }
 
-/// `Obstacle`.
+/// `Obstacle`: one occurrence of `obstacles`, decoded on the stack and converted at once.
 #[derive(Debug, Clone, Copy, Default)]
-pub struct ObstacleFields {
+struct ObstacleFields {
     shape: ShapeFields,
     pose: Option<PoseFields>,
     velocity: Vec3,
@@ -360,7 +368,7 @@ impl ObstacleFields {
 
     /// The view the conversion takes.
     #[inline(always)]
-    pub fn view(&self) -> ObstacleView<'_> {
+    fn view(&self) -> ObstacleView<'_> {
         ObstacleView {
             shape: match &self.shape {
                 ShapeFields::Missing => ShapeView::Missing,
@@ -539,7 +547,13 @@ pub struct StepFields {
     pub has_request: bool,
     robot: String,
     q: Vec<f64>,
-    obstacles: Vec<ObstacleFields>,
+    /// The obstacles converted as they were decoded, up to the first the conversion refused.
+    obstacles: Vec<Obstacle>,
+    /// How many `obstacles` the message holds.
+    obstacle_count: usize,
+    /// The conversion's refusal of the first bad obstacle, held back until the step's checks
+    /// reach the obstacles (after those of `q`, `task` and `params`, as for prost's message).
+    obstacle_refusal: Option<Error>,
     task: Option<TaskFields>,
     params: Option<pb::Params>,
     base_pose: Option<PoseFields>,
@@ -553,6 +567,8 @@ impl StepFields {
         self.robot.clear();
         self.q.clear();
         self.obstacles.clear();
+        self.obstacle_count = 0;
+        self.obstacle_refusal = None;
         self.task = None;
         self.params = None;
         self.base_pose = None;
@@ -597,14 +613,10 @@ impl StepFields {
                     Ok(())
                 })?,
                 (3, wire) => {
-                    if self.obstacles.len() >= max_obstacles {
+                    if self.obstacle_count >= max_obstacles {
                         return Err(Declined);
                     }
-                    // Merged in place: a declined message is dropped whole anyway.
-                    self.obstacles.push(ObstacleFields::default());
-                    if let Some(obstacle) = self.obstacles.last_mut() {
-                        obstacle.merge(message(wire, &mut buf)?)?;
-                    }
+                    self.obstacle(message(wire, &mut buf)?)?;
                 }
                 (4, wire) => self
                     .task
@@ -638,9 +650,38 @@ impl StepFields {
         &self.q
     }
 
-    /// `obstacles`, as the conversion takes them.
-    pub fn obstacles(&self) -> impl ExactSizeIterator<Item = ObstacleView<'_>> {
-        self.obstacles.iter().map(ObstacleFields::view)
+    /// The next obstacle: decoded, then converted by the conversion prost's messages go
+    /// through (each occurrence of `obstacles` is a whole obstacle: prost appends one per
+    /// occurrence). After a refusal the others are only decoded and counted: the first
+    /// refusal is the one reported. Not inlined: in the request's decoding loop its state
+    /// spilled to the stack, which cost more than the call.
+    #[inline(never)]
+    fn obstacle(&mut self, bytes: &[u8]) -> Taken {
+        let mut obstacle = ObstacleFields::default();
+        obstacle.merge(bytes)?;
+        let index = self.obstacle_count;
+        self.obstacle_count += 1;
+        if self.obstacle_refusal.is_none() {
+            match crate::convert::obstacle_from_view(index, obstacle.view()) {
+                Ok(converted) => self.obstacles.push(converted),
+                Err(refusal) => self.obstacle_refusal = Some(refusal),
+            }
+        }
+        Ok(())
+    }
+
+    /// How many `obstacles` the message holds.
+    pub fn obstacle_count(&self) -> usize {
+        self.obstacle_count
+    }
+
+    /// `obstacles`, converted (`convert::obstacle_from_view`), or the refusal of the first
+    /// that could not be.
+    pub fn obstacles(&self) -> Result<&[Obstacle], Error> {
+        match &self.obstacle_refusal {
+            None => Ok(&self.obstacles),
+            Some(refusal) => Err(refusal.clone()),
+        }
     }
 
     /// `task`, as the conversion takes it.
@@ -685,11 +726,14 @@ const fn key_byte(tag: u8, wire: u64) -> u8 {
     (tag << 3) | wire as u8
 }
 
-/// A varint: one byte below 128 (every key and most lengths here), else prost's loop.
+/// A varint: one byte below 128 (every key and most lengths here), two below 16384 (an active
+/// point's length, the answer's), else prost's loop.
 #[inline(always)]
 fn put_varint_raw(buf: &mut impl BufMut, value: u64) {
     if value < 0x80 {
         buf.put_u8(value as u8);
+    } else if value < 0x4000 {
+        buf.put_slice(&[value as u8 | 0x80, (value >> 7) as u8]);
     } else {
         encode_varint(value, buf);
     }
@@ -948,13 +992,39 @@ pub fn encode_step_response(out: &StepOutput, model: &RobotModel, buf: &mut impl
     put_step_response(buf, out, model);
 }
 
-/// The `StreamJointVelocitiesResponse` answering message `sequence` with a step's output, its
-/// length counted once (for the transport's buffer and for the length prefix both).
-pub struct StreamResponse<'a> {
-    sequence: u64,
+/// The `ComputeJointVelocitiesResponse` of a step's output, its length counted once (for the
+/// transport's buffer, and for a stream answer's length prefix).
+pub struct StepResponse<'a> {
     output: &'a StepOutput,
     model: &'a RobotModel,
-    response_len: usize,
+    len: usize,
+}
+
+impl<'a> StepResponse<'a> {
+    /// The answer with `output` of a robot `model`.
+    pub fn new(output: &'a StepOutput, model: &'a RobotModel) -> Self {
+        Self {
+            output,
+            model,
+            len: step_response_len(output, model),
+        }
+    }
+
+    /// Its encoded length, bytes.
+    pub fn encoded_len(&self) -> usize {
+        self.len
+    }
+
+    /// Writes its bytes: what prost writes for `convert::step_output_to_proto(output, model)`.
+    pub fn encode(&self, buf: &mut impl BufMut) {
+        put_step_response(buf, self.output, self.model);
+    }
+}
+
+/// The `StreamJointVelocitiesResponse` answering message `sequence` with a step's output.
+pub struct StreamResponse<'a> {
+    sequence: u64,
+    response: StepResponse<'a>,
 }
 
 impl<'a> StreamResponse<'a> {
@@ -962,23 +1032,21 @@ impl<'a> StreamResponse<'a> {
     pub fn new(sequence: u64, output: &'a StepOutput, model: &'a RobotModel) -> Self {
         Self {
             sequence,
-            output,
-            model,
-            response_len: step_response_len(output, model),
+            response: StepResponse::new(output, model),
         }
     }
 
     /// Its encoded length, bytes.
     pub fn encoded_len(&self) -> usize {
-        varint_len(self.sequence) + message_len(self.response_len)
+        varint_len(self.sequence) + message_len(self.response.len)
     }
 
     /// Writes its bytes: what prost writes for the message with
     /// `convert::step_output_to_proto(output, model)` as its `response`.
     pub fn encode(&self, buf: &mut impl BufMut) {
         put_varint(buf, 1, self.sequence);
-        put_message_key(buf, 2, self.response_len);
-        put_step_response(buf, self.output, self.model);
+        put_message_key(buf, 2, self.response.len);
+        self.response.encode(buf);
     }
 }
 
@@ -1063,12 +1131,13 @@ mod tests {
                 response.encode(&mut bytes);
                 assert_eq!(bytes, reference, "sequence {sequence}, {qdot_len} joints");
                 assert_eq!(response.encoded_len(), reference.len());
+                let unary_reference =
+                    crate::convert::step_output_to_proto(out.clone(), &model).encode_to_vec();
                 let mut unary = Vec::new();
                 encode_step_response(&out, &model, &mut unary);
-                assert_eq!(
-                    unary,
-                    crate::convert::step_output_to_proto(out.clone(), &model).encode_to_vec()
-                );
+                assert_eq!(unary, unary_reference);
+                let unary_response = StepResponse::new(&out, &model);
+                assert_eq!(unary_response.encoded_len(), unary_reference.len());
             }
         }
     }

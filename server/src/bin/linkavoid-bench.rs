@@ -420,14 +420,15 @@ fn in_process(
         convert::obstacles_from_proto(&r.obstacles, obstacles).expect("obstacles");
         (task, params)
     };
-    let hand_in = |bytes: &[u8], fields: &mut wire::StepFields, obstacles: &mut Vec<Obstacle>| {
+    // The hand decoder converts each obstacle as it decodes it.
+    let hand_in = |bytes: &[u8], fields: &mut wire::StepFields| {
         fields
             .decode_stream_message(bytes, usize::MAX)
             .expect("the hand decoder takes it");
         convert::joint_positions(IIWA14_NAME, model, fields.q()).expect("q");
         let task = convert::task_from_view(fields.task()).expect("task");
         let params = convert::params_from_proto(fields.params(), &defaults).expect("params");
-        convert::obstacles_from_views(fields.obstacles(), obstacles).expect("obstacles");
+        fields.obstacles().expect("obstacles");
         (task, params)
     };
     let mut obstacles = Vec::new();
@@ -456,11 +457,7 @@ fn in_process(
     let hand_in_time = median(
         || (),
         |()| {
-            std::hint::black_box(hand_in(
-                std::hint::black_box(&payload),
-                &mut fields,
-                &mut kept,
-            ));
+            std::hint::black_box(hand_in(std::hint::black_box(&payload), &mut fields));
         },
     );
     let step = median(
@@ -511,7 +508,6 @@ fn count_in(model: &linkavoid::RobotModel, payload: &[u8], rounds: usize) {
     use linkavoid_server::{convert, wire};
     let defaults = linkavoid::Params::default();
     let mut fields = wire::StepFields::default();
-    let mut obstacles = Vec::new();
     for _ in 0..rounds {
         fields
             .decode_stream_message(std::hint::black_box(payload), usize::MAX)
@@ -519,8 +515,8 @@ fn count_in(model: &linkavoid::RobotModel, payload: &[u8], rounds: usize) {
         convert::joint_positions(IIWA14_NAME, model, fields.q()).expect("q");
         let task = convert::task_from_view(fields.task()).expect("task");
         let params = convert::params_from_proto(fields.params(), &defaults).expect("params");
-        convert::obstacles_from_views(fields.obstacles(), &mut obstacles).expect("obstacles");
-        std::hint::black_box((task, params, &obstacles));
+        let obstacles = fields.obstacles().expect("obstacles");
+        std::hint::black_box((task, params, obstacles));
     }
 }
 
