@@ -9,7 +9,12 @@
 //! ```text
 //! cargo run --release -p linkavoid-server --bin linkavoid-bench -- --duration 5
 //! cargo run --release -p linkavoid-server --bin linkavoid-bench -- --only-1khz --khz-seconds 60
+//! cargo run --release -p linkavoid-server --bin linkavoid-bench -- --only-paired
 //! ```
+//!
+//! The host moves a stream's p50 by tens of µs from one run to the next, more than a step's
+//! conversions cost; the paired figure (`--paired-repeats`) sends step and no-op messages in
+//! turn on one connection and takes the p50 of their differences, which that drift cancels.
 
 use std::net::SocketAddr;
 use std::time::{Duration, Instant};
@@ -51,6 +56,19 @@ struct Cli {
     /// Run only the in-process figures (conversions and step, no transport).
     #[arg(long)]
     only_in_process: bool,
+    /// Repeats of the paired stream figure (0 skips it): on one connection, a step stream and
+    /// a no-op stream carrying the same bytes, one message on each in turn (which goes first
+    /// alternates), so that both see the same moment of a noisy host; per repeat the p50 of
+    /// each and of their paired differences (step minus the no-op sent beside it), then the
+    /// median and the range of those over the repeats.
+    #[arg(long, default_value_t = 5)]
+    paired_repeats: usize,
+    /// Pairs per repeat of the paired stream figure (after 200 unrecorded).
+    #[arg(long, default_value_t = 2000)]
+    paired_messages: usize,
+    /// Run only the paired stream figure.
+    #[arg(long)]
+    only_paired: bool,
     /// Run only the hand conversions of the first `--obstacles` request, in and out, this many
     /// times each and untimed: for counting their instructions, which a noisy machine does not
     /// change (`valgrind --tool=callgrind`; see `count_in` and `count_out` inclusive).
@@ -371,6 +389,125 @@ fn one_khz(
     );
 }
 
+/// One stream message to `tx` and its answer from `inbound`: the time between, ns.
+async fn round_trip(
+    tx: &tokio::sync::mpsc::Sender<pb::StreamJointVelocitiesRequest>,
+    inbound: &mut tonic::Streaming<pb::StreamJointVelocitiesResponse>,
+    message: pb::StreamJointVelocitiesRequest,
+) -> u64 {
+    let sequence = message.sequence;
+    let started = Instant::now();
+    tx.send(message).await.expect("send");
+    let answer = inbound.message().await.expect("answer").expect("open");
+    let elapsed = started.elapsed().as_nanos() as u64;
+    assert_eq!(answer.sequence, sequence);
+    elapsed
+}
+
+/// The median of `values` (sorted in place).
+fn p50(values: &mut [i64]) -> i64 {
+    values.sort_unstable();
+    values[values.len() / 2]
+}
+
+/// The paired stream figure (`--paired-repeats`): per repeat, the p50 (µs) of the step
+/// stream's round trips, of the no-op's, and of their paired differences.
+fn paired_stream(
+    clients_runtime: &tokio::runtime::Runtime,
+    address: SocketAddr,
+    request: &pb::ComputeJointVelocitiesRequest,
+    repeats: usize,
+    pairs: usize,
+) -> Vec<[f64; 3]> {
+    clients_runtime.block_on(async {
+        let channel = channel(address).await;
+        let (step_tx, step_rx) = tokio::sync::mpsc::channel(1);
+        let mut step = LinkAvoidanceClient::new(channel.clone())
+            .stream_joint_velocities(tokio_stream::wrappers::ReceiverStream::new(step_rx))
+            .await
+            .expect("step stream")
+            .into_inner();
+        let (echo_tx, echo_rx) = tokio::sync::mpsc::channel(1);
+        let mut echo = EchoClient::new(channel)
+            .stream_joint_velocities(tokio_stream::wrappers::ReceiverStream::new(echo_rx))
+            .await
+            .expect("no-op stream")
+            .into_inner();
+        let message = |sequence| pb::StreamJointVelocitiesRequest {
+            sequence,
+            request: Some(request.clone()),
+        };
+        let mut sequence = 0;
+        let mut rows = Vec::with_capacity(repeats);
+        for repeat in 0..=repeats {
+            // The first pass warms both streams up and is not recorded.
+            let count = if repeat == 0 { 200 } else { pairs };
+            let (mut steps, mut echoes, mut differences) = (
+                Vec::with_capacity(count),
+                Vec::with_capacity(count),
+                Vec::with_capacity(count),
+            );
+            for i in 0..count {
+                // Which goes first alternates, so neither always follows the other's wake-up.
+                let (step_ns, echo_ns) = if i % 2 == 0 {
+                    let s = round_trip(&step_tx, &mut step, message(sequence)).await;
+                    (s, round_trip(&echo_tx, &mut echo, message(sequence)).await)
+                } else {
+                    let e = round_trip(&echo_tx, &mut echo, message(sequence)).await;
+                    (round_trip(&step_tx, &mut step, message(sequence)).await, e)
+                };
+                sequence += 1;
+                steps.push(step_ns as i64);
+                echoes.push(echo_ns as i64);
+                differences.push(step_ns as i64 - echo_ns as i64);
+            }
+            if repeat > 0 {
+                rows.push([&mut steps, &mut echoes, &mut differences].map(|v| p50(v) as f64 / 1e3));
+            }
+        }
+        rows
+    })
+}
+
+fn print_paired_stream(
+    clients_runtime: &tokio::runtime::Runtime,
+    model: &linkavoid::RobotModel,
+    servers: &[(usize, pb::ComputeJointVelocitiesRequest, Servers)],
+    repeats: usize,
+    pairs: usize,
+) {
+    println!(
+        "\nstream, paired: one connection, a step stream and a no-op stream with the same bytes, one message on each in turn; {repeats} repeats of {pairs} pairs; p50 per repeat, µs\n"
+    );
+    println!(
+        "| obstacles | step p50 | no-op p50 | p50 of (step − no-op) | core step in process, p50 |"
+    );
+    println!("|---|---|---|---|---|");
+    for (n, request, server) in servers {
+        // The core's step alone, in this process and just before, for scale: the no-op does
+        // no step, so the paired difference holds the step's whole cost.
+        let core_step = in_process(model, request).step;
+        let rows = paired_stream(clients_runtime, server.address, request, repeats, pairs);
+        let cell = |column: usize| {
+            let mut values: Vec<f64> = rows.iter().map(|r| r[column]).collect();
+            values.sort_by(f64::total_cmp);
+            format!(
+                "{:.1} ({:.1} to {:.1})",
+                values[values.len() / 2],
+                values[0],
+                values[values.len() - 1]
+            )
+        };
+        println!(
+            "| {n} | {} | {} | {} | {core_step:.1} |",
+            cell(0),
+            cell(1),
+            cell(2)
+        );
+    }
+    println!("\n(median over the repeats, their range in brackets)");
+}
+
 /// Median costs (µs), in this process, of the service's handling of `request` as a stream
 /// message without the transport, each on the buffers kept from the message before (as a stream
 /// keeps them): the request in (its bytes decoded and converted to the core's types) and the
@@ -621,6 +758,16 @@ fn main() {
         drop(probe);
         servers.push((n, request, start_server(response)));
     }
+    if cli.only_paired {
+        print_paired_stream(
+            &clients_runtime,
+            &model,
+            &servers,
+            cli.paired_repeats.max(1),
+            cli.paired_messages.max(1),
+        );
+        return;
+    }
     if !cli.only_1khz {
         // Each unary call makes its own scratch; what that costs decides whether a pool pays.
         let rounds = 100_000;
@@ -673,6 +820,15 @@ fn main() {
                     );
                 }
             }
+        }
+        if cli.paired_repeats > 0 {
+            print_paired_stream(
+                &clients_runtime,
+                &model,
+                &servers,
+                cli.paired_repeats,
+                cli.paired_messages.max(1),
+            );
         }
     }
     if cli.khz_seconds > 0.0 || cli.only_1khz {
