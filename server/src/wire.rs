@@ -35,19 +35,29 @@ const FIXED64: u64 = 1;
 const DELIMITED: u64 = 2;
 const FIXED32: u64 = 5;
 
-/// The next field's number and wire type; prost's rules for a key (a varint within u32, a
-/// field number from 1, a wire type it knows; groups are declined).
+/// The next field's number and wire type. prost's rules for a key are a varint within u32 (a
+/// one-byte key always is: checked for longer ones only), a field number from 1 and a wire type
+/// it knows (groups are declined here). The last two are checked where a field is read: every
+/// field a decoder below reads has a number from 1 and takes only its own wire types, and
+/// [`skip`] checks the fields it is given, so a key of field 0 or of an unknown wire type is
+/// declined all the same, without two tests on every key.
 #[inline(always)]
 fn key(buf: &mut &[u8]) -> Result<(u64, u64), Declined> {
-    let key = varint(buf)?;
-    let (tag, wire) = (key >> 3, key & 7);
-    if key > u64::from(u32::MAX)
-        || tag == 0
-        || !matches!(wire, VARINT | FIXED64 | DELIMITED | FIXED32)
-    {
-        return Err(Declined);
-    }
-    Ok((tag, wire))
+    let key = match buf.split_first() {
+        Some((&byte, rest)) if byte < 0x80 => {
+            *buf = rest;
+            u64::from(byte)
+        }
+        _ => {
+            let (key, rest) = varint_of_several_bytes(buf)?;
+            if key > u64::from(u32::MAX) {
+                return Err(Declined);
+            }
+            *buf = rest;
+            key
+        }
+    };
+    Ok((key >> 3, key & 7))
 }
 
 /// A varint; one byte (every key and most lengths here) read without prost's general loop.
@@ -58,8 +68,22 @@ fn varint(buf: &mut &[u8]) -> Result<u64, Declined> {
             *buf = rest;
             Ok(u64::from(byte))
         }
-        _ => decode_varint(buf).map_err(|_| Declined),
+        _ => {
+            let (value, rest) = varint_of_several_bytes(buf)?;
+            *buf = rest;
+            Ok(value)
+        }
     }
+}
+
+/// prost's loop for a varint of more than one byte (or none). The slice goes in and comes
+/// back by value: were its address handed to prost, every caller's cursor would have to live
+/// in memory rather than in registers.
+#[cold]
+#[inline(never)]
+fn varint_of_several_bytes(mut buf: &[u8]) -> Result<(u64, &[u8]), Declined> {
+    let value = decode_varint(&mut buf).map_err(|_| Declined)?;
+    Ok((value, buf))
 }
 
 #[inline(always)]
@@ -80,14 +104,19 @@ fn delimited<'a>(buf: &mut &'a [u8]) -> Result<&'a [u8], Declined> {
     Ok(field)
 }
 
-/// A field of type `wire` this decoder does not read (prost skips them too).
+/// A field of type `wire` this decoder does not read (prost skips them too); a key of field 0
+/// or of a wire type prost does not know (or a group) is declined.
 #[inline]
-fn skip(wire: u64, buf: &mut &[u8]) -> Taken {
+fn skip(tag: u64, wire: u64, buf: &mut &[u8]) -> Taken {
+    if tag == 0 {
+        return Err(Declined);
+    }
     let len = match wire {
         VARINT => return varint(buf).map(drop),
         FIXED64 => 8,
         FIXED32 => 4,
-        _ => return delimited(buf).map(drop),
+        DELIMITED => return delimited(buf).map(drop),
+        _ => return Err(Declined),
     };
     *buf = buf.get(len..).ok_or(Declined)?;
     Ok(())
@@ -228,7 +257,7 @@ impl PoseFields {
             match key(&mut buf)? {
                 (1, wire) => self.position.merge(wire, &mut buf)?,
                 (2, wire) => self.orientation.merge(wire, &mut buf)?,
-                (_, wire) => skip(wire, &mut buf)?,
+                (tag, wire) => skip(tag, wire, &mut buf)?,
             }
         }
         Ok(())
@@ -279,7 +308,7 @@ fn merge_two_doubles(a: &mut f64, b: &mut f64, mut buf: &[u8]) -> Taken {
         match key(&mut buf)? {
             (1, wire) => *a = double(wire, &mut buf)?,
             (2, wire) => *b = double(wire, &mut buf)?,
-            (_, wire) => skip(wire, &mut buf)?,
+            (tag, wire) => skip(tag, wire, &mut buf)?,
         }
     }
     Ok(())
@@ -300,7 +329,7 @@ impl ObstacleFields {
                         while !field.is_empty() {
                             match key(&mut field)? {
                                 (1, wire) => *radius = double(wire, &mut field)?,
-                                (_, wire) => skip(wire, &mut field)?,
+                                (tag, wire) => skip(tag, wire, &mut field)?,
                             }
                         }
                     }
@@ -316,7 +345,7 @@ impl ObstacleFields {
                         while !field.is_empty() {
                             match key(&mut field)? {
                                 (1, wire) => half_extents.merge(wire, &mut field)?,
-                                (_, wire) => skip(wire, &mut field)?,
+                                (tag, wire) => skip(tag, wire, &mut field)?,
                             }
                         }
                     }
@@ -360,7 +389,7 @@ impl ObstacleFields {
                     .get_or_insert_with(PoseFields::default)
                     .merge(message(wire, &mut buf)?)?,
                 7 => self.velocity.merge(wire, &mut buf)?,
-                _ => skip(wire, &mut buf)?,
+                _ => skip(tag, wire, &mut buf)?,
             }
         }
         Ok(())
@@ -410,7 +439,7 @@ impl RowsFields {
             match key(&mut buf)? {
                 (1, wire) => self.set = int32(wire, &mut buf)?,
                 (2, wire) => bools(wire, &mut buf, |v| self.mask.push(v))?,
-                (_, wire) => skip(wire, &mut buf)?,
+                (tag, wire) => skip(tag, wire, &mut buf)?,
             }
         }
         Ok(())
@@ -439,7 +468,7 @@ impl TaskFields {
         while !buf.is_empty() {
             let (tag, wire) = key(&mut buf)?;
             if !(1..=4).contains(&tag) {
-                skip(wire, &mut buf)?;
+                skip(tag, wire, &mut buf)?;
                 continue;
             }
             let mut field = message(wire, &mut buf)?;
@@ -459,7 +488,7 @@ impl TaskFields {
                         .rows
                         .get_or_insert_with(RowsFields::default)
                         .merge(message(wire, &mut field)?)?,
-                    (_, (_, wire)) => skip(wire, &mut field)?,
+                    (_, (inner, wire)) => skip(inner, wire, &mut field)?,
                 }
             }
         }
@@ -528,7 +557,7 @@ fn merge_params(params: &mut pb::Params, mut buf: &[u8]) -> Taken {
             18 => &mut params.orientation_gain,
             19 => &mut params.max_end_effector_angular_speed,
             _ => {
-                skip(wire, &mut buf)?;
+                skip(tag, wire, &mut buf)?;
                 continue;
             }
         };
@@ -593,7 +622,7 @@ impl StepFields {
                     self.has_request = true;
                     self.merge_request(message(wire, &mut buf)?, max_obstacles)?;
                 }
-                (_, wire) => skip(wire, &mut buf)?,
+                (tag, wire) => skip(tag, wire, &mut buf)?,
             }
         }
         Ok(())
@@ -634,7 +663,7 @@ impl StepFields {
                     self.joint_velocity_limits.push(v);
                     Ok(())
                 })?,
-                (_, wire) => skip(wire, &mut buf)?,
+                (tag, wire) => skip(tag, wire, &mut buf)?,
             }
         }
         Ok(())
