@@ -768,12 +768,22 @@ fn put_varint_raw(buf: &mut impl BufMut, value: u64) {
     }
 }
 
+/// The bytes of a varint: one below 128 (most values here) without prost's arithmetic.
+#[inline(always)]
+fn varint_bytes(value: u64) -> usize {
+    if value < 0x80 {
+        1
+    } else {
+        encoded_len_varint(value)
+    }
+}
+
 #[inline(always)]
 fn doubles_len(count: usize) -> usize {
     if count == 0 {
         0
     } else {
-        1 + encoded_len_varint(8 * count as u64) + 8 * count
+        1 + varint_bytes(8 * count as u64) + 8 * count
     }
 }
 
@@ -789,7 +799,7 @@ fn double_len(value: f64) -> usize {
 #[inline(always)]
 fn varint_len(value: u64) -> usize {
     if value != 0 {
-        1 + encoded_len_varint(value)
+        1 + varint_bytes(value)
     } else {
         0
     }
@@ -797,7 +807,7 @@ fn varint_len(value: u64) -> usize {
 
 #[inline(always)]
 fn message_len(len: usize) -> usize {
-    1 + encoded_len_varint(len as u64) + len
+    1 + varint_bytes(len as u64) + len
 }
 
 /// A packed `repeated double` of any length, left out when empty.
@@ -947,19 +957,47 @@ fn twist_values(out: &StepOutput) -> [f64; 6] {
     ]
 }
 
-/// The encoded length of `put_step_response`'s fields.
-pub fn step_response_len(out: &StepOutput, model: &RobotModel) -> usize {
-    doubles_len(out.qdot.len())
+/// How many active points keep the length of their proximity from the answer's counting to its
+/// writing; past them a length is counted again where it is written.
+const KEPT_PROXIMITY_LENS: usize = 16;
+
+/// The lengths an answer's writing needs, counted once.
+struct ResponseLengths {
+    /// The whole answer's.
+    response: usize,
+    /// The first active points' proximities'.
+    proximities: [usize; KEPT_PROXIMITY_LENS],
+}
+
+impl ResponseLengths {
+    /// The length of active point `i`'s proximity `p`.
+    #[inline(always)]
+    fn proximity(&self, i: usize, p: &Proximity, model: &RobotModel) -> usize {
+        self.proximities
+            .get(i)
+            .copied()
+            .unwrap_or_else(|| proximity_len(p, model))
+    }
+}
+
+/// The encoded length of `put_step_response`'s fields, and the proximities' lengths it counted.
+fn count_step_response(out: &StepOutput, model: &RobotModel) -> ResponseLengths {
+    let mut proximities = [0; KEPT_PROXIMITY_LENS];
+    let mut active_points = 0;
+    for (i, a) in out.active_points.iter().enumerate() {
+        let len = proximity_len(&a.proximity, model);
+        if let Some(kept) = proximities.get_mut(i) {
+            *kept = len;
+        }
+        active_points += message_len(active_point_len(a, len));
+    }
+    let response = doubles_len(out.qdot.len())
         + varint_len(status_number(out.status))
         + out
             .min_distance
             .as_ref()
             .map_or(0, |p| message_len(proximity_len(p, model)))
-        + out
-            .active_points
-            .iter()
-            .map(|a| message_len(active_point_len(a, proximity_len(&a.proximity, model))))
-            .sum::<usize>()
+        + active_points
         + 26
         + double_len(out.task_residual)
         + double_len(out.velocity_scale)
@@ -971,19 +1009,34 @@ pub fn step_response_len(out: &StepOutput, model: &RobotModel) -> usize {
         + double_len(out.constraint_violation)
         + 26
         + message_len(POSE_LEN)
-        + TWIST_LEN
+        + TWIST_LEN;
+    ResponseLengths {
+        response,
+        proximities,
+    }
 }
 
-/// The fields of `ComputeJointVelocitiesResponse` for `out`, in number order.
-fn put_step_response(buf: &mut impl BufMut, out: &StepOutput, model: &RobotModel) {
+/// The encoded length of `put_step_response`'s fields.
+pub fn step_response_len(out: &StepOutput, model: &RobotModel) -> usize {
+    count_step_response(out, model).response
+}
+
+/// The fields of `ComputeJointVelocitiesResponse` for `out`, in number order, with the lengths
+/// `count_step_response` counted.
+fn put_step_response(
+    buf: &mut impl BufMut,
+    out: &StepOutput,
+    model: &RobotModel,
+    lengths: &ResponseLengths,
+) {
     put_doubles(buf, 1, &out.qdot);
     put_varint(buf, 2, status_number(out.status));
     if let Some(p) = &out.min_distance {
         put_message_key(buf, 3, proximity_len(p, model));
         put_proximity(buf, p, model);
     }
-    for a in &out.active_points {
-        let proximity_len = proximity_len(&a.proximity, model);
+    for (i, a) in out.active_points.iter().enumerate() {
+        let proximity_len = lengths.proximity(i, &a.proximity, model);
         put_message_key(buf, 4, active_point_len(a, proximity_len));
         put_active_point(buf, a, proximity_len, model);
     }
@@ -1018,7 +1071,7 @@ fn put_twist(buf: &mut impl BufMut, out: &StepOutput) {
 /// Encodes the `ComputeJointVelocitiesResponse` of `out` into `buf`: the bytes prost writes for
 /// `convert::step_output_to_proto(out, model)`.
 pub fn encode_step_response(out: &StepOutput, model: &RobotModel, buf: &mut impl BufMut) {
-    put_step_response(buf, out, model);
+    StepResponse::new(out, model).encode(buf);
 }
 
 /// The `ComputeJointVelocitiesResponse` of a step's output, its length counted once (for the
@@ -1026,7 +1079,7 @@ pub fn encode_step_response(out: &StepOutput, model: &RobotModel, buf: &mut impl
 pub struct StepResponse<'a> {
     output: &'a StepOutput,
     model: &'a RobotModel,
-    len: usize,
+    lengths: ResponseLengths,
 }
 
 impl<'a> StepResponse<'a> {
@@ -1035,18 +1088,18 @@ impl<'a> StepResponse<'a> {
         Self {
             output,
             model,
-            len: step_response_len(output, model),
+            lengths: count_step_response(output, model),
         }
     }
 
     /// Its encoded length, bytes.
     pub fn encoded_len(&self) -> usize {
-        self.len
+        self.lengths.response
     }
 
     /// Writes its bytes: what prost writes for `convert::step_output_to_proto(output, model)`.
     pub fn encode(&self, buf: &mut impl BufMut) {
-        put_step_response(buf, self.output, self.model);
+        put_step_response(buf, self.output, self.model, &self.lengths);
     }
 }
 
@@ -1067,14 +1120,14 @@ impl<'a> StreamResponse<'a> {
 
     /// Its encoded length, bytes.
     pub fn encoded_len(&self) -> usize {
-        varint_len(self.sequence) + message_len(self.response.len)
+        varint_len(self.sequence) + message_len(self.response.encoded_len())
     }
 
     /// Writes its bytes: what prost writes for the message with
     /// `convert::step_output_to_proto(output, model)` as its `response`.
     pub fn encode(&self, buf: &mut impl BufMut) {
         put_varint(buf, 1, self.sequence);
-        put_message_key(buf, 2, self.response.len);
+        put_message_key(buf, 2, self.response.encoded_len());
         self.response.encode(buf);
     }
 }
@@ -1169,5 +1222,28 @@ mod tests {
                 assert_eq!(unary_response.encoded_len(), unary_reference.len());
             }
         }
+        // More active points than keep their proximity's length (counted again when written),
+        // their lengths varied by link names of different lengths and indices past 127.
+        let points = out.active_points.clone();
+        out.active_points = (0..KEPT_PROXIMITY_LENS + 5)
+            .map(|i| {
+                let mut a = points[i % 2];
+                a.proximity.link = i % (model.links.len() + 1);
+                a.proximity.obstacle = 120 + i;
+                a
+            })
+            .collect();
+        let reference = pb::StreamJointVelocitiesResponse {
+            sequence: 7,
+            result: Some(pb::stream_joint_velocities_response::Result::Response(
+                crate::convert::step_output_to_proto(out.clone(), &model),
+            )),
+        }
+        .encode_to_vec();
+        let response = StreamResponse::new(7, &out, &model);
+        let mut bytes = Vec::new();
+        response.encode(&mut bytes);
+        assert_eq!(bytes, reference);
+        assert_eq!(response.encoded_len(), reference.len());
     }
 }
