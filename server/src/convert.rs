@@ -45,19 +45,31 @@ impl<P: FieldPath> FieldPath for &P {
     }
 }
 
-/// `Indexed(list, i)`: the path `list[i]`, e.g. `obstacles[3]`.
+/// A path spelt out by a function when an error needs it, e.g.
+/// `Spelt(move || format!("obstacles[{index}]"))`. It carries only what the function captures
+/// (an index), so that the checks of a valid request hand it to their cold branches in a
+/// register: an `(owner, name)` pair was assembled in memory first, on every obstacle.
 #[derive(Debug, Clone, Copy)]
-pub struct Indexed(pub &'static str, pub usize);
+pub struct Spelt<F>(pub F);
 
-impl FieldPath for Indexed {
+impl<F: Fn() -> String + Copy> FieldPath for Spelt<F> {
     fn path(self) -> String {
-        format!("{}[{}]", self.0, self.1)
+        (self.0)()
     }
+}
+
+/// `owner.name` as a [`Spelt`] path: the name is in the function's code, not carried.
+macro_rules! within {
+    ($owner:expr, $name:literal) => {{
+        let owner = $owner;
+        Spelt(move || format!(concat!("{}.", $name), FieldPath::path(owner)))
+    }};
 }
 
 // The checks below are inlined into their callers and test the values only; the field path is
 // built in the error branch alone, so that a valid request neither formats nor even assembles
-// one (assembling the path structs on the stack cost more than the checks themselves).
+// one (assembling the path structs on the stack cost more than the checks themselves). The
+// cold branches take the path by value: a small one (a `Spelt`) then travels in a register.
 
 /// Checks that `values` are finite, naming `field[i]` of the first that is not.
 #[inline(always)]
@@ -65,13 +77,13 @@ fn all_finite(field: impl FieldPath, values: &[f64]) -> Result<()> {
     if values.iter().all(|v| v.is_finite()) {
         Ok(())
     } else {
-        Err(not_all_finite(&field, values))
+        Err(not_all_finite(field, values))
     }
 }
 
 #[cold]
 #[inline(never)]
-fn not_all_finite(field: &impl FieldPath, values: &[f64]) -> Error {
+fn not_all_finite(field: impl FieldPath, values: &[f64]) -> Error {
     let i = values.iter().position(|v| !v.is_finite()).unwrap_or(0);
     Error::invalid(
         format!("{}[{i}]", field.path()),
@@ -85,13 +97,13 @@ fn finite(field: impl FieldPath, value: f64) -> Result<f64> {
     if value.is_finite() {
         Ok(value)
     } else {
-        Err(not_finite(&field, value))
+        Err(not_finite(field, value))
     }
 }
 
 #[cold]
 #[inline(never)]
-fn not_finite(field: &impl FieldPath, value: f64) -> Error {
+fn not_finite(field: impl FieldPath, value: f64) -> Error {
     Error::invalid(field.path(), format!("must be finite, got {value}"))
 }
 
@@ -102,13 +114,13 @@ pub fn vector3(field: impl FieldPath, values: &[f64]) -> Result<Vector3<f64>> {
         [x, y, z] if x.is_finite() && y.is_finite() && z.is_finite() => {
             Ok(Vector3::new(*x, *y, *z))
         }
-        _ => Err(not_vector3(&field, values)),
+        _ => Err(not_vector3(field, values)),
     }
 }
 
 #[cold]
 #[inline(never)]
-fn not_vector3(field: &impl FieldPath, values: &[f64]) -> Error {
+fn not_vector3(field: impl FieldPath, values: &[f64]) -> Error {
     if values.len() != 3 {
         return Error::invalid(
             field.path(),
@@ -160,8 +172,8 @@ pub fn pose_from_view(owner: impl FieldPath, view: Option<PoseView<'_>>) -> Resu
         return Ok(Isometry3::identity());
     };
     pose_fields_from_proto(
-        &(owner, "pose.position"),
-        &(owner, "pose.orientation"),
+        within!(owner, "pose.position"),
+        within!(owner, "pose.orientation"),
         view,
     )
 }
@@ -173,15 +185,15 @@ pub fn base_pose_from_proto(msg: Option<&pb::Pose>) -> Result<Option<Isometry3<f
 
 /// [`base_pose_from_proto`] over a [`PoseView`].
 pub fn base_pose_from_view(view: Option<PoseView<'_>>) -> Result<Option<Isometry3<f64>>> {
-    view.map(|v| pose_fields_from_proto(&"base_pose.position", &"base_pose.orientation", v))
+    view.map(|v| pose_fields_from_proto("base_pose.position", "base_pose.orientation", v))
         .transpose()
 }
 
-/// A pose whose two fields have the given paths (by reference: see `impl FieldPath for &P`).
+/// A pose whose two fields have the given paths.
 #[inline(always)]
 fn pose_fields_from_proto(
-    position_field: &impl FieldPath,
-    orientation_field: &impl FieldPath,
+    position_field: impl FieldPath,
+    orientation_field: impl FieldPath,
     msg: PoseView<'_>,
 ) -> Result<Isometry3<f64>> {
     let position = optional_vector3(position_field, msg.position)?;
@@ -306,36 +318,36 @@ pub fn obstacle_from_proto(index: usize, msg: &pb::Obstacle) -> Result<Obstacle>
 #[inline(always)]
 pub fn obstacle_from_view(index: usize, msg: ObstacleView<'_>) -> Result<Obstacle> {
     // Spelt out only for an error: a valid obstacle is converted without allocating a name.
-    let p = Indexed("obstacles", index);
+    let p = Spelt(move || format!("obstacles[{index}]"));
     let shape = match msg.shape {
         ShapeView::Missing => {
             return Err(Error::invalid(
-                (p, "shape").path(),
+                within!(p, "shape").path(),
                 "is required: one of sphere, box, capsule, cylinder, convex",
             ))
         }
         ShapeView::Sphere { radius } => ObstacleShape::Sphere {
-            radius: finite((p, "sphere.radius"), radius)?,
+            radius: finite(within!(p, "sphere.radius"), radius)?,
         },
         ShapeView::Box { half_extents } => ObstacleShape::Box {
-            half_extents: vector3((p, "box.half_extents"), half_extents)?,
+            half_extents: vector3(within!(p, "box.half_extents"), half_extents)?,
         },
         ShapeView::Capsule {
             half_length,
             radius,
         } => ObstacleShape::Capsule {
-            half_length: finite((p, "capsule.half_length"), half_length)?,
-            radius: finite((p, "capsule.radius"), radius)?,
+            half_length: finite(within!(p, "capsule.half_length"), half_length)?,
+            radius: finite(within!(p, "capsule.radius"), radius)?,
         },
         ShapeView::Cylinder {
             half_length,
             radius,
         } => ObstacleShape::Cylinder {
-            half_length: finite((p, "cylinder.half_length"), half_length)?,
-            radius: finite((p, "cylinder.radius"), radius)?,
+            half_length: finite(within!(p, "cylinder.half_length"), half_length)?,
+            radius: finite(within!(p, "cylinder.radius"), radius)?,
         },
         ShapeView::Convex { points } => {
-            let field = (p, "convex.points").path();
+            let field = within!(p, "convex.points").path();
             if !points.len().is_multiple_of(3) {
                 return Err(Error::invalid(
                     field,
@@ -367,7 +379,7 @@ pub fn obstacle_from_view(index: usize, msg: ObstacleView<'_>) -> Result<Obstacl
     let obstacle = Obstacle {
         shape,
         pose: pose_from_view(p, msg.pose)?,
-        velocity: optional_vector3((p, "velocity"), msg.velocity)?,
+        velocity: optional_vector3(within!(p, "velocity"), msg.velocity)?,
     };
     // Sizes and the rest are checked by the core's step (`Obstacle::validate`), which names the
     // same paths; a caller that does not step calls `validate` itself.
