@@ -682,9 +682,8 @@ impl StepFields {
     /// The next obstacle: decoded, then converted by the conversion prost's messages go
     /// through (each occurrence of `obstacles` is a whole obstacle: prost appends one per
     /// occurrence). After a refusal the others are only decoded and counted: the first
-    /// refusal is the one reported. Not inlined: in the request's decoding loop its state
-    /// spilled to the stack, which cost more than the call.
-    #[inline(never)]
+    /// refusal is the one reported.
+    #[inline(always)]
     fn obstacle(&mut self, bytes: &[u8]) -> Taken {
         let mut obstacle = ObstacleFields::default();
         obstacle.merge(bytes)?;
