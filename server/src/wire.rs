@@ -11,6 +11,9 @@
 //! longer than any valid one, more obstacles than the server takes. The caller then decodes
 //! with prost and converts as before, so that every refusal is prost's or the conversion's,
 //! with the same message; the conversion ([`crate::convert`]) is shared, through its views.
+//! Each obstacle is converted as soon as its bytes are read (into the core's `Obstacle`, kept
+//! from one message to the next), the first refusal held back until the step's checks reach
+//! the obstacles, so that the first error is the one prost's message would give.
 //! `server/tests/fuzz.rs` checks both ways answer byte for byte the same on mutated messages.
 //!
 //! The encoder writes what prost writes for the message `convert::step_output_to_proto`
