@@ -253,8 +253,8 @@ fn step_in_root_frame(
 ) -> Result<StepOutput> {
     let params = input.params;
 
-    // Section 2: kinematics and proximity.
-    model.forward_kinematics(input.q, &mut data.kinematics)?;
+    // Section 2: kinematics and proximity (`q` was checked with the whole input).
+    model.forward_kinematics_of_valid_q(input.q, &mut data.kinematics);
     link_obstacle_proximity(
         model,
         &data.kinematics,
@@ -444,10 +444,11 @@ impl StepOutput {
 
 /// Section 2: the pair of smallest distance, the first one on ties.
 fn closest(proximities: &[Proximity]) -> Option<Proximity> {
+    // By reference, one copy at the end: a pair is 15 numbers.
     proximities
         .iter()
-        .copied()
         .reduce(|best, p| if p.distance < best.distance { p } else { best })
+        .copied()
 }
 
 /// `|J_e qdot - xdot_e|` over the tracked rows.
