@@ -221,7 +221,7 @@ impl LeastDistanceQp {
     /// Solves from `x0` into `x`.
     ///
     /// # Panics
-    /// If a row was deferred: that needs [`solve_with_rows`](Self::solve_with_rows).
+    /// If a row was deferred: that needs the crate's `solve_with_rows`.
     pub fn solve(&mut self, x0: &[f64], x: &mut Vec<f64>) -> QpOutcome {
         self.solve_with_rows(x0, x, &mut NoDeferredRows)
     }
