@@ -11,13 +11,16 @@
 //! longer than any valid one, more obstacles than the server takes. The caller then decodes
 //! with prost and converts as before, so that every refusal is prost's or the conversion's,
 //! with the same message; the conversion ([`crate::convert`]) is shared, through its views.
+//! Each obstacle is converted as soon as its bytes are read (into the core's `Obstacle`, kept
+//! from one message to the next), the first refusal held back until the step's checks reach
+//! the obstacles, so that the first error is the one prost's message would give.
 //! `server/tests/fuzz.rs` checks both ways answer byte for byte the same on mutated messages.
 //!
 //! The encoder writes what prost writes for the message `convert::step_output_to_proto`
 //! makes, byte for byte (fields in number order, zeros and empty fields left out).
 
 use bytes::BufMut;
-use linkavoid::{ActivePoint, Proximity, RobotModel, StepOutput, StepStatus};
+use linkavoid::{ActivePoint, Error, Obstacle, Proximity, RobotModel, StepOutput, StepStatus};
 use linkavoid_proto::v1 as pb;
 use nalgebra::Isometry3;
 use prost::encoding::{decode_varint, encode_varint, encoded_len_varint};
@@ -35,19 +38,29 @@ const FIXED64: u64 = 1;
 const DELIMITED: u64 = 2;
 const FIXED32: u64 = 5;
 
-/// The next field's number and wire type; prost's rules for a key (a varint within u32, a
-/// field number from 1, a wire type it knows; groups are declined).
+/// The next field's number and wire type. prost's rules for a key are a varint within u32 (a
+/// one-byte key always is: checked for longer ones only), a field number from 1 and a wire type
+/// it knows (groups are declined here). The last two are checked where a field is read: every
+/// field a decoder below reads has a number from 1 and takes only its own wire types, and
+/// [`skip`] checks the fields it is given, so a key of field 0 or of an unknown wire type is
+/// declined all the same, without two tests on every key.
 #[inline(always)]
 fn key(buf: &mut &[u8]) -> Result<(u64, u64), Declined> {
-    let key = varint(buf)?;
-    let (tag, wire) = (key >> 3, key & 7);
-    if key > u64::from(u32::MAX)
-        || tag == 0
-        || !matches!(wire, VARINT | FIXED64 | DELIMITED | FIXED32)
-    {
-        return Err(Declined);
-    }
-    Ok((tag, wire))
+    let key = match buf.split_first() {
+        Some((&byte, rest)) if byte < 0x80 => {
+            *buf = rest;
+            u64::from(byte)
+        }
+        _ => {
+            let (key, rest) = varint_of_several_bytes(buf)?;
+            if key > u64::from(u32::MAX) {
+                return Err(Declined);
+            }
+            *buf = rest;
+            key
+        }
+    };
+    Ok((key >> 3, key & 7))
 }
 
 /// A varint; one byte (every key and most lengths here) read without prost's general loop.
@@ -58,8 +71,22 @@ fn varint(buf: &mut &[u8]) -> Result<u64, Declined> {
             *buf = rest;
             Ok(u64::from(byte))
         }
-        _ => decode_varint(buf).map_err(|_| Declined),
+        _ => {
+            let (value, rest) = varint_of_several_bytes(buf)?;
+            *buf = rest;
+            Ok(value)
+        }
     }
+}
+
+/// prost's loop for a varint of more than one byte (or none). The slice goes in and comes
+/// back by value: were its address handed to prost, every caller's cursor would have to live
+/// in memory rather than in registers.
+#[cold]
+#[inline(never)]
+fn varint_of_several_bytes(mut buf: &[u8]) -> Result<(u64, &[u8]), Declined> {
+    let value = decode_varint(&mut buf).map_err(|_| Declined)?;
+    Ok((value, buf))
 }
 
 #[inline(always)]
@@ -80,14 +107,19 @@ fn delimited<'a>(buf: &mut &'a [u8]) -> Result<&'a [u8], Declined> {
     Ok(field)
 }
 
-/// A field of type `wire` this decoder does not read (prost skips them too).
+/// A field of type `wire` this decoder does not read (prost skips them too); a key of field 0
+/// or of a wire type prost does not know (or a group) is declined.
 #[inline]
-fn skip(wire: u64, buf: &mut &[u8]) -> Taken {
+fn skip(tag: u64, wire: u64, buf: &mut &[u8]) -> Taken {
+    if tag == 0 {
+        return Err(Declined);
+    }
     let len = match wire {
         VARINT => return varint(buf).map(drop),
         FIXED64 => 8,
         FIXED32 => 4,
-        _ => return delimited(buf).map(drop),
+        DELIMITED => return delimited(buf).map(drop),
+        _ => return Err(Declined),
     };
     *buf = buf.get(len..).ok_or(Declined)?;
     Ok(())
@@ -191,6 +223,14 @@ impl<const N: usize> Few<f64, N> {
             return doubles(wire, buf, |v| self.push(v));
         }
         let packed = delimited(buf)?;
+        // The common case: all `N` values in one packed field, copied whole.
+        if self.len == 0 && packed.len() == 8 * N {
+            for (slot, bytes) in self.values.iter_mut().zip(packed.as_chunks::<8>().0) {
+                *slot = f64::from_le_bytes(*bytes);
+            }
+            self.len = N;
+            return Ok(());
+        }
         let (values, rest) = packed.as_chunks::<8>();
         let room = &mut self.values[self.len..];
         if !rest.is_empty() || values.len() > room.len() {
@@ -220,7 +260,7 @@ impl PoseFields {
             match key(&mut buf)? {
                 (1, wire) => self.position.merge(wire, &mut buf)?,
                 (2, wire) => self.orientation.merge(wire, &mut buf)?,
-                (_, wire) => skip(wire, &mut buf)?,
+                (tag, wire) => skip(tag, wire, &mut buf)?,
             }
         }
         Ok(())
@@ -256,9 +296,9 @@ enum ShapeFields {
     },
 }
 
-/// `Obstacle`.
+/// `Obstacle`: one occurrence of `obstacles`, decoded on the stack and converted at once.
 #[derive(Debug, Clone, Copy, Default)]
-pub struct ObstacleFields {
+struct ObstacleFields {
     shape: ShapeFields,
     pose: Option<PoseFields>,
     velocity: Vec3,
@@ -271,7 +311,7 @@ fn merge_two_doubles(a: &mut f64, b: &mut f64, mut buf: &[u8]) -> Taken {
         match key(&mut buf)? {
             (1, wire) => *a = double(wire, &mut buf)?,
             (2, wire) => *b = double(wire, &mut buf)?,
-            (_, wire) => skip(wire, &mut buf)?,
+            (tag, wire) => skip(tag, wire, &mut buf)?,
         }
     }
     Ok(())
@@ -292,7 +332,7 @@ impl ObstacleFields {
                         while !field.is_empty() {
                             match key(&mut field)? {
                                 (1, wire) => *radius = double(wire, &mut field)?,
-                                (_, wire) => skip(wire, &mut field)?,
+                                (tag, wire) => skip(tag, wire, &mut field)?,
                             }
                         }
                     }
@@ -308,7 +348,7 @@ impl ObstacleFields {
                         while !field.is_empty() {
                             match key(&mut field)? {
                                 (1, wire) => half_extents.merge(wire, &mut field)?,
-                                (_, wire) => skip(wire, &mut field)?,
+                                (tag, wire) => skip(tag, wire, &mut field)?,
                             }
                         }
                     }
@@ -352,7 +392,7 @@ impl ObstacleFields {
                     .get_or_insert_with(PoseFields::default)
                     .merge(message(wire, &mut buf)?)?,
                 7 => self.velocity.merge(wire, &mut buf)?,
-                _ => skip(wire, &mut buf)?,
+                _ => skip(tag, wire, &mut buf)?,
             }
         }
         Ok(())
@@ -360,7 +400,7 @@ impl ObstacleFields {
 
     /// The view the conversion takes.
     #[inline(always)]
-    pub fn view(&self) -> ObstacleView<'_> {
+    fn view(&self) -> ObstacleView<'_> {
         ObstacleView {
             shape: match &self.shape {
                 ShapeFields::Missing => ShapeView::Missing,
@@ -402,7 +442,7 @@ impl RowsFields {
             match key(&mut buf)? {
                 (1, wire) => self.set = int32(wire, &mut buf)?,
                 (2, wire) => bools(wire, &mut buf, |v| self.mask.push(v))?,
-                (_, wire) => skip(wire, &mut buf)?,
+                (tag, wire) => skip(tag, wire, &mut buf)?,
             }
         }
         Ok(())
@@ -431,7 +471,7 @@ impl TaskFields {
         while !buf.is_empty() {
             let (tag, wire) = key(&mut buf)?;
             if !(1..=4).contains(&tag) {
-                skip(wire, &mut buf)?;
+                skip(tag, wire, &mut buf)?;
                 continue;
             }
             let mut field = message(wire, &mut buf)?;
@@ -451,7 +491,7 @@ impl TaskFields {
                         .rows
                         .get_or_insert_with(RowsFields::default)
                         .merge(message(wire, &mut field)?)?,
-                    (_, (_, wire)) => skip(wire, &mut field)?,
+                    (_, (inner, wire)) => skip(inner, wire, &mut field)?,
                 }
             }
         }
@@ -520,7 +560,7 @@ fn merge_params(params: &mut pb::Params, mut buf: &[u8]) -> Taken {
             18 => &mut params.orientation_gain,
             19 => &mut params.max_end_effector_angular_speed,
             _ => {
-                skip(wire, &mut buf)?;
+                skip(tag, wire, &mut buf)?;
                 continue;
             }
         };
@@ -539,7 +579,13 @@ pub struct StepFields {
     pub has_request: bool,
     robot: String,
     q: Vec<f64>,
-    obstacles: Vec<ObstacleFields>,
+    /// The obstacles converted as they were decoded, up to the first the conversion refused.
+    obstacles: Vec<Obstacle>,
+    /// How many `obstacles` the message holds.
+    obstacle_count: usize,
+    /// The conversion's refusal of the first bad obstacle, held back until the step's checks
+    /// reach the obstacles (after those of `q`, `task` and `params`, as for prost's message).
+    obstacle_refusal: Option<Error>,
     task: Option<TaskFields>,
     params: Option<pb::Params>,
     base_pose: Option<PoseFields>,
@@ -553,6 +599,8 @@ impl StepFields {
         self.robot.clear();
         self.q.clear();
         self.obstacles.clear();
+        self.obstacle_count = 0;
+        self.obstacle_refusal = None;
         self.task = None;
         self.params = None;
         self.base_pose = None;
@@ -577,7 +625,7 @@ impl StepFields {
                     self.has_request = true;
                     self.merge_request(message(wire, &mut buf)?, max_obstacles)?;
                 }
-                (_, wire) => skip(wire, &mut buf)?,
+                (tag, wire) => skip(tag, wire, &mut buf)?,
             }
         }
         Ok(())
@@ -597,14 +645,10 @@ impl StepFields {
                     Ok(())
                 })?,
                 (3, wire) => {
-                    if self.obstacles.len() >= max_obstacles {
+                    if self.obstacle_count >= max_obstacles {
                         return Err(Declined);
                     }
-                    // Merged in place: a declined message is dropped whole anyway.
-                    self.obstacles.push(ObstacleFields::default());
-                    if let Some(obstacle) = self.obstacles.last_mut() {
-                        obstacle.merge(message(wire, &mut buf)?)?;
-                    }
+                    self.obstacle(message(wire, &mut buf)?)?;
                 }
                 (4, wire) => self
                     .task
@@ -622,7 +666,7 @@ impl StepFields {
                     self.joint_velocity_limits.push(v);
                     Ok(())
                 })?,
-                (_, wire) => skip(wire, &mut buf)?,
+                (tag, wire) => skip(tag, wire, &mut buf)?,
             }
         }
         Ok(())
@@ -638,9 +682,37 @@ impl StepFields {
         &self.q
     }
 
-    /// `obstacles`, as the conversion takes them.
-    pub fn obstacles(&self) -> impl ExactSizeIterator<Item = ObstacleView<'_>> {
-        self.obstacles.iter().map(ObstacleFields::view)
+    /// The next obstacle: decoded, then converted by the conversion prost's messages go
+    /// through (each occurrence of `obstacles` is a whole obstacle: prost appends one per
+    /// occurrence). After a refusal the others are only decoded and counted: the first
+    /// refusal is the one reported.
+    #[inline(always)]
+    fn obstacle(&mut self, bytes: &[u8]) -> Taken {
+        let mut obstacle = ObstacleFields::default();
+        obstacle.merge(bytes)?;
+        let index = self.obstacle_count;
+        self.obstacle_count += 1;
+        if self.obstacle_refusal.is_none() {
+            match crate::convert::obstacle_from_view(index, obstacle.view()) {
+                Ok(converted) => self.obstacles.push(converted),
+                Err(refusal) => self.obstacle_refusal = Some(refusal),
+            }
+        }
+        Ok(())
+    }
+
+    /// How many `obstacles` the message holds.
+    pub fn obstacle_count(&self) -> usize {
+        self.obstacle_count
+    }
+
+    /// `obstacles`, converted (`convert::obstacle_from_view`), or the refusal of the first
+    /// that could not be.
+    pub fn obstacles(&self) -> Result<&[Obstacle], Error> {
+        match &self.obstacle_refusal {
+            None => Ok(&self.obstacles),
+            Some(refusal) => Err(refusal.clone()),
+        }
     }
 
     /// `task`, as the conversion takes it.
@@ -685,13 +757,26 @@ const fn key_byte(tag: u8, wire: u64) -> u8 {
     (tag << 3) | wire as u8
 }
 
-/// A varint: one byte below 128 (every key and most lengths here), else prost's loop.
+/// A varint: one byte below 128 (every key and most lengths here), two below 16384 (an active
+/// point's length, the answer's), else prost's loop.
 #[inline(always)]
 fn put_varint_raw(buf: &mut impl BufMut, value: u64) {
     if value < 0x80 {
         buf.put_u8(value as u8);
+    } else if value < 0x4000 {
+        buf.put_slice(&[value as u8 | 0x80, (value >> 7) as u8]);
     } else {
         encode_varint(value, buf);
+    }
+}
+
+/// The bytes of a varint: one below 128 (most values here) without prost's arithmetic.
+#[inline(always)]
+fn varint_bytes(value: u64) -> usize {
+    if value < 0x80 {
+        1
+    } else {
+        encoded_len_varint(value)
     }
 }
 
@@ -700,7 +785,7 @@ fn doubles_len(count: usize) -> usize {
     if count == 0 {
         0
     } else {
-        1 + encoded_len_varint(8 * count as u64) + 8 * count
+        1 + varint_bytes(8 * count as u64) + 8 * count
     }
 }
 
@@ -716,7 +801,7 @@ fn double_len(value: f64) -> usize {
 #[inline(always)]
 fn varint_len(value: u64) -> usize {
     if value != 0 {
-        1 + encoded_len_varint(value)
+        1 + varint_bytes(value)
     } else {
         0
     }
@@ -724,7 +809,7 @@ fn varint_len(value: u64) -> usize {
 
 #[inline(always)]
 fn message_len(len: usize) -> usize {
-    1 + encoded_len_varint(len as u64) + len
+    1 + varint_bytes(len as u64) + len
 }
 
 /// A packed `repeated double` of any length, left out when empty.
@@ -874,19 +959,47 @@ fn twist_values(out: &StepOutput) -> [f64; 6] {
     ]
 }
 
-/// The encoded length of `put_step_response`'s fields.
-pub fn step_response_len(out: &StepOutput, model: &RobotModel) -> usize {
-    doubles_len(out.qdot.len())
+/// How many active points keep the length of their proximity from the answer's counting to its
+/// writing; past them a length is counted again where it is written.
+const KEPT_PROXIMITY_LENS: usize = 16;
+
+/// The lengths an answer's writing needs, counted once.
+struct ResponseLengths {
+    /// The whole answer's.
+    response: usize,
+    /// The first active points' proximities'.
+    proximities: [usize; KEPT_PROXIMITY_LENS],
+}
+
+impl ResponseLengths {
+    /// The length of active point `i`'s proximity `p`.
+    #[inline(always)]
+    fn proximity(&self, i: usize, p: &Proximity, model: &RobotModel) -> usize {
+        self.proximities
+            .get(i)
+            .copied()
+            .unwrap_or_else(|| proximity_len(p, model))
+    }
+}
+
+/// The encoded length of `put_step_response`'s fields, and the proximities' lengths it counted.
+fn count_step_response(out: &StepOutput, model: &RobotModel) -> ResponseLengths {
+    let mut proximities = [0; KEPT_PROXIMITY_LENS];
+    let mut active_points = 0;
+    for (i, a) in out.active_points.iter().enumerate() {
+        let len = proximity_len(&a.proximity, model);
+        if let Some(kept) = proximities.get_mut(i) {
+            *kept = len;
+        }
+        active_points += message_len(active_point_len(a, len));
+    }
+    let response = doubles_len(out.qdot.len())
         + varint_len(status_number(out.status))
         + out
             .min_distance
             .as_ref()
             .map_or(0, |p| message_len(proximity_len(p, model)))
-        + out
-            .active_points
-            .iter()
-            .map(|a| message_len(active_point_len(a, proximity_len(&a.proximity, model))))
-            .sum::<usize>()
+        + active_points
         + 26
         + double_len(out.task_residual)
         + double_len(out.velocity_scale)
@@ -898,19 +1011,34 @@ pub fn step_response_len(out: &StepOutput, model: &RobotModel) -> usize {
         + double_len(out.constraint_violation)
         + 26
         + message_len(POSE_LEN)
-        + TWIST_LEN
+        + TWIST_LEN;
+    ResponseLengths {
+        response,
+        proximities,
+    }
 }
 
-/// The fields of `ComputeJointVelocitiesResponse` for `out`, in number order.
-fn put_step_response(buf: &mut impl BufMut, out: &StepOutput, model: &RobotModel) {
+/// The encoded length of `put_step_response`'s fields.
+pub fn step_response_len(out: &StepOutput, model: &RobotModel) -> usize {
+    count_step_response(out, model).response
+}
+
+/// The fields of `ComputeJointVelocitiesResponse` for `out`, in number order, with the lengths
+/// `count_step_response` counted.
+fn put_step_response(
+    buf: &mut impl BufMut,
+    out: &StepOutput,
+    model: &RobotModel,
+    lengths: &ResponseLengths,
+) {
     put_doubles(buf, 1, &out.qdot);
     put_varint(buf, 2, status_number(out.status));
     if let Some(p) = &out.min_distance {
         put_message_key(buf, 3, proximity_len(p, model));
         put_proximity(buf, p, model);
     }
-    for a in &out.active_points {
-        let proximity_len = proximity_len(&a.proximity, model);
+    for (i, a) in out.active_points.iter().enumerate() {
+        let proximity_len = lengths.proximity(i, &a.proximity, model);
         put_message_key(buf, 4, active_point_len(a, proximity_len));
         put_active_point(buf, a, proximity_len, model);
     }
@@ -945,16 +1073,42 @@ fn put_twist(buf: &mut impl BufMut, out: &StepOutput) {
 /// Encodes the `ComputeJointVelocitiesResponse` of `out` into `buf`: the bytes prost writes for
 /// `convert::step_output_to_proto(out, model)`.
 pub fn encode_step_response(out: &StepOutput, model: &RobotModel, buf: &mut impl BufMut) {
-    put_step_response(buf, out, model);
+    StepResponse::new(out, model).encode(buf);
 }
 
-/// The `StreamJointVelocitiesResponse` answering message `sequence` with a step's output, its
-/// length counted once (for the transport's buffer and for the length prefix both).
-pub struct StreamResponse<'a> {
-    sequence: u64,
+/// The `ComputeJointVelocitiesResponse` of a step's output, its length counted once (for the
+/// transport's buffer, and for a stream answer's length prefix).
+pub struct StepResponse<'a> {
     output: &'a StepOutput,
     model: &'a RobotModel,
-    response_len: usize,
+    lengths: ResponseLengths,
+}
+
+impl<'a> StepResponse<'a> {
+    /// The answer with `output` of a robot `model`.
+    pub fn new(output: &'a StepOutput, model: &'a RobotModel) -> Self {
+        Self {
+            output,
+            model,
+            lengths: count_step_response(output, model),
+        }
+    }
+
+    /// Its encoded length, bytes.
+    pub fn encoded_len(&self) -> usize {
+        self.lengths.response
+    }
+
+    /// Writes its bytes: what prost writes for `convert::step_output_to_proto(output, model)`.
+    pub fn encode(&self, buf: &mut impl BufMut) {
+        put_step_response(buf, self.output, self.model, &self.lengths);
+    }
+}
+
+/// The `StreamJointVelocitiesResponse` answering message `sequence` with a step's output.
+pub struct StreamResponse<'a> {
+    sequence: u64,
+    response: StepResponse<'a>,
 }
 
 impl<'a> StreamResponse<'a> {
@@ -962,23 +1116,21 @@ impl<'a> StreamResponse<'a> {
     pub fn new(sequence: u64, output: &'a StepOutput, model: &'a RobotModel) -> Self {
         Self {
             sequence,
-            output,
-            model,
-            response_len: step_response_len(output, model),
+            response: StepResponse::new(output, model),
         }
     }
 
     /// Its encoded length, bytes.
     pub fn encoded_len(&self) -> usize {
-        varint_len(self.sequence) + message_len(self.response_len)
+        varint_len(self.sequence) + message_len(self.response.encoded_len())
     }
 
     /// Writes its bytes: what prost writes for the message with
     /// `convert::step_output_to_proto(output, model)` as its `response`.
     pub fn encode(&self, buf: &mut impl BufMut) {
         put_varint(buf, 1, self.sequence);
-        put_message_key(buf, 2, self.response_len);
-        put_step_response(buf, self.output, self.model);
+        put_message_key(buf, 2, self.response.encoded_len());
+        self.response.encode(buf);
     }
 }
 
@@ -1063,13 +1215,37 @@ mod tests {
                 response.encode(&mut bytes);
                 assert_eq!(bytes, reference, "sequence {sequence}, {qdot_len} joints");
                 assert_eq!(response.encoded_len(), reference.len());
+                let unary_reference =
+                    crate::convert::step_output_to_proto(out.clone(), &model).encode_to_vec();
                 let mut unary = Vec::new();
                 encode_step_response(&out, &model, &mut unary);
-                assert_eq!(
-                    unary,
-                    crate::convert::step_output_to_proto(out.clone(), &model).encode_to_vec()
-                );
+                assert_eq!(unary, unary_reference);
+                let unary_response = StepResponse::new(&out, &model);
+                assert_eq!(unary_response.encoded_len(), unary_reference.len());
             }
         }
+        // More active points than keep their proximity's length (counted again when written),
+        // their lengths varied by link names of different lengths and indices past 127.
+        let points = out.active_points.clone();
+        out.active_points = (0..KEPT_PROXIMITY_LENS + 5)
+            .map(|i| {
+                let mut a = points[i % 2];
+                a.proximity.link = i % (model.links.len() + 1);
+                a.proximity.obstacle = 120 + i;
+                a
+            })
+            .collect();
+        let reference = pb::StreamJointVelocitiesResponse {
+            sequence: 7,
+            result: Some(pb::stream_joint_velocities_response::Result::Response(
+                crate::convert::step_output_to_proto(out.clone(), &model),
+            )),
+        }
+        .encode_to_vec();
+        let response = StreamResponse::new(7, &out, &model);
+        let mut bytes = Vec::new();
+        response.encode(&mut bytes);
+        assert_eq!(bytes, reference);
+        assert_eq!(response.encoded_len(), reference.len());
     }
 }
