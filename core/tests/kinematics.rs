@@ -288,6 +288,30 @@ fn jacobian_columns_of_joints_past_the_link_are_zero() {
     assert_eq!(err.field().unwrap(), "data");
 }
 
+/// `KinematicsData` is plain public data: one made for another robot, or with a vector a caller
+/// shortened, is resized by the forward kinematics (no panic) and gives the same frames as a
+/// fresh one.
+#[test]
+fn forward_kinematics_resizes_data_made_for_another_model() {
+    let model = iiwa14();
+    let q = Rng::new(5).configuration(&model);
+    let mut fresh = KinematicsData::new(&model);
+    model.forward_kinematics(&q, &mut fresh).unwrap();
+    let mut shortened = KinematicsData::new(&model);
+    shortened.joint_axes.pop();
+    let mut others = [KinematicsData::new(&fixture_chain()), shortened];
+    for (case, data) in others.iter_mut().enumerate() {
+        model.forward_kinematics(&q, data).unwrap();
+        assert_eq!(data.link_poses, fresh.link_poses, "case {case}");
+        assert_eq!(data.joint_origins, fresh.joint_origins, "case {case}");
+        assert_eq!(data.joint_axes, fresh.joint_axes, "case {case}");
+        assert_eq!(
+            data.end_effector_pose, fresh.end_effector_pose,
+            "case {case}"
+        );
+    }
+}
+
 fn vector(value: &serde_json::Value) -> Vec<f64> {
     value
         .as_array()
