@@ -219,9 +219,8 @@ impl LeastDistanceQp {
     }
 
     /// Solves from `x0` into `x`.
-    ///
-    /// # Panics
-    /// If a row was deferred: that needs the crate's `solve_with_rows`.
+    // Rows can be deferred only inside the crate (`push_deferred`), whose callers solve with
+    // `solve_with_rows`: here every row is given, so `NoDeferredRows::build` is never called.
     pub fn solve(&mut self, x0: &[f64], x: &mut Vec<f64>) -> QpOutcome {
         self.solve_with_rows(x0, x, &mut NoDeferredRows)
     }
