@@ -7,13 +7,15 @@
 //! cargo run --release -p linkavoid --example clutter_misses -- [ROBOT] [FIELD=VALUE]...
 //! ```
 //!
-//! `FIELD=VALUE` overrides a default (`critical_distance`, `damper_gain`, `stopping_distance`),
-//! for the sweeps of `docs/step.md`, section 0.
+//! `FIELD=VALUE` overrides a default (`critical_distance`, `damper_gain`, `stopping_distance`,
+//! `damping`, `singular_value_threshold`, `influence_distance`, `max_repulsion_speed`,
+//! `link_gain`, `position_limit_margin`), for the sweeps of `docs/step.md`, section 0.
 //!
 //! One line per miss (the clearance of the configuration solved at the goal, the error left,
 //! the end effector's net and travelled distance over the last second, how many of its 100
 //! steps were `TaskSuspended`, changed by the layer, cut by a position limit) and a summary per
-//! robot and row. The classes, first that applies: *timeout* (still closing in by more than
+//! robot and row: goals reached, runs with a link inside a box, and goals reached with no link
+//! inside a box on the way (the benchmark's success). The classes, first that applies: *timeout* (still closing in by more than
 //! 1 cm over the last second), *oscillating* (travelled more than three times its net motion),
 //! *joint limit* (a joint within its margin and cut in most steps), *held by the layer* (the
 //! layer changed most steps), *suspended* (the escape first in most steps), else *eq. 26 rest
@@ -73,9 +75,16 @@ fn arguments() -> (Option<String>, Params) {
             "critical_distance" => &mut params.critical_distance,
             "damper_gain" => &mut params.damper_gain,
             "stopping_distance" => &mut params.stopping_distance,
+            "damping" => &mut params.max_damping,
+            "singular_value_threshold" => &mut params.singular_value_threshold,
+            "influence_distance" => &mut params.influence_distance,
+            "max_repulsion_speed" => &mut params.max_repulsion_speed,
+            "link_gain" => &mut params.link_gain,
+            "position_limit_margin" => &mut params.position_limit_margin,
             _ => panic!(
                 "unknown field {field:?}; fields are: critical_distance, damper_gain, \
-                 stopping_distance"
+                 stopping_distance, damping, singular_value_threshold, influence_distance, \
+                 max_repulsion_speed, link_gain, position_limit_margin"
             ),
         } = value;
     }
@@ -95,7 +104,7 @@ fn main() {
                 ..defaults
             };
             let mut data = StepData::new(&model);
-            let (mut reached, mut collided) = (0, 0);
+            let (mut reached, mut collided, mut reached_clear) = (0, 0, 0);
             let mut classes = BTreeMap::<&str, usize>::new();
             for problem in &problems {
                 let goal_clearance = clearance(&model, &mut data, &problem.goal_q, &problem.boxes);
@@ -140,6 +149,8 @@ fn main() {
                 collided += usize::from(inside);
                 if at_goal {
                     reached += 1;
+                    // Through a box is no success.
+                    reached_clear += usize::from(!inside);
                     continue;
                 }
                 let n = path.len();
@@ -181,8 +192,8 @@ fn main() {
                 );
             }
             println!(
-                "== {name}, layer {}: reached {reached} of {}, a link inside a box in {collided}; \
-                 misses {classes:?}",
+                "== {name}, layer {}: reached {reached} of {}, a link inside a box in {collided}, \
+                 reached and collision-free {reached_clear}; misses {classes:?}",
                 if layer { "on" } else { "off" },
                 problems.len()
             );

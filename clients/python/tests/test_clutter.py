@@ -18,6 +18,8 @@ from linkavoid.clutter import (
     ROWS,
     START_CLEARANCE,
     ArmWorld,
+    RunRecord,
+    format_by_scene,
     format_clutter_table,
     format_pose_table,
     make_problem,
@@ -25,6 +27,7 @@ from linkavoid.clutter import (
     run_benchmark,
     run_pose_problem,
     run_problem,
+    summarize,
 )
 
 
@@ -46,6 +49,7 @@ def test_two_iiwa_problems_give_a_sane_table(client: Client) -> None:
     for row in rows:
         assert row.runs == 2
         assert 0 <= row.collision_free <= 2 and 0 <= row.reached <= 2
+        assert row.reached_collision_free <= min(row.reached, row.collision_free)
         assert math.isfinite(row.worst_clearance) and row.worst_clearance < 0.3
         assert 0.0 < row.ms_per_step < 100.0
         if row.reached:
@@ -56,6 +60,40 @@ def test_two_iiwa_problems_give_a_sane_table(client: Client) -> None:
     assert sum(line.startswith("| ") for line in table.splitlines()) == len(rows) + 1
     for row in rows:
         assert f"| {row.controller} | 2 |" in table
+
+
+def _record(row: str, seed: int, *, reached: bool, min_clearance: float) -> RunRecord:
+    return RunRecord(
+        row=row,
+        seed=seed,
+        scene="table",
+        reached=reached,
+        time_to_goal=1.0 if reached else math.nan,
+        min_clearance=min_clearance,
+        closest_link="link3",
+        collision_link="link3" if min_clearance <= 0.0 else None,
+        collision_status=None,
+        over_limits=False,
+        final_error=0.005 if reached else 0.1,
+        final_status=None,
+        step_ms=[1.0],
+    )
+
+
+def test_a_goal_reached_through_a_box_is_no_success() -> None:
+    # Four runs of one row: reached clear, reached through a box, missed clear, missed in a box.
+    records = [
+        _record(ROWS[1].name, 0, reached=True, min_clearance=0.02),
+        _record(ROWS[1].name, 1, reached=True, min_clearance=-0.003),
+        _record(ROWS[1].name, 2, reached=False, min_clearance=0.01),
+        _record(ROWS[1].name, 3, reached=False, min_clearance=0.0),
+    ]
+    (row,) = summarize(records, [ROWS[1]])
+    assert (row.runs, row.collision_free, row.reached, row.reached_collision_free) == (4, 2, 2, 1)
+    table = format_clutter_table([row])
+    assert "| reached and collision-free |" in table.splitlines()[0]
+    assert f"| {ROWS[1].name} | 4 | 50% | 50% | 25% | 1.00 | -3.0 |" in table
+    assert "1/4 reached and free" in format_by_scene(records, [ROWS[1]])
 
 
 def test_a_goal_pose_is_reached_where_the_position_alone_leaves_the_orientation(

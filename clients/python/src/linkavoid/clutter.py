@@ -673,6 +673,9 @@ class ClutterRow:
     runs: int
     collision_free: int
     reached: int
+    reached_collision_free: int
+    """Runs that reached the goal with no link in a box on the way: the benchmark's success
+    (a run that reached its goal through a box did not succeed)."""
     median_time_to_goal: float
     """Over the runs that reached the goal, s."""
     worst_clearance: float
@@ -698,6 +701,7 @@ def summarize(records: Sequence[RunRecord], rows: Sequence[Row]) -> list[Clutter
                 runs=len(runs),
                 collision_free=len(runs) - len(collided),
                 reached=sum(r.reached for r in runs),
+                reached_collision_free=sum(r.reached and not r.collided for r in runs),
                 median_time_to_goal=statistics.median(times) if times else math.nan,
                 worst_clearance=min((r.min_clearance for r in runs), default=math.nan),
                 ms_per_step=statistics.median(steps) if steps else math.nan,
@@ -716,14 +720,15 @@ def summarize(records: Sequence[RunRecord], rows: Sequence[Row]) -> list[Clutter
 def format_clutter_table(rows: Sequence[ClutterRow]) -> str:
     """The benchmark's table, as Markdown, and the links and statuses at the collisions."""
     lines = [
-        "| controller | runs | collision-free | reached | median time to reach (s) "
-        "| worst clearance (mm) | ms per step | over joint limits |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|",
+        "| controller | runs | collision-free | reached | reached and collision-free "
+        "| median time to reach (s) | worst clearance (mm) | ms per step | over joint limits |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         lines.append(
             f"| {r.controller} | {r.runs} | {r.collision_free / r.runs:.0%} "
-            f"| {r.reached / r.runs:.0%} | {r.median_time_to_goal:.2f} "
+            f"| {r.reached / r.runs:.0%} | {r.reached_collision_free / r.runs:.0%} "
+            f"| {r.median_time_to_goal:.2f} "
             f"| {r.worst_clearance * 1e3:+.1f} | {r.ms_per_step:.3f} "
             f"| {r.over_limits / r.runs:.0%} |"
         )
@@ -736,7 +741,7 @@ def format_clutter_table(rows: Sequence[ClutterRow]) -> str:
 
 
 def format_by_scene(records: Sequence[RunRecord], rows: Sequence[Row]) -> str:
-    """Collision-free and reached per scene and row, as Markdown."""
+    """Collision-free, reached, and reached collision-free per scene and row, as Markdown."""
     lines = [
         "| scene | " + " | ".join(r.name for r in rows) + " |",
         "|---|" + "---:|" * len(rows),
@@ -747,7 +752,11 @@ def format_by_scene(records: Sequence[RunRecord], rows: Sequence[Row]) -> str:
             runs = [r for r in records if r.row == row.name and r.scene == scene]
             free = sum(not r.collided for r in runs)
             reached = sum(r.reached for r in runs)
-            cells.append(f"{free}/{len(runs)} free, {reached}/{len(runs)} reached")
+            success = sum(r.reached and not r.collided for r in runs)
+            cells.append(
+                f"{free}/{len(runs)} free, {reached}/{len(runs)} reached, "
+                f"{success}/{len(runs)} reached and free"
+            )
         lines.append(f"| {scene} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
