@@ -2,6 +2,7 @@
 
     .venv/bin/python tools/export_clutter_scenes.py            # write tests/reference/clutter_scenes.json
     .venv/bin/python tools/export_clutter_scenes.py --check    # regenerate in memory, compare
+    .venv/bin/python tools/export_clutter_scenes.py --first 100 --n 200 --out /tmp/more.json
 
 `linkavoid experiment clutter` draws its seeded problems (shelves, a tunnel, boxes on a table;
 start and goal solved by PyBullet's inverse kinematics on the real meshes) with
@@ -30,13 +31,13 @@ def _floats(values) -> list[float]:
     return [float(v) for v in values]
 
 
-def scenes(n: int) -> dict:
+def scenes(n: int, first: int = 0) -> dict:
     out = {"problems_per_robot": n, "robots": {}}
     for name in ROBOTS:
         arm = clutter.ARMS[name]
         problems = []
         with clutter.ArmWorld(arm) as world:
-            for seed in range(n):
+            for seed in range(first, first + n):
                 problem = clutter.make_problem(world, seed)
                 problems.append(
                     {
@@ -69,17 +70,24 @@ def main() -> int:
         "--check", action="store_true", help="compare with the committed file"
     )
     parser.add_argument("--n", type=int, default=PROBLEMS, help="problems per robot")
+    parser.add_argument("--first", type=int, default=0, help="the first seed")
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=OUT,
+        help="where to write (default: the committed file)",
+    )
     args = parser.parse_args()
-    data = scenes(args.n)
+    data = scenes(args.n, args.first)
     text = json.dumps(data, separators=(",", ":")) + "\n"
     if args.check:
-        if OUT.read_text() != text:
-            print(f"{OUT} differs from what the script makes now", file=sys.stderr)
+        if args.out.read_text() != text:
+            print(f"{args.out} differs from what the script makes now", file=sys.stderr)
             return 1
-        print(f"{OUT}: unchanged")
+        print(f"{args.out}: unchanged")
         return 0
-    OUT.write_text(text)
-    print(f"wrote {OUT} ({len(text)} bytes)")
+    args.out.write_text(text)
+    print(f"wrote {args.out} ({len(text)} bytes)")
     return 0
 
 

@@ -4,22 +4,28 @@
 //! miss by what its last second did.
 //!
 //! ```text
-//! cargo run --release -p linkavoid --example clutter_misses -- [ROBOT] [FIELD=VALUE]...
+//! cargo run --release -p linkavoid --example clutter_misses -- [ROBOT] [scenes=PATH] [FIELD=VALUE]...
 //! ```
 //!
-//! `FIELD=VALUE` overrides a default (`critical_distance`, `damper_gain`, `stopping_distance`,
-//! `damping`, `singular_value_threshold`, `influence_distance`, `max_repulsion_speed`,
-//! `link_gain`, `position_limit_margin`), for the sweeps of `docs/step.md`, section 0.
+//! The problems are the closed-loop test's (`tests/reference/clutter_scenes.json`, seeds 0-99),
+//! or those of `scenes=PATH`, written by `tools/export_clutter_scenes.py --first F --n N --out
+//! PATH` (other seeds, to check a choice made on the first 100 against problems it was not
+//! made on).
+//!
+//! Each robot starts from its own defaults (`Params::for_robot`); `FIELD=VALUE` overrides a
+//! default (`critical_distance`, `damper_gain`, `stopping_distance`, `damping`,
+//! `singular_value_threshold`, `influence_distance`, `max_repulsion_speed`, `link_gain`,
+//! `position_limit_margin`), for the sweeps of `docs/step.md`, section 0.
 //!
 //! One line per miss (the clearance of the configuration solved at the goal, the error left,
 //! the end effector's net and travelled distance over the last second, how many of its 100
 //! steps were `TaskSuspended`, changed by the layer, cut by a position limit) and a summary per
 //! robot and row: goals reached, runs with a link inside a box, and goals reached with no link
-//! inside a box on the way (the benchmark's success). The classes, first that applies: *timeout* (still closing in by more than
-//! 1 cm over the last second), *oscillating* (travelled more than three times its net motion),
-//! *joint limit* (a joint within its margin and cut in most steps), *held by the layer* (the
-//! layer changed most steps), *suspended* (the escape first in most steps), else *eq. 26 rest
-//! point*.
+//! inside a box on the way (the benchmark's success). The classes, first that applies:
+//! *timeout* (still closing in by more than 1 cm over the last second), *oscillating*
+//! (travelled more than three times its net motion), *joint limit* (a joint within its margin
+//! and cut in most steps), *held by the layer* (the layer changed most steps), *suspended* (the
+//! escape first in most steps), else *eq. 26 rest point*.
 
 #[path = "../tests/common/clutter_scenes.rs"]
 mod clutter_scenes;
@@ -58,20 +64,33 @@ fn clearance(model: &RobotModel, data: &mut StepData, q: &[f64], boxes: &[Obstac
         .fold(0.2, f64::min)
 }
 
-/// The defaults with the `FIELD=VALUE` overrides of the command line; the other argument, if
-/// any, names the one robot to run.
-fn arguments() -> (Option<String>, Params) {
-    let mut params = Params::default();
-    let mut only = None;
+/// The robot to run (all when none is named), the problems file (`scenes=PATH`; the test's
+/// when none is given) and the `FIELD=VALUE` overrides of the command line.
+fn arguments() -> (Option<String>, Option<String>, Vec<(String, f64)>) {
+    let mut overrides = Vec::new();
+    let (mut only, mut scenes) = (None, None);
     for argument in std::env::args().skip(1) {
         let Some((field, value)) = argument.split_once('=') else {
             only = Some(argument);
             continue;
         };
+        if field == "scenes" {
+            scenes = Some(value.to_string());
+            continue;
+        }
         let value: f64 = value
             .parse()
             .unwrap_or_else(|e| panic!("{field}: {value:?} is not a number: {e}"));
-        *match field {
+        overrides.push((field.to_string(), value));
+    }
+    (only, scenes, overrides)
+}
+
+/// `model`'s defaults (`Params::for_robot`) with `overrides` applied.
+fn params_for(model: &RobotModel, overrides: &[(String, f64)]) -> Params {
+    let mut params = Params::for_robot(model);
+    for (field, value) in overrides {
+        *match field.as_str() {
             "critical_distance" => &mut params.critical_distance,
             "damper_gain" => &mut params.damper_gain,
             "stopping_distance" => &mut params.stopping_distance,
@@ -86,18 +105,23 @@ fn arguments() -> (Option<String>, Params) {
                  stopping_distance, damping, singular_value_threshold, influence_distance, \
                  max_repulsion_speed, link_gain, position_limit_margin"
             ),
-        } = value;
+        } = *value;
     }
     params.validate().unwrap_or_else(|e| panic!("{e}"));
-    (only, params)
+    params
 }
 
 fn main() {
-    let (only, defaults) = arguments();
-    for (name, model, problems) in clutter_scenes::robots() {
+    let (only, scenes, overrides) = arguments();
+    let robots = match &scenes {
+        Some(path) => clutter_scenes::robots_in(path),
+        None => clutter_scenes::robots(),
+    };
+    for (name, model, problems) in robots {
         if only.as_deref().is_some_and(|robot| robot != name) {
             continue;
         }
+        let defaults = params_for(&model, &overrides);
         for layer in [false, true] {
             let params = Params {
                 safety_layer: layer,

@@ -5,10 +5,10 @@
 //!
 //! The problems come from `tools/export_clutter_scenes.py` (`tests/reference/clutter_scenes.json`),
 //! the same draws as `linkavoid experiment clutter`. Each run integrates the step's command at
-//! the benchmark's 10 ms with its velocity task (`K (g - x_e)`, at most `v_e`, the defaults),
-//! with the model's own distance (every shape of every link that can move) as the truth; the
-//! Python benchmark keeps PyBullet's meshes as its truth. A link may only end inside a box after
-//! a step that said so (`Infeasible`: the limits forbade the escape).
+//! the benchmark's 10 ms with its velocity task (`K (g - x_e)`, at most `v_e`, each robot's
+//! defaults), with the model's own distance (every shape of every link that can move) as the
+//! truth; the Python benchmark keeps PyBullet's meshes as its truth. A link may only end inside
+//! a box after a step that said so (`Infeasible`: the limits forbade the escape).
 
 #[path = "common/clutter_scenes.rs"]
 mod clutter_scenes;
@@ -99,8 +99,8 @@ fn replay(
 
 #[test]
 fn no_link_enters_a_box_on_the_clutter_benchmark_problems() {
-    let params = Params::default();
     for (name, model, problems) in clutter_scenes::robots() {
+        let params = Params::for_robot(&model);
         let mut data = StepData::new(&model);
         let (mut runs, mut infeasible_runs, mut reached) = (0, 0, 0);
         let mut worst = f64::INFINITY;
@@ -117,14 +117,14 @@ fn no_link_enters_a_box_on_the_clutter_benchmark_problems() {
             worst * 1e3
         );
         assert!(runs >= 100, "{name}: {runs} problems");
-        // Goals reached with the defaults since the escape asks for `omega^5 s` in the
-        // hand-over band (docs/step.md, section 6: 80 / 89 / 89; 78 / 89 / 86 with
-        // `omega^2 s`), less a margin for rounding that tips a run near its tolerance either
-        // way; with the full `s` of section 6 they were 69 / 80 / 80.
+        // Goals reached with each robot's defaults (docs/step.md, section 0: 80 / 91 / 94;
+        // 80 / 89 / 89 with the iiwa14's for all three), less a margin for rounding that tips
+        // a run near its tolerance either way; with the full `s` of section 6 they were
+        // 69 / 80 / 80.
         let floor = match name.as_str() {
             "iiwa14" => 78,
-            "panda" => 87,
-            _ => 87,
+            "panda" => 89,
+            _ => 92,
         };
         assert!(
             reached >= floor,
@@ -164,5 +164,30 @@ fn a_small_critical_distance_keeps_the_panda_out_of_the_boxes() {
                 replay(&name, &model, &mut data, problem, &params);
             }
         }
+    }
+}
+
+/// Each robot gets its own defaults by the name its description gives itself, wherever it was
+/// loaded from (`docs/step.md`, section 0); a copy under another name gets the common ones.
+#[test]
+fn each_robot_gets_its_defaults_by_its_description_name() {
+    for (name, mut model, _) in clutter_scenes::robots() {
+        let common = Params::default();
+        let expected = match name.as_str() {
+            "panda" => Params {
+                singular_value_threshold: 0.1,
+                damper_gain: 4.0,
+                ..common
+            },
+            "xarm6" => Params {
+                critical_distance: 0.015,
+                ..common
+            },
+            _ => common,
+        };
+        assert_eq!(Params::for_robot(&model), expected, "{name}");
+        expected.validate().unwrap();
+        model.name = format!("{name} copy");
+        assert_eq!(Params::for_robot(&model), common, "{name} renamed");
     }
 }

@@ -250,15 +250,16 @@ impl Config {
         }
     }
 
-    /// Adds (or replaces) a robot under `name`, with the core's default parameters.
+    /// Adds (or replaces) a robot under `name`, with the core's default parameters for it
+    /// (`Params::for_robot`: by the description's robot name, not `name`).
     pub fn with_robot(mut self, name: impl Into<String>, model: RobotModel) -> Self {
         let name = name.into();
         self.robots.insert(
             name.clone(),
             Arc::new(RobotEntry {
                 name,
+                defaults: Params::for_robot(&model),
                 model,
-                defaults: Params::default(),
             }),
         );
         self

@@ -29,6 +29,8 @@ from linkavoid.clutter import (
     run_problem,
     summarize,
 )
+from linkavoid.reference import DEFAULT_PARAMS, ROBOT_DEFAULTS
+from linkavoid.types import Params
 
 
 def test_the_command_offers_every_arm() -> None:
@@ -115,7 +117,8 @@ def test_a_goal_pose_is_reached_where_the_position_alone_leaves_the_orientation(
 
 @pytest.mark.parametrize("name", ["iiwa14", "panda", "xarm6"])
 def test_end_effector_is_the_services(name: str, server: ServerProcess) -> None:
-    """J_e qdot from PyBullet's description equals the task velocity the service tracked."""
+    """J_e qdot from PyBullet's description equals the task velocity the service tracked, and
+    the service's defaults for the arm are the reference's."""
     arm = ARMS[name]
     with ArmWorld(arm) as world:
         problem = make_problem(world, 3)
@@ -123,9 +126,16 @@ def test_end_effector_is_the_services(name: str, server: ServerProcess) -> None:
         velocity = np.array([0.05, -0.03, 0.02])
         if arm.server_urdf is None:
             result = server.client(robot=name).step(problem.start_q, velocity=velocity)
+            info = server.client(robot=name).robot_info()
         else:
             with ServerProcess(extra_args=arm.server_args()) as own, own.client(robot=name) as c:
                 result = c.step(problem.start_q, velocity=velocity)
+                info = c.robot_info()
+        # The service gives the arm its own defaults by its description's name, as the
+        # reference does (docs/step.md section 0): the iiwa14 the report's, the others theirs.
+        own_defaults = ROBOT_DEFAULTS.get(info.description_name)
+        assert (own_defaults is None) == (name == "iiwa14")
+        assert info.default_params == (own_defaults or Params()).merged(DEFAULT_PARAMS)
         np.testing.assert_allclose(
             world.jacobian(problem.start_q) @ result.qdot, velocity, atol=1e-9
         )

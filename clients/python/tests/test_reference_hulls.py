@@ -335,7 +335,9 @@ def test_reference_follows_the_core_on_the_pandas_tunnel_problem() -> None:
     40 compared steps, moving the command by more than 1e-6 rad/s in 8 (comparing all 400
     steps of the same loop on the core's own `x_e`: 3.7e-12, 366 and 103). Since the hand-over
     band asks for `omega^2 s` (docs/step.md, section 6) the loop takes another path: corner
-    rows in 37 of the 40, deciding in 3; since it asks for `omega^5 s`, 37 and 2.
+    rows in 37 of the 40, deciding in 3; since it asks for `omega^5 s`, 37 and 2. The loop runs
+    on the common defaults (the table of docs/step.md section 0): with the panda's own the loop
+    takes another path, on which the corner rows decide in none of the 40.
     """
     import json
 
@@ -355,9 +357,9 @@ def test_reference_follows_the_core_on_the_pandas_tunnel_problem() -> None:
         model.set_q(q)
         force = params.attractive_gain * (goal - model.end_effector_position())
         velocity = force * min(1.0, params.max_end_effector_speed / np.linalg.norm(force))
-        result = core.step(q, boxes, velocity=velocity)
+        result = core.step(q, boxes, velocity=velocity, params=params)
         if k % 10 == 0:
-            ref = model.step(q, boxes, velocity=velocity)
+            ref = model.step(q, boxes, velocity=velocity, params=params)
             tolerance = 1e-6 if model.last_safety_rule == 4 else 1e-9
             if not np.allclose(result.qdot, ref.qdot, rtol=0, atol=tolerance):
                 failures.append(f"step {k}: {np.max(np.abs(result.qdot - ref.qdot)):.1e}")
@@ -365,7 +367,7 @@ def test_reference_follows_the_core_on_the_pandas_tunnel_problem() -> None:
             if model.last_corner_count:
                 stacked += 1
                 model.corner_dampers = False
-                pairs_only = model.step(q, boxes, velocity=velocity)
+                pairs_only = model.step(q, boxes, velocity=velocity, params=params)
                 model.corner_dampers = True
                 deciding += bool(np.max(np.abs(pairs_only.qdot - result.qdot)) > 1e-6)
         q = q + 0.01 * result.qdot

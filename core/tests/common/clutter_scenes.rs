@@ -22,8 +22,12 @@ pub struct Problem {
 
 /// Every robot of the file with its model and problems, in the file's order.
 pub fn robots() -> Vec<(String, RobotModel, Vec<Problem>)> {
-    let path = format!("{WORKSPACE}/tests/reference/clutter_scenes.json");
-    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+    robots_in(&format!("{WORKSPACE}/tests/reference/clutter_scenes.json"))
+}
+
+/// The same from another file the script wrote (`--first`, `--n`, `--out`: other seeds).
+pub fn robots_in(path: &str) -> Vec<(String, RobotModel, Vec<Problem>)> {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{path}: {e}"));
     let scenes: Value = serde_json::from_str(&text).unwrap_or_else(|e| panic!("{path}: {e}"));
     scenes["robots"]
         .as_object()

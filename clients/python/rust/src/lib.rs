@@ -55,8 +55,9 @@ impl Controller {
         Self {
             name,
             data: Mutex::new(StepData::new(&model)),
+            // The robot's own defaults, as the service gives them (by the description's name).
+            defaults: Params::for_robot(&model),
             model: Arc::new(model),
-            defaults: Params::default(),
             link_names,
         }
     }

@@ -61,6 +61,7 @@ __all__ = [
     "LIMIT_PUSH_SPEED",
     "QUATERNION_NORM_TOLERANCE",
     "RANK_TOLERANCE",
+    "ROBOT_DEFAULTS",
     "STUCK_FLOOR",
     "STUCK_RATIO",
     "TASK_METRIC_ANGLE",
@@ -107,6 +108,12 @@ DEFAULT_PARAMS = Params(
     orientation_gain=2.0,
     max_end_effector_angular_speed=1.0,
 )
+# docs/step.md section 0: the robots with defaults of their own, by the name their description
+# gives itself (`<robot name="...">`); the core's `Params::for_robot`.
+ROBOT_DEFAULTS = {
+    "panda": Params(singular_value_threshold=0.1, damper_gain=4.0),
+    "xarm6": Params(critical_distance=0.015),
+}
 FADE_FRACTION = 0.5
 LIMIT_PUSH_SPEED = 0.5
 STUCK_RATIO = 0.01
@@ -638,6 +645,11 @@ class ReferenceModel:
         self.urdf = Path(urdf or default_urdf())
         self.package_paths = [Path(p) for p in package_paths]
         root = ET.parse(self.urdf).getroot()
+        self.default_params = ROBOT_DEFAULTS.get(root.get("name", ""), Params()).merged(
+            DEFAULT_PARAMS
+        )
+        """The step's defaults for this robot: [`DEFAULT_PARAMS`][] with its
+        [`ROBOT_DEFAULTS`][] entry, if its description's robot name has one."""
         base, chain = _chain(root, tip)
         # PyBullet numbers the joints of a serial description in chain order.
         self.joint_indices = [k for k, j in enumerate(chain) if j.get("type") != "fixed"]
@@ -1009,7 +1021,8 @@ class ReferenceModel:
     ) -> StepResult:
         """One step, as the service computes it (docs/step.md sections 2-9; eq. 5-10, 20-26).
 
-        The arguments are those of `Client.step`; `params` overrides [`DEFAULT_PARAMS`][].
+        The arguments are those of `Client.step`; `params` overrides the robot's defaults
+        ([`ReferenceModel.default_params`][]).
         With `base_pose` (the root's `worldMbase`, `[x, y, z, qx, qy, qz, qw]`), the obstacles
         and the task are taken into the root's frame, the step runs there and the answer's
         points, vectors and poses are taken back (docs/step.md section 2).
@@ -1088,7 +1101,7 @@ class ReferenceModel:
     ) -> StepResult:
         """The step in the root's frame (`task`: the one given of velocity, goal, twist, pose)."""
         velocity, goal, twist, pose = (task[k] for k in ("velocity", "goal", "twist", "pose"))
-        prm = (params or Params()).merged(DEFAULT_PARAMS)
+        prm = (params or Params()).merged(self.default_params)
         q = np.asarray(q, dtype=np.float64).reshape(-1)
         if q.shape != (self.dof,):
             raise ValueError(f"q: the robot has {self.dof} joints, got {q.size}")
