@@ -137,7 +137,7 @@ pub(crate) fn encode_outbound(item: Outbound, dst: &mut impl Reserve) {
 
 /// The last `sequence` (field 1, varint) of the top-level fields that can be read before the
 /// first damaged one; 0 if none.
-fn salvage_sequence(mut bytes: &[u8]) -> u64 {
+pub(crate) fn salvage_sequence(mut bytes: &[u8]) -> u64 {
     use prost::encoding::decode_varint;
     let mut sequence = 0;
     while !bytes.is_empty() {

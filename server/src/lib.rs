@@ -14,6 +14,7 @@ mod codec;
 mod connection;
 pub mod convert;
 mod deadline;
+mod echo;
 mod service;
 pub mod status;
 pub mod wire;
@@ -24,7 +25,6 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use linkavoid::{Params, RobotModel, UrdfOptions};
-use linkavoid_proto::v1::echo_server::EchoServer;
 use linkavoid_proto::v1::link_avoidance_server::LinkAvoidanceServer;
 use tokio::net::TcpListener;
 use tokio_stream::StreamExt;
@@ -32,7 +32,8 @@ use tonic::codegen::http;
 use tonic::transport::server::TcpIncoming;
 use tonic::transport::{Certificate, Identity, ServerTlsConfig};
 
-pub use service::{EchoService, LinkAvoidanceService};
+pub use echo::EchoService;
+pub use service::LinkAvoidanceService;
 
 /// The address the server listens on unless told otherwise: loopback only.
 pub const DEFAULT_ADDRESS: &str = "127.0.0.1:50051";
@@ -315,10 +316,9 @@ pub async fn serve(
         service,
         max_message_bytes: limits.max_message_bytes,
     };
-    let echo = config.echo.clone().map(|echo| {
-        EchoServer::new(echo)
-            .max_decoding_message_size(limits.max_message_bytes)
-            .max_encoding_message_size(limits.max_message_bytes)
+    let echo = config.echo.clone().map(|echo| echo::EchoRoutes {
+        echo,
+        max_message_bytes: limits.max_message_bytes,
     });
 
     let (health, health_service) = tonic_health::server::health_reporter();

@@ -10,7 +10,6 @@ use std::time::Duration;
 use linkavoid::dmp::{Dmp, SphereObstacle};
 use linkavoid::{StepData, StepInput};
 use linkavoid_proto::v1 as pb;
-use linkavoid_proto::v1::echo_server::Echo;
 use linkavoid_proto::v1::link_avoidance_server::LinkAvoidance;
 use tokio::sync::{OwnedSemaphorePermit, Semaphore};
 use tokio_stream::{Stream, StreamExt};
@@ -1033,64 +1032,5 @@ impl LinkAvoidanceService {
             &robot.defaults,
             self.inner.limits.max_obstacles,
         )
-    }
-}
-
-/// `linkavoid.v1.Echo`: answers without computing, to measure what gRPC itself costs.
-#[derive(Debug, Clone, Default)]
-pub struct EchoService {
-    canned: Option<Arc<pb::ComputeJointVelocitiesResponse>>,
-}
-
-impl EchoService {
-    /// Answers every call with `response` (a benchmark passes a real step's answer, so that
-    /// both directions carry messages of the step's size).
-    pub fn with_response(response: pb::ComputeJointVelocitiesResponse) -> Self {
-        Self {
-            canned: Some(Arc::new(response)),
-        }
-    }
-
-    fn answer(
-        &self,
-        request: &pb::ComputeJointVelocitiesRequest,
-    ) -> pb::ComputeJointVelocitiesResponse {
-        match &self.canned {
-            Some(r) => (**r).clone(),
-            None => pb::ComputeJointVelocitiesResponse {
-                qdot: vec![0.0; request.q.len()],
-                ..Default::default()
-            },
-        }
-    }
-}
-
-#[tonic::async_trait]
-impl Echo for EchoService {
-    async fn compute_joint_velocities(
-        &self,
-        request: Request<pb::ComputeJointVelocitiesRequest>,
-    ) -> Result<Response<pb::ComputeJointVelocitiesResponse>, Status> {
-        Ok(Response::new(self.answer(request.get_ref())))
-    }
-
-    type StreamJointVelocitiesStream = ResponseStream;
-
-    async fn stream_joint_velocities(
-        &self,
-        request: Request<Streaming<pb::StreamJointVelocitiesRequest>>,
-    ) -> Result<Response<Self::StreamJointVelocitiesStream>, Status> {
-        let echo = self.clone();
-        let outbound = request.into_inner().map(move |message| {
-            let message = message.map_err(map_transport_status)?;
-            let response = echo.answer(&message.request.unwrap_or_default());
-            Ok(pb::StreamJointVelocitiesResponse {
-                sequence: message.sequence,
-                result: Some(pb::stream_joint_velocities_response::Result::Response(
-                    response,
-                )),
-            })
-        });
-        Ok(Response::new(Box::pin(outbound)))
     }
 }

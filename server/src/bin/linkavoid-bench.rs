@@ -4,7 +4,10 @@
 //! The server runs in this process on its own runtime (2 worker threads) and the clients on
 //! another (2 worker threads), each client on its own connection. The echo server answers every
 //! call with the real step's response for the same request, so both directions carry the same
-//! bytes and the difference is what the step and its conversions cost.
+//! bytes and the difference is what the step and its conversions cost. The no-op does no more
+//! than the transport needs to carry those bytes: it never decodes the request (of a stream
+//! message it reads the `sequence`, skipping the request's bytes) and copies its answer, encoded
+//! once at start, into each frame (`linkavoid_server::EchoService::with_response`).
 //!
 //! ```text
 //! cargo run --release -p linkavoid-server --bin linkavoid-bench -- --duration 5
@@ -33,6 +36,11 @@ static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 /// Latency (p50, p99, p99.9) and throughput of ComputeJointVelocities and
 /// StreamJointVelocities on loopback for the iiwa14, beside a no-op RPC with messages of the
 /// same size; prints a markdown table.
+///
+/// The no-op (linkavoid.v1.Echo) answers with the step's real response to the same request,
+/// encoded once at start and copied into each frame; it never decodes the request (of a stream
+/// message it reads only the sequence number), so it costs what the transport needs to carry
+/// the same bytes, and step minus no-op is the whole of the step's handling.
 #[derive(Debug, Parser)]
 struct Cli {
     /// Seconds measured per cell (after a warm-up of a fifth of it).
