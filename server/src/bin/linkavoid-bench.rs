@@ -488,13 +488,15 @@ fn print_paired_stream(
         "\nstream, paired: one connection, a step stream and a no-op stream with the same bytes, one message on each in turn; {repeats} repeats of {pairs} pairs; p50 per repeat, µs\n"
     );
     println!(
-        "| obstacles | step p50 | no-op p50 | p50 of (step − no-op) | core step in process, p50 |"
+        "| obstacles | step p50 | no-op p50 | p50 of (step − no-op) | core step in process, p50 | the same, caches cold |"
     );
-    println!("|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|");
     for (n, request, server) in servers {
         // The core's step alone, in this process and just before, for scale: the no-op does
-        // no step, so the paired difference holds the step's whole cost.
-        let core_step = in_process(model, request).step;
+        // no step, so the paired difference holds the step's whole cost. Between two messages
+        // the transport evicts the step's memory from the core's own caches, so the step in the
+        // server costs about what it costs cold here.
+        let core = in_process(model, request);
         let rows = paired_stream(clients_runtime, server.address, request, repeats, pairs);
         let cell = |column: usize| {
             let mut values: Vec<f64> = rows.iter().map(|r| r[column]).collect();
@@ -507,10 +509,12 @@ fn print_paired_stream(
             )
         };
         println!(
-            "| {n} | {} | {} | {} | {core_step:.1} |",
+            "| {n} | {} | {} | {} | {:.1} | {:.1} |",
             cell(0),
             cell(1),
-            cell(2)
+            cell(2),
+            core.step,
+            core.step_cold
         );
     }
     println!("\n(median over the repeats, their range in brackets)");
@@ -527,7 +531,14 @@ struct InProcess {
     prost_out: f64,
     hand_out: f64,
     step: f64,
+    /// The step after [`EVICTING_BYTES`] of other memory traffic, as in the server between two
+    /// messages.
+    step_cold: f64,
 }
+
+/// Twice the core's own (L2) cache here: what a walk over it evicts is what the step finds in
+/// L3 or memory, as after the transport's work between two stream messages.
+const EVICTING_BYTES: usize = 2 << 20;
 
 fn in_process(
     model: &linkavoid::RobotModel,
@@ -611,6 +622,21 @@ fn in_process(
             std::hint::black_box(step_once(task, &params, &obstacles));
         },
     );
+    let mut other_memory = vec![0u8; EVICTING_BYTES];
+    let mut pass = 0u8;
+    let step_cold = median(
+        || {
+            // One write per cache line: the step's lines leave the core's caches.
+            pass = pass.wrapping_add(1);
+            for line in other_memory.chunks_mut(64) {
+                line[0] = pass;
+            }
+            std::hint::black_box(&other_memory);
+        },
+        |()| {
+            std::hint::black_box(step_once(task, &params, &obstacles));
+        },
+    );
     // The transport's buffer, kept (tonic keeps one per stream); the message is dropped after.
     let mut buffer = Vec::with_capacity(1 << 14);
     let prost_out = median(
@@ -644,6 +670,7 @@ fn in_process(
         prost_out,
         hand_out,
         step,
+        step_cold,
     }
 }
 
@@ -719,7 +746,7 @@ fn print_in_process(
 ) {
     let t = in_process(model, request);
     println!(
-        "in process, {obstacles} obstacles: request in (decode + conversion) prost {:.2} µs, by hand {:.2} µs; answer out (conversion + encode) prost {:.2} µs, by hand {:.2} µs; in + out prost {:.2} µs, by hand {:.2} µs ({:.1}x); core step {:.1} µs",
+        "in process, {obstacles} obstacles: request in (decode + conversion) prost {:.2} µs, by hand {:.2} µs; answer out (conversion + encode) prost {:.2} µs, by hand {:.2} µs; in + out prost {:.2} µs, by hand {:.2} µs ({:.1}x); core step {:.1} µs, caches cold {:.1} µs",
         t.prost_in,
         t.hand_in,
         t.prost_out,
@@ -727,7 +754,8 @@ fn print_in_process(
         t.prost_in + t.prost_out,
         t.hand_in + t.hand_out,
         (t.prost_in + t.prost_out) / (t.hand_in + t.hand_out),
-        t.step
+        t.step,
+        t.step_cold
     );
 }
 
