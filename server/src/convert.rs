@@ -71,6 +71,14 @@ macro_rules! within {
 // one (assembling the path structs on the stack cost more than the checks themselves). The
 // cold branches take the path by value: a small one (a `Spelt`) then travels in a register.
 
+/// Whether every value is finite, tested without a branch per value: `v - v` is 0 for a
+/// finite `v` and NaN for an infinite or NaN one, and a NaN makes the sum NaN.
+#[inline(always)]
+#[expect(clippy::eq_op, reason = "v - v is the test: NaN unless v is finite")]
+fn all_finite_sum<const N: usize>(values: [f64; N]) -> bool {
+    values.iter().map(|v| v - v).sum::<f64>() == 0.0
+}
+
 /// Checks that `values` are finite, naming `field[i]` of the first that is not.
 #[inline(always)]
 fn all_finite(field: impl FieldPath, values: &[f64]) -> Result<()> {
@@ -111,9 +119,7 @@ fn not_finite(field: impl FieldPath, value: f64) -> Error {
 #[inline(always)]
 pub fn vector3(field: impl FieldPath, values: &[f64]) -> Result<Vector3<f64>> {
     match values {
-        [x, y, z] if x.is_finite() && y.is_finite() && z.is_finite() => {
-            Ok(Vector3::new(*x, *y, *z))
-        }
+        [x, y, z] if all_finite_sum([*x, *y, *z]) => Ok(Vector3::new(*x, *y, *z)),
         _ => Err(not_vector3(field, values)),
     }
 }
@@ -200,7 +206,9 @@ fn pose_fields_from_proto(
     let rotation = match msg.orientation {
         [] => UnitQuaternion::identity(),
         values @ [x, y, z, w] => {
-            all_finite(orientation_field, values)?;
+            if !all_finite_sum([*x, *y, *z, *w]) {
+                return Err(not_all_finite(orientation_field, values));
+            }
             let q = Quaternion::new(*w, *x, *y, *z);
             let norm_squared = q.norm_squared();
             // Already unit to the last bit (as clients' quaternions mostly are): its norm is
@@ -1059,6 +1067,32 @@ mod tests {
     fn non_finite_element_is_named_by_index() {
         let err = vector3("v", &[1.0, f64::NAN, 2.0]).unwrap_err();
         assert_eq!(err.field().unwrap(), "v[1]");
+    }
+
+    /// The branch-free test takes what `is_finite` takes, at the edges: the largest values,
+    /// signed zeros and subnormals pass; an infinity of either sign or a NaN anywhere fails.
+    #[test]
+    fn the_finite_test_agrees_with_is_finite() {
+        let values = [
+            0.0,
+            -0.0,
+            f64::MIN_POSITIVE / 2.0,
+            1.0,
+            f64::MAX,
+            f64::MIN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+        ];
+        for &a in &values {
+            for &b in &values {
+                for &c in &values {
+                    let expected = [a, b, c].iter().all(|v| v.is_finite());
+                    assert_eq!(all_finite_sum([a, b, c]), expected, "{a} {b} {c}");
+                    assert_eq!(all_finite_sum([c, 1.0, a, b]), expected, "{c} 1 {a} {b}");
+                }
+            }
+        }
     }
 
     #[test]

@@ -253,9 +253,37 @@ struct PoseFields {
     orientation: Few<f64, 4>,
 }
 
+/// Little-endian doubles from `bytes` into `slots`, as many as both hold.
+#[inline(always)]
+fn copy_doubles(slots: &mut [f64], bytes: &[u8]) {
+    for (slot, bytes) in slots.iter_mut().zip(bytes.as_chunks::<8>().0) {
+        *slot = f64::from_le_bytes(*bytes);
+    }
+}
+
+/// The bytes of a `Pose` as prost (and every encoder that writes fields in order and packs
+/// them) writes a whole one: `position`, key and length then three values, `orientation`, key
+/// and length then four.
+const WHOLE_POSE_LEN: usize = 2 + 24 + 2 + 32;
+
 impl PoseFields {
     #[inline(always)]
     fn merge(&mut self, mut buf: &[u8]) -> Taken {
+        // The first occurrence laid out as `WHOLE_POSE_LEN` says: its two fields read at their
+        // places, which is what the loop below would read from them.
+        if let Ok(whole) = <&[u8; WHOLE_POSE_LEN]>::try_from(buf) {
+            if self.position.len == 0
+                && self.orientation.len == 0
+                && whole[..2] == [key_byte(1, DELIMITED), 24]
+                && whole[26..28] == [key_byte(2, DELIMITED), 32]
+            {
+                copy_doubles(&mut self.position.values, &whole[2..26]);
+                copy_doubles(&mut self.orientation.values, &whole[28..]);
+                self.position.len = 3;
+                self.orientation.len = 4;
+                return Ok(());
+            }
+        }
         while !buf.is_empty() {
             match key(&mut buf)? {
                 (1, wire) => self.position.merge(wire, &mut buf)?,
@@ -579,8 +607,12 @@ pub struct StepFields {
     pub has_request: bool,
     robot: String,
     q: Vec<f64>,
-    /// The obstacles converted as they were decoded, up to the first the conversion refused.
+    /// The obstacles converted as they were decoded, up to the first the conversion refused:
+    /// the first `converted`; those after are a message before's, kept to be overwritten
+    /// (dropping them all at every message cost more than the rest of its clearing).
     obstacles: Vec<Obstacle>,
+    /// How many of `obstacles` are this message's.
+    converted: usize,
     /// How many `obstacles` the message holds.
     obstacle_count: usize,
     /// The conversion's refusal of the first bad obstacle, held back until the step's checks
@@ -598,7 +630,7 @@ impl StepFields {
         self.has_request = false;
         self.robot.clear();
         self.q.clear();
-        self.obstacles.clear();
+        self.converted = 0;
         self.obstacle_count = 0;
         self.obstacle_refusal = None;
         self.task = None;
@@ -694,7 +726,13 @@ impl StepFields {
         self.obstacle_count += 1;
         if self.obstacle_refusal.is_none() {
             match crate::convert::obstacle_from_view(index, obstacle.view()) {
-                Ok(converted) => self.obstacles.push(converted),
+                Ok(converted) => {
+                    match self.obstacles.get_mut(self.converted) {
+                        Some(kept) => *kept = converted,
+                        None => self.obstacles.push(converted),
+                    }
+                    self.converted += 1;
+                }
                 Err(refusal) => self.obstacle_refusal = Some(refusal),
             }
         }
@@ -710,7 +748,7 @@ impl StepFields {
     /// that could not be.
     pub fn obstacles(&self) -> Result<&[Obstacle], Error> {
         match &self.obstacle_refusal {
-            None => Ok(&self.obstacles),
+            None => Ok(&self.obstacles[..self.converted]),
             Some(refusal) => Err(refusal.clone()),
         }
     }
