@@ -3,8 +3,8 @@
 use std::collections::{BTreeMap, HashMap};
 use std::net::SocketAddr;
 use std::pin::Pin;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex, Weak};
 use std::time::Duration;
 
 use linkavoid::dmp::{Dmp, SphereObstacle};
@@ -44,8 +44,9 @@ struct Inner {
     /// one), so that the steps always have a core.
     heavy: Arc<Semaphore>,
     /// Calls computing now, per connection (by its peer address), so that one client cannot
-    /// take every slot: a connection may hold [`Limits::max_in_flight_per_connection`].
-    per_connection: Mutex<HashMap<SocketAddr, usize>>,
+    /// take every slot: a connection may hold [`Limits::max_in_flight_per_connection`]. Each
+    /// count is held by the calls and streams of its connection, and leaves when they all end.
+    per_connection: Mutex<HashMap<SocketAddr, Weak<ConnectionShare>>>,
     /// Bytes of large answers computed and not yet taken by the transport.
     unsent: Mutex<Unsent>,
     /// Becomes true when shutdown begins: open streams end with `UNAVAILABLE`.
@@ -55,26 +56,44 @@ struct Inner {
     max_rollout_steps: usize,
 }
 
+/// One connection's count of computations in flight, shared by its calls and streams: a stream
+/// finds it once, when it opens, and then counts each message with an atomic add, not a
+/// look-up in [`Inner::per_connection`] under its lock.
+pub(crate) struct ConnectionShare {
+    in_flight: AtomicUsize,
+    inner: Arc<Inner>,
+    address: SocketAddr,
+}
+
+impl Drop for ConnectionShare {
+    fn drop(&mut self) {
+        let mut shares = self
+            .inner
+            .per_connection
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        // Unless the connection has a new share already (made once this one could no longer be
+        // upgraded), its entry goes with its last holder.
+        if shares
+            .get(&self.address)
+            .is_some_and(|share| share.strong_count() == 0)
+        {
+            shares.remove(&self.address);
+        }
+    }
+}
+
 /// One computation's claim on the server: a global slot and its connection's count, both
 /// given back when it is dropped.
 pub(crate) struct Slot {
     _global: OwnedSemaphorePermit,
-    connection: Option<(Arc<Inner>, SocketAddr)>,
+    connection: Option<Arc<ConnectionShare>>,
 }
 
 impl Drop for Slot {
     fn drop(&mut self) {
-        if let Some((inner, address)) = &self.connection {
-            let mut counts = inner
-                .per_connection
-                .lock()
-                .unwrap_or_else(std::sync::PoisonError::into_inner);
-            if let Some(count) = counts.get_mut(address) {
-                *count -= 1;
-                if *count == 0 {
-                    counts.remove(address);
-                }
-            }
+        if let Some(share) = &self.connection {
+            share.in_flight.fetch_sub(1, Ordering::Relaxed);
         }
     }
 }
@@ -162,35 +181,110 @@ impl http_body::Body for Holding {
 }
 
 /// A response stream that ends with `UNAVAILABLE` once shutdown begins (between two answers,
-/// never inside one), or when its inbound side ends.
-struct UntilStopped {
+/// never inside one), with `DEADLINE_EXCEEDED` once its client has been silent for the idle
+/// timeout, or when its inbound side ends. Its answers are computed as its inbound messages
+/// come (one each, when the transport asks), so that the time of the last answer is that of
+/// the last message.
+struct GuardedStream {
     inner: OutboundStream,
+    /// Seen at every answer: an atomic load, where polling `stopped` takes a lock.
+    stopping: tokio::sync::watch::Receiver<bool>,
+    /// Wakes the stream when shutdown begins while it waits for a message.
     stopped: Pin<Box<dyn std::future::Future<Output = ()> + Send>>,
+    idle_timeout: Duration,
+    /// When the last answer was given (or the stream opened).
+    last_answer: tokio::time::Instant,
+    /// Wakes the stream at the idle timeout; it is set again only when it fires early (after
+    /// answers since it was set), not at every answer, which would cost a timer update each.
+    idle: Pin<Box<tokio::time::Sleep>>,
     done: bool,
 }
 
-impl Stream for UntilStopped {
+impl GuardedStream {
+    fn new(
+        inner: OutboundStream,
+        stopping: tokio::sync::watch::Receiver<bool>,
+        idle_timeout: Duration,
+    ) -> Self {
+        let mut stopping = stopping;
+        // Opened after shutdown began: seen as a change, as a later beginning would be.
+        if *stopping.borrow() {
+            stopping.mark_changed();
+        }
+        let mut waiting = stopping.clone();
+        let now = tokio::time::Instant::now();
+        Self {
+            inner,
+            stopping,
+            stopped: Box::pin(async move {
+                if waiting.wait_for(|stopping| *stopping).await.is_err() {
+                    std::future::pending::<()>().await;
+                }
+            }),
+            idle_timeout,
+            last_answer: now,
+            idle: Box::pin(tokio::time::sleep_until(after(now, idle_timeout))),
+            done: false,
+        }
+    }
+
+    fn end(&mut self, status: Status) -> std::task::Poll<Option<Result<Outbound, Status>>> {
+        self.done = true;
+        std::task::Poll::Ready(Some(Err(status)))
+    }
+}
+
+/// `duration` after `instant`, or as good as never for a duration too long to add.
+fn after(instant: tokio::time::Instant, duration: Duration) -> tokio::time::Instant {
+    instant
+        .checked_add(duration)
+        .unwrap_or_else(|| instant + Duration::from_secs(100 * 365 * 86_400))
+}
+
+impl Stream for GuardedStream {
     type Item = Result<Outbound, Status>;
 
     fn poll_next(
         mut self: Pin<&mut Self>,
         cx: &mut std::task::Context<'_>,
     ) -> std::task::Poll<Option<Self::Item>> {
+        use std::future::Future;
         use std::task::Poll;
+        const STOPPING: &str =
+            "the server is shutting down; open a new stream (to another replica)";
         if self.done {
             return Poll::Ready(None);
         }
+        // The value only ever changes to true (an error: the service is gone, never while a
+        // stream holds it).
+        if self.stopping.has_changed().unwrap_or(false) {
+            return self.end(Status::unavailable(STOPPING));
+        }
+        match self.inner.as_mut().poll_next(cx) {
+            Poll::Ready(Some(answer)) => {
+                self.last_answer = tokio::time::Instant::now();
+                return Poll::Ready(Some(answer));
+            }
+            Poll::Ready(None) => {
+                self.done = true;
+                return Poll::Ready(None);
+            }
+            Poll::Pending => {}
+        }
         if self.stopped.as_mut().poll(cx).is_ready() {
-            self.done = true;
-            return Poll::Ready(Some(Err(Status::unavailable(
-                "the server is shutting down; open a new stream (to another replica)",
-            ))));
+            return self.end(Status::unavailable(STOPPING));
         }
-        let next = self.inner.as_mut().poll_next(cx);
-        if matches!(next, Poll::Ready(None)) {
-            self.done = true;
+        while self.idle.as_mut().poll(cx).is_ready() {
+            let due = after(self.last_answer, self.idle_timeout);
+            if tokio::time::Instant::now() >= due {
+                let idle = self.idle_timeout;
+                return self.end(Status::deadline_exceeded(format!(
+                    "stream idle: no message for {idle:?} (the server's stream idle timeout)"
+                )));
+            }
+            self.idle.as_mut().reset(due);
         }
-        next
+        Poll::Pending
     }
 }
 
@@ -265,9 +359,40 @@ impl LinkAvoidanceService {
         }
     }
 
+    /// The count of computations in flight of the connection from `address`.
+    pub(crate) fn connection_share(&self, address: SocketAddr) -> Arc<ConnectionShare> {
+        let mut shares = self
+            .inner
+            .per_connection
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        if let Some(share) = shares.get(&address).and_then(Weak::upgrade) {
+            return share;
+        }
+        let share = Arc::new(ConnectionShare {
+            in_flight: AtomicUsize::new(0),
+            inner: self.inner.clone(),
+            address,
+        });
+        shares.insert(address, Arc::downgrade(&share));
+        share
+    }
+
     /// A slot for one computation of a call from `connection`: refused with
     /// `RESOURCE_EXHAUSTED` when the connection has its share in flight, or the server all.
     pub(crate) fn slot(&self, connection: Option<SocketAddr>) -> Result<Slot, ServiceError> {
+        self.slot_of(
+            connection
+                .map(|address| self.connection_share(address))
+                .as_ref(),
+        )
+    }
+
+    /// [`Self::slot`] for a connection whose share is at hand.
+    pub(crate) fn slot_of(
+        &self,
+        connection: Option<&Arc<ConnectionShare>>,
+    ) -> Result<Slot, ServiceError> {
         let limits = &self.inner.limits;
         let global =
             self.inner
@@ -277,23 +402,21 @@ impl LinkAvoidanceService {
                 .map_err(|_| ServiceError::Busy {
                     limit: limits.max_concurrent_requests,
                 })?;
-        if let Some(address) = connection {
-            let mut counts = self
-                .inner
-                .per_connection
-                .lock()
-                .unwrap_or_else(std::sync::PoisonError::into_inner);
-            let count = counts.entry(address).or_insert(0);
-            if *count >= limits.max_in_flight_per_connection {
+        if let Some(share) = connection {
+            // Counted first and given back if over: two calls racing for the last place may
+            // both be refused, never both admitted.
+            if share.in_flight.fetch_add(1, Ordering::Relaxed)
+                >= limits.max_in_flight_per_connection
+            {
+                share.in_flight.fetch_sub(1, Ordering::Relaxed);
                 return Err(ServiceError::ConnectionBusy {
                     limit: limits.max_in_flight_per_connection,
                 });
             }
-            *count += 1;
         }
         Ok(Slot {
             _global: global,
-            connection: connection.map(|address| (self.inner.clone(), address)),
+            connection: connection.cloned(),
         })
     }
 
@@ -387,36 +510,29 @@ impl LinkAvoidanceService {
     ) -> OutboundStream {
         let service = self.clone();
         let mut scratch: Option<Scratch> = None;
-        let idle = self.inner.limits.stream_idle_timeout;
         // Mapping the inbound stream keeps order and backpressure with no task or channel: each
         // response is computed when the transport asks for the next one. A message takes a slot
-        // while it is computed only, so idle streams hold none; a stream silent for the idle
-        // timeout is ended.
-        let mut stopping = self.inner.stopping.subscribe();
-        let stopped = Box::pin(async move {
-            if stopping.wait_for(|stopping| *stopping).await.is_err() {
-                std::future::pending::<()>().await;
-            }
-        });
+        // while it is computed only, so idle streams hold none; the connection's count is found
+        // once, here.
         let mut fields = crate::wire::StepFields::default();
-        let outbound = inbound.timeout(idle).map(move |message| {
-            let message = message.map_err(|_| {
-                Status::deadline_exceeded(format!(
-                    "stream idle: no message for {idle:?} (the server's stream idle timeout)"
-                ))
-            })?;
+        let connection = connection.map(|address| self.connection_share(address));
+        let outbound = inbound.map(move |message| {
             Ok(match message.map_err(map_transport_status)? {
                 Inbound::Bytes(bytes) => {
-                    service.answer_bytes(&bytes, &mut fields, &mut scratch, connection)
+                    service.answer_bytes(&bytes, &mut fields, &mut scratch, connection.as_ref())
                 }
-                other => Outbound::Message(service.answer_message(other, &mut scratch, connection)),
+                other => Outbound::Message(service.answer_message(
+                    other,
+                    &mut scratch,
+                    connection.as_ref(),
+                )),
             })
         });
-        Box::pin(UntilStopped {
-            inner: Box::pin(outbound),
-            stopped,
-            done: false,
-        })
+        Box::pin(GuardedStream::new(
+            Box::pin(outbound),
+            self.inner.stopping.subscribe(),
+            self.inner.limits.stream_idle_timeout,
+        ))
     }
 
     /// One step: the whole of `ComputeJointVelocities`, shared by the unary call, the batch and
@@ -597,7 +713,7 @@ impl LinkAvoidanceService {
         bytes: &[u8],
         fields: &mut crate::wire::StepFields,
         scratch: &mut Option<Scratch>,
-        connection: Option<SocketAddr>,
+        connection: Option<&Arc<ConnectionShare>>,
     ) -> Outbound {
         if fields
             .decode_stream_message(bytes, self.inner.limits.max_obstacles)
@@ -611,7 +727,7 @@ impl LinkAvoidanceService {
         }
         let sequence = fields.sequence;
         let result = if fields.has_request {
-            self.slot(connection)
+            self.slot_of(connection)
                 .and_then(|_slot| self.compute_step(&fields.view(), scratch))
         } else {
             Err(request_required())
@@ -631,7 +747,7 @@ impl LinkAvoidanceService {
         &self,
         message: Inbound,
         scratch: &mut Option<Scratch>,
-        connection: Option<SocketAddr>,
+        connection: Option<&Arc<ConnectionShare>>,
     ) -> pb::StreamJointVelocitiesResponse {
         let (sequence, result) = match message {
             Inbound::Bytes(bytes) => {
@@ -655,7 +771,7 @@ impl LinkAvoidanceService {
                 match &message.request {
                     None => Err(request_required()),
                     Some(request) => self
-                        .slot(connection)
+                        .slot_of(connection)
                         .and_then(|_slot| self.compute(request, scratch)),
                 },
             ),
