@@ -1150,3 +1150,38 @@ impl LinkAvoidanceService {
         )
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A connection's calls and streams share one count, which leaves the map with the last of
+    /// them; the connection's limit holds across them, and a slot given back is counted back.
+    #[test]
+    fn a_connection_s_count_is_shared_and_goes_with_its_last_holder() {
+        let limits = Limits {
+            max_in_flight_per_connection: 2,
+            ..Limits::default()
+        };
+        let service = LinkAvoidanceService::new(BTreeMap::new(), limits);
+        let address: SocketAddr = "127.0.0.1:4000".parse().expect("an address");
+        let stream = service.connection_share(address);
+        let call = service.connection_share(address);
+        assert!(Arc::ptr_eq(&stream, &call));
+        let first = service.slot_of(Some(&stream)).expect("a first slot");
+        let second = service.slot(Some(address)).expect("a second slot");
+        let refused = service.slot_of(Some(&call)).err().expect("over the limit");
+        assert!(matches!(refused, ServiceError::ConnectionBusy { limit: 2 }));
+        drop(first);
+        let third = service
+            .slot_of(Some(&call))
+            .expect("a slot given back is free again");
+        drop((second, third, call));
+        assert_eq!(service.inner.per_connection.lock().unwrap().len(), 1);
+        drop(stream);
+        assert!(service.inner.per_connection.lock().unwrap().is_empty());
+        // A new share after the last went is a fresh count.
+        let again = service.connection_share(address);
+        assert_eq!(again.in_flight.load(Ordering::Relaxed), 0);
+    }
+}

@@ -70,6 +70,53 @@ async fn a_silent_stream_ends_with_deadline_exceeded() {
     server.stop().await;
 }
 
+/// The idle timeout counts from the last message: a stream that keeps sending is kept across
+/// many timeouts (the server's timer, set at the stream's opening, fires early and is pushed
+/// on), and ended once it falls silent.
+#[tokio::test]
+async fn a_stream_that_keeps_sending_is_kept_past_the_idle_timeout() {
+    let idle = Duration::from_millis(200);
+    let mut config = common::iiwa14_config();
+    config.limits.stream_idle_timeout = idle;
+    let server = TestServer::start(config).await;
+    let mut client = server.client().await;
+    let (tx, rx) = tokio::sync::mpsc::channel(1);
+    let mut stream = client
+        .stream_joint_velocities(tokio_stream::wrappers::ReceiverStream::new(rx))
+        .await
+        .unwrap()
+        .into_inner();
+    let opened = std::time::Instant::now();
+    let mut sequence = 0;
+    let mut last_answer = opened;
+    // A message every 50 ms for four idle timeouts, each answered.
+    while opened.elapsed() < 4 * idle {
+        tx.send(pb::StreamJointVelocitiesRequest {
+            sequence,
+            request: Some(common::request()),
+        })
+        .await
+        .unwrap();
+        let answer = stream.message().await.unwrap().expect("an answer");
+        assert_eq!(answer.sequence, sequence);
+        last_answer = std::time::Instant::now();
+        sequence += 1;
+        tokio::time::sleep(idle / 4).await;
+    }
+    let status = stream.message().await.unwrap_err();
+    assert_eq!(status.code(), tonic::Code::DeadlineExceeded, "{status:?}");
+    assert!(status.message().contains("idle"), "{status:?}");
+    // Counted from the last message: about a whole timeout after its answer (less the answer's
+    // trip), not at once.
+    assert!(
+        last_answer.elapsed() >= idle / 2,
+        "ended {:?} after the last answer",
+        last_answer.elapsed()
+    );
+    drop(tx);
+    server.stop().await;
+}
+
 #[tokio::test]
 async fn silent_sockets_are_closed_and_live_clients_kept() {
     let mut config = common::iiwa14_config();
