@@ -191,3 +191,56 @@ fn each_robot_gets_its_defaults_by_its_description_name() {
         assert_eq!(Params::for_robot(&model), common, "{name} renamed");
     }
 }
+
+/// With the layer on, no link enters a box at a critical distance of 0 (the layer does all the
+/// avoiding) or 5 mm, with the panda's damper gain or half of it: cases where a link ended
+/// 0.01-0.5 mm inside a box with every step's dampers held (`docs/step.md`, section 8).
+///
+/// Known gap, not yet closed. Seed 5 at `p_c` 0, `xi` 2: the panda's last link (`panda_link7`
+/// with the hand and fingers merged, four hulls) lies against box 3 at two places of one hull
+/// about 78 mm apart, either side of the wrist's axis, with no hull vertex within 10 mm of the
+/// box (a contact along a face, its ends on the hull's edges). From step 136 the wrist (joint 7)
+/// swings between +2.61 and -2.61 rad/s, its limit, from one step to the next; each step the
+/// pair's witness is one end, whose damper holds, and the turn brings the other end, which has
+/// no row (not the witness, not a corner), in by 1-2.6 mm in 10 ms. The witness flips to it
+/// the next step and back. At step 143 the end not held was 2.06 mm from the box, inside the
+/// 5 mm stopping distance where its damper would have asked it to separate by 0.43 mm, and
+/// ended 0.50 mm inside. Holding back the closest point of every other shape of the link
+/// changes nothing here (the two ends are on one hull). What would: a row for each such end
+/// (e.g. the closest points of the hull's edges near the obstacle), or a damper margin for the
+/// link's turn within a step; and the wrist's chatter itself.
+#[test]
+#[ignore = "known gap: a contact along one hull's face, its far end without a row"]
+fn no_link_enters_a_box_with_a_small_critical_distance() {
+    let cases: [(f64, f64, &[u64]); 3] = [
+        (0.0, 2.0, &[5, 54]),
+        (0.0, 4.0, &[5, 36, 54, 66]),
+        (0.005, 4.0, &[24]),
+    ];
+    for (name, model, problems) in clutter_scenes::robots() {
+        if name != "panda" {
+            continue;
+        }
+        let mut data = StepData::new(&model);
+        for (critical_distance, damper_gain, seeds) in cases {
+            let params = Params {
+                critical_distance,
+                damper_gain,
+                ..Params::for_robot(&model)
+            };
+            params.validate().unwrap();
+            let chosen: Vec<_> = problems
+                .iter()
+                .filter(|p| seeds.contains(&p.seed))
+                .collect();
+            assert_eq!(
+                chosen.len(),
+                seeds.len(),
+                "the seeds are among the problems"
+            );
+            for problem in chosen {
+                replay(&name, &model, &mut data, problem, &params);
+            }
+        }
+    }
+}
