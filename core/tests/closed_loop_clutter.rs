@@ -206,9 +206,12 @@ fn each_robot_gets_its_defaults_by_its_description_name() {
 /// the next step and back. At step 143 the end not held was 2.06 mm from the box, inside the
 /// 5 mm stopping distance where its damper would have asked it to separate by 0.43 mm, and
 /// ended 0.50 mm inside. Holding back the closest point of every other shape of the link
-/// changes nothing here (the two ends are on one hull). What would: a row for each such end
-/// (e.g. the closest points of the hull's edges near the obstacle), or a damper margin for the
-/// link's turn within a step; and the wrist's chatter itself.
+/// changes nothing here (the two ends are on one hull). Rows at the ends do close it: with, per
+/// hull or box of the link, the closest points to the obstacle of its edges (between faces not
+/// coplanar, inside the edge, within the corner band; the nearest up to 4, 10 mm apart and from
+/// the witness), every case here stays out and the goals reached at the defaults stay
+/// 80 / 91 / 94; but those rows run one contact query per edge, which doubled the replay's
+/// time, and the Python reference has no such rows yet.
 #[test]
 #[ignore = "known gap: a contact along one hull's face, its far end without a row"]
 fn no_link_enters_a_box_with_a_small_critical_distance() {
