@@ -1,7 +1,8 @@
 //! The whole control step (kinematics, proximity, fields, solve, limits) for the iiwa14 with 1,
 //! 4 and 16 sphere obstacles around the arm, seeded, with the safety layer on (the default) and
 //! off in the same run (the difference is the layer's share); the same in a crowded scene where
-//! the layer's QP runs; that QP by the step's own solver beside Clarabel on the same
+//! the layer's QP runs and in the service benchmark's request (`ring_16`: spheres, boxes,
+//! capsules and cylinders, the soft QP running); the crowded scene's QP by the step's own solver beside Clarabel on the same
 //! problems; and the parts (kinematics, proximity, and the layer's QP of `obstacles/16`, its
 //! own share of that step). Run with
 //! `cargo bench -p linkavoid --bench step -- --warm-up-time 1 --measurement-time 3`.
@@ -16,12 +17,14 @@ use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, NonnegativeCone
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use linkavoid::step::LeastDistanceQp;
 use linkavoid::{
-    link_obstacle_proximity, step, Obstacle, ObstacleShape, Params, RobotModel, StepData,
-    StepInput, StepStatus, Task, UrdfOptions,
+    link_obstacle_proximity, step, Obstacle, Params, RobotModel, StepData, StepInput, Task,
+    UrdfOptions,
 };
-use nalgebra::{Isometry3, Point3, Vector3};
+use nalgebra::Point3;
 
-use step_bench_scenes::{obstacles, HOME};
+use step_bench_scenes::{
+    crowded_scene, obstacles, ring_obstacles, CROWDED_TASK, HOME, RING_Q, RING_TASK,
+};
 
 fn bench_step(c: &mut Criterion) {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../urdf/iiwa14.urdf");
@@ -58,13 +61,21 @@ fn bench_step(c: &mut Criterion) {
             });
         }
     }
-    // A crowded scene where the layer's QP runs (safety active, feasible).
+    // A crowded scene where the layer's QP runs (safety active, feasible), and the service
+    // benchmark's request (a ring of mixed obstacles, one of which the arm is inside: the
+    // hard QP is infeasible and the soft one runs).
     let (q, crowd) = crowded_scene(&model);
-    for (layer, params) in [("crowded_16", &params), ("crowded_16_safety_off", &off)] {
+    let ring = ring_obstacles(16);
+    for (layer, q, obstacles, task, params) in [
+        ("crowded_16", &q[..], &crowd, CROWDED_TASK, &params),
+        ("crowded_16_safety_off", &q[..], &crowd, CROWDED_TASK, &off),
+        ("ring_16", &RING_Q[..], &ring, RING_TASK, &params),
+        ("ring_16_safety_off", &RING_Q[..], &ring, RING_TASK, &off),
+    ] {
         let input = StepInput {
-            q: &q,
-            obstacles: &crowd,
-            task: Task::Velocity(Vector3::new(0.1, 0.1, 0.0)),
+            q,
+            obstacles,
+            task,
             params,
             base_pose: None,
             joint_velocity_limits: &[],
@@ -83,8 +94,7 @@ fn bench_step(c: &mut Criterion) {
     group.finish();
 
     // The layer's QP on the crowded scene's constraints: the step's solver beside Clarabel.
-    let crowded_task = Task::Velocity(Vector3::new(0.1, 0.1, 0.0));
-    let (rows, lower, x0) = layer_qp(&model, &q, &crowd, crowded_task);
+    let (rows, lower, x0) = layer_qp(&model, &q, &crowd, CROWDED_TASK);
     let mut qp_group = c.benchmark_group("safety_qp_iiwa14");
     let mut qp = LeastDistanceQp::default();
     let mut x = Vec::new();
@@ -138,72 +148,6 @@ fn bench_step(c: &mut Criterion) {
         });
     }
     parts.finish();
-}
-
-/// A seeded scene of 16 obstacles around the arm (spheres, boxes, capsules) at a seeded
-/// configuration where the layer's QP runs and is feasible.
-fn crowded_scene(model: &RobotModel) -> (Vec<f64>, Vec<Obstacle>) {
-    let mut state: u64 = 0xC0_FFEE;
-    let mut uniform = move |lo: f64, hi: f64| {
-        state = state
-            .wrapping_mul(6_364_136_223_846_793_005)
-            .wrapping_add(1_442_695_040_888_963_407);
-        lo + (hi - lo) * ((state >> 11) as f64 / (1u64 << 53) as f64)
-    };
-    let mut data = StepData::new(model);
-    let params = Params::default();
-    loop {
-        let q: Vec<f64> = model
-            .joints
-            .iter()
-            .map(|j| uniform(j.limits.lower.max(-3.0), j.limits.upper.min(3.0)))
-            .collect();
-        model.forward_kinematics(&q, &mut data.kinematics).unwrap();
-        let obstacles: Vec<Obstacle> = (0..16)
-            .map(|k| {
-                let link = 1 + k % (model.links.len() - 1);
-                let origin = data.kinematics.link_poses[link].translation.vector;
-                let direction =
-                    Vector3::new(uniform(-1.0, 1.0), uniform(-1.0, 1.0), uniform(-1.0, 1.0))
-                        .normalize();
-                let size = uniform(0.03, 0.08);
-                let shape = match k % 3 {
-                    0 => ObstacleShape::Sphere { radius: size },
-                    1 => ObstacleShape::Box {
-                        half_extents: Vector3::new(size, size, size),
-                    },
-                    _ => ObstacleShape::Capsule {
-                        half_length: size,
-                        radius: size,
-                    },
-                };
-                Obstacle {
-                    shape,
-                    pose: Isometry3::from_parts(
-                        (origin + direction * uniform(0.15, 0.3)).into(),
-                        nalgebra::UnitQuaternion::identity(),
-                    ),
-                    velocity: Vector3::zeros(),
-                }
-            })
-            .collect();
-        let out = step(
-            model,
-            &mut data,
-            &StepInput {
-                q: &q,
-                obstacles: &obstacles,
-                task: Task::Velocity(Vector3::new(0.1, 0.1, 0.0)),
-                params: &params,
-                base_pose: None,
-                joint_velocity_limits: &[],
-            },
-        )
-        .unwrap();
-        if out.safety_active && out.velocity_scale == 1.0 && out.status != StepStatus::Infeasible {
-            return (q, obstacles);
-        }
-    }
 }
 
 /// The layer's constraints at `q` among `obstacles` (the default parameters; rebuilt from the

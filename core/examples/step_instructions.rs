@@ -1,11 +1,14 @@
 //! Runs the step of the criterion bench's scenes (`benches/step.rs`: iiwa14 at its home
-//! posture, 1 / 4 / 16 seeded spheres, goal task), or the kinematics bench's calls
+//! posture among 1 / 4 / 16 seeded spheres with a goal task; `crowded_16`, where the layer's
+//! QP runs; `ring_N`, the service benchmark's request of N mixed obstacles), or the
+//! kinematics bench's calls
 //! (`benches/kinematics.rs`: forward kinematics, alone or with the Jacobian of every link at
 //! its origin), a given number of times, for counting instructions per call under callgrind,
 //! which a busy or shared machine does not distort (wall-clock figures there move by ±30% from
 //! run to run). `scripts/count-instructions` runs it; by hand:
-//! `cargo run --release -p linkavoid --example step_instructions -- OBSTACLES STEPS [off]`
-//! (`off`: the safety layer off, the report's eq. 26 alone), or
+//! `cargo run --release -p linkavoid --example step_instructions -- SCENE STEPS [off]`
+//! (SCENE: a count of spheres, `crowded_16` or `ring_N`; `off`: the safety layer off, the
+//! report's eq. 26 alone), or
 //! `... -- kinematics CALLS [jacobians]`.
 
 #[path = "../tests/common/step_bench_scenes.rs"]
@@ -14,7 +17,9 @@ mod step_bench_scenes;
 use linkavoid::{step, KinematicsData, Params, RobotModel, StepData, StepInput, Task, UrdfOptions};
 use nalgebra::{Matrix6xX, Point3};
 use std::hint::black_box;
-use step_bench_scenes::{obstacles, HOME};
+use step_bench_scenes::{
+    crowded_scene, obstacles, ring_obstacles, CROWDED_TASK, HOME, RING_Q, RING_TASK,
+};
 
 /// The configuration of the kinematics counts, fixed so that counts compare across commits (the
 /// bench draws its own): inside the iiwa14's limits, every joint away from zero, where the
@@ -27,32 +32,42 @@ fn main() {
     let calls = arg(1).and_then(|a| a.parse::<usize>().ok());
     match (arg(0), calls) {
         (Some("kinematics"), Some(calls)) => kinematics(calls, arg(2) == Some("jacobians")),
-        (Some(count), Some(steps)) => match count.parse() {
-            Ok(count) => steps_of_scene(count, steps, arg(2) != Some("off")),
-            Err(_) => usage(),
-        },
+        (Some(scene), Some(steps)) => steps_of_scene(scene, steps, arg(2) != Some("off")),
         _ => usage(),
     }
 }
 
 fn usage() -> ! {
-    eprintln!("usage: step_instructions OBSTACLES STEPS [off] | kinematics CALLS [jacobians]");
+    eprintln!(
+        "usage: step_instructions SCENE STEPS [off] | kinematics CALLS [jacobians] \
+         (SCENE: a count of spheres, crowded_16 or ring_N)"
+    );
     std::process::exit(2);
 }
 
-/// `steps` steps of the bench's scene with `count` obstacles.
-fn steps_of_scene(count: usize, steps: usize, safety_layer: bool) {
+/// `steps` steps of the bench's scene `scene`.
+fn steps_of_scene(scene: &str, steps: usize, safety_layer: bool) {
     let params = Params {
         safety_layer,
         ..Params::default()
     };
     let model = iiwa14();
     let mut data = StepData::new(&model);
-    let scene = obstacles(count);
+    let (q, scene, task) = if scene == "crowded_16" {
+        let (q, crowd) = crowded_scene(&model);
+        (q, crowd, CROWDED_TASK)
+    } else if let Some(count) = scene.strip_prefix("ring_").and_then(|n| n.parse().ok()) {
+        (RING_Q.to_vec(), ring_obstacles(count), RING_TASK)
+    } else if let Ok(count) = scene.parse() {
+        let goal = Task::Goal(Point3::new(0.5, 0.2, 0.5));
+        (HOME.to_vec(), obstacles(count), goal)
+    } else {
+        usage()
+    };
     let input = StepInput {
-        q: &HOME,
+        q: &q,
         obstacles: &scene,
-        task: Task::Goal(Point3::new(0.5, 0.2, 0.5)),
+        task,
         params: &params,
         base_pose: None,
         joint_velocity_limits: &[],
