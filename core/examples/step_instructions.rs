@@ -72,8 +72,15 @@ fn steps_of_scene(scene: &str, steps: usize, safety_layer: bool) {
         base_pose: None,
         joint_velocity_limits: &[],
     };
+    counted_steps(&model, &mut data, &input, steps);
+}
+
+/// The steps themselves, apart: `scripts/count-instructions` counts inside this function alone
+/// (the crowded scene's seeded search for its configuration runs thousands of steps first).
+#[inline(never)]
+fn counted_steps(model: &RobotModel, data: &mut StepData, input: &StepInput, steps: usize) {
     for _ in 0..steps {
-        black_box(step(&model, &mut data, black_box(&input)).expect("valid input"));
+        black_box(step(model, data, black_box(input)).expect("valid input"));
     }
 }
 

@@ -82,6 +82,12 @@ pub fn ring_obstacles(count: usize) -> Vec<Obstacle> {
 /// The task of the crowded scene: an end-effector velocity, m/s.
 pub const CROWDED_TASK: Task = Task::Velocity(Vector3::new(0.1, 0.1, 0.0));
 
+/// The first draw of [`crowded_scene`]'s search that fits: the ones before it were tried (a
+/// search from the first draw stopped here) and are drawn but not stepped, which would cost
+/// seconds, and minutes under callgrind. It also keeps the scene where it is when the step
+/// changes.
+const CROWDED_FIRST_FIT: usize = 40192;
+
 /// A seeded scene of 16 obstacles around the arm (spheres, boxes, capsules) at a seeded
 /// configuration where the layer's QP runs and is feasible.
 pub fn crowded_scene(model: &RobotModel) -> (Vec<f64>, Vec<Obstacle>) {
@@ -94,7 +100,7 @@ pub fn crowded_scene(model: &RobotModel) -> (Vec<f64>, Vec<Obstacle>) {
     };
     let mut data = StepData::new(model);
     let params = Params::default();
-    loop {
+    for attempt in 0.. {
         let q: Vec<f64> = model
             .joints
             .iter()
@@ -129,6 +135,9 @@ pub fn crowded_scene(model: &RobotModel) -> (Vec<f64>, Vec<Obstacle>) {
                 }
             })
             .collect();
+        if attempt < CROWDED_FIRST_FIT {
+            continue;
+        }
         let out = step(
             model,
             &mut data,
@@ -146,4 +155,5 @@ pub fn crowded_scene(model: &RobotModel) -> (Vec<f64>, Vec<Obstacle>) {
             return (q, obstacles);
         }
     }
+    unreachable!()
 }
