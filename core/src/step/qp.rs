@@ -19,8 +19,9 @@
 //! hard active rows are orthogonalised in their order in the active set, and the factor of a
 //! leading run of them is kept from one iteration to the next (a constraint is added at the
 //! end, a dropped one replaced by the last): the same arithmetic as a fresh factorisation,
-//! done once per row. Soft rows (only after the hard problem proved infeasible) solve their
-//! Gram system afresh by Cholesky.
+//! done once per row; an entering row's orthogonalisation for its step is its column of the
+//! factor. Soft rows (only after the hard problem proved infeasible) solve their Gram system
+//! by Cholesky, whose factor of a leading run is kept in the same way.
 //!
 //! A row may be deferred ([`LeastDistanceQp::push_deferred`]): given by its bound alone, with
 //! [`DeferredRows`] to build it and to bound its shortfall cheaply. The search for the most
@@ -119,7 +120,11 @@ pub struct LeastDistanceQp {
     screen: Vec<Screen>,
     multipliers: Vec<f64>,
     active: Vec<usize>,
+    /// The Cholesky factor of `H_AA` for a leading run of the active rows (packed lower
+    /// triangle), kept across iterations of a solve as the QR factor is.
     gram: Vec<f64>,
+    /// The constraints of `gram`, in order.
+    gram_rows: Vec<usize>,
     coupling: Vec<f64>,
     direction: Vec<f64>,
     qr: ActiveQr,
@@ -134,6 +139,9 @@ struct ActiveQr {
     q: Vec<f64>,
     /// `R`, upper triangular, packed by columns: `(b, a)` for `b <= a` at `a (a + 1) / 2 + b`.
     r: Vec<f64>,
+    /// `Q^T c_p` of the last direction (before the solve with `R`): the new column of `R`
+    /// when `p` joins the active set.
+    projection: Vec<f64>,
 }
 
 impl LeastDistanceQp {
@@ -246,6 +254,7 @@ impl LeastDistanceQp {
         }
         self.active.clear();
         self.qr.rows.clear();
+        self.gram_rows.clear();
         // Each outer iteration adds one constraint for good; each inner one drops one. Neither
         // can repeat a working set, so these caps are never reached by exact arithmetic.
         let max_steps = 4 * (m + n) + 16;
@@ -335,6 +344,9 @@ impl LeastDistanceQp {
                         self.multipliers[i] = 0.0;
                     }
                     _ => {
+                        if !soft {
+                            self.factor_entering(p);
+                        }
                         self.active.push(p);
                         break;
                     }
@@ -407,6 +419,8 @@ impl LeastDistanceQp {
                 }
             }
         }
+        qr.projection.clear();
+        qr.projection.extend_from_slice(&self.coupling);
         for a in (0..k).rev() {
             let mut sum = self.coupling[a];
             for b in (a + 1)..k {
@@ -418,23 +432,60 @@ impl LeastDistanceQp {
         true
     }
 
+    /// Appends the entering constraint `p` to the QR factor of the active rows, which the last
+    /// [`direction_from_qr`](Self::direction_from_qr) for `p` made whole: its
+    /// orthogonalisation there (`w = Q^T c_p`, `z`) is the one the factorisation would
+    /// repeat, the same arithmetic in the same order, so it is taken as it is. Left to the next
+    /// factorisation (which then reports the dependence) where `z` fails the test.
+    fn factor_entering(&mut self, p: usize) {
+        let n = self.n;
+        let qr = &mut self.qr;
+        if qr.rows.len() != self.active.len() {
+            return;
+        }
+        let row = &self.rows[p * n..(p + 1) * n];
+        let norm = dot(row, row).sqrt();
+        let rest_norm = dot(&self.direction, &self.direction).sqrt();
+        if rest_norm.is_nan() || rest_norm <= 1e-9 * norm {
+            return;
+        }
+        qr.r.extend_from_slice(&qr.projection);
+        qr.r.push(rest_norm);
+        qr.q.extend(self.direction.iter().map(|x| x / rest_norm));
+        qr.rows.push(p);
+    }
+
     /// With soft rows: `u = -H_AA^-1 H_Ap` for `H = C C^T + diag(r)` (positive definite: each
     /// soft row has its own slack) into `coupling`, and `z = c_p + C_A^T u` into `direction`.
     fn direction_from_gram(&mut self, p: usize) -> bool {
         let n = self.n;
         let k = self.active.len();
-        self.gram.clear();
-        self.coupling.clear();
-        for (a, &i) in self.active.iter().enumerate() {
+        // The factor of the longest run of active rows it already holds, then row by row the
+        // others (each row of a Cholesky factor depends on the rows before it alone).
+        let kept = self
+            .gram_rows
+            .iter()
+            .zip(&self.active)
+            .take_while(|(a, b)| a == b)
+            .count();
+        self.gram_rows.truncate(kept);
+        self.gram.truncate(packed(kept, 0));
+        for a in kept..k {
+            let i = self.active[a];
             for &j in &self.active[..=a] {
                 self.gram.push(dot(self.row(i), self.row(j)));
             }
             let diagonal = self.gram.len() - 1;
             self.gram[diagonal] += self.regularisation[i];
-            self.coupling.push(-dot(self.row(i), self.row(p)));
+            if !cholesky_row(&mut self.gram, a) {
+                self.gram.truncate(packed(a, 0));
+                return false;
+            }
+            self.gram_rows.push(i);
         }
-        if !cholesky_packed(&mut self.gram, k) {
-            return false;
+        self.coupling.clear();
+        for &i in &self.active {
+            self.coupling.push(-dot(self.row(i), self.row(p)));
         }
         solve_packed(&self.gram, k, &mut self.coupling);
         self.direction.clear();
@@ -476,29 +527,27 @@ fn packed(i: usize, j: usize) -> usize {
     i * (i + 1) / 2 + j
 }
 
-/// Cholesky `L L^T` of a packed lower triangle of size `k`, in place; false if not positive
-/// definite.
-fn cholesky_packed(a: &mut [f64], k: usize) -> bool {
-    for i in 0..k {
-        for j in 0..=i {
-            let mut sum = a[packed(i, j)];
-            for l in 0..j {
-                sum -= a[packed(i, l)] * a[packed(j, l)];
+/// Row `i` of the Cholesky factor `L L^T` of a packed lower triangle, in place, the rows
+/// before it factored already; false if the matrix is not positive definite.
+fn cholesky_row(a: &mut [f64], i: usize) -> bool {
+    for j in 0..=i {
+        let mut sum = a[packed(i, j)];
+        for l in 0..j {
+            sum -= a[packed(i, l)] * a[packed(j, l)];
+        }
+        if i == j {
+            if sum.is_nan() || sum <= 0.0 {
+                return false;
             }
-            if i == j {
-                if sum.is_nan() || sum <= 0.0 {
-                    return false;
-                }
-                a[packed(i, i)] = sum.sqrt();
-            } else {
-                a[packed(i, j)] = sum / a[packed(j, j)];
-            }
+            a[packed(i, i)] = sum.sqrt();
+        } else {
+            a[packed(i, j)] = sum / a[packed(j, j)];
         }
     }
     true
 }
 
-/// Solves `L L^T y = y` in place with the packed factor of [`cholesky_packed`].
+/// Solves `L L^T y = y` in place with the packed factor of [`cholesky_row`].
 fn solve_packed(l: &[f64], k: usize, y: &mut [f64]) {
     for i in 0..k {
         let mut sum = y[i];
