@@ -241,20 +241,80 @@ impl LeastDistanceQp {
         x: &mut Vec<f64>,
         rows: &mut impl DeferredRows,
     ) -> QpOutcome {
+        self.active.clear();
+        self.solve_from_active(x0, x, rows)
+    }
+
+    /// [`solve_with_rows`](Self::solve_with_rows) again after rows were softened, started
+    /// from the active set the last solve ended with where that is dual feasible for the
+    /// softened problem: the active set of an infeasible hard solve, whose soft solve would
+    /// mostly retrace its steps. The optimum is the same (the problem is strictly convex);
+    /// the path to it, hence its last bits, may differ.
+    pub(crate) fn resolve_with_rows(
+        &mut self,
+        x0: &[f64],
+        x: &mut Vec<f64>,
+        rows: &mut impl DeferredRows,
+    ) -> QpOutcome {
+        if !self.active_is_dual_feasible(x0, x) {
+            self.active.clear();
+        }
+        self.solve_from_active(x0, x, rows)
+    }
+
+    /// The minimum with the active rows tight, `x = x0 + C_A^T u` for `H_AA u = d_A - C_A x0`
+    /// (`H = C C^T + diag(r)`), into `x` and the multipliers; true if every `u_i >= 0`, the
+    /// condition for the dual method to start there.
+    fn active_is_dual_feasible(&mut self, x0: &[f64], x: &mut Vec<f64>) -> bool {
+        let n = self.n;
+        self.gram_rows.clear();
+        if self.active.is_empty() || !self.factor_gram() {
+            return false;
+        }
+        self.coupling.clear();
+        for &i in &self.active {
+            self.coupling.push(self.lower[i] - dot(self.row(i), x0));
+        }
+        solve_packed(&self.gram, self.active.len(), &mut self.coupling);
+        if !self.coupling.iter().all(|&u| u >= 0.0) {
+            return false;
+        }
+        x.clear();
+        x.extend_from_slice(x0);
+        for (&i, &u) in self.active.iter().zip(&self.coupling) {
+            self.multipliers[i] = u;
+            for (x, &c) in x.iter_mut().zip(&self.rows[i * n..(i + 1) * n]) {
+                *x += u * c;
+            }
+        }
+        true
+    }
+
+    /// The dual active-set iteration from the active set in `active` (empty: from `x0`;
+    /// else `x` and the multipliers of the active rows hold its point).
+    fn solve_from_active(
+        &mut self,
+        x0: &[f64],
+        x: &mut Vec<f64>,
+        rows: &mut impl DeferredRows,
+    ) -> QpOutcome {
         let (n, m) = (self.n, self.len());
         if self.rows.len() < m * n {
             self.rows.resize(m * n, 0.0);
         }
-        x.clear();
-        x.extend_from_slice(x0);
         // A constraint's multiplier is zeroed when it is chosen to enter (the others are not
         // read), so the vector is only grown.
         if self.multipliers.len() < m {
             self.multipliers.resize(m, 0.0);
         }
-        self.active.clear();
-        self.qr.rows.clear();
-        self.gram_rows.clear();
+        // The factors of a warm start's active set are kept (rows and regularisations are
+        // as they were when they were made).
+        if self.active.is_empty() {
+            x.clear();
+            x.extend_from_slice(x0);
+            self.qr.rows.clear();
+            self.gram_rows.clear();
+        }
         // Each outer iteration adds one constraint for good; each inner one drops one. Neither
         // can repeat a working set, so these caps are never reached by exact arithmetic.
         let max_steps = 4 * (m + n) + 16;
@@ -455,13 +515,11 @@ impl LeastDistanceQp {
         qr.rows.push(p);
     }
 
-    /// With soft rows: `u = -H_AA^-1 H_Ap` for `H = C C^T + diag(r)` (positive definite: each
-    /// soft row has its own slack) into `coupling`, and `z = c_p + C_A^T u` into `direction`.
-    fn direction_from_gram(&mut self, p: usize) -> bool {
-        let n = self.n;
+    /// The Cholesky factor of `H_AA` into `gram`: of the longest run of active rows it already
+    /// holds, then row by row of the others (each row of a Cholesky factor depends on the
+    /// rows before it alone). False if `H_AA` is not positive definite.
+    fn factor_gram(&mut self) -> bool {
         let k = self.active.len();
-        // The factor of the longest run of active rows it already holds, then row by row the
-        // others (each row of a Cholesky factor depends on the rows before it alone).
         let kept = self
             .gram_rows
             .iter()
@@ -482,6 +540,17 @@ impl LeastDistanceQp {
                 return false;
             }
             self.gram_rows.push(i);
+        }
+        true
+    }
+
+    /// With soft rows: `u = -H_AA^-1 H_Ap` for `H = C C^T + diag(r)` (positive definite: each
+    /// soft row has its own slack) into `coupling`, and `z = c_p + C_A^T u` into `direction`.
+    fn direction_from_gram(&mut self, p: usize) -> bool {
+        let n = self.n;
+        let k = self.active.len();
+        if !self.factor_gram() {
+            return false;
         }
         self.coupling.clear();
         for &i in &self.active {
@@ -608,6 +677,38 @@ mod tests {
         qp.soften(1, 1e-6);
         assert_eq!(qp.solve(&[0.3], &mut x), QpOutcome::Solved);
         assert!(x[0].abs() < 1e-6, "{x:?}");
+    }
+
+    #[test]
+    fn a_softened_resolve_from_the_infeasible_active_set_finds_the_cold_optimum() {
+        // x + y >= 2 and x - y >= 1 (soft once softened) against the hard bounds x <= 0.5,
+        // y <= 0.2, y >= -0.2: infeasible; the soft optimum from the hard solve's last active
+        // set is the one a solve from the start finds.
+        let mut qp = LeastDistanceQp::default();
+        qp.reset(2);
+        qp.push_bound(0, -1.0, -0.5);
+        qp.push_bound(1, -1.0, -0.2);
+        qp.push_bound(1, 1.0, -0.2);
+        qp.push(&[1.0, 1.0], 2.0);
+        qp.push(&[1.0, -1.0], 1.0);
+        let x0 = [0.1, 0.0];
+        let mut x = Vec::new();
+        assert_eq!(qp.solve(&x0, &mut x), QpOutcome::Infeasible);
+        assert!(!qp.active.is_empty());
+        for i in 3..5 {
+            qp.soften(i, 1e-6);
+        }
+        let mut cold = qp.clone();
+        let (mut warm_x, mut cold_x) = (Vec::new(), Vec::new());
+        assert_eq!(
+            qp.resolve_with_rows(&x0, &mut warm_x, &mut NoDeferredRows),
+            QpOutcome::Solved
+        );
+        assert_eq!(cold.solve(&x0, &mut cold_x), QpOutcome::Solved);
+        assert!((warm_x[0] - 0.5).abs() < 1e-5, "{warm_x:?}");
+        for (a, b) in warm_x.iter().zip(&cold_x) {
+            assert!((a - b).abs() < 1e-12, "{warm_x:?} {cold_x:?}");
+        }
     }
 
     /// Rows kept aside and built on demand, with the Cauchy-Schwarz bound and no closer one.

@@ -292,7 +292,7 @@ pub(crate) fn enforce(
         for i in first_damper..s.qp.len() {
             s.qp.soften(i, 1.0 / VIOLATION_WEIGHT);
         }
-        s.qp.solve_with_rows(&s.origin, &mut s.solution, &mut rows);
+        s.qp.resolve_with_rows(&s.origin, &mut s.solution, &mut rows);
     }
     s.metric.back_from_metric(qdot, &mut s.solution, &mut s.row);
     // The bounds are hard in both solves; clamp away the last rounding so they hold exactly.
