@@ -60,14 +60,17 @@ struct Screen {
     size: f64,
     /// A deferred row not built yet.
     pending: bool,
+    /// In the active set (`active.contains`, without the search through it).
+    active: bool,
 }
 
 /// The rows of [`LeastDistanceQp::push_deferred`]: built on demand, and with a cheap bound on
 /// their shortfall for the search for the most violated constraint.
 pub(crate) trait DeferredRows {
-    /// Called before each search at its point `x`: a reach `R` such that every deferred
-    /// row's shortfall `lower_i - row_i . x`, as [`LeastDistanceQp`] computes it, is at most
-    /// `lower_i + SKIP_ROUNDING |lower_i| + size_i R` (`size_i` given with the row).
+    /// Called before each search while a deferred row is not built yet, at the search's
+    /// point `x`: a reach `R` such that every deferred row's shortfall `lower_i - row_i . x`,
+    /// as [`LeastDistanceQp`] computes it, is at most `lower_i + SKIP_ROUNDING |lower_i| +
+    /// size_i R` (`size_i` given with the row).
     fn moved_to(&mut self, x: &[f64]) -> f64;
 
     /// A closer upper bound on row `i`'s shortfall at the point of the last
@@ -118,6 +121,8 @@ pub struct LeastDistanceQp {
     lower: Vec<f64>,
     regularisation: Vec<f64>,
     screen: Vec<Screen>,
+    /// Deferred rows not built yet.
+    pending_rows: usize,
     multipliers: Vec<f64>,
     active: Vec<usize>,
     /// The Cholesky factor of `H_AA` for a leading run of the active rows (packed lower
@@ -151,6 +156,7 @@ impl LeastDistanceQp {
         self.lower.clear();
         self.regularisation.clear();
         self.screen.clear();
+        self.pending_rows = 0;
     }
 
     /// Adds the hard constraint `row . x >= lower`.
@@ -187,6 +193,7 @@ impl LeastDistanceQp {
             base: f64::INFINITY,
             size: 0.0,
             pending: false,
+            active: false,
         });
     }
 
@@ -202,7 +209,9 @@ impl LeastDistanceQp {
             base: lower + SKIP_ROUNDING * lower.abs(),
             size,
             pending: true,
+            active: false,
         });
+        self.pending_rows += 1;
     }
 
     /// Number of constraints.
@@ -315,6 +324,12 @@ impl LeastDistanceQp {
             self.qr.rows.clear();
             self.gram_rows.clear();
         }
+        self.screen
+            .iter_mut()
+            .for_each(|screen| screen.active = false);
+        for &i in &self.active {
+            self.screen[i].active = true;
+        }
         // Each outer iteration adds one constraint for good; each inner one drops one. Neither
         // can repeat a working set, so these caps are never reached by exact arithmetic.
         let max_steps = 4 * (m + n) + 16;
@@ -322,9 +337,16 @@ impl LeastDistanceQp {
         loop {
             let mut entering = None;
             let mut worst = FEASIBILITY_TOLERANCE;
-            let reach = rows.moved_to(x);
+            // Once every deferred row is built the reach would only spare a few products,
+            // for more work than they cost: every row is then evaluated (the same choice: a
+            // row the reach rules out is never the most violated).
+            let reach = if self.pending_rows > 0 {
+                rows.moved_to(x)
+            } else {
+                f64::INFINITY
+            };
             for (i, screen) in self.screen.iter_mut().enumerate() {
-                if screen.base + screen.size * reach <= worst || self.active.contains(&i) {
+                if screen.active || screen.base + screen.size * reach <= worst {
                     continue;
                 }
                 if screen.pending {
@@ -333,6 +355,7 @@ impl LeastDistanceQp {
                     }
                     rows.build(i, &mut self.rows[i * n..(i + 1) * n]);
                     screen.pending = false;
+                    self.pending_rows -= 1;
                 }
                 // `shortfall(i, x)`, by fields (the screen is borrowed).
                 let shortfall = self.lower[i] - dot(&self.rows[i * n..(i + 1) * n], x);
@@ -401,6 +424,7 @@ impl LeastDistanceQp {
                 match blocking {
                     Some(a) if partial_step < full_step => {
                         let i = self.active.swap_remove(a);
+                        self.screen[i].active = false;
                         self.multipliers[i] = 0.0;
                     }
                     _ => {
@@ -408,6 +432,7 @@ impl LeastDistanceQp {
                             self.factor_entering(p);
                         }
                         self.active.push(p);
+                        self.screen[p].active = true;
                         break;
                     }
                 }
