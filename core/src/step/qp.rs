@@ -597,7 +597,9 @@ impl LeastDistanceQp {
 
 /// `a . b` over their common length, summed in order from `-0.0` (the arithmetic of
 /// `Iterator::sum`, bit for bit), four products a round: the rounds' loop costs a quarter of
-/// the element-wise one, and the sum's order, hence its rounding, is kept.
+/// the element-wise one, and the sum's order, hence its rounding, is kept. Inlined: its rows
+/// are an arm's few joints long, where a call costs a third of the products.
+#[inline]
 pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
     let len = a.len().min(b.len());
     let (a, b) = (&a[..len], &b[..len]);
