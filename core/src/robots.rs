@@ -40,8 +40,16 @@ impl Params {
     /// # Ok::<(), linkavoid::Error>(())
     /// ```
     pub fn for_robot(model: &RobotModel) -> Params {
+        Params::for_robot_name(&model.name)
+    }
+
+    /// The step's defaults of the robot whose description is named `name` (its `<robot
+    /// name="...">`): what [`Params::for_robot`] gives a model of that description, for a front
+    /// that knows the name before it loads the model (the FMU's start values are written when
+    /// it is packed).
+    pub fn for_robot_name(name: &str) -> Params {
         let common = Params::default();
-        match model.name.as_str() {
+        match name {
             // PyBullet's panda (`franka_panda/panda.urdf`): its misses were mostly limit cycles
             // of 1-3 rad/s through inverses near `eps`, where their gain peaks at `1 / eps`. Of
             // the clutter replay's 300 problems, 266 goals reached and collision-free against

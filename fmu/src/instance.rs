@@ -400,11 +400,21 @@ impl Layout {
                     .to_string(),
             ),
         };
+        // Absent in the layouts of FMUs packed before robots had defaults of their own.
+        let robot_name = match v.get("robot_name") {
+            None | Some(serde_json::Value::Null) => None,
+            Some(t) => Some(
+                t.as_str()
+                    .ok_or("robot_name: expected a string or null")?
+                    .to_string(),
+            ),
+        };
         Ok(Self {
             joints: count("joints")?,
             obstacles: count("obstacles")?,
             robot_file,
             tip_link,
+            robot_name,
         })
     }
 
@@ -415,6 +425,7 @@ impl Layout {
             "obstacles": self.obstacles,
             "robot_file": self.robot_file,
             "tip_link": self.tip_link,
+            "robot_name": self.robot_name,
         })
         .to_string()
     }
@@ -1023,6 +1034,7 @@ mod tests {
             obstacles: 4,
             robot_file: "xarm/xarm6.urdf".into(),
             tip_link: Some("link6".into()),
+            robot_name: Some("xarm6".into()),
         };
         assert_eq!(Layout::from_json(&layout.to_json()).unwrap(), layout);
         let bad = layout.to_json().replace("\"joints\":6", "\"joints\":0");

@@ -28,6 +28,10 @@ pub struct Layout {
     pub robot_file: String,
     /// The end-effector link of the robot; `None`: the only leaf of its tree.
     pub tip_link: Option<String>,
+    /// The name the robot's description gives itself (`<robot name="...">`), which picks the
+    /// start values of the parameters (`Params::for_robot_name`: the panda's and the xarm6's
+    /// own, the common defaults for any other name); `None`: the common defaults.
+    pub robot_name: Option<String>,
 }
 
 impl Default for Layout {
@@ -38,6 +42,7 @@ impl Default for Layout {
             obstacles: MAX_OBSTACLES,
             robot_file: DEFAULT_ROBOT_FILE.to_string(),
             tip_link: None,
+            robot_name: None,
         }
     }
 }
@@ -84,8 +89,9 @@ pub enum Start {
     Str(String),
 }
 
-/// Where a parameter variable lives in the core's [`Params`]: the start value is read from
-/// `Params::default()`, the step's `Params` written from the variable. A new core parameter is
+/// Where a parameter variable lives in the core's [`Params`]: the start value is read from the
+/// layout's robot's defaults ([`Layout::robot_name`]), the step's `Params` written from the
+/// variable. A new core parameter is
 /// one row of `param` or `bool_param` in the table.
 #[derive(Debug, Clone, Copy)]
 pub enum ParamField {
@@ -581,6 +587,16 @@ variables! {
 
 fn build(layout: &Layout) -> Table {
     let mut variables = rows(layout);
+    // The rows carry the common defaults; a robot with defaults of its own starts from those,
+    // the same values the service's `Robot.default_params` and the Python client give it.
+    let mut defaults = Params::for_robot_name(layout.robot_name.as_deref().unwrap_or_default());
+    for v in &mut variables {
+        match v.param {
+            Some(ParamField::Float(field)) => v.start = Start::Float(*field(&mut defaults)),
+            Some(ParamField::Bool { get, .. }) => v.start = Start::Bool(get(&defaults)),
+            None => {}
+        }
+    }
     let mut sizes = [0usize; 4];
     let mut owners: [Vec<(usize, usize)>; 4] = Default::default();
     for (i, v) in variables.iter_mut().enumerate() {

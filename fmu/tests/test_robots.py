@@ -162,3 +162,24 @@ def test_an_fmu_for_another_robot_is_valid_and_equals_the_core_bit_for_bit(
         assert active == w["n_active_points"], f"step {k}"
     # The comparison covers the avoidance, not only the task.
     assert any(w["n_active_points"] > 0 for w in want)
+
+
+@pytest.mark.parametrize("robot", ROBOTS)
+@pytest.mark.parametrize("version", [2, 3])
+def test_an_fmu_for_another_robot_starts_from_that_robots_defaults(
+    packed, robot, version
+):
+    """The start values are the robot's own defaults, as the service and the Python client
+    give them: the numpy reference's table (`ROBOT_DEFAULTS` over `DEFAULT_PARAMS`), written
+    independently of the core's `Params::for_robot`."""
+    from linkavoid.reference import DEFAULT_PARAMS, ROBOT_DEFAULTS
+    from linkavoid.types import Params
+
+    fmu = packed[robot] / ("linkavoid.fmu" if version == 2 else "linkavoid-fmi3.fmu")
+    starts = {v.name: v.start for v in read_model_description(str(fmu)).modelVariables}
+    want = ROBOT_DEFAULTS.get(robot, Params()).merged(DEFAULT_PARAMS)
+    own = ROBOT_DEFAULTS[robot]
+    changed = [f for f in own.__dataclass_fields__ if getattr(own, f) is not None]
+    assert changed, "the robot has defaults of its own"
+    for name in changed + ["influence_distance", "stopping_distance"]:
+        assert float(starts[name]) == getattr(want, name), name

@@ -15,7 +15,8 @@
 //!   "params": {"influence_distance": 0.2, "avoid_closest_point_only": false},
 //!   "robot": "urdf/iiwa14.urdf", "tip": null}]
 //! ```
-//! Parameters are named as the FMU's parameters; the ones left out keep the core defaults.
+//! Parameters are named as the FMU's parameters; the ones left out keep the robot's defaults
+//! (`Params::for_robot`, the start values of an FMU packed for that robot).
 //! `robot` defaults to the workspace's `urdf/iiwa14.urdf`, `tip` (its end-effector link) to
 //! the only leaf of its tree. An input the core refuses gives `{"error": "..."}`.
 
@@ -41,8 +42,8 @@ fn floats<const N: usize>(v: &Value, what: &str) -> Result<[f64; N], String> {
     Ok(out)
 }
 
-fn params(v: Option<&Value>) -> Result<Params, String> {
-    let mut p = Params::default();
+fn params(v: Option<&Value>, model: &RobotModel) -> Result<Params, String> {
+    let mut p = Params::for_robot(model);
     let Some(map) = v.and_then(Value::as_object) else {
         return Ok(p);
     };
@@ -159,7 +160,7 @@ fn one(input: &Value, models: &mut Models) -> Result<Value, String> {
         })
         .transpose()?
         .unwrap_or_default();
-    let params = params(input.get("params"))?;
+    let params = params(input.get("params"), model)?;
     let mut data = StepData::new(model);
     let step_input = StepInput {
         q: &q,

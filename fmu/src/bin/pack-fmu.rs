@@ -223,6 +223,7 @@ fn run() -> Result<(), String> {
         obstacles,
         robot_file,
         tip_link: tip,
+        robot_name: Some(model.name.clone()),
     };
     let table = Table::of(&layout);
     let mut extras = Vec::new();
