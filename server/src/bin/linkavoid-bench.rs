@@ -77,6 +77,11 @@ struct Cli {
     /// Run only the paired stream figure.
     #[arg(long)]
     only_paired: bool,
+    /// Send both messages of every pair of the paired figure to this one stream, e.g. to count
+    /// one side's system calls and context switches per message (`strace -f -c`, `perf stat`)
+    /// against the other's in another run.
+    #[arg(long, value_enum)]
+    paired_one_side: Option<Target>,
     /// Run only the hand conversions of the first `--obstacles` request, in and out, this many
     /// times each and untimed: for counting their instructions, which a noisy machine does not
     /// change (`valgrind --tool=callgrind`; see `count_in` and `count_out` inclusive).
@@ -90,7 +95,7 @@ enum Rpc {
     Stream,
 }
 
-#[derive(Clone, Copy, PartialEq)]
+#[derive(Clone, Copy, PartialEq, Debug, clap::ValueEnum)]
 enum Target {
     Step,
     Echo,
@@ -426,6 +431,7 @@ fn paired_stream(
     request: &pb::ComputeJointVelocitiesRequest,
     repeats: usize,
     pairs: usize,
+    one_side: Option<Target>,
 ) -> Vec<[f64; 3]> {
     clients_runtime.block_on(async {
         let channel = channel(address).await;
@@ -457,7 +463,14 @@ fn paired_stream(
             );
             for i in 0..count {
                 // Which goes first alternates, so neither always follows the other's wake-up.
-                let (step_ns, echo_ns) = if i % 2 == 0 {
+                let (step_ns, echo_ns) = if let Some(side) = one_side {
+                    let (tx, inbound) = match side {
+                        Target::Step => (&step_tx, &mut step),
+                        Target::Echo => (&echo_tx, &mut echo),
+                    };
+                    let first = round_trip(tx, inbound, message(sequence)).await;
+                    (first, round_trip(tx, inbound, message(sequence)).await)
+                } else if i % 2 == 0 {
                     let s = round_trip(&step_tx, &mut step, message(sequence)).await;
                     (s, round_trip(&echo_tx, &mut echo, message(sequence)).await)
                 } else {
@@ -483,10 +496,16 @@ fn print_paired_stream(
     servers: &[(usize, pb::ComputeJointVelocitiesRequest, Servers)],
     repeats: usize,
     pairs: usize,
+    one_side: Option<Target>,
 ) {
     println!(
         "\nstream, paired: one connection, a step stream and a no-op stream with the same bytes, one message on each in turn; {repeats} repeats of {pairs} pairs; p50 per repeat, µs\n"
     );
+    if let Some(side) = one_side {
+        println!(
+            "(--paired-one-side: both messages of each pair to the {side:?} stream; the step and no-op columns are its first and second)\n"
+        );
+    }
     println!(
         "| obstacles | step p50 | no-op p50 | p50 of (step − no-op) | core step in process, p50 | the same, caches cold |"
     );
@@ -497,7 +516,14 @@ fn print_paired_stream(
         // the transport evicts the step's memory from the core's own caches, so the step in the
         // server costs about what it costs cold here.
         let core = in_process(model, request);
-        let rows = paired_stream(clients_runtime, server.address, request, repeats, pairs);
+        let rows = paired_stream(
+            clients_runtime,
+            server.address,
+            request,
+            repeats,
+            pairs,
+            one_side,
+        );
         let cell = |column: usize| {
             let mut values: Vec<f64> = rows.iter().map(|r| r[column]).collect();
             values.sort_by(f64::total_cmp);
@@ -801,6 +827,7 @@ fn main() {
             &servers,
             cli.paired_repeats.max(1),
             cli.paired_messages.max(1),
+            cli.paired_one_side,
         );
         return;
     }
@@ -864,6 +891,7 @@ fn main() {
                 &servers,
                 cli.paired_repeats,
                 cli.paired_messages.max(1),
+                cli.paired_one_side,
             );
         }
     }
