@@ -19,8 +19,9 @@
 //! hard active rows are orthogonalised in their order in the active set, and the factor of a
 //! leading run of them is kept from one iteration to the next (a constraint is added at the
 //! end, a dropped one replaced by the last): the same arithmetic as a fresh factorisation,
-//! done once per row. Soft rows (only after the hard problem proved infeasible) solve their
-//! Gram system afresh by Cholesky.
+//! done once per row; an entering row's orthogonalisation for its step is its column of the
+//! factor. Soft rows (only after the hard problem proved infeasible) solve their Gram system
+//! by Cholesky, whose factor of a leading run is kept in the same way.
 //!
 //! A row may be deferred ([`LeastDistanceQp::push_deferred`]): given by its bound alone, with
 //! [`DeferredRows`] to build it and to bound its shortfall cheaply. The search for the most
@@ -59,14 +60,17 @@ struct Screen {
     size: f64,
     /// A deferred row not built yet.
     pending: bool,
+    /// In the active set (`active.contains`, without the search through it).
+    active: bool,
 }
 
 /// The rows of [`LeastDistanceQp::push_deferred`]: built on demand, and with a cheap bound on
 /// their shortfall for the search for the most violated constraint.
 pub(crate) trait DeferredRows {
-    /// Called before each search at its point `x`: a reach `R` such that every deferred
-    /// row's shortfall `lower_i - row_i . x`, as [`LeastDistanceQp`] computes it, is at most
-    /// `lower_i + SKIP_ROUNDING |lower_i| + size_i R` (`size_i` given with the row).
+    /// Called before each search while a deferred row is not built yet, at the search's
+    /// point `x`: a reach `R` such that every deferred row's shortfall `lower_i - row_i . x`,
+    /// as [`LeastDistanceQp`] computes it, is at most `lower_i + SKIP_ROUNDING |lower_i| +
+    /// size_i R` (`size_i` given with the row).
     fn moved_to(&mut self, x: &[f64]) -> f64;
 
     /// A closer upper bound on row `i`'s shortfall at the point of the last
@@ -117,9 +121,15 @@ pub struct LeastDistanceQp {
     lower: Vec<f64>,
     regularisation: Vec<f64>,
     screen: Vec<Screen>,
+    /// Deferred rows not built yet.
+    pending_rows: usize,
     multipliers: Vec<f64>,
     active: Vec<usize>,
+    /// The Cholesky factor of `H_AA` for a leading run of the active rows (packed lower
+    /// triangle), kept across iterations of a solve as the QR factor is.
     gram: Vec<f64>,
+    /// The constraints of `gram`, in order.
+    gram_rows: Vec<usize>,
     coupling: Vec<f64>,
     direction: Vec<f64>,
     qr: ActiveQr,
@@ -134,6 +144,9 @@ struct ActiveQr {
     q: Vec<f64>,
     /// `R`, upper triangular, packed by columns: `(b, a)` for `b <= a` at `a (a + 1) / 2 + b`.
     r: Vec<f64>,
+    /// `Q^T c_p` of the last direction (before the solve with `R`): the new column of `R`
+    /// when `p` joins the active set.
+    projection: Vec<f64>,
 }
 
 impl LeastDistanceQp {
@@ -143,6 +156,7 @@ impl LeastDistanceQp {
         self.lower.clear();
         self.regularisation.clear();
         self.screen.clear();
+        self.pending_rows = 0;
     }
 
     /// Adds the hard constraint `row . x >= lower`.
@@ -179,6 +193,7 @@ impl LeastDistanceQp {
             base: f64::INFINITY,
             size: 0.0,
             pending: false,
+            active: false,
         });
     }
 
@@ -194,7 +209,9 @@ impl LeastDistanceQp {
             base: lower + SKIP_ROUNDING * lower.abs(),
             size,
             pending: true,
+            active: false,
         });
+        self.pending_rows += 1;
     }
 
     /// Number of constraints.
@@ -233,19 +250,86 @@ impl LeastDistanceQp {
         x: &mut Vec<f64>,
         rows: &mut impl DeferredRows,
     ) -> QpOutcome {
+        self.active.clear();
+        self.solve_from_active(x0, x, rows)
+    }
+
+    /// [`solve_with_rows`](Self::solve_with_rows) again after rows were softened, started
+    /// from the active set the last solve ended with where that is dual feasible for the
+    /// softened problem: the active set of an infeasible hard solve, whose soft solve would
+    /// mostly retrace its steps. The optimum is the same (the problem is strictly convex);
+    /// the path to it, hence its last bits, may differ.
+    pub(crate) fn resolve_with_rows(
+        &mut self,
+        x0: &[f64],
+        x: &mut Vec<f64>,
+        rows: &mut impl DeferredRows,
+    ) -> QpOutcome {
+        if !self.active_is_dual_feasible(x0, x) {
+            self.active.clear();
+        }
+        self.solve_from_active(x0, x, rows)
+    }
+
+    /// The minimum with the active rows tight, `x = x0 + C_A^T u` for `H_AA u = d_A - C_A x0`
+    /// (`H = C C^T + diag(r)`), into `x` and the multipliers; true if every `u_i >= 0`, the
+    /// condition for the dual method to start there.
+    fn active_is_dual_feasible(&mut self, x0: &[f64], x: &mut Vec<f64>) -> bool {
+        let n = self.n;
+        self.gram_rows.clear();
+        if self.active.is_empty() || !self.factor_gram() {
+            return false;
+        }
+        self.coupling.clear();
+        for &i in &self.active {
+            self.coupling.push(self.lower[i] - dot(self.row(i), x0));
+        }
+        solve_packed(&self.gram, self.active.len(), &mut self.coupling);
+        if !self.coupling.iter().all(|&u| u >= 0.0) {
+            return false;
+        }
+        x.clear();
+        x.extend_from_slice(x0);
+        for (&i, &u) in self.active.iter().zip(&self.coupling) {
+            self.multipliers[i] = u;
+            for (x, &c) in x.iter_mut().zip(&self.rows[i * n..(i + 1) * n]) {
+                *x += u * c;
+            }
+        }
+        true
+    }
+
+    /// The dual active-set iteration from the active set in `active` (empty: from `x0`;
+    /// else `x` and the multipliers of the active rows hold its point).
+    fn solve_from_active(
+        &mut self,
+        x0: &[f64],
+        x: &mut Vec<f64>,
+        rows: &mut impl DeferredRows,
+    ) -> QpOutcome {
         let (n, m) = (self.n, self.len());
         if self.rows.len() < m * n {
             self.rows.resize(m * n, 0.0);
         }
-        x.clear();
-        x.extend_from_slice(x0);
         // A constraint's multiplier is zeroed when it is chosen to enter (the others are not
         // read), so the vector is only grown.
         if self.multipliers.len() < m {
             self.multipliers.resize(m, 0.0);
         }
-        self.active.clear();
-        self.qr.rows.clear();
+        // The factors of a warm start's active set are kept (rows and regularisations are
+        // as they were when they were made).
+        if self.active.is_empty() {
+            x.clear();
+            x.extend_from_slice(x0);
+            self.qr.rows.clear();
+            self.gram_rows.clear();
+        }
+        self.screen
+            .iter_mut()
+            .for_each(|screen| screen.active = false);
+        for &i in &self.active {
+            self.screen[i].active = true;
+        }
         // Each outer iteration adds one constraint for good; each inner one drops one. Neither
         // can repeat a working set, so these caps are never reached by exact arithmetic.
         let max_steps = 4 * (m + n) + 16;
@@ -253,9 +337,16 @@ impl LeastDistanceQp {
         loop {
             let mut entering = None;
             let mut worst = FEASIBILITY_TOLERANCE;
-            let reach = rows.moved_to(x);
+            // Once every deferred row is built the reach would only spare a few products,
+            // for more work than they cost: every row is then evaluated (the same choice: a
+            // row the reach rules out is never the most violated).
+            let reach = if self.pending_rows > 0 {
+                rows.moved_to(x)
+            } else {
+                f64::INFINITY
+            };
             for (i, screen) in self.screen.iter_mut().enumerate() {
-                if screen.base + screen.size * reach <= worst || self.active.contains(&i) {
+                if screen.active || screen.base + screen.size * reach <= worst {
                     continue;
                 }
                 if screen.pending {
@@ -264,6 +355,7 @@ impl LeastDistanceQp {
                     }
                     rows.build(i, &mut self.rows[i * n..(i + 1) * n]);
                     screen.pending = false;
+                    self.pending_rows -= 1;
                 }
                 // `shortfall(i, x)`, by fields (the screen is borrowed).
                 let shortfall = self.lower[i] - dot(&self.rows[i * n..(i + 1) * n], x);
@@ -332,10 +424,15 @@ impl LeastDistanceQp {
                 match blocking {
                     Some(a) if partial_step < full_step => {
                         let i = self.active.swap_remove(a);
+                        self.screen[i].active = false;
                         self.multipliers[i] = 0.0;
                     }
                     _ => {
+                        if !soft {
+                            self.factor_entering(p);
+                        }
                         self.active.push(p);
+                        self.screen[p].active = true;
                         break;
                     }
                 }
@@ -407,6 +504,8 @@ impl LeastDistanceQp {
                 }
             }
         }
+        qr.projection.clear();
+        qr.projection.extend_from_slice(&self.coupling);
         for a in (0..k).rev() {
             let mut sum = self.coupling[a];
             for b in (a + 1)..k {
@@ -418,23 +517,69 @@ impl LeastDistanceQp {
         true
     }
 
-    /// With soft rows: `u = -H_AA^-1 H_Ap` for `H = C C^T + diag(r)` (positive definite: each
-    /// soft row has its own slack) into `coupling`, and `z = c_p + C_A^T u` into `direction`.
-    fn direction_from_gram(&mut self, p: usize) -> bool {
+    /// Appends the entering constraint `p` to the QR factor of the active rows, which the last
+    /// [`direction_from_qr`](Self::direction_from_qr) for `p` made whole: its
+    /// orthogonalisation there (`w = Q^T c_p`, `z`) is the one the factorisation would
+    /// repeat, the same arithmetic in the same order, so it is taken as it is. Left to the next
+    /// factorisation (which then reports the dependence) where `z` fails the test.
+    fn factor_entering(&mut self, p: usize) {
         let n = self.n;
+        let qr = &mut self.qr;
+        if qr.rows.len() != self.active.len() {
+            return;
+        }
+        let row = &self.rows[p * n..(p + 1) * n];
+        let norm = dot(row, row).sqrt();
+        let rest_norm = dot(&self.direction, &self.direction).sqrt();
+        if rest_norm.is_nan() || rest_norm <= 1e-9 * norm {
+            return;
+        }
+        qr.r.extend_from_slice(&qr.projection);
+        qr.r.push(rest_norm);
+        qr.q.extend(self.direction.iter().map(|x| x / rest_norm));
+        qr.rows.push(p);
+    }
+
+    /// The Cholesky factor of `H_AA` into `gram`: of the longest run of active rows it already
+    /// holds, then row by row of the others (each row of a Cholesky factor depends on the
+    /// rows before it alone). False if `H_AA` is not positive definite.
+    fn factor_gram(&mut self) -> bool {
         let k = self.active.len();
-        self.gram.clear();
-        self.coupling.clear();
-        for (a, &i) in self.active.iter().enumerate() {
+        let kept = self
+            .gram_rows
+            .iter()
+            .zip(&self.active)
+            .take_while(|(a, b)| a == b)
+            .count();
+        self.gram_rows.truncate(kept);
+        self.gram.truncate(packed(kept, 0));
+        for a in kept..k {
+            let i = self.active[a];
             for &j in &self.active[..=a] {
                 self.gram.push(dot(self.row(i), self.row(j)));
             }
             let diagonal = self.gram.len() - 1;
             self.gram[diagonal] += self.regularisation[i];
-            self.coupling.push(-dot(self.row(i), self.row(p)));
+            if !cholesky_row(&mut self.gram, a) {
+                self.gram.truncate(packed(a, 0));
+                return false;
+            }
+            self.gram_rows.push(i);
         }
-        if !cholesky_packed(&mut self.gram, k) {
+        true
+    }
+
+    /// With soft rows: `u = -H_AA^-1 H_Ap` for `H = C C^T + diag(r)` (positive definite: each
+    /// soft row has its own slack) into `coupling`, and `z = c_p + C_A^T u` into `direction`.
+    fn direction_from_gram(&mut self, p: usize) -> bool {
+        let n = self.n;
+        let k = self.active.len();
+        if !self.factor_gram() {
             return false;
+        }
+        self.coupling.clear();
+        for &i in &self.active {
+            self.coupling.push(-dot(self.row(i), self.row(p)));
         }
         solve_packed(&self.gram, k, &mut self.coupling);
         self.direction.clear();
@@ -452,7 +597,9 @@ impl LeastDistanceQp {
 
 /// `a . b` over their common length, summed in order from `-0.0` (the arithmetic of
 /// `Iterator::sum`, bit for bit), four products a round: the rounds' loop costs a quarter of
-/// the element-wise one, and the sum's order, hence its rounding, is kept.
+/// the element-wise one, and the sum's order, hence its rounding, is kept. Inlined: its rows
+/// are an arm's few joints long, where a call costs a third of the products.
+#[inline]
 pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
     let len = a.len().min(b.len());
     let (a, b) = (&a[..len], &b[..len]);
@@ -476,29 +623,27 @@ fn packed(i: usize, j: usize) -> usize {
     i * (i + 1) / 2 + j
 }
 
-/// Cholesky `L L^T` of a packed lower triangle of size `k`, in place; false if not positive
-/// definite.
-fn cholesky_packed(a: &mut [f64], k: usize) -> bool {
-    for i in 0..k {
-        for j in 0..=i {
-            let mut sum = a[packed(i, j)];
-            for l in 0..j {
-                sum -= a[packed(i, l)] * a[packed(j, l)];
+/// Row `i` of the Cholesky factor `L L^T` of a packed lower triangle, in place, the rows
+/// before it factored already; false if the matrix is not positive definite.
+fn cholesky_row(a: &mut [f64], i: usize) -> bool {
+    for j in 0..=i {
+        let mut sum = a[packed(i, j)];
+        for l in 0..j {
+            sum -= a[packed(i, l)] * a[packed(j, l)];
+        }
+        if i == j {
+            if sum.is_nan() || sum <= 0.0 {
+                return false;
             }
-            if i == j {
-                if sum.is_nan() || sum <= 0.0 {
-                    return false;
-                }
-                a[packed(i, i)] = sum.sqrt();
-            } else {
-                a[packed(i, j)] = sum / a[packed(j, j)];
-            }
+            a[packed(i, i)] = sum.sqrt();
+        } else {
+            a[packed(i, j)] = sum / a[packed(j, j)];
         }
     }
     true
 }
 
-/// Solves `L L^T y = y` in place with the packed factor of [`cholesky_packed`].
+/// Solves `L L^T y = y` in place with the packed factor of [`cholesky_row`].
 fn solve_packed(l: &[f64], k: usize, y: &mut [f64]) {
     for i in 0..k {
         let mut sum = y[i];
@@ -559,6 +704,38 @@ mod tests {
         qp.soften(1, 1e-6);
         assert_eq!(qp.solve(&[0.3], &mut x), QpOutcome::Solved);
         assert!(x[0].abs() < 1e-6, "{x:?}");
+    }
+
+    #[test]
+    fn a_softened_resolve_from_the_infeasible_active_set_finds_the_cold_optimum() {
+        // x + y >= 2 and x - y >= 1 (soft once softened) against the hard bounds x <= 0.5,
+        // y <= 0.2, y >= -0.2: infeasible; the soft optimum from the hard solve's last active
+        // set is the one a solve from the start finds.
+        let mut qp = LeastDistanceQp::default();
+        qp.reset(2);
+        qp.push_bound(0, -1.0, -0.5);
+        qp.push_bound(1, -1.0, -0.2);
+        qp.push_bound(1, 1.0, -0.2);
+        qp.push(&[1.0, 1.0], 2.0);
+        qp.push(&[1.0, -1.0], 1.0);
+        let x0 = [0.1, 0.0];
+        let mut x = Vec::new();
+        assert_eq!(qp.solve(&x0, &mut x), QpOutcome::Infeasible);
+        assert!(!qp.active.is_empty());
+        for i in 3..5 {
+            qp.soften(i, 1e-6);
+        }
+        let mut cold = qp.clone();
+        let (mut warm_x, mut cold_x) = (Vec::new(), Vec::new());
+        assert_eq!(
+            qp.resolve_with_rows(&x0, &mut warm_x, &mut NoDeferredRows),
+            QpOutcome::Solved
+        );
+        assert_eq!(cold.solve(&x0, &mut cold_x), QpOutcome::Solved);
+        assert!((warm_x[0] - 0.5).abs() < 1e-5, "{warm_x:?}");
+        for (a, b) in warm_x.iter().zip(&cold_x) {
+            assert!((a - b).abs() < 1e-12, "{warm_x:?} {cold_x:?}");
+        }
     }
 
     /// Rows kept aside and built on demand, with the Cauchy-Schwarz bound and no closer one.
