@@ -97,6 +97,30 @@ fn replay(
     run
 }
 
+/// Replays the problems of `seeds` (each must be among `problems`) with `params`, as `replay`.
+fn replay_seeds(
+    name: &str,
+    model: &RobotModel,
+    data: &mut StepData,
+    problems: &[clutter_scenes::Problem],
+    seeds: &[u64],
+    params: &Params,
+) {
+    params.validate().unwrap();
+    let chosen: Vec<_> = problems
+        .iter()
+        .filter(|p| seeds.contains(&p.seed))
+        .collect();
+    assert_eq!(
+        chosen.len(),
+        seeds.len(),
+        "the seeds are among the problems"
+    );
+    for problem in chosen {
+        replay(name, model, data, problem, params);
+    }
+}
+
 #[test]
 fn no_link_enters_a_box_on_the_clutter_benchmark_problems() {
     for (name, model, problems) in clutter_scenes::robots() {
@@ -150,19 +174,7 @@ fn a_small_critical_distance_keeps_the_panda_out_of_the_boxes() {
                 critical_distance,
                 ..Params::default()
             };
-            params.validate().unwrap();
-            let chosen: Vec<_> = problems
-                .iter()
-                .filter(|p| seeds.contains(&p.seed))
-                .collect();
-            assert_eq!(
-                chosen.len(),
-                seeds.len(),
-                "the seeds are among the problems"
-            );
-            for problem in chosen {
-                replay(&name, &model, &mut data, problem, &params);
-            }
+            replay_seeds(&name, &model, &mut data, &problems, seeds, &params);
         }
     }
 }
@@ -231,19 +243,7 @@ fn no_link_enters_a_box_with_a_small_critical_distance() {
                 damper_gain,
                 ..Params::for_robot(&model)
             };
-            params.validate().unwrap();
-            let chosen: Vec<_> = problems
-                .iter()
-                .filter(|p| seeds.contains(&p.seed))
-                .collect();
-            assert_eq!(
-                chosen.len(),
-                seeds.len(),
-                "the seeds are among the problems"
-            );
-            for problem in chosen {
-                replay(&name, &model, &mut data, problem, &params);
-            }
+            replay_seeds(&name, &model, &mut data, &problems, seeds, &params);
         }
     }
 }

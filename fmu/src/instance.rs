@@ -392,29 +392,20 @@ impl Layout {
             .and_then(serde_json::Value::as_str)
             .ok_or("robot_file: expected a string")?
             .to_string();
-        let tip_link = match v.get("tip_link") {
-            None | Some(serde_json::Value::Null) => None,
-            Some(t) => Some(
-                t.as_str()
-                    .ok_or("tip_link: expected a string or null")?
-                    .to_string(),
-            ),
-        };
-        // Absent in the layouts of FMUs packed before robots had defaults of their own.
-        let robot_name = match v.get("robot_name") {
-            None | Some(serde_json::Value::Null) => None,
-            Some(t) => Some(
-                t.as_str()
-                    .ok_or("robot_name: expected a string or null")?
-                    .to_string(),
-            ),
+        let optional_text = |name: &str| match v.get(name) {
+            None | Some(serde_json::Value::Null) => Ok(None),
+            Some(t) => t
+                .as_str()
+                .map(|t| Some(t.to_string()))
+                .ok_or(format!("{name}: expected a string or null")),
         };
         Ok(Self {
             joints: count("joints")?,
             obstacles: count("obstacles")?,
             robot_file,
-            tip_link,
-            robot_name,
+            tip_link: optional_text("tip_link")?,
+            // Absent in the layouts of FMUs packed before robots had defaults of their own.
+            robot_name: optional_text("robot_name")?,
         })
     }
 
@@ -1039,6 +1030,16 @@ mod tests {
         assert_eq!(Layout::from_json(&layout.to_json()).unwrap(), layout);
         let bad = layout.to_json().replace("\"joints\":6", "\"joints\":0");
         assert!(Layout::from_json(&bad).unwrap_err().contains("joints"));
+        let bad = layout
+            .to_json()
+            .replace("\"robot_name\":\"xarm6\"", "\"robot_name\":6");
+        assert!(Layout::from_json(&bad).unwrap_err().contains("robot_name"));
+        // A layout written before robots had defaults of their own has no robot name.
+        let older = layout
+            .to_json()
+            .replace(",\"robot_name\":\"xarm6\"", "")
+            .replace("\"robot_name\":\"xarm6\",", "");
+        assert_eq!(Layout::from_json(&older).unwrap().robot_name, None);
         assert_eq!(Layout::from_resources(None).unwrap(), Layout::default());
         let t = Table::of(&layout);
         assert_eq!(t.get(Var::Q).dims, vec![6]);
