@@ -320,9 +320,134 @@ pub fn corner_proximities(
                 }
             }
             out.extend(nearest.into_iter().flatten());
+            edge_proximities(shape.shape.as_ref(), &shape_pose, obstacle, pair, band, out);
         }
     }
 }
+
+/// The edge rows of one polyhedral link shape against `pair`'s obstacle (`docs/step.md`,
+/// section 8), into `out`: for every edge of the solid (between two faces that are not
+/// coplanar: a diagonal of a flat face is no edge of it, and depends on the triangulation)
+/// whose closest point to the obstacle lies inside the edge (an end is a corner), closer than
+/// `band` and outside the obstacle (above 0), that point; of those the [`EDGE_CANDIDATES`] nearest
+/// at least [`EDGE_SPREAD`] from the pair's witness, then, nearest first, each at least
+/// [`EDGE_SPREAD`] from those taken, up to [`EDGES_PER_SHAPE`] (`docs/step.md` says why none
+/// inside).
+///
+/// Why: a face of the link along an edge or face of the box touches it along a segment whose
+/// ends lie on the link's edges, with no vertex near. A turn of the link about an axis across
+/// that segment swings one end in and the other out: the pair's witness is one end, its damper
+/// holds, and the other end has no row of its own.
+fn edge_proximities(
+    shape: &dyn Shape,
+    shape_pose: &Isometry3<f64>,
+    obstacle: &Obstacle,
+    pair: &Proximity,
+    band: f64,
+    out: &mut Vec<Proximity>,
+) {
+    let obstacle_pose = obstacle.shape_pose();
+    let mut nearest: [Option<Proximity>; EDGE_CANDIDATES] = [None; EDGE_CANDIDATES];
+    let mut edge = |a: Point3<f64>, b: Point3<f64>| {
+        let (a, b) = (shape_pose * a, shape_pose * b);
+        // The distance is 1-Lipschitz: no point of the edge is nearer than an end less half
+        // the edge's length.
+        let half = 0.5 * (b - a).norm();
+        let end = |p: &Point3<f64>| point_distance(obstacle, p).unwrap_or(0.0);
+        if end(&a).min(end(&b)) - half >= band {
+            return;
+        }
+        // The edge as a capsule's core of radius 0: against a sphere or a capsule the closed
+        // form, exact to rounding (parry's GJK between two segments stops at its tolerance,
+        // 1e-10 m off here, which the soft QP's weight of 1e8 amplifies).
+        let core = Rounded { a, b, radius: 0.0 };
+        let Some(closest) = narrow_phase_with_core(
+            &Segment::new(a, b),
+            &Isometry3::identity(),
+            Some(core),
+            obstacle,
+            &obstacle_pose,
+            band,
+        ) else {
+            return;
+        };
+        let point = closest.point_on_link;
+        let worst = nearest[EDGE_CANDIDATES - 1].map_or(band, |c| c.distance.min(band));
+        if closest.distance >= worst
+            // Outside only; at 0 (touching, or parry's estimate for an overlap its penetration
+            // solver gave up on, whose point is the obstacle's) there is nothing to hold back.
+            || closest.distance <= 0.0
+            || (point - a).norm() <= EDGE_END
+            || (point - b).norm() <= EDGE_END
+            || (point - pair.point_on_link).norm() < EDGE_SPREAD
+        {
+            return;
+        }
+        let mut candidate = Some(Proximity {
+            link: pair.link,
+            obstacle: pair.obstacle,
+            distance: closest.distance,
+            point_on_link: point,
+            point_on_obstacle: closest.point_on_obstacle,
+            normal: closest.normal,
+        });
+        // Insertion into the short sorted list (the first on ties).
+        for slot in nearest.iter_mut() {
+            if slot.is_none_or(|c| candidate.is_some_and(|n| n.distance < c.distance)) {
+                std::mem::swap(slot, &mut candidate);
+            }
+        }
+    };
+    if let Some(hull) = shape.as_convex_polyhedron() {
+        let points = hull.points();
+        for e in hull.edges() {
+            // parry gives both triangles of a flat face's diagonal the same (merged) face.
+            if e.faces.x != e.faces.y {
+                edge(points[e.vertices.x as usize], points[e.vertices.y as usize]);
+            }
+        }
+    } else if let Some(cuboid) = shape.as_cuboid() {
+        let h = cuboid.half_extents;
+        let corner = |i: usize| {
+            let sign = |bit: usize| if i & bit == 0 { -1.0 } else { 1.0 };
+            Point3::new(sign(1) * h.x, sign(2) * h.y, sign(4) * h.z)
+        };
+        // The 12 edges: corners that differ in one coordinate.
+        for i in 0..8 {
+            for bit in [1, 2, 4] {
+                if i & bit == 0 {
+                    edge(corner(i), corner(i | bit));
+                }
+            }
+        }
+    }
+    let first = out.len();
+    for candidate in nearest.into_iter().flatten() {
+        if out.len() - first == EDGES_PER_SHAPE {
+            break;
+        }
+        let spread = out[first..]
+            .iter()
+            .all(|taken| (taken.point_on_link - candidate.point_on_link).norm() >= EDGE_SPREAD);
+        if spread {
+            out.push(candidate);
+        }
+    }
+}
+
+/// How many edge points of one shape are held back against one obstacle
+/// ([`edge_proximities`]).
+pub const EDGES_PER_SHAPE: usize = 4;
+
+/// Edge points closer than this (m) to the pair's witness or to one taken already are left
+/// out: they stand for the same contact, which the rows there hold already.
+pub const EDGE_SPREAD: f64 = 0.01;
+
+/// The nearest edge points of one shape among which [`EDGES_PER_SHAPE`] are taken.
+pub const EDGE_CANDIDATES: usize = 16;
+
+/// An edge's closest point within this (m) of one of its ends is that end, a corner.
+const EDGE_END: f64 = 1e-6;
 
 /// The band of [`corner_proximities`] for a critical distance `p_c`: `max(2 p_c,
 /// CORNER_BAND_FLOOR)` (`docs/step.md`, section 8).

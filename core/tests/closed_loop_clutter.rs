@@ -205,27 +205,16 @@ fn each_robot_gets_its_defaults_by_its_description_name() {
 }
 
 /// With the layer on, no link enters a box at a critical distance of 0 (the layer does all the
-/// avoiding) or 5 mm, with the panda's damper gain or half of it: cases where a link ended
-/// 0.01-0.5 mm inside a box with every step's dampers held (`docs/step.md`, section 8).
-///
-/// Known gap, not yet closed. Seed 5 at `p_c` 0, `xi` 2: the panda's last link (`panda_link7`
-/// with the hand and fingers merged, four hulls) lies against box 3 at two places of one hull
-/// about 78 mm apart, either side of the wrist's axis, with no hull vertex within 10 mm of the
-/// box (a contact along a face, its ends on the hull's edges). From step 136 the wrist (joint 7)
-/// swings between +2.61 and -2.61 rad/s, its limit, from one step to the next; each step the
-/// pair's witness is one end, whose damper holds, and the turn brings the other end, which has
-/// no row (not the witness, not a corner), in by 1-2.6 mm in 10 ms. The witness flips to it
-/// the next step and back. At step 143 the end not held was 2.06 mm from the box, inside the
-/// 5 mm stopping distance where its damper would have asked it to separate by 0.43 mm, and
-/// ended 0.50 mm inside. Holding back the closest point of every other shape of the link
-/// changes nothing here (the two ends are on one hull). Rows at the ends do close it: with, per
-/// hull or box of the link, the closest points to the obstacle of its edges (between faces not
-/// coplanar, inside the edge, within the corner band; the nearest up to 4, 10 mm apart and from
-/// the witness), every case here stays out and the goals reached at the defaults stay
-/// 80 / 91 / 94; but those rows run one contact query per edge, which doubled the replay's
-/// time, and the Python reference has no such rows yet.
+/// avoiding) or 5 mm, with the panda's damper gain or half of it (`docs/step.md`, section 8,
+/// the edge rows). Without the edge rows a link ended 0.01-0.5 mm inside a box with every
+/// step's dampers held: in seed 5 (`p_c` 0, `xi` 2) the panda's last link (hand and fingers
+/// merged, four hulls) lay against box 3 along one hull's face, the two ends of that contact
+/// about 78 mm apart either side of the wrist's axis and no hull vertex within 10 mm of the
+/// box. The wrist swung between +2.61 and -2.61 rad/s (its limit) from step to step; each step
+/// the pair's witness was one end, whose damper held, while the turn brought the other end,
+/// which had no row, in by 1-2.6 mm (at step 143 from 2.06 mm, inside the stopping distance,
+/// to 0.50 mm inside the box).
 #[test]
-#[ignore = "known gap: a contact along one hull's face, its far end without a row"]
 fn no_link_enters_a_box_with_a_small_critical_distance() {
     let cases: [(f64, f64, &[u64]); 3] = [
         (0.0, 2.0, &[5, 54]),

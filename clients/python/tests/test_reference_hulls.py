@@ -16,11 +16,13 @@ Tolerances, and why: between two polytopes GJK ends on the exact closest feature
 an overlap, on the exact facet of the Minkowski difference), so parry's distances and the
 reference's agree to rounding (measured 1.4e-16 m on the xarm6, 2.2e-16 m on the panda; 1e-12
 allowed), and the hard QP's answer is a linear solve of those numbers: qdot agrees to 1e-9
-(measured 2.2e-13 and 2.5e-13). The soft QP of an infeasible step weighs the shortfalls by 1e8
-and amplifies rounding (measured 1.4e-8 and 7.5e-9; 1e-6 allowed, as in
-`test_safety_layer.py`). Measured over the 48 inputs per arm (xarm6 / panda): corner rows in
-48 / 48; rules 1, 2, 3, 4 of section 8 in 7, 13, 7, 21 / 12, 18, 7, 11; the corners move the
-QP's answer by more than 1e-3 rad/s in 7 of 7 / 6 of 7.
+(measured 2.1e-13 and 2.2e-13). Between two segments (a hull's edge and a capsule's axis) GJK
+stops at its tolerance, so both sides take the closed form there (docs/step.md section 8, the
+edge rows). The soft QP of an infeasible step weighs the shortfalls by 1e8 and amplifies
+rounding (measured 5.4e-9 and 1.4e-8; 1e-6 allowed, as in `test_safety_layer.py`). Measured
+over the 48 inputs per arm (xarm6 / panda): corner rows in 48 / 48; rules 1, 2, 3, 4 of
+section 8 in 9, 11, 6, 22 / 12, 11, 12, 13; the corner and edge rows move the QP's answer by
+more than 1e-3 rad/s in 5 of 6 / 8 of 12.
 """
 
 from __future__ import annotations
@@ -44,8 +46,16 @@ from linkavoid import (
     Sphere,
     StepStatus,
 )
-from linkavoid.reference import DEFAULT_PARAMS, HullShape, ReferenceModel
+from linkavoid.reference import (
+    DEFAULT_PARAMS,
+    HullShape,
+    ReferenceModel,
+    _edge_proximities,
+    _hull,
+    _real_edges,
+)
 from linkavoid.server import ServerProcess
+from linkavoid.types import Proximity
 
 XARM6 = Path(pybullet_data.getDataPath()) / "xarm" / "xarm6_robot.urdf"
 PANDA = Path(pybullet_data.getDataPath()) / "franka_panda" / "panda.urdf"
@@ -195,7 +205,12 @@ def hull_outcomes(request: pytest.FixtureRequest):
             model.corner_dampers = False
             pairs_only = model.step(case["q"], case["obstacles"], **kwargs)
             model.corner_dampers = True
-            out.append((case, service, ref, rule, corners, pairs_only))
+            # And without the edge rows alone.
+            model.edge_dampers = False
+            no_edges = model.step(case["q"], case["obstacles"], **kwargs)
+            edges = corners - model.last_corner_count
+            model.edge_dampers = True
+            out.append((case, service, ref, rule, corners, pairs_only, edges, no_edges))
     return out
 
 
@@ -203,7 +218,7 @@ def test_service_agrees_with_the_reference_on_hulls(hull_outcomes) -> None:
     """qdot (1e-9; 1e-6 for the soft QP), status, violation, diagnostics, the closest pair and
     the end effector's pose and twist."""
     failures = []
-    for i, (case, service, ref, rule, _, _) in enumerate(hull_outcomes):
+    for i, (case, service, ref, rule, *_) in enumerate(hull_outcomes):
         problems = _layer_problems(service, ref, rule)
         if service.min_distance is None or ref.min_distance is None:
             problems.append("no closest pair")
@@ -232,21 +247,34 @@ def test_service_agrees_with_the_reference_on_hulls(hull_outcomes) -> None:
 def test_the_corner_dampers_act(hull_outcomes) -> None:
     """Corner rows are stacked in most inputs, and in many they decide the answer: without them
     the reference is far from the service (which holds them), with them it agrees."""
-    stacked = sum(corners > 0 for _, _, _, _, corners, _ in hull_outcomes)
+    stacked = sum(corners > 0 for _, _, _, _, corners, *_ in hull_outcomes)
     deciding = [
         float(np.max(np.abs(service.qdot - pairs_only.qdot)))
-        for _, service, _, rule, _, pairs_only in hull_outcomes
+        for _, service, _, rule, _, pairs_only, *_ in hull_outcomes
         if rule == 3
     ]
     infeasible = sum(service.status is StepStatus.INFEASIBLE for _, service, *_ in hull_outcomes)
     counts = {
         "with corner rows": stacked,
         "QP whose answer the corners change by > 1e-3 rad/s": sum(d > 1e-3 for d in deciding),
-        "eq. 26 unchanged (rule 1)": sum(rule == 1 for _, _, _, rule, _, _ in hull_outcomes),
+        "eq. 26 unchanged (rule 1)": sum(rule == 1 for _, _, _, rule, *_ in hull_outcomes),
         "infeasible": infeasible,
     }
     assert stacked >= 0.75 * len(hull_outcomes), counts
     assert all(v >= 3 for v in counts.values()), counts
+
+
+def test_the_edge_rows_act(hull_outcomes) -> None:
+    """Edge rows (docs/step.md section 8) are stacked in most inputs, and in some they change
+    the answer: the agreement above holds them too (measured, xarm6 / panda: edge rows in 46 /
+    47 of 48 inputs, 398 / 367 rows; the answer moved by more than 1e-3 rad/s in 17 / 8)."""
+    stacked = sum(edges > 0 for *_, edges, _ in hull_outcomes)
+    deciding = sum(
+        float(np.max(np.abs(service.qdot - no_edges.qdot))) > 1e-3
+        for _, service, *_, no_edges in hull_outcomes
+    )
+    assert stacked >= 0.75 * len(hull_outcomes), stacked
+    assert deciding >= 3, deciding
 
 
 def test_capsules_against_boxes_and_capsules_agree(
@@ -399,3 +427,55 @@ def test_the_other_modes_agree_on_hulls(name: str) -> None:
         if expected.status != ref.status:
             failures.append(f"input {i}: {expected.status.name} vs {ref.status.name}")
     assert not failures, failures
+
+
+def test_edge_rows_hold_the_far_end_of_a_contact_along_a_box_edge() -> None:
+    """A sheared bar lying across a box's top edge (docs/step.md section 8, the edge rows).
+
+    The bar's two lower long edges cross the box's edge `x = 0.1, z = 0` at heights `z_e` of
+    3 and 5 mm, sloping down by `s = -0.2` along x; the pair's witness is on the lower one.
+    Each crossing's closest point to the box is the foot of the perpendicular from the box's
+    edge in the xz plane: at `x - 0.1 = -s z_e / (1 + s^2)`, distance `z_e / sqrt(1 + s^2)`.
+    Every other edge's closest point is one of its ends (a corner) or outside the band, so the
+    far crossing is the one edge row.
+    """
+    slope, tilt, height = -0.2, 0.05, 0.05
+
+    def bottom(x: float, y: float) -> float:
+        return 0.004 + slope * (x - 0.1) + tilt * y
+
+    corners = np.array(
+        [
+            [x, y, bottom(x, y) + dz]
+            for x in (0.05, 0.25)
+            for y in (-0.02, 0.02)
+            for dz in (0.0, height)
+        ]
+    )
+    bar = _hull(1, corners)
+    assert len(_real_edges(bar)) == 12  # a parallelepiped's, no face diagonal among them
+    box = Box([0.0, 0.0, -0.1], [0.1, 0.1, 0.1])
+
+    def crossing(y: float) -> tuple[np.ndarray, float]:
+        z_e = bottom(0.1, y)
+        dx = -slope * z_e / (1.0 + slope**2)
+        point = np.array([0.1 + dx, y, z_e + slope * dx])
+        return point, z_e / np.sqrt(1.0 + slope**2)
+
+    witness, witness_distance = crossing(-0.02)
+    pair = Proximity(
+        link=1,
+        link_name="bar",
+        obstacle=0,
+        distance=witness_distance,
+        point_on_link=witness,
+        point_on_obstacle=np.array([0.1, -0.02, 0.0]),
+        normal=(witness - [0.1, -0.02, 0.0]) / witness_distance,
+    )
+    rows = _edge_proximities(bar, np.zeros(3), np.eye(3), box, pair, 0.04)
+    far, far_distance = crossing(0.02)
+    assert len(rows) == 1
+    assert rows[0].distance == pytest.approx(far_distance, abs=1e-12)
+    np.testing.assert_allclose(rows[0].point_on_link, far, atol=1e-12)
+    np.testing.assert_allclose(rows[0].point_on_obstacle, [0.1, 0.02, 0.0], atol=1e-12)
+    np.testing.assert_allclose(rows[0].normal, (far - [0.1, 0.02, 0.0]) / far_distance, atol=1e-12)

@@ -2,8 +2,8 @@
 
 Written from the report (`shared/reference/collision-avoidance-potential-field.md`, eq. 5-10 and
 20-26) and from the step's specification `docs/step.md` (the multi-point form, its damping,
-fade-in weights, priority swap, limits, safety layer with its corner dampers, and the twist and
-pose tasks), not from the Rust code:
+fade-in weights, priority swap, limits, safety layer with its corner and edge dampers, and the
+twist and pose tasks), not from the Rust code:
 
 - the robot is read here from its URDF: the serial chain from the root to the tip (the only
   leaf, or the `tip=` link), fixed joints folded into the body before them, links hanging off
@@ -11,11 +11,12 @@ pose tasks), not from the Rust code:
 - kinematics and Jacobians are computed here from the URDF's joint origins and axes (the default,
   numpy alone), or taken from PyBullet (`getLinkState`, `calculateJacobian`) with
   `kinematics="pybullet"`, which needs the `sim` extra (`pip install linkavoid[sim]`);
-- distances are computed here, not by parry: in closed form between capsules (the links' or an
-  obstacle's) and spheres or capsules (segment-point, segment-segment); exactly against the
-  facets of convex hulls (a link's mesh, one hull per object or group of an OBJ file, or box;
-  qhull through scipy) for spheres; and through the Minkowski difference of two polytopes'
-  corners (qhull again) for a box or a convex-hull obstacle, or a capsule against a hull.
+- distances are computed here, not by parry: in closed form between capsules (the links', an
+  obstacle's, or a hull's edge as a capsule of radius 0) and spheres or capsules (segment-point,
+  segment-segment); exactly against the facets of convex hulls (a link's mesh, one hull per
+  object or group of an OBJ file, or box; qhull through scipy) for spheres; and through the
+  Minkowski difference of two polytopes' corners (qhull again) for a box or a convex-hull
+  obstacle, or a capsule or an edge against a hull.
 
 Sphere, box, capsule and convex-hull obstacles are supported; cylinders raise
 `NotImplementedError`. Link indices follow the service: 0 is the base, link `k` is the body
@@ -133,6 +134,17 @@ CORNERS_PER_SHAPE = 4
 # proximity::CORNER_BAND_FLOOR: corners are held back within max(2 p_c, this) m, so that a
 # small critical distance does not shrink the band below a fast hand corner's travel per step.
 CORNER_BAND_FLOOR = 0.03
+# proximity::EDGES_PER_SHAPE, EDGE_SPREAD, EDGE_CANDIDATES, EDGE_END: the edge points of one hull
+# held back against one obstacle: of the EDGE_CANDIDATES nearest that are at least EDGE_SPREAD
+# (m) from the pair's witness, nearest first, each at least EDGE_SPREAD from those taken, up to
+# EDGES_PER_SHAPE; a closest point within EDGE_END (m) of an edge's end is that end, a corner.
+EDGES_PER_SHAPE = 4
+EDGE_SPREAD = 0.01
+EDGE_CANDIDATES = 16
+EDGE_END = 1e-6
+# An edge of a hull is real when the normals of its two triangles have a dot product at most
+# 1 minus this (the threshold under which parry merges two triangles into one flat face).
+COPLANAR_DOT = 1.49e-8
 # Below this, two points are one (a corner that is its pair's witness) and a gap has no
 # direction (the corner's normal is the pair's).
 DEGENERATE = 1e-12
@@ -641,7 +653,10 @@ class ReferenceModel:
         self._q = np.zeros(0)
         self.last_safety_rule = 0
         self.last_corner_count = 0
+        # Whether the safety layer stacks corner rows (and edge rows), and edge rows: switches
+        # for the tests, which show what the rows change.
         self.corner_dampers = True
+        self.edge_dampers = True
         self.urdf = Path(urdf or default_urdf())
         self.package_paths = [Path(p) for p in package_paths]
         root = ET.parse(self.urdf).getroot()
@@ -963,7 +978,8 @@ class ReferenceModel:
         witness point left out.
         A corner `c` with projection `c'` on the obstacle's surface: distance `|c - c'|`
         (negative inside), normal `(c - c')/|c - c'|` (outwards when inside; the pair's normal
-        where `c` lies on the surface).
+        where `c` lies on the surface). After each hull's corners, its edge points
+        ([`_edge_proximities`][]).
         """
         shapes = self._shape_frames()
         out: list[Proximity] = []
@@ -1001,6 +1017,8 @@ class ReferenceModel:
                             normal=normal,
                         )
                     )
+                if self.edge_dampers:
+                    out.extend(_edge_proximities(shape, position, rotation, obstacle, pair, band))
         return out
 
     # -- the step ----------------------------------------------------------------------------
@@ -1567,6 +1585,86 @@ def _closest_between_segments(p1: Array, q1: Array, p2: Array, q2: Array) -> tup
     return p1 + s * d1, p2 + t * d2
 
 
+def _real_edges(shape: HullShape) -> list[tuple[Array, Array]]:
+    """The edges of a hull's solid, link frame: those whose two triangles are not coplanar.
+
+    The diagonal of a flat face (a box's, or a mesh's quad split by qhull) is no edge of the
+    solid: its normals agree to within `COPLANAR_DOT`.
+    """
+    neighbours: dict[tuple[tuple[float, ...], tuple[float, ...]], list[int]] = {}
+    for facet, triangle in enumerate(shape.triangles):
+        for i in range(3):
+            ends = sorted((tuple(triangle[i]), tuple(triangle[(i + 1) % 3])))
+            neighbours.setdefault((ends[0], ends[1]), []).append(facet)
+    normals = shape.planes[:, :3]
+    return [
+        (np.array(a), np.array(b))
+        for (a, b), facets in neighbours.items()
+        if len(facets) != 2 or float(normals[facets[0]] @ normals[facets[1]]) <= 1.0 - COPLANAR_DOT
+    ]
+
+
+def _edge_proximities(
+    shape: HullShape,
+    position: Array,
+    rotation: Array,
+    obstacle: Obstacle,
+    pair: Proximity,
+    band: float,
+) -> list[Proximity]:
+    """The edge rows of one hull against `pair`'s obstacle (docs/step.md section 8).
+
+    For every real edge ([`_real_edges`][]) whose closest point to the obstacle is closer than
+    `band`, outside the obstacle (distance above 0), and inside the edge (more than `EDGE_END`
+    from both ends, which are corners), that point; of those, the `EDGE_CANDIDATES` nearest at least
+    `EDGE_SPREAD` from the pair's witness (the first on ties), then, nearest first, each at
+    least `EDGE_SPREAD` from those taken, up to `EDGES_PER_SHAPE`. The point pair is the
+    segment's exact closest pair with the obstacle (`_segment_pair`).
+    """
+    found: list[Proximity] = []
+    for a_local, b_local in _real_edges(shape):
+        a, b = position + rotation @ a_local, position + rotation @ b_local
+        # The distance is 1-Lipschitz: no point of the edge is nearer than an end less half
+        # its length. Only a bound to skip far edges; it changes no answer.
+        projections, inside = _project(obstacle, np.array([a, b]))
+        ends = np.where(inside, -1.0, 1.0) * np.linalg.norm(np.array([a, b]) - projections, axis=1)
+        if float(np.min(ends)) - 0.5 * float(np.linalg.norm(b - a)) >= band:
+            continue
+        closest = _segment_pair(np.array([a, b]), 0.0, obstacle)
+        if closest is None:
+            continue
+        on_link, on_obstacle, normal, distance = closest
+        if (
+            distance >= band
+            or distance <= 0.0
+            or np.linalg.norm(on_link - a) <= EDGE_END
+            or np.linalg.norm(on_link - b) <= EDGE_END
+            or np.linalg.norm(on_link - pair.point_on_link) < EDGE_SPREAD
+        ):
+            continue
+        found.append(
+            Proximity(
+                link=pair.link,
+                link_name=pair.link_name,
+                obstacle=pair.obstacle,
+                distance=float(distance),
+                point_on_link=on_link,
+                point_on_obstacle=on_obstacle,
+                normal=normal,
+            )
+        )
+    candidates = sorted(found, key=lambda c: c.distance)[:EDGE_CANDIDATES]
+    taken: list[Proximity] = []
+    for candidate in candidates:
+        if len(taken) == EDGES_PER_SHAPE:
+            break
+        if all(
+            np.linalg.norm(t.point_on_link - candidate.point_on_link) >= EDGE_SPREAD for t in taken
+        ):
+            taken.append(candidate)
+    return taken
+
+
 def _box_corners(box: Box) -> Array:
     """The 8 corners of a box, world frame."""
     center, rotation = _obstacle_frame(box)
@@ -1629,6 +1727,35 @@ def _distance_bound(
     return (-gap if inside[0] else gap) - radius
 
 
+def _segment_pair(
+    ends: Array, radius: float, obstacle: Obstacle
+) -> tuple[Array, Array, Array, float] | None:
+    """The closest pair of a segment (2 x 3, world frame) swept by `radius` and an obstacle.
+
+    As [`_pair_proximity`][] returns it; None without a direction (a sphere's centre on the
+    segment, or two crossing segments).
+    """
+    if isinstance(obstacle, Box):
+        return _polytope_pair(ends, radius, _box_corners(obstacle))
+    if isinstance(obstacle, ConvexHull):
+        return _polytope_pair(ends, radius, _hull_points(obstacle))
+    if isinstance(obstacle, Capsule):
+        c, on_axis = _closest_between_segments(ends[0], ends[1], *_capsule_ends(obstacle))
+    else:
+        c, on_axis = _closest_on_segment(ends[0], ends[1], obstacle.center), obstacle.center
+    offset = c - on_axis
+    norm = float(np.linalg.norm(offset))
+    if norm == 0.0:
+        return None
+    normal = offset / norm
+    return (
+        c - radius * normal,
+        on_axis + obstacle.radius * normal,
+        normal,
+        norm - radius - obstacle.radius,
+    )
+
+
 def _pair_proximity(
     shape: CapsuleShape | HullShape,
     position: Array,
@@ -1645,25 +1772,7 @@ def _pair_proximity(
         center = position + rotation @ shape.position
         axis = rotation @ shape.rotation[:, 2]
         ends = np.array([center - shape.half_length * axis, center + shape.half_length * axis])
-        if isinstance(obstacle, Box):
-            return _polytope_pair(ends, shape.radius, _box_corners(obstacle))
-        if isinstance(obstacle, ConvexHull):
-            return _polytope_pair(ends, shape.radius, _hull_points(obstacle))
-        if isinstance(obstacle, Capsule):
-            c, on_axis = _closest_between_segments(ends[0], ends[1], *_capsule_ends(obstacle))
-        else:
-            c, on_axis = _closest_on_segment(ends[0], ends[1], obstacle.center), obstacle.center
-        offset = c - on_axis
-        norm = float(np.linalg.norm(offset))
-        if norm == 0.0:
-            return None
-        normal = offset / norm
-        return (
-            c - shape.radius * normal,
-            on_axis + obstacle.radius * normal,
-            normal,
-            norm - shape.radius - obstacle.radius,
-        )
+        return _segment_pair(ends, shape.radius, obstacle)
     vertices = position + shape.vertices @ rotation.T
     if isinstance(obstacle, Box):
         return _polytope_pair(vertices, 0.0, _box_corners(obstacle))
