@@ -25,7 +25,10 @@
 //! *timeout* (still closing in by more than 1 cm over the last second), *oscillating*
 //! (travelled more than three times its net motion), *joint limit* (a joint within its margin
 //! and cut in most steps), *held by the layer* (the layer changed most steps), *suspended* (the
-//! escape first in most steps), else *eq. 26 rest point*.
+//! escape first in most steps), else *eq. 26 rest point*. Beside its class a miss says when its
+//! goal is behind a box (the straight segment from where the hand ended to the goal crosses
+//! one: the task's own local minimum), and the summary of the layer's row counts the steps the
+//! layer changed, and those it changed by its QP rather than by the common scale alone.
 
 #[path = "../tests/common/clutter_scenes.rs"]
 mod clutter_scenes;
@@ -33,8 +36,8 @@ mod clutter_scenes;
 use std::collections::BTreeMap;
 
 use linkavoid::{
-    link_obstacle_proximity, step, Obstacle, Params, RobotModel, StepData, StepInput, StepStatus,
-    Task,
+    link_obstacle_proximity, step, Obstacle, ObstacleShape, Params, RobotModel, StepData,
+    StepInput, StepStatus, Task,
 };
 use nalgebra::Point3;
 
@@ -62,6 +65,36 @@ fn clearance(model: &RobotModel, data: &mut StepData, q: &[f64], boxes: &[Obstac
         .filter(|p| p.link >= 1)
         .map(|p| p.distance)
         .fold(0.2, f64::min)
+}
+
+/// Whether the straight segment from `from` to `to` passes through one of the boxes (the slab
+/// test in each box's frame). A miss whose hand rests with its goal behind a box is a local
+/// minimum of the straight-line task itself: the hand came round the wrong side of a board on
+/// its way, and no safe command that follows the task's direction reaches the goal from there.
+fn behind_a_box(from: Point3<f64>, to: Point3<f64>, boxes: &[Obstacle]) -> bool {
+    boxes.iter().any(|obstacle| {
+        let ObstacleShape::Box { half_extents } = &obstacle.shape else {
+            return false;
+        };
+        let (a, b) = (
+            obstacle.pose.inverse_transform_point(&from),
+            obstacle.pose.inverse_transform_point(&to),
+        );
+        let (mut enter, mut leave) = (0.0f64, 1.0f64);
+        for axis in 0..3 {
+            let (start, change, half) = (a[axis], b[axis] - a[axis], half_extents[axis]);
+            if change == 0.0 {
+                if start.abs() > half {
+                    return false;
+                }
+                continue;
+            }
+            let (t0, t1) = ((-half - start) / change, (half - start) / change);
+            enter = enter.max(t0.min(t1));
+            leave = leave.min(t0.max(t1));
+        }
+        enter <= leave
+    })
 }
 
 /// The robot to run (all when none is named), the problems file (`scenes=PATH`; the test's
@@ -129,7 +162,11 @@ fn main() {
             };
             let mut data = StepData::new(&model);
             let (mut reached, mut collided, mut reached_clear) = (0, 0, 0);
+            // Over every step of every run: how often the layer changed the command at all, and
+            // how often it had to solve its QP (the scale of 7.1 alone did not do).
+            let (mut steps_run, mut steps_changed, mut steps_projected) = (0usize, 0usize, 0usize);
             let mut classes = BTreeMap::<&str, usize>::new();
+            let mut goals_behind_a_box = 0;
             for problem in &problems {
                 let goal_clearance = clearance(&model, &mut data, &problem.goal_q, &problem.boxes);
                 let mut q = problem.start_q.clone();
@@ -161,6 +198,9 @@ fn main() {
                         },
                     )
                     .unwrap();
+                    steps_run += 1;
+                    steps_changed += usize::from(out.safety_active);
+                    steps_projected += usize::from(out.safety_active && out.velocity_scale == 1.0);
                     if k + TAIL > steps {
                         tail.suspended += usize::from(out.status == StepStatus::TaskSuspended);
                         tail.changed_by_layer += usize::from(out.safety_active);
@@ -201,10 +241,12 @@ fn main() {
                     "eq. 26 rest point"
                 };
                 *classes.entry(class).or_default() += 1;
+                let behind = behind_a_box(path[n - 1], problem.goal, &problem.boxes);
+                goals_behind_a_box += usize::from(behind);
                 println!(
                     "{name} layer {layer} seed {:3}: goal clearance {:5.1} mm, error {:5.1} cm, \
                      last second: net {:5.1} mm, travelled {:5.1} mm, suspended {:3}, \
-                     layer {:3}, limited {:3} -> {class}",
+                     layer {:3}, limited {:3} -> {class}{}",
                     problem.seed,
                     goal_clearance * 1e3,
                     (problem.goal - path[n - 1]).norm() * 1e2,
@@ -213,14 +255,23 @@ fn main() {
                     tail.suspended,
                     tail.changed_by_layer,
                     tail.limited,
+                    if behind { ", goal behind a box" } else { "" },
                 );
             }
             println!(
                 "== {name}, layer {}: reached {reached} of {}, a link inside a box in {collided}, \
-                 reached and collision-free {reached_clear}; misses {classes:?}",
+                 reached and collision-free {reached_clear}; misses {classes:?}, the goal behind \
+                 a box in {goals_behind_a_box} of them",
                 if layer { "on" } else { "off" },
                 problems.len()
             );
+            if layer {
+                println!(
+                    "   the layer changed {steps_changed} of {steps_run} steps ({:.2}%), by its QP \
+                     in {steps_projected}",
+                    100.0 * steps_changed as f64 / steps_run.max(1) as f64
+                );
+            }
         }
     }
 }
