@@ -19,12 +19,14 @@
 //!
 //! One line per miss (the clearance of the configuration solved at the goal, the error left,
 //! the end effector's net and travelled distance over the last second, how many of its 100
-//! steps were `TaskSuspended`, changed by the layer, cut by a position limit) and a summary per
+//! steps were `TaskSuspended`, changed by the layer (and of those by its QP), cut by a position
+//! limit) and a summary per
 //! robot and row: goals reached, runs with a link inside a box, and goals reached with no link
 //! inside a box on the way (the benchmark's success). The classes, first that applies:
 //! *timeout* (still closing in by more than 1 cm over the last second), *oscillating*
 //! (travelled more than three times its net motion), *joint limit* (a joint within its margin
-//! and cut in most steps), *held by the layer* (the layer changed most steps), *suspended* (the
+//! and cut in most steps), *held by the layer* (the layer's QP changed most steps: a step it
+//! only scaled into the velocity limits is what eq. 26 alone does too), *suspended* (the
 //! escape first in most steps), else *eq. 26 rest point*. Beside its class a miss says when its
 //! goal is behind a box (the straight segment from where the hand ended to the goal crosses
 //! one: the task's own local minimum), and the summary of the layer's row counts the steps the
@@ -52,6 +54,9 @@ const TAIL: usize = 100;
 struct Tail {
     suspended: usize,
     changed_by_layer: usize,
+    /// Of those, the steps the layer's QP changed (the rest it only scaled, as eq. 26 alone
+    /// does).
+    projected_by_layer: usize,
     limited: usize,
 }
 
@@ -204,6 +209,8 @@ fn main() {
                     if k + TAIL > steps {
                         tail.suspended += usize::from(out.status == StepStatus::TaskSuspended);
                         tail.changed_by_layer += usize::from(out.safety_active);
+                        tail.projected_by_layer +=
+                            usize::from(out.safety_active && out.velocity_scale == 1.0);
                         tail.limited += usize::from(out.position_limited);
                     }
                     for (qj, v) in q.iter_mut().zip(&out.qdot) {
@@ -233,7 +240,7 @@ fn main() {
                     "oscillating"
                 } else if near_limit && most(tail.limited) {
                     "joint limit"
-                } else if most(tail.changed_by_layer) {
+                } else if most(tail.projected_by_layer) {
                     "held by the layer"
                 } else if most(tail.suspended) {
                     "suspended"
@@ -246,7 +253,7 @@ fn main() {
                 println!(
                     "{name} layer {layer} seed {:3}: goal clearance {:5.1} mm, error {:5.1} cm, \
                      last second: net {:5.1} mm, travelled {:5.1} mm, suspended {:3}, \
-                     layer {:3}, limited {:3} -> {class}{}",
+                     layer {:3} (QP {:3}), limited {:3} -> {class}{}",
                     problem.seed,
                     goal_clearance * 1e3,
                     (problem.goal - path[n - 1]).norm() * 1e2,
@@ -254,6 +261,7 @@ fn main() {
                     travelled * 1e3,
                     tail.suspended,
                     tail.changed_by_layer,
+                    tail.projected_by_layer,
                     tail.limited,
                     if behind { ", goal behind a box" } else { "" },
                 );
