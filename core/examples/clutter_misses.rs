@@ -29,7 +29,9 @@
 //! only scaled into the velocity limits is what eq. 26 alone does too), *suspended* (the
 //! escape first in most steps), else *eq. 26 rest point*. Beside its class a miss says when its
 //! goal is behind a box (the straight segment from where the hand ended to the goal crosses
-//! one: the task's own local minimum), and the summary of the layer's row counts the steps the
+//! one: the task's own local minimum), the summary counts the problems with a box across the
+//! straight line from the start's hand to the goal (and those of them reached), and the summary of
+//! the layer's row counts the steps the
 //! layer changed, and those it changed by its QP rather than by the common scale alone.
 
 #[path = "../tests/common/clutter_scenes.rs"]
@@ -172,6 +174,9 @@ fn main() {
             let (mut steps_run, mut steps_changed, mut steps_projected) = (0usize, 0usize, 0usize);
             let mut classes = BTreeMap::<&str, usize>::new();
             let mut goals_behind_a_box = 0;
+            // Problems whose straight line from the start's hand to the goal crosses a box (the
+            // task alone leads into it), and how many of those were reached all the same.
+            let (mut blocked, mut blocked_reached) = (0, 0);
             for problem in &problems {
                 let goal_clearance = clearance(&model, &mut data, &problem.goal_q, &problem.boxes);
                 let mut q = problem.start_q.clone();
@@ -218,6 +223,9 @@ fn main() {
                     }
                 }
                 collided += usize::from(inside);
+                let blocked_from_start = behind_a_box(path[0], problem.goal, &problem.boxes);
+                blocked += usize::from(blocked_from_start);
+                blocked_reached += usize::from(blocked_from_start && at_goal && !inside);
                 if at_goal {
                     reached += 1;
                     // Through a box is no success.
@@ -269,7 +277,8 @@ fn main() {
             println!(
                 "== {name}, layer {}: reached {reached} of {}, a link inside a box in {collided}, \
                  reached and collision-free {reached_clear}; misses {classes:?}, the goal behind \
-                 a box in {goals_behind_a_box} of them",
+                 a box in {goals_behind_a_box} of them; a box across the straight line from the \
+                 start in {blocked} problems, {blocked_reached} of them reached and collision-free",
                 if layer { "on" } else { "off" },
                 problems.len()
             );
