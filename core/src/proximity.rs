@@ -234,8 +234,10 @@ pub fn link_obstacle_proximity_checked(
 
 /// The corners of the polyhedral shapes (convex hulls and boxes) of every link that has a pair
 /// in `pairs` closer than `band`, each as a [`Proximity`] to that pair's obstacle: per shape
-/// the [`CORNERS_PER_SHAPE`] nearest corners closer than `band`, nearest first, into `out`
-/// (cleared first), in the order of `pairs`.
+/// the [`CORNERS_PER_SHAPE`] nearest corners closer than `band`, nearest first, then up to
+/// [`EDGES_PER_SHAPE`] points of its edges (the edge rows: each edge's closest point to the
+/// obstacle, outside it and inside the edge), into `out` (cleared first), in the order of
+/// `pairs`.
 ///
 /// # Behavior
 /// A pair's closest points stand for the whole pair only to first order: between two flat
@@ -436,7 +438,7 @@ fn edge_proximities(
 }
 
 /// How many edge points of one shape are held back against one obstacle
-/// ([`edge_proximities`]).
+/// (the edge rows of [`corner_proximities`]).
 pub const EDGES_PER_SHAPE: usize = 4;
 
 /// Edge points closer than this (m) to the pair's witness or to one taken already are left
