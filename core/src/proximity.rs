@@ -349,16 +349,57 @@ fn edge_proximities(
     out: &mut Vec<Proximity>,
 ) {
     let obstacle_pose = obstacle.shape_pose();
-    let mut nearest: [Option<Proximity>; EDGE_CANDIDATES] = [None; EDGE_CANDIDATES];
-    let mut edge = |a: Point3<f64>, b: Point3<f64>| {
-        let (a, b) = (shape_pose * a, shape_pose * b);
-        // The distance is 1-Lipschitz: no point of the edge is nearer than an end less half
-        // the edge's length.
-        let half = 0.5 * (b - a).norm();
-        let end = |p: &Point3<f64>| point_distance(obstacle, p).unwrap_or(0.0);
-        if end(&a).min(end(&b)) - half >= band {
-            return;
+    // Each vertex in the world frame with its distance to the obstacle (0 for a hull obstacle,
+    // whose point distance is a GJK run), once per vertex rather than once per edge end.
+    let vertex = |local: &Point3<f64>| {
+        let world = shape_pose * local;
+        (world, point_distance(obstacle, &world).unwrap_or(0.0))
+    };
+    let mut edges = Vec::new();
+    let mut add_edge = |(a, end_a): (Point3<f64>, f64), (b, end_b): (Point3<f64>, f64)| {
+        let index = edges.len();
+        let bound = edge_distance_bound(end_a, end_b, (b - a).norm());
+        if bound < band {
+            edges.push(Edge { a, b, bound, index });
         }
+    };
+    if let Some(hull) = shape.as_convex_polyhedron() {
+        let vertices: Vec<_> = hull.points().iter().map(vertex).collect();
+        for e in hull.edges() {
+            // parry gives both triangles of a flat face's diagonal the same (merged) face.
+            if e.faces.x != e.faces.y {
+                add_edge(
+                    vertices[e.vertices.x as usize],
+                    vertices[e.vertices.y as usize],
+                );
+            }
+        }
+    } else if let Some(cuboid) = shape.as_cuboid() {
+        let h = cuboid.half_extents;
+        let vertices: [_; 8] = std::array::from_fn(|i| {
+            let sign = |bit: usize| if i & bit == 0 { -1.0 } else { 1.0 };
+            vertex(&Point3::new(sign(1) * h.x, sign(2) * h.y, sign(4) * h.z))
+        });
+        // The 12 edges: corners that differ in one coordinate.
+        for i in 0..8 {
+            for bit in [1, 2, 4] {
+                if i & bit == 0 {
+                    add_edge(vertices[i], vertices[i | bit]);
+                }
+            }
+        }
+    }
+    // Nearest bound first, so the list below fills with near edges early and the rest are
+    // skipped once their bound passes its last; the list's order is by distance, then by the
+    // edge's place in the shape (the first on ties), whatever order the edges come in.
+    edges.sort_unstable_by(|x, y| x.bound.total_cmp(&y.bound));
+    let mut nearest: [Option<(Proximity, usize)>; EDGE_CANDIDATES] = [None; EDGE_CANDIDATES];
+    for edge in &edges {
+        let last = nearest[EDGE_CANDIDATES - 1];
+        if last.is_some_and(|(c, _)| edge.bound > c.distance) {
+            break; // this edge and every later one are farther than the list's last
+        }
+        let (a, b) = (edge.a, edge.b);
         // The edge as a capsule's core of radius 0: against a sphere or a capsule the closed
         // form, exact to rounding (parry's GJK between two segments stops at its tolerance,
         // 1e-10 m off here, which the soft QP's weight of 1e8 amplifies).
@@ -371,11 +412,12 @@ fn edge_proximities(
             &obstacle_pose,
             band,
         ) else {
-            return;
+            continue;
         };
         let point = closest.point_on_link;
-        let worst = nearest[EDGE_CANDIDATES - 1].map_or(band, |c| c.distance.min(band));
-        if closest.distance >= worst
+        let key = (closest.distance, edge.index);
+        if closest.distance >= band
+            || last.is_some_and(|(c, index)| !nearer(key, (c.distance, index)))
             // Outside only; at 0 (touching, or parry's estimate for an overlap its penetration
             // solver gave up on, whose point is the obstacle's) there is nothing to hold back.
             || closest.distance <= 0.0
@@ -383,48 +425,31 @@ fn edge_proximities(
             || (point - b).norm() <= EDGE_END
             || (point - pair.point_on_link).norm() < EDGE_SPREAD
         {
-            return;
+            continue;
         }
-        let mut candidate = Some(Proximity {
-            link: pair.link,
-            obstacle: pair.obstacle,
-            distance: closest.distance,
-            point_on_link: point,
-            point_on_obstacle: closest.point_on_obstacle,
-            normal: closest.normal,
-        });
-        // Insertion into the short sorted list (the first on ties).
+        let mut candidate = Some((
+            Proximity {
+                link: pair.link,
+                obstacle: pair.obstacle,
+                distance: closest.distance,
+                point_on_link: point,
+                point_on_obstacle: closest.point_on_obstacle,
+                normal: closest.normal,
+            },
+            edge.index,
+        ));
+        // Insertion into the short sorted list.
         for slot in nearest.iter_mut() {
-            if slot.is_none_or(|c| candidate.is_some_and(|n| n.distance < c.distance)) {
+            if slot.is_none_or(|(c, index)| {
+                candidate
+                    .is_some_and(|(n, n_index)| nearer((n.distance, n_index), (c.distance, index)))
+            }) {
                 std::mem::swap(slot, &mut candidate);
-            }
-        }
-    };
-    if let Some(hull) = shape.as_convex_polyhedron() {
-        let points = hull.points();
-        for e in hull.edges() {
-            // parry gives both triangles of a flat face's diagonal the same (merged) face.
-            if e.faces.x != e.faces.y {
-                edge(points[e.vertices.x as usize], points[e.vertices.y as usize]);
-            }
-        }
-    } else if let Some(cuboid) = shape.as_cuboid() {
-        let h = cuboid.half_extents;
-        let corner = |i: usize| {
-            let sign = |bit: usize| if i & bit == 0 { -1.0 } else { 1.0 };
-            Point3::new(sign(1) * h.x, sign(2) * h.y, sign(4) * h.z)
-        };
-        // The 12 edges: corners that differ in one coordinate.
-        for i in 0..8 {
-            for bit in [1, 2, 4] {
-                if i & bit == 0 {
-                    edge(corner(i), corner(i | bit));
-                }
             }
         }
     }
     let first = out.len();
-    for candidate in nearest.into_iter().flatten() {
+    for (candidate, _) in nearest.into_iter().flatten() {
         if out.len() - first == EDGES_PER_SHAPE {
             break;
         }
@@ -435,6 +460,29 @@ fn edge_proximities(
             out.push(candidate);
         }
     }
+}
+
+/// A real edge of a link shape (world frame) in the band, with a lower bound on its distance
+/// and its place among the shape's edges.
+struct Edge {
+    a: Point3<f64>,
+    b: Point3<f64>,
+    bound: f64,
+    index: usize,
+}
+
+/// A lower bound on the distance of an edge of `length` whose ends are `end_a` and `end_b`
+/// from the obstacle: the distance is 1-Lipschitz, so a point `t` along the edge is at least
+/// `end_a - t` and `end_b - (length - t)` away, and the larger of the two is least where they
+/// meet, at half their sum.
+fn edge_distance_bound(end_a: f64, end_b: f64, length: f64) -> f64 {
+    0.5 * (end_a + end_b - length)
+}
+
+/// Whether the edge point keyed `(distance, place)` comes before the other in the edge list:
+/// nearer, or as near and earlier in the shape.
+fn nearer(key: (f64, usize), other: (f64, usize)) -> bool {
+    key.0 < other.0 || (key.0 == other.0 && key.1 < other.1)
 }
 
 /// How many edge points of one shape are held back against one obstacle
