@@ -353,14 +353,24 @@ fn edge_proximities(
     // whose point distance is a GJK run), once per vertex rather than once per edge end.
     let vertex = |local: &Point3<f64>| {
         let world = shape_pose * local;
-        (world, point_distance(obstacle, &world).unwrap_or(0.0))
+        Vertex {
+            world,
+            distance: point_distance(obstacle, &world).unwrap_or(0.0),
+            away: box_gradient(obstacle, &world),
+        }
     };
     let mut edges = Vec::new();
-    let mut add_edge = |(a, end_a): (Point3<f64>, f64), (b, end_b): (Point3<f64>, f64)| {
+    let mut add_edge = |a: Vertex, b: Vertex| {
         let index = edges.len();
-        let bound = edge_distance_bound(end_a, end_b, (b - a).norm());
-        if bound < band {
-            edges.push(Edge { a, b, bound, index });
+        let length = (b.world - a.world).norm();
+        let bound = edge_distance_bound(a.distance, b.distance, length);
+        if bound < band && !at_an_end(&a, &b, length, band) {
+            edges.push(Edge {
+                a: a.world,
+                b: b.world,
+                bound,
+                index,
+            });
         }
     };
     if let Some(hull) = shape.as_convex_polyhedron() {
@@ -461,6 +471,55 @@ fn edge_proximities(
         }
     }
 }
+
+/// A vertex of a link shape: world position, distance to the obstacle (0 for a hull obstacle)
+/// and, against a box, the distance's gradient there (world frame; `None` on or inside the box).
+#[derive(Clone, Copy)]
+struct Vertex {
+    world: Point3<f64>,
+    distance: f64,
+    away: Option<Vector3<f64>>,
+}
+
+/// The gradient of the distance to a box obstacle at `point` (a unit vector, world frame):
+/// from the box's nearest point towards `point`; `None` for another shape, or on or inside
+/// the box.
+fn box_gradient(obstacle: &Obstacle, point: &Point3<f64>) -> Option<Vector3<f64>> {
+    let ObstacleShape::Box { half_extents } = obstacle.shape else {
+        return None;
+    };
+    let local = obstacle.pose.inverse_transform_point(point);
+    let offset = (local.coords.abs() - half_extents)
+        .sup(&Vector3::zeros())
+        .component_mul(&local.coords.map(f64::signum));
+    let gap = offset.norm();
+    (gap > DEGENERATE).then(|| obstacle.pose.rotation * (offset / gap))
+}
+
+/// Whether the edge from `a` to `b` (of `length`) is certainly nearest the obstacle at one of
+/// its ends, which makes it no edge row (its closest point is a corner), so its query is
+/// skipped. The distance along a line is convex: when it grows from an end into the edge at a
+/// rate `s`, that end is the one nearest point, and a point more than [`EDGE_END`] from it is
+/// farther by more than `s EDGE_END`. parry's GJK stops within [`GJK_RELATIVE_TOLERANCE`] of
+/// the distance, below `band`; with `s EDGE_END` at least [`END_SKIP_MARGIN`] times that, the
+/// query would end at that end too (a slope of 0.094 at the 4 cm band of the default critical
+/// distance).
+fn at_an_end(a: &Vertex, b: &Vertex, length: f64, band: f64) -> bool {
+    let slope = END_SKIP_MARGIN * GJK_RELATIVE_TOLERANCE * band / EDGE_END;
+    let along = b.world - a.world;
+    let grows = |end: &Vertex, into: Vector3<f64>| {
+        end.away
+            .is_some_and(|away| away.dot(&into) >= slope * length)
+    };
+    length > DEGENERATE && (grows(a, along) || grows(b, -along))
+}
+
+/// The relative accuracy at which parry's GJK ends (`closest_points` in parry3d-f64 0.25.3,
+/// `query/gjk/gjk.rs`: the bounds on the distance within `sqrt(10 f64::EPSILON)` of it).
+const GJK_RELATIVE_TOLERANCE: f64 = 4.71e-8;
+
+/// How far beyond GJK's accuracy an end's lead must be for [`at_an_end`] to skip the query.
+const END_SKIP_MARGIN: f64 = 50.0;
 
 /// A real edge of a link shape (world frame) in the band, with a lower bound on its distance
 /// and its place among the shape's edges.
@@ -1083,5 +1142,78 @@ mod tests {
         );
         assert_eq!(outside.distance, 0.0);
         assert!((outside.normal.into_inner() - Vector3::z()).norm() < 1e-12);
+    }
+
+    /// An edge `at_an_end` skips is one whose closest point parry's query puts at an end, so the
+    /// skip changes no edge row: edges in every direction from points around a turned box, and
+    /// edges whose slope at an end is just above the skip's (the least lead over GJK).
+    #[test]
+    fn edges_skipped_at_an_end_end_there_in_parry() {
+        let pose = Isometry3::new(Vector3::new(0.2, -0.1, 0.4), Vector3::new(0.7, -0.3, 1.1));
+        let obstacle = Obstacle {
+            shape: ObstacleShape::Box {
+                half_extents: Vector3::new(0.05, 0.2, 0.1),
+            },
+            pose,
+            velocity: Vector3::zeros(),
+        };
+        let obstacle_pose = obstacle.shape_pose();
+        let vertex = |world: Point3<f64>| Vertex {
+            world,
+            distance: point_distance(&obstacle, &world).unwrap(),
+            away: box_gradient(&obstacle, &world),
+        };
+        let (mut skipped, mut kept) = (0, 0);
+        for band in [CORNER_BAND_FLOOR, 0.3] {
+            let least_slope = END_SKIP_MARGIN * GJK_RELATIVE_TOLERANCE * band / EDGE_END;
+            for i in 0..1500 {
+                let f = i as f64;
+                let scale = 0.12 + 0.15 * (0.29 * f).sin().abs();
+                let a = pose
+                    * Point3::new(
+                        scale * (0.37 * f).sin(),
+                        1.5 * scale * (0.53 * f).cos(),
+                        scale * (0.71 * f).sin(),
+                    );
+                let Some(away) = box_gradient(&obstacle, &a) else {
+                    continue;
+                };
+                let random = Vector3::new((1.3 * f).sin(), (1.7 * f).cos(), (2.3 * f).sin());
+                let across = (random - away * away.dot(&random)).normalize();
+                let direction = if i % 2 == 0 {
+                    random.normalize()
+                } else {
+                    // Just above the least slope that is skipped.
+                    let slope = least_slope * (1.0 + 0.01 * (f * 0.1).sin().abs());
+                    away * slope + across * (1.0 - slope * slope).sqrt()
+                };
+                let length = 0.01 + 0.3 * (0.43 * f).cos().abs();
+                let b = a + direction * length;
+                let (end_a, end_b) = (vertex(a), vertex(b));
+                if !at_an_end(&end_a, &end_b, length, band) {
+                    kept += 1;
+                    continue;
+                }
+                skipped += 1;
+                let closest = narrow_phase_with_core(
+                    &Segment::new(a, b),
+                    &Isometry3::identity(),
+                    Some(Rounded { a, b, radius: 0.0 }),
+                    &obstacle,
+                    &obstacle_pose,
+                    1.0,
+                )
+                .expect("within the prediction");
+                let point = closest.point_on_link;
+                assert!(
+                    (point - a).norm() <= EDGE_END || (point - b).norm() <= EDGE_END,
+                    "edge {i}, band {band}: closest point {point} inside the edge from {a} to {b}"
+                );
+            }
+        }
+        assert!(
+            skipped > 1000 && kept > 500,
+            "skipped {skipped}, kept {kept}"
+        );
     }
 }
