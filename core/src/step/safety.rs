@@ -232,26 +232,34 @@ pub(crate) fn enforce(
             .enumerate()
             .all(|(j, &x)| s.lower[j] <= x && x <= s.upper[j])
     };
-    let dampers_hold = |v: &[f64], s: &SafetyScratch| {
-        (0..s.damper_bound.len()).all(|k| dot(dampers.rows.row(k), v) >= s.damper_bound[k])
+    // Every damper's rate `g_k . qdot` at the command of the test, kept for the QP's rows.
+    let rates_at = |v: &[f64], s: &mut SafetyScratch| {
+        s.damper_rate.clear();
+        s.damper_rate
+            .extend((0..s.damper_bound.len()).map(|k| dot(dampers.rows.row(k), v)));
     };
-    if within_bounds(qdot, s) && dampers_hold(qdot, s) {
-        return report;
-    }
-    report.active = true;
-    // The velocity limits by one common factor (the direction kept); if that meets the
-    // position bounds and the dampers too, it is the answer, else the QP's target.
-    report.scale = limits::scale_to_velocity_limits(velocity_limits, qdot);
-    // Every damper's rate at the scaled command, kept for the QP's rows.
-    s.damper_rate.clear();
-    s.damper_rate
-        .extend((0..s.damper_bound.len()).map(|k| dot(dampers.rows.row(k), qdot)));
-    if within_bounds(qdot, s)
-        && s.damper_rate
+    let dampers_hold = |s: &SafetyScratch| {
+        s.damper_rate
             .iter()
             .zip(&s.damper_bound)
             .all(|(r, b)| r >= b)
-    {
+    };
+    let nominal_within_bounds = within_bounds(qdot, s);
+    if nominal_within_bounds {
+        rates_at(qdot, s);
+        if dampers_hold(s) {
+            return report;
+        }
+    }
+    report.active = true;
+    // The velocity limits by one common factor (the direction kept); if that meets the
+    // position bounds and the dampers too, it is the answer, else the QP's target. A factor
+    // of 1 leaves the command as it was, and the rates with it.
+    report.scale = limits::scale_to_velocity_limits(velocity_limits, qdot);
+    if !(nominal_within_bounds && report.scale == 1.0) {
+        rates_at(qdot, s);
+    }
+    if within_bounds(qdot, s) && dampers_hold(s) {
         return report;
     }
     // The QP in `y = L^T (qdot - qdot_s)`: `|y|^2` is the metric's distance from `qdot_s`,
@@ -271,7 +279,9 @@ pub(crate) fn enforce(
     }
     s.damper_size.clear();
     for k in 0..s.damper_bound.len() {
+        // The row is zero past its link's joints: the same sum without the zeros' terms.
         let c = dampers.rows.row(k);
+        let c = &c[..dampers.proximity[k].link.min(c.len())];
         let size = dot(c, c).sqrt();
         s.damper_size.push(size);
         s.qp.push_deferred(s.damper_bound[k] - s.damper_rate[k], size);
@@ -296,10 +306,28 @@ pub(crate) fn enforce(
     }
     s.metric.back_from_metric(qdot, &mut s.solution, &mut s.row);
     // The bounds are hard in both solves; clamp away the last rounding so they hold exactly.
+    // `|qdot_s|`, `|qdot|` and `|qdot - qdot_s|` on the way, for the violation's skip test.
+    let (mut start_norm2, mut end_norm2, mut change_norm2) = (0.0, 0.0, 0.0);
     for (j, (out, &x)) in qdot.iter_mut().zip(&s.solution).enumerate() {
-        *out = x.clamp(s.lower[j], s.upper[j]);
+        let clamped = x.clamp(s.lower[j], s.upper[j]);
+        let change = clamped - *out;
+        start_norm2 += *out * *out;
+        end_norm2 += clamped * clamped;
+        change_norm2 += change * change;
+        *out = clamped;
     }
+    let norms = start_norm2.sqrt() + end_norm2.sqrt() + change_norm2.sqrt();
+    let change_norm = change_norm2.sqrt();
+    // A damper whose shortfall at `qdot_s` plus `|g_k| |qdot - qdot_s|` (rounding allowed
+    // for) is negative holds at `qdot` with a margin: its term cannot raise the maximum.
+    let holds_with_margin = |k: usize| {
+        let (bound, rate) = (s.damper_bound[k], s.damper_rate[k]);
+        let size = s.damper_size[k];
+        let allowance = SKIP_ROUNDING * (bound.abs() + rate.abs() + size * norms);
+        bound - rate + size * change_norm + allowance < 0.0
+    };
     report.violation = (0..s.damper_bound.len())
+        .filter(|&k| !holds_with_margin(k))
         .map(|k| s.damper_bound[k] - dot(dampers.rows.row(k), qdot))
         .fold(0.0, f64::max);
     if !report.infeasible && report.violation <= FEASIBILITY_TOLERANCE {
