@@ -1,7 +1,7 @@
 //! Damped least-squares pseudo-inverses (`docs/step.md`, section 5) on small dense row-major
-//! matrices, and the escape stack's SVD ([`RightSvd`]). The buffers live in
+//! matrices, and the escape stack's SVD ([`OrthogonalRows`]). The buffers live in
 //! [`super::StepData`], so a warm step allocates nothing here but the rare eigenvalue problem
-//! above 3×3 ([`smallest_eigenvalue`]) and an SVD of an unusual shape.
+//! above 3×3 ([`smallest_eigenvalue`]).
 
 /// A small dense matrix, row-major, whose buffer keeps its capacity across resizes.
 #[derive(Debug, Clone, Default)]
@@ -350,72 +350,86 @@ impl Dls {
     }
 }
 
-/// The singular values and right singular vectors of a small matrix (nalgebra's SVD), kept
-/// across steps: the escape stack of the priority swap (section 6). Row counts up to the
-/// column count with 6 or 7 columns (the arms' joint counts) take a fixed-size path, which
-/// allocates nothing; other shapes take the dynamic one. Both run nalgebra's one algorithm
-/// (the special 2×2 and 3×3 paths are only for square matrices), so they agree bit for bit.
+/// Two rows count as orthogonal when the cosine of their angle is at most this: a few units
+/// of rounding, where one-sided Jacobi stops (LAPACK's `dgesvj` stops at `sqrt(n) eps`).
+const ORTHOGONAL_COSINE: f64 = 1e-15;
+
+/// A row whose norm is at most this fraction of the matrix's Frobenius norm is rounding left
+/// by the rotations of a dependent row: it is not rotated further (its angle to the others is
+/// noise, and chasing it would not converge).
+const NEGLIGIBLE_ROW: f64 = 1e-15;
+
+/// Sweeps over every pair of rows; quadratic convergence needs a handful for an arm's stack.
+const MAX_SWEEPS: usize = 16;
+
+/// The escape stack `E` (k×n) of the priority swap (section 6) as `U^T E = W` with mutually
+/// orthogonal rows `w_i = sigma_i v_i^T` (an SVD `E = U W = sum_i sigma_i u_i v_i^T`, unsorted),
+/// by one-sided Jacobi (Hestenes, 1958): plane rotations of pairs of rows until each pair
+/// is orthogonal. The same rotations carry the targets along, `U^T t`, so the priority swap
+/// needs neither `U` nor `V` nor a division by `sigma_i`. Rotating the rows themselves (not
+/// their Gram matrix) keeps the small singular values to the rows' own accuracy. Allocates
+/// nothing once its buffers have grown.
 #[derive(Debug, Clone, Default)]
-pub(crate) struct RightSvd {
-    /// `sigma_i`, `min(rows, cols)` of them, descending.
-    pub singular_values: Vec<f64>,
-    /// `v_i^T`, one row per singular value.
-    pub v_t: Mat,
+pub(crate) struct OrthogonalRows {
+    /// `W`: row i is `sigma_i v_i^T`.
+    pub rows: Mat,
+    /// `U^T t`.
+    pub target: Vec<f64>,
+    /// `sigma_i^2 = |w_i|^2`.
+    pub squared_norms: Vec<f64>,
 }
 
-impl RightSvd {
-    /// Decomposes `m`; false (and nothing kept) if nalgebra gives no right singular vectors.
-    pub fn compute(&mut self, m: &Mat) -> bool {
-        macro_rules! fixed {
-            ($rows:literal, $cols:literal) => {{
-                let svd = nalgebra::SMatrix::<f64, $rows, $cols>::from_row_slice(&m.data)
-                    .svd(false, true);
-                self.keep(&svd.singular_values, svd.v_t.as_ref())
-            }};
-        }
-        match (m.rows, m.cols) {
-            (1, 6) => fixed!(1, 6),
-            (2, 6) => fixed!(2, 6),
-            (3, 6) => fixed!(3, 6),
-            (4, 6) => fixed!(4, 6),
-            (5, 6) => fixed!(5, 6),
-            (6, 6) => fixed!(6, 6),
-            (1, 7) => fixed!(1, 7),
-            (2, 7) => fixed!(2, 7),
-            (3, 7) => fixed!(3, 7),
-            (4, 7) => fixed!(4, 7),
-            (5, 7) => fixed!(5, 7),
-            (6, 7) => fixed!(6, 7),
-            (7, 7) => fixed!(7, 7),
-            (rows, cols) => {
-                let svd = nalgebra::DMatrix::from_row_slice(rows, cols, &m.data).svd(false, true);
-                self.keep(&svd.singular_values, svd.v_t.as_ref())
-            }
-        }
-    }
-
-    fn keep<D, C, S, T>(
-        &mut self,
-        singular_values: &nalgebra::Matrix<f64, D, nalgebra::U1, S>,
-        v_t: Option<&nalgebra::Matrix<f64, D, C, T>>,
-    ) -> bool
-    where
-        D: nalgebra::Dim,
-        C: nalgebra::Dim,
-        S: nalgebra::RawStorage<f64, D>,
-        T: nalgebra::RawStorage<f64, D, C>,
-    {
-        let Some(v_t) = v_t else {
+impl OrthogonalRows {
+    /// Orthogonalises the rows of `e`, carrying `t` (one entry per row) along; false (and
+    /// nothing usable kept) if an entry of either is not finite.
+    pub fn compute(&mut self, e: &Mat, t: &[f64]) -> bool {
+        let (k, n) = (e.rows, e.cols);
+        if !e.data.iter().chain(t).all(|v| v.is_finite()) {
             return false;
-        };
-        self.singular_values.clear();
-        self.singular_values.extend(singular_values.iter().copied());
-        self.v_t.reset(v_t.nrows(), v_t.ncols());
-        for i in 0..v_t.nrows() {
-            for (out, &x) in self.v_t.row_mut(i).iter_mut().zip(v_t.row(i).iter()) {
-                *out = x;
+        }
+        self.rows.copy_from(e);
+        self.target.clear();
+        self.target.extend_from_slice(&t[..k]);
+        let negligible = NEGLIGIBLE_ROW * NEGLIGIBLE_ROW * dot(&e.data, &e.data);
+        for _ in 0..MAX_SWEEPS {
+            let mut rotated = false;
+            for i in 0..k {
+                for j in (i + 1)..k {
+                    let (head, tail) = self.rows.data.split_at_mut(j * n);
+                    let (row_i, row_j) = (&mut head[i * n..(i + 1) * n], &mut tail[..n]);
+                    let (alpha, beta) = (dot(row_i, row_i), dot(row_j, row_j));
+                    let gamma = dot(row_i, row_j);
+                    if alpha <= negligible
+                        || beta <= negligible
+                        || gamma.abs() <= ORTHOGONAL_COSINE * (alpha * beta).sqrt()
+                    {
+                        continue;
+                    }
+                    rotated = true;
+                    // The rotation that makes the pair's Gram matrix diagonal, by its smaller
+                    // angle: tan solves tan^2 + 2 zeta tan - 1 = 0.
+                    let zeta = (beta - alpha) / (2.0 * gamma);
+                    let tan = zeta.signum() / (zeta.abs() + (1.0 + zeta * zeta).sqrt());
+                    let cos = 1.0 / (1.0 + tan * tan).sqrt();
+                    let sin = cos * tan;
+                    for (x, y) in row_i.iter_mut().zip(row_j.iter_mut()) {
+                        let (a, b) = (*x, *y);
+                        *x = cos * a - sin * b;
+                        *y = sin * a + cos * b;
+                    }
+                    let (a, b) = (self.target[i], self.target[j]);
+                    self.target[i] = cos * a - sin * b;
+                    self.target[j] = sin * a + cos * b;
+                }
+            }
+            if !rotated {
+                break;
             }
         }
+        self.squared_norms.clear();
+        self.squared_norms
+            .extend(self.rows.data.chunks_exact(n.max(1)).map(|w| dot(w, w)));
+        self.squared_norms.truncate(k);
         true
     }
 }
@@ -558,19 +572,18 @@ mod tests {
     }
 
     #[test]
-    fn the_fixed_size_svd_is_nalgebras_dynamic_one_bit_for_bit() {
-        // Every fixed shape, and one beyond them (the dynamic path itself), with two nearly
-        // parallel rows where the shape allows (a small singular value, as in the escape stack).
-        for (rows, cols) in [
-            (1, 6),
-            (2, 6),
-            (4, 6),
-            (6, 6),
-            (1, 7),
-            (3, 7),
-            (5, 7),
-            (7, 7),
-            (3, 8),
+    fn orthogonal_rows_are_nalgebras_svd_with_the_targets_carried_along() {
+        // Shapes of an arm's escape stack (up to one row per link, more rows than joints),
+        // with two nearly parallel rows where the shape allows (a small singular value), and
+        // two equal rows (a zero one).
+        for (rows, cols, equal) in [
+            (1, 7, false),
+            (2, 7, false),
+            (3, 7, false),
+            (5, 6, false),
+            (7, 7, false),
+            (8, 7, false),
+            (3, 7, true),
         ] {
             let mut m = mat(
                 rows,
@@ -581,30 +594,108 @@ mod tests {
             );
             if rows > 1 {
                 for j in 0..cols {
-                    let v = m.at(0, j) + 1e-3 * (j as f64).cos();
+                    let v = m.at(0, j) + if equal { 0.0 } else { 1e-3 * (j as f64).cos() };
                     m.set(1, j, v);
                 }
             }
-            let expected = nalgebra::DMatrix::from_row_slice(rows, cols, &m.data).svd(false, true);
-            let expected_v_t = expected.v_t.unwrap();
-            let mut svd = RightSvd::default();
-            assert!(svd.compute(&m));
-            let bits = |values: &mut dyn Iterator<Item = f64>| -> Vec<u64> {
-                values.map(f64::to_bits).collect()
-            };
-            assert_eq!(
-                bits(&mut svd.singular_values.iter().copied()),
-                bits(&mut expected.singular_values.iter().copied()),
-                "{rows}×{cols}"
-            );
-            assert_eq!(svd.v_t.rows, expected_v_t.nrows());
-            for i in 0..svd.v_t.rows {
-                assert_eq!(
-                    bits(&mut svd.v_t.row(i).iter().copied()),
-                    bits(&mut expected_v_t.row(i).iter().copied()),
-                    "{rows}×{cols}, v_{i}"
+            let t: Vec<f64> = (0..rows).map(|i| (1.3 * i as f64).cos()).collect();
+            let mut w = OrthogonalRows::default();
+            assert!(w.compute(&m, &t));
+            let svd = nalgebra::DMatrix::from_row_slice(rows, cols, &m.data).svd(false, false);
+            let sigma_max = svd.singular_values.max();
+            // The row norms are the singular values (and zeros where k > n or rows repeat).
+            let mut ours: Vec<f64> = w.squared_norms.iter().map(|s| s.sqrt()).collect();
+            ours.sort_by(|a, b| b.total_cmp(a));
+            for (i, &sigma) in ours.iter().enumerate() {
+                let expected = svd.singular_values.get(i).copied().unwrap_or(0.0);
+                assert!(
+                    (sigma - expected).abs() <= 1e-14 * sigma_max,
+                    "{rows}×{cols}: sigma_{i} {sigma} vs {expected}"
                 );
             }
+            // Orthogonal rows, W^T W = E^T E, and W^T (U^T t) = E^T t.
+            for i in 0..rows {
+                for j in (i + 1)..rows {
+                    let cosine = dot(w.rows.row(i), w.rows.row(j));
+                    assert!(
+                        cosine.abs() <= 1e-14 * sigma_max * sigma_max,
+                        "{rows}×{cols}"
+                    );
+                }
+            }
+            for a in 0..cols {
+                for b in 0..cols {
+                    // Entry (a, b) of X^T X.
+                    let gram = |x: &Mat| (0..rows).map(|i| x.at(i, a) * x.at(i, b)).sum::<f64>();
+                    let (ours, theirs) = (gram(&w.rows), gram(&m));
+                    assert!((ours - theirs).abs() < 1e-14, "{rows}×{cols}: ({a}, {b})");
+                }
+                let ours: f64 = (0..rows).map(|i| w.rows.at(i, a) * w.target[i]).sum();
+                let theirs: f64 = (0..rows).map(|i| m.at(i, a) * t[i]).sum();
+                assert!((ours - theirs).abs() < 1e-14, "{rows}×{cols}: E^T t[{a}]");
+            }
+        }
+        let mut w = OrthogonalRows::default();
+        assert!(!w.compute(&mat(1, 2, &[f64::NAN, 0.0]), &[1.0]));
+    }
+
+    #[test]
+    fn jacobi_meets_lapack_where_nalgebras_svd_is_off() {
+        // An iiwa14 escape stack from the seeded steps, where nalgebra 0.34's SVD gave the two
+        // smallest squares as 4.8929e-9 and 7.5856e-13; LAPACK's by
+        // `tools/escape_stack_svd_reference.py` (gesdd).
+        let stack: [&[f64]; 6] = [
+            &[-0.02339049920819377],
+            &[0.01788935326175881, -0.06874395028987745],
+            &[
+                -0.26467703280103466,
+                -0.0861222903042322,
+                0.004434408571514781,
+            ],
+            &[
+                0.2458076353993287,
+                0.03430589394580341,
+                -0.04227010285730862,
+                0.039839560947494274,
+            ],
+            &[
+                0.10995165497554286,
+                0.5683660215096435,
+                -0.08509237579968079,
+                0.117536709652696,
+                8.501807341132483e-5,
+            ],
+            &[
+                0.7082194555766829,
+                0.22138125036153075,
+                -0.24436699863255568,
+                -0.10696567286430603,
+                0.0016027461564931955,
+                0.006197996788351756,
+            ],
+        ];
+        let lapack = [
+            0.8584125671831468,
+            0.2536278528608998,
+            0.011564382346755062,
+            0.002418175624359584,
+            4.872191639727813e-09,
+            7.553461239667671e-13,
+        ];
+        let mut e = Mat::default();
+        e.reset(6, 7);
+        for (i, row) in stack.iter().enumerate() {
+            e.row_mut(i)[..row.len()].copy_from_slice(row);
+        }
+        let mut w = OrthogonalRows::default();
+        assert!(w.compute(&e, &[0.5; 6]));
+        let mut ours = w.squared_norms.clone();
+        ours.sort_by(|a, b| b.total_cmp(a));
+        for (got, expected) in ours.iter().zip(lapack) {
+            assert!(
+                (got - expected).abs() <= 1e-10 * expected,
+                "{got:e} vs LAPACK's {expected:e}"
+            );
         }
     }
 

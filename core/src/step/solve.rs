@@ -1,6 +1,6 @@
 //! The solve of eq. 26 and its priority swap (`docs/step.md`, section 6).
 
-use super::pinv::{dot, Dls, Mat, RightSvd};
+use super::pinv::{dot, Dls, Mat, OrthogonalRows};
 
 /// Scratch of the solve, reused across steps.
 #[derive(Debug, Clone, Default)]
@@ -25,10 +25,8 @@ pub(crate) struct SolveScratch {
     projected: Mat,
     rhs: Vec<f64>,
     tmp_r: Vec<f64>,
-    /// The escape stack's SVD.
-    escape_svd: RightSvd,
-    /// `E^T t`, n.
-    escape_pulled: Vec<f64>,
+    /// The escape stack's SVD, `U^T E` and `U^T t`.
+    escape_rows: OrthogonalRows,
 }
 
 /// The damping used by each pseudo-inverse.
@@ -98,7 +96,7 @@ const RANK_TOLERANCE: f64 = 1e-12;
 /// qdot_1 = E# t + N_E e_lim,   qdot = qdot_1 + dls(J_e N_E) (xdot_e - J_e qdot_1)
 /// ```
 ///
-/// with `E = sum_i sigma_i u_i v_i^T` (SVD, rank-revealing), `E# = sum_i f_i v_i u_i^T`,
+/// with `E = sum_i sigma_i u_i v_i^T` (SVD by one-sided Jacobi, rank-revealing), `E# = sum_i f_i v_i u_i^T`,
 /// `N_E = I - sum_i g_i v_i v_i^T`, `f_i = sigma_i / (sigma_i^2 + lambda_i^2)`,
 /// `g_i = sigma_i^2 / (sigma_i^2 + lambda_i^2)` and `lambda_i` the damping schedule of
 /// section 5 applied to each `sigma_i` on its own. Every singular direction with
@@ -113,15 +111,7 @@ pub(crate) fn escape_first(
     eps: f64,
 ) -> Damping {
     let n = s.je.cols;
-    // `u_i^T t = v_i^T (E^T t) / sigma_i`: the left singular vectors are not needed.
-    s.escape_pulled.clear();
-    s.escape_pulled.resize(n, 0.0);
-    for (row, &t) in s.escape.data.chunks_exact(n).zip(&s.escape_target) {
-        for (w, &x) in s.escape_pulled.iter_mut().zip(row) {
-            *w += x * t;
-        }
-    }
-    if !s.escape_svd.compute(&s.escape) {
+    if !s.escape_rows.compute(&s.escape, &s.escape_target) {
         // Only non-finite input makes the decomposition fail: the step turns NaN into Stuck.
         s.qdot_escape.clear();
         s.qdot_escape.resize(n, f64::NAN);
@@ -130,35 +120,37 @@ pub(crate) fn escape_first(
             avoidance: f64::NAN,
         };
     }
-    let svd = &s.escape_svd;
-    let sigma_max = svd.singular_values.iter().fold(0.0_f64, |a, &b| a.max(b));
+    // With `w_i = sigma_i v_i` and `(U^T t)_i = u_i^T t`: `f_i v_i u_i^T t = w_i (U^T t)_i /
+    // (sigma_i^2 + lambda_i^2)` and `g_i v_i v_i^T = w_i w_i^T / (sigma_i^2 + lambda_i^2)`.
+    let w = &s.escape_rows;
+    let sigma_max2 = w.squared_norms.iter().fold(0.0_f64, |a, &b| a.max(b));
     s.qdot_escape.clear();
     s.qdot_escape.extend_from_slice(&s.e_lim);
-    // M = J_e N_E, built as J_e - sum_i g_i (J_e v_i) v_i^T.
+    // M = J_e N_E, built as J_e - sum_i (J_e w_i) w_i^T / (sigma_i^2 + lambda_i^2).
     s.projected.copy_from(&s.je);
     let mut lambda_escape: f64 = 0.0;
-    for (i, &sigma) in svd.singular_values.iter().enumerate() {
-        if sigma.is_nan() || sigma <= RANK_TOLERANCE * sigma_max {
+    for (i, &sigma2) in w.squared_norms.iter().enumerate() {
+        // sigma_i <= RANK_TOLERANCE sigma_max, squared.
+        if sigma2.is_nan() || sigma2 <= RANK_TOLERANCE * RANK_TOLERANCE * sigma_max2 {
             continue;
         }
+        let sigma = sigma2.sqrt();
         let lambda2 = if sigma < eps {
             (1.0 - (sigma / eps).powi(2)) * lambda_max * lambda_max
         } else {
             0.0
         };
         lambda_escape = lambda_escape.max(lambda2.sqrt());
-        let g = sigma * sigma / (sigma * sigma + lambda2);
-        let v = svd.v_t.row(i);
-        // f_i u_i^T t = v_i^T E^T t / (sigma_i^2 + lambda_i^2): no division by sigma_i.
-        let f_ut = dot(v, &s.escape_pulled) / (sigma * sigma + lambda2);
-        let ve = dot(v, &s.e_lim);
-        for (q, &vj) in s.qdot_escape.iter_mut().zip(v.iter()) {
-            *q += (f_ut - g * ve) * vj;
+        let denominator = sigma2 + lambda2;
+        let row = w.rows.row(i);
+        let coefficient = (w.target[i] - dot(row, &s.e_lim)) / denominator;
+        for (q, &x) in s.qdot_escape.iter_mut().zip(row) {
+            *q += coefficient * x;
         }
         for r in 0..s.projected.rows {
-            let jv = dot(s.je.row(r), v);
-            for (m, &vj) in s.projected.row_mut(r).iter_mut().zip(v.iter()) {
-                *m -= g * jv * vj;
+            let jw = dot(s.je.row(r), row) / denominator;
+            for (m, &x) in s.projected.row_mut(r).iter_mut().zip(row) {
+                *m -= jw * x;
             }
         }
     }
