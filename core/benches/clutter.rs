@@ -3,7 +3,7 @@
 //! loops (10 ms, the velocity task of `linkavoid experiment clutter`) are recorded once, then
 //! stepped through in turn, with the safety layer on (the default) and off in the same run.
 //! The panda's hand and the xarm6's links are convex hulls, so the layer's corner dampers are
-//! in its share. Run with
+//! in its share. Each arm runs with its own defaults ([`Params::for_robot`]). Run with
 //! `cargo bench -p linkavoid --bench clutter -- --warm-up-time 1 --measurement-time 3`.
 
 #[path = "../tests/common/clutter_scenes.rs"]
@@ -63,13 +63,14 @@ fn record(
 }
 
 fn bench_clutter(c: &mut Criterion) {
-    let on = Params::default();
-    let off = Params {
-        safety_layer: false,
-        ..Params::default()
-    };
     let mut group = c.benchmark_group("step_clutter");
     for (name, model, problems) in clutter_scenes::robots() {
+        // Each arm with its own defaults, as the service and the benchmark's command give them.
+        let on = Params::for_robot(&model);
+        let off = Params {
+            safety_layer: false,
+            ..on
+        };
         let problems: Vec<_> = problems
             .into_iter()
             .take(PROBLEMS)
