@@ -3,9 +3,11 @@
 //!
 //! Spheres and capsules, on either side, are treated as a core (a point or a segment) swept by
 //! a radius. Two of them get a closed form (segment–segment distance, no dispatch): the fast
-//! path for the common case of sphere obstacles against an arm of capsules and spheres. Every
-//! other pair goes to parry's contact query, on the cores where there are any. The tests hold
-//! the closed form against parry (its exact ball query, and GJK) and both against PyBullet.
+//! path for the common case of sphere obstacles against an arm of capsules and spheres. A
+//! capsule apart from a box gets one too (segment–box distance, exact where GJK stops at its
+//! tolerance). Every other pair goes to parry's contact query, on the cores where there are
+//! any. The tests hold the closed forms against parry (its exact ball query, and GJK) and both
+//! against PyBullet.
 
 use nalgebra::{Isometry3, Point3, Unit, Vector3};
 use parry3d_f64::query;
@@ -479,10 +481,11 @@ fn obstacle_core(shape: &ObstacleShape, pose: &Isometry3<f64>) -> Option<Rounded
 /// Spheres and capsules are handled as their core (point or segment) swept by a radius: two
 /// rounded shapes get the closed form of segment–segment distance, exact and without dispatch
 /// (the fast path for the common sphere obstacle against the capsules and spheres of an arm);
-/// a rounded shape against a box, cylinder or hull runs parry's query on the core, which for
-/// a point is an exact projection and for a segment against a polytope converges exactly,
-/// where the rounded shape itself would leave GJK at its tolerance. Other pairs go to parry
-/// as they are.
+/// a capsule whose segment is apart from a box gets the closed form of segment–box distance;
+/// a rounded shape against any other box, cylinder or hull runs parry's query on the core,
+/// which for a point is an exact projection and for a segment against a polytope converges
+/// exactly, where the rounded shape itself would leave GJK at its tolerance. Other pairs go to
+/// parry as they are.
 #[cfg(test)]
 fn narrow_phase(
     link_shape: &dyn Shape,
@@ -515,18 +518,26 @@ fn narrow_phase_with_core(
     let other = obstacle_core(&obstacle.shape, obstacle_pose);
     match (link, other) {
         (Some(link), Some(other)) => Some(rounded_pair(&link, &other)),
-        // A capsule against a polytope: its segment, grown by the radius afterwards.
-        (Some(link), None) if !link.is_point() => obstacle.shape.with_shape(|obstacle_shape| {
-            generic_pair(
-                &Segment::new(link.a, link.b),
-                &Isometry3::identity(),
-                link.radius,
-                obstacle_shape,
-                obstacle_pose,
-                0.0,
-                prediction,
-            )
-        }),
+        // A capsule against a polytope: its segment, grown by the radius afterwards; in closed
+        // form when the segment is apart from a box.
+        (Some(link), None) if !link.is_point() => {
+            if let ObstacleShape::Box { half_extents } = &obstacle.shape {
+                if let Some(pair) = segment_box_pair(&link, half_extents, &obstacle.pose) {
+                    return Some(pair);
+                }
+            }
+            obstacle.shape.with_shape(|obstacle_shape| {
+                generic_pair(
+                    &Segment::new(link.a, link.b),
+                    &Isometry3::identity(),
+                    link.radius,
+                    obstacle_shape,
+                    obstacle_pose,
+                    0.0,
+                    prediction,
+                )
+            })
+        }
         (None, Some(other)) if !other.is_point() => generic_pair(
             link_shape,
             shape_pose,
@@ -572,6 +583,108 @@ fn rounded_pair(link: &Rounded, other: &Rounded) -> Pair {
         point_on_obstacle: on_other + normal.into_inner() * other.radius,
         normal,
     }
+}
+
+/// The closest pair between a rounded link shape on a segment and a box (`half_extents`, centred
+/// on `pose`'s origin along its axes), in closed form; `None` when the segment touches or
+/// enters the box (the penetration is parry's).
+///
+/// # Behavior
+/// In the box's frame the squared distance of `p(s) = a + s (b - a)` to the box is
+/// `f(s) = sum_i max(0, |p_i(s)| - h_i)^2`: convex and continuously differentiable, its
+/// derivative piecewise linear with a kink where `p_i(s) = +-h_i`. The minimiser over `[0, 1]`
+/// is an end where `f'` points outwards, else the root of `f'` on the piece between kinks where
+/// it changes sign, where `f'` is linear with the clamp of each axis fixed. The box point is the
+/// clamp of `p(s)`; both are exact up to rounding, where GJK stops at its tolerance.
+fn segment_box_pair(
+    link: &Rounded,
+    half_extents: &Vector3<f64>,
+    pose: &Isometry3<f64>,
+) -> Option<Pair> {
+    let start = pose.inverse_transform_point(&link.a).coords;
+    let direction = pose.inverse_transform_point(&link.b).coords - start;
+    // `f'(s) / 2` at `s`, and the clamp of each axis there: -1 below the box, 1 above, 0 within.
+    let side = |s: f64| {
+        let p = start + direction * s;
+        Vector3::from_fn(|i, _| {
+            if p[i] > half_extents[i] {
+                1.0
+            } else if p[i] < -half_extents[i] {
+                -1.0
+            } else {
+                0.0
+            }
+        })
+    };
+    // On a piece where every axis keeps its clamp `c`, `f'(s) / 2 = alpha + beta s`.
+    let slope = |c: &Vector3<f64>| {
+        let mut alpha = 0.0;
+        let mut beta = 0.0;
+        for i in 0..3 {
+            if c[i] != 0.0 {
+                alpha += (start[i] - c[i] * half_extents[i]) * direction[i];
+                beta += direction[i] * direction[i];
+            }
+        }
+        (alpha, beta)
+    };
+    let derivative = |s: f64| {
+        let (alpha, beta) = slope(&side(s));
+        alpha + beta * s
+    };
+    let parameter = if derivative(0.0) >= 0.0 {
+        0.0
+    } else if derivative(1.0) <= 0.0 {
+        1.0
+    } else {
+        // The kinks inside (0, 1), in order; `f'` rises through them from below 0 to above.
+        let mut kinks = [1.0; 6];
+        let mut count = 0;
+        for i in 0..3 {
+            if direction[i] != 0.0 {
+                for bound in [-half_extents[i], half_extents[i]] {
+                    let s = (bound - start[i]) / direction[i];
+                    if s > 0.0 && s < 1.0 {
+                        kinks[count] = s;
+                        count += 1;
+                    }
+                }
+            }
+        }
+        let kinks = &mut kinks[..count];
+        kinks.sort_unstable_by(f64::total_cmp);
+        // The piece where `f'` turns non-negative, and the root of its line there.
+        let mut low = 0.0;
+        let mut root = None;
+        for &high in kinks.iter().chain([&1.0]) {
+            if derivative(high) >= 0.0 {
+                let (alpha, beta) = slope(&side(0.5 * (low + high)));
+                root = Some(if beta > 0.0 {
+                    (-alpha / beta).clamp(low, high)
+                } else {
+                    low
+                });
+                break;
+            }
+            low = high;
+        }
+        root?
+    };
+    let on_segment = Point3::from(start + direction * parameter);
+    let on_box = Point3::from(
+        on_segment
+            .coords
+            .zip_map(half_extents, |p, h| p.clamp(-h, h)),
+    );
+    let (normal, gap) = Unit::try_new_and_get(on_segment - on_box, DEGENERATE)?;
+    let normal = pose.rotation * normal;
+    let on_segment = pose * on_segment;
+    Some(Pair {
+        distance: gap - link.radius,
+        point_on_link: on_segment - normal.into_inner() * link.radius,
+        point_on_obstacle: pose * on_box,
+        normal,
+    })
 }
 
 /// The closest points of segments `p1`–`q1` and `p2`–`q2` (either may be a single point).
@@ -885,6 +998,95 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// Capsule against box: the closed form against GJK (which bounds the distance from above)
+    /// and against a fine search along the segment with the exact point-box distance, apart
+    /// and grazing; a segment in the box is left to parry.
+    #[test]
+    fn capsule_box_closed_form_matches_gjk_and_a_search() {
+        let half_extents = Vector3::new(0.05, 0.08, 0.03);
+        let cuboid = Cuboid::new(half_extents);
+        let (mut apart, mut inside, mut end_points) = (0, 0, 0);
+        for i in 0..400 {
+            let f = i as f64;
+            let pose = Isometry3::new(
+                Vector3::new(
+                    0.1 * (0.3 * f).sin(),
+                    0.1 * (0.7 * f).cos(),
+                    0.05 * (1.1 * f).sin(),
+                ),
+                Vector3::new((0.2 * f).sin(), (0.5 * f).cos(), 0.1 * f),
+            );
+            let point = |k: f64| {
+                Point3::new(
+                    0.15 * (k * f).sin(),
+                    0.15 * (1.3 * k * f).cos(),
+                    0.1 * (0.7 * k * f).sin(),
+                )
+            };
+            let link = Rounded {
+                a: point(0.31),
+                b: point(0.47),
+                radius: 0.02,
+            };
+            let Some(pair) = segment_box_pair(&link, &half_extents, &pose) else {
+                // The segment meets the box: parry's answer is a penetration.
+                let contact = query::contact(
+                    &Isometry3::identity(),
+                    &Segment::new(link.a, link.b),
+                    &pose,
+                    &cuboid,
+                    0.0,
+                )
+                .unwrap()
+                .unwrap();
+                assert!(contact.dist <= 1e-9, "{i}: {contact:?}");
+                inside += 1;
+                continue;
+            };
+            apart += 1;
+            let gap = pair.distance + link.radius;
+            let gjk = query::contact(
+                &Isometry3::identity(),
+                &Segment::new(link.a, link.b),
+                &pose,
+                &cuboid,
+                1.0,
+            )
+            .unwrap()
+            .unwrap();
+            assert!(
+                (gap - gjk.dist).abs() < 1e-9,
+                "{i}: {gap} vs GJK {}",
+                gjk.dist
+            );
+            assert!(
+                gap <= gjk.dist + 1e-12,
+                "{i}: GJK bounds the distance from above"
+            );
+            let box_distance = |p: &Point3<f64>| {
+                let local = pose.inverse_transform_point(p).coords;
+                (local.abs() - half_extents).sup(&Vector3::zeros()).norm()
+            };
+            let searched = (0..=20_000)
+                .map(|k| box_distance(&(link.a + (link.b - link.a) * (k as f64 / 20_000.0))))
+                .fold(f64::INFINITY, f64::min);
+            assert!(gap <= searched + 1e-12 && gap > searched - 1e-6, "{i}");
+            // The witnesses: on the box's surface, and the normal along their difference.
+            let on_segment = pair.point_on_link + pair.normal.into_inner() * link.radius;
+            assert!(box_distance(&pair.point_on_obstacle) < 1e-12);
+            assert!((box_distance(&on_segment) - gap).abs() < 1e-12);
+            assert!(((on_segment - pair.point_on_obstacle).norm() - gap).abs() < 1e-12);
+            end_points += usize::from(
+                (on_segment - link.a).norm() < 1e-12 || (on_segment - link.b).norm() < 1e-12,
+            );
+        }
+        assert!(apart > 200 && inside > 10, "apart {apart}, inside {inside}");
+        assert!(
+            end_points > 20 && end_points < apart - 20,
+            "end points {end_points}"
+        );
     }
 
     /// The fallback for a failed penetration query: a ball whose centre is inside a box.
