@@ -19,13 +19,20 @@
 //!
 //! One line per miss (the clearance of the configuration solved at the goal, the error left,
 //! the end effector's net and travelled distance over the last second, how many of its 100
-//! steps were `TaskSuspended`, changed by the layer, cut by a position limit) and a summary per
+//! steps were `TaskSuspended`, changed by the layer (and of those by its QP), cut by a position
+//! limit) and a summary per
 //! robot and row: goals reached, runs with a link inside a box, and goals reached with no link
 //! inside a box on the way (the benchmark's success). The classes, first that applies:
 //! *timeout* (still closing in by more than 1 cm over the last second), *oscillating*
 //! (travelled more than three times its net motion), *joint limit* (a joint within its margin
-//! and cut in most steps), *held by the layer* (the layer changed most steps), *suspended* (the
-//! escape first in most steps), else *eq. 26 rest point*.
+//! and cut in most steps), *held by the layer* (the layer's QP changed most steps: a step it
+//! only scaled into the velocity limits is what eq. 26 alone does too), *suspended* (the
+//! escape first in most steps), else *eq. 26 rest point*. Beside its class a miss says when its
+//! goal is behind a box (the straight segment from where the hand ended to the goal crosses
+//! one: the task's own local minimum), the summary counts the problems with a box across the
+//! straight line from the start's hand to the goal (and those of them reached), and the summary of
+//! the layer's row counts the steps the
+//! layer changed, and those it changed by its QP rather than by the common scale alone.
 
 #[path = "../tests/common/clutter_scenes.rs"]
 mod clutter_scenes;
@@ -33,8 +40,8 @@ mod clutter_scenes;
 use std::collections::BTreeMap;
 
 use linkavoid::{
-    link_obstacle_proximity, step, Obstacle, Params, RobotModel, StepData, StepInput, StepStatus,
-    Task,
+    link_obstacle_proximity, step, Obstacle, ObstacleShape, Params, RobotModel, StepData,
+    StepInput, StepStatus, Task,
 };
 use nalgebra::Point3;
 
@@ -49,6 +56,9 @@ const TAIL: usize = 100;
 struct Tail {
     suspended: usize,
     changed_by_layer: usize,
+    /// Of those, the steps the layer's QP changed (the rest it only scaled, as eq. 26 alone
+    /// does).
+    projected_by_layer: usize,
     limited: usize,
 }
 
@@ -62,6 +72,36 @@ fn clearance(model: &RobotModel, data: &mut StepData, q: &[f64], boxes: &[Obstac
         .filter(|p| p.link >= 1)
         .map(|p| p.distance)
         .fold(0.2, f64::min)
+}
+
+/// Whether the straight segment from `from` to `to` passes through one of the boxes (the slab
+/// test in each box's frame). A miss whose hand rests with its goal behind a box is a local
+/// minimum of the straight-line task itself: the hand came round the wrong side of a board on
+/// its way, and no safe command that follows the task's direction reaches the goal from there.
+fn behind_a_box(from: Point3<f64>, to: Point3<f64>, boxes: &[Obstacle]) -> bool {
+    boxes.iter().any(|obstacle| {
+        let ObstacleShape::Box { half_extents } = &obstacle.shape else {
+            return false;
+        };
+        let (a, b) = (
+            obstacle.pose.inverse_transform_point(&from),
+            obstacle.pose.inverse_transform_point(&to),
+        );
+        let (mut enter, mut leave) = (0.0f64, 1.0f64);
+        for axis in 0..3 {
+            let (start, change, half) = (a[axis], b[axis] - a[axis], half_extents[axis]);
+            if change == 0.0 {
+                if start.abs() > half {
+                    return false;
+                }
+                continue;
+            }
+            let (t0, t1) = ((-half - start) / change, (half - start) / change);
+            enter = enter.max(t0.min(t1));
+            leave = leave.min(t0.max(t1));
+        }
+        enter <= leave
+    })
 }
 
 /// The robot to run (all when none is named), the problems file (`scenes=PATH`; the test's
@@ -129,7 +169,14 @@ fn main() {
             };
             let mut data = StepData::new(&model);
             let (mut reached, mut collided, mut reached_clear) = (0, 0, 0);
+            // Over every step of every run: how often the layer changed the command at all, and
+            // how often it had to solve its QP (the scale of 7.1 alone did not do).
+            let (mut steps_run, mut steps_changed, mut steps_projected) = (0usize, 0usize, 0usize);
             let mut classes = BTreeMap::<&str, usize>::new();
+            let mut goals_behind_a_box = 0;
+            // Problems whose straight line from the start's hand to the goal crosses a box (the
+            // task alone leads into it), and how many of those were reached all the same.
+            let (mut blocked, mut blocked_reached) = (0, 0);
             for problem in &problems {
                 let goal_clearance = clearance(&model, &mut data, &problem.goal_q, &problem.boxes);
                 let mut q = problem.start_q.clone();
@@ -161,9 +208,14 @@ fn main() {
                         },
                     )
                     .unwrap();
+                    steps_run += 1;
+                    steps_changed += usize::from(out.safety_active);
+                    steps_projected += usize::from(out.safety_active && out.velocity_scale == 1.0);
                     if k + TAIL > steps {
                         tail.suspended += usize::from(out.status == StepStatus::TaskSuspended);
                         tail.changed_by_layer += usize::from(out.safety_active);
+                        tail.projected_by_layer +=
+                            usize::from(out.safety_active && out.velocity_scale == 1.0);
                         tail.limited += usize::from(out.position_limited);
                     }
                     for (qj, v) in q.iter_mut().zip(&out.qdot) {
@@ -171,6 +223,9 @@ fn main() {
                     }
                 }
                 collided += usize::from(inside);
+                let blocked_from_start = behind_a_box(path[0], problem.goal, &problem.boxes);
+                blocked += usize::from(blocked_from_start);
+                blocked_reached += usize::from(blocked_from_start && at_goal && !inside);
                 if at_goal {
                     reached += 1;
                     // Through a box is no success.
@@ -193,7 +248,7 @@ fn main() {
                     "oscillating"
                 } else if near_limit && most(tail.limited) {
                     "joint limit"
-                } else if most(tail.changed_by_layer) {
+                } else if most(tail.projected_by_layer) {
                     "held by the layer"
                 } else if most(tail.suspended) {
                     "suspended"
@@ -201,10 +256,12 @@ fn main() {
                     "eq. 26 rest point"
                 };
                 *classes.entry(class).or_default() += 1;
+                let behind = behind_a_box(path[n - 1], problem.goal, &problem.boxes);
+                goals_behind_a_box += usize::from(behind);
                 println!(
                     "{name} layer {layer} seed {:3}: goal clearance {:5.1} mm, error {:5.1} cm, \
                      last second: net {:5.1} mm, travelled {:5.1} mm, suspended {:3}, \
-                     layer {:3}, limited {:3} -> {class}",
+                     layer {:3} (QP {:3}), limited {:3} -> {class}{}",
                     problem.seed,
                     goal_clearance * 1e3,
                     (problem.goal - path[n - 1]).norm() * 1e2,
@@ -212,15 +269,26 @@ fn main() {
                     travelled * 1e3,
                     tail.suspended,
                     tail.changed_by_layer,
+                    tail.projected_by_layer,
                     tail.limited,
+                    if behind { ", goal behind a box" } else { "" },
                 );
             }
             println!(
                 "== {name}, layer {}: reached {reached} of {}, a link inside a box in {collided}, \
-                 reached and collision-free {reached_clear}; misses {classes:?}",
+                 reached and collision-free {reached_clear}; misses {classes:?}, the goal behind \
+                 a box in {goals_behind_a_box} of them; a box across the straight line from the \
+                 start in {blocked} problems, {blocked_reached} of them reached and collision-free",
                 if layer { "on" } else { "off" },
                 problems.len()
             );
+            if layer {
+                println!(
+                    "   the layer changed {steps_changed} of {steps_run} steps ({:.2}%), by its QP \
+                     in {steps_projected}",
+                    100.0 * steps_changed as f64 / steps_run.max(1) as f64
+                );
+            }
         }
     }
 }
