@@ -599,10 +599,17 @@ impl LeastDistanceQp {
 /// `Iterator::sum`, bit for bit), four products a round: the rounds' loop costs a quarter of
 /// the element-wise one, and the sum's order, hence its rounding, is kept. Inlined: its rows
 /// are an arm's few joints long, where a call costs a third of the products.
+/// The arms' joint counts (7, 6) take a loop of constant length, which unrolls: the same
+/// sums in the same order.
 #[inline]
 pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
     let len = a.len().min(b.len());
     let (a, b) = (&a[..len], &b[..len]);
+    match len {
+        7 => return dot_of_length::<7>(a, b),
+        6 => return dot_of_length::<6>(a, b),
+        _ => {}
+    }
     let mut sum = -0.0;
     let (a4, b4) = (a.chunks_exact(4), b.chunks_exact(4));
     let (a_rest, b_rest) = (a4.remainder(), b4.remainder());
@@ -614,6 +621,17 @@ pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
     }
     for (x, y) in a_rest.iter().zip(b_rest) {
         sum += x * y;
+    }
+    sum
+}
+
+/// [`dot`] of two slices of length `N`, summed in order from `-0.0`.
+#[inline(always)]
+fn dot_of_length<const N: usize>(a: &[f64], b: &[f64]) -> f64 {
+    let (a, b) = (&a[..N], &b[..N]);
+    let mut sum = -0.0;
+    for i in 0..N {
+        sum += a[i] * b[i];
     }
     sum
 }

@@ -65,6 +65,32 @@ pub(crate) struct SafetyScratch {
     origin: Vec<f64>,
 }
 
+/// A count known when compiling (`Fixed`, for the arms' joint counts: loops over it unroll)
+/// or only when running (`AnyCount`): one body of code serves both.
+trait Count: Copy {
+    fn get(self) -> usize;
+}
+
+#[derive(Clone, Copy)]
+struct Fixed<const N: usize>;
+
+impl<const N: usize> Count for Fixed<N> {
+    #[inline(always)]
+    fn get(self) -> usize {
+        N
+    }
+}
+
+#[derive(Clone, Copy)]
+struct AnyCount(usize);
+
+impl Count for AnyCount {
+    #[inline(always)]
+    fn get(self) -> usize {
+        self.0
+    }
+}
+
 /// `L^-1` (lower triangular, row-major n×n, zeros above the diagonal) of the layer's metric
 /// `W = I + J_e^T S J_e = L L^T` (`docs/step.md`, section 8): a row `c` maps to `L^-1 c`,
 /// one full-length dot product per entry (fixed-length loops, cheaper than a substitution's
@@ -80,9 +106,20 @@ impl TaskMetric {
     /// `W = I + sum_r s_r J_r^T J_r` over the task's rows `J_r`, with `s_r = 1 / l^2` for a
     /// linear row and `1 / theta^2` for an angular one, factored, and `L^-T`.
     fn build(&mut self, je: &Mat, rows: &TaskRows) {
+        // The arms' joint counts as constants, so that the short loops unroll; the same code.
+        match je.cols {
+            7 => self.build_for(je, rows, Fixed::<7>),
+            6 => self.build_for(je, rows, Fixed::<6>),
+            n => self.build_for(je, rows, AnyCount(n)),
+        }
+    }
+
+    /// [`build`](Self::build) for `je.cols == count.get()`.
+    #[inline(always)]
+    fn build_for(&mut self, je: &Mat, rows: &TaskRows, count: impl Count) {
         // Row by row through slices (each entry's sums in the order of the formulas), which
         // spares the bounds checks of indexing.
-        let n = je.cols;
+        let n = count.get();
         self.n = n;
         let w = &mut self.factor;
         w.clear();
