@@ -117,15 +117,16 @@ impl TaskMetric {
     /// [`build`](Self::build) for `je.cols == count.get()`.
     #[inline(always)]
     fn build_for(&mut self, je: &Mat, rows: &TaskRows, count: impl Count) {
-        // Row by row through slices (each entry's sums in the order of the formulas), which
-        // spares the bounds checks of indexing.
+        // Entries by index on slices of length n * n: with n a constant the loops unroll and
+        // the checks fold away. Each entry's sums run in the order of the formulas.
         let n = count.get();
         self.n = n;
         let w = &mut self.factor;
         w.clear();
         w.resize(n * n, 0.0);
-        for (i, w_row) in w.chunks_exact_mut(n).enumerate() {
-            w_row[i] = 1.0;
+        let w = &mut w[..n * n];
+        for i in 0..n {
+            w[i * n + i] = 1.0;
         }
         for (r, component) in rows.indices().enumerate() {
             let scale = if component < 3 {
@@ -134,47 +135,44 @@ impl TaskMetric {
                 TASK_METRIC_ANGLE
             };
             let weight = 1.0 / (scale * scale);
-            let row = je.row(r);
-            for (i, w_row) in w.chunks_exact_mut(n).enumerate() {
+            let row = &je.row(r)[..n];
+            for i in 0..n {
                 let wi = weight * row[i];
-                for (w, &rj) in w_row[..=i].iter_mut().zip(&row[..=i]) {
-                    *w += wi * rj;
+                for j in 0..=i {
+                    w[i * n + j] += wi * row[j];
                 }
             }
         }
         // Cholesky in place (lower triangle): W is I plus a positive semi-definite matrix, so
         // every pivot is at least 1.
         for i in 0..n {
-            let (done, rest) = w.split_at_mut(i * n);
-            let row_i = &mut rest[..n];
-            for (j, row_j) in done.chunks_exact(n).enumerate() {
-                let mut sum = row_i[j];
-                for (&a, &b) in row_i[..j].iter().zip(&row_j[..j]) {
-                    sum -= a * b;
+            for j in 0..i {
+                let mut sum = w[i * n + j];
+                for k in 0..j {
+                    sum -= w[i * n + k] * w[j * n + k];
                 }
-                row_i[j] = sum / row_j[j];
+                w[i * n + j] = sum / w[j * n + j];
             }
-            let mut sum = row_i[i];
-            for &a in &row_i[..i] {
-                sum -= a * a;
+            let mut sum = w[i * n + i];
+            for k in 0..i {
+                sum -= w[i * n + k] * w[i * n + k];
             }
-            row_i[i] = sum.sqrt();
+            w[i * n + i] = sum.sqrt();
         }
         // L^-1 by forward substitution, row by row: entry (i, j) from the rows k < i.
         let inverse = &mut self.inverse;
         inverse.clear();
         inverse.resize(n * n, 0.0);
-        for (i, l_row) in w.chunks_exact(n).enumerate() {
-            let (done, rest) = inverse.split_at_mut(i * n);
-            let inverse_row = &mut rest[..n];
-            for (j, out) in inverse_row[..i].iter_mut().enumerate() {
+        let inverse = &mut inverse[..n * n];
+        for i in 0..n {
+            for j in 0..i {
                 let mut sum = 0.0;
-                for (&l, inverse_k) in l_row[j..i].iter().zip(done[j * n..].chunks_exact(n)) {
-                    sum += l * inverse_k[j];
+                for k in j..i {
+                    sum += w[i * n + k] * inverse[k * n + j];
                 }
-                *out = -sum / l_row[i];
+                inverse[i * n + j] = -sum / w[i * n + i];
             }
-            inverse_row[i] = 1.0 / l_row[i];
+            inverse[i * n + i] = 1.0 / w[i * n + i];
         }
     }
 
@@ -195,11 +193,23 @@ impl TaskMetric {
 
     /// `L^-T y` into `out` (the change of the command at `y`), by the lower triangle.
     fn change_at(&self, y: &[f64], out: &mut Vec<f64>) {
+        match self.n {
+            7 => self.change_at_for(y, out, Fixed::<7>),
+            6 => self.change_at_for(y, out, Fixed::<6>),
+            n => self.change_at_for(y, out, AnyCount(n)),
+        }
+    }
+
+    /// [`change_at`](Self::change_at) for `self.n == count.get()` (as [`Self::build_for`]).
+    #[inline(always)]
+    fn change_at_for(&self, y: &[f64], out: &mut Vec<f64>, count: impl Count) {
+        let n = count.get();
         out.clear();
-        out.resize(self.n, 0.0);
-        for (i, (row, &yi)) in self.inverse.chunks_exact(self.n).zip(y).enumerate() {
-            for (x, &l) in out.iter_mut().zip(&row[..=i]) {
-                *x += l * yi;
+        out.resize(n, 0.0);
+        let (out, y, inverse) = (&mut out[..n], &y[..n], &self.inverse[..n * n]);
+        for i in 0..n {
+            for j in 0..=i {
+                out[j] += inverse[i * n + j] * y[i];
             }
         }
     }
