@@ -448,7 +448,18 @@ impl LeastDistanceQp {
     /// the conditioning of the rows themselves, not of their Gram matrix. False if the active
     /// rows are numerically dependent (never by construction).
     fn direction_from_qr(&mut self, p: usize) -> bool {
-        let n = self.n;
+        match self.n {
+            7 => self.direction_from_qr_for(p, Fixed::<7>),
+            6 => self.direction_from_qr_for(p, Fixed::<6>),
+            n => self.direction_from_qr_for(p, AnyCount(n)),
+        }
+    }
+
+    /// [`direction_from_qr`](Self::direction_from_qr) for `self.n == count.get()`: with n a constant the loops
+    /// over a row unroll (the same arithmetic).
+    #[inline(always)]
+    fn direction_from_qr_for(&mut self, p: usize, count: impl Count) -> bool {
+        let n = count.get();
         let k = self.active.len();
         let qr = &mut self.qr;
         // The factor of the longest run of active rows it already holds, then the others.
@@ -467,6 +478,7 @@ impl LeastDistanceQp {
             qr.r.resize(start + a, 0.0);
             qr.q.extend_from_slice(&self.rows[i * n..(i + 1) * n]);
             let (done, v) = qr.q.split_at_mut(a * n);
+            let v = &mut v[..n];
             let norm = dot(v, v).sqrt();
             for _ in 0..2 {
                 for b in 0..a {
@@ -499,7 +511,7 @@ impl LeastDistanceQp {
                 let basis = &qr.q[a * n..(a + 1) * n];
                 let h = dot(basis, &self.direction);
                 self.coupling[a] += h;
-                for (x, &e) in self.direction.iter_mut().zip(basis) {
+                for (x, &e) in self.direction[..n].iter_mut().zip(basis) {
                     *x -= h * e;
                 }
             }
@@ -572,7 +584,18 @@ impl LeastDistanceQp {
     /// With soft rows: `u = -H_AA^-1 H_Ap` for `H = C C^T + diag(r)` (positive definite: each
     /// soft row has its own slack) into `coupling`, and `z = c_p + C_A^T u` into `direction`.
     fn direction_from_gram(&mut self, p: usize) -> bool {
-        let n = self.n;
+        match self.n {
+            7 => self.direction_from_gram_for(p, Fixed::<7>),
+            6 => self.direction_from_gram_for(p, Fixed::<6>),
+            n => self.direction_from_gram_for(p, AnyCount(n)),
+        }
+    }
+
+    /// [`direction_from_gram`](Self::direction_from_gram) for `self.n == count.get()`: with n a constant the loops
+    /// over a row unroll (the same arithmetic).
+    #[inline(always)]
+    fn direction_from_gram_for(&mut self, p: usize, count: impl Count) -> bool {
+        let n = count.get();
         let k = self.active.len();
         if !self.factor_gram() {
             return false;
@@ -587,7 +610,7 @@ impl LeastDistanceQp {
             .extend_from_slice(&self.rows[p * n..(p + 1) * n]);
         for (&i, &u) in self.active.iter().zip(&self.coupling) {
             let row = &self.rows[i * n..(i + 1) * n];
-            for (z, &c) in self.direction.iter_mut().zip(row) {
+            for (z, &c) in self.direction[..n].iter_mut().zip(row) {
                 *z += u * c;
             }
         }
@@ -634,6 +657,32 @@ fn dot_of_length<const N: usize>(a: &[f64], b: &[f64]) -> f64 {
         sum += a[i] * b[i];
     }
     sum
+}
+
+/// A count known when compiling (`Fixed`, for the arms' joint counts: loops over it unroll)
+/// or only when running (`AnyCount`): one body of code serves both.
+pub(crate) trait Count: Copy {
+    fn get(self) -> usize;
+}
+
+#[derive(Clone, Copy)]
+pub(crate) struct Fixed<const N: usize>;
+
+impl<const N: usize> Count for Fixed<N> {
+    #[inline(always)]
+    fn get(self) -> usize {
+        N
+    }
+}
+
+#[derive(Clone, Copy)]
+pub(crate) struct AnyCount(pub usize);
+
+impl Count for AnyCount {
+    #[inline(always)]
+    fn get(self) -> usize {
+        self.0
+    }
 }
 
 /// Index of `(i, j)`, `j <= i`, in a packed lower triangle.

@@ -4,7 +4,8 @@
 
 use super::pinv::Mat;
 use super::qp::{
-    dot, DeferredRows, LeastDistanceQp, QpOutcome, FEASIBILITY_TOLERANCE, SKIP_ROUNDING,
+    dot, AnyCount, Count, DeferredRows, Fixed, LeastDistanceQp, QpOutcome, FEASIBILITY_TOLERANCE,
+    SKIP_ROUNDING,
 };
 use super::rows::Dampers;
 use super::{limits, Params, TaskRows};
@@ -63,32 +64,6 @@ pub(crate) struct SafetyScratch {
     metric: TaskMetric,
     row: Vec<f64>,
     origin: Vec<f64>,
-}
-
-/// A count known when compiling (`Fixed`, for the arms' joint counts: loops over it unroll)
-/// or only when running (`AnyCount`): one body of code serves both.
-trait Count: Copy {
-    fn get(self) -> usize;
-}
-
-#[derive(Clone, Copy)]
-struct Fixed<const N: usize>;
-
-impl<const N: usize> Count for Fixed<N> {
-    #[inline(always)]
-    fn get(self) -> usize {
-        N
-    }
-}
-
-#[derive(Clone, Copy)]
-struct AnyCount(usize);
-
-impl Count for AnyCount {
-    #[inline(always)]
-    fn get(self) -> usize {
-        self.0
-    }
 }
 
 /// `L^-1` (lower triangular, row-major n×n, zeros above the diagonal) of the layer's metric
