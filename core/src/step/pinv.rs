@@ -3,6 +3,8 @@
 //! [`super::StepData`], so a warm step allocates nothing here but the rare eigenvalue problem
 //! above 3×3 ([`smallest_eigenvalue`]).
 
+use super::qp::{AnyCount, Count, Fixed};
+
 /// A small dense matrix, row-major, whose buffer keeps its capacity across resizes.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct Mat {
@@ -383,7 +385,18 @@ impl OrthogonalRows {
     /// Orthogonalises the rows of `e`, carrying `t` (one entry per row) along; false (and
     /// nothing usable kept) if an entry of either is not finite.
     pub fn compute(&mut self, e: &Mat, t: &[f64]) -> bool {
-        let (k, n) = (e.rows, e.cols);
+        match e.cols {
+            7 => self.compute_for(e, t, Fixed::<7>),
+            6 => self.compute_for(e, t, Fixed::<6>),
+            n => self.compute_for(e, t, AnyCount(n)),
+        }
+    }
+
+    /// [`compute`](Self::compute) for `e.cols == count.get()`: with n a constant the
+    /// rotations' loops unroll (the same arithmetic).
+    #[inline(always)]
+    fn compute_for(&mut self, e: &Mat, t: &[f64], count: impl Count) -> bool {
+        let (k, n) = (e.rows, count.get());
         if !e.data.iter().chain(t).all(|v| v.is_finite()) {
             return false;
         }

@@ -1,6 +1,7 @@
 //! The solve of eq. 26 and its priority swap (`docs/step.md`, section 6).
 
 use super::pinv::{dot, Dls, Mat, OrthogonalRows};
+use super::qp::{AnyCount, Count, Fixed};
 
 /// Scratch of the solve, reused across steps.
 #[derive(Debug, Clone, Default)]
@@ -110,7 +111,24 @@ pub(crate) fn escape_first(
     lambda_max: f64,
     eps: f64,
 ) -> Damping {
-    let n = s.je.cols;
+    match s.je.cols {
+        7 => escape_first_for(s, xdot_e, lambda_max, eps, Fixed::<7>),
+        6 => escape_first_for(s, xdot_e, lambda_max, eps, Fixed::<6>),
+        n => escape_first_for(s, xdot_e, lambda_max, eps, AnyCount(n)),
+    }
+}
+
+/// [`escape_first`] for `s.je.cols == count.get()`: with n a constant the loops over a row
+/// unroll (the same arithmetic).
+#[inline(always)]
+fn escape_first_for(
+    s: &mut SolveScratch,
+    xdot_e: &[f64],
+    lambda_max: f64,
+    eps: f64,
+    count: impl Count,
+) -> Damping {
+    let n = count.get();
     if !s.escape_rows.compute(&s.escape, &s.escape_target) {
         // Only non-finite input makes the decomposition fail: the step turns NaN into Stuck.
         s.qdot_escape.clear();
@@ -142,14 +160,14 @@ pub(crate) fn escape_first(
         };
         lambda_escape = lambda_escape.max(lambda2.sqrt());
         let denominator = sigma2 + lambda2;
-        let row = w.rows.row(i);
-        let coefficient = (w.target[i] - dot(row, &s.e_lim)) / denominator;
-        for (q, &x) in s.qdot_escape.iter_mut().zip(row) {
+        let row = &w.rows.row(i)[..n];
+        let coefficient = (w.target[i] - dot(row, &s.e_lim[..n])) / denominator;
+        for (q, &x) in s.qdot_escape[..n].iter_mut().zip(row) {
             *q += coefficient * x;
         }
         for r in 0..s.projected.rows {
-            let jw = dot(s.je.row(r), row) / denominator;
-            for (m, &x) in s.projected.row_mut(r).iter_mut().zip(row) {
+            let jw = dot(&s.je.row(r)[..n], row) / denominator;
+            for (m, &x) in s.projected.row_mut(r)[..n].iter_mut().zip(row) {
                 *m -= jw * x;
             }
         }
