@@ -323,8 +323,17 @@ pub fn obstacle_from_proto(index: usize, msg: &pb::Obstacle) -> Result<Obstacle>
 }
 
 /// [`obstacle_from_proto`] over an [`ObstacleView`].
-#[inline(always)]
 pub fn obstacle_from_view(index: usize, msg: ObstacleView<'_>) -> Result<Obstacle> {
+    let mut obstacle = Obstacle::sphere(Point3::origin(), 0.0);
+    obstacle_into(index, msg, &mut obstacle)?;
+    Ok(obstacle)
+}
+
+/// [`obstacle_from_view`] into `slot`, which a caller converting into kept storage passes so that
+/// the obstacle is built in place rather than moved there; on a refusal `slot` may hold part of
+/// it.
+#[inline(always)]
+pub fn obstacle_into(index: usize, msg: ObstacleView<'_>, slot: &mut Obstacle) -> Result<()> {
     // Spelt out only for an error: a valid obstacle is converted without allocating a name.
     let p = Spelt(move || format!("obstacles[{index}]"));
     let shape = match msg.shape {
@@ -384,14 +393,14 @@ pub fn obstacle_from_view(index: usize, msg: ObstacleView<'_>) -> Result<Obstacl
             }
         }
     }
-    let obstacle = Obstacle {
-        shape,
-        pose: pose_from_view(p, msg.pose)?,
-        velocity: optional_vector3(within!(p, "velocity"), msg.velocity)?,
-    };
+    // The shape goes in first: dropping the one it replaces is a call, across which the pose's
+    // values would otherwise be saved to the stack and loaded back.
+    slot.shape = shape;
+    slot.pose = pose_from_view(p, msg.pose)?;
+    slot.velocity = optional_vector3(within!(p, "velocity"), msg.velocity)?;
     // Sizes and the rest are checked by the core's step (`Obstacle::validate`), which names the
     // same paths; a caller that does not step calls `validate` itself.
-    Ok(obstacle)
+    Ok(())
 }
 
 /// Every obstacle of a request, into `obstacles` (cleared first, so that a caller that keeps the

@@ -33,7 +33,7 @@ use tonic::transport::server::TcpIncoming;
 use tonic::transport::{Certificate, Identity, ServerTlsConfig};
 
 pub use echo::EchoService;
-pub use service::LinkAvoidanceService;
+pub use service::{LinkAvoidanceService, StreamBuffers};
 
 /// The address the server listens on unless told otherwise: loopback only.
 pub const DEFAULT_ADDRESS: &str = "127.0.0.1:50051";

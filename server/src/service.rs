@@ -801,32 +801,44 @@ impl LinkAvoidanceService {
 
     /// Test and benchmark access to the stream's answering without a transport: the encoded
     /// `StreamJointVelocitiesResponse` to the encoded message `payload`, decoded by hand where
-    /// the hand decoder takes it (`hand`) or by prost, with a fresh scratch; and whether the
-    /// hand decoder took it.
+    /// the hand decoder takes it (`hand`) or by prost, on the buffers `stream` kept from the
+    /// messages before (as a stream keeps them); and whether the hand decoder took it.
     #[doc(hidden)]
-    pub fn answer_stream_payload(&self, payload: &[u8], hand: bool) -> (Vec<u8>, bool) {
+    pub fn answer_stream_payload(
+        &self,
+        payload: &[u8],
+        hand: bool,
+        stream: &mut StreamBuffers,
+    ) -> (Vec<u8>, bool) {
         use prost::Message;
-        let mut scratch = None;
+        let StreamBuffers { fields, scratch } = stream;
         if hand {
-            let mut fields = crate::wire::StepFields::default();
             let taken = fields
                 .decode_stream_message(payload, self.inner.limits.max_obstacles)
                 .is_ok();
             let mut bytes = Vec::new();
             crate::codec::encode_outbound(
-                self.answer_bytes(payload, &mut fields, &mut scratch, None),
+                self.answer_bytes(payload, fields, scratch, None),
                 &mut bytes,
             );
             (bytes, taken)
         } else {
             let message = crate::codec::decode_with_prost(payload);
             (
-                self.answer_message(message, &mut scratch, None)
-                    .encode_to_vec(),
+                self.answer_message(message, scratch, None).encode_to_vec(),
                 false,
             )
         }
     }
+}
+
+/// What a stream keeps from one message to the next: the decoded request's buffers and the
+/// step's scratch (for [`LinkAvoidanceService::answer_stream_payload`]).
+#[doc(hidden)]
+#[derive(Default)]
+pub struct StreamBuffers {
+    fields: crate::wire::StepFields,
+    scratch: Option<Scratch>,
 }
 
 impl LinkAvoidanceService {

@@ -267,20 +267,29 @@ fn copy_doubles(slots: &mut [f64], bytes: &[u8]) {
 const WHOLE_POSE_LEN: usize = 2 + 24 + 2 + 32;
 
 impl PoseFields {
+    /// A pose laid out as [`WHOLE_POSE_LEN`] says, its two fields read at their places (which is
+    /// what [`Self::merge`]'s loop would read from them), or `None` for another layout.
+    #[inline(always)]
+    fn whole(bytes: &[u8; WHOLE_POSE_LEN]) -> Option<Self> {
+        if bytes[..2] != [key_byte(1, DELIMITED), 24]
+            || bytes[26..28] != [key_byte(2, DELIMITED), 32]
+        {
+            return None;
+        }
+        let mut pose = Self::default();
+        copy_doubles(&mut pose.position.values, &bytes[2..26]);
+        copy_doubles(&mut pose.orientation.values, &bytes[28..]);
+        pose.position.len = 3;
+        pose.orientation.len = 4;
+        Some(pose)
+    }
+
     #[inline(always)]
     fn merge(&mut self, mut buf: &[u8]) -> Taken {
-        // The first occurrence laid out as `WHOLE_POSE_LEN` says: its two fields read at their
-        // places, which is what the loop below would read from them.
-        if let Ok(whole) = <&[u8; WHOLE_POSE_LEN]>::try_from(buf) {
-            if self.position.len == 0
-                && self.orientation.len == 0
-                && whole[..2] == [key_byte(1, DELIMITED), 24]
-                && whole[26..28] == [key_byte(2, DELIMITED), 32]
-            {
-                copy_doubles(&mut self.position.values, &whole[2..26]);
-                copy_doubles(&mut self.orientation.values, &whole[28..]);
-                self.position.len = 3;
-                self.orientation.len = 4;
+        // The first occurrence, whole.
+        if self.position.len == 0 && self.orientation.len == 0 {
+            if let Some(whole) = buf.try_into().ok().and_then(Self::whole) {
+                *self = whole;
                 return Ok(());
             }
         }
@@ -345,7 +354,73 @@ fn merge_two_doubles(a: &mut f64, b: &mut f64, mut buf: &[u8]) -> Taken {
     Ok(())
 }
 
+/// A little-endian `double`.
+#[inline(always)]
+fn le_f64(bytes: &[u8]) -> Option<f64> {
+    Some(f64::from_le_bytes(bytes.try_into().ok()?))
+}
+
 impl ObstacleFields {
+    /// An obstacle laid out as prost (and every encoder that writes fields in number order,
+    /// packed, zeros left out) writes one with a shape, a pose and perhaps a velocity: each field
+    /// read at its place, which is what [`Self::merge`]'s loop would read from them; `None` for
+    /// any other layout (a zero left out, a convex obstacle, fields repeated or out of order).
+    #[inline(always)]
+    fn whole(buf: &[u8]) -> Option<Self> {
+        let ([shape_key, shape_len], rest) = buf.split_first_chunk::<2>()?;
+        let (shape, rest) = rest.split_at_checked(usize::from(*shape_len))?;
+        let two_doubles = |shape: &[u8]| match shape {
+            [0x09, a @ .., 0x11, _, _, _, _, _, _, _, _] if a.len() == 8 => {
+                Some((le_f64(a)?, le_f64(&shape[10..])?))
+            }
+            _ => None,
+        };
+        let shape = match (*shape_key, shape) {
+            (0x0a, [0x09, radius @ ..]) => ShapeFields::Sphere {
+                radius: le_f64(radius)?,
+            },
+            (0x12, [0x0a, 24, values @ ..]) if values.len() == 24 => {
+                let mut half_extents = Vec3::default();
+                copy_doubles(&mut half_extents.values, values);
+                half_extents.len = 3;
+                ShapeFields::Box { half_extents }
+            }
+            (0x1a, _) => {
+                let (half_length, radius) = two_doubles(shape)?;
+                ShapeFields::Capsule {
+                    half_length,
+                    radius,
+                }
+            }
+            (0x22, _) => {
+                let (half_length, radius) = two_doubles(shape)?;
+                ShapeFields::Cylinder {
+                    half_length,
+                    radius,
+                }
+            }
+            _ => return None,
+        };
+        let ([0x32, 60], rest) = rest.split_first_chunk::<2>()? else {
+            return None;
+        };
+        let (pose, rest) = rest.split_first_chunk::<WHOLE_POSE_LEN>()?;
+        let mut velocity = Vec3::default();
+        match rest {
+            [] => {}
+            [0x3a, 24, values @ ..] if values.len() == 24 => {
+                copy_doubles(&mut velocity.values, values);
+                velocity.len = 3;
+            }
+            _ => return None,
+        }
+        Some(Self {
+            shape,
+            pose: Some(PoseFields::whole(pose)?),
+            velocity,
+        })
+    }
+
     fn merge(&mut self, mut buf: &[u8]) -> Taken {
         while !buf.is_empty() {
             let (tag, wire) = key(&mut buf)?;
@@ -605,7 +680,11 @@ pub struct StepFields {
     pub sequence: u64,
     /// Whether `StreamJointVelocitiesRequest.request` was present.
     pub has_request: bool,
+    /// The last robot name read, kept from one message to the next: a stream names the same
+    /// robot in each, which is then compared, not checked as UTF-8 and copied again.
     robot: String,
+    /// Whether this message named its robot (else the name is empty, as prost leaves it).
+    has_robot: bool,
     q: Vec<f64>,
     /// The obstacles converted as they were decoded, up to the first the conversion refused:
     /// the first `converted`; those after are a message before's, kept to be overwritten
@@ -628,7 +707,7 @@ impl StepFields {
     fn clear(&mut self) {
         self.sequence = 0;
         self.has_request = false;
-        self.robot.clear();
+        self.has_robot = false;
         self.q.clear();
         self.converted = 0;
         self.obstacle_count = 0;
@@ -667,10 +746,13 @@ impl StepFields {
         while !buf.is_empty() {
             match key(&mut buf)? {
                 (1, wire) => {
-                    let name =
-                        std::str::from_utf8(message(wire, &mut buf)?).map_err(|_| Declined)?;
-                    self.robot.clear();
-                    self.robot.push_str(name);
+                    let name = message(wire, &mut buf)?;
+                    if name != self.robot.as_bytes() {
+                        let name = std::str::from_utf8(name).map_err(|_| Declined)?;
+                        self.robot.clear();
+                        self.robot.push_str(name);
+                    }
+                    self.has_robot = true;
                 }
                 (2, wire) => doubles(wire, &mut buf, |v| {
                     self.q.push(v);
@@ -706,7 +788,11 @@ impl StepFields {
 
     /// `robot`.
     pub fn robot(&self) -> &str {
-        &self.robot
+        if self.has_robot {
+            &self.robot
+        } else {
+            ""
+        }
     }
 
     /// `q`.
@@ -720,19 +806,24 @@ impl StepFields {
     /// refusal is the one reported.
     #[inline(always)]
     fn obstacle(&mut self, bytes: &[u8]) -> Taken {
-        let mut obstacle = ObstacleFields::default();
-        obstacle.merge(bytes)?;
+        let obstacle = match ObstacleFields::whole(bytes) {
+            Some(whole) => whole,
+            None => {
+                let mut obstacle = ObstacleFields::default();
+                obstacle.merge(bytes)?;
+                obstacle
+            }
+        };
         let index = self.obstacle_count;
         self.obstacle_count += 1;
         if self.obstacle_refusal.is_none() {
-            match crate::convert::obstacle_from_view(index, obstacle.view()) {
-                Ok(converted) => {
-                    match self.obstacles.get_mut(self.converted) {
-                        Some(kept) => *kept = converted,
-                        None => self.obstacles.push(converted),
-                    }
-                    self.converted += 1;
-                }
+            if self.converted == self.obstacles.len() {
+                self.obstacles
+                    .push(Obstacle::sphere(nalgebra::Point3::origin(), 0.0));
+            }
+            let slot = &mut self.obstacles[self.converted];
+            match crate::convert::obstacle_into(index, obstacle.view(), slot) {
+                Ok(()) => self.converted += 1,
                 Err(refusal) => self.obstacle_refusal = Some(refusal),
             }
         }
@@ -768,7 +859,7 @@ impl StepFields {
     /// The request as the service's step takes it.
     pub(crate) fn view(&self) -> crate::service::StepRequest<'_> {
         crate::service::StepRequest {
-            robot: &self.robot,
+            robot: self.robot(),
             q: &self.q,
             obstacles: crate::service::Obstacles::Fields(self),
             task: self.task(),
@@ -785,27 +876,76 @@ impl StepFields {
 // The lengths of the nested messages are counted before they are written (a length prefixes
 // each); `tests/fuzz.rs` checks the bytes against prost's, which would catch a wrong count.
 // Every field number of the answer but the last (`end_effector_twist`, 16) is below 16, so its
-// key is one byte; a packed vector of fixed size goes out as one slice (key, length, values)
-// built on the stack.
+// key is one byte. The answer is written into a slice of exactly its counted length, each field
+// (key, length and values) into the next bytes of it as one fixed-size array where its size is
+// fixed: one length check a field, where a `BufMut` checks and grows its buffer at every put.
+
+/// Where the answer's bytes go: the next bytes of a slice as long as the counted answer.
+struct Writer<'a> {
+    rest: &'a mut [u8],
+}
+
+/// A count that disagrees with the bytes written is a bug in this module, never the input's.
+const COUNTED: &str = "the answer's length was counted before it was written";
+
+impl<'a> Writer<'a> {
+    /// The next `N` bytes.
+    #[inline(always)]
+    fn take<const N: usize>(&mut self) -> &'a mut [u8; N] {
+        let (head, rest) = std::mem::take(&mut self.rest)
+            .split_first_chunk_mut::<N>()
+            .expect(COUNTED);
+        self.rest = rest;
+        head
+    }
+
+    #[inline(always)]
+    fn put_slice(&mut self, bytes: &[u8]) {
+        let (head, rest) = std::mem::take(&mut self.rest)
+            .split_at_mut_checked(bytes.len())
+            .expect(COUNTED);
+        head.copy_from_slice(bytes);
+        self.rest = rest;
+    }
+
+    #[inline(always)]
+    fn put_u8(&mut self, byte: u8) {
+        self.take::<1>()[0] = byte;
+    }
+
+    /// A varint: one byte below 128 (every key and most lengths here), two below 16384 (an
+    /// active point's length, the answer's), else prost's loop.
+    #[inline(always)]
+    fn put_varint_raw(&mut self, value: u64) {
+        if value < 0x80 {
+            self.put_u8(value as u8);
+        } else if value < 0x4000 {
+            *self.take::<2>() = [value as u8 | 0x80, (value >> 7) as u8];
+        } else {
+            let mut bytes = [0u8; 10];
+            let len = {
+                let mut free = &mut bytes[..];
+                encode_varint(value, &mut free);
+                10 - free.len()
+            };
+            self.put_slice(&bytes[..len]);
+        }
+    }
+}
+
+/// `N` doubles, little-endian, into `bytes` (8 `N` long).
+#[inline(always)]
+fn put_values<const N: usize>(bytes: &mut [u8], values: [f64; N]) {
+    for (chunk, v) in bytes.chunks_exact_mut(8).zip(values) {
+        chunk.copy_from_slice(&v.to_le_bytes());
+    }
+}
 
 /// A key of field `tag` (below 16: one byte) and wire type `wire`.
 #[inline(always)]
 const fn key_byte(tag: u8, wire: u64) -> u8 {
     debug_assert!(tag < 16);
     (tag << 3) | wire as u8
-}
-
-/// A varint: one byte below 128 (every key and most lengths here), two below 16384 (an active
-/// point's length, the answer's), else prost's loop.
-#[inline(always)]
-fn put_varint_raw(buf: &mut impl BufMut, value: u64) {
-    if value < 0x80 {
-        buf.put_u8(value as u8);
-    } else if value < 0x4000 {
-        buf.put_slice(&[value as u8 | 0x80, (value >> 7) as u8]);
-    } else {
-        encode_varint(value, buf);
-    }
 }
 
 /// The bytes of a varint: one below 128 (most values here) without prost's arithmetic.
@@ -852,74 +992,71 @@ fn message_len(len: usize) -> usize {
 
 /// A packed `repeated double` of any length, left out when empty.
 #[inline(always)]
-fn put_doubles(buf: &mut impl BufMut, tag: u8, values: &[f64]) {
+fn put_doubles(w: &mut Writer<'_>, tag: u8, values: &[f64]) {
     if values.is_empty() {
         return;
     }
-    buf.put_u8(key_byte(tag, DELIMITED));
-    put_varint_raw(buf, 8 * values.len() as u64);
+    w.put_u8(key_byte(tag, DELIMITED));
+    w.put_varint_raw(8 * values.len() as u64);
     for v in values {
-        buf.put_f64_le(*v);
+        *w.take::<8>() = v.to_le_bytes();
     }
 }
 
-/// A packed `repeated double` of `N` values (`N` below 16), written as one slice of `BYTES`
-/// (= 2 + 8 N) bytes.
+/// A packed 3-vector: key, length and values (26 bytes).
+const VECTOR3_LEN: usize = 26;
+
 #[inline(always)]
-fn put_packed<const N: usize, const BYTES: usize>(
-    buf: &mut impl BufMut,
-    tag: u8,
-    values: [f64; N],
-) {
-    debug_assert!(BYTES == 2 + 8 * N && N < 16);
-    let mut bytes = [0u8; BYTES];
+fn put_vector3_into(bytes: &mut [u8; VECTOR3_LEN], tag: u8, v: &nalgebra::Vector3<f64>) {
     bytes[0] = key_byte(tag, DELIMITED);
-    bytes[1] = 8 * N as u8;
-    for (chunk, v) in bytes[2..].chunks_exact_mut(8).zip(values) {
-        chunk.copy_from_slice(&v.to_le_bytes());
-    }
-    buf.put_slice(&bytes);
+    bytes[1] = 24;
+    put_values(&mut bytes[2..], [v.x, v.y, v.z]);
 }
 
-/// A packed 3-vector (26 bytes).
 #[inline(always)]
-fn put_vector3(buf: &mut impl BufMut, tag: u8, v: &nalgebra::Vector3<f64>) {
-    put_packed::<3, 26>(buf, tag, [v.x, v.y, v.z]);
+fn put_vector3(w: &mut Writer<'_>, tag: u8, v: &nalgebra::Vector3<f64>) {
+    put_vector3_into(w.take(), tag, v);
 }
 
 /// A `double`, left out when zero (as prost does: `!= 0.0`, so -0.0 too).
 #[inline(always)]
-fn put_double(buf: &mut impl BufMut, tag: u8, value: f64) {
+fn put_double(w: &mut Writer<'_>, tag: u8, value: f64) {
     if value != 0.0 {
-        let mut bytes = [key_byte(tag, FIXED64); 9];
+        let bytes = w.take::<9>();
+        bytes[0] = key_byte(tag, FIXED64);
         bytes[1..].copy_from_slice(&value.to_le_bytes());
-        buf.put_slice(&bytes);
     }
 }
 
 /// An unsigned varint field, left out when zero.
 #[inline(always)]
-fn put_varint(buf: &mut impl BufMut, tag: u8, value: u64) {
+fn put_varint(w: &mut Writer<'_>, tag: u8, value: u64) {
     if value != 0 {
-        buf.put_u8(key_byte(tag, VARINT));
-        put_varint_raw(buf, value);
+        w.put_u8(key_byte(tag, VARINT));
+        w.put_varint_raw(value);
     }
 }
 
 #[inline(always)]
-fn put_message_key(buf: &mut impl BufMut, tag: u8, len: usize) {
-    buf.put_u8(key_byte(tag, DELIMITED));
-    put_varint_raw(buf, len as u64);
+fn put_message_key(w: &mut Writer<'_>, tag: u8, len: usize) {
+    w.put_u8(key_byte(tag, DELIMITED));
+    w.put_varint_raw(len as u64);
 }
 
 /// `Pose`: a 3-vector and a quaternion, always both.
 const POSE_LEN: usize = 26 + 34;
 
 #[inline(always)]
-fn put_pose(buf: &mut impl BufMut, pose: &Isometry3<f64>) {
+fn put_pose(w: &mut Writer<'_>, pose: &Isometry3<f64>) {
     let q = pose.rotation.quaternion();
-    put_vector3(buf, 1, &pose.translation.vector);
-    put_packed::<4, 34>(buf, 2, [q.i, q.j, q.k, q.w]);
+    let bytes = w.take::<POSE_LEN>();
+    let (position, orientation) = bytes.split_at_mut(VECTOR3_LEN);
+    position[0] = key_byte(1, DELIMITED);
+    position[1] = 24;
+    put_values(&mut position[2..], pose.translation.vector.into());
+    orientation[0] = key_byte(2, DELIMITED);
+    orientation[1] = 32;
+    put_values(&mut orientation[2..], [q.i, q.j, q.k, q.w]);
 }
 
 #[inline(always)]
@@ -928,7 +1065,7 @@ fn link_name<'m>(p: &Proximity, model: &'m RobotModel) -> &'m str {
 }
 
 /// Three packed 3-vectors: the proximity's points and normal, or nothing else of it.
-const PROXIMITY_VECTORS_LEN: usize = 3 * 26;
+const PROXIMITY_VECTORS_LEN: usize = 3 * VECTOR3_LEN;
 
 #[inline(always)]
 fn proximity_len(p: &Proximity, model: &RobotModel) -> usize {
@@ -941,37 +1078,32 @@ fn proximity_len(p: &Proximity, model: &RobotModel) -> usize {
 }
 
 #[inline(always)]
-fn put_proximity(buf: &mut impl BufMut, p: &Proximity, model: &RobotModel) {
-    put_varint(buf, 1, u64::from(p.link as u32));
+fn put_proximity(w: &mut Writer<'_>, p: &Proximity, model: &RobotModel) {
+    put_varint(w, 1, u64::from(p.link as u32));
     let name = link_name(p, model);
     if !name.is_empty() {
-        put_message_key(buf, 2, name.len());
-        buf.put_slice(name.as_bytes());
+        put_message_key(w, 2, name.len());
+        w.put_slice(name.as_bytes());
     }
-    put_varint(buf, 3, u64::from(p.obstacle as u32));
-    put_double(buf, 4, p.distance);
-    put_vector3(buf, 5, &p.point_on_link.coords);
-    put_vector3(buf, 6, &p.point_on_obstacle.coords);
-    put_vector3(buf, 7, &p.normal);
+    put_varint(w, 3, u64::from(p.obstacle as u32));
+    put_double(w, 4, p.distance);
+    put_vector3(w, 5, &p.point_on_link.coords);
+    put_vector3(w, 6, &p.point_on_obstacle.coords);
+    put_vector3(w, 7, &p.normal);
 }
 
 /// An active point's length from its proximity's.
 #[inline(always)]
 fn active_point_len(a: &ActivePoint, proximity_len: usize) -> usize {
-    message_len(proximity_len) + 26 + double_len(a.weight)
+    message_len(proximity_len) + VECTOR3_LEN + double_len(a.weight)
 }
 
 #[inline(always)]
-fn put_active_point(
-    buf: &mut impl BufMut,
-    a: &ActivePoint,
-    proximity_len: usize,
-    model: &RobotModel,
-) {
-    put_message_key(buf, 1, proximity_len);
-    put_proximity(buf, &a.proximity, model);
-    put_vector3(buf, 2, &a.desired_velocity);
-    put_double(buf, 3, a.weight);
+fn put_active_point(w: &mut Writer<'_>, a: &ActivePoint, proximity_len: usize, model: &RobotModel) {
+    put_message_key(w, 1, proximity_len);
+    put_proximity(w, &a.proximity, model);
+    put_vector3(w, 2, &a.desired_velocity);
+    put_double(w, 3, a.weight);
 }
 
 fn status_number(status: StepStatus) -> u64 {
@@ -1062,50 +1194,74 @@ pub fn step_response_len(out: &StepOutput, model: &RobotModel) -> usize {
 }
 
 /// The fields of `ComputeJointVelocitiesResponse` for `out`, in number order, with the lengths
-/// `count_step_response` counted.
+/// `count_step_response` counted. Inlined where its writer is made, so that the writer's
+/// cursor stays in registers.
+#[inline(always)]
 fn put_step_response(
-    buf: &mut impl BufMut,
+    w: &mut Writer<'_>,
     out: &StepOutput,
     model: &RobotModel,
     lengths: &ResponseLengths,
 ) {
-    put_doubles(buf, 1, &out.qdot);
-    put_varint(buf, 2, status_number(out.status));
+    put_doubles(w, 1, &out.qdot);
+    put_varint(w, 2, status_number(out.status));
     if let Some(p) = &out.min_distance {
-        put_message_key(buf, 3, proximity_len(p, model));
-        put_proximity(buf, p, model);
+        put_message_key(w, 3, proximity_len(p, model));
+        put_proximity(w, p, model);
     }
     for (i, a) in out.active_points.iter().enumerate() {
         let proximity_len = lengths.proximity(i, &a.proximity, model);
-        put_message_key(buf, 4, active_point_len(a, proximity_len));
-        put_active_point(buf, a, proximity_len, model);
+        put_message_key(w, 4, active_point_len(a, proximity_len));
+        put_active_point(w, a, proximity_len, model);
     }
-    put_vector3(buf, 5, &out.end_effector_velocity);
-    put_double(buf, 6, out.task_residual);
-    put_double(buf, 7, out.velocity_scale);
-    put_varint(buf, 8, u64::from(out.position_limited));
-    put_double(buf, 9, out.task_damping);
-    put_double(buf, 10, out.avoidance_damping);
-    put_double(buf, 11, out.escape_weight);
-    put_varint(buf, 12, u64::from(out.safety_active));
-    put_double(buf, 13, out.constraint_violation);
-    put_vector3(buf, 14, &out.end_effector_angular_velocity);
-    put_message_key(buf, 15, POSE_LEN);
-    put_pose(buf, &out.end_effector_pose);
-    put_twist(buf, out);
+    put_vector3(w, 5, &out.end_effector_velocity);
+    put_double(w, 6, out.task_residual);
+    put_double(w, 7, out.velocity_scale);
+    put_varint(w, 8, u64::from(out.position_limited));
+    put_double(w, 9, out.task_damping);
+    put_double(w, 10, out.avoidance_damping);
+    put_double(w, 11, out.escape_weight);
+    put_varint(w, 12, u64::from(out.safety_active));
+    put_double(w, 13, out.constraint_violation);
+    put_vector3(w, 14, &out.end_effector_angular_velocity);
+    put_message_key(w, 15, POSE_LEN);
+    put_pose(w, &out.end_effector_pose);
+    put_twist(w, out);
 }
 
 /// `end_effector_twist` (field 16, a two-byte key): six packed values.
 const TWIST_LEN: usize = 2 + 1 + 48;
 
 #[inline(always)]
-fn put_twist(buf: &mut impl BufMut, out: &StepOutput) {
-    let mut bytes = [0u8; TWIST_LEN];
+fn put_twist(w: &mut Writer<'_>, out: &StepOutput) {
+    let bytes = w.take::<TWIST_LEN>();
     bytes[..3].copy_from_slice(&[0x82, 0x01, 48]);
-    for (chunk, v) in bytes[3..].chunks_exact_mut(8).zip(twist_values(out)) {
-        chunk.copy_from_slice(&v.to_le_bytes());
-    }
-    buf.put_slice(&bytes);
+    put_values(&mut bytes[3..], twist_values(out));
+}
+
+thread_local! {
+    /// The answer being written, its buffer kept by each thread from one answer to the next.
+    static ANSWER: std::cell::RefCell<Vec<u8>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// Writes an answer of `len` bytes with `write` into this thread's kept buffer, then puts it
+/// into `buf` whole (the transport's buffer grows once, and no field checks its room).
+#[inline(always)]
+fn put_counted(buf: &mut impl BufMut, len: usize, write: impl FnOnce(&mut Writer<'_>)) {
+    ANSWER.with_borrow_mut(|answer| {
+        // Every byte of it is written before it is put: only a longer answer than any before
+        // needs the buffer to grow (and fills it).
+        if answer.len() < len {
+            answer.resize(len, 0);
+        }
+        let answer = &mut answer[..len];
+        let mut w = Writer {
+            rest: &mut answer[..],
+        };
+        write(&mut w);
+        assert!(w.rest.is_empty(), "{COUNTED}");
+        buf.put_slice(answer);
+    });
 }
 
 /// Encodes the `ComputeJointVelocitiesResponse` of `out` into `buf`: the bytes prost writes for
@@ -1139,7 +1295,12 @@ impl<'a> StepResponse<'a> {
 
     /// Writes its bytes: what prost writes for `convert::step_output_to_proto(output, model)`.
     pub fn encode(&self, buf: &mut impl BufMut) {
-        put_step_response(buf, self.output, self.model, &self.lengths);
+        put_counted(buf, self.encoded_len(), |w| self.write(w));
+    }
+
+    #[inline(always)]
+    fn write(&self, w: &mut Writer<'_>) {
+        put_step_response(w, self.output, self.model, &self.lengths);
     }
 }
 
@@ -1166,9 +1327,11 @@ impl<'a> StreamResponse<'a> {
     /// Writes its bytes: what prost writes for the message with
     /// `convert::step_output_to_proto(output, model)` as its `response`.
     pub fn encode(&self, buf: &mut impl BufMut) {
-        put_varint(buf, 1, self.sequence);
-        put_message_key(buf, 2, self.response.encoded_len());
-        self.response.encode(buf);
+        put_counted(buf, self.encoded_len(), |w| {
+            put_varint(w, 1, self.sequence);
+            put_message_key(w, 2, self.response.encoded_len());
+            self.response.write(w);
+        });
     }
 }
 

@@ -11,7 +11,7 @@ mod common;
 
 use linkavoid_proto::v1 as pb;
 use linkavoid_proto::v1::link_avoidance_server::LinkAvoidance;
-use linkavoid_server::LinkAvoidanceService;
+use linkavoid_server::{LinkAvoidanceService, StreamBuffers};
 use prost::Message;
 
 /// xorshift64*: reproducible without a crate.
@@ -426,14 +426,17 @@ fn hand_and_prost_agree(cases: usize, seed: u64) -> (usize, usize) {
         .chain(unusual_stream_messages())
         .collect();
     let (mut taken, mut decoded) = (0, 0);
+    // Each side keeps its buffers from one message to the next, as a stream does, so that what
+    // one message leaves in them (a robot's name, converted obstacles) meets the next.
+    let (mut hand_stream, mut prost_stream) = (StreamBuffers::default(), StreamBuffers::default());
     for i in 0..fixed.len() + cases {
         let bytes = if i < fixed.len() {
             fixed[i].clone()
         } else {
             mutate(&mut rng, &seeds[i % seeds.len()])
         };
-        let (hand, took) = service.answer_stream_payload(&bytes, true);
-        let (reference, _) = service.answer_stream_payload(&bytes, false);
+        let (hand, took) = service.answer_stream_payload(&bytes, true, &mut hand_stream);
+        let (reference, _) = service.answer_stream_payload(&bytes, false, &mut prost_stream);
         assert!(
             hand == reference,
             "case {i} {bytes:02x?}:\nhand  {:?}\nprost {:?}",

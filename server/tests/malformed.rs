@@ -191,9 +191,11 @@ fn malformed_messages_are_answered_as_prost_answers_them() {
         .encode_to_vec(),
         stream_message(3),
     ];
+    let mut hand_stream = linkavoid_server::StreamBuffers::default();
+    let mut prost_stream = linkavoid_server::StreamBuffers::default();
     for payload in cases {
-        let (hand, _) = service.answer_stream_payload(&payload, true);
-        let (prost, _) = service.answer_stream_payload(&payload, false);
+        let (hand, _) = service.answer_stream_payload(&payload, true, &mut hand_stream);
+        let (prost, _) = service.answer_stream_payload(&payload, false, &mut prost_stream);
         assert_eq!(hand, prost, "{payload:02x?}");
     }
 }
