@@ -191,10 +191,11 @@ struct GuardedStream {
     stopping: tokio::sync::watch::Receiver<bool>,
     /// Wakes the stream when shutdown begins while it waits for a message.
     stopped: Pin<Box<dyn std::future::Future<Output = ()> + Send>>,
-    /// The waker `stopped` holds: polling it again with the same one would only take its lock
-    /// (about 0.1 µs a poll, three polls a message), since the waker it holds wakes this
-    /// stream and `stopping.has_changed()` then sees the change.
-    stopped_waker: Option<std::task::Waker>,
+    /// The waker `stopped` and `idle` hold: polling them again with the same one would only
+    /// take `stopped`'s lock and register the same waker with the timer (about 0.1 µs a poll,
+    /// three polls a message), since the waker they hold wakes this stream and
+    /// `stopping.has_changed()` or `idle.is_elapsed()` then sees why.
+    registered_waker: Option<std::task::Waker>,
     idle_timeout: Duration,
     /// When the last answer was given (or the stream opened).
     last_answer: tokio::time::Instant,
@@ -225,7 +226,7 @@ impl GuardedStream {
                     std::future::pending::<()>().await;
                 }
             }),
-            stopped_waker: None,
+            registered_waker: None,
             idle_timeout,
             last_answer: now,
             idle: Box::pin(tokio::time::sleep_until(after(now, idle_timeout))),
@@ -277,14 +278,20 @@ impl Stream for GuardedStream {
             Poll::Pending => {}
         }
         let registered = self
-            .stopped_waker
+            .registered_waker
             .as_ref()
             .is_some_and(|waker| waker.will_wake(cx.waker()));
         if !registered {
             if self.stopped.as_mut().poll(cx).is_ready() {
                 return self.end(Status::unavailable(STOPPING));
             }
-            self.stopped_waker = Some(cx.waker().clone());
+            self.registered_waker = Some(cx.waker().clone());
+        }
+        // The idle timer holds the same waker (it was polled with it, and again after every
+        // reset, below), so it needs a poll only when it has fired: its state is one atomic
+        // load, where a poll also goes through the timer's waker registration.
+        if registered && !self.idle.is_elapsed() {
+            return Poll::Pending;
         }
         while self.idle.as_mut().poll(cx).is_ready() {
             let due = after(self.last_answer, self.idle_timeout);
