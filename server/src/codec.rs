@@ -1,10 +1,11 @@
-//! `StreamJointVelocities` with its own codec, so that a message that does not decode is
-//! answered with its error and the stream goes on (tonic's protobuf codec would end the stream
-//! with `INTERNAL`): the payload is decoded here, and what does not decode becomes an
-//! [`Inbound::Undecodable`] the handler answers like any refused request.
+//! The service's own codec ([`BytesCodec`]) for the step and the stream: each payload is handed
+//! on as its bytes and decoded by the handler, so that a message that does not decode is answered
+//! with its error and the stream goes on (tonic's protobuf codec would end the stream with
+//! `INTERNAL`): what does not decode becomes an [`Inbound::Undecodable`] the handler answers like
+//! any refused request. The no-op (`crate::echo`) goes through the same codec.
 //!
-//! [`AvoidanceRoutes`] serves `linkavoid.v1.LinkAvoidance`: this one method through the lenient
-//! codec, every other through the generated server.
+//! [`AvoidanceRoutes`] serves `linkavoid.v1.LinkAvoidance`: these two methods through it, every
+//! other through the generated server.
 
 use std::convert::Infallible;
 use std::task::{Context, Poll};
@@ -172,16 +173,48 @@ pub(crate) fn salvage_sequence(mut bytes: &[u8]) -> u64 {
     sequence
 }
 
-/// Encodes [`Outbound`] answers, hands requests on as [`Inbound::Bytes`] (never an error for
-/// the payload itself; framing errors still end the stream, there being no next message).
-#[derive(Debug, Default, Clone, Copy)]
-struct LenientCodec;
+/// An answer [`BytesCodec`] writes.
+pub(crate) trait Answer: Send + 'static {
+    fn encode(self, dst: &mut EncodeBuf<'_>);
+}
 
-impl Codec for LenientCodec {
-    type Encode = Outbound;
-    type Decode = Inbound;
-    type Encoder = LenientCodec;
-    type Decoder = LenientCodec;
+impl Answer for Outbound {
+    fn encode(self, dst: &mut EncodeBuf<'_>) {
+        encode_outbound(self, dst);
+    }
+}
+
+impl Answer for StepAnswer {
+    fn encode(self, dst: &mut EncodeBuf<'_>) {
+        encode_step_answer(self, dst);
+    }
+}
+
+/// The codec of every route served by hand (the step, the stream, the no-op): each request
+/// handed on as its bytes, which its handler decodes (so that bytes that do not decode are the
+/// handler's to answer, never a transport error), each answer written as its [`Answer`] says.
+/// Framing errors still end a stream, there being no next message.
+pub(crate) struct BytesCodec<A>(std::marker::PhantomData<fn() -> A>);
+
+impl<A> BytesCodec<A> {
+    pub(crate) fn new() -> Self {
+        Self(std::marker::PhantomData)
+    }
+}
+
+impl<A> Clone for BytesCodec<A> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+
+impl<A> Copy for BytesCodec<A> {}
+
+impl<A: Answer> Codec for BytesCodec<A> {
+    type Encode = A;
+    type Decode = bytes::Bytes;
+    type Encoder = Self;
+    type Decoder = Self;
 
     fn encoder(&mut self) -> Self::Encoder {
         *self
@@ -192,34 +225,34 @@ impl Codec for LenientCodec {
     }
 }
 
-impl Encoder for LenientCodec {
-    type Item = Outbound;
+impl<A: Answer> Encoder for BytesCodec<A> {
+    type Item = A;
     type Error = Status;
 
-    fn encode(&mut self, item: Self::Item, dst: &mut EncodeBuf<'_>) -> Result<(), Status> {
-        encode_outbound(item, dst);
+    fn encode(&mut self, item: A, dst: &mut EncodeBuf<'_>) -> Result<(), Status> {
+        item.encode(dst);
         Ok(())
     }
 }
 
-impl Decoder for LenientCodec {
-    type Item = Inbound;
+impl<A: Answer> Decoder for BytesCodec<A> {
+    type Item = bytes::Bytes;
     type Error = Status;
 
-    fn decode(&mut self, src: &mut DecodeBuf<'_>) -> Result<Option<Inbound>, Status> {
-        Ok(Some(Inbound::Bytes(src.copy_to_bytes(src.remaining()))))
+    fn decode(&mut self, src: &mut DecodeBuf<'_>) -> Result<Option<bytes::Bytes>, Status> {
+        Ok(Some(src.copy_to_bytes(src.remaining())))
     }
 }
 
-/// The generated handler's shape for the stream, over [`Inbound`] messages.
+/// The generated handler's shape for the stream, over the messages' bytes.
 struct StreamHandler(LinkAvoidanceService);
 
-impl tonic::server::StreamingService<Inbound> for StreamHandler {
+impl tonic::server::StreamingService<bytes::Bytes> for StreamHandler {
     type Response = Outbound;
     type ResponseStream = crate::service::OutboundStream;
     type Future = BoxFuture<tonic::Response<Self::ResponseStream>, Status>;
 
-    fn call(&mut self, request: tonic::Request<tonic::Streaming<Inbound>>) -> Self::Future {
+    fn call(&mut self, request: tonic::Request<tonic::Streaming<bytes::Bytes>>) -> Self::Future {
         let service = self.0.clone();
         Box::pin(async move { service.stream(request) })
     }
@@ -241,45 +274,6 @@ pub(crate) fn encode_step_answer(item: StepAnswer, dst: &mut impl Reserve) {
         StepAnswer::Step { output, robot } => {
             put_answer(&crate::wire::StepResponse::new(&output, &robot.model), dst)
         }
-    }
-}
-
-/// `ComputeJointVelocities`' codec: the request handed on as bytes (decoded by the handler into
-/// buffers its thread keeps, `crate::wire`), the answer encoded as [`StepAnswer`] says.
-#[derive(Debug, Default, Clone, Copy)]
-struct StepCodec;
-
-impl Codec for StepCodec {
-    type Encode = StepAnswer;
-    type Decode = bytes::Bytes;
-    type Encoder = StepCodec;
-    type Decoder = StepCodec;
-
-    fn encoder(&mut self) -> Self::Encoder {
-        *self
-    }
-
-    fn decoder(&mut self) -> Self::Decoder {
-        *self
-    }
-}
-
-impl Encoder for StepCodec {
-    type Item = StepAnswer;
-    type Error = Status;
-
-    fn encode(&mut self, item: Self::Item, dst: &mut EncodeBuf<'_>) -> Result<(), Status> {
-        encode_step_answer(item, dst);
-        Ok(())
-    }
-}
-
-impl Decoder for StepCodec {
-    type Item = bytes::Bytes;
-    type Error = Status;
-
-    fn decode(&mut self, src: &mut DecodeBuf<'_>) -> Result<Option<bytes::Bytes>, Status> {
-        Ok(Some(src.copy_to_bytes(src.remaining())))
     }
 }
 
@@ -322,7 +316,7 @@ impl Service<http::Request<Body>> for AvoidanceRoutes {
         if request.uri().path() == STEP_PATH {
             let handler = StepHandler(self.service.clone());
             return Box::pin(async move {
-                let mut grpc = tonic::server::Grpc::new(StepCodec)
+                let mut grpc = tonic::server::Grpc::new(BytesCodec::<StepAnswer>::new())
                     .apply_max_message_size_config(Some(limit), Some(limit));
                 Ok(grpc.unary(handler, request).await)
             });
@@ -332,7 +326,7 @@ impl Service<http::Request<Body>> for AvoidanceRoutes {
         }
         let handler = StreamHandler(self.service.clone());
         Box::pin(async move {
-            let mut grpc = tonic::server::Grpc::new(LenientCodec)
+            let mut grpc = tonic::server::Grpc::new(BytesCodec::<Outbound>::new())
                 .apply_max_message_size_config(Some(limit), Some(limit));
             Ok(grpc.streaming(handler, request).await)
         })

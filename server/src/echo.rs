@@ -10,12 +10,12 @@
 use std::convert::Infallible;
 use std::task::{Context, Poll};
 
-use bytes::{Buf, BufMut, Bytes};
+use bytes::{BufMut, Bytes};
 use linkavoid_proto::v1 as pb;
 use prost::Message;
 use tokio_stream::StreamExt;
 use tonic::body::Body;
-use tonic::codec::{Codec, DecodeBuf, Decoder, EncodeBuf, Encoder};
+use tonic::codec::EncodeBuf;
 use tonic::codegen::{http, BoxFuture, Service};
 use tonic::server::NamedService;
 use tonic::Status;
@@ -96,41 +96,9 @@ impl EchoAnswer {
     }
 }
 
-/// Requests handed on as their bytes, answers written as [`EchoAnswer`] says.
-#[derive(Debug, Default, Clone, Copy)]
-struct RawCodec;
-
-impl Codec for RawCodec {
-    type Encode = EchoAnswer;
-    type Decode = Bytes;
-    type Encoder = RawCodec;
-    type Decoder = RawCodec;
-
-    fn encoder(&mut self) -> Self::Encoder {
-        *self
-    }
-
-    fn decoder(&mut self) -> Self::Decoder {
-        *self
-    }
-}
-
-impl Encoder for RawCodec {
-    type Item = EchoAnswer;
-    type Error = Status;
-
-    fn encode(&mut self, item: EchoAnswer, dst: &mut EncodeBuf<'_>) -> Result<(), Status> {
-        item.encode(dst);
-        Ok(())
-    }
-}
-
-impl Decoder for RawCodec {
-    type Item = Bytes;
-    type Error = Status;
-
-    fn decode(&mut self, src: &mut DecodeBuf<'_>) -> Result<Option<Bytes>, Status> {
-        Ok(Some(src.copy_to_bytes(src.remaining())))
+impl crate::codec::Answer for EchoAnswer {
+    fn encode(self, dst: &mut EncodeBuf<'_>) {
+        EchoAnswer::encode(&self, dst);
     }
 }
 
@@ -176,7 +144,7 @@ impl tonic::server::StreamingService<Bytes> for StreamHandler {
     }
 }
 
-/// The routes of `linkavoid.v1.Echo` over [`RawCodec`].
+/// The routes of `linkavoid.v1.Echo`, over the service's own codec (`crate::codec::BytesCodec`).
 #[derive(Debug, Clone)]
 pub(crate) struct EchoRoutes {
     pub(crate) echo: EchoService,
@@ -200,7 +168,7 @@ impl Service<http::Request<Body>> for EchoRoutes {
         let limit = self.max_message_bytes;
         let echo = self.echo.clone();
         Box::pin(async move {
-            let mut grpc = tonic::server::Grpc::new(RawCodec)
+            let mut grpc = tonic::server::Grpc::new(crate::codec::BytesCodec::<EchoAnswer>::new())
                 .apply_max_message_size_config(Some(limit), Some(limit));
             Ok(match request.uri().path() {
                 UNARY_PATH => grpc.unary(UnaryHandler(echo), request).await,

@@ -509,15 +509,16 @@ impl LinkAvoidanceService {
         Ok(())
     }
 
-    /// `StreamJointVelocities` over messages decoded by `crate::codec`.
+    /// `StreamJointVelocities` over the messages' bytes, as `crate::codec` hands them on.
     pub(crate) fn stream(
         &self,
-        request: Request<Streaming<Inbound>>,
+        request: Request<Streaming<bytes::Bytes>>,
     ) -> Result<Response<OutboundStream>, Status> {
         let connection = request.remote_addr();
-        Ok(Response::new(
-            self.respond(connection, request.into_inner()),
-        ))
+        let inbound = request
+            .into_inner()
+            .map(|message| message.map(Inbound::Bytes));
+        Ok(Response::new(self.respond(connection, inbound)))
     }
 
     /// One response per inbound message, in order: the step's answer, or the error of a message
