@@ -393,9 +393,14 @@ pub fn obstacle_into(index: usize, msg: ObstacleView<'_>, slot: &mut Obstacle) -
             }
         }
     }
-    // The shape goes in first: dropping the one it replaces is a call, across which the pose's
-    // values would otherwise be saved to the stack and loaded back.
-    slot.shape = shape;
+    // The shape goes in first, and a hull (the only shape that owns memory) is the only one
+    // dropped: dropping a shape is a call, across which the pose's values would otherwise be
+    // saved to the stack and loaded back.
+    if matches!(slot.shape, ObstacleShape::ConvexHull(_)) {
+        slot.shape = shape;
+    } else {
+        std::mem::forget(std::mem::replace(&mut slot.shape, shape));
+    }
     slot.pose = pose_from_view(p, msg.pose)?;
     slot.velocity = optional_vector3(within!(p, "velocity"), msg.velocity)?;
     // Sizes and the rest are checked by the core's step (`Obstacle::validate`), which names the

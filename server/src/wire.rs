@@ -711,7 +711,10 @@ impl StepFields {
         self.q.clear();
         self.converted = 0;
         self.obstacle_count = 0;
-        self.obstacle_refusal = None;
+        // Tested first: setting it drops the old value, a call even when there is none.
+        if self.obstacle_refusal.is_some() {
+            self.obstacle_refusal = None;
+        }
         self.task = None;
         self.params = None;
         self.base_pose = None;
@@ -948,11 +951,14 @@ const fn key_byte(tag: u8, wire: u64) -> u8 {
     (tag << 3) | wire as u8
 }
 
-/// The bytes of a varint: one below 128 (most values here) without prost's arithmetic.
+/// The bytes of a varint: one below 128 (most values here), two below 16384 (an active point's
+/// length, the answer's) without prost's arithmetic.
 #[inline(always)]
 fn varint_bytes(value: u64) -> usize {
     if value < 0x80 {
         1
+    } else if value < 0x4000 {
+        2
     } else {
         encoded_len_varint(value)
     }
