@@ -1246,7 +1246,8 @@ fn put_twist(w: &mut Writer<'_>, out: &StepOutput) {
 }
 
 thread_local! {
-    /// The answer being written, its buffer kept by each thread from one answer to the next.
+    /// The answer being written, its buffer kept by each thread from one answer to the next
+    /// (as long as the longest answer the thread wrote: within the message limit).
     static ANSWER: std::cell::RefCell<Vec<u8>> = const { std::cell::RefCell::new(Vec::new()) };
 }
 
