@@ -191,10 +191,11 @@ struct GuardedStream {
     stopping: tokio::sync::watch::Receiver<bool>,
     /// Wakes the stream when shutdown begins while it waits for a message.
     stopped: Pin<Box<dyn std::future::Future<Output = ()> + Send>>,
-    /// The waker `stopped` holds: polling it again with the same one would only take its lock
-    /// (about 0.1 µs a poll, three polls a message), since the waker it holds wakes this
-    /// stream and `stopping.has_changed()` then sees the change.
-    stopped_waker: Option<std::task::Waker>,
+    /// The waker `stopped` and `idle` hold: polling them again with the same one would only
+    /// take `stopped`'s lock and register the same waker with the timer (about 0.1 µs a poll,
+    /// three polls a message), since the waker they hold wakes this stream and
+    /// `stopping.has_changed()` or `idle.is_elapsed()` then sees why.
+    registered_waker: Option<std::task::Waker>,
     idle_timeout: Duration,
     /// When the last answer was given (or the stream opened).
     last_answer: tokio::time::Instant,
@@ -225,7 +226,7 @@ impl GuardedStream {
                     std::future::pending::<()>().await;
                 }
             }),
-            stopped_waker: None,
+            registered_waker: None,
             idle_timeout,
             last_answer: now,
             idle: Box::pin(tokio::time::sleep_until(after(now, idle_timeout))),
@@ -277,14 +278,20 @@ impl Stream for GuardedStream {
             Poll::Pending => {}
         }
         let registered = self
-            .stopped_waker
+            .registered_waker
             .as_ref()
             .is_some_and(|waker| waker.will_wake(cx.waker()));
         if !registered {
             if self.stopped.as_mut().poll(cx).is_ready() {
                 return self.end(Status::unavailable(STOPPING));
             }
-            self.stopped_waker = Some(cx.waker().clone());
+            self.registered_waker = Some(cx.waker().clone());
+        }
+        // The idle timer holds the same waker (it was polled with it, and again after every
+        // reset, below), so it needs a poll only when it has fired: its state is one atomic
+        // load, where a poll also goes through the timer's waker registration.
+        if registered && !self.idle.is_elapsed() {
+            return Poll::Pending;
         }
         while self.idle.as_mut().poll(cx).is_ready() {
             let due = after(self.last_answer, self.idle_timeout);
@@ -502,15 +509,16 @@ impl LinkAvoidanceService {
         Ok(())
     }
 
-    /// `StreamJointVelocities` over messages decoded by `crate::codec`.
+    /// `StreamJointVelocities` over the messages' bytes, as `crate::codec` hands them on.
     pub(crate) fn stream(
         &self,
-        request: Request<Streaming<Inbound>>,
+        request: Request<Streaming<bytes::Bytes>>,
     ) -> Result<Response<OutboundStream>, Status> {
         let connection = request.remote_addr();
-        Ok(Response::new(
-            self.respond(connection, request.into_inner()),
-        ))
+        let inbound = request
+            .into_inner()
+            .map(|message| message.map(Inbound::Bytes));
+        Ok(Response::new(self.respond(connection, inbound)))
     }
 
     /// One response per inbound message, in order: the step's answer, or the error of a message
@@ -801,32 +809,44 @@ impl LinkAvoidanceService {
 
     /// Test and benchmark access to the stream's answering without a transport: the encoded
     /// `StreamJointVelocitiesResponse` to the encoded message `payload`, decoded by hand where
-    /// the hand decoder takes it (`hand`) or by prost, with a fresh scratch; and whether the
-    /// hand decoder took it.
+    /// the hand decoder takes it (`hand`) or by prost, on the buffers `stream` kept from the
+    /// messages before (as a stream keeps them); and whether the hand decoder took it.
     #[doc(hidden)]
-    pub fn answer_stream_payload(&self, payload: &[u8], hand: bool) -> (Vec<u8>, bool) {
+    pub fn answer_stream_payload(
+        &self,
+        payload: &[u8],
+        hand: bool,
+        stream: &mut StreamBuffers,
+    ) -> (Vec<u8>, bool) {
         use prost::Message;
-        let mut scratch = None;
+        let StreamBuffers { fields, scratch } = stream;
         if hand {
-            let mut fields = crate::wire::StepFields::default();
             let taken = fields
                 .decode_stream_message(payload, self.inner.limits.max_obstacles)
                 .is_ok();
             let mut bytes = Vec::new();
             crate::codec::encode_outbound(
-                self.answer_bytes(payload, &mut fields, &mut scratch, None),
+                self.answer_bytes(payload, fields, scratch, None),
                 &mut bytes,
             );
             (bytes, taken)
         } else {
             let message = crate::codec::decode_with_prost(payload);
             (
-                self.answer_message(message, &mut scratch, None)
-                    .encode_to_vec(),
+                self.answer_message(message, scratch, None).encode_to_vec(),
                 false,
             )
         }
     }
+}
+
+/// What a stream keeps from one message to the next: the decoded request's buffers and the
+/// step's scratch (for [`LinkAvoidanceService::answer_stream_payload`]).
+#[doc(hidden)]
+#[derive(Default)]
+pub struct StreamBuffers {
+    fields: crate::wire::StepFields,
+    scratch: Option<Scratch>,
 }
 
 impl LinkAvoidanceService {
