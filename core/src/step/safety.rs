@@ -4,7 +4,8 @@
 
 use super::pinv::Mat;
 use super::qp::{
-    dot, DeferredRows, LeastDistanceQp, QpOutcome, FEASIBILITY_TOLERANCE, SKIP_ROUNDING,
+    dot, AnyCount, Count, DeferredRows, Fixed, LeastDistanceQp, QpOutcome, FEASIBILITY_TOLERANCE,
+    SKIP_ROUNDING,
 };
 use super::rows::Dampers;
 use super::{limits, Params, TaskRows};
@@ -80,15 +81,27 @@ impl TaskMetric {
     /// `W = I + sum_r s_r J_r^T J_r` over the task's rows `J_r`, with `s_r = 1 / l^2` for a
     /// linear row and `1 / theta^2` for an angular one, factored, and `L^-T`.
     fn build(&mut self, je: &Mat, rows: &TaskRows) {
-        // Row by row through slices (each entry's sums in the order of the formulas), which
-        // spares the bounds checks of indexing.
-        let n = je.cols;
+        // The arms' joint counts as constants, so that the short loops unroll; the same code.
+        match je.cols {
+            7 => self.build_for(je, rows, Fixed::<7>),
+            6 => self.build_for(je, rows, Fixed::<6>),
+            n => self.build_for(je, rows, AnyCount(n)),
+        }
+    }
+
+    /// [`build`](Self::build) for `je.cols == count.get()`.
+    #[inline(always)]
+    fn build_for(&mut self, je: &Mat, rows: &TaskRows, count: impl Count) {
+        // Entries by index on slices of length n * n: with n a constant the loops unroll and
+        // the checks fold away. Each entry's sums run in the order of the formulas.
+        let n = count.get();
         self.n = n;
         let w = &mut self.factor;
         w.clear();
         w.resize(n * n, 0.0);
-        for (i, w_row) in w.chunks_exact_mut(n).enumerate() {
-            w_row[i] = 1.0;
+        let w = &mut w[..n * n];
+        for i in 0..n {
+            w[i * n + i] = 1.0;
         }
         for (r, component) in rows.indices().enumerate() {
             let scale = if component < 3 {
@@ -97,47 +110,44 @@ impl TaskMetric {
                 TASK_METRIC_ANGLE
             };
             let weight = 1.0 / (scale * scale);
-            let row = je.row(r);
-            for (i, w_row) in w.chunks_exact_mut(n).enumerate() {
+            let row = &je.row(r)[..n];
+            for i in 0..n {
                 let wi = weight * row[i];
-                for (w, &rj) in w_row[..=i].iter_mut().zip(&row[..=i]) {
-                    *w += wi * rj;
+                for j in 0..=i {
+                    w[i * n + j] += wi * row[j];
                 }
             }
         }
         // Cholesky in place (lower triangle): W is I plus a positive semi-definite matrix, so
         // every pivot is at least 1.
         for i in 0..n {
-            let (done, rest) = w.split_at_mut(i * n);
-            let row_i = &mut rest[..n];
-            for (j, row_j) in done.chunks_exact(n).enumerate() {
-                let mut sum = row_i[j];
-                for (&a, &b) in row_i[..j].iter().zip(&row_j[..j]) {
-                    sum -= a * b;
+            for j in 0..i {
+                let mut sum = w[i * n + j];
+                for k in 0..j {
+                    sum -= w[i * n + k] * w[j * n + k];
                 }
-                row_i[j] = sum / row_j[j];
+                w[i * n + j] = sum / w[j * n + j];
             }
-            let mut sum = row_i[i];
-            for &a in &row_i[..i] {
-                sum -= a * a;
+            let mut sum = w[i * n + i];
+            for k in 0..i {
+                sum -= w[i * n + k] * w[i * n + k];
             }
-            row_i[i] = sum.sqrt();
+            w[i * n + i] = sum.sqrt();
         }
         // L^-1 by forward substitution, row by row: entry (i, j) from the rows k < i.
         let inverse = &mut self.inverse;
         inverse.clear();
         inverse.resize(n * n, 0.0);
-        for (i, l_row) in w.chunks_exact(n).enumerate() {
-            let (done, rest) = inverse.split_at_mut(i * n);
-            let inverse_row = &mut rest[..n];
-            for (j, out) in inverse_row[..i].iter_mut().enumerate() {
+        let inverse = &mut inverse[..n * n];
+        for i in 0..n {
+            for j in 0..i {
                 let mut sum = 0.0;
-                for (&l, inverse_k) in l_row[j..i].iter().zip(done[j * n..].chunks_exact(n)) {
-                    sum += l * inverse_k[j];
+                for k in j..i {
+                    sum += w[i * n + k] * inverse[k * n + j];
                 }
-                *out = -sum / l_row[i];
+                inverse[i * n + j] = -sum / w[i * n + i];
             }
-            inverse_row[i] = 1.0 / l_row[i];
+            inverse[i * n + i] = 1.0 / w[i * n + i];
         }
     }
 
@@ -158,11 +168,23 @@ impl TaskMetric {
 
     /// `L^-T y` into `out` (the change of the command at `y`), by the lower triangle.
     fn change_at(&self, y: &[f64], out: &mut Vec<f64>) {
+        match self.n {
+            7 => self.change_at_for(y, out, Fixed::<7>),
+            6 => self.change_at_for(y, out, Fixed::<6>),
+            n => self.change_at_for(y, out, AnyCount(n)),
+        }
+    }
+
+    /// [`change_at`](Self::change_at) for `self.n == count.get()` (as [`Self::build_for`]).
+    #[inline(always)]
+    fn change_at_for(&self, y: &[f64], out: &mut Vec<f64>, count: impl Count) {
+        let n = count.get();
         out.clear();
-        out.resize(self.n, 0.0);
-        for (i, (row, &yi)) in self.inverse.chunks_exact(self.n).zip(y).enumerate() {
-            for (x, &l) in out.iter_mut().zip(&row[..=i]) {
-                *x += l * yi;
+        out.resize(n, 0.0);
+        let (out, y, inverse) = (&mut out[..n], &y[..n], &self.inverse[..n * n]);
+        for i in 0..n {
+            for j in 0..=i {
+                out[j] += inverse[i * n + j] * y[i];
             }
         }
     }
@@ -232,26 +254,34 @@ pub(crate) fn enforce(
             .enumerate()
             .all(|(j, &x)| s.lower[j] <= x && x <= s.upper[j])
     };
-    let dampers_hold = |v: &[f64], s: &SafetyScratch| {
-        (0..s.damper_bound.len()).all(|k| dot(dampers.rows.row(k), v) >= s.damper_bound[k])
+    // Every damper's rate `g_k . qdot` at the command of the test, kept for the QP's rows.
+    let rates_at = |v: &[f64], s: &mut SafetyScratch| {
+        s.damper_rate.clear();
+        s.damper_rate
+            .extend((0..s.damper_bound.len()).map(|k| dot(dampers.rows.row(k), v)));
     };
-    if within_bounds(qdot, s) && dampers_hold(qdot, s) {
-        return report;
-    }
-    report.active = true;
-    // The velocity limits by one common factor (the direction kept); if that meets the
-    // position bounds and the dampers too, it is the answer, else the QP's target.
-    report.scale = limits::scale_to_velocity_limits(velocity_limits, qdot);
-    // Every damper's rate at the scaled command, kept for the QP's rows.
-    s.damper_rate.clear();
-    s.damper_rate
-        .extend((0..s.damper_bound.len()).map(|k| dot(dampers.rows.row(k), qdot)));
-    if within_bounds(qdot, s)
-        && s.damper_rate
+    let dampers_hold = |s: &SafetyScratch| {
+        s.damper_rate
             .iter()
             .zip(&s.damper_bound)
             .all(|(r, b)| r >= b)
-    {
+    };
+    let nominal_within_bounds = within_bounds(qdot, s);
+    if nominal_within_bounds {
+        rates_at(qdot, s);
+        if dampers_hold(s) {
+            return report;
+        }
+    }
+    report.active = true;
+    // The velocity limits by one common factor (the direction kept); if that meets the
+    // position bounds and the dampers too, it is the answer, else the QP's target. A factor
+    // of 1 leaves the command as it was, and the rates with it.
+    report.scale = limits::scale_to_velocity_limits(velocity_limits, qdot);
+    if !(nominal_within_bounds && report.scale == 1.0) {
+        rates_at(qdot, s);
+    }
+    if within_bounds(qdot, s) && dampers_hold(s) {
         return report;
     }
     // The QP in `y = L^T (qdot - qdot_s)`: `|y|^2` is the metric's distance from `qdot_s`,
@@ -271,7 +301,9 @@ pub(crate) fn enforce(
     }
     s.damper_size.clear();
     for k in 0..s.damper_bound.len() {
+        // The row is zero past its link's joints: the same sum without the zeros' terms.
         let c = dampers.rows.row(k);
+        let c = &c[..dampers.proximity[k].link.min(c.len())];
         let size = dot(c, c).sqrt();
         s.damper_size.push(size);
         s.qp.push_deferred(s.damper_bound[k] - s.damper_rate[k], size);
@@ -296,10 +328,28 @@ pub(crate) fn enforce(
     }
     s.metric.back_from_metric(qdot, &mut s.solution, &mut s.row);
     // The bounds are hard in both solves; clamp away the last rounding so they hold exactly.
+    // `|qdot_s|`, `|qdot|` and `|qdot - qdot_s|` on the way, for the violation's skip test.
+    let (mut start_norm2, mut end_norm2, mut change_norm2) = (0.0, 0.0, 0.0);
     for (j, (out, &x)) in qdot.iter_mut().zip(&s.solution).enumerate() {
-        *out = x.clamp(s.lower[j], s.upper[j]);
+        let clamped = x.clamp(s.lower[j], s.upper[j]);
+        let change = clamped - *out;
+        start_norm2 += *out * *out;
+        end_norm2 += clamped * clamped;
+        change_norm2 += change * change;
+        *out = clamped;
     }
+    let norms = start_norm2.sqrt() + end_norm2.sqrt() + change_norm2.sqrt();
+    let change_norm = change_norm2.sqrt();
+    // A damper whose shortfall at `qdot_s` plus `|g_k| |qdot - qdot_s|` (rounding allowed
+    // for) is negative holds at `qdot` with a margin: its term cannot raise the maximum.
+    let holds_with_margin = |k: usize| {
+        let (bound, rate) = (s.damper_bound[k], s.damper_rate[k]);
+        let size = s.damper_size[k];
+        let allowance = SKIP_ROUNDING * (bound.abs() + rate.abs() + size * norms);
+        bound - rate + size * change_norm + allowance < 0.0
+    };
     report.violation = (0..s.damper_bound.len())
+        .filter(|&k| !holds_with_margin(k))
         .map(|k| s.damper_bound[k] - dot(dampers.rows.row(k), qdot))
         .fold(0.0, f64::max);
     if !report.infeasible && report.violation <= FEASIBILITY_TOLERANCE {
