@@ -501,11 +501,13 @@ fn box_gradient(obstacle: &Obstacle, point: &Point3<f64>) -> Option<Vector3<f64>
 /// Whether the edge from `a` to `b` (of `length`) is certainly nearest the obstacle at one of
 /// its ends, which makes it no edge row (its closest point is a corner), so its query is
 /// skipped. The distance along a line is convex: when it grows from an end into the edge at a
-/// rate `s`, that end is the one nearest point, and a point more than [`EDGE_END`] from it is
-/// farther by more than `s EDGE_END`. parry's GJK stops within [`GJK_RELATIVE_TOLERANCE`] of
-/// the distance, below `band`; with `s EDGE_END` at least [`END_SKIP_MARGIN`] times that, the
-/// query would end at that end too (a slope of 0.094 at the 4 cm band of the default critical
-/// distance).
+/// rate `s`, that end is the one nearest point. The query against a box (`segment_box_pair`)
+/// takes an end exactly where the derivative there points outwards, and the lead asked of `s`
+/// keeps that sign clear of rounding; should the query fall back to parry's GJK, which stops
+/// within [`GJK_RELATIVE_TOLERANCE`] of the distance (below `band`), a point more than
+/// [`EDGE_END`] from that end is farther by `s EDGE_END`, at least [`END_SKIP_MARGIN`] times
+/// GJK's error, so GJK ends at that end too (`s` at least 0.094 at the 4 cm band of the default
+/// critical distance).
 fn at_an_end(a: &Vertex, b: &Vertex, length: f64, band: f64) -> bool {
     let slope = END_SKIP_MARGIN * GJK_RELATIVE_TOLERANCE * band / EDGE_END;
     let along = b.world - a.world;
@@ -1346,11 +1348,11 @@ mod tests {
         assert!((outside.normal.into_inner() - Vector3::z()).norm() < 1e-12);
     }
 
-    /// An edge `at_an_end` skips is one whose closest point parry's query puts at an end, so the
+    /// An edge `at_an_end` skips is one whose closest point the query puts at an end, so the
     /// skip changes no edge row: edges in every direction from points around a turned box, and
-    /// edges whose slope at an end is just above the skip's (the least lead over GJK).
+    /// edges whose slope at an end is just above the least the skip asks.
     #[test]
-    fn edges_skipped_at_an_end_end_there_in_parry() {
+    fn edges_skipped_at_an_end_end_there_in_the_query() {
         let pose = Isometry3::new(Vector3::new(0.2, -0.1, 0.4), Vector3::new(0.7, -0.3, 1.1));
         let obstacle = Obstacle {
             shape: ObstacleShape::Box {
