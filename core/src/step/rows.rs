@@ -6,6 +6,7 @@ use nalgebra::Vector3;
 
 use super::fields;
 use super::pinv::Mat;
+use super::qp::{AnyCount, Count, Fixed};
 use super::solve::SolveScratch;
 use super::{ActivePoint, AvoidanceMode, Params, StepInput, TaskRows};
 use crate::kinematics::KinematicsData;
@@ -63,35 +64,74 @@ pub(crate) fn movable_pairs(
     input: &StepInput,
     pairs: &mut Pairs,
 ) {
+    match model.dof() {
+        7 => movable_pairs_for(model, kinematics, proximities, input, pairs, Fixed::<7>),
+        6 => movable_pairs_for(model, kinematics, proximities, input, pairs, Fixed::<6>),
+        n => movable_pairs_for(model, kinematics, proximities, input, pairs, AnyCount(n)),
+    }
+}
+
+/// [`movable_pairs`] for `model.dof() == count.get()`: with n a constant each normal row is
+/// straight-line code (the same arithmetic).
+#[inline(always)]
+fn movable_pairs_for(
+    model: &RobotModel,
+    kinematics: &KinematicsData,
+    proximities: &[Proximity],
+    input: &StepInput,
+    pairs: &mut Pairs,
+    count: impl Count,
+) {
+    let n = count.get();
     pairs.proximity.clear();
     pairs.speed.clear();
     pairs
         .proximity
         .extend((0..proximities.len()).filter(|&k| proximities[k].link >= 1));
-    pairs.normal_rows.reset(pairs.proximity.len(), model.dof());
+    pairs.normal_rows.reset(pairs.proximity.len(), n);
     model.joint_lines(kinematics, &mut pairs.lines);
-    for (row, &k) in pairs.proximity.iter().enumerate() {
-        let proximity = &proximities[k];
-        normal_row(&pairs.lines, proximity, pairs.normal_rows.row_mut(row));
-        pairs.speed.push(fields::link_repulsion_speed(
+    let speed = |proximity: &Proximity| {
+        fields::link_repulsion_speed(
             proximity.distance,
             &proximity.normal,
             &input.obstacles[proximity.obstacle].velocity,
             input.params,
-        ));
+        )
+    };
+    // One pass over the rows as chunks (cheaper than indexing each); without joints there are
+    // no rows to pass over, and the speeds come one per pair all the same.
+    let rows = pairs.normal_rows.data.chunks_exact_mut(n.max(1));
+    for (row, &k) in rows.zip(&pairs.proximity) {
+        let proximity = &proximities[k];
+        normal_row(&pairs.lines, proximity, row, count);
+        pairs.speed.push(speed(proximity));
+    }
+    if n == 0 {
+        let all = pairs.proximity.iter().map(|&k| speed(&proximities[k]));
+        pairs.speed.extend(all);
     }
 }
 
-/// `n^T J_0` at the proximity's point on its link into `row` (a row of a matrix just
-/// [`Mat::reset`], so all zeros): the distance rate per joint velocity, from the joints' lines
-/// ([`RobotModel::joint_lines`]).
-fn normal_row(lines: &[(Vector3<f64>, Vector3<f64>)], proximity: &Proximity, row: &mut [f64]) {
+/// `n^T J_0` at the proximity's point on its link into `row` (n = `count.get()` entries, the
+/// joints' lines of [`RobotModel::joint_lines`], one per joint): the distance rate per joint
+/// velocity. Joints past the link do not move it: their entries are zero.
+#[inline(always)]
+fn normal_row(
+    lines: &[(Vector3<f64>, Vector3<f64>)],
+    proximity: &Proximity,
+    row: &mut [f64],
+    count: impl Count,
+) {
+    let n = count.get();
+    let (row, lines) = (&mut row[..n], &lines[..n]);
     let normal = proximity.normal.into_inner();
     let moment = proximity.point_on_link.coords.cross(&normal);
-    // Joints past the link do not move it: their entries stay zero.
-    let moving = proximity.link.min(row.len()).min(lines.len());
-    for (out, (direction, line_moment)) in row[..moving].iter_mut().zip(&lines[..moving]) {
-        *out = direction.dot(&moment) + line_moment.dot(&normal);
+    let moving = proximity.link.min(n);
+    // Every entry computed and the ones past the link replaced by zero: with n a constant,
+    // straight-line code without a loop over the link's joints.
+    for (j, (out, (direction, line_moment))) in row.iter_mut().zip(lines).enumerate() {
+        let rate = direction.dot(&moment) + line_moment.dot(&normal);
+        *out = if j < moving { rate } else { 0.0 };
     }
 }
 
@@ -127,7 +167,12 @@ pub(crate) fn dampers(
     dampers.rows.data[..pairs.normal_rows.data.len()].copy_from_slice(&pairs.normal_rows.data);
     for row in pairs.proximity.len()..dampers.proximity.len() {
         let proximity = dampers.proximity[row];
-        normal_row(&pairs.lines, &proximity, dampers.rows.row_mut(row));
+        normal_row(
+            &pairs.lines,
+            &proximity,
+            dampers.rows.row_mut(row),
+            AnyCount(n),
+        );
     }
 }
 
@@ -156,11 +201,14 @@ pub(crate) fn avoidance_rows(
     match params.mode {
         AvoidanceMode::AllLinks => {
             a.reset(pairs.proximity.len(), n);
+            let scale: fn(&mut [f64], &[f64], f64) = match n {
+                7 => scaled_row::<7>,
+                6 => scaled_row::<6>,
+                _ => |out, g, weight| scaled_row_of_any_length(out, g, weight),
+            };
             for row in 0..pairs.proximity.len() {
                 let p = point(row);
-                for (out, &g) in a.row_mut(row).iter_mut().zip(pairs.normal_rows.row(row)) {
-                    *out = p.weight * g;
-                }
+                scale(a.row_mut(row), pairs.normal_rows.row(row), p.weight);
                 b.push(p.weight * pairs.speed[row]);
                 active.push(p);
             }
@@ -191,6 +239,20 @@ pub(crate) fn avoidance_rows(
                 active.push(p);
             }
         }
+    }
+}
+
+/// `out = weight g` for rows of `N` entries (the loop unrolls).
+fn scaled_row<const N: usize>(out: &mut [f64], g: &[f64], weight: f64) {
+    for (out, &g) in out[..N].iter_mut().zip(&g[..N]) {
+        *out = weight * g;
+    }
+}
+
+/// `out = weight g`.
+fn scaled_row_of_any_length(out: &mut [f64], g: &[f64], weight: f64) {
+    for (out, &g) in out.iter_mut().zip(g) {
+        *out = weight * g;
     }
 }
 
