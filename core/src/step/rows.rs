@@ -199,20 +199,11 @@ pub(crate) fn avoidance_rows(
     };
     let n = model.dof();
     match params.mode {
-        AvoidanceMode::AllLinks => {
-            a.reset(pairs.proximity.len(), n);
-            let scale: fn(&mut [f64], &[f64], f64) = match n {
-                7 => scaled_row::<7>,
-                6 => scaled_row::<6>,
-                _ => |out, g, weight| scaled_row_of_any_length(out, g, weight),
-            };
-            for row in 0..pairs.proximity.len() {
-                let p = point(row);
-                scale(a.row_mut(row), pairs.normal_rows.row(row), p.weight);
-                b.push(p.weight * pairs.speed[row]);
-                active.push(p);
-            }
-        }
+        AvoidanceMode::AllLinks => match n {
+            7 => weighted_rows(pairs, active, a, b, point, Fixed::<7>),
+            6 => weighted_rows(pairs, active, a, b, point, Fixed::<6>),
+            n => weighted_rows(pairs, active, a, b, point, AnyCount(n)),
+        },
         AvoidanceMode::ClosestPoint => {
             // The first pair of smallest distance.
             let closest = (0..pairs.proximity.len()).reduce(|best, row| {
@@ -242,17 +233,33 @@ pub(crate) fn avoidance_rows(
     }
 }
 
-/// `out = weight g` for rows of `N` entries (the loop unrolls).
-fn scaled_row<const N: usize>(out: &mut [f64], g: &[f64], weight: f64) {
-    for (out, &g) in out[..N].iter_mut().zip(&g[..N]) {
-        *out = weight * g;
-    }
-}
-
-/// `out = weight g`.
-fn scaled_row_of_any_length(out: &mut [f64], g: &[f64], weight: f64) {
-    for (out, &g) in out.iter_mut().zip(g) {
-        *out = weight * g;
+/// The stack of [`AvoidanceMode::AllLinks`]: every pair's row `w_k g_k` and target `w_k s_k`,
+/// for n = `count.get()` joints (a constant for 7 and 6: the loop over a row unrolls).
+#[inline(always)]
+fn weighted_rows(
+    pairs: &Pairs,
+    active: &mut Vec<ActivePoint>,
+    a: &mut Mat,
+    b: &mut Vec<f64>,
+    point: impl Fn(usize) -> ActivePoint,
+    count: impl Count,
+) {
+    let n = count.get();
+    a.reset(pairs.proximity.len(), n);
+    // Without joints there are no rows to fill, and the targets come one per pair all the same.
+    let mut rows = a
+        .data
+        .chunks_exact_mut(n.max(1))
+        .zip(pairs.normal_rows.data.chunks_exact(n.max(1)));
+    for row in 0..pairs.proximity.len() {
+        let p = point(row);
+        if let Some((out, g)) = rows.next() {
+            for (out, &g) in out[..n].iter_mut().zip(&g[..n]) {
+                *out = p.weight * g;
+            }
+        }
+        b.push(p.weight * pairs.speed[row]);
+        active.push(p);
     }
 }
 
