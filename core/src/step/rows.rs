@@ -165,14 +165,26 @@ pub(crate) fn dampers(
         .extend(corners.iter().filter(|c| c.link >= 1));
     dampers.rows.reset(dampers.proximity.len(), n);
     dampers.rows.data[..pairs.normal_rows.data.len()].copy_from_slice(&pairs.normal_rows.data);
-    for row in pairs.proximity.len()..dampers.proximity.len() {
-        let proximity = dampers.proximity[row];
-        normal_row(
-            &pairs.lines,
-            &proximity,
-            dampers.rows.row_mut(row),
-            AnyCount(n),
-        );
+    let corner_rows = &mut dampers.rows.data[pairs.normal_rows.data.len()..];
+    let corners = &dampers.proximity[pairs.proximity.len()..];
+    match n {
+        7 => corner_normal_rows(&pairs.lines, corners, corner_rows, Fixed::<7>),
+        6 => corner_normal_rows(&pairs.lines, corners, corner_rows, Fixed::<6>),
+        n => corner_normal_rows(&pairs.lines, corners, corner_rows, AnyCount(n)),
+    }
+}
+
+/// The corners' [`normal_row`]s into `rows` (n = `count.get()` entries each).
+#[inline(always)]
+fn corner_normal_rows(
+    lines: &[(Vector3<f64>, Vector3<f64>)],
+    corners: &[Proximity],
+    rows: &mut [f64],
+    count: impl Count,
+) {
+    // Without joints there are no rows (nor entries) to fill.
+    for (row, corner) in rows.chunks_exact_mut(count.get().max(1)).zip(corners) {
+        normal_row(lines, corner, row, count);
     }
 }
 
