@@ -287,7 +287,32 @@ pub(crate) fn escape_rows(
     e: &mut Mat,
     target: &mut Vec<f64>,
 ) -> f64 {
-    let n = pairs.normal_rows.cols;
+    match pairs.normal_rows.cols {
+        7 => escape_rows_for(proximities, pairs, critical_distance, e, target, Fixed::<7>),
+        6 => escape_rows_for(proximities, pairs, critical_distance, e, target, Fixed::<6>),
+        n => escape_rows_for(
+            proximities,
+            pairs,
+            critical_distance,
+            e,
+            target,
+            AnyCount(n),
+        ),
+    }
+}
+
+/// [`escape_rows`] for `pairs.normal_rows.cols == count.get()`: with n a constant the loop
+/// over a row unrolls (the same arithmetic).
+#[inline(always)]
+fn escape_rows_for(
+    proximities: &[Proximity],
+    pairs: &Pairs,
+    critical_distance: f64,
+    e: &mut Mat,
+    target: &mut Vec<f64>,
+    count: impl Count,
+) -> f64 {
+    let n = count.get();
     target.clear();
     e.reset(0, n);
     let mut beta: f64 = 0.0;
@@ -315,7 +340,8 @@ pub(crate) fn escape_rows(
             let k = e.rows;
             e.rows += 1;
             e.data.resize(e.rows * n, 0.0);
-            for (out, &g) in e.row_mut(k).iter_mut().zip(pairs.normal_rows.row(closest)) {
+            let g = &pairs.normal_rows.data[closest * n..(closest + 1) * n];
+            for (out, &g) in e.data[k * n..(k + 1) * n].iter_mut().zip(g) {
                 *out = omega * g;
             }
             // The escape's speed is handed over well after its priority: the row asks for
