@@ -6,6 +6,7 @@ use nalgebra::Vector3;
 
 use super::fields;
 use super::pinv::Mat;
+use super::qp::{AnyCount, Count, Fixed};
 use super::solve::SolveScratch;
 use super::{ActivePoint, AvoidanceMode, Params, StepInput, TaskRows};
 use crate::kinematics::KinematicsData;
@@ -63,35 +64,74 @@ pub(crate) fn movable_pairs(
     input: &StepInput,
     pairs: &mut Pairs,
 ) {
+    match model.dof() {
+        7 => movable_pairs_for(model, kinematics, proximities, input, pairs, Fixed::<7>),
+        6 => movable_pairs_for(model, kinematics, proximities, input, pairs, Fixed::<6>),
+        n => movable_pairs_for(model, kinematics, proximities, input, pairs, AnyCount(n)),
+    }
+}
+
+/// [`movable_pairs`] for `model.dof() == count.get()`: with n a constant each normal row is
+/// straight-line code (the same arithmetic).
+#[inline(always)]
+fn movable_pairs_for(
+    model: &RobotModel,
+    kinematics: &KinematicsData,
+    proximities: &[Proximity],
+    input: &StepInput,
+    pairs: &mut Pairs,
+    count: impl Count,
+) {
+    let n = count.get();
     pairs.proximity.clear();
     pairs.speed.clear();
     pairs
         .proximity
         .extend((0..proximities.len()).filter(|&k| proximities[k].link >= 1));
-    pairs.normal_rows.reset(pairs.proximity.len(), model.dof());
+    pairs.normal_rows.reset(pairs.proximity.len(), n);
     model.joint_lines(kinematics, &mut pairs.lines);
-    for (row, &k) in pairs.proximity.iter().enumerate() {
-        let proximity = &proximities[k];
-        normal_row(&pairs.lines, proximity, pairs.normal_rows.row_mut(row));
-        pairs.speed.push(fields::link_repulsion_speed(
+    let speed = |proximity: &Proximity| {
+        fields::link_repulsion_speed(
             proximity.distance,
             &proximity.normal,
             &input.obstacles[proximity.obstacle].velocity,
             input.params,
-        ));
+        )
+    };
+    // One pass over the rows as chunks (cheaper than indexing each); without joints there are
+    // no rows to pass over, and the speeds come one per pair all the same.
+    let rows = pairs.normal_rows.data.chunks_exact_mut(n.max(1));
+    for (row, &k) in rows.zip(&pairs.proximity) {
+        let proximity = &proximities[k];
+        normal_row(&pairs.lines, proximity, row, count);
+        pairs.speed.push(speed(proximity));
+    }
+    if n == 0 {
+        let all = pairs.proximity.iter().map(|&k| speed(&proximities[k]));
+        pairs.speed.extend(all);
     }
 }
 
-/// `n^T J_0` at the proximity's point on its link into `row` (a row of a matrix just
-/// [`Mat::reset`], so all zeros): the distance rate per joint velocity, from the joints' lines
-/// ([`RobotModel::joint_lines`]).
-fn normal_row(lines: &[(Vector3<f64>, Vector3<f64>)], proximity: &Proximity, row: &mut [f64]) {
+/// `n^T J_0` at the proximity's point on its link into `row` (n = `count.get()` entries, the
+/// joints' lines of [`RobotModel::joint_lines`], one per joint): the distance rate per joint
+/// velocity. Joints past the link do not move it: their entries are zero.
+#[inline(always)]
+fn normal_row(
+    lines: &[(Vector3<f64>, Vector3<f64>)],
+    proximity: &Proximity,
+    row: &mut [f64],
+    count: impl Count,
+) {
+    let n = count.get();
+    let (row, lines) = (&mut row[..n], &lines[..n]);
     let normal = proximity.normal.into_inner();
     let moment = proximity.point_on_link.coords.cross(&normal);
-    // Joints past the link do not move it: their entries stay zero.
-    let moving = proximity.link.min(row.len()).min(lines.len());
-    for (out, (direction, line_moment)) in row[..moving].iter_mut().zip(&lines[..moving]) {
-        *out = direction.dot(&moment) + line_moment.dot(&normal);
+    let moving = proximity.link.min(n);
+    // Every entry computed and the ones past the link replaced by zero: with n a constant,
+    // straight-line code without a loop over the link's joints.
+    for (j, (out, (direction, line_moment))) in row.iter_mut().zip(lines).enumerate() {
+        let rate = direction.dot(&moment) + line_moment.dot(&normal);
+        *out = if j < moving { rate } else { 0.0 };
     }
 }
 
@@ -125,9 +165,26 @@ pub(crate) fn dampers(
         .extend(corners.iter().filter(|c| c.link >= 1));
     dampers.rows.reset(dampers.proximity.len(), n);
     dampers.rows.data[..pairs.normal_rows.data.len()].copy_from_slice(&pairs.normal_rows.data);
-    for row in pairs.proximity.len()..dampers.proximity.len() {
-        let proximity = dampers.proximity[row];
-        normal_row(&pairs.lines, &proximity, dampers.rows.row_mut(row));
+    let corner_rows = &mut dampers.rows.data[pairs.normal_rows.data.len()..];
+    let corners = &dampers.proximity[pairs.proximity.len()..];
+    match n {
+        7 => corner_normal_rows(&pairs.lines, corners, corner_rows, Fixed::<7>),
+        6 => corner_normal_rows(&pairs.lines, corners, corner_rows, Fixed::<6>),
+        n => corner_normal_rows(&pairs.lines, corners, corner_rows, AnyCount(n)),
+    }
+}
+
+/// The corners' [`normal_row`]s into `rows` (n = `count.get()` entries each).
+#[inline(always)]
+fn corner_normal_rows(
+    lines: &[(Vector3<f64>, Vector3<f64>)],
+    corners: &[Proximity],
+    rows: &mut [f64],
+    count: impl Count,
+) {
+    // Without joints there are no rows (nor entries) to fill.
+    for (row, corner) in rows.chunks_exact_mut(count.get().max(1)).zip(corners) {
+        normal_row(lines, corner, row, count);
     }
 }
 
@@ -154,17 +211,11 @@ pub(crate) fn avoidance_rows(
     };
     let n = model.dof();
     match params.mode {
-        AvoidanceMode::AllLinks => {
-            a.reset(pairs.proximity.len(), n);
-            for row in 0..pairs.proximity.len() {
-                let p = point(row);
-                for (out, &g) in a.row_mut(row).iter_mut().zip(pairs.normal_rows.row(row)) {
-                    *out = p.weight * g;
-                }
-                b.push(p.weight * pairs.speed[row]);
-                active.push(p);
-            }
-        }
+        AvoidanceMode::AllLinks => match n {
+            7 => weighted_rows(pairs, active, a, b, point, Fixed::<7>),
+            6 => weighted_rows(pairs, active, a, b, point, Fixed::<6>),
+            n => weighted_rows(pairs, active, a, b, point, AnyCount(n)),
+        },
         AvoidanceMode::ClosestPoint => {
             // The first pair of smallest distance.
             let closest = (0..pairs.proximity.len()).reduce(|best, row| {
@@ -194,6 +245,36 @@ pub(crate) fn avoidance_rows(
     }
 }
 
+/// The stack of [`AvoidanceMode::AllLinks`]: every pair's row `w_k g_k` and target `w_k s_k`,
+/// for n = `count.get()` joints (a constant for 7 and 6: the loop over a row unrolls).
+#[inline(always)]
+fn weighted_rows(
+    pairs: &Pairs,
+    active: &mut Vec<ActivePoint>,
+    a: &mut Mat,
+    b: &mut Vec<f64>,
+    point: impl Fn(usize) -> ActivePoint,
+    count: impl Count,
+) {
+    let n = count.get();
+    a.reset(pairs.proximity.len(), n);
+    // Without joints there are no rows to fill, and the targets come one per pair all the same.
+    let mut rows = a
+        .data
+        .chunks_exact_mut(n.max(1))
+        .zip(pairs.normal_rows.data.chunks_exact(n.max(1)));
+    for row in 0..pairs.proximity.len() {
+        let p = point(row);
+        if let Some((out, g)) = rows.next() {
+            for (out, &g) in out[..n].iter_mut().zip(&g[..n]) {
+                *out = p.weight * g;
+            }
+        }
+        b.push(p.weight * pairs.speed[row]);
+        active.push(p);
+    }
+}
+
 /// Section 6: the escape stack of the priority swap, one row per link whose closest pair is
 /// within the hand-over band `p < 2 p_c`: `omega_k g_k` with target `omega_k^6 s_k` (the
 /// link asked to move away at `omega_k^5 s_k`), where
@@ -206,7 +287,32 @@ pub(crate) fn escape_rows(
     e: &mut Mat,
     target: &mut Vec<f64>,
 ) -> f64 {
-    let n = pairs.normal_rows.cols;
+    match pairs.normal_rows.cols {
+        7 => escape_rows_for(proximities, pairs, critical_distance, e, target, Fixed::<7>),
+        6 => escape_rows_for(proximities, pairs, critical_distance, e, target, Fixed::<6>),
+        n => escape_rows_for(
+            proximities,
+            pairs,
+            critical_distance,
+            e,
+            target,
+            AnyCount(n),
+        ),
+    }
+}
+
+/// [`escape_rows`] for `pairs.normal_rows.cols == count.get()`: with n a constant the loop
+/// over a row unrolls (the same arithmetic).
+#[inline(always)]
+fn escape_rows_for(
+    proximities: &[Proximity],
+    pairs: &Pairs,
+    critical_distance: f64,
+    e: &mut Mat,
+    target: &mut Vec<f64>,
+    count: impl Count,
+) -> f64 {
+    let n = count.get();
     target.clear();
     e.reset(0, n);
     let mut beta: f64 = 0.0;
@@ -234,7 +340,8 @@ pub(crate) fn escape_rows(
             let k = e.rows;
             e.rows += 1;
             e.data.resize(e.rows * n, 0.0);
-            for (out, &g) in e.row_mut(k).iter_mut().zip(pairs.normal_rows.row(closest)) {
+            let g = &pairs.normal_rows.data[closest * n..(closest + 1) * n];
+            for (out, &g) in e.data[k * n..(k + 1) * n].iter_mut().zip(g) {
                 *out = omega * g;
             }
             // The escape's speed is handed over well after its priority: the row asks for
