@@ -351,16 +351,67 @@ fn edge_proximities(
     out: &mut Vec<Proximity>,
 ) {
     let obstacle_pose = obstacle.shape_pose();
-    let mut nearest: [Option<Proximity>; EDGE_CANDIDATES] = [None; EDGE_CANDIDATES];
-    let mut edge = |a: Point3<f64>, b: Point3<f64>| {
-        let (a, b) = (shape_pose * a, shape_pose * b);
-        // The distance is 1-Lipschitz: no point of the edge is nearer than an end less half
-        // the edge's length.
-        let half = 0.5 * (b - a).norm();
-        let end = |p: &Point3<f64>| point_distance(obstacle, p).unwrap_or(0.0);
-        if end(&a).min(end(&b)) - half >= band {
-            return;
+    // Each vertex in the world frame with its distance to the obstacle (0 for a hull obstacle,
+    // whose point distance is a GJK run), once per vertex rather than once per edge end.
+    let vertex = |local: &Point3<f64>| {
+        let world = shape_pose * local;
+        Vertex {
+            world,
+            distance: point_distance(obstacle, &world).unwrap_or(0.0),
+            away: box_gradient(obstacle, &world),
         }
+    };
+    let mut edges = Vec::new();
+    let mut add_edge = |a: Vertex, b: Vertex| {
+        let index = edges.len();
+        let length = (b.world - a.world).norm();
+        let bound = edge_distance_bound(a.distance, b.distance, length);
+        if bound < band && !at_an_end(&a, &b, length, band) {
+            edges.push(Edge {
+                a: a.world,
+                b: b.world,
+                bound,
+                index,
+            });
+        }
+    };
+    if let Some(hull) = shape.as_convex_polyhedron() {
+        let vertices: Vec<_> = hull.points().iter().map(vertex).collect();
+        for e in hull.edges() {
+            // parry gives both triangles of a flat face's diagonal the same (merged) face.
+            if e.faces.x != e.faces.y {
+                add_edge(
+                    vertices[e.vertices.x as usize],
+                    vertices[e.vertices.y as usize],
+                );
+            }
+        }
+    } else if let Some(cuboid) = shape.as_cuboid() {
+        let h = cuboid.half_extents;
+        let vertices: [_; 8] = std::array::from_fn(|i| {
+            let sign = |bit: usize| if i & bit == 0 { -1.0 } else { 1.0 };
+            vertex(&Point3::new(sign(1) * h.x, sign(2) * h.y, sign(4) * h.z))
+        });
+        // The 12 edges: corners that differ in one coordinate.
+        for i in 0..8 {
+            for bit in [1, 2, 4] {
+                if i & bit == 0 {
+                    add_edge(vertices[i], vertices[i | bit]);
+                }
+            }
+        }
+    }
+    // Nearest bound first, so the list below fills with near edges early and the rest are
+    // skipped once their bound passes its last; the list's order is by distance, then by the
+    // edge's place in the shape (the first on ties), whatever order the edges come in.
+    edges.sort_unstable_by(|x, y| x.bound.total_cmp(&y.bound));
+    let mut nearest: [Option<(Proximity, usize)>; EDGE_CANDIDATES] = [None; EDGE_CANDIDATES];
+    for edge in &edges {
+        let last = nearest[EDGE_CANDIDATES - 1];
+        if last.is_some_and(|(c, _)| edge.bound > c.distance) {
+            break; // this edge and every later one are farther than the list's last
+        }
+        let (a, b) = (edge.a, edge.b);
         // The edge as a capsule's core of radius 0: against a sphere or a capsule the closed
         // form, exact to rounding (parry's GJK between two segments stops at its tolerance,
         // 1e-10 m off here, which the soft QP's weight of 1e8 amplifies).
@@ -373,11 +424,12 @@ fn edge_proximities(
             &obstacle_pose,
             band,
         ) else {
-            return;
+            continue;
         };
         let point = closest.point_on_link;
-        let worst = nearest[EDGE_CANDIDATES - 1].map_or(band, |c| c.distance.min(band));
-        if closest.distance >= worst
+        let key = (closest.distance, edge.index);
+        if closest.distance >= band
+            || last.is_some_and(|(c, index)| !nearer(key, (c.distance, index)))
             // Outside only; at 0 (touching, or parry's estimate for an overlap its penetration
             // solver gave up on, whose point is the obstacle's) there is nothing to hold back.
             || closest.distance <= 0.0
@@ -385,48 +437,31 @@ fn edge_proximities(
             || (point - b).norm() <= EDGE_END
             || (point - pair.point_on_link).norm() < EDGE_SPREAD
         {
-            return;
+            continue;
         }
-        let mut candidate = Some(Proximity {
-            link: pair.link,
-            obstacle: pair.obstacle,
-            distance: closest.distance,
-            point_on_link: point,
-            point_on_obstacle: closest.point_on_obstacle,
-            normal: closest.normal,
-        });
-        // Insertion into the short sorted list (the first on ties).
+        let mut candidate = Some((
+            Proximity {
+                link: pair.link,
+                obstacle: pair.obstacle,
+                distance: closest.distance,
+                point_on_link: point,
+                point_on_obstacle: closest.point_on_obstacle,
+                normal: closest.normal,
+            },
+            edge.index,
+        ));
+        // Insertion into the short sorted list.
         for slot in nearest.iter_mut() {
-            if slot.is_none_or(|c| candidate.is_some_and(|n| n.distance < c.distance)) {
+            if slot.is_none_or(|(c, index)| {
+                candidate
+                    .is_some_and(|(n, n_index)| nearer((n.distance, n_index), (c.distance, index)))
+            }) {
                 std::mem::swap(slot, &mut candidate);
-            }
-        }
-    };
-    if let Some(hull) = shape.as_convex_polyhedron() {
-        let points = hull.points();
-        for e in hull.edges() {
-            // parry gives both triangles of a flat face's diagonal the same (merged) face.
-            if e.faces.x != e.faces.y {
-                edge(points[e.vertices.x as usize], points[e.vertices.y as usize]);
-            }
-        }
-    } else if let Some(cuboid) = shape.as_cuboid() {
-        let h = cuboid.half_extents;
-        let corner = |i: usize| {
-            let sign = |bit: usize| if i & bit == 0 { -1.0 } else { 1.0 };
-            Point3::new(sign(1) * h.x, sign(2) * h.y, sign(4) * h.z)
-        };
-        // The 12 edges: corners that differ in one coordinate.
-        for i in 0..8 {
-            for bit in [1, 2, 4] {
-                if i & bit == 0 {
-                    edge(corner(i), corner(i | bit));
-                }
             }
         }
     }
     let first = out.len();
-    for candidate in nearest.into_iter().flatten() {
+    for (candidate, _) in nearest.into_iter().flatten() {
         if out.len() - first == EDGES_PER_SHAPE {
             break;
         }
@@ -437,6 +472,80 @@ fn edge_proximities(
             out.push(candidate);
         }
     }
+}
+
+/// A vertex of a link shape: world position, distance to the obstacle (0 for a hull obstacle)
+/// and, against a box, the distance's gradient there (world frame; `None` on or inside the box).
+#[derive(Clone, Copy)]
+struct Vertex {
+    world: Point3<f64>,
+    distance: f64,
+    away: Option<Vector3<f64>>,
+}
+
+/// The gradient of the distance to a box obstacle at `point` (a unit vector, world frame):
+/// from the box's nearest point towards `point`; `None` for another shape, or on or inside
+/// the box.
+fn box_gradient(obstacle: &Obstacle, point: &Point3<f64>) -> Option<Vector3<f64>> {
+    let ObstacleShape::Box { half_extents } = obstacle.shape else {
+        return None;
+    };
+    let local = obstacle.pose.inverse_transform_point(point);
+    let offset = (local.coords.abs() - half_extents)
+        .sup(&Vector3::zeros())
+        .component_mul(&local.coords.map(f64::signum));
+    let gap = offset.norm();
+    (gap > DEGENERATE).then(|| obstacle.pose.rotation * (offset / gap))
+}
+
+/// Whether the edge from `a` to `b` (of `length`) is certainly nearest the obstacle at one of
+/// its ends, which makes it no edge row (its closest point is a corner), so its query is
+/// skipped. The distance along a line is convex: when it grows from an end into the edge at a
+/// rate `s`, that end is the one nearest point. The query against a box (`segment_box_pair`)
+/// takes an end exactly where the derivative there points outwards, and the lead asked of `s`
+/// keeps that sign clear of rounding; should the query fall back to parry's GJK, which stops
+/// within [`GJK_RELATIVE_TOLERANCE`] of the distance (below `band`), a point more than
+/// [`EDGE_END`] from that end is farther by `s EDGE_END`, at least [`END_SKIP_MARGIN`] times
+/// GJK's error, so GJK ends at that end too (`s` at least 0.094 at the 4 cm band of the default
+/// critical distance).
+fn at_an_end(a: &Vertex, b: &Vertex, length: f64, band: f64) -> bool {
+    let slope = END_SKIP_MARGIN * GJK_RELATIVE_TOLERANCE * band / EDGE_END;
+    let along = b.world - a.world;
+    let grows = |end: &Vertex, into: Vector3<f64>| {
+        end.away
+            .is_some_and(|away| away.dot(&into) >= slope * length)
+    };
+    length > DEGENERATE && (grows(a, along) || grows(b, -along))
+}
+
+/// The relative accuracy at which parry's GJK ends (`closest_points` in parry3d-f64 0.25.3,
+/// `query/gjk/gjk.rs`: the bounds on the distance within `sqrt(10 f64::EPSILON)` of it).
+const GJK_RELATIVE_TOLERANCE: f64 = 4.71e-8;
+
+/// How far beyond GJK's accuracy an end's lead must be for [`at_an_end`] to skip the query.
+const END_SKIP_MARGIN: f64 = 50.0;
+
+/// A real edge of a link shape (world frame) in the band, with a lower bound on its distance
+/// and its place among the shape's edges.
+struct Edge {
+    a: Point3<f64>,
+    b: Point3<f64>,
+    bound: f64,
+    index: usize,
+}
+
+/// A lower bound on the distance of an edge of `length` whose ends are `end_a` and `end_b`
+/// from the obstacle: the distance is 1-Lipschitz, so a point `t` along the edge is at least
+/// `end_a - t` and `end_b - (length - t)` away, and the larger of the two is least where they
+/// meet, at half their sum.
+fn edge_distance_bound(end_a: f64, end_b: f64, length: f64) -> f64 {
+    0.5 * (end_a + end_b - length)
+}
+
+/// Whether the edge point keyed `(distance, place)` comes before the other in the edge list:
+/// nearer, or as near and earlier in the shape.
+fn nearer(key: (f64, usize), other: (f64, usize)) -> bool {
+    key.0 < other.0 || (key.0 == other.0 && key.1 < other.1)
 }
 
 /// How many edge points of one shape are held back against one obstacle
@@ -1237,5 +1346,78 @@ mod tests {
         );
         assert_eq!(outside.distance, 0.0);
         assert!((outside.normal.into_inner() - Vector3::z()).norm() < 1e-12);
+    }
+
+    /// An edge `at_an_end` skips is one whose closest point the query puts at an end, so the
+    /// skip changes no edge row: edges in every direction from points around a turned box, and
+    /// edges whose slope at an end is just above the least the skip asks.
+    #[test]
+    fn edges_skipped_at_an_end_end_there_in_the_query() {
+        let pose = Isometry3::new(Vector3::new(0.2, -0.1, 0.4), Vector3::new(0.7, -0.3, 1.1));
+        let obstacle = Obstacle {
+            shape: ObstacleShape::Box {
+                half_extents: Vector3::new(0.05, 0.2, 0.1),
+            },
+            pose,
+            velocity: Vector3::zeros(),
+        };
+        let obstacle_pose = obstacle.shape_pose();
+        let vertex = |world: Point3<f64>| Vertex {
+            world,
+            distance: point_distance(&obstacle, &world).unwrap(),
+            away: box_gradient(&obstacle, &world),
+        };
+        let (mut skipped, mut kept) = (0, 0);
+        for band in [CORNER_BAND_FLOOR, 0.3] {
+            let least_slope = END_SKIP_MARGIN * GJK_RELATIVE_TOLERANCE * band / EDGE_END;
+            for i in 0..1500 {
+                let f = i as f64;
+                let scale = 0.12 + 0.15 * (0.29 * f).sin().abs();
+                let a = pose
+                    * Point3::new(
+                        scale * (0.37 * f).sin(),
+                        1.5 * scale * (0.53 * f).cos(),
+                        scale * (0.71 * f).sin(),
+                    );
+                let Some(away) = box_gradient(&obstacle, &a) else {
+                    continue;
+                };
+                let random = Vector3::new((1.3 * f).sin(), (1.7 * f).cos(), (2.3 * f).sin());
+                let across = (random - away * away.dot(&random)).normalize();
+                let direction = if i % 2 == 0 {
+                    random.normalize()
+                } else {
+                    // Just above the least slope that is skipped.
+                    let slope = least_slope * (1.0 + 0.01 * (f * 0.1).sin().abs());
+                    away * slope + across * (1.0 - slope * slope).sqrt()
+                };
+                let length = 0.01 + 0.3 * (0.43 * f).cos().abs();
+                let b = a + direction * length;
+                let (end_a, end_b) = (vertex(a), vertex(b));
+                if !at_an_end(&end_a, &end_b, length, band) {
+                    kept += 1;
+                    continue;
+                }
+                skipped += 1;
+                let closest = narrow_phase_with_core(
+                    &Segment::new(a, b),
+                    &Isometry3::identity(),
+                    Some(Rounded { a, b, radius: 0.0 }),
+                    &obstacle,
+                    &obstacle_pose,
+                    1.0,
+                )
+                .expect("within the prediction");
+                let point = closest.point_on_link;
+                assert!(
+                    (point - a).norm() <= EDGE_END || (point - b).norm() <= EDGE_END,
+                    "edge {i}, band {band}: closest point {point} inside the edge from {a} to {b}"
+                );
+            }
+        }
+        assert!(
+            skipped > 1000 && kept > 500,
+            "skipped {skipped}, kept {kept}"
+        );
     }
 }
