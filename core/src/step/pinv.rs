@@ -3,7 +3,7 @@
 //! [`super::StepData`], so a warm step allocates nothing here but the rare eigenvalue problem
 //! above 3×3 ([`smallest_eigenvalue`]).
 
-use super::qp::{AnyCount, Count, Fixed};
+use super::qp::{with_count, Count};
 
 /// A small dense matrix, row-major, whose buffer keeps its capacity across resizes.
 #[derive(Debug, Clone, Default)]
@@ -385,11 +385,7 @@ impl OrthogonalRows {
     /// Orthogonalises the rows of `e`, carrying `t` (one entry per row) along; false (and
     /// nothing usable kept) if an entry of either is not finite.
     pub fn compute(&mut self, e: &Mat, t: &[f64]) -> bool {
-        match e.cols {
-            7 => self.compute_for(e, t, Fixed::<7>),
-            6 => self.compute_for(e, t, Fixed::<6>),
-            n => self.compute_for(e, t, AnyCount(n)),
-        }
+        with_count!(e.cols, |count| self.compute_for(e, t, count))
     }
 
     /// [`compute`](Self::compute) for `e.cols == count.get()`: with n a constant the

@@ -448,11 +448,7 @@ impl LeastDistanceQp {
     /// the conditioning of the rows themselves, not of their Gram matrix. False if the active
     /// rows are numerically dependent (never by construction).
     fn direction_from_qr(&mut self, p: usize) -> bool {
-        match self.n {
-            7 => self.direction_from_qr_for(p, Fixed::<7>),
-            6 => self.direction_from_qr_for(p, Fixed::<6>),
-            n => self.direction_from_qr_for(p, AnyCount(n)),
-        }
+        with_count!(self.n, |count| self.direction_from_qr_for(p, count))
     }
 
     /// [`direction_from_qr`](Self::direction_from_qr) for `self.n == count.get()`: with n a constant the loops
@@ -584,11 +580,7 @@ impl LeastDistanceQp {
     /// With soft rows: `u = -H_AA^-1 H_Ap` for `H = C C^T + diag(r)` (positive definite: each
     /// soft row has its own slack) into `coupling`, and `z = c_p + C_A^T u` into `direction`.
     fn direction_from_gram(&mut self, p: usize) -> bool {
-        match self.n {
-            7 => self.direction_from_gram_for(p, Fixed::<7>),
-            6 => self.direction_from_gram_for(p, Fixed::<6>),
-            n => self.direction_from_gram_for(p, AnyCount(n)),
-        }
+        with_count!(self.n, |count| self.direction_from_gram_for(p, count))
     }
 
     /// [`direction_from_gram`](Self::direction_from_gram) for `self.n == count.get()`: with n a constant the loops
@@ -677,6 +669,29 @@ impl<const N: usize> Count for Fixed<N> {
 
 #[derive(Clone, Copy)]
 pub(crate) struct AnyCount(pub usize);
+
+/// `$body` with `$count` the joint count `$n` as a [`Count`]: the arms' counts (7 and 6) as
+/// constants ([`Fixed`]), so that the body's loops over a row unroll, any other at run time
+/// ([`AnyCount`]). The one place that says which counts are compiled as constants.
+macro_rules! with_count {
+    ($n:expr, |$count:ident| $body:expr) => {
+        match $n {
+            7 => {
+                let $count = $crate::step::qp::Fixed::<7>;
+                $body
+            }
+            6 => {
+                let $count = $crate::step::qp::Fixed::<6>;
+                $body
+            }
+            n => {
+                let $count = $crate::step::qp::AnyCount(n);
+                $body
+            }
+        }
+    };
+}
+pub(crate) use with_count;
 
 impl Count for AnyCount {
     #[inline(always)]

@@ -6,7 +6,7 @@ use nalgebra::Vector3;
 
 use super::fields;
 use super::pinv::Mat;
-use super::qp::{AnyCount, Count, Fixed};
+use super::qp::{with_count, Count};
 use super::solve::SolveScratch;
 use super::{ActivePoint, AvoidanceMode, Params, StepInput, TaskRows};
 use crate::kinematics::KinematicsData;
@@ -64,11 +64,14 @@ pub(crate) fn movable_pairs(
     input: &StepInput,
     pairs: &mut Pairs,
 ) {
-    match model.dof() {
-        7 => movable_pairs_for(model, kinematics, proximities, input, pairs, Fixed::<7>),
-        6 => movable_pairs_for(model, kinematics, proximities, input, pairs, Fixed::<6>),
-        n => movable_pairs_for(model, kinematics, proximities, input, pairs, AnyCount(n)),
-    }
+    with_count!(model.dof(), |count| movable_pairs_for(
+        model,
+        kinematics,
+        proximities,
+        input,
+        pairs,
+        count
+    ))
 }
 
 /// [`movable_pairs`] for `model.dof() == count.get()`: with n a constant each normal row is
@@ -167,11 +170,12 @@ pub(crate) fn dampers(
     dampers.rows.data[..pairs.normal_rows.data.len()].copy_from_slice(&pairs.normal_rows.data);
     let corner_rows = &mut dampers.rows.data[pairs.normal_rows.data.len()..];
     let corners = &dampers.proximity[pairs.proximity.len()..];
-    match n {
-        7 => corner_normal_rows(&pairs.lines, corners, corner_rows, Fixed::<7>),
-        6 => corner_normal_rows(&pairs.lines, corners, corner_rows, Fixed::<6>),
-        n => corner_normal_rows(&pairs.lines, corners, corner_rows, AnyCount(n)),
-    }
+    with_count!(n, |count| corner_normal_rows(
+        &pairs.lines,
+        corners,
+        corner_rows,
+        count
+    ))
 }
 
 /// The corners' [`normal_row`]s into `rows` (n = `count.get()` entries each).
@@ -211,11 +215,9 @@ pub(crate) fn avoidance_rows(
     };
     let n = model.dof();
     match params.mode {
-        AvoidanceMode::AllLinks => match n {
-            7 => weighted_rows(pairs, active, a, b, point, Fixed::<7>),
-            6 => weighted_rows(pairs, active, a, b, point, Fixed::<6>),
-            n => weighted_rows(pairs, active, a, b, point, AnyCount(n)),
-        },
+        AvoidanceMode::AllLinks => {
+            with_count!(n, |count| weighted_rows(pairs, active, a, b, point, count))
+        }
         AvoidanceMode::ClosestPoint => {
             // The first pair of smallest distance.
             let closest = (0..pairs.proximity.len()).reduce(|best, row| {
@@ -287,18 +289,14 @@ pub(crate) fn escape_rows(
     e: &mut Mat,
     target: &mut Vec<f64>,
 ) -> f64 {
-    match pairs.normal_rows.cols {
-        7 => escape_rows_for(proximities, pairs, critical_distance, e, target, Fixed::<7>),
-        6 => escape_rows_for(proximities, pairs, critical_distance, e, target, Fixed::<6>),
-        n => escape_rows_for(
-            proximities,
-            pairs,
-            critical_distance,
-            e,
-            target,
-            AnyCount(n),
-        ),
-    }
+    with_count!(pairs.normal_rows.cols, |count| escape_rows_for(
+        proximities,
+        pairs,
+        critical_distance,
+        e,
+        target,
+        count
+    ))
 }
 
 /// [`escape_rows`] for `pairs.normal_rows.cols == count.get()`: with n a constant the loop

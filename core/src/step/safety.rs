@@ -4,7 +4,7 @@
 
 use super::pinv::Mat;
 use super::qp::{
-    dot, AnyCount, Count, DeferredRows, Fixed, LeastDistanceQp, QpOutcome, FEASIBILITY_TOLERANCE,
+    dot, with_count, Count, DeferredRows, LeastDistanceQp, QpOutcome, FEASIBILITY_TOLERANCE,
     SKIP_ROUNDING,
 };
 use super::rows::Dampers;
@@ -82,11 +82,7 @@ impl TaskMetric {
     /// linear row and `1 / theta^2` for an angular one, factored, and `L^-T`.
     fn build(&mut self, je: &Mat, rows: &TaskRows) {
         // The arms' joint counts as constants, so that the short loops unroll; the same code.
-        match je.cols {
-            7 => self.build_for(je, rows, Fixed::<7>),
-            6 => self.build_for(je, rows, Fixed::<6>),
-            n => self.build_for(je, rows, AnyCount(n)),
-        }
+        with_count!(je.cols, |count| self.build_for(je, rows, count))
     }
 
     /// [`build`](Self::build) for `je.cols == count.get()`.
@@ -168,11 +164,7 @@ impl TaskMetric {
 
     /// `L^-T y` into `out` (the change of the command at `y`), by the lower triangle.
     fn change_at(&self, y: &[f64], out: &mut Vec<f64>) {
-        match self.n {
-            7 => self.change_at_for(y, out, Fixed::<7>),
-            6 => self.change_at_for(y, out, Fixed::<6>),
-            n => self.change_at_for(y, out, AnyCount(n)),
-        }
+        with_count!(self.n, |count| self.change_at_for(y, out, count))
     }
 
     /// [`change_at`](Self::change_at) for `self.n == count.get()` (as [`Self::build_for`]).

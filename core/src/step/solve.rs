@@ -1,7 +1,7 @@
 //! The solve of eq. 26 and its priority swap (`docs/step.md`, section 6).
 
 use super::pinv::{dot, Dls, Mat, OrthogonalRows};
-use super::qp::{AnyCount, Count, Fixed};
+use super::qp::{with_count, Count};
 
 /// Scratch of the solve, reused across steps.
 #[derive(Debug, Clone, Default)]
@@ -111,11 +111,9 @@ pub(crate) fn escape_first(
     lambda_max: f64,
     eps: f64,
 ) -> Damping {
-    match s.je.cols {
-        7 => escape_first_for(s, xdot_e, lambda_max, eps, Fixed::<7>),
-        6 => escape_first_for(s, xdot_e, lambda_max, eps, Fixed::<6>),
-        n => escape_first_for(s, xdot_e, lambda_max, eps, AnyCount(n)),
-    }
+    with_count!(s.je.cols, |count| escape_first_for(
+        s, xdot_e, lambda_max, eps, count
+    ))
 }
 
 /// [`escape_first`] for `s.je.cols == count.get()`: with n a constant the loops over a row
