@@ -6,6 +6,15 @@
 //! problems; and the parts (kinematics, proximity, and the layer's QP of `obstacles/16`, its
 //! own share of that step). Run with
 //! `cargo bench -p linkavoid --bench step -- --warm-up-time 1 --measurement-time 3`.
+//!
+//! `step_iiwa14_cold` times the same steps as the service pays for them: between two messages
+//! its transport (sockets, HTTP/2, protobuf, the async runtime) runs through megabytes of data
+//! and thousands of branches of its own, so each step starts with cold caches and branch
+//! predictors, which the steps above, run back to back, never do. Each of its steps follows a
+//! write sweep through 8 MB (eight L2 caches of this class of machine, the L1 caches many
+//! times over) and 65,536 data-dependent branches of random outcome, and only the step is
+//! timed (the disturbance is not). Alone, in seconds:
+//! `cargo bench -p linkavoid --bench step -- step_iiwa14_cold`.
 
 #[path = "../tests/common/constraints.rs"]
 mod constraints;
@@ -21,6 +30,8 @@ use linkavoid::{
     UrdfOptions,
 };
 use nalgebra::Point3;
+use std::hint::black_box;
+use std::time::{Duration, Instant};
 
 use step_bench_scenes::{
     crowded_scene, obstacles, ring_obstacles, CROWDED_TASK, HOME, RING_Q, RING_TASK,
@@ -55,9 +66,7 @@ fn bench_step(c: &mut Criterion) {
                 out.safety_active
             );
             group.bench_with_input(BenchmarkId::new(layer, count), &input, |b, input| {
-                b.iter(|| {
-                    step(&model, &mut data, std::hint::black_box(input)).expect("valid input")
-                })
+                b.iter(|| step(&model, &mut data, black_box(input)).expect("valid input"))
             });
         }
     }
@@ -88,7 +97,7 @@ fn bench_step(c: &mut Criterion) {
             out.safety_active
         );
         group.bench_function(layer, |b| {
-            b.iter(|| step(&model, &mut data, std::hint::black_box(&input)).expect("valid input"))
+            b.iter(|| step(&model, &mut data, black_box(&input)).expect("valid input"))
         });
     }
     group.finish();
@@ -104,11 +113,11 @@ fn bench_step(c: &mut Criterion) {
             for (row, &d) in rows.iter().zip(&lower) {
                 qp.push(row, d);
             }
-            qp.solve(std::hint::black_box(&x0), &mut x)
+            qp.solve(black_box(&x0), &mut x)
         })
     });
     qp_group.bench_function("clarabel", |b| {
-        b.iter(|| clarabel_solve(&rows, &lower, std::hint::black_box(&x0)))
+        b.iter(|| clarabel_solve(&rows, &lower, black_box(&x0)))
     });
     qp_group.finish();
 
@@ -123,11 +132,11 @@ fn bench_step(c: &mut Criterion) {
             for (row, &d) in rows.iter().zip(&lower) {
                 qp.push(row, d);
             }
-            qp.solve(std::hint::black_box(&x0), &mut x)
+            qp.solve(black_box(&x0), &mut x)
         })
     });
     parts.bench_function("forward_kinematics", |b| {
-        b.iter(|| model.forward_kinematics(std::hint::black_box(&HOME), &mut data.kinematics))
+        b.iter(|| model.forward_kinematics(black_box(&HOME), &mut data.kinematics))
     });
     for count in [1usize, 16] {
         let obstacles = obstacles(count);
@@ -210,5 +219,101 @@ fn clarabel_solve(rows: &[Vec<f64>], lower: &[f64], x0: &[f64]) -> Vec<f64> {
     solver.solution.x.clone()
 }
 
-criterion_group!(benches, bench_step);
+/// What the service's transport leaves behind between two messages: the caches filled with
+/// its own data and the branch predictors trained on its own branches.
+struct Disturbance {
+    /// Swept with one write per 64-byte line.
+    sweep: Vec<u8>,
+    pass: u8,
+    /// Seeded random words whose low bits pick a branch.
+    outcomes: Vec<u64>,
+}
+
+impl Disturbance {
+    fn new() -> Self {
+        let mut state: u64 = 0x00C0_1D5E_ED00;
+        let outcomes = (0..1 << 16)
+            .map(|_| {
+                // xorshift64
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                state
+            })
+            .collect();
+        Disturbance {
+            sweep: vec![0; 8 << 20],
+            pass: 0,
+            outcomes,
+        }
+    }
+
+    /// Evicts the caches and scrambles the branch predictors.
+    fn run(&mut self) {
+        self.pass = self.pass.wrapping_add(1);
+        for line in self.sweep.chunks_mut(64) {
+            line[0] = self.pass;
+        }
+        black_box(&self.sweep);
+        let mut acc = 0u64;
+        for (i, &word) in self.outcomes.iter().enumerate() {
+            if word & 1 == 0 {
+                acc = acc.wrapping_add(i as u64);
+            } else if word & 2 == 0 {
+                acc ^= word;
+            } else {
+                acc = acc.rotate_left(3);
+            }
+        }
+        black_box(acc);
+    }
+}
+
+/// The step of the service benchmark's requests (`ring_16`, `ring_0`: no obstacles) and of
+/// `obstacles/16`, each after a [`Disturbance`], the step alone timed.
+fn bench_step_cold(c: &mut Criterion) {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../urdf/iiwa14.urdf");
+    let model = RobotModel::from_urdf_file(path, &UrdfOptions::default()).expect("iiwa14.urdf");
+    let params = Params::default();
+    let mut data = StepData::new(&model);
+    let mut disturbance = Disturbance::new();
+    let mut group = c.benchmark_group("step_iiwa14_cold");
+    // About 2 ms of disturbance per step: a few hundred steps a case.
+    group
+        .sample_size(20)
+        .warm_up_time(Duration::from_millis(300))
+        .measurement_time(Duration::from_secs(1));
+    let (ring, spheres) = (ring_obstacles(16), obstacles(16));
+    let goal = Task::Goal(Point3::new(0.5, 0.2, 0.5));
+    for (name, q, obstacles, task) in [
+        ("ring_16", &RING_Q, &ring[..], RING_TASK),
+        ("ring_0", &RING_Q, &[][..], RING_TASK),
+        ("obstacles/16", &HOME, &spheres[..], goal),
+    ] {
+        let input = StepInput {
+            q,
+            obstacles,
+            task,
+            params: &params,
+            base_pose: None,
+            joint_velocity_limits: &[],
+        };
+        group.bench_function(name, |b| {
+            b.iter_custom(|iters| {
+                let mut total = Duration::ZERO;
+                for _ in 0..iters {
+                    disturbance.run();
+                    let start = Instant::now();
+                    let out = step(&model, &mut data, black_box(&input)).expect("valid input");
+                    total += start.elapsed();
+                    black_box(out);
+                }
+                total
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench_step, bench_step_cold);
 criterion_main!(benches);
