@@ -99,6 +99,12 @@ pub fn link_obstacle_proximity(
     // link rather than once per obstacle, when the first obstacle gets past the bounding
     // spheres (a link of more shapes makes the rest per obstacle).
     let mut hoisted: [Option<Hoisted>; HOISTED_SHAPES] = [None; HOISTED_SHAPES];
+    // The bounding radii of the first primitive obstacles once per call rather than once per
+    // link (a cylinder's is a `hypot`); the others' spheres per link.
+    let mut primitive_radii = [0.0; HOISTED_SPHERES];
+    for (radius, obstacle) in primitive_radii.iter_mut().zip(obstacles) {
+        *radius = primitive_bounding_radius(&obstacle.shape).unwrap_or(0.0);
+    }
     for (link_index, link) in model.links.iter().enumerate() {
         let (Some(bound), Some(link_pose)) =
             (link.bounding_sphere, data.link_poses.get(link_index))
@@ -111,7 +117,12 @@ pub fn link_obstacle_proximity(
         for (obstacle_index, obstacle) in obstacles.iter().enumerate() {
             // The bounding spheres' gap `|c2 - c1| - r1 - r2` against the influence distance,
             // squared: no root for the far pairs, which are most of them.
-            let (obstacle_center, obstacle_radius) = bounding_sphere(obstacle);
+            let (obstacle_center, obstacle_radius) = match primitive_radii.get(obstacle_index) {
+                Some(&radius) if !matches!(obstacle.shape, ObstacleShape::ConvexHull(_)) => {
+                    (Point3::from(obstacle.pose.translation.vector), radius)
+                }
+                _ => bounding_sphere(obstacle),
+            };
             let reach = influence_distance + obstacle_radius + bound.radius;
             if (obstacle_center - link_center).norm_squared() >= reach * reach {
                 continue;
@@ -194,22 +205,33 @@ pub fn link_obstacle_proximity(
 /// A sphere enclosing the obstacle, world frame: in closed form for the primitives (each is
 /// centred on its frame's origin), from the points for a hull.
 fn bounding_sphere(obstacle: &Obstacle) -> (Point3<f64>, f64) {
-    let center = Point3::from(obstacle.pose.translation.vector);
-    match &obstacle.shape {
-        ObstacleShape::Sphere { radius } => (center, *radius),
-        ObstacleShape::Box { half_extents } => (center, half_extents.norm()),
-        ObstacleShape::Capsule {
-            half_length,
-            radius,
-        } => (center, half_length + radius),
-        ObstacleShape::Cylinder {
-            half_length,
-            radius,
-        } => (center, half_length.hypot(*radius)),
-        ObstacleShape::ConvexHull(hull) => {
+    match (&obstacle.shape, primitive_bounding_radius(&obstacle.shape)) {
+        (ObstacleShape::ConvexHull(hull), _) => {
             let sphere = hull.compute_bounding_sphere(&obstacle.pose);
             (*sphere.center(), sphere.radius())
         }
+        (_, radius) => (
+            Point3::from(obstacle.pose.translation.vector),
+            radius.unwrap_or(0.0),
+        ),
+    }
+}
+
+/// The radius of the smallest sphere about its frame's origin that encloses a primitive
+/// (`None` for a hull, whose sphere is centred elsewhere).
+fn primitive_bounding_radius(shape: &ObstacleShape) -> Option<f64> {
+    match shape {
+        ObstacleShape::Sphere { radius } => Some(*radius),
+        ObstacleShape::Box { half_extents } => Some(half_extents.norm()),
+        ObstacleShape::Capsule {
+            half_length,
+            radius,
+        } => Some(half_length + radius),
+        ObstacleShape::Cylinder {
+            half_length,
+            radius,
+        } => Some(half_length.hypot(*radius)),
+        ObstacleShape::ConvexHull(_) => None,
     }
 }
 
@@ -641,7 +663,15 @@ pub(crate) fn point_distance(obstacle: &Obstacle, point: &Point3<f64>) -> Option
             let p = local();
             let radial = (p.x.hypot(p.y) - radius).max(0.0);
             let axial = (p.z.abs() - half_length).max(0.0);
-            return Some(radial.hypot(axial));
+            // `hypot(x, 0) = |x|` exactly: beside the cylinder's side or its caps, one term is
+            // zero and the call is not needed.
+            return Some(if axial == 0.0 {
+                radial
+            } else if radial == 0.0 {
+                axial
+            } else {
+                radial.hypot(axial)
+            });
         }
         ObstacleShape::ConvexHull(_) => return None,
     };
@@ -650,6 +680,9 @@ pub(crate) fn point_distance(obstacle: &Obstacle, point: &Point3<f64>) -> Option
 
 /// Shapes per link whose world pose and core are computed once per link.
 const HOISTED_SHAPES: usize = 8;
+
+/// Obstacles whose bounding spheres [`link_obstacle_proximity`] computes once per call.
+const HOISTED_SPHERES: usize = 32;
 
 /// Below this length (m) a direction is taken as undefined.
 const DEGENERATE: f64 = 1e-12;
