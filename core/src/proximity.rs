@@ -345,7 +345,7 @@ pub fn corner_proximities(
                     corner(Point3::new(sign(1) * h.x, sign(2) * h.y, sign(4) * h.z));
                 }
             }
-            out.extend(nearest.into_iter().flatten());
+            out.extend(nearest.iter().flatten());
             edge_proximities(shape.shape.as_ref(), &shape_pose, obstacle, pair, band, out);
         }
     }
@@ -483,7 +483,8 @@ fn edge_proximities(
         }
     }
     let first = out.len();
-    for (candidate, _) in nearest.into_iter().flatten() {
+    // By reference: moving the list into an iterator would copy it whole.
+    for (candidate, _) in nearest.iter().flatten() {
         if out.len() - first == EDGES_PER_SHAPE {
             break;
         }
@@ -491,7 +492,7 @@ fn edge_proximities(
             .iter()
             .all(|taken| (taken.point_on_link - candidate.point_on_link).norm() >= EDGE_SPREAD);
         if spread {
-            out.push(candidate);
+            out.push(*candidate);
         }
     }
 }
