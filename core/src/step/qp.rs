@@ -275,14 +275,28 @@ impl LeastDistanceQp {
     /// (`H = C C^T + diag(r)`), into `x` and the multipliers; true if every `u_i >= 0`, the
     /// condition for the dual method to start there.
     fn active_is_dual_feasible(&mut self, x0: &[f64], x: &mut Vec<f64>) -> bool {
-        let n = self.n;
+        with_count!(self.n, |count| self
+            .active_is_dual_feasible_for(x0, x, count))
+    }
+
+    /// [`active_is_dual_feasible`](Self::active_is_dual_feasible) for `self.n ==
+    /// count.get()` (the same arithmetic, the products over a row unrolled).
+    #[inline(always)]
+    fn active_is_dual_feasible_for(
+        &mut self,
+        x0: &[f64],
+        x: &mut Vec<f64>,
+        count: impl Count,
+    ) -> bool {
+        let n = count.get();
         self.gram_rows.clear();
-        if self.active.is_empty() || !self.factor_gram() {
+        if self.active.is_empty() || !self.factor_gram(count) {
             return false;
         }
         self.coupling.clear();
         for &i in &self.active {
-            self.coupling.push(self.lower[i] - dot(self.row(i), x0));
+            self.coupling
+                .push(self.lower[i] - dot(&self.rows[i * n..(i + 1) * n], &x0[..n]));
         }
         solve_packed(&self.gram, self.active.len(), &mut self.coupling);
         if !self.coupling.iter().all(|&u| u >= 0.0) {
@@ -307,7 +321,22 @@ impl LeastDistanceQp {
         x: &mut Vec<f64>,
         rows: &mut impl DeferredRows,
     ) -> QpOutcome {
-        let (n, m) = (self.n, self.len());
+        with_count!(self.n, |count| self
+            .solve_from_active_for(x0, x, rows, count))
+    }
+
+    /// [`solve_from_active`](Self::solve_from_active) for `self.n == count.get()`: with n a
+    /// constant the products over a row unroll, without the loops' branches (the same
+    /// arithmetic).
+    #[inline(always)]
+    fn solve_from_active_for(
+        &mut self,
+        x0: &[f64],
+        x: &mut Vec<f64>,
+        rows: &mut impl DeferredRows,
+        count: impl Count,
+    ) -> QpOutcome {
+        let (n, m) = (count.get(), self.len());
         if self.rows.len() < m * n {
             self.rows.resize(m * n, 0.0);
         }
@@ -358,7 +387,7 @@ impl LeastDistanceQp {
                     self.pending_rows -= 1;
                 }
                 // `shortfall(i, x)`, by fields (the screen is borrowed).
-                let shortfall = self.lower[i] - dot(&self.rows[i * n..(i + 1) * n], x);
+                let shortfall = self.lower[i] - dot(&self.rows[i * n..(i + 1) * n], &x[..n]);
                 if shortfall > worst {
                     worst = shortfall;
                     entering = Some(i);
@@ -386,14 +415,16 @@ impl LeastDistanceQp {
                 if !conditioned {
                     return QpOutcome::Infeasible;
                 }
-                let row_p = self.row(p);
+                let row_p = &self.rows[p * n..(p + 1) * n];
                 let norm2 = dot(row_p, row_p) + self.regularisation[p];
                 let curvature = if soft {
                     dot(row_p, &self.direction) + self.regularisation[p]
                 } else {
                     dot(&self.direction, &self.direction)
                 };
-                let shortfall = self.shortfall(p, x) - self.regularisation[p] * self.multipliers[p];
+                let shortfall = self.lower[p]
+                    - dot(row_p, &x[..n])
+                    - self.regularisation[p] * self.multipliers[p];
                 let full_step = if curvature > DEPENDENCE_TOLERANCE * norm2 {
                     shortfall / curvature
                 } else {
@@ -414,7 +445,7 @@ impl LeastDistanceQp {
                 if !t.is_finite() {
                     return QpOutcome::Infeasible;
                 }
-                for (xi, &z) in x.iter_mut().zip(&self.direction) {
+                for (xi, &z) in x[..n].iter_mut().zip(&self.direction[..n]) {
                     *xi += t * z;
                 }
                 for (&i, &u) in self.active.iter().zip(&self.coupling) {
@@ -550,8 +581,11 @@ impl LeastDistanceQp {
 
     /// The Cholesky factor of `H_AA` into `gram`: of the longest run of active rows it already
     /// holds, then row by row of the others (each row of a Cholesky factor depends on the
-    /// rows before it alone). False if `H_AA` is not positive definite.
-    fn factor_gram(&mut self) -> bool {
+    /// rows before it alone). False if `H_AA` is not positive definite. For `self.n ==
+    /// count.get()`.
+    #[inline(always)]
+    fn factor_gram(&mut self, count: impl Count) -> bool {
+        let n = count.get();
         let k = self.active.len();
         let kept = self
             .gram_rows
@@ -564,7 +598,11 @@ impl LeastDistanceQp {
         for a in kept..k {
             let i = self.active[a];
             for &j in &self.active[..=a] {
-                self.gram.push(dot(self.row(i), self.row(j)));
+                let (row_i, row_j) = (
+                    &self.rows[i * n..(i + 1) * n],
+                    &self.rows[j * n..(j + 1) * n],
+                );
+                self.gram.push(dot(row_i, row_j));
             }
             let diagonal = self.gram.len() - 1;
             self.gram[diagonal] += self.regularisation[i];
@@ -589,7 +627,7 @@ impl LeastDistanceQp {
     fn direction_from_gram_for(&mut self, p: usize, count: impl Count) -> bool {
         let n = count.get();
         let k = self.active.len();
-        if !self.factor_gram() {
+        if !self.factor_gram(count) {
             return false;
         }
         self.coupling.clear();
