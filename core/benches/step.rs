@@ -16,6 +16,8 @@
 //! timed (the disturbance is not). Alone, in seconds:
 //! `cargo bench -p linkavoid --bench step -- step_iiwa14_cold`.
 
+#[path = "../tests/common/cold_step.rs"]
+mod cold_step;
 #[path = "../tests/common/constraints.rs"]
 mod constraints;
 #[path = "../tests/common/step_bench_scenes.rs"]
@@ -33,6 +35,7 @@ use nalgebra::Point3;
 use std::hint::black_box;
 use std::time::{Duration, Instant};
 
+use cold_step::Disturbance;
 use step_bench_scenes::{
     crowded_scene, obstacles, ring_obstacles, CROWDED_TASK, HOME, RING_Q, RING_TASK,
 };
@@ -219,58 +222,9 @@ fn clarabel_solve(rows: &[Vec<f64>], lower: &[f64], x0: &[f64]) -> Vec<f64> {
     solver.solution.x.clone()
 }
 
-/// What the service's transport leaves behind between two messages: the caches filled with
-/// its own data and the branch predictors trained on its own branches.
-struct Disturbance {
-    /// Swept with one write per 64-byte line.
-    sweep: Vec<u8>,
-    pass: u8,
-    /// Seeded random words whose low bits pick a branch.
-    outcomes: Vec<u64>,
-}
-
-impl Disturbance {
-    fn new() -> Self {
-        let mut state: u64 = 0x00C0_1D5E_ED00;
-        let outcomes = (0..1 << 16)
-            .map(|_| {
-                // xorshift64
-                state ^= state << 13;
-                state ^= state >> 7;
-                state ^= state << 17;
-                state
-            })
-            .collect();
-        Disturbance {
-            sweep: vec![0; 8 << 20],
-            pass: 0,
-            outcomes,
-        }
-    }
-
-    /// Evicts the caches and scrambles the branch predictors.
-    fn run(&mut self) {
-        self.pass = self.pass.wrapping_add(1);
-        for line in self.sweep.chunks_mut(64) {
-            line[0] = self.pass;
-        }
-        black_box(&self.sweep);
-        let mut acc = 0u64;
-        for (i, &word) in self.outcomes.iter().enumerate() {
-            if word & 1 == 0 {
-                acc = acc.wrapping_add(i as u64);
-            } else if word & 2 == 0 {
-                acc ^= word;
-            } else {
-                acc = acc.rotate_left(3);
-            }
-        }
-        black_box(acc);
-    }
-}
-
 /// The step of the service benchmark's requests (`ring_16`, `ring_0`: no obstacles) and of
-/// `obstacles/16`, each after a [`Disturbance`], the step alone timed.
+/// `obstacles/16`, each after a [`Disturbance`], the step alone timed (their medians:
+/// `examples/step_cold.rs`).
 fn bench_step_cold(c: &mut Criterion) {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../urdf/iiwa14.urdf");
     let model = RobotModel::from_urdf_file(path, &UrdfOptions::default()).expect("iiwa14.urdf");
