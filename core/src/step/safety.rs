@@ -80,14 +80,9 @@ struct TaskMetric {
 impl TaskMetric {
     /// `W = I + sum_r s_r J_r^T J_r` over the task's rows `J_r`, with `s_r = 1 / l^2` for a
     /// linear row and `1 / theta^2` for an angular one, factored, and `L^-T`.
-    fn build(&mut self, je: &Mat, rows: &TaskRows) {
-        // The arms' joint counts as constants, so that the short loops unroll; the same code.
-        with_count!(je.cols, |count| self.build_for(je, rows, count))
-    }
-
-    /// [`build`](Self::build) for `je.cols == count.get()`.
+    /// For `je.cols == count.get()`.
     #[inline(always)]
-    fn build_for(&mut self, je: &Mat, rows: &TaskRows, count: impl Count) {
+    fn build(&mut self, je: &Mat, rows: &TaskRows, count: impl Count) {
         // Entries by index on slices of length n * n: with n a constant the loops unroll and
         // the checks fold away. Each entry's sums run in the order of the formulas.
         let n = count.get();
@@ -149,27 +144,31 @@ impl TaskMetric {
 
     /// `L^-1 e_j` scaled by `sign` into `out`: the row of a bound on joint `j` in
     /// `y = L^T (x - x0)`.
-    fn unit_row(&self, j: usize, sign: f64, out: &mut [f64]) {
-        for (out, row) in out.iter_mut().zip(self.inverse.chunks_exact(self.n)) {
-            *out = sign * row[j];
-        }
-    }
-
-    /// `L^-1 c` into `out`: the row of `c . x >= d` in `y = L^T (x - x0)`.
-    fn row_in_metric(&self, c: &[f64], out: &mut [f64]) {
-        for (out, row) in out.iter_mut().zip(self.inverse.chunks_exact(self.n)) {
-            *out = dot(row, c);
-        }
-    }
-
-    /// `L^-T y` into `out` (the change of the command at `y`), by the lower triangle.
-    fn change_at(&self, y: &[f64], out: &mut Vec<f64>) {
-        with_count!(self.n, |count| self.change_at_for(y, out, count))
-    }
-
-    /// [`change_at`](Self::change_at) for `self.n == count.get()` (as [`Self::build_for`]).
+    /// For `self.n == count.get()`.
     #[inline(always)]
-    fn change_at_for(&self, y: &[f64], out: &mut Vec<f64>, count: impl Count) {
+    fn unit_row(&self, j: usize, sign: f64, out: &mut [f64], count: impl Count) {
+        let n = count.get();
+        let (out, inverse) = (&mut out[..n], &self.inverse[..n * n]);
+        for i in 0..n {
+            out[i] = sign * inverse[i * n + j];
+        }
+    }
+
+    /// `L^-1 c` into `out`: the row of `c . x >= d` in `y = L^T (x - x0)`. For `self.n ==
+    /// count.get()`.
+    #[inline(always)]
+    fn row_in_metric(&self, c: &[f64], out: &mut [f64], count: impl Count) {
+        let n = count.get();
+        let (out, c, inverse) = (&mut out[..n], &c[..n], &self.inverse[..n * n]);
+        for i in 0..n {
+            out[i] = dot(&inverse[i * n..(i + 1) * n], c);
+        }
+    }
+
+    /// `L^-T y` into `out` (the change of the command at `y`), by the lower triangle. For
+    /// `self.n == count.get()`.
+    #[inline(always)]
+    fn change_at(&self, y: &[f64], out: &mut Vec<f64>, count: impl Count) {
         let n = count.get();
         out.clear();
         out.resize(n, 0.0);
@@ -181,16 +180,20 @@ impl TaskMetric {
         }
     }
 
-    /// `x = x0 + L^-T y` into `y` (`work` is scratch).
-    fn back_from_metric(&self, x0: &[f64], y: &mut [f64], work: &mut Vec<f64>) {
+    /// `x = x0 + L^-T y` into `y` (`work` is scratch). For `self.n == count.get()`.
+    #[inline(always)]
+    fn back_from_metric(&self, x0: &[f64], y: &mut [f64], work: &mut Vec<f64>, count: impl Count) {
+        let n = count.get();
         work.clear();
-        work.extend_from_slice(x0);
-        for (row, &yi) in self.inverse.chunks_exact(self.n).zip(y.iter()) {
-            for (x, &l) in work.iter_mut().zip(row) {
-                *x += l * yi;
+        work.extend_from_slice(&x0[..n]);
+        let (x, y, inverse) = (&mut work[..n], &mut y[..n], &self.inverse[..n * n]);
+        // Every entry of each row, the zeros above the diagonal too (`-0 + 0` is `+0`).
+        for i in 0..n {
+            for j in 0..n {
+                x[j] += inverse[i * n + j] * y[i];
             }
         }
-        y.copy_from_slice(work);
+        y.copy_from_slice(x);
     }
 }
 
@@ -220,6 +223,41 @@ pub(crate) fn enforce(
     scratch: &mut SafetyScratch,
     qdot: &mut [f64],
 ) -> Report {
+    // The arms' joint counts as constants, so that the products over a row unroll without
+    // the loops' branches (which cost most where the step runs cold); the same arithmetic.
+    with_count!(qdot.len(), |count| enforce_for(
+        model,
+        q,
+        velocity_limits,
+        obstacles,
+        dampers,
+        task_jacobian,
+        task_rows,
+        params,
+        scratch,
+        qdot,
+        count
+    ))
+}
+
+/// [`enforce`] for `qdot.len() == count.get()`.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn enforce_for(
+    model: &RobotModel,
+    q: &[f64],
+    velocity_limits: &[f64],
+    obstacles: &[Obstacle],
+    dampers: &Dampers,
+    task_jacobian: &Mat,
+    task_rows: &TaskRows,
+    params: &Params,
+    scratch: &mut SafetyScratch,
+    qdot: &mut [f64],
+    count: impl Count,
+) -> Report {
+    let n = count.get();
+    let qdot = &mut qdot[..n];
     joint_bounds(model, q, velocity_limits, params, scratch);
     let s = scratch;
     s.damper_bound.clear();
@@ -250,7 +288,7 @@ pub(crate) fn enforce(
     let rates_at = |v: &[f64], s: &mut SafetyScratch| {
         s.damper_rate.clear();
         s.damper_rate
-            .extend((0..s.damper_bound.len()).map(|k| dot(dampers.rows.row(k), v)));
+            .extend((0..s.damper_bound.len()).map(|k| dot(&dampers.rows.row(k)[..n], &v[..n])));
     };
     let dampers_hold = |s: &SafetyScratch| {
         s.damper_rate
@@ -279,8 +317,7 @@ pub(crate) fn enforce(
     // The QP in `y = L^T (qdot - qdot_s)`: `|y|^2` is the metric's distance from `qdot_s`,
     // and a row `c . qdot >= d` becomes `(L^-1 c) . y >= d - c . qdot_s`. The rows are
     // mapped only when the QP needs them ([`MetricRows`]).
-    let n = qdot.len();
-    s.metric.build(task_jacobian, task_rows);
+    s.metric.build(task_jacobian, task_rows, count);
     s.qp.reset(n);
     s.bound_rows.clear();
     for (j, &target) in qdot.iter().enumerate() {
@@ -310,6 +347,7 @@ pub(crate) fn enforce(
         damper_size: &s.damper_size,
         change: &mut s.change,
         norms: 0.0,
+        count,
     };
     if s.qp.solve_with_rows(&s.origin, &mut s.solution, &mut rows) == QpOutcome::Infeasible {
         report.infeasible = true;
@@ -318,7 +356,8 @@ pub(crate) fn enforce(
         }
         s.qp.resolve_with_rows(&s.origin, &mut s.solution, &mut rows);
     }
-    s.metric.back_from_metric(qdot, &mut s.solution, &mut s.row);
+    s.metric
+        .back_from_metric(qdot, &mut s.solution, &mut s.row, count);
     // The bounds are hard in both solves; clamp away the last rounding so they hold exactly.
     // `|qdot_s|`, `|qdot|` and `|qdot - qdot_s|` on the way, for the violation's skip test.
     let (mut start_norm2, mut end_norm2, mut change_norm2) = (0.0, 0.0, 0.0);
@@ -342,7 +381,7 @@ pub(crate) fn enforce(
     };
     report.violation = (0..s.damper_bound.len())
         .filter(|&k| !holds_with_margin(k))
-        .map(|k| s.damper_bound[k] - dot(dampers.rows.row(k), qdot))
+        .map(|k| s.damper_bound[k] - dot(&dampers.rows.row(k)[..n], qdot))
         .fold(0.0, f64::max);
     if !report.infeasible && report.violation <= FEASIBILITY_TOLERANCE {
         report.violation = 0.0;
@@ -357,7 +396,7 @@ pub(crate) fn enforce(
 /// or a damper's row, nonzero only up to its link: a few products instead of a mapped row's
 /// n^2. The two differ by rounding alone, a few units of `1e-16 (|lower| + |c| (|y| +
 /// |L^-T y|))` for `|L^-1| <= 1` (`W >= I`), which [`SKIP_ROUNDING`] covers many times.
-struct MetricRows<'a> {
+struct MetricRows<'a, C> {
     metric: &'a TaskMetric,
     bound_rows: &'a [(usize, f64)],
     dampers: &'a Dampers,
@@ -367,9 +406,11 @@ struct MetricRows<'a> {
     change: &'a mut Vec<f64>,
     /// `|y| + |L^-T y|` there.
     norms: f64,
+    /// The joint count `n`.
+    count: C,
 }
 
-impl DeferredRows for MetricRows<'_> {
+impl<C: Count> DeferredRows for MetricRows<'_, C> {
     fn moved_to(&mut self, y: &[f64]) -> f64 {
         if y.iter().all(|&v| v == 0.0) {
             // The search's start: no change, no product to form.
@@ -378,9 +419,10 @@ impl DeferredRows for MetricRows<'_> {
             self.norms = 0.0;
             return 0.0;
         }
-        self.metric.change_at(y, self.change);
-        let change = dot(self.change, self.change).sqrt();
-        self.norms = dot(y, y).sqrt() + change;
+        let n = self.count.get();
+        self.metric.change_at(y, self.change, self.count);
+        let change = dot(&self.change[..n], &self.change[..n]).sqrt();
+        self.norms = dot(&y[..n], &y[..n]).sqrt() + change;
         change + SKIP_ROUNDING * self.norms
     }
 
@@ -399,10 +441,11 @@ impl DeferredRows for MetricRows<'_> {
 
     fn build(&mut self, i: usize, out: &mut [f64]) {
         match self.bound_rows.get(i) {
-            Some(&(j, sign)) => self.metric.unit_row(j, sign, out),
+            Some(&(j, sign)) => self.metric.unit_row(j, sign, out, self.count),
             None => {
                 let k = i - self.bound_rows.len();
-                self.metric.row_in_metric(self.dampers.rows.row(k), out);
+                let row = self.dampers.rows.row(k);
+                self.metric.row_in_metric(row, out, self.count);
             }
         }
     }
