@@ -5,6 +5,20 @@
 
 use super::qp::{with_count, Count};
 
+/// `v.resize(len, 0.0)`, out of line: one copy of the resize (its fill and its rare growth)
+/// serves every buffer of the step, where an inlined copy at each of them cost cache lines
+/// that a step whose caches went cold between two messages fetches again.
+#[inline(never)]
+pub(crate) fn resize_zeros(v: &mut Vec<f64>, len: usize) {
+    v.resize(len, 0.0);
+}
+
+/// `v.extend_from_slice(from)`, out of line for the same reason as [`resize_zeros`].
+#[inline(never)]
+pub(crate) fn extend_copy(v: &mut Vec<f64>, from: &[f64]) {
+    v.extend_from_slice(from);
+}
+
 /// A small dense matrix, row-major, whose buffer keeps its capacity across resizes.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct Mat {
@@ -19,7 +33,10 @@ impl Mat {
         self.rows = rows;
         self.cols = cols;
         self.data.clear();
-        self.data.resize(rows * cols, 0.0);
+        // Empty row sets (no pair near an obstacle) skip the call.
+        if rows * cols > 0 {
+            resize_zeros(&mut self.data, rows * cols);
+        }
     }
 
     #[inline]
@@ -89,7 +106,7 @@ impl Mat {
         self.rows = other.rows;
         self.cols = other.cols;
         self.data.clear();
-        self.data.extend_from_slice(&other.data);
+        extend_copy(&mut self.data, &other.data);
     }
 }
 
@@ -159,7 +176,7 @@ impl Dls {
         if !wide {
             // Column pairs of M become contiguous dot products (same sums, same order).
             self.columns.clear();
-            self.columns.resize(r * c, 0.0);
+            resize_zeros(&mut self.columns, r * c);
             for (l, row) in m.data.chunks_exact(c).enumerate() {
                 for (j, &v) in row.iter().enumerate() {
                     self.columns[j * r + l] = v;
@@ -223,7 +240,7 @@ impl Dls {
         y.clear();
         if self.wide {
             // M^T G^-1 x
-            y.extend_from_slice(&x[..m.rows]);
+            extend_copy(y, &x[..m.rows]);
             cholesky_solve(&self.gram, y);
             for (i, &yi) in y.iter().enumerate() {
                 for (o, &mij) in out.iter_mut().zip(m.row(i)) {
@@ -232,7 +249,7 @@ impl Dls {
             }
         } else {
             // G^-1 M^T x
-            y.resize(m.cols, 0.0);
+            resize_zeros(y, m.cols);
             for (i, &xi) in x.iter().enumerate().take(m.rows) {
                 for (v, &mij) in y.iter_mut().zip(m.row(i)) {
                     *v += mij * xi;
@@ -297,7 +314,7 @@ impl Dls {
         }
         let coefficients = &mut self.work.data;
         coefficients.clear();
-        coefficients.resize(r, 0.0);
+        resize_zeros(coefficients, r);
         for row in out.data.chunks_exact_mut(n) {
             for (c, q_k) in coefficients.iter_mut().zip(q.data.chunks_exact(n)) {
                 *c = dot(row, q_k);
@@ -326,7 +343,7 @@ impl Dls {
         let k = self.gram.rows;
         let mut column = std::mem::take(&mut self.work.data);
         column.clear();
-        column.resize(k, 0.0);
+        resize_zeros(&mut column, k);
         if self.wide {
             // pinv = M^T G^-1 = (G^-1 M)^T: one solve per column of M.
             for j in 0..c {
@@ -398,7 +415,7 @@ impl OrthogonalRows {
         }
         self.rows.copy_from(e);
         self.target.clear();
-        self.target.extend_from_slice(&t[..k]);
+        extend_copy(&mut self.target, &t[..k]);
         let negligible = NEGLIGIBLE_ROW * NEGLIGIBLE_ROW * dot(&e.data, &e.data);
         for _ in 0..MAX_SWEEPS {
             let mut rotated = false;

@@ -30,6 +30,8 @@
 //! the last bit (a skipped row would not have been chosen), and of many constraints that
 //! hold with a margin, as the dampers of far pairs do, none is built or evaluated exactly.
 
+use super::pinv::{extend_copy, resize_zeros};
+
 /// How a solve ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum QpOutcome {
@@ -303,7 +305,7 @@ impl LeastDistanceQp {
             return false;
         }
         x.clear();
-        x.extend_from_slice(x0);
+        extend_copy(x, x0);
         for (&i, &u) in self.active.iter().zip(&self.coupling) {
             self.multipliers[i] = u;
             for (x, &c) in x.iter_mut().zip(&self.rows[i * n..(i + 1) * n]) {
@@ -349,7 +351,7 @@ impl LeastDistanceQp {
         // as they were when they were made).
         if self.active.is_empty() {
             x.clear();
-            x.extend_from_slice(x0);
+            extend_copy(x, x0);
             self.qr.rows.clear();
             self.gram_rows.clear();
         }
@@ -502,8 +504,8 @@ impl LeastDistanceQp {
         for a in kept..k {
             let i = self.active[a];
             let start = qr.r.len();
-            qr.r.resize(start + a, 0.0);
-            qr.q.extend_from_slice(&self.rows[i * n..(i + 1) * n]);
+            resize_zeros(&mut qr.r, start + a);
+            extend_copy(&mut qr.q, &self.rows[i * n..(i + 1) * n]);
             let (done, v) = qr.q.split_at_mut(a * n);
             let v = &mut v[..n];
             let norm = dot(v, v).sqrt();

@@ -5,7 +5,7 @@
 use nalgebra::Vector3;
 
 use super::fields;
-use super::pinv::Mat;
+use super::pinv::{resize_zeros, Mat};
 use super::qp::{with_count, Count};
 use super::solve::SolveScratch;
 use super::{ActivePoint, AvoidanceMode, Params, StepInput, TaskRows};
@@ -337,7 +337,7 @@ fn escape_rows_for(
             beta = beta.max(omega);
             let k = e.rows;
             e.rows += 1;
-            e.data.resize(e.rows * n, 0.0);
+            resize_zeros(&mut e.data, e.rows * n);
             let g = &pairs.normal_rows.data[closest * n..(closest + 1) * n];
             for (out, &g) in e.data[k * n..(k + 1) * n].iter_mut().zip(g) {
                 *out = omega * g;

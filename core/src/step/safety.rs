@@ -2,7 +2,7 @@
 //! command that keeps every pair within its velocity damper and every joint within its
 //! velocity and position bounds.
 
-use super::pinv::Mat;
+use super::pinv::{extend_copy, resize_zeros, Mat};
 use super::qp::{
     dot, with_count, Count, DeferredRows, LeastDistanceQp, QpOutcome, FEASIBILITY_TOLERANCE,
     SKIP_ROUNDING,
@@ -89,7 +89,7 @@ impl TaskMetric {
         self.n = n;
         let w = &mut self.factor;
         w.clear();
-        w.resize(n * n, 0.0);
+        resize_zeros(w, n * n);
         let w = &mut w[..n * n];
         for i in 0..n {
             w[i * n + i] = 1.0;
@@ -128,7 +128,7 @@ impl TaskMetric {
         // L^-1 by forward substitution, row by row: entry (i, j) from the rows k < i.
         let inverse = &mut self.inverse;
         inverse.clear();
-        inverse.resize(n * n, 0.0);
+        resize_zeros(inverse, n * n);
         let inverse = &mut inverse[..n * n];
         for i in 0..n {
             for j in 0..i {
@@ -185,7 +185,7 @@ impl TaskMetric {
     fn back_from_metric(&self, x0: &[f64], y: &mut [f64], work: &mut Vec<f64>, count: impl Count) {
         let n = count.get();
         work.clear();
-        work.extend_from_slice(&x0[..n]);
+        extend_copy(work, &x0[..n]);
         let (x, y, inverse) = (&mut work[..n], &mut y[..n], &self.inverse[..n * n]);
         // Every entry of each row, the zeros above the diagonal too (`-0 + 0` is `+0`).
         for i in 0..n {
@@ -339,7 +339,7 @@ fn enforce_for(
     }
     let first_damper = s.bound_rows.len();
     s.origin.clear();
-    s.origin.resize(n, 0.0);
+    resize_zeros(&mut s.origin, n);
     let mut rows = MetricRows {
         metric: &s.metric,
         bound_rows: &s.bound_rows,
@@ -415,7 +415,7 @@ impl<C: Count> DeferredRows for MetricRows<'_, C> {
         if y.iter().all(|&v| v == 0.0) {
             // The search's start: no change, no product to form.
             self.change.clear();
-            self.change.resize(y.len(), 0.0);
+            resize_zeros(self.change, y.len());
             self.norms = 0.0;
             return 0.0;
         }

@@ -1,6 +1,6 @@
 //! The solve of eq. 26 and its priority swap (`docs/step.md`, section 6).
 
-use super::pinv::{dot, Dls, Mat, OrthogonalRows};
+use super::pinv::{dot, extend_copy, resize_zeros, Dls, Mat, OrthogonalRows};
 use super::qp::{with_count, Count};
 
 /// Scratch of the solve, reused across steps.
@@ -42,7 +42,7 @@ pub(crate) struct Damping {
 pub(crate) fn solve(s: &mut SolveScratch, xdot_e: &[f64], lambda_max: f64, eps: f64) -> Damping {
     let n = s.je.cols;
     s.qdot.clear();
-    s.qdot.resize(n, 0.0);
+    resize_zeros(&mut s.qdot, n);
     let m = s.a.rows;
     {
         // qdot_1 = Je+ xdot_e + N e_lim = e_lim + Je+ (xdot_e - J_e e_lim), applied with the
@@ -63,7 +63,7 @@ pub(crate) fn solve(s: &mut SolveScratch, xdot_e: &[f64], lambda_max: f64, eps: 
         s.task.null_space_left(&s.a, &s.je, &mut s.projected);
         // c = b - A qdot_1
         s.rhs.clear();
-        s.rhs.resize(m, 0.0);
+        resize_zeros(&mut s.rhs, m);
         s.a.mul_vec(&s.qdot, &mut s.rhs);
         for (c, &bi) in s.rhs.iter_mut().zip(&s.b) {
             *c = bi - *c;
@@ -141,7 +141,7 @@ fn escape_first_for(
     let w = &s.escape_rows;
     let sigma_max2 = w.squared_norms.iter().fold(0.0_f64, |a, &b| a.max(b));
     s.qdot_escape.clear();
-    s.qdot_escape.extend_from_slice(&s.e_lim);
+    extend_copy(&mut s.qdot_escape, &s.e_lim);
     // M = J_e N_E, built as J_e - sum_i (J_e w_i) w_i^T / (sigma_i^2 + lambda_i^2).
     s.projected.copy_from(&s.je);
     let mut lambda_escape: f64 = 0.0;
