@@ -70,9 +70,16 @@ pub(crate) fn joint_speed_limits(
 
 /// Scales `qdot` by the one common factor in (0, 1] that brings every joint within its limit
 /// `limits[j]` (from [`joint_speed_limits`]), and returns it.
+///
+/// Once a step, so out of line, and its loops kept loops: the joint count is hidden from the
+/// optimiser (`black_box`), which otherwise unrolled them for the arms' constant counts into
+/// 800 bytes of code, fetched again where the step runs cold, to save a few dozen
+/// instructions. The same comparisons and products in the same order.
+#[inline(never)]
 pub(crate) fn scale_to_velocity_limits(limits: &[f64], qdot: &mut [f64]) -> f64 {
     let mut scale: f64 = 1.0;
-    for (v, &limit) in qdot.iter().zip(limits) {
+    let len = std::hint::black_box(qdot.len().min(limits.len()));
+    for (v, &limit) in qdot[..len].iter().zip(&limits[..len]) {
         if *v != 0.0 && limit.is_finite() {
             scale = scale.min(limit / v.abs());
         }
