@@ -883,37 +883,59 @@ impl StepFields {
 // (key, length and values) into the next bytes of it as one fixed-size array where its size is
 // fixed: one length check a field, where a `BufMut` checks and grows its buffer at every put.
 
-/// Where the answer's bytes go: the next bytes of a slice as long as the counted answer.
+/// Where the answer's bytes go: the next bytes of a slice as long as the counted answer. A
+/// count that disagrees with the bytes (a bug in this module, never the input's) cannot panic
+/// in a handler: a field that does not fit is left out and marks the writing `overrun`, and the
+/// answer is then written by prost instead ([`put_counted`]).
 struct Writer<'a> {
     rest: &'a mut [u8],
+    overrun: bool,
 }
 
-/// A count that disagrees with the bytes written is a bug in this module, never the input's.
-const COUNTED: &str = "the answer's length was counted before it was written";
-
 impl<'a> Writer<'a> {
-    /// The next `N` bytes.
+    fn new(answer: &'a mut [u8]) -> Self {
+        Self {
+            rest: answer,
+            overrun: false,
+        }
+    }
+
+    /// The next `N` bytes, or none (and the writing overrun) when fewer are left.
     #[inline(always)]
-    fn take<const N: usize>(&mut self) -> &'a mut [u8; N] {
-        let (head, rest) = std::mem::take(&mut self.rest)
-            .split_first_chunk_mut::<N>()
-            .expect(COUNTED);
-        self.rest = rest;
-        head
+    fn take<const N: usize>(&mut self) -> Option<&'a mut [u8; N]> {
+        match std::mem::take(&mut self.rest).split_first_chunk_mut::<N>() {
+            Some((head, rest)) => {
+                self.rest = rest;
+                Some(head)
+            }
+            None => {
+                self.overrun = true;
+                None
+            }
+        }
     }
 
     #[inline(always)]
     fn put_slice(&mut self, bytes: &[u8]) {
-        let (head, rest) = std::mem::take(&mut self.rest)
-            .split_at_mut_checked(bytes.len())
-            .expect(COUNTED);
-        head.copy_from_slice(bytes);
-        self.rest = rest;
+        match std::mem::take(&mut self.rest).split_at_mut_checked(bytes.len()) {
+            Some((head, rest)) => {
+                head.copy_from_slice(bytes);
+                self.rest = rest;
+            }
+            None => self.overrun = true,
+        }
+    }
+
+    /// Whether exactly the counted bytes were written.
+    fn filled(&self) -> bool {
+        !self.overrun && self.rest.is_empty()
     }
 
     #[inline(always)]
     fn put_u8(&mut self, byte: u8) {
-        self.take::<1>()[0] = byte;
+        if let Some([free]) = self.take::<1>() {
+            *free = byte;
+        }
     }
 
     /// A varint: one byte below 128 (every key and most lengths here), two below 16384 (an
@@ -923,7 +945,9 @@ impl<'a> Writer<'a> {
         if value < 0x80 {
             self.put_u8(value as u8);
         } else if value < 0x4000 {
-            *self.take::<2>() = [value as u8 | 0x80, (value >> 7) as u8];
+            if let Some(bytes) = self.take::<2>() {
+                *bytes = [value as u8 | 0x80, (value >> 7) as u8];
+            }
         } else {
             let mut bytes = [0u8; 10];
             let len = {
@@ -1005,7 +1029,9 @@ fn put_doubles(w: &mut Writer<'_>, tag: u8, values: &[f64]) {
     w.put_u8(key_byte(tag, DELIMITED));
     w.put_varint_raw(8 * values.len() as u64);
     for v in values {
-        *w.take::<8>() = v.to_le_bytes();
+        if let Some(bytes) = w.take::<8>() {
+            *bytes = v.to_le_bytes();
+        }
     }
 }
 
@@ -1021,16 +1047,19 @@ fn put_vector3_into(bytes: &mut [u8; VECTOR3_LEN], tag: u8, v: &nalgebra::Vector
 
 #[inline(always)]
 fn put_vector3(w: &mut Writer<'_>, tag: u8, v: &nalgebra::Vector3<f64>) {
-    put_vector3_into(w.take(), tag, v);
+    if let Some(bytes) = w.take() {
+        put_vector3_into(bytes, tag, v);
+    }
 }
 
 /// A `double`, left out when zero (as prost does: `!= 0.0`, so -0.0 too).
 #[inline(always)]
 fn put_double(w: &mut Writer<'_>, tag: u8, value: f64) {
     if value != 0.0 {
-        let bytes = w.take::<9>();
-        bytes[0] = key_byte(tag, FIXED64);
-        bytes[1..].copy_from_slice(&value.to_le_bytes());
+        if let Some(bytes) = w.take::<9>() {
+            bytes[0] = key_byte(tag, FIXED64);
+            bytes[1..].copy_from_slice(&value.to_le_bytes());
+        }
     }
 }
 
@@ -1055,7 +1084,9 @@ const POSE_LEN: usize = 26 + 34;
 #[inline(always)]
 fn put_pose(w: &mut Writer<'_>, pose: &Isometry3<f64>) {
     let q = pose.rotation.quaternion();
-    let bytes = w.take::<POSE_LEN>();
+    let Some(bytes) = w.take::<POSE_LEN>() else {
+        return;
+    };
     let (position, orientation) = bytes.split_at_mut(VECTOR3_LEN);
     position[0] = key_byte(1, DELIMITED);
     position[1] = 24;
@@ -1240,7 +1271,9 @@ const TWIST_LEN: usize = 2 + 1 + 48;
 
 #[inline(always)]
 fn put_twist(w: &mut Writer<'_>, out: &StepOutput) {
-    let bytes = w.take::<TWIST_LEN>();
+    let Some(bytes) = w.take::<TWIST_LEN>() else {
+        return;
+    };
     bytes[..3].copy_from_slice(&[0x82, 0x01, 48]);
     put_values(&mut bytes[3..], twist_values(out));
 }
@@ -1252,9 +1285,10 @@ thread_local! {
 }
 
 /// Writes an answer of `len` bytes with `write` into this thread's kept buffer, then puts it
-/// into `buf` whole (the transport's buffer grows once, and no field checks its room).
+/// into `buf` whole (the transport's buffer grows once, and no field checks its room). Returns
+/// false, having put nothing, when the bytes written were not exactly `len`.
 #[inline(always)]
-fn put_counted(buf: &mut impl BufMut, len: usize, write: impl FnOnce(&mut Writer<'_>)) {
+fn put_counted(buf: &mut impl BufMut, len: usize, write: impl FnOnce(&mut Writer<'_>)) -> bool {
     ANSWER.with_borrow_mut(|answer| {
         // Every byte of it is written before it is put: only a longer answer than any before
         // needs the buffer to grow (and fills it).
@@ -1262,13 +1296,38 @@ fn put_counted(buf: &mut impl BufMut, len: usize, write: impl FnOnce(&mut Writer
             answer.resize(len, 0);
         }
         let answer = &mut answer[..len];
-        let mut w = Writer {
-            rest: &mut answer[..],
-        };
+        let mut w = Writer::new(answer);
         write(&mut w);
-        assert!(w.rest.is_empty(), "{COUNTED}");
-        buf.put_slice(answer);
-    });
+        let filled = w.filled();
+        if filled {
+            buf.put_slice(answer);
+        }
+        filled
+    })
+}
+
+/// Answers whose counted length disagreed with the bytes written, since the process started.
+static MISCOUNTED: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+
+/// How many answers were written by prost because the hand encoder's count of their length
+/// disagreed with its bytes (a bug in this module: 0 unless one is found).
+pub fn miscounted_answers() -> u64 {
+    MISCOUNTED.load(std::sync::atomic::Ordering::Relaxed)
+}
+
+/// Counts and logs a miscounted answer, about to be written by prost instead.
+#[cold]
+fn miscounted(counted: usize) {
+    MISCOUNTED.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    tracing::error!(
+        counted,
+        "the hand encoder's length of an answer disagreed with its bytes; written by prost"
+    );
+}
+
+/// The message the hand encoder writes for `out`, built for prost.
+fn response_message(out: &StepOutput, model: &RobotModel) -> pb::ComputeJointVelocitiesResponse {
+    crate::convert::step_output_to_proto(out.clone(), model)
 }
 
 /// Encodes the `ComputeJointVelocitiesResponse` of `out` into `buf`: the bytes prost writes for
@@ -1302,7 +1361,11 @@ impl<'a> StepResponse<'a> {
 
     /// Writes its bytes: what prost writes for `convert::step_output_to_proto(output, model)`.
     pub fn encode(&self, buf: &mut impl BufMut) {
-        put_counted(buf, self.encoded_len(), |w| self.write(w));
+        if !put_counted(buf, self.encoded_len(), |w| self.write(w)) {
+            miscounted(self.encoded_len());
+            // Into a growable buffer (the transport's): it cannot run out of room.
+            let _ = prost::Message::encode(&response_message(self.output, self.model), buf);
+        }
     }
 
     #[inline(always)]
@@ -1334,11 +1397,22 @@ impl<'a> StreamResponse<'a> {
     /// Writes its bytes: what prost writes for the message with
     /// `convert::step_output_to_proto(output, model)` as its `response`.
     pub fn encode(&self, buf: &mut impl BufMut) {
-        put_counted(buf, self.encoded_len(), |w| {
+        let filled = put_counted(buf, self.encoded_len(), |w| {
             put_varint(w, 1, self.sequence);
             put_message_key(w, 2, self.response.encoded_len());
             self.response.write(w);
         });
+        if !filled {
+            miscounted(self.encoded_len());
+            let message = pb::StreamJointVelocitiesResponse {
+                sequence: self.sequence,
+                result: Some(pb::stream_joint_velocities_response::Result::Response(
+                    response_message(self.response.output, self.response.model),
+                )),
+            };
+            // Into a growable buffer (the transport's): it cannot run out of room.
+            let _ = prost::Message::encode(&message, buf);
+        }
     }
 }
 
@@ -1373,10 +1447,9 @@ mod tests {
     /// The edges the fuzz test's steps rarely reach: varints of two bytes and more (a sequence
     /// near `u64::MAX`, indices past 127, a `qdot` of more than 127 bytes), a link index past
     /// the model's links (no name), values of zero and -0.0 (left out), an empty `qdot`.
-    #[test]
-    fn the_answer_is_prost_s_bytes_at_the_edges() {
-        let model = crate::iiwa14().expect("iiwa14");
-        let mut out = StepOutput {
+    /// An output with every kind of field set, at the encoder's edges.
+    fn edge_output() -> StepOutput {
+        StepOutput {
             qdot: (0..20).map(|i| f64::from(i) - 3.5).collect(),
             status: StepStatus::Infeasible,
             min_distance: Some(proximity(300, 200, -0.0)),
@@ -1407,7 +1480,13 @@ mod tests {
             escape_weight: f64::MIN_POSITIVE,
             safety_active: true,
             constraint_violation: 2.0,
-        };
+        }
+    }
+
+    #[test]
+    fn the_answer_is_prost_s_bytes_at_the_edges() {
+        let model = crate::iiwa14().expect("iiwa14");
+        let mut out = edge_output();
         for sequence in [0, 1, 127, 128, 300, u64::MAX] {
             for qdot_len in [0, 7, 20] {
                 out.qdot.truncate(qdot_len);
@@ -1455,5 +1534,44 @@ mod tests {
         response.encode(&mut bytes);
         assert_eq!(bytes, reference);
         assert_eq!(response.encoded_len(), reference.len());
+    }
+
+    /// A count that disagrees with the bytes (as a bug in the counting would make it: too
+    /// short, so that a field does not fit, or too long, so that bytes are left) panicked in the
+    /// handler (`expect` in the writer); now the answer is prost's bytes all the same, and the
+    /// event is counted.
+    #[test]
+    fn a_miscounted_answer_is_written_by_prost_without_a_panic() {
+        let model = crate::iiwa14().expect("iiwa14");
+        let out = edge_output();
+        let unary_reference =
+            crate::convert::step_output_to_proto(out.clone(), &model).encode_to_vec();
+        let stream_reference = pb::StreamJointVelocitiesResponse {
+            sequence: 300,
+            result: Some(pb::stream_joint_velocities_response::Result::Response(
+                crate::convert::step_output_to_proto(out.clone(), &model),
+            )),
+        }
+        .encode_to_vec();
+        let counted = StepResponse::new(&out, &model).encoded_len();
+        for wrong in [0, 1, counted - 1, counted + 1, counted + 100] {
+            let before = miscounted_answers();
+            let mut unary = StepResponse::new(&out, &model);
+            unary.lengths.response = wrong;
+            let mut bytes = vec![0xaa];
+            unary.encode(&mut bytes);
+            assert_eq!(bytes[1..], unary_reference[..], "unary, counted {wrong}");
+            let mut stream = StreamResponse::new(300, &out, &model);
+            stream.response.lengths.response = wrong;
+            let mut bytes = Vec::new();
+            stream.encode(&mut bytes);
+            assert_eq!(bytes, stream_reference, "stream, counted {wrong}");
+            // Other tests may count too (in parallel): at least these two.
+            assert!(miscounted_answers() >= before + 2, "counted {wrong}");
+        }
+        // The right count is not a miscount: the hand encoder's bytes, none counted.
+        let mut bytes = Vec::new();
+        StepResponse::new(&out, &model).encode(&mut bytes);
+        assert_eq!(bytes, unary_reference);
     }
 }
