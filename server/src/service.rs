@@ -11,7 +11,7 @@ use linkavoid::dmp::{Dmp, SphereObstacle};
 use linkavoid::{StepData, StepInput};
 use linkavoid_proto::v1 as pb;
 use linkavoid_proto::v1::link_avoidance_server::LinkAvoidance;
-use tokio::sync::{OwnedSemaphorePermit, Semaphore};
+use tokio::sync::Semaphore;
 use tokio_stream::{Stream, StreamExt};
 use tonic::codegen::http;
 use tonic::{Request, Response, Status, Streaming};
@@ -38,8 +38,10 @@ struct Inner {
     robots: BTreeMap<String, Arc<RobotEntry>>,
     known: String,
     limits: Limits,
-    /// Calls computing now, over all connections.
-    slots: Arc<Semaphore>,
+    /// Calls computing now, over all connections (at most
+    /// [`Limits::max_concurrent_requests`]). A count, not a semaphore: a slot is only ever
+    /// tried for, never waited for, and a semaphore's release takes its waiters' lock.
+    in_flight: AtomicUsize,
     /// Threads that may run heavy work (DMPs) at once: one fewer than the cores (at least
     /// one), so that the steps always have a core.
     heavy: Arc<Semaphore>,
@@ -83,18 +85,51 @@ impl Drop for ConnectionShare {
     }
 }
 
-/// One computation's claim on the server: a global slot and its connection's count, both
-/// given back when it is dropped.
-pub(crate) struct Slot {
-    _global: OwnedSemaphorePermit,
+/// One computation's claim on the server: one of the server's count and of its connection's,
+/// both given back when it is dropped. It borrows the counts (a stream's message: no reference
+/// count taken and given back per message); [`OwnedSlot`] holds them for work that outlives
+/// the call's borrow.
+pub(crate) struct Slot<'a> {
+    global: &'a AtomicUsize,
+    connection: Option<&'a AtomicUsize>,
+}
+
+impl Drop for Slot<'_> {
+    fn drop(&mut self) {
+        release(self.global, self.connection);
+    }
+}
+
+/// A [`Slot`] that keeps what it counts on alive (for a DMP's thread).
+pub(crate) struct OwnedSlot {
+    inner: Arc<Inner>,
     connection: Option<Arc<ConnectionShare>>,
 }
 
-impl Drop for Slot {
+impl Drop for OwnedSlot {
     fn drop(&mut self) {
-        if let Some(share) = &self.connection {
-            share.in_flight.fetch_sub(1, Ordering::Relaxed);
-        }
+        release(
+            &self.inner.in_flight,
+            self.connection.as_deref().map(|share| &share.in_flight),
+        );
+    }
+}
+
+/// Takes one of `count`, refused when `limit` are taken; exact (never refused while one is
+/// free), in one atomic operation when uncontended.
+fn take_one(count: &AtomicUsize, limit: usize) -> bool {
+    count
+        .fetch_update(Ordering::Relaxed, Ordering::Relaxed, |taken| {
+            (taken < limit).then_some(taken + 1)
+        })
+        .is_ok()
+}
+
+/// Gives a slot back: one of the server's count and of its connection's.
+fn release(global: &AtomicUsize, connection: Option<&AtomicUsize>) {
+    global.fetch_sub(1, Ordering::Relaxed);
+    if let Some(count) = connection {
+        count.fetch_sub(1, Ordering::Relaxed);
     }
 }
 
@@ -335,7 +370,7 @@ impl LinkAvoidanceService {
                 robots,
                 known,
                 limits,
-                slots: Arc::new(Semaphore::new(limits.max_concurrent_requests)),
+                in_flight: AtomicUsize::new(0),
                 per_connection: Mutex::new(HashMap::new()),
                 unsent: Mutex::new(Unsent::default()),
                 stopping: tokio::sync::watch::Sender::new(false),
@@ -399,44 +434,44 @@ impl LinkAvoidanceService {
 
     /// A slot for one computation of a call from `connection`: refused with
     /// `RESOURCE_EXHAUSTED` when the connection has its share in flight, or the server all.
-    pub(crate) fn slot(&self, connection: Option<SocketAddr>) -> Result<Slot, ServiceError> {
-        self.slot_of(
-            connection
-                .map(|address| self.connection_share(address))
-                .as_ref(),
-        )
+    pub(crate) fn slot(&self, connection: Option<SocketAddr>) -> Result<OwnedSlot, ServiceError> {
+        let connection = connection.map(|address| self.connection_share(address));
+        self.admit(connection.as_deref())?;
+        Ok(OwnedSlot {
+            inner: self.inner.clone(),
+            connection,
+        })
     }
 
-    /// [`Self::slot`] for a connection whose share is at hand.
-    pub(crate) fn slot_of(
-        &self,
-        connection: Option<&Arc<ConnectionShare>>,
-    ) -> Result<Slot, ServiceError> {
+    /// [`Self::slot`] for a connection whose share is at hand, borrowing it.
+    pub(crate) fn slot_of<'a>(
+        &'a self,
+        connection: Option<&'a ConnectionShare>,
+    ) -> Result<Slot<'a>, ServiceError> {
+        self.admit(connection)?;
+        Ok(Slot {
+            global: &self.inner.in_flight,
+            connection: connection.map(|share| &share.in_flight),
+        })
+    }
+
+    /// Counts one computation in the server's count and in `connection`'s, or neither.
+    fn admit(&self, connection: Option<&ConnectionShare>) -> Result<(), ServiceError> {
         let limits = &self.inner.limits;
-        let global =
-            self.inner
-                .slots
-                .clone()
-                .try_acquire_owned()
-                .map_err(|_| ServiceError::Busy {
-                    limit: limits.max_concurrent_requests,
-                })?;
+        if !take_one(&self.inner.in_flight, limits.max_concurrent_requests) {
+            return Err(ServiceError::Busy {
+                limit: limits.max_concurrent_requests,
+            });
+        }
         if let Some(share) = connection {
-            // Counted first and given back if over: two calls racing for the last place may
-            // both be refused, never both admitted.
-            if share.in_flight.fetch_add(1, Ordering::Relaxed)
-                >= limits.max_in_flight_per_connection
-            {
-                share.in_flight.fetch_sub(1, Ordering::Relaxed);
+            if !take_one(&share.in_flight, limits.max_in_flight_per_connection) {
+                self.inner.in_flight.fetch_sub(1, Ordering::Relaxed);
                 return Err(ServiceError::ConnectionBusy {
                     limit: limits.max_in_flight_per_connection,
                 });
             }
         }
-        Ok(Slot {
-            _global: global,
-            connection: connection.cloned(),
-        })
+        Ok(())
     }
 
     /// Claims `bytes` of the unsent-answer budget for an answer to `connection`, refused with
@@ -539,12 +574,12 @@ impl LinkAvoidanceService {
         let outbound = inbound.map(move |message| {
             Ok(match message.map_err(map_transport_status)? {
                 Inbound::Bytes(bytes) => {
-                    service.answer_bytes(&bytes, &mut fields, &mut scratch, connection.as_ref())
+                    service.answer_bytes(&bytes, &mut fields, &mut scratch, connection.as_deref())
                 }
                 other => Outbound::Message(service.answer_message(
                     other,
                     &mut scratch,
-                    connection.as_ref(),
+                    connection.as_deref(),
                 )),
             })
         });
@@ -733,7 +768,7 @@ impl LinkAvoidanceService {
         bytes: &[u8],
         fields: &mut crate::wire::StepFields,
         scratch: &mut Option<Scratch>,
-        connection: Option<&Arc<ConnectionShare>>,
+        connection: Option<&ConnectionShare>,
     ) -> Outbound {
         if fields
             .decode_stream_message(bytes, self.inner.limits.max_obstacles)
@@ -767,7 +802,7 @@ impl LinkAvoidanceService {
         &self,
         message: Inbound,
         scratch: &mut Option<Scratch>,
-        connection: Option<&Arc<ConnectionShare>>,
+        connection: Option<&ConnectionShare>,
     ) -> pb::StreamJointVelocitiesResponse {
         let (sequence, result) = match message {
             Inbound::Bytes(bytes) => {
@@ -1208,7 +1243,8 @@ mod tests {
         let third = service
             .slot_of(Some(&call))
             .expect("a slot given back is free again");
-        drop((second, third, call));
+        drop((second, third));
+        drop(call);
         assert_eq!(service.inner.per_connection.lock().unwrap().len(), 1);
         drop(stream);
         assert!(service.inner.per_connection.lock().unwrap().is_empty());
