@@ -26,8 +26,8 @@ pub use robots::IIWA14_URDF;
 pub use urdf::UrdfOptions;
 pub mod step;
 pub use step::{
-    step, ActivePoint, AvoidanceMode, Params, StepData, StepInput, StepOutput, StepStatus, Task,
-    TaskRows, Twist,
+    step, step_into, ActivePoint, AvoidanceMode, Params, StepData, StepInput, StepOutput,
+    StepStatus, Task, TaskRows, Twist,
 };
 
 // The README's Rust example is compiled and run as a doctest.

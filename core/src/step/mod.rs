@@ -219,9 +219,28 @@ impl StepInput<'_> {
 /// [`crate::Error`] naming the bad field of `input` (`q`, `q[i]`, `task.velocity`,
 /// `task.goal`, `obstacles[i]...`, `params.<field>`).
 pub fn step(model: &RobotModel, data: &mut StepData, input: &StepInput) -> Result<StepOutput> {
+    let mut out = StepOutput::default();
+    step_into(model, data, input, &mut out)?;
+    Ok(out)
+}
+
+/// [`step`], its answer written into `out`, whose vectors (`qdot`, `active_points`) keep their
+/// memory from one step to the next: a caller at a control rate that keeps one `StepOutput`
+/// (as it keeps its [`StepData`]) allocates nothing per step. The answer is the same as
+/// [`step`]'s, bit for bit; nothing of what `out` held before enters it.
+///
+/// # Errors
+/// As [`step`]; `out` is then left as it was (the input is checked before anything is written).
+pub fn step_into(
+    model: &RobotModel,
+    data: &mut StepData,
+    input: &StepInput,
+    out: &mut StepOutput,
+) -> Result<()> {
     input.validate(model)?;
     let Some(base) = input.base_pose else {
-        return step_in_root_frame(model, data, input);
+        step_in_root_frame(model, data, input, out);
+        return Ok(());
     };
     // Section 2: the obstacles and the task into the root frame, the answer back out. Working
     // in the root frame makes the answer independent of where the robot stands (the distance
@@ -240,17 +259,19 @@ pub fn step(model: &RobotModel, data: &mut StepData, input: &StepInput) -> Resul
         base_pose: None,
         ..*input
     };
-    let answer = step_in_root_frame(model, data, &local);
+    step_in_root_frame(model, data, &local, out);
     data.root_obstacles = obstacles;
-    answer.map(|out| out.transformed(&base))
+    out.transform(&base);
+    Ok(())
 }
 
-/// The step of a valid input whose obstacles and task are in the root frame.
+/// The step of a valid input whose obstacles and task are in the root frame, into `out`.
 fn step_in_root_frame(
     model: &RobotModel,
     data: &mut StepData,
     input: &StepInput,
-) -> Result<StepOutput> {
+    out: &mut StepOutput,
+) {
     let params = input.params;
 
     // Section 2: kinematics and proximity (`q` was checked with the whole input).
@@ -284,8 +305,10 @@ fn step_in_root_frame(
         input,
         &mut data.pairs,
     );
-    // Built straight into the output (one allocation, no copy).
-    let mut active_points = Vec::with_capacity(data.pairs.proximity.len());
+    // Built straight into the output's kept vector (no copy; no allocation once it has grown).
+    let mut active_points = std::mem::take(&mut out.active_points);
+    active_points.clear();
+    active_points.reserve(data.pairs.proximity.len());
     rows::avoidance_rows(
         model,
         &data.kinematics,
@@ -317,7 +340,8 @@ fn step_in_root_frame(
             avoidance: 0.0,
         }
     };
-    let mut qdot = s.qdot.clone();
+    let mut qdot = std::mem::take(&mut out.qdot);
+    qdot.clone_from(&s.qdot);
     if escape_weight > 0.0 {
         damping = solve::escape_first(s, xdot, params.max_damping, params.singular_value_threshold);
         for (q, &e) in qdot.iter_mut().zip(&s.qdot_escape) {
@@ -379,7 +403,7 @@ fn step_in_root_frame(
     };
 
     // Section 9: diagnostics and status.
-    let mut out = StepOutput {
+    *out = StepOutput {
         task_residual: task_residual(&s.je, &qdot, xdot),
         end_effector_pose: data.kinematics.end_effector_pose,
         end_effector_twist: end_effector_twist(model, &data.kinematics, &qdot),
@@ -397,8 +421,8 @@ fn step_in_root_frame(
         safety_active: limited.active,
         constraint_violation: limited.violation,
     };
-    out.status = if !all_finite(&out) {
-        make_stuck_and_finite(&mut out, xdot);
+    out.status = if !all_finite(out) {
+        make_stuck_and_finite(out, xdot);
         StepStatus::Stuck
     } else if limited.infeasible {
         StepStatus::Infeasible
@@ -411,13 +435,37 @@ fn step_in_root_frame(
     } else {
         StepStatus::Tracking
     };
-    Ok(out)
+}
+
+impl Default for StepOutput {
+    /// An answer of no joints and no points, tracking: a place for [`step_into`] to write
+    /// into (the answer of no step).
+    fn default() -> Self {
+        Self {
+            qdot: Vec::new(),
+            status: StepStatus::Tracking,
+            min_distance: None,
+            active_points: Vec::new(),
+            end_effector_velocity: Vector3::zeros(),
+            end_effector_angular_velocity: Vector3::zeros(),
+            task_residual: 0.0,
+            end_effector_pose: Isometry3::identity(),
+            end_effector_twist: Twist::default(),
+            velocity_scale: 1.0,
+            position_limited: false,
+            task_damping: 0.0,
+            avoidance_damping: 0.0,
+            escape_weight: 0.0,
+            safety_active: false,
+            constraint_violation: 0.0,
+        }
+    }
 }
 
 impl StepOutput {
     /// Every pose, point and vector of the answer taken from the root frame into the world
     /// frame where the root is at `world_m_root` (`qdot` and the scalars are frame-free).
-    fn transformed(mut self, world_m_root: &Isometry3<f64>) -> Self {
+    fn transform(&mut self, world_m_root: &Isometry3<f64>) {
         let r = world_m_root.rotation;
         let proximity = |p: &mut Proximity| {
             p.point_on_link = world_m_root * p.point_on_link;
@@ -438,7 +486,6 @@ impl StepOutput {
             linear: r * self.end_effector_twist.linear,
             angular: r * self.end_effector_twist.angular,
         };
-        self
     }
 }
 
