@@ -129,10 +129,13 @@ pub(crate) fn encode_outbound(item: Outbound, dst: &mut impl Reserve) {
             sequence,
             output,
             robot,
-        } => put_answer(
-            &crate::wire::StreamResponse::new(sequence, &output, &robot.model),
-            dst,
-        ),
+        } => {
+            put_answer(
+                &crate::wire::StreamResponse::new(sequence, &output, &robot.model),
+                dst,
+            );
+            crate::service::keep_output(output);
+        }
     }
 }
 
@@ -272,7 +275,8 @@ pub(crate) fn encode_step_answer(item: StepAnswer, dst: &mut impl Reserve) {
     match item {
         StepAnswer::Message(message) => put_answer(&ProstAnswer(&message), dst),
         StepAnswer::Step { output, robot } => {
-            put_answer(&crate::wire::StepResponse::new(&output, &robot.model), dst)
+            put_answer(&crate::wire::StepResponse::new(&output, &robot.model), dst);
+            crate::service::keep_output(output);
         }
     }
 }

@@ -359,6 +359,17 @@ thread_local! {
     /// The decoded request of the unary call this thread answers, its buffers kept.
     static UNARY_FIELDS: std::cell::RefCell<crate::wire::StepFields> =
         std::cell::RefCell::new(crate::wire::StepFields::default());
+    /// A step's output whose answer was written (`crate::codec`), its vectors' memory kept for
+    /// this thread's next step: the answer travels to the encoder by value, so the output cannot
+    /// stay in the stream's [`Scratch`], and the encoder runs on the thread that stepped (in the
+    /// same poll), which takes it back here.
+    static SPARE_OUTPUT: std::cell::Cell<Option<linkavoid::StepOutput>> =
+        const { std::cell::Cell::new(None) };
+}
+
+/// Keeps `output`, whose answer was written, for this thread's next step to write into.
+pub(crate) fn keep_output(output: linkavoid::StepOutput) {
+    SPARE_OUTPUT.set(Some(output));
 }
 
 impl LinkAvoidanceService {
@@ -644,7 +655,12 @@ impl LinkAvoidanceService {
             base_pose: convert::base_pose_from_view(request.base_pose)?,
             joint_velocity_limits: request.joint_velocity_limits,
         };
-        let output = linkavoid::step(&robot.model, &mut scratch.data, &input)?;
+        let mut output = SPARE_OUTPUT.take().unwrap_or_default();
+        if let Err(err) = linkavoid::step_into(&robot.model, &mut scratch.data, &input, &mut output)
+        {
+            keep_output(output);
+            return Err(err.into());
+        }
         Ok((output, robot.clone()))
     }
 }
