@@ -361,8 +361,8 @@ thread_local! {
         std::cell::RefCell::new(crate::wire::StepFields::default());
     /// A step's output whose answer was written (`crate::codec`), its vectors' memory kept for
     /// this thread's next step: the answer travels to the encoder by value, so the output cannot
-    /// stay in the stream's [`Scratch`], and the encoder runs on the thread that stepped (in the
-    /// same poll), which takes it back here.
+    /// stay in the stream's [`Scratch`]; the encoder runs on the thread that stepped (in the
+    /// same poll), which takes it back here. It is memory only: a step overwrites all of it.
     static SPARE_OUTPUT: std::cell::Cell<Option<linkavoid::StepOutput>> =
         const { std::cell::Cell::new(None) };
 }
@@ -466,7 +466,9 @@ impl LinkAvoidanceService {
         })
     }
 
-    /// Counts one computation in the server's count and in `connection`'s, or neither.
+    /// Counts one computation in the server's count and in `connection`'s, or neither. A call
+    /// its connection refuses holds the server's count for an instant: another call may be
+    /// refused at the server's limit meanwhile, never admitted over it.
     fn admit(&self, connection: Option<&ConnectionShare>) -> Result<(), ServiceError> {
         let limits = &self.inner.limits;
         if !take_one(&self.inner.in_flight, limits.max_concurrent_requests) {
