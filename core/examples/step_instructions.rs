@@ -72,6 +72,9 @@ fn steps_of_scene(scene: &str, steps: usize, safety_layer: bool) {
         base_pose: None,
         joint_velocity_limits: &[],
     };
+    // One step first, outside the count: the scratch grows to its size there, as it does at a
+    // stream's first message, so the code footprint counts what every later step runs.
+    step(&model, &mut data, &input).expect("valid input");
     counted_steps(&model, &mut data, &input, steps);
 }
 
