@@ -22,6 +22,19 @@ COST_LINE = re.compile(r"^(0x[0-9a-f]+|[+-]\d+|\*|\d+)\s+\S+\s+(\d+)")
 NAMED = re.compile(r"^c?(?:fn|ob)=\((\d+)\)(?: (.*))?$")
 
 
+def named(line, current_prefix, table, current):
+    """Reads a (c)ob= or (c)fn= line, whose name callgrind gives once with its number and then
+    the number alone: remembers the name, and returns the new current one if the line sets
+    it (`current_prefix`), else `current`."""
+    match = NAMED.match(line)
+    if match and match.group(2):
+        table[match.group(1)] = match.group(2)
+    if not line.startswith(current_prefix):
+        return current
+    key = match.group(1) if match else line[len(current_prefix) :]
+    return table.get(key, key)
+
+
 def executed_by_function(path):
     """Addresses executed (cost above zero), as (object, address), per function name."""
     names = {}
@@ -36,20 +49,10 @@ def executed_by_function(path):
         for line in profile:
             line = line.rstrip("\n")
             if line.startswith(("ob=", "cob=")):
-                named = NAMED.match(line)
-                if named and named.group(2):
-                    objects[named.group(1)] = named.group(2)
-                if line.startswith("ob="):
-                    key = named.group(1) if named else line[3:]
-                    current_object = objects.get(key, key)
+                current_object = named(line, "ob=", objects, current_object)
                 continue
             if line.startswith(("fn=", "cfn=")):
-                named = NAMED.match(line)
-                if named and named.group(2):
-                    names[named.group(1)] = named.group(2)
-                if line.startswith("fn="):
-                    key = named.group(1) if named else line[3:]
-                    function = names.get(key, key)
+                function = named(line, "fn=", names, function)
                 continue
             if line.startswith("calls="):
                 # The next cost line is the call's inclusive cost, at the call's address.
