@@ -19,6 +19,9 @@
 //! conversions cost; the paired figure (`--paired-repeats`) sends step and no-op messages in
 //! turn on one connection and takes the p50 of their differences, which that drift cancels.
 
+#[path = "../../../core/tests/common/cold_step.rs"]
+mod cold_step;
+
 use std::net::SocketAddr;
 use std::time::{Duration, Instant};
 
@@ -507,14 +510,14 @@ fn print_paired_stream(
         );
     }
     println!(
-        "| obstacles | step p50 | no-op p50 | p50 of (step − no-op) | core step in process, p50 | the same, caches cold |"
+        "| obstacles | step p50 | no-op p50 | p50 of (step − no-op) | core step in process, p50 | the same, cold (caches and branch predictors) |"
     );
     println!("|---|---|---|---|---|---|");
     for (n, request, server) in servers {
         // The core's step alone, in this process and just before, for scale: the no-op does
         // no step, so the paired difference holds the step's whole cost. Between two messages
-        // the transport evicts the step's memory from the core's own caches, so the step in the
-        // server costs about what it costs cold here.
+        // the transport evicts the step's memory from the core's own caches and retrains its
+        // branch predictors, so the step in the server costs at least what it costs cold here.
         let core = in_process(model, request);
         let rows = paired_stream(
             clients_runtime,
@@ -557,14 +560,11 @@ struct InProcess {
     prost_out: f64,
     hand_out: f64,
     step: f64,
-    /// The step after [`EVICTING_BYTES`] of other memory traffic, as in the server between two
-    /// messages.
+    /// The step after the core's cold-step disturbance (its caches evicted and its branch
+    /// predictors retrained, as in the server between two messages: core/tests/common/cold_step.rs,
+    /// the same as `cargo run -p linkavoid --example step_cold`).
     step_cold: f64,
 }
-
-/// Twice the core's own (L2) cache here: what a walk over it evicts is what the step finds in
-/// L3 or memory, as after the transport's work between two stream messages.
-const EVICTING_BYTES: usize = 2 << 20;
 
 fn in_process(
     model: &linkavoid::RobotModel,
@@ -575,8 +575,15 @@ fn in_process(
     use prost::Message;
     const ROUNDS: usize = 5000;
     // The median of `ROUNDS` timings of `measured`, each given what `setup` made untimed.
-    fn median<S>(mut setup: impl FnMut() -> S, mut measured: impl FnMut(S)) -> f64 {
-        let mut times: Vec<f64> = (0..ROUNDS)
+    fn median<S>(setup: impl FnMut() -> S, measured: impl FnMut(S)) -> f64 {
+        median_of(ROUNDS, setup, measured)
+    }
+    fn median_of<S>(
+        rounds: usize,
+        mut setup: impl FnMut() -> S,
+        mut measured: impl FnMut(S),
+    ) -> f64 {
+        let mut times: Vec<f64> = (0..rounds)
             .map(|_| {
                 let input = setup();
                 let started = Instant::now();
@@ -648,17 +655,11 @@ fn in_process(
             std::hint::black_box(step_once(task, &params, &obstacles));
         },
     );
-    let mut other_memory = vec![0u8; EVICTING_BYTES];
-    let mut pass = 0u8;
-    let step_cold = median(
-        || {
-            // One write per cache line: the step's lines leave the core's caches.
-            pass = pass.wrapping_add(1);
-            for line in other_memory.chunks_mut(64) {
-                line[0] = pass;
-            }
-            std::hint::black_box(&other_memory);
-        },
+    let mut disturbance = cold_step::Disturbance::new();
+    // Fewer rounds: each disturbance takes about a millisecond.
+    let step_cold = median_of(
+        500,
+        || disturbance.run(),
         |()| {
             std::hint::black_box(step_once(task, &params, &obstacles));
         },
@@ -772,7 +773,7 @@ fn print_in_process(
 ) {
     let t = in_process(model, request);
     println!(
-        "in process, {obstacles} obstacles: request in (decode + conversion) prost {:.2} µs, by hand {:.2} µs; answer out (conversion + encode) prost {:.2} µs, by hand {:.2} µs; in + out prost {:.2} µs, by hand {:.2} µs ({:.1}x); core step {:.1} µs, caches cold {:.1} µs",
+        "in process, {obstacles} obstacles: request in (decode + conversion) prost {:.2} µs, by hand {:.2} µs; answer out (conversion + encode) prost {:.2} µs, by hand {:.2} µs; in + out prost {:.2} µs, by hand {:.2} µs ({:.1}x); core step {:.1} µs, cold (caches and branch predictors) {:.1} µs",
         t.prost_in,
         t.hand_in,
         t.prost_out,
