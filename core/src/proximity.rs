@@ -1300,32 +1300,28 @@ mod tests {
                 b: point(0.47),
                 radius: 0.02,
             };
-            let Some(pair) = segment_box_pair(&link, &half_extents, &pose) else {
-                // The segment meets the box: parry's answer is a penetration.
-                let contact = query::contact(
+            // parry's contact of the segment with the box, within `prediction`.
+            let gjk_contact = |prediction: f64| {
+                query::contact(
                     &Isometry3::identity(),
                     &Segment::new(link.a, link.b),
                     &pose,
                     &cuboid,
-                    0.0,
+                    prediction,
                 )
                 .unwrap()
-                .unwrap();
+                .unwrap()
+            };
+            let Some(pair) = segment_box_pair(&link, &half_extents, &pose) else {
+                // The segment meets the box: parry's answer is a penetration.
+                let contact = gjk_contact(0.0);
                 assert!(contact.dist <= 1e-9, "{i}: {contact:?}");
                 inside += 1;
                 continue;
             };
             apart += 1;
             let gap = pair.distance + link.radius;
-            let gjk = query::contact(
-                &Isometry3::identity(),
-                &Segment::new(link.a, link.b),
-                &pose,
-                &cuboid,
-                1.0,
-            )
-            .unwrap()
-            .unwrap();
+            let gjk = gjk_contact(1.0);
             assert!(
                 (gap - gjk.dist).abs() < 1e-9,
                 "{i}: {gap} vs GJK {}",
