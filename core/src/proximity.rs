@@ -99,12 +99,10 @@ pub fn link_obstacle_proximity(
     // link rather than once per obstacle, when the first obstacle gets past the bounding
     // spheres (a link of more shapes makes the rest per obstacle).
     let mut hoisted: [Option<Hoisted>; HOISTED_SHAPES] = [None; HOISTED_SHAPES];
-    // The bounding radii of the first primitive obstacles once per call rather than once per
-    // link (a cylinder's is a `hypot`); the others' spheres per link.
-    let mut primitive_radii = [0.0; HOISTED_SPHERES];
-    for (radius, obstacle) in primitive_radii.iter_mut().zip(obstacles) {
-        *radius = primitive_bounding_radius(&obstacle.shape).unwrap_or(0.0);
-    }
+    // The bounding spheres of the first obstacles once per call rather than once per link (a
+    // cylinder's radius is a `hypot`, a hull's sphere a pass over its points); a later chunk's
+    // per link.
+    let first_chunk = ObstacleSpheres::new(obstacles, influence_distance);
     for (link_index, link) in model.links.iter().enumerate() {
         let (Some(bound), Some(link_pose)) =
             (link.bounding_sphere, data.link_poses.get(link_index))
@@ -114,89 +112,91 @@ pub fn link_obstacle_proximity(
         let link_center = link_pose * bound.center;
         let several_shapes = link.shapes.len() > 1;
         let mut hoisted_ready = false;
-        for (obstacle_index, obstacle) in obstacles.iter().enumerate() {
-            // The bounding spheres' gap `|c2 - c1| - r1 - r2` against the influence distance,
-            // squared: no root for the far pairs, which are most of them.
-            let (obstacle_center, obstacle_radius) = match primitive_radii.get(obstacle_index) {
-                Some(&radius) if !matches!(obstacle.shape, ObstacleShape::ConvexHull(_)) => {
-                    (Point3::from(obstacle.pose.translation.vector), radius)
-                }
-                _ => bounding_sphere(obstacle),
+        for (chunk_index, chunk) in obstacles.chunks(SPHERE_CHUNK).enumerate() {
+            let later_chunk;
+            let spheres = if chunk_index == 0 {
+                &first_chunk
+            } else {
+                later_chunk = ObstacleSpheres::new(chunk, influence_distance);
+                &later_chunk
             };
-            let reach = influence_distance + obstacle_radius + bound.radius;
-            if (obstacle_center - link_center).norm_squared() >= reach * reach {
-                continue;
-            }
-            // A long box's bounding sphere is a poor bound: the exact distance of the link's
-            // centre is cheap for the primitives (and for a sphere the test above is it).
-            if !matches!(obstacle.shape, ObstacleShape::Sphere { .. })
-                && point_distance(obstacle, &link_center)
-                    .is_some_and(|d| d - bound.radius >= influence_distance)
-            {
-                continue;
-            }
-            if !hoisted_ready {
-                for (slot, shape) in hoisted.iter_mut().zip(&link.shapes) {
-                    *slot = Some(Hoisted::new(shape, link_pose, several_shapes));
+            let mut near = spheres.near(&link_center, bound.radius);
+            while near != 0 {
+                let index_in_chunk = near.trailing_zeros() as usize;
+                near &= near - 1;
+                let obstacle_index = chunk_index * SPHERE_CHUNK + index_in_chunk;
+                let obstacle = &chunk[index_in_chunk];
+                // A long box's bounding sphere is a poor bound: the exact distance of the link's
+                // centre is cheap for the primitives (and for a sphere the test above is it).
+                if !matches!(obstacle.shape, ObstacleShape::Sphere { .. })
+                    && point_distance(obstacle, &link_center)
+                        .is_some_and(|d| d - bound.radius >= influence_distance)
+                {
+                    continue;
                 }
-                hoisted_ready = true;
-            }
-            let obstacle_pose = obstacle.shape_pose();
-            let mut best: Option<Pair> = None;
-            for (s, shape) in link.shapes.iter().enumerate() {
-                // By reference: the copy of a hoisted shape costs as much as its use.
-                let unhoisted;
-                let &Hoisted {
-                    pose: ref shape_pose,
-                    core,
-                    center,
-                    radius,
-                } = match hoisted.get(s) {
-                    Some(Some(slot)) => slot,
-                    _ => {
-                        unhoisted = Hoisted::new(shape, link_pose, several_shapes);
-                        &unhoisted
+                if !hoisted_ready {
+                    for (slot, shape) in hoisted.iter_mut().zip(&link.shapes) {
+                        *slot = Some(Hoisted::new(shape, link_pose, several_shapes));
                     }
-                };
-                // A shape whose bounding sphere is clear of the obstacle by more than the
-                // influence distance or the best pair so far cannot be nearer (skipped only
-                // when clear: a penetration's depth is not bounded this way).
-                if several_shapes {
-                    if let Some(clear) = point_distance(obstacle, &center).map(|d| d - radius) {
-                        if clear > 0.0
-                            && (clear >= influence_distance
-                                || best.is_some_and(|b| clear >= b.distance))
-                        {
-                            continue;
+                    hoisted_ready = true;
+                }
+                let obstacle_pose = obstacle.shape_pose();
+                let mut best: Option<Pair> = None;
+                for (s, shape) in link.shapes.iter().enumerate() {
+                    // By reference: the copy of a hoisted shape costs as much as its use.
+                    let unhoisted;
+                    let &Hoisted {
+                        pose: ref shape_pose,
+                        core,
+                        center,
+                        radius,
+                    } = match hoisted.get(s) {
+                        Some(Some(slot)) => slot,
+                        _ => {
+                            unhoisted = Hoisted::new(shape, link_pose, several_shapes);
+                            &unhoisted
+                        }
+                    };
+                    // A shape whose bounding sphere is clear of the obstacle by more than the
+                    // influence distance or the best pair so far cannot be nearer (skipped only
+                    // when clear: a penetration's depth is not bounded this way).
+                    if several_shapes {
+                        if let Some(clear) = point_distance(obstacle, &center).map(|d| d - radius) {
+                            if clear > 0.0
+                                && (clear >= influence_distance
+                                    || best.is_some_and(|b| clear >= b.distance))
+                            {
+                                continue;
+                            }
                         }
                     }
+                    let pair = narrow_phase_with_core(
+                        shape.shape.as_ref(),
+                        shape_pose,
+                        core,
+                        obstacle,
+                        &obstacle_pose,
+                        influence_distance,
+                    );
+                    let Some(pair) = pair else {
+                        continue;
+                    };
+                    if pair.distance < influence_distance
+                        && best.is_none_or(|b| pair.distance < b.distance)
+                    {
+                        best = Some(pair);
+                    }
                 }
-                let pair = narrow_phase_with_core(
-                    shape.shape.as_ref(),
-                    shape_pose,
-                    core,
-                    obstacle,
-                    &obstacle_pose,
-                    influence_distance,
-                );
-                let Some(pair) = pair else {
-                    continue;
-                };
-                if pair.distance < influence_distance
-                    && best.is_none_or(|b| pair.distance < b.distance)
-                {
-                    best = Some(pair);
+                if let Some(pair) = best {
+                    out.push(Proximity {
+                        link: link_index,
+                        obstacle: obstacle_index,
+                        distance: pair.distance,
+                        point_on_link: pair.point_on_link,
+                        point_on_obstacle: pair.point_on_obstacle,
+                        normal: pair.normal,
+                    });
                 }
-            }
-            if let Some(pair) = best {
-                out.push(Proximity {
-                    link: link_index,
-                    obstacle: obstacle_index,
-                    distance: pair.distance,
-                    point_on_link: pair.point_on_link,
-                    point_on_obstacle: pair.point_on_obstacle,
-                    normal: pair.normal,
-                });
             }
         }
     }
@@ -214,6 +214,66 @@ fn bounding_sphere(obstacle: &Obstacle) -> (Point3<f64>, f64) {
             Point3::from(obstacle.pose.translation.vector),
             radius.unwrap_or(0.0),
         ),
+    }
+}
+
+/// The bounding spheres of a chunk of at most [`SPHERE_CHUNK`] obstacles, coordinate by
+/// coordinate, so that one link's test against the chunk runs in vector lanes.
+struct ObstacleSpheres {
+    x: [f64; SPHERE_CHUNK],
+    y: [f64; SPHERE_CHUNK],
+    z: [f64; SPHERE_CHUNK],
+    /// The influence distance plus the sphere's radius: what the link's radius adds to.
+    reach: [f64; SPHERE_CHUNK],
+    /// Bit `i` set for each obstacle of the chunk.
+    present: u32,
+}
+
+impl ObstacleSpheres {
+    /// The spheres of the first [`SPHERE_CHUNK`] of `obstacles`.
+    fn new(obstacles: &[Obstacle], influence_distance: f64) -> Self {
+        let mut spheres = Self {
+            x: [0.0; SPHERE_CHUNK],
+            y: [0.0; SPHERE_CHUNK],
+            z: [0.0; SPHERE_CHUNK],
+            reach: [0.0; SPHERE_CHUNK],
+            present: 0,
+        };
+        for (i, obstacle) in obstacles.iter().take(SPHERE_CHUNK).enumerate() {
+            let (center, radius) = bounding_sphere(obstacle);
+            spheres.x[i] = center.x;
+            spheres.y[i] = center.y;
+            spheres.z[i] = center.z;
+            spheres.reach[i] = influence_distance + radius;
+            spheres.present |= 1 << i;
+        }
+        spheres
+    }
+
+    /// Bit `i` set for each obstacle of the chunk whose sphere may be within the influence
+    /// distance of the link's (`center`, `radius`): the spheres' gap `|c2 - c1| - r1 - r2`
+    /// against the influence distance, squared (no root for the far pairs, which are most of
+    /// them).
+    fn near(&self, center: &Point3<f64>, radius: f64) -> u32 {
+        let mut far = 0u32;
+        // Blocks of four lanes (the arrays' length is a multiple of four), up to the last
+        // obstacle: straight-line code the compiler turns into vector instructions.
+        let blocks = ((u32::BITS - self.present.leading_zeros()) as usize).div_ceil(4);
+        for block in 0..blocks {
+            let mut block_far = 0;
+            for lane in 0..4 {
+                let i = 4 * block + lane;
+                let (dx, dy, dz) = (
+                    self.x[i] - center.x,
+                    self.y[i] - center.y,
+                    self.z[i] - center.z,
+                );
+                let reach = self.reach[i] + radius;
+                block_far |= u32::from(dx * dx + dy * dy + dz * dz >= reach * reach) << lane;
+            }
+            far |= block_far << (4 * block);
+        }
+        self.present & !far
     }
 }
 
@@ -682,8 +742,10 @@ pub(crate) fn point_distance(obstacle: &Obstacle, point: &Point3<f64>) -> Option
 /// Shapes per link whose world pose and core are computed once per link.
 const HOISTED_SHAPES: usize = 8;
 
-/// Obstacles whose bounding spheres [`link_obstacle_proximity`] computes once per call.
-const HOISTED_SPHERES: usize = 32;
+/// Obstacles whose bounding spheres [`link_obstacle_proximity`] tests together (the bits of a
+/// `u32`); those of the first chunk it computes once per call.
+const SPHERE_CHUNK: usize = 32;
+const _: () = assert!(SPHERE_CHUNK <= u32::BITS as usize && SPHERE_CHUNK.is_multiple_of(4));
 
 /// Below this length (m) a direction is taken as undefined.
 const DEGENERATE: f64 = 1e-12;

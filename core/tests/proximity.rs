@@ -554,12 +554,14 @@ fn culling_loses_nothing_and_keeps_the_order() {
     let mut data = KinematicsData::new(&model);
     let (mut culled, mut all) = (Vec::new(), Vec::new());
     let influence = 0.2;
-    let mut reported = 0;
-    for _ in 0..100 {
+    let (mut reported, mut reported_past_32) = (0, 0);
+    for round in 0..100 {
         model
             .forward_kinematics(&rng.configuration(&model), &mut data)
             .unwrap();
-        let mut obstacles = spheres_near(&mut rng, 6);
+        // Every other scene past 32 obstacles, the bounding spheres' chunk, with the other
+        // shapes in the second.
+        let mut obstacles = spheres_near(&mut rng, if round % 2 == 0 { 6 } else { 36 });
         let pose = Isometry3::new(
             Vector3::new(
                 rng.uniform(-0.6, 0.6),
@@ -624,8 +626,12 @@ fn culling_loses_nothing_and_keeps_the_order() {
             .windows(2)
             .all(|w| (w[0].link, w[0].obstacle) < (w[1].link, w[1].obstacle)));
         reported += culled.len();
+        reported_past_32 += culled.iter().filter(|p| p.obstacle >= 32).count();
     }
-    assert!(reported > 50, "{reported}");
+    assert!(
+        reported > 50 && reported_past_32 > 20,
+        "{reported}, past 32: {reported_past_32}"
+    );
     // Far obstacles are never reported.
     link_obstacle_proximity(
         &model,
