@@ -11,7 +11,7 @@
 
 use nalgebra::{Isometry3, Point3, Unit, Vector3};
 use parry3d_f64::query;
-use parry3d_f64::shape::{Segment, Shape};
+use parry3d_f64::shape::{ConvexPolyhedron, Cuboid, Segment, Shape};
 
 use crate::error::{ensure_non_negative, Result};
 use crate::kinematics::KinematicsData;
@@ -351,6 +351,10 @@ pub fn corner_proximities(
         let obstacle = &obstacles[pair.obstacle];
         let obstacle_pose = obstacle.shape_pose();
         for shape in &link.shapes {
+            // Spheres, capsules and cylinders have neither corners nor edges.
+            let Some(polyhedron) = Polyhedron::of(shape.shape.as_ref()) else {
+                continue;
+            };
             let shape_pose = link_pose * shape.pose;
             let sphere = shape.bounding_sphere;
             if point_distance(obstacle, &(shape_pose * sphere.center))
@@ -396,17 +400,26 @@ pub fn corner_proximities(
                     }
                 }
             };
-            if let Some(hull) = shape.shape.as_convex_polyhedron() {
-                hull.points().iter().copied().for_each(&mut corner);
-            } else if let Some(cuboid) = shape.shape.as_cuboid() {
-                let h = cuboid.half_extents;
-                for i in 0..8 {
-                    let sign = |bit: usize| if i & bit == 0 { -1.0 } else { 1.0 };
-                    corner(Point3::new(sign(1) * h.x, sign(2) * h.y, sign(4) * h.z));
+            match polyhedron {
+                Polyhedron::Hull(hull) => hull.points().iter().copied().for_each(&mut corner),
+                Polyhedron::Cuboid(cuboid) => {
+                    let h = cuboid.half_extents;
+                    for i in 0..8 {
+                        let sign = |bit: usize| if i & bit == 0 { -1.0 } else { 1.0 };
+                        corner(Point3::new(sign(1) * h.x, sign(2) * h.y, sign(4) * h.z));
+                    }
                 }
             }
             out.extend(nearest.iter().flatten());
-            edge_proximities(shape.shape.as_ref(), &shape_pose, obstacle, pair, band, out);
+            edge_proximities(
+                polyhedron,
+                &shape_pose,
+                obstacle,
+                &obstacle_pose,
+                pair,
+                band,
+                out,
+            );
         }
     }
 }
@@ -425,14 +438,14 @@ pub fn corner_proximities(
 /// that segment swings one end in and the other out: the pair's witness is one end, its damper
 /// holds, and the other end has no row of its own.
 fn edge_proximities(
-    shape: &dyn Shape,
+    shape: Polyhedron,
     shape_pose: &Isometry3<f64>,
     obstacle: &Obstacle,
+    obstacle_pose: &Isometry3<f64>,
     pair: &Proximity,
     band: f64,
     out: &mut Vec<Proximity>,
 ) {
-    let obstacle_pose = obstacle.shape_pose();
     // Each vertex in the world frame with its distance to the obstacle (0 for a hull obstacle,
     // whose point distance is a GJK run), once per vertex rather than once per edge end.
     let vertex = |local: &Point3<f64>| {
@@ -457,7 +470,7 @@ fn edge_proximities(
             });
         }
     };
-    if let Some(hull) = shape.as_convex_polyhedron() {
+    if let Polyhedron::Hull(hull) = shape {
         let vertices: Vec<_> = hull.points().iter().map(vertex).collect();
         for e in hull.edges() {
             // parry gives both triangles of a flat face's diagonal the same (merged) face.
@@ -468,7 +481,7 @@ fn edge_proximities(
                 );
             }
         }
-    } else if let Some(cuboid) = shape.as_cuboid() {
+    } else if let Polyhedron::Cuboid(cuboid) = shape {
         let h = cuboid.half_extents;
         let vertices: [_; 8] = std::array::from_fn(|i| {
             let sign = |bit: usize| if i & bit == 0 { -1.0 } else { 1.0 };
@@ -503,7 +516,7 @@ fn edge_proximities(
             &Isometry3::identity(),
             Some(core),
             obstacle,
-            &obstacle_pose,
+            obstacle_pose,
             band,
         ) else {
             continue;
@@ -554,6 +567,23 @@ fn edge_proximities(
         if spread {
             out.push(*candidate);
         }
+    }
+}
+
+/// A link shape that has corners and edges: a convex hull or a box.
+#[derive(Clone, Copy)]
+enum Polyhedron<'a> {
+    Hull(&'a ConvexPolyhedron),
+    Cuboid(&'a Cuboid),
+}
+
+impl<'a> Polyhedron<'a> {
+    /// `None` for a shape without corners (a ball, capsule or cylinder).
+    fn of(shape: &'a dyn Shape) -> Option<Self> {
+        shape
+            .as_convex_polyhedron()
+            .map(Self::Hull)
+            .or_else(|| shape.as_cuboid().map(Self::Cuboid))
     }
 }
 
@@ -1153,7 +1183,7 @@ fn penetration_fallback(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use parry3d_f64::shape::{Ball, Capsule, Cuboid};
+    use parry3d_f64::shape::{Ball, Capsule};
 
     fn sphere(center: Point3<f64>, radius: f64) -> Obstacle {
         Obstacle::sphere(center, radius)
