@@ -136,32 +136,30 @@ pub fn link_obstacle_proximity(
                 }
                 if !hoisted_ready {
                     for (slot, shape) in hoisted.iter_mut().zip(&link.shapes) {
-                        *slot = Some(Hoisted::new(shape, link_pose, several_shapes));
+                        Hoisted::fill(slot, shape, link_pose, several_shapes);
                     }
                     hoisted_ready = true;
                 }
                 let obstacle_pose = obstacle.shape_pose();
                 let mut best: Option<Pair> = None;
                 for (s, shape) in link.shapes.iter().enumerate() {
-                    // By reference: the copy of a hoisted shape costs as much as its use.
-                    let unhoisted;
-                    let &Hoisted {
-                        pose: ref shape_pose,
+                    // By reference, its core too: the copy of a hoisted shape costs as much as
+                    // its use.
+                    let mut unhoisted = None;
+                    let Hoisted {
+                        pose: shape_pose,
                         core,
                         center,
                         radius,
                     } = match hoisted.get(s) {
                         Some(Some(slot)) => slot,
-                        _ => {
-                            unhoisted = Hoisted::new(shape, link_pose, several_shapes);
-                            &unhoisted
-                        }
+                        _ => Hoisted::fill(&mut unhoisted, shape, link_pose, several_shapes),
                     };
                     // A shape whose bounding sphere is clear of the obstacle by more than the
                     // influence distance or the best pair so far cannot be nearer (skipped only
                     // when clear: a penetration's depth is not bounded this way).
                     if several_shapes {
-                        if let Some(clear) = point_distance(obstacle, &center).map(|d| d - radius) {
+                        if let Some(clear) = point_distance(obstacle, center).map(|d| d - radius) {
                             if clear > 0.0
                                 && (clear >= influence_distance
                                     || best.is_some_and(|b| clear >= b.distance))
@@ -173,7 +171,7 @@ pub fn link_obstacle_proximity(
                     let pair = narrow_phase_with_core(
                         shape.shape.as_ref(),
                         shape_pose,
-                        core,
+                        core.as_ref(),
                         obstacle,
                         &obstacle_pose,
                         influence_distance,
@@ -514,7 +512,7 @@ fn edge_proximities(
         let Some(closest) = narrow_phase_with_core(
             &Segment::new(a, b),
             &Isometry3::identity(),
-            Some(core),
+            Some(&core),
             obstacle,
             obstacle_pose,
             band,
@@ -702,15 +700,17 @@ struct Hoisted {
 }
 
 impl Hoisted {
-    /// `with_center`: whether the bounding sphere's centre is wanted (only a link of several
-    /// shapes tests it; the origin stands in otherwise).
-    fn new(
+    /// The shape's into `slot` (in place: no copy of it), returned. `with_center`: whether
+    /// the bounding sphere's centre is wanted (only a link of several shapes tests it; the
+    /// origin stands in otherwise).
+    fn fill<'a>(
+        slot: &'a mut Option<Self>,
         shape: &crate::model::CollisionShape,
         link_pose: &Isometry3<f64>,
         with_center: bool,
-    ) -> Self {
+    ) -> &'a Self {
         let pose = link_pose * shape.pose;
-        Self {
+        slot.insert(Self {
             pose,
             core: link_core(shape.shape.as_ref(), &pose),
             center: if with_center {
@@ -719,7 +719,7 @@ impl Hoisted {
                 Point3::origin()
             },
             radius: shape.bounding_sphere.radius,
-        }
+        })
     }
 }
 
@@ -860,7 +860,7 @@ fn narrow_phase(
     narrow_phase_with_core(
         link_shape,
         shape_pose,
-        link,
+        link.as_ref(),
         obstacle,
         obstacle_pose,
         prediction,
@@ -872,19 +872,19 @@ fn narrow_phase(
 fn narrow_phase_with_core(
     link_shape: &dyn Shape,
     shape_pose: &Isometry3<f64>,
-    link: Option<Rounded>,
+    link: Option<&Rounded>,
     obstacle: &Obstacle,
     obstacle_pose: &Isometry3<f64>,
     prediction: f64,
 ) -> Option<Pair> {
     let other = obstacle_core(&obstacle.shape, obstacle_pose);
     match (link, other) {
-        (Some(link), Some(other)) => Some(rounded_pair(&link, &other)),
+        (Some(link), Some(other)) => Some(rounded_pair(link, &other)),
         // A capsule against a polytope: its segment, grown by the radius afterwards; in closed
         // form when the segment is apart from a box.
         (Some(link), None) if !link.is_point() => {
             if let ObstacleShape::Box { half_extents } = &obstacle.shape {
-                if let Some(pair) = segment_box_pair(&link, half_extents, &obstacle.pose) {
+                if let Some(pair) = segment_box_pair(link, half_extents, &obstacle.pose) {
                     return Some(pair);
                 }
             }
@@ -1524,7 +1524,7 @@ mod tests {
                 let closest = narrow_phase_with_core(
                     &Segment::new(a, b),
                     &Isometry3::identity(),
-                    Some(Rounded { a, b, radius: 0.0 }),
+                    Some(&Rounded { a, b, radius: 0.0 }),
                     &obstacle,
                     &obstacle_pose,
                     1.0,
