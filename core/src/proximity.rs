@@ -258,7 +258,8 @@ impl ObstacleSpheres {
         // obstacle: straight-line code the compiler turns into vector instructions.
         let blocks = ((u32::BITS - self.present.leading_zeros()) as usize).div_ceil(4);
         for block in 0..blocks {
-            let mut block_far = 0;
+            // The four lanes' squared gaps and reaches first, then their comparisons as bits.
+            let (mut gap, mut reach) = ([0.0; 4], [0.0; 4]);
             for lane in 0..4 {
                 let i = 4 * block + lane;
                 let (dx, dy, dz) = (
@@ -266,9 +267,13 @@ impl ObstacleSpheres {
                     self.y[i] - center.y,
                     self.z[i] - center.z,
                 );
-                let reach = self.reach[i] + radius;
-                block_far |= u32::from(dx * dx + dy * dy + dz * dz >= reach * reach) << lane;
+                gap[lane] = dx * dx + dy * dy + dz * dz;
+                let r = self.reach[i] + radius;
+                reach[lane] = r * r;
             }
+            let block_far = (0..4).fold(0, |bits, lane| {
+                bits | u32::from(gap[lane] >= reach[lane]) << lane
+            });
             far |= block_far << (4 * block);
         }
         self.present & !far
