@@ -11,7 +11,7 @@
 
 use nalgebra::{Isometry3, Point3, Unit, Vector3};
 use parry3d_f64::query;
-use parry3d_f64::shape::{ConvexPolyhedron, Cuboid, Segment, Shape};
+use parry3d_f64::shape::{ConvexPolyhedron, Cuboid, Segment, Shape, TypedShape};
 
 use crate::error::{ensure_non_negative, Result};
 use crate::kinematics::KinematicsData;
@@ -140,7 +140,6 @@ pub fn link_obstacle_proximity(
                     }
                     hoisted_ready = true;
                 }
-                let obstacle_pose = obstacle.shape_pose();
                 let mut best: Option<Pair> = None;
                 for (s, shape) in link.shapes.iter().enumerate() {
                     // By reference, its core too: the copy of a hoisted shape costs as much as
@@ -173,7 +172,6 @@ pub fn link_obstacle_proximity(
                         shape_pose,
                         core.as_ref(),
                         obstacle,
-                        &obstacle_pose,
                         influence_distance,
                     );
                     let Some(pair) = pair else {
@@ -352,12 +350,12 @@ pub fn corner_proximities(
             continue;
         };
         let obstacle = &obstacles[pair.obstacle];
-        let obstacle_pose = obstacle.shape_pose();
         for shape in &link.shapes {
             // Spheres, capsules and cylinders have neither corners nor edges.
             let Some(polyhedron) = Polyhedron::of(shape.shape.as_ref()) else {
                 continue;
             };
+            let obstacle_pose = obstacle.shape_pose();
             let shape_pose = link_pose * shape.pose;
             let sphere = shape.bounding_sphere;
             if point_distance(obstacle, &(shape_pose * sphere.center))
@@ -414,15 +412,7 @@ pub fn corner_proximities(
                 }
             }
             out.extend(nearest.iter().flatten());
-            edge_proximities(
-                polyhedron,
-                &shape_pose,
-                obstacle,
-                &obstacle_pose,
-                pair,
-                band,
-                out,
-            );
+            edge_proximities(polyhedron, &shape_pose, obstacle, pair, band, out);
         }
     }
 }
@@ -444,7 +434,6 @@ fn edge_proximities(
     shape: Polyhedron,
     shape_pose: &Isometry3<f64>,
     obstacle: &Obstacle,
-    obstacle_pose: &Isometry3<f64>,
     pair: &Proximity,
     band: f64,
     out: &mut Vec<Proximity>,
@@ -519,7 +508,6 @@ fn edge_proximities(
             &Isometry3::identity(),
             Some(&core),
             obstacle,
-            obstacle_pose,
             band,
         ) else {
             continue;
@@ -583,10 +571,11 @@ enum Polyhedron<'a> {
 impl<'a> Polyhedron<'a> {
     /// `None` for a shape without corners (a ball, capsule or cylinder).
     fn of(shape: &'a dyn Shape) -> Option<Self> {
-        shape
-            .as_convex_polyhedron()
-            .map(Self::Hull)
-            .or_else(|| shape.as_cuboid().map(Self::Cuboid))
+        match shape.as_typed_shape() {
+            TypedShape::ConvexPolyhedron(hull) => Some(Self::Hull(hull)),
+            TypedShape::Cuboid(cuboid) => Some(Self::Cuboid(cuboid)),
+            _ => None,
+        }
     }
 }
 
@@ -802,20 +791,23 @@ impl Rounded {
 
 /// The link shape as a rounded core, when it is a ball or a capsule.
 fn link_core(shape: &dyn Shape, pose: &Isometry3<f64>) -> Option<Rounded> {
-    if let Some(ball) = shape.as_ball() {
-        let center = Point3::from(pose.translation.vector);
-        return Some(Rounded {
-            a: center,
-            b: center,
-            radius: ball.radius,
-        });
+    // One call for the shape's kind, not a downcast per kind tried.
+    match shape.as_typed_shape() {
+        TypedShape::Ball(ball) => {
+            let center = Point3::from(pose.translation.vector);
+            Some(Rounded {
+                a: center,
+                b: center,
+                radius: ball.radius,
+            })
+        }
+        TypedShape::Capsule(capsule) => Some(Rounded {
+            a: pose * capsule.segment.a,
+            b: pose * capsule.segment.b,
+            radius: capsule.radius,
+        }),
+        _ => None,
     }
-    let capsule = shape.as_capsule()?;
-    Some(Rounded {
-        a: pose * capsule.segment.a,
-        b: pose * capsule.segment.b,
-        radius: capsule.radius,
-    })
 }
 
 /// The obstacle as a rounded core, when it is a sphere or a capsule.
@@ -858,18 +850,10 @@ fn narrow_phase(
     link_shape: &dyn Shape,
     shape_pose: &Isometry3<f64>,
     obstacle: &Obstacle,
-    obstacle_pose: &Isometry3<f64>,
     prediction: f64,
 ) -> Option<Pair> {
     let link = link_core(link_shape, shape_pose);
-    narrow_phase_with_core(
-        link_shape,
-        shape_pose,
-        link.as_ref(),
-        obstacle,
-        obstacle_pose,
-        prediction,
-    )
+    narrow_phase_with_core(link_shape, shape_pose, link.as_ref(), obstacle, prediction)
 }
 
 /// `narrow_phase` (the behaviour described there) with the link shape's rounded core
@@ -879,10 +863,11 @@ fn narrow_phase_with_core(
     shape_pose: &Isometry3<f64>,
     link: Option<&Rounded>,
     obstacle: &Obstacle,
-    obstacle_pose: &Isometry3<f64>,
     prediction: f64,
 ) -> Option<Pair> {
-    let other = obstacle_core(&obstacle.shape, obstacle_pose);
+    // A sphere's or capsule's frame is its parry shape's (no pose offset); the shape's pose is
+    // formed only for parry's queries.
+    let other = obstacle_core(&obstacle.shape, &obstacle.pose);
     match (link, other) {
         (Some(link), Some(other)) => Some(rounded_pair(link, &other)),
         // A capsule against a polytope: its segment, grown by the radius afterwards; in closed
@@ -899,7 +884,7 @@ fn narrow_phase_with_core(
                     &Isometry3::identity(),
                     link.radius,
                     obstacle_shape,
-                    obstacle_pose,
+                    &obstacle.shape_pose(),
                     0.0,
                     prediction,
                 )
@@ -922,7 +907,7 @@ fn narrow_phase_with_core(
                 shape_pose,
                 0.0,
                 obstacle_shape,
-                obstacle_pose,
+                &obstacle.shape_pose(),
                 0.0,
                 prediction,
             )
@@ -1212,8 +1197,7 @@ mod tests {
             let radius = 0.02 + 0.1 * (0.13 * f).sin().abs();
             let obstacle = sphere(center, radius);
             for link_shape in [&capsule as &dyn Shape, &ball as &dyn Shape] {
-                let fast =
-                    narrow_phase(link_shape, &pose, &obstacle, &obstacle.pose, 10.0).unwrap();
+                let fast = narrow_phase(link_shape, &pose, &obstacle, 10.0).unwrap();
                 let contact =
                     query::contact(&pose, link_shape, &obstacle.pose, &Ball::new(radius), 10.0)
                         .unwrap()
@@ -1344,7 +1328,7 @@ mod tests {
                 ),
                 velocity: Vector3::zeros(),
             };
-            let ours = narrow_phase(&link, &pose, &obstacle, &obstacle.pose, 10.0).unwrap();
+            let ours = narrow_phase(&link, &pose, &obstacle, 10.0).unwrap();
             let gjk = query::contact(
                 &pose,
                 &link,
@@ -1488,7 +1472,6 @@ mod tests {
             pose,
             velocity: Vector3::zeros(),
         };
-        let obstacle_pose = obstacle.shape_pose();
         let vertex = |world: Point3<f64>| Vertex {
             world,
             distance: point_distance(&obstacle, &world).unwrap(),
@@ -1531,7 +1514,6 @@ mod tests {
                     &Isometry3::identity(),
                     Some(&Rounded { a, b, radius: 0.0 }),
                     &obstacle,
-                    &obstacle_pose,
                     1.0,
                 )
                 .expect("within the prediction");
