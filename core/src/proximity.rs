@@ -787,6 +787,21 @@ impl Rounded {
     fn is_point(&self) -> bool {
         self.a == self.b
     }
+
+    /// Whether the shape is at least `reach - r` from every point of a sphere of radius `r`
+    /// about `center`: its core's distance from the centre, less its radius, is a lower bound
+    /// on its distance from anything in the sphere; compared squared (no root).
+    fn clear_of(&self, center: &Point3<f64>, reach: f64) -> bool {
+        let along = self.b - self.a;
+        let length_squared = along.norm_squared();
+        let t = if length_squared > 0.0 {
+            ((center - self.a).dot(&along) / length_squared).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let bound = reach + self.radius;
+        (self.a + along * t - center).norm_squared() >= bound * bound
+    }
 }
 
 /// The link shape as a rounded core, when it is a ball or a capsule.
@@ -873,6 +888,15 @@ fn narrow_phase_with_core(
         // A capsule against a polytope: its segment, grown by the radius afterwards; in closed
         // form when the segment is apart from a box.
         (Some(link), None) if !link.is_point() => {
+            // A capsule whose segment clears a box's or cylinder's bounding sphere by the
+            // prediction and its radius is out of reach: no exact query (the link's bounding
+            // sphere, which let the pair through, is a poor bound for a long capsule).
+            if let Some(radius) = primitive_bounding_radius(&obstacle.shape) {
+                let center = Point3::from(obstacle.pose.translation.vector);
+                if link.clear_of(&center, prediction + radius) {
+                    return None;
+                }
+            }
             if let ObstacleShape::Box { half_extents } = &obstacle.shape {
                 if let Some(pair) = segment_box_pair(link, half_extents, &obstacle.pose) {
                     return Some(pair);
