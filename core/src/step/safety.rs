@@ -426,6 +426,9 @@ impl<C: Count> DeferredRows for MetricRows<'_, C> {
         change + SKIP_ROUNDING * self.norms
     }
 
+    // Inlined into the search, which calls it for most rows of every iteration: a few
+    // products, cheaper than the call around them.
+    #[inline(always)]
     fn shortfall_bound(&self, i: usize, lower: f64) -> f64 {
         let (rate, size) = match self.bound_rows.get(i) {
             Some(&(j, sign)) => (sign * self.change[j], 1.0),
