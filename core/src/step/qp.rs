@@ -584,8 +584,9 @@ impl LeastDistanceQp {
     /// The Cholesky factor of `H_AA` into `gram`: of the longest run of active rows it already
     /// holds, then row by row of the others (each row of a Cholesky factor depends on the
     /// rows before it alone). False if `H_AA` is not positive definite. For `self.n ==
-    /// count.get()`.
-    #[inline(always)]
+    /// count.get()`. Not inlined: its two callers run in the same soft solve, so one copy of
+    /// its code serves both (a step whose caches went cold fetches it once).
+    #[inline(never)]
     fn factor_gram(&mut self, count: impl Count) -> bool {
         let n = count.get();
         let k = self.active.len();
