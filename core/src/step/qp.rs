@@ -462,7 +462,7 @@ impl LeastDistanceQp {
                     }
                     _ => {
                         if !soft {
-                            self.factor_entering(p);
+                            self.factor_entering(p, norm2, curvature);
                         }
                         self.active.push(p);
                         self.screen[p].active = true;
@@ -562,16 +562,15 @@ impl LeastDistanceQp {
     /// [`direction_from_qr`](Self::direction_from_qr) for `p` made whole: its
     /// orthogonalisation there (`w = Q^T c_p`, `z`) is the one the factorisation would
     /// repeat, the same arithmetic in the same order, so it is taken as it is. Left to the next
-    /// factorisation (which then reports the dependence) where `z` fails the test.
-    fn factor_entering(&mut self, p: usize) {
-        let n = self.n;
+    /// factorisation (which then reports the dependence) where `z` fails the test. `norm2` and
+    /// `rest_norm2` are `|c_p|^2` and `|z|^2` as the step computed them (a hard row's
+    /// regularisation is 0), not formed a second time.
+    fn factor_entering(&mut self, p: usize, norm2: f64, rest_norm2: f64) {
         let qr = &mut self.qr;
         if qr.rows.len() != self.active.len() {
             return;
         }
-        let row = &self.rows[p * n..(p + 1) * n];
-        let norm = dot(row, row).sqrt();
-        let rest_norm = dot(&self.direction, &self.direction).sqrt();
+        let (norm, rest_norm) = (norm2.sqrt(), rest_norm2.sqrt());
         if rest_norm.is_nan() || rest_norm <= 1e-9 * norm {
             return;
         }
