@@ -633,8 +633,10 @@ impl LeastDistanceQp {
             return false;
         }
         self.coupling.clear();
+        let row_p = &self.rows[p * n..(p + 1) * n];
         for &i in &self.active {
-            self.coupling.push(-dot(self.row(i), self.row(p)));
+            self.coupling
+                .push(-dot(&self.rows[i * n..(i + 1) * n], row_p));
         }
         solve_packed(&self.gram, k, &mut self.coupling);
         self.direction.clear();
