@@ -330,9 +330,9 @@ fn enforce_for(
     }
     s.damper_size.clear();
     for k in 0..s.damper_bound.len() {
-        // The row is zero past its link's joints: the same sum without the zeros' terms.
-        let c = dampers.rows.row(k);
-        let c = &c[..dampers.proximity[k].link.min(c.len())];
+        // Over the whole row (of constant length: unrolled), though it is zero past its
+        // link's joints: the zeros' terms add nothing.
+        let c = &dampers.rows.row(k)[..n];
         let size = dot(c, c).sqrt();
         s.damper_size.push(size);
         s.qp.push_deferred(s.damper_bound[k] - s.damper_rate[k], size);
@@ -433,10 +433,12 @@ impl<C: Count> DeferredRows for MetricRows<'_, C> {
         let (rate, size) = match self.bound_rows.get(i) {
             Some(&(j, sign)) => (sign * self.change[j], 1.0),
             None => {
+                // Over the whole row, zeros past its link included: a sum of constant length
+                // (unrolled), the same value (the zeros' terms add nothing).
+                let n = self.count.get();
                 let k = i - self.bound_rows.len();
-                let row = self.dampers.rows.row(k);
-                let link = self.dampers.proximity[k].link.min(row.len());
-                (dot(&row[..link], &self.change[..link]), self.damper_size[k])
+                let row = &self.dampers.rows.row(k)[..n];
+                (dot(row, &self.change[..n]), self.damper_size[k])
             }
         };
         lower - rate + SKIP_ROUNDING * (lower.abs() + size * self.norms)
