@@ -417,12 +417,13 @@ impl LeastDistanceQp {
                 if !conditioned {
                     return QpOutcome::Infeasible;
                 }
-                let row_p = &self.rows[p * n..(p + 1) * n];
+                // Every product over slices of the constant length n (unrolled).
+                let (row_p, direction) = (&self.rows[p * n..(p + 1) * n], &self.direction[..n]);
                 let norm2 = dot(row_p, row_p) + self.regularisation[p];
                 let curvature = if soft {
-                    dot(row_p, &self.direction) + self.regularisation[p]
+                    dot(row_p, direction) + self.regularisation[p]
                 } else {
-                    dot(&self.direction, &self.direction)
+                    dot(direction, direction)
                 };
                 let shortfall = self.lower[p]
                     - dot(row_p, &x[..n])
@@ -538,7 +539,7 @@ impl LeastDistanceQp {
         for _ in 0..2 {
             for a in 0..k {
                 let basis = &qr.q[a * n..(a + 1) * n];
-                let h = dot(basis, &self.direction);
+                let h = dot(basis, &self.direction[..n]);
                 self.coupling[a] += h;
                 for (x, &e) in self.direction[..n].iter_mut().zip(basis) {
                     *x -= h * e;

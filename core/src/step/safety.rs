@@ -381,7 +381,7 @@ fn enforce_for(
     };
     report.violation = (0..s.damper_bound.len())
         .filter(|&k| !holds_with_margin(k))
-        .map(|k| s.damper_bound[k] - dot(&dampers.rows.row(k)[..n], qdot))
+        .map(|k| s.damper_bound[k] - dot(&dampers.rows.row(k)[..n], &qdot[..n]))
         .fold(0.0, f64::max);
     if !report.infeasible && report.violation <= FEASIBILITY_TOLERANCE {
         report.violation = 0.0;
