@@ -308,7 +308,7 @@ impl LeastDistanceQp {
         extend_copy(x, x0);
         for (&i, &u) in self.active.iter().zip(&self.coupling) {
             self.multipliers[i] = u;
-            for (x, &c) in x.iter_mut().zip(&self.rows[i * n..(i + 1) * n]) {
+            for (x, &c) in x[..n].iter_mut().zip(&self.rows[i * n..(i + 1) * n]) {
                 *x += u * c;
             }
         }

@@ -412,17 +412,18 @@ struct MetricRows<'a, C> {
 
 impl<C: Count> DeferredRows for MetricRows<'_, C> {
     fn moved_to(&mut self, y: &[f64]) -> f64 {
+        let n = self.count.get();
+        let y = &y[..n];
         if y.iter().all(|&v| v == 0.0) {
             // The search's start: no change, no product to form.
             self.change.clear();
-            resize_zeros(self.change, y.len());
+            resize_zeros(self.change, n);
             self.norms = 0.0;
             return 0.0;
         }
-        let n = self.count.get();
         self.metric.change_at(y, self.change, self.count);
         let change = dot(&self.change[..n], &self.change[..n]).sqrt();
-        self.norms = dot(&y[..n], &y[..n]).sqrt() + change;
+        self.norms = dot(y, y).sqrt() + change;
         change + SKIP_ROUNDING * self.norms
     }
 
