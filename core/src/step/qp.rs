@@ -655,19 +655,25 @@ impl LeastDistanceQp {
 
 /// `a . b` over their common length, summed in order from `-0.0` (the arithmetic of
 /// `Iterator::sum`, bit for bit), four products a round: the rounds' loop costs a quarter of
-/// the element-wise one, and the sum's order, hence its rounding, is kept. Inlined: its rows
-/// are an arm's few joints long, where a call costs a third of the products.
-/// The arms' joint counts (7, 6) take a loop of constant length, which unrolls: the same
-/// sums in the same order.
+/// the element-wise one, and the sum's order, hence its rounding, is kept. The arms' joint
+/// counts (7, 6) take a loop of constant length, inlined and unrolled (a call would cost a
+/// third of the products): the same sums in the same order. Other lengths take one shared
+/// copy of the rounds' loop ([`dot_of_any_length`]), not one at every site.
 #[inline]
 pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
     let len = a.len().min(b.len());
     let (a, b) = (&a[..len], &b[..len]);
     match len {
-        7 => return dot_of_length::<7>(a, b),
-        6 => return dot_of_length::<6>(a, b),
-        _ => {}
+        7 => dot_of_length::<7>(a, b),
+        6 => dot_of_length::<6>(a, b),
+        _ => dot_of_any_length(a, b),
     }
+}
+
+/// [`dot`] of two slices of the same length, any: out of line, so that the sites whose length
+/// is known only when running share one copy of its loops.
+#[inline(never)]
+fn dot_of_any_length(a: &[f64], b: &[f64]) -> f64 {
     let mut sum = -0.0;
     let (a4, b4) = (a.chunks_exact(4), b.chunks_exact(4));
     let (a_rest, b_rest) = (a4.remainder(), b4.remainder());
