@@ -399,6 +399,9 @@ impl LeastDistanceQp {
                 return QpOutcome::Solved;
             };
             self.multipliers[p] = 0.0;
+            // The search's shortfall of `p` is the step's first one: the same point, no
+            // multiplier yet (`r_p u_p` is 0), the same sum.
+            let mut searched_shortfall = Some(worst);
             loop {
                 steps += 1;
                 if steps > max_steps {
@@ -425,9 +428,11 @@ impl LeastDistanceQp {
                 } else {
                     dot(direction, direction)
                 };
-                let shortfall = self.lower[p]
-                    - dot(row_p, &x[..n])
-                    - self.regularisation[p] * self.multipliers[p];
+                let shortfall = searched_shortfall.take().unwrap_or_else(|| {
+                    self.lower[p]
+                        - dot(row_p, &x[..n])
+                        - self.regularisation[p] * self.multipliers[p]
+                });
                 let full_step = if curvature > DEPENDENCE_TOLERANCE * norm2 {
                     shortfall / curvature
                 } else {
