@@ -308,7 +308,7 @@ impl LeastDistanceQp {
         extend_copy(x, x0);
         for (&i, &u) in self.active.iter().zip(&self.coupling) {
             self.multipliers[i] = u;
-            for (x, &c) in x.iter_mut().zip(&self.rows[i * n..(i + 1) * n]) {
+            for (x, &c) in x[..n].iter_mut().zip(&self.rows[i * n..(i + 1) * n]) {
                 *x += u * c;
             }
         }
@@ -399,6 +399,9 @@ impl LeastDistanceQp {
                 return QpOutcome::Solved;
             };
             self.multipliers[p] = 0.0;
+            // The search's shortfall of `p` is the step's first one: the same point, no
+            // multiplier yet (`r_p u_p` is 0), the same sum.
+            let mut searched_shortfall = Some(worst);
             loop {
                 steps += 1;
                 if steps > max_steps {
@@ -417,16 +420,19 @@ impl LeastDistanceQp {
                 if !conditioned {
                     return QpOutcome::Infeasible;
                 }
-                let row_p = &self.rows[p * n..(p + 1) * n];
+                // Every product over slices of the constant length n (unrolled).
+                let (row_p, direction) = (&self.rows[p * n..(p + 1) * n], &self.direction[..n]);
                 let norm2 = dot(row_p, row_p) + self.regularisation[p];
                 let curvature = if soft {
-                    dot(row_p, &self.direction) + self.regularisation[p]
+                    dot(row_p, direction) + self.regularisation[p]
                 } else {
-                    dot(&self.direction, &self.direction)
+                    dot(direction, direction)
                 };
-                let shortfall = self.lower[p]
-                    - dot(row_p, &x[..n])
-                    - self.regularisation[p] * self.multipliers[p];
+                let shortfall = searched_shortfall.take().unwrap_or_else(|| {
+                    self.lower[p]
+                        - dot(row_p, &x[..n])
+                        - self.regularisation[p] * self.multipliers[p]
+                });
                 let full_step = if curvature > DEPENDENCE_TOLERANCE * norm2 {
                     shortfall / curvature
                 } else {
@@ -462,7 +468,7 @@ impl LeastDistanceQp {
                     }
                     _ => {
                         if !soft {
-                            self.factor_entering(p);
+                            self.factor_entering(p, norm2, curvature);
                         }
                         self.active.push(p);
                         self.screen[p].active = true;
@@ -538,7 +544,7 @@ impl LeastDistanceQp {
         for _ in 0..2 {
             for a in 0..k {
                 let basis = &qr.q[a * n..(a + 1) * n];
-                let h = dot(basis, &self.direction);
+                let h = dot(basis, &self.direction[..n]);
                 self.coupling[a] += h;
                 for (x, &e) in self.direction[..n].iter_mut().zip(basis) {
                     *x -= h * e;
@@ -562,16 +568,15 @@ impl LeastDistanceQp {
     /// [`direction_from_qr`](Self::direction_from_qr) for `p` made whole: its
     /// orthogonalisation there (`w = Q^T c_p`, `z`) is the one the factorisation would
     /// repeat, the same arithmetic in the same order, so it is taken as it is. Left to the next
-    /// factorisation (which then reports the dependence) where `z` fails the test.
-    fn factor_entering(&mut self, p: usize) {
-        let n = self.n;
+    /// factorisation (which then reports the dependence) where `z` fails the test. `norm2` and
+    /// `rest_norm2` are `|c_p|^2` and `|z|^2` as the step computed them (a hard row's
+    /// regularisation is 0), not formed a second time.
+    fn factor_entering(&mut self, p: usize, norm2: f64, rest_norm2: f64) {
         let qr = &mut self.qr;
         if qr.rows.len() != self.active.len() {
             return;
         }
-        let row = &self.rows[p * n..(p + 1) * n];
-        let norm = dot(row, row).sqrt();
-        let rest_norm = dot(&self.direction, &self.direction).sqrt();
+        let (norm, rest_norm) = (norm2.sqrt(), rest_norm2.sqrt());
         if rest_norm.is_nan() || rest_norm <= 1e-9 * norm {
             return;
         }
@@ -584,8 +589,9 @@ impl LeastDistanceQp {
     /// The Cholesky factor of `H_AA` into `gram`: of the longest run of active rows it already
     /// holds, then row by row of the others (each row of a Cholesky factor depends on the
     /// rows before it alone). False if `H_AA` is not positive definite. For `self.n ==
-    /// count.get()`.
-    #[inline(always)]
+    /// count.get()`. Not inlined: its two callers run in the same soft solve, so one copy of
+    /// its code serves both (a step whose caches went cold fetches it once).
+    #[inline(never)]
     fn factor_gram(&mut self, count: impl Count) -> bool {
         let n = count.get();
         let k = self.active.len();
@@ -633,8 +639,10 @@ impl LeastDistanceQp {
             return false;
         }
         self.coupling.clear();
+        let row_p = &self.rows[p * n..(p + 1) * n];
         for &i in &self.active {
-            self.coupling.push(-dot(self.row(i), self.row(p)));
+            self.coupling
+                .push(-dot(&self.rows[i * n..(i + 1) * n], row_p));
         }
         solve_packed(&self.gram, k, &mut self.coupling);
         self.direction.clear();
@@ -652,19 +660,25 @@ impl LeastDistanceQp {
 
 /// `a . b` over their common length, summed in order from `-0.0` (the arithmetic of
 /// `Iterator::sum`, bit for bit), four products a round: the rounds' loop costs a quarter of
-/// the element-wise one, and the sum's order, hence its rounding, is kept. Inlined: its rows
-/// are an arm's few joints long, where a call costs a third of the products.
-/// The arms' joint counts (7, 6) take a loop of constant length, which unrolls: the same
-/// sums in the same order.
+/// the element-wise one, and the sum's order, hence its rounding, is kept. The arms' joint
+/// counts (7, 6) take a loop of constant length, inlined and unrolled (a call would cost a
+/// third of the products): the same sums in the same order. Other lengths take one shared
+/// copy of the rounds' loop ([`dot_of_any_length`]), not one at every site.
 #[inline]
 pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
     let len = a.len().min(b.len());
     let (a, b) = (&a[..len], &b[..len]);
     match len {
-        7 => return dot_of_length::<7>(a, b),
-        6 => return dot_of_length::<6>(a, b),
-        _ => {}
+        7 => dot_of_length::<7>(a, b),
+        6 => dot_of_length::<6>(a, b),
+        _ => dot_of_any_length(a, b),
     }
+}
+
+/// [`dot`] of two slices of the same length, any: out of line, so that the sites whose length
+/// is known only when running share one copy of its loops.
+#[inline(never)]
+fn dot_of_any_length(a: &[f64], b: &[f64]) -> f64 {
     let mut sum = -0.0;
     let (a4, b4) = (a.chunks_exact(4), b.chunks_exact(4));
     let (a_rest, b_rest) = (a4.remainder(), b4.remainder());

@@ -330,9 +330,9 @@ fn enforce_for(
     }
     s.damper_size.clear();
     for k in 0..s.damper_bound.len() {
-        // The row is zero past its link's joints: the same sum without the zeros' terms.
-        let c = dampers.rows.row(k);
-        let c = &c[..dampers.proximity[k].link.min(c.len())];
+        // Over the whole row (of constant length: unrolled), though it is zero past its
+        // link's joints: the zeros' terms add nothing.
+        let c = &dampers.rows.row(k)[..n];
         let size = dot(c, c).sqrt();
         s.damper_size.push(size);
         s.qp.push_deferred(s.damper_bound[k] - s.damper_rate[k], size);
@@ -381,7 +381,7 @@ fn enforce_for(
     };
     report.violation = (0..s.damper_bound.len())
         .filter(|&k| !holds_with_margin(k))
-        .map(|k| s.damper_bound[k] - dot(&dampers.rows.row(k)[..n], qdot))
+        .map(|k| s.damper_bound[k] - dot(&dampers.rows.row(k)[..n], &qdot[..n]))
         .fold(0.0, f64::max);
     if !report.infeasible && report.violation <= FEASIBILITY_TOLERANCE {
         report.violation = 0.0;
@@ -393,8 +393,7 @@ fn enforce_for(
 /// dampers), built only when the QP cannot rule them out: most dampers of a crowded scene
 /// hold with a margin that no iterate uses up. The bound on a row's shortfall at `y` is the
 /// same quantity in the joints' space, `lower - c . (L^-T y)`, where `c` is a unit vector
-/// or a damper's row, nonzero only up to its link: a few products instead of a mapped row's
-/// n^2. The two differ by rounding alone, a few units of `1e-16 (|lower| + |c| (|y| +
+/// or a damper's row: one product or n instead of a mapped row's n^2. The two differ by rounding alone, a few units of `1e-16 (|lower| + |c| (|y| +
 /// |L^-T y|))` for `|L^-1| <= 1` (`W >= I`), which [`SKIP_ROUNDING`] covers many times.
 struct MetricRows<'a, C> {
     metric: &'a TaskMetric,
@@ -412,28 +411,34 @@ struct MetricRows<'a, C> {
 
 impl<C: Count> DeferredRows for MetricRows<'_, C> {
     fn moved_to(&mut self, y: &[f64]) -> f64 {
+        let n = self.count.get();
+        let y = &y[..n];
         if y.iter().all(|&v| v == 0.0) {
             // The search's start: no change, no product to form.
             self.change.clear();
-            resize_zeros(self.change, y.len());
+            resize_zeros(self.change, n);
             self.norms = 0.0;
             return 0.0;
         }
-        let n = self.count.get();
         self.metric.change_at(y, self.change, self.count);
         let change = dot(&self.change[..n], &self.change[..n]).sqrt();
-        self.norms = dot(&y[..n], &y[..n]).sqrt() + change;
+        self.norms = dot(y, y).sqrt() + change;
         change + SKIP_ROUNDING * self.norms
     }
 
+    // Inlined into the search, which calls it for most rows of every iteration: a few
+    // products, cheaper than the call around them.
+    #[inline(always)]
     fn shortfall_bound(&self, i: usize, lower: f64) -> f64 {
         let (rate, size) = match self.bound_rows.get(i) {
             Some(&(j, sign)) => (sign * self.change[j], 1.0),
             None => {
+                // Over the whole row, zeros past its link included: a sum of constant length
+                // (unrolled), the same value (the zeros' terms add nothing).
+                let n = self.count.get();
                 let k = i - self.bound_rows.len();
-                let row = self.dampers.rows.row(k);
-                let link = self.dampers.proximity[k].link.min(row.len());
-                (dot(&row[..link], &self.change[..link]), self.damper_size[k])
+                let row = &self.dampers.rows.row(k)[..n];
+                (dot(row, &self.change[..n]), self.damper_size[k])
             }
         };
         lower - rate + SKIP_ROUNDING * (lower.abs() + size * self.norms)
