@@ -95,6 +95,10 @@ pub fn link_obstacle_proximity(
     out: &mut Vec<Proximity>,
 ) {
     out.clear();
+    // No pair to find, and no chunk of spheres to lay out.
+    if obstacles.is_empty() {
+        return;
+    }
     // The world pose, rounded core and bounding sphere of the link's first shapes, once per
     // link rather than once per obstacle, when the first obstacle gets past the bounding
     // spheres (a link of more shapes makes the rest per obstacle).
