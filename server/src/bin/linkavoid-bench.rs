@@ -85,6 +85,12 @@ struct Cli {
     /// against the other's in another run.
     #[arg(long, value_enum)]
     paired_one_side: Option<Target>,
+    /// Keep the server's threads on the last CPU and every other thread of the bench (its
+    /// clients, the in-process figures) on the others, as when the client runs in another
+    /// process or on another machine: sharing the server's CPU, the client's code between two
+    /// messages evicts more of the step's caches (Linux only; needs 2 CPUs or more).
+    #[arg(long)]
+    pin: bool,
     /// Run only the hand conversions of the first `--obstacles` request, in and out, this many
     /// times each and untimed: for counting their instructions, which a noisy machine does not
     /// change (`valgrind --tool=callgrind`; see `count_in` and `count_out` inclusive).
@@ -153,10 +159,15 @@ struct Servers {
 }
 
 /// The service and the echo (answering with `response`) on one loopback port.
-fn start_server(response: pb::ComputeJointVelocitiesResponse) -> Servers {
+fn start_server(response: pb::ComputeJointVelocitiesResponse, pin: Option<Cpus>) -> Servers {
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .thread_name("server")
+        .on_thread_start(move || {
+            if let Some(cpus) = pin {
+                cpus.server.pin_this_thread();
+            }
+        })
         .enable_all()
         .build()
         .expect("server runtime");
@@ -786,8 +797,91 @@ fn print_in_process(
     );
 }
 
+/// A set of CPUs, for `--pin`.
+#[derive(Clone, Copy)]
+struct CpuSet(libc::cpu_set_t);
+
+impl CpuSet {
+    /// The CPUs this thread may run on.
+    fn of_this_thread() -> Self {
+        // SAFETY: `sched_getaffinity` writes at most `size_of::<cpu_set_t>()` bytes into the
+        // zeroed set.
+        let (result, set) = unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            let result =
+                libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set);
+            (result, set)
+        };
+        check_affinity_call("sched_getaffinity", result);
+        Self(set)
+    }
+
+    fn cpus(&self) -> Vec<usize> {
+        let capacity = 8 * std::mem::size_of::<libc::cpu_set_t>();
+        // SAFETY: every index is below the set's capacity.
+        (0..capacity)
+            .filter(|&cpu| unsafe { libc::CPU_ISSET(cpu, &self.0) })
+            .collect()
+    }
+
+    fn of(cpus: &[usize]) -> Self {
+        // SAFETY: a zeroed `cpu_set_t` is the empty set; the indices come from `cpus()`, below
+        // its capacity.
+        unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            for &cpu in cpus {
+                libc::CPU_SET(cpu, &mut set);
+            }
+            Self(set)
+        }
+    }
+
+    /// Binds the calling thread to these CPUs; a thread it starts inherits them.
+    fn pin_this_thread(&self) {
+        // SAFETY: `sched_setaffinity` reads `size_of::<cpu_set_t>()` bytes of the set.
+        let result =
+            unsafe { libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &self.0) };
+        check_affinity_call("sched_setaffinity", result);
+    }
+}
+
+fn check_affinity_call(name: &str, result: libc::c_int) {
+    if result != 0 {
+        eprintln!("--pin: {name} failed: {}", std::io::Error::last_os_error());
+        std::process::exit(2);
+    }
+}
+
+/// `--pin`'s placement: the server's threads on `server`, the rest on `others`.
+#[derive(Clone, Copy)]
+struct Cpus {
+    server: CpuSet,
+    others: CpuSet,
+}
+
+impl Cpus {
+    /// The last of the CPUs this process may use for the server, the others for the rest.
+    fn split() -> Self {
+        let cpus = CpuSet::of_this_thread().cpus();
+        let Some((&last, others)) = cpus.split_last().filter(|(_, others)| !others.is_empty())
+        else {
+            eprintln!("--pin needs at least 2 CPUs, this process may use {cpus:?}");
+            std::process::exit(2);
+        };
+        Self {
+            server: CpuSet::of(&[last]),
+            others: CpuSet::of(others),
+        }
+    }
+}
+
 fn main() {
     let cli = Cli::parse();
+    // Before any other thread starts, so that all of them inherit it but the server's.
+    let pin = cli.pin.then(Cpus::split);
+    if let Some(cpus) = pin {
+        cpus.others.pin_this_thread();
+    }
     let clients_runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .thread_name("client")
@@ -810,7 +904,7 @@ fn main() {
     for &n in &cli.obstacles {
         // The echo answers with the real response to the same request.
         let request = request(n);
-        let probe = start_server(pb::ComputeJointVelocitiesResponse::default());
+        let probe = start_server(pb::ComputeJointVelocitiesResponse::default(), pin);
         let response = clients_runtime.block_on(async {
             LinkAvoidanceClient::new(channel(probe.address).await)
                 .compute_joint_velocities(request.clone())
@@ -819,7 +913,7 @@ fn main() {
                 .into_inner()
         });
         drop(probe);
-        servers.push((n, request, start_server(response)));
+        servers.push((n, request, start_server(response, pin)));
     }
     if cli.only_paired {
         print_paired_stream(
