@@ -393,8 +393,9 @@ fn enforce_for(
 /// dampers), built only when the QP cannot rule them out: most dampers of a crowded scene
 /// hold with a margin that no iterate uses up. The bound on a row's shortfall at `y` is the
 /// same quantity in the joints' space, `lower - c . (L^-T y)`, where `c` is a unit vector
-/// or a damper's row: one product or n instead of a mapped row's n^2. The two differ by rounding alone, a few units of `1e-16 (|lower| + |c| (|y| +
-/// |L^-T y|))` for `|L^-1| <= 1` (`W >= I`), which [`SKIP_ROUNDING`] covers many times.
+/// or a damper's row: one product or n instead of a mapped row's n^2. The two differ by
+/// rounding alone, a few units of `1e-16 (|lower| + |c| (|y| + |L^-T y|))` for `|L^-1| <= 1`
+/// (`W >= I`), which [`SKIP_ROUNDING`] covers many times.
 struct MetricRows<'a, C> {
     metric: &'a TaskMetric,
     bound_rows: &'a [(usize, f64)],
